@@ -5,7 +5,7 @@ import pytest
 import torch
 
 import acoe
-from acoe.cacoe import RewardModel, delta_r, delta_to_go, regress
+from acoe.cacoe import RewardModel, delta_r, delta_to_go, regress, td_targets
 from acoe.config import resolve_config
 from acoe.training import resume, train
 
@@ -67,6 +67,69 @@ def test_delta_r_exact():
     w = torch.tensor([[0.5, 0.25, 0.25]], dtype=torch.float64)
     # r(s_o, a) = 2 + 10; neighbours: 10, 13, 14 → Σ b r = 5 + 3.25 + 3.5 = 11.75
     assert delta_r(LinearReward(), x_obs, acts, pts, w).tolist() == pytest.approx([0.25])
+
+
+def test_td_targets_exact():
+    x_next = torch.tensor([[1.0, 2.0], [0.5, 0.5]])
+    r = torch.tensor([1.0, -1.0])
+    alive = torch.tensor([1.0, 0.0])
+    # continuous: Q(s', μ) = 3 + 10·μ with μ = 0.5 → 8; the second step is terminal
+    mu = torch.tensor([[0.5], [2.0]])
+    assert td_targets(LinearReward(), r, x_next, mu, None, alive, 0.5).tolist() == pytest.approx([5.0, -1.0])
+    # discrete: E_a' Q = 3 + 10·(0.25·0 + 0.75·1) = 10.5
+    probs = torch.tensor([[0.25, 0.75], [0.5, 0.5]])
+    out = td_targets(LinearReward(), r, x_next, None, probs, torch.ones(2), 0.5)
+    assert out.tolist() == pytest.approx([1 + 0.5 * 10.5, -1 + 0.5 * (1 + 5)])
+
+
+def test_q_proxy_iteration_recovers_a_known_q():
+    """Expected-SARSA sweeps with r = 1 + a, γ = 0.5, uniform π over two actions:
+    Q(s, a) = 1 + a + 0.5·E[Q] with E[Q] = 1.5 / 0.5 = 3 → Q(s, a) = 2.5 + a."""
+    g = torch.Generator().manual_seed(0)
+    x, x_next = torch.rand(2000, 2, generator=g), torch.rand(2000, 2, generator=g)
+    a = torch.randint(0, 2, (2000,), generator=g)
+    torch.manual_seed(0)
+    q = RewardModel(2, 2, 2)
+    opt = torch.optim.Adam(q.parameters(), lr=3e-3)
+    probs = torch.full((2000, 2), 0.5)
+    for _ in range(60):
+        target = td_targets(q, 1.0 + a.float(), x_next, None, probs, torch.ones(2000), 0.5)
+        regress(q, opt, (x, a), target, 20, 256, g)
+    with torch.no_grad():
+        got = q(x[:100], a[:100])
+    assert torch.allclose(got, 2.5 + a[:100].float(), atol=0.1), got[:5]
+
+
+def test_q_proxy_estimator_trains_and_logs_stats(cli, tmp_path):
+    code, _, err = cli("train", "--env", "CartPole-v1", "--algo", "a3b-ppo", "--steps", "1024", "--out", "q",
+                       "--no-progress", "--set", "reward_estimator=q_proxy", "--set", "n_steps=128", "--set", "n_envs=2",
+                       "--set", "neighbours=3", "--set", "pgd_steps=3")
+    assert code == 0, err
+    import csv
+    rows = list(csv.DictReader(open(tmp_path / "q" / "stats.csv")))
+    assert [int(r["step"]) for r in rows] == [256, 512, 768, 1024]
+    for key in ("belief_ess", "delta_r_mean", "delta_hat_mean", "reward_loss", "delta_loss", "belief_clamped"):
+        assert all(np.isfinite(float(r[key])) for r in rows), key
+    code, _, err = cli("train", "--env", "CartPole-v1", "--algo", "a3b-ppo", "--set", "reward_estimator=wocar",
+                       "--out", "x")
+    assert code == 2 and "unknown reward_estimator 'wocar'" in err
+
+
+def test_delta_ppo_on_pixels_uses_cnn_features(tmp_path):
+    cfg = resolve_config("ALE/Pong-v5", "a3b-ppo", overrides={
+        "n_envs": "2", "n_steps": "32", "n_minibatches": "2", "n_epochs": "1", "neighbours": "2",
+        "pgd_steps": "2", "reward_buffer": "128"}, extra={"steps": 128})
+    result = train(cfg, tmp_path / "pong", progress=False)
+    model = result.agent.model
+    assert model.reward_model.net[0].in_features == model.policy.features_dim + 6  # 512 features + 6 actions
+    assert model.delta_net.net[0].in_features == model.policy.features_dim
+    assert model._reward_data[0][0].dtype == torch.uint8
+    rows = (tmp_path / "pong" / "stats.csv").read_text().splitlines()
+    assert len(rows) == 3 and "belief_ess" in rows[0]
+    loaded = acoe.load(tmp_path / "pong")
+    a = torch.cat([p.flatten() for p in model.reward_model.parameters()])
+    b = torch.cat([p.flatten() for p in loaded.model.reward_model.parameters()])
+    assert torch.equal(a, b)
 
 
 def _policy_params(model):

@@ -10,6 +10,13 @@ neighbourhood of n points ``[N, n, *obs]`` with weights ``[N, n]``):
 * `delta_to_go`: δ̂_t = Σ_k γ^k δ_R,t+k within each episode, bootstrapped from the δ-network
   at a truncation or at the rollout's end, never across a termination.
 * `DeltaNet` δ_ψ(x): an MLP fitted to δ̂ by MSE.
+* `q_proxy` (the official code's estimator): a critic Q(x, a) (same MLP as r_φ) fitted by
+  expected-SARSA TD, `td_targets`; the reward proxy r̂_k = Q(s_k, a) − Q(s', μ(s')) makes
+  δ_R(s_o, a) = Q(s_o, a) − Σ_k b_k Q(s_k, a), because Σ_k b_k = 1 cancels the s' term.
+  Here Q is the policy's own Q^π; the official code's worst-case Q comes with WocaR.
+
+For pixel inputs every network here takes the policy's (detached) CNN features instead of
+the flattened image.
 """
 
 from __future__ import annotations
@@ -63,6 +70,18 @@ class DeltaNet(nn.Module):
         return self.net(x.flatten(1).float()).squeeze(-1)
 
 
+class OnFeatures(nn.Module):
+    """Adapter: a network over features ``net(f, *rest)`` applied to inputs, ``net(encode(x), *rest)``
+    (pixel policies: the policy's detached CNN features). Holds no parameters of its own."""
+
+    def __init__(self, net, encode):
+        super().__init__()
+        self.net, self.encode = net, encode
+
+    def forward(self, x, *rest):
+        return self.net(self.encode(x), *rest)
+
+
 def regress(model: nn.Module, optimizer, inputs: tuple[torch.Tensor, ...], target: torch.Tensor,
             updates: int, batch_size: int, generator: torch.Generator) -> float:
     """`updates` minibatch MSE steps of ``model(*inputs)`` on `target` (minibatches drawn without
@@ -84,6 +103,23 @@ def regress(model: nn.Module, optimizer, inputs: tuple[torch.Tensor, ...], targe
         optimizer.step()
         total += float(loss.detach())
     return total / max(updates, 1)
+
+
+@torch.no_grad()
+def td_targets(q: RewardModel, rewards: torch.Tensor, x_next: torch.Tensor, next_actions: torch.Tensor,
+               next_probs: torch.Tensor | None, not_terminal: torch.Tensor, gamma: float) -> torch.Tensor:
+    """Expected-SARSA targets ``[N]``: r + γ·(1 − terminal)·E_{a'~π(s')} Q(s', a').
+
+    Continuous actions: a' = π's mean `next_actions` ``[N, A]``; discrete: the expectation over
+    `next_probs` ``[N, n_actions]`` (then `next_actions` is ignored).
+    """
+    if next_probs is None:
+        q_next = q(x_next, next_actions)
+    else:
+        N, K = next_probs.shape
+        every = torch.arange(K, device=x_next.device).repeat(N)
+        q_next = (q(x_next.repeat_interleave(K, 0), every).view(N, K) * next_probs).sum(-1)
+    return rewards.float() + gamma * not_terminal.float() * q_next
 
 
 @torch.no_grad()

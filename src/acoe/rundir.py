@@ -44,6 +44,7 @@ from .errors import AcoeError
 RUN_FILE = "run.json"
 CONFIG_FILE = "config.yaml"
 CURVE_FILE = "curve.csv"
+STATS_FILE = "stats.csv"
 CHECKPOINTS = "checkpoints"
 MANIFEST = "manifest.json"
 MODEL_FILE = "model.zip"
@@ -206,6 +207,11 @@ class RunDir:
     @property
     def curve_path(self) -> Path:
         return self.path / CURVE_FILE
+
+    @property
+    def stats_path(self) -> Path:
+        """Per-update C-ACoE statistics (δ_R, δ̂, belief ESS/n, losses), one row per update."""
+        return self.path / STATS_FILE
 
     # -- checkpoints --------------------------------------------------------------------
     def checkpoint_dirs(self) -> list[Path]:

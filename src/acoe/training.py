@@ -68,6 +68,9 @@ class RunCallback(BaseCallback):
         self.progress = progress
         self.on_checkpoint = on_checkpoint
         self.rows: list[list] = []
+        self.stats_rows: list[list] = []
+        self.stats_keys: list[str] | None = None
+        self.last_stats = -1
         self.recent: deque[float] = deque(maxlen=20)
         self.episodes = 0
         self.last_ckpt = 0
@@ -76,6 +79,11 @@ class RunCallback(BaseCallback):
 
     def _on_training_start(self) -> None:
         self.last_ckpt = self.model.num_timesteps
+        # a row per PPO update; off-policy learners log at most every 1,000 steps
+        self.stats_every = getattr(self.model, "n_steps", 0) * self.model.n_envs or 1000
+        if self.run.stats_path.exists():
+            with open(self.run.stats_path, newline="") as fh:
+                self.stats_keys = next(csv.reader(fh), ["step"])[1:]
         self.episodes = _count_curve_rows(self.run.curve_path)
         if self.progress:
             from tqdm import tqdm
@@ -105,22 +113,40 @@ class RunCallback(BaseCallback):
                 self.bar.set_postfix(ret=f"{np.mean(self.recent):.1f}", refresh=False)
         return True
 
+    def record_stats(self) -> None:
+        """Append the latest `cacoe/*` values the learner logged (after its update) to stats.csv."""
+        steps = int(self.model.num_timesteps)
+        values = {k.split("/", 1)[1]: v for k, v in self.model.logger.name_to_value.items()
+                  if k.startswith("cacoe/")}
+        if not values or steps - self.last_stats < self.stats_every:
+            return
+        if self.stats_keys is None:
+            self.stats_keys = sorted(values)
+        self.stats_rows.append([steps] + [values.get(k, "") for k in self.stats_keys])
+        self.last_stats = steps
+
+    def _on_training_end(self) -> None:
+        self.record_stats()
+
     def _on_rollout_start(self) -> None:
+        self.record_stats()
         # After the previous update and before new steps: weights and step count agree.
         if self.model.num_timesteps - self.last_ckpt >= self.cfg.checkpoint_every:
             self.checkpoint()
 
     def flush_curve(self) -> None:
-        if not self.rows:
-            return
-        path = self.run.curve_path
-        new = not path.exists()
-        with open(path, "a", newline="") as fh:
-            w = csv.writer(fh)
-            if new:
-                w.writerow(CURVE_HEADER)
-            w.writerows(self.rows)
-        self.rows = []
+        """Append the buffered rows of curve.csv and stats.csv (header on a new file)."""
+        for path, header, rows in ((self.run.curve_path, CURVE_HEADER, self.rows),
+                                   (self.run.stats_path, ["step", *(self.stats_keys or [])], self.stats_rows)):
+            if not rows:
+                continue
+            new = not path.exists()
+            with open(path, "a", newline="") as fh:
+                w = csv.writer(fh)
+                if new:
+                    w.writerow(header)
+                w.writerows(rows)
+            rows.clear()
 
     def checkpoint(self) -> None:
         steps = int(self.model.num_timesteps)
@@ -210,6 +236,7 @@ def resume(path: str | Path, progress: bool = True, device: str | None = None,
     model.set_random_seed(cfg.seed + ckpt.steps)
     model.tensorboard_log = str(run.tensorboard_dir)
     _truncate_curve(run.curve_path, ckpt.steps)
+    _truncate_curve(run.stats_path, ckpt.steps)
     return _learn(run, model, progress, on_checkpoint)
 
 

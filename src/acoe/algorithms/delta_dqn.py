@@ -29,7 +29,7 @@ from stable_baselines3.common.torch_layers import NatureCNN
 from stable_baselines3.common.utils import polyak_update
 from stable_baselines3.dqn.policies import DQNPolicy
 
-from ..cacoe import BeliefParams, RewardModel, belief_over_neighbourhood, delta_r, mlp, training_victim
+from ..cacoe import BeliefParams, OnFeatures, RewardModel, belief_over_neighbourhood, delta_r, mlp, training_victim
 from ..errors import AcoeError
 from .dqn import DQNParams, dqn_kwargs
 
@@ -173,8 +173,7 @@ class DeltaDQN(DQN):
 
         pts, belief = belief_over_neighbourhood(victim, x, d, self._aux_generator)
         feats = lambda p: pol.features(sb3(p))  # noqa: E731
-        reward_on_features = lambda f, a: self.reward_model(f, a)  # noqa: E731
-        dr = delta_r(_OnPoints(reward_on_features, feats), x, acts, pts, belief.weights).float()
+        dr = delta_r(OnFeatures(self.reward_model, feats), x, acts, pts, belief.weights).float()
         with torch.no_grad():
             next_delta = self.delta_target(pol.features(data.next_observations))
             if d.delta_target == "min":
@@ -197,17 +196,6 @@ class DeltaDQN(DQN):
         super()._on_step()
         if self._n_calls % max(self.target_update_interval // self.n_envs, 1) == 0:
             polyak_update(self.policy.delta_net.parameters(), self.delta_target.parameters(), self.tau)
-
-
-class _OnPoints(torch.nn.Module):
-    """Adapter: the reward model applied to policy inputs through the Q-network's features."""
-
-    def __init__(self, reward, features):
-        super().__init__()
-        self.reward, self.features = reward, features
-
-    def forward(self, x, a):
-        return self.reward(self.features(x), a)
 
 
 def build_delta_dqn(cfg, venv, device: str, tensorboard_log: str | None):

@@ -28,8 +28,8 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.utils import explained_variance
 from stable_baselines3.common.vec_env import VecEnvWrapper
 
-from ..cacoe import (BeliefParams, DeltaNet, RewardModel, belief_over_neighbourhood, delta_r, delta_to_go,
-                     regress, training_victim)
+from ..cacoe import (BeliefParams, DeltaNet, OnFeatures, RewardModel, belief_over_neighbourhood, delta_r,
+                     delta_to_go, regress, td_targets, training_victim)
 from ..errors import AcoeError
 from ..threat import ThreatModel
 from .ppo import PPOParams, build_ppo_kwargs
@@ -40,13 +40,15 @@ from .ppo import PPOParams, build_ppo_kwargs
 REFERENCE_PROFILE = {"neighbourhood": "reference", "temperature": 0.01, "normalize_terms": True,
                      "lambda_warmup": 1.0, "smoothness_coef": 0.1, "smoothness_eps": 0.075}
 PROFILES: dict[str, dict] = {"paper": {}, "reference": REFERENCE_PROFILE}
+ESTIMATORS = ("model", "q_proxy")
 
 
 @dataclass
 class DeltaPPOParams(BeliefParams, PPOParams):
     """PPO hyperparameters plus the C-ACoE ones (`BeliefParams`; ε in policy-input units)."""
 
-    reward_estimator: str = field(default="model", metadata={"help": "model (learned r_φ)"})
+    reward_estimator: str = field(default="model", metadata={
+        "help": "model (r_φ regressed on rewards) | q_proxy (Q^π by expected-SARSA TD, the official code's proxy)"})
     reward_epochs: int = field(default=5, metadata={"help": "r_φ updates per rollout, in passes of the rollout's size"})
     reward_buffer: int = field(default=100_000, metadata={"help": "transitions kept for r_φ"})
     normalize_terms: bool = field(default=False, metadata={"help": "use norm(Â) − λ·norm(δ̂) (official code)"})
@@ -68,8 +70,8 @@ class DeltaPPOParams(BeliefParams, PPOParams):
     def validate(self, n_envs: int) -> None:
         super().validate(n_envs)
         self.validate_belief()
-        if self.reward_estimator != "model":
-            raise AcoeError(f"reward_estimator '{self.reward_estimator}' is not available (use model)")
+        if self.reward_estimator not in ESTIMATORS:
+            raise AcoeError(f"unknown reward_estimator '{self.reward_estimator}' (use {', '.join(ESTIMATORS)})")
         for key in ("lambda_warmup", "smoothness_warmup"):
             if not 0 <= getattr(self, key) <= 1:
                 raise AcoeError(f"{key} must be in [0, 1], got {getattr(self, key)}")
@@ -130,19 +132,37 @@ class DeltaPPO(PPO):
         if self.delta is None:
             raise AcoeError("DeltaPPO needs its C-ACoE settings (delta=...)")
         obs_space, act_space = self.observation_space, self.action_space
-        self._obs_dim = int(np.prod(obs_space.shape))
+        self._pixels = len(obs_space.shape) == 3
+        in_dim = self.policy.features_dim if self._pixels else int(np.prod(obs_space.shape))
         self._n_actions = int(act_space.n) if isinstance(act_space, gym.spaces.Discrete) else None
         act_dim = self._n_actions or int(np.prod(act_space.shape))
         with torch.random.fork_rng():
             torch.manual_seed(int(self.seed or 0) + 7919)
-            self.reward_model = RewardModel(self._obs_dim, act_dim, self._n_actions, self.delta.reward_layers)
-            self.delta_net = DeltaNet(self._obs_dim, self.delta.delta_layers)
+            self.reward_model = RewardModel(in_dim, act_dim, self._n_actions, self.delta.reward_layers).to(self.device)
+            self.delta_net = DeltaNet(in_dim, self.delta.delta_layers).to(self.device)
         self.reward_optimizer = torch.optim.Adam(self.reward_model.parameters(), lr=self.delta.reward_lr)
         self.delta_optimizer = torch.optim.Adam(self.delta_net.parameters(), lr=self.delta.delta_lr)
         self._aux_generator = torch.Generator().manual_seed(int(self.seed or 0) + 104729)
         self._reward_data: list[tuple[torch.Tensor, torch.Tensor, torch.Tensor]] = []
         if self.env is not None and not isinstance(self.env, StepRecorder):
             self.env = StepRecorder(self.env)
+
+    def _encode(self, obs: torch.Tensor) -> torch.Tensor:
+        """Stored inputs → what r_φ and δ_ψ take: vectors as they are; pixels (uint8, SB3 layout)
+        → the policy's detached CNN features ``[N, F]``."""
+        if not self._pixels:
+            return obs
+        pol = self.policy
+        with torch.no_grad():
+            return pol.extract_features(obs.to(self.device).float(), pol.pi_features_extractor)
+
+    def _stored(self, victim, x: torch.Tensor) -> torch.Tensor:
+        """Policy inputs → the form kept for r_φ's buffer (pixels as uint8: 4× less memory)."""
+        return (victim._sb3_obs(x)).round().to(torch.uint8) if self._pixels else x
+
+    def _on_inputs(self, victim, net) -> torch.nn.Module:
+        """`net` (over r_φ/δ_ψ inputs) as a function of policy inputs."""
+        return OnFeatures(net, lambda x: self._encode(victim._sb3_obs(x)))
 
     def set_env(self, env, force_reset: bool = True) -> None:
         super().set_env(env if isinstance(env, StepRecorder) else StepRecorder(env), force_reset)
@@ -168,6 +188,7 @@ class DeltaPPO(PPO):
         return d.robust_lambda * min(1.0, done / d.lambda_warmup)
 
     def _fit_reward_model(self, x: torch.Tensor, a: torch.Tensor, r: torch.Tensor) -> float:
+        """Regress r_φ on the rewards of a bounded buffer of past transitions (`x` stored form)."""
         self._reward_data.append((x, a, r))
         total = sum(len(t[0]) for t in self._reward_data)
         while total - len(self._reward_data[0][0]) >= self.delta.reward_buffer and len(self._reward_data) > 1:
@@ -175,33 +196,68 @@ class DeltaPPO(PPO):
         X, A, R = (torch.cat([t[i] for t in self._reward_data]) for i in range(3))
         batch = max(self.batch_size, 256)
         updates = self.delta.reward_epochs * max(len(x) // batch, 1)
-        return regress(self.reward_model, self.reward_optimizer, (X, A), R.float(), updates, batch,
-                       self._aux_generator)
+        return regress(OnFeatures(self.reward_model, self._encode), self.reward_optimizer, (X, A),
+                       R.float().to(self.device), updates, batch, self._aux_generator)
+
+    def _fit_q_proxy(self, victim, x: torch.Tensor, a: torch.Tensor, r: torch.Tensor,
+                     x_next: torch.Tensor, not_terminal: torch.Tensor) -> float:
+        """Q^π on this rollout (on-policy): `reward_epochs` sweeps of expected-SARSA targets, each
+        followed by one regression pass. Inputs in stored form, ``[N, ...]``."""
+        q = OnFeatures(self.reward_model, self._encode)
+        with torch.no_grad():
+            nd = victim.dist(x_next.float() / 255.0 if self._pixels else x_next)
+        probs = None if nd.is_gaussian else torch.softmax(nd.logits, -1)
+        batch = max(self.batch_size, 256)
+        loss = 0.0
+        for _ in range(self.delta.reward_epochs):
+            target = td_targets(q, r.to(self.device), x_next, nd.mean if nd.is_gaussian else None, probs,
+                                not_terminal.to(self.device), self.gamma)
+            loss = regress(q, self.reward_optimizer, (x, a), target, max(len(x) // batch, 1), batch,
+                           self._aux_generator)
+        return loss
+
+    def _next_inputs(self, rec) -> np.ndarray:
+        """The observation after each rollout step ``[T, E, *obs]``: the next one in the buffer,
+        the truncated episode's own last one, or (at the rollout's end) PPO's `_last_obs`."""
+        obs = self.rollout_buffer.observations
+        nxt = np.concatenate([obs[1:], np.asarray(self._last_obs, dtype=obs.dtype)[None]], 0)
+        for (t, i), o in rec.terminal.items():
+            nxt[t, i] = o
+        return nxt
 
     def _cacoe_advantages(self) -> None:
         d, buf, rec = self.delta, self.rollout_buffer, self.env
         T, E = buf.buffer_size, buf.n_envs
+        shape = self.observation_space.shape
         victim = training_victim(self)
-        x = victim.to_input(buf.observations.reshape(T * E, *self.observation_space.shape))
-        acts = torch.as_tensor(buf.actions.reshape(T * E, -1))
+        x = victim.to_input(buf.observations.reshape(T * E, *shape))
+        acts = torch.as_tensor(buf.actions.reshape(T * E, -1), device=self.device)
         if self._n_actions is not None:
             acts = acts.view(-1).long()
         rewards = torch.as_tensor(np.stack(rec.rewards)).view(T * E)
-        dones = torch.as_tensor(np.stack(rec.dones), dtype=torch.float64)
-        reward_loss = self._fit_reward_model(x, acts, rewards)
+        done_np = np.stack(rec.dones)
+        dones = torch.as_tensor(done_np, dtype=torch.float64)
+        stored = self._stored(victim, x)
+        if d.reward_estimator == "q_proxy":
+            x_next = self._stored(victim, victim.to_input(self._next_inputs(rec).reshape(T * E, *shape)))
+            not_terminal = torch.as_tensor(~(done_np & ~np.stack(rec.truncated))).view(T * E)
+            reward_loss = self._fit_q_proxy(victim, stored, acts, rewards, x_next, not_terminal)
+        else:
+            reward_loss = self._fit_reward_model(stored, acts, rewards)
 
         pts, belief = belief_over_neighbourhood(victim, x, d, self._aux_generator)
-        dr = delta_r(self.reward_model, x, acts, pts, belief.weights).view(T, E)
+        dr = delta_r(self._on_inputs(victim, self.reward_model), x, acts, pts, belief.weights).view(T, E).cpu()
 
+        delta_of = self._on_inputs(victim, self.delta_net)
         boot = torch.zeros(T, E, dtype=torch.float64)
         with torch.no_grad():
             if rec.terminal:
                 keys = list(rec.terminal)
                 term = victim.to_input(np.stack([rec.terminal[k] for k in keys]))
-                vals = self.delta_net(term).double()
+                vals = delta_of(term).double().cpu()
                 for (t, i), v in zip(keys, vals):
                     boot[t, i] = v
-            last = self.delta_net(victim.to_input(self._last_obs)).double()
+            last = delta_of(victim.to_input(self._last_obs)).double().cpu()
             boot[T - 1] += (1.0 - dones[T - 1]) * last
         dhat = delta_to_go(dr, dones, boot, self.gamma)
 
@@ -213,7 +269,7 @@ class DeltaPPO(PPO):
         else:
             corrected = adv - lam * dhat
         buf.advantages = corrected.numpy().astype(np.float32)
-        self._delta_targets = (x, dhat.view(T * E).float())
+        self._delta_targets = (stored, dhat.view(T * E).float().to(self.device))
         for key, value in {**{f"belief_{k}": v for k, v in belief.stats().items()},
                            "delta_r_mean": float(dr.mean()), "delta_r_abs": float(dr.abs().mean()),
                            "delta_hat_mean": float(dhat.mean()), "lambda": lam,
@@ -287,7 +343,7 @@ class DeltaPPO(PPO):
             super().train()  # exactly SB3's PPO update
         x, target = self._delta_targets
         batch = max(self.batch_size, 256)  # small MLP regression: larger minibatches, fewer steps
-        loss = regress(self.delta_net, self.delta_optimizer, (x,), target,
+        loss = regress(OnFeatures(self.delta_net, self._encode), self.delta_optimizer, (x,), target,
                        self.n_epochs * max(len(target) // batch, 1), batch, self._aux_generator)
         self.logger.record("cacoe/delta_loss", loss)
 
