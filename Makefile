@@ -5,7 +5,8 @@ BIN := $(VENV)/bin
 # A CPU build of torch where the machine has one on disk; a GPU user's installed torch is kept.
 TORCH_SPEC ?= torch==2.13.0
 STAMP := $(VENV)/.acoe-installed
-DEMO_RUN := runs/demo/cartpole-ppo-$(shell date +%Y%m%d-%H%M%S)
+DEMO_WORKERS ?= 2
+DEMO_ARGS ?=
 PYTEST_ARGS ?=
 
 .PHONY: install demo test bench clean
@@ -13,15 +14,15 @@ PYTEST_ARGS ?=
 $(STAMP): pyproject.toml Makefile
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	@$(BIN)/python -c "import torch" 2>/dev/null || $(BIN)/python -m pip install -q "$(TORCH_SPEC)"
-	$(BIN)/python -m pip install -q -e ".[test]"
+	$(BIN)/python -m pip install -q -e ".[test,ray]"
 	@touch $(STAMP)
 
 install: $(STAMP)
 
+# The quick robustness benchmark: PPO, A2B-PPO, A3B-PPO on Hopper-v5 (300k steps, one seed;
+# more with DEMO_ARGS="--seeds 3"), attacked by random, PGD, MAD and their worst; resumable.
 demo: install
-	$(BIN)/acoe train --env CartPole-v1 --algo ppo --seed 0 --steps 50000 --out $(DEMO_RUN)
-	$(BIN)/acoe evaluate $(DEMO_RUN) --episodes 10 --attack all
-	$(BIN)/acoe runs
+	$(BIN)/acoe bench quick --workers $(DEMO_WORKERS) $(DEMO_ARGS)
 
 test: install
 	$(BIN)/python -m pytest -q $(PYTEST_ARGS)

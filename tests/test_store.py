@@ -112,3 +112,32 @@ def test_not_a_database_is_a_clear_error(tmp_path):
     path.write_bytes(b"this is not sqlite" * 100)
     with pytest.raises(AcoeError, match="cannot be opened"):
         ResultsDB(path)
+
+
+def test_a_version_1_database_is_migrated_keeping_its_rows(tmp_path):
+    from acoe.store import MIGRATIONS
+
+    path = tmp_path / "v1.db"
+    conn = sqlite3.connect(path)
+    conn.executescript(MIGRATIONS[1])
+    conn.execute("INSERT INTO runs (uid, name, path, env, algo, seed, steps, status, created_at, updated_at) "
+                 "VALUES ('run-a', 'a', '/x', 'CartPole-v1', 'ppo', 0, 100, 'finished', 0, 0)")
+    conn.execute("INSERT INTO evaluations (run_uid, seed, episodes, deterministic, mean_return, std_return, "
+                 "mean_length, created_at) VALUES ('run-a', 0, 1, 1, 5.0, 0.0, 10, 0)")
+    conn.execute("PRAGMA user_version = 1")
+    conn.commit()
+    conn.close()
+    with ResultsDB(path) as db:
+        assert db.schema_version == SCHEMA_VERSION == 2
+        (ev,) = db.evaluations()
+        assert ev["mean_return"] == 5.0 and ev["cell_key"] is None
+        db.register_cells("g", [("eval-1", "eval", {"attack": "none"})])
+        db.start_cell("eval-1")
+        ids = db.finish_cell("eval-1", run_uid="run-a", evaluations=[
+            {"run_uid": "run-a", "seed": 0, "episodes": [Episode(3.0, 4)]}])
+        # finishing again (a retried cell) replaces its rows instead of adding to them
+        ids2 = db.finish_cell("eval-1", run_uid="run-a", evaluations=[
+            {"run_uid": "run-a", "seed": 0, "episodes": [Episode(4.0, 4)]}])
+        rows = db.conn.execute("SELECT id, mean_return FROM evaluations WHERE cell_key = 'eval-1'").fetchall()
+        assert [tuple(r) for r in rows] == [(ids2[0], 4.0)] and ids != ids2
+        assert db.cell("eval-1")["status"] == "done" and db.cell("eval-1")["attempts"] == 1

@@ -1,4 +1,4 @@
-"""The ``acoe`` command: train, evaluate, runs.
+"""The ``acoe`` command: train, evaluate, attack, bench, report, runs.
 
 Every bad input ends in one line ``error: ...`` on stderr and exit status 2, before any work
 starts and without writing anything.
@@ -220,6 +220,133 @@ def runs(db: DbOption = None) -> None:
     console.print(table)
 
 
+@app.command()
+def render(
+    run: Annotated[Path, typer.Argument(help="run directory")],
+    out: Annotated[Optional[Path], typer.Option(help="video file, .gif or .mp4 (default: RUN/videos/ATTACK-epsE-sS.gif)")] = None,
+    attack: Annotated[str, typer.Option(help="attack spec NAME[:key=value,...] or none")] = "none",
+    eps: Annotated[Optional[float], typer.Option(help="ε in policy-input units (default: the env's preset for the attack)")] = None,
+    seed: Annotated[int, typer.Option(help="evaluation seed: renders that seed's first evaluation episode")] = 0,
+    max_steps: Annotated[int, typer.Option(help="stop after this many steps")] = 1000,
+    fps: Annotated[int, typer.Option(help="frames per second of the video")] = 30,
+    every: Annotated[int, typer.Option(help="keep every N-th frame")] = 1,
+    device: Annotated[str, typer.Option(help="auto | cpu | cuda")] = "auto",
+) -> None:
+    """Write a GIF/MP4 of one evaluation episode, clean or under an attack."""
+    from .agent import load
+    from .attacks.base import make_attack, parse_spec
+    from .attacks.suite import default_eps, validate
+    from .render import render_episode
+    from .threat import ThreatModel
+
+    validate([attack], [eps] if eps is not None else None)
+    name, _ = parse_spec(attack)
+    if name == "worst":
+        raise AcoeError("render one attack at a time (worst is an evaluation-time ensemble)")
+    agent = load(run, device=device)
+    attacker, e = None, 0.0
+    if name != "none":
+        e = eps if eps is not None else default_eps(name, agent.env_id)
+        low, high = agent.input_bounds()
+        attacker = make_attack(attack, ThreatModel(e, low=low, high=high), seed=seed)
+    path = out or Path(run) / "videos" / f"{name}-eps{e:g}-s{seed}.gif"
+    result = render_episode(agent, path, attack=attacker, seed=seed, max_steps=max_steps, fps=fps, every=every)
+    console.print(f"{result.path}: {result.frames} frames, {result.length} steps, return {result.episode_return:.2f}"
+                  + (f" under {name} ε {e:g}" if attacker is not None else ""))
+
+
+def _print_table(res) -> None:
+    from .reporting.tables import results_table
+
+    cols, rows = results_table(res)
+    table = Table(title=f"{res.spec.name}: mean ± std over {len(res.spec.seeds)} seed(s) of "
+                        f"{res.spec.episodes}-episode means (bold: best per column)")
+    table.add_column("method")
+    for c in cols:
+        table.add_column(f"{c.env}\n{c.label}", justify="right")
+    for name, cells in rows:
+        table.add_row(name, *[f"[bold]{c.text}[/bold]" if c.bold else c.text for c in cells])
+    console.print(table)
+
+
+@app.command()
+def bench(
+    grid: Annotated[Optional[str], typer.Argument(help="preset name (see --list) or a grid spec YAML file")] = None,
+    list_: Annotated[bool, typer.Option("--list", help="name the presets and what each mirrors in the paper")] = False,
+    workers: Annotated[int, typer.Option(help="local worker processes")] = 1,
+    ray: Annotated[bool, typer.Option("--ray", help="run the cells on a local Ray")] = False,
+    ray_address: Annotated[Optional[str], typer.Option(help="run the cells on the Ray cluster at this address")] = None,
+    seeds: Annotated[Optional[int], typer.Option(help="training seeds 0..N-1 (default: the spec's)")] = None,
+    steps: Annotated[Optional[int], typer.Option(help="training steps of every run (default: the spec's)")] = None,
+    episodes: Annotated[Optional[int], typer.Option(help="evaluation episodes (default: the spec's)")] = None,
+    out: Annotated[Path, typer.Option(help="where the grid's run directories go")] = Path("runs/bench"),
+    report_dir: Annotated[Optional[Path], typer.Option("--report", help="report directory (default: OUT/GRID/report)")] = None,
+    progress: Annotated[bool, typer.Option(help="show a progress bar")] = True,
+    db: DbOption = None,
+) -> None:
+    """Run a benchmark grid (resumable: done cells are skipped), then print its table and write its report."""
+    from .experiments import load_spec, preset_summaries, run_grid
+    from .reporting.report import write_report
+    from .reporting.tables import collect
+    from .store import default_db_path
+
+    if list_:
+        table = Table("preset", "mirrors")
+        for name, mirrors in preset_summaries():
+            table.add_row(name, mirrors)
+        console.print(table)
+        return
+    if grid is None:
+        raise AcoeError("name a preset or a grid spec file (acoe bench --list shows the presets)")
+    spec = load_spec(grid, seeds=seeds, steps=steps, episodes=episodes)
+    db_path = db or default_db_path()
+    outcome = run_grid(spec, db_path, out_root=out, workers=workers, ray=ray, ray_address=ray_address,
+                       progress=progress and sys.stderr.isatty(),
+                       log=lambda line: err_console.print(line, markup=False, highlight=False))
+    res = collect(spec, db_path, out)
+    _print_table(res)
+    where = report_dir or out / spec.name / "report"
+    paths = write_report(res, where)
+    console.print(f"report: {paths['pages'][0]} (tables: {', '.join(p.name for p in paths['tables'])})")
+    if outcome.failed:
+        for what, error in outcome.failed:
+            err_console.print(f"failed: {what}: {error.splitlines()[0]}", markup=False)
+        raise typer.Exit(1)
+
+
+@app.command()
+def report(
+    preset: Annotated[str, typer.Option(help="preset name or grid spec file whose results to report")] = "quick",
+    format_: Annotated[str, typer.Option("--format", help="comma-separated table formats: md, tex, csv")] = "md,tex,csv",
+    out: Annotated[Path, typer.Option(help="the grid's run directory root (as given to acoe bench --out)")] = Path("runs/bench"),
+    report_dir: Annotated[Optional[Path], typer.Option("--report", help="report directory (default: OUT/GRID/report)")] = None,
+    seeds: Annotated[Optional[int], typer.Option(help="as given to acoe bench")] = None,
+    steps: Annotated[Optional[int], typer.Option(help="as given to acoe bench")] = None,
+    episodes: Annotated[Optional[int], typer.Option(help="as given to acoe bench")] = None,
+    db: DbOption = None,
+) -> None:
+    """Render a grid's tables (the paper's layout and robust statistics), plots and HTML/Markdown report."""
+    from .experiments import load_spec
+    from .reporting.report import FORMATS, write_report
+    from .reporting.tables import collect
+    from .store import default_db_path
+
+    formats = tuple(f.strip() for f in format_.split(",") if f.strip())
+    bad = [f for f in formats if f not in FORMATS]
+    if bad or not formats:
+        raise AcoeError(f"unknown table format '{bad[0] if bad else format_}' (use {', '.join(FORMATS)})")
+    spec = load_spec(preset, seeds=seeds, steps=steps, episodes=episodes)
+    db_path = db or default_db_path()
+    if not Path(db_path).exists():
+        raise AcoeError(f"results database {db_path} does not exist; run acoe bench {preset} first")
+    res = collect(spec, db_path, out)
+    _print_table(res)
+    paths = write_report(res, report_dir or out / spec.name / "report", formats)
+    console.print(f"report: {paths['pages'][0]}")
+    for p in paths["tables"]:
+        console.print(f"table: {p}")
+
+
 def main() -> None:
     os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
     try:
@@ -234,13 +361,13 @@ def main() -> None:
         sys.exit(130)
     except typer.Abort:
         sys.exit(130)
-    except Exception as exc:  # click usage errors
-        import click
-
-        if isinstance(exc, click.exceptions.ClickException):
+    except typer.Exit as exc:
+        sys.exit(exc.exit_code)
+    except Exception as exc:  # usage errors (click's, or the copy typer ships)
+        if hasattr(exc, "show") and hasattr(exc, "exit_code"):
             exc.show()
             sys.exit(exc.exit_code)
-        if isinstance(exc, click.exceptions.Exit):
+        if type(exc).__name__ == "Exit" and hasattr(exc, "exit_code"):
             sys.exit(exc.exit_code)
         raise
 

@@ -15,6 +15,13 @@ Schema (version 1)::
                 created_at)
     episodes(evaluation_id → evaluations, idx, return, length, extras JSON;
              PK (evaluation_id, idx))
+
+Version 2 adds the benchmark grid's units of work and ties evaluations to them::
+
+    cells(key PK, grid, kind ∈ {train, adversary, eval}, spec JSON, status ∈ {pending,
+          running, done, failed}, error, attempts, run_uid, result JSON, started_at,
+          finished_at)
+    evaluations.cell_key → cells (NULL for evaluations run by hand)
 """
 
 from __future__ import annotations
@@ -32,7 +39,7 @@ from . import __version__
 from .errors import AcoeError
 
 DEFAULT_DB = Path("runs") / "acoe.db"
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
 
 MIGRATIONS: dict[int, str] = {
     1: """
@@ -78,7 +85,26 @@ MIGRATIONS: dict[int, str] = {
         PRIMARY KEY (evaluation_id, idx)
     );
     """,
+    2: """
+    CREATE TABLE cells (
+        key TEXT PRIMARY KEY,
+        grid TEXT NOT NULL,
+        kind TEXT NOT NULL,
+        spec TEXT NOT NULL,
+        status TEXT NOT NULL DEFAULT 'pending',
+        error TEXT,
+        attempts INTEGER NOT NULL DEFAULT 0,
+        run_uid TEXT,
+        result TEXT,
+        started_at REAL,
+        finished_at REAL
+    );
+    CREATE INDEX cells_grid ON cells(grid);
+    ALTER TABLE evaluations ADD COLUMN cell_key TEXT REFERENCES cells(key);
+    CREATE INDEX evaluations_cell ON evaluations(cell_key);
+    """,
 }
+CELL_STATUSES = ("pending", "running", "done", "failed")
 
 
 def default_db_path() -> Path:
@@ -166,11 +192,18 @@ class ResultsDB:
 
     def add_evaluation(self, run_uid: str, episodes: Sequence[Any], seed: int,
                        deterministic: bool = True, attack: str = "none",
-                       attack_params: dict[str, Any] | None = None, eps: float = 0.0) -> int:
+                       attack_params: dict[str, Any] | None = None, eps: float = 0.0,
+                       cell_key: str | None = None) -> int:
         """Record one evaluation and all its episodes atomically; returns the evaluation id.
 
         `episodes` are objects with ``ret``, ``length`` and ``extras`` (see `evaluation.Episode`).
         """
+        return self._write(lambda c: self._insert_evaluation(c, run_uid, episodes, seed, deterministic,
+                                                             attack, attack_params, eps, cell_key))
+
+    def _insert_evaluation(self, c: sqlite3.Connection, run_uid: str, episodes: Sequence[Any], seed: int,
+                           deterministic: bool, attack: str, attack_params: dict[str, Any] | None,
+                           eps: float, cell_key: str | None) -> int:
         if not episodes:
             raise AcoeError("an evaluation needs at least one episode")
         rets = [float(e.ret) for e in episodes]
@@ -178,22 +211,62 @@ class ResultsDB:
         std = math.sqrt(sum((r - mean) ** 2 for r in rets) / len(rets))
         mean_len = sum(e.length for e in episodes) / len(episodes)
 
-        def write(c: sqlite3.Connection) -> int:
-            if c.execute("SELECT 1 FROM runs WHERE uid = ?", (run_uid,)).fetchone() is None:
-                raise AcoeError(f"run {run_uid} is not in the results database {self.path}")
-            cur = c.execute(
-                """INSERT INTO evaluations (run_uid, attack, attack_params, eps, seed, episodes,
-                       deterministic, mean_return, std_return, mean_length, package_version,
-                       created_at) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)""",
-                (run_uid, attack, json.dumps(attack_params or {}, sort_keys=True), float(eps),
-                 int(seed), len(episodes), int(bool(deterministic)), mean, std, mean_len,
-                 __version__, time.time()))
-            eval_id = int(cur.lastrowid)
-            c.executemany(
-                "INSERT INTO episodes (evaluation_id, idx, return, length, extras) VALUES (?, ?, ?, ?, ?)",
-                [(eval_id, i, float(e.ret), int(e.length), json.dumps(e.extras or {}, sort_keys=True))
-                 for i, e in enumerate(episodes)])
-            return eval_id
+        if c.execute("SELECT 1 FROM runs WHERE uid = ?", (run_uid,)).fetchone() is None:
+            raise AcoeError(f"run {run_uid} is not in the results database {self.path}")
+        cur = c.execute(
+            """INSERT INTO evaluations (run_uid, attack, attack_params, eps, seed, episodes,
+                   deterministic, mean_return, std_return, mean_length, package_version,
+                   created_at, cell_key) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)""",
+            (run_uid, attack, json.dumps(attack_params or {}, sort_keys=True), float(eps),
+             int(seed), len(episodes), int(bool(deterministic)), mean, std, mean_len,
+             __version__, time.time(), cell_key))
+        eval_id = int(cur.lastrowid)
+        c.executemany(
+            "INSERT INTO episodes (evaluation_id, idx, return, length, extras) VALUES (?, ?, ?, ?, ?)",
+            [(eval_id, i, float(e.ret), int(e.length), json.dumps(e.extras or {}, sort_keys=True))
+             for i, e in enumerate(episodes)])
+        return eval_id
+
+    # -- benchmark cells ------------------------------------------------------------------
+    def register_cells(self, grid: str, cells: Sequence[tuple[str, str, dict[str, Any]]]) -> None:
+        """Add (key, kind, spec) cells of `grid` that are not there yet (existing ones keep their status)."""
+        self._write(lambda c: c.executemany(
+            "INSERT OR IGNORE INTO cells (key, grid, kind, spec) VALUES (?, ?, ?, ?)",
+            [(k, grid, kind, json.dumps(spec, sort_keys=True)) for k, kind, spec in cells]))
+
+    def cell(self, key: str) -> sqlite3.Row | None:
+        return self.conn.execute("SELECT * FROM cells WHERE key = ?", (key,)).fetchone()
+
+    def cells(self, grid: str | None = None) -> list[sqlite3.Row]:
+        if grid is None:
+            return self.conn.execute("SELECT * FROM cells ORDER BY rowid").fetchall()
+        return self.conn.execute("SELECT * FROM cells WHERE grid = ? ORDER BY rowid", (grid,)).fetchall()
+
+    def start_cell(self, key: str) -> None:
+        self._write(lambda c: c.execute(
+            "UPDATE cells SET status = 'running', attempts = attempts + 1, started_at = ?, error = NULL "
+            "WHERE key = ?", (time.time(), key)))
+
+    def fail_cell(self, key: str, error: str) -> None:
+        self._write(lambda c: c.execute(
+            "UPDATE cells SET status = 'failed', error = ?, finished_at = ? WHERE key = ?",
+            (error, time.time(), key)))
+
+    def finish_cell(self, key: str, run_uid: str | None = None, result: dict[str, Any] | None = None,
+                    evaluations: Sequence[dict[str, Any]] = ()) -> list[int]:
+        """Mark a cell done and, in the same transaction, replace its evaluations by `evaluations`
+        (keyword arguments of `add_evaluation`), so a retried cell never leaves duplicate rows."""
+
+        def write(c: sqlite3.Connection) -> list[int]:
+            c.execute("DELETE FROM episodes WHERE evaluation_id IN (SELECT id FROM evaluations WHERE cell_key = ?)",
+                      (key,))
+            c.execute("DELETE FROM evaluations WHERE cell_key = ?", (key,))
+            ids = [self._insert_evaluation(c, e["run_uid"], e["episodes"], e["seed"], e.get("deterministic", True),
+                                           e.get("attack", "none"), e.get("attack_params"), e.get("eps", 0.0), key)
+                   for e in evaluations]
+            c.execute("UPDATE cells SET status = 'done', run_uid = ?, result = ?, finished_at = ?, error = NULL "
+                      "WHERE key = ?", (run_uid, json.dumps(result or {}, sort_keys=True), time.time(), key))
+            return ids
 
         return self._write(write)
 

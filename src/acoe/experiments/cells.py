@@ -1,0 +1,185 @@
+"""Units of work of a grid: a training run, a learned adversary's training, an attacked evaluation.
+
+A cell is a plain dict (so it travels to a process pool or a Ray worker) with a content key:
+the same spec always yields the same cells, so a rerun finds what is done. `execute` runs one
+cell and records it in the results database — the evaluation rows and the cell's ``done`` mark
+in one transaction, so a killed or retried cell never leaves duplicate rows.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import re
+import shutil
+import time
+import traceback
+from pathlib import Path
+from typing import Any
+
+from ..errors import AcoeError
+from .spec import GridSpec
+
+
+def _key(kind: str, content: dict[str, Any]) -> str:
+    digest = hashlib.sha256(json.dumps(content, sort_keys=True).encode()).hexdigest()[:16]
+    return f"{kind}-{digest}"
+
+
+def _slug(text: str) -> str:
+    return re.sub(r"[^A-Za-z0-9]+", "-", text).strip("-").lower()
+
+
+def attack_specs(spec: GridSpec) -> list[str]:
+    """Every attack spec a grid evaluates: its `attacks`, then one per learned adversary (and level)."""
+    out = list(spec.attacks)
+    for a in spec.adversaries:
+        out += [a.kind] if not a.levels else [f"{a.kind}:level={k}" for k in a.levels]
+    return list(dict.fromkeys(out))
+
+
+def build_cells(spec: GridSpec, out_root: str | Path) -> list[dict[str, Any]]:
+    """Every cell of `spec`, in dependency order: training, then adversaries, then evaluations."""
+    root = Path(out_root) / _slug(spec.name)
+    train, adv, evals = [], [], []
+    for env in spec.envs:
+        for m in spec.methods:
+            if m.missing:
+                continue
+            for seed in spec.seeds:
+                content = {"env": env, "algo": m.algo, "seed": seed, "steps": spec.steps_for(env, m),
+                           "set": spec.overrides_for(env, m)}
+                key = _key("train", content)
+                run_dir = root / f"{_slug(env)}_{_slug(m.name)}_s{seed}_{key[-6:]}"
+                tc = {"key": key, "kind": "train", "grid": spec.name, "method": m.name, **content,
+                      "path": str(run_dir)}
+                train.append(tc)
+                targets = []
+                for a in spec.adversaries:
+                    ac_content = {"train": key, "adversary": a.kind, "steps": a.steps, "eps": a.eps, "seed": a.seed}
+                    akey = _key("adversary", ac_content)
+                    adv.append({"key": akey, "kind": "adversary", "grid": spec.name, "method": m.name, "env": env,
+                                "run_seed": seed, **ac_content,
+                                "path": str(root / "adversaries" / f"{run_dir.name}_{a.kind}_{akey[-6:]}")})
+                    for attack in ([a.kind] if not a.levels else [f"{a.kind}:level={k}" for k in a.levels]):
+                        targets.append((attack, akey, [a.eps] if a.eps is not None else None))
+                targets = [(attack, None, spec.eps) for attack in spec.attacks] + targets
+                for attack, akey, eps in targets:
+                    ec = {"train": key, "attack": attack, "eps": eps, "episodes": spec.episodes,
+                          "seed": spec.eval_seed, "n_envs": spec.n_envs, "eps_preset": spec.eps_preset,
+                          "adversary": akey}
+                    evals.append({"key": _key("eval", ec), "kind": "eval", "grid": spec.name, "method": m.name,
+                                  "env": env, "run_seed": seed, **ec})
+    return train + adv + evals
+
+
+def describe(cell: dict[str, Any]) -> str:
+    """One line naming a cell for progress output."""
+    seed = cell.get("seed") if cell["kind"] == "train" else cell.get("run_seed")
+    if cell["kind"] == "train":
+        what = f"{cell['steps']:,} steps"
+    elif cell["kind"] == "adversary":
+        what = f"{cell['adversary']} adversary"
+    else:
+        what = cell["attack"] + (f" ε {','.join(f'{e:g}' for e in cell['eps'])}" if cell.get("eps") else "")
+    return f"{cell['kind']:9s} {cell['env']} {cell['method']} s{seed}: {what}"
+
+
+def execute(cell: dict[str, Any], db_path: str, threads: int | None = None) -> dict[str, Any]:
+    """Run one cell and record it; returns {key, status, error, wall}. Never raises for a cell's
+    own failure (its error is stored and returned), so one bad cell does not stop a grid."""
+    import torch
+
+    from ..store import ResultsDB
+
+    if threads:
+        torch.set_num_threads(threads)
+    t0 = time.time()
+    with ResultsDB(db_path) as db:
+        db.start_cell(cell["key"])
+        try:
+            {"train": _train, "adversary": _adversary, "eval": _evaluate}[cell["kind"]](cell, db)
+        except KeyboardInterrupt:
+            db.fail_cell(cell["key"], "interrupted")
+            raise
+        except Exception as exc:  # record it and let the grid go on
+            message = str(exc) if isinstance(exc, AcoeError) else f"{type(exc).__name__}: {exc}"
+            db.fail_cell(cell["key"], message if isinstance(exc, AcoeError) else
+                         message + "\n" + traceback.format_exc(limit=6))
+            return {"key": cell["key"], "status": "failed", "error": message, "wall": time.time() - t0}
+    return {"key": cell["key"], "status": "done", "error": None, "wall": time.time() - t0}
+
+
+def _train(cell: dict[str, Any], db) -> None:
+    from ..config import resolve_config
+    from ..rundir import RunDir
+    from ..training import resume, train
+
+    def hook(run) -> None:
+        db.upsert_run(run.meta, run.path, run.config.to_dict())
+
+    path = Path(cell["path"])
+    if (path / "run.json").is_file():
+        run = RunDir.open(path)
+        if not run.finished:
+            try:
+                run.latest_checkpoint()
+            except AcoeError:  # killed before its first checkpoint: start it again
+                shutil.rmtree(path)
+            else:
+                resume(path, progress=False, on_checkpoint=hook)
+    elif path.exists():
+        shutil.rmtree(path)  # a directory without run.json holds nothing to keep
+    if not (path / "run.json").is_file():
+        cfg = resolve_config(cell["env"], cell["algo"], overrides=cell["set"],
+                             extra={"steps": cell["steps"], "seed": cell["seed"]})
+        train(cfg, path, progress=False, on_checkpoint=hook)
+    run = RunDir.open(path)
+    hook(run)
+    db.finish_cell(cell["key"], run_uid=run.uid, result={"path": str(path), "steps": run.meta["steps_done"]})
+
+
+def _dependency(db, key: str, what: str) -> dict[str, Any]:
+    row = db.cell(key)
+    if row is None or row["status"] != "done":
+        raise AcoeError(f"its {what} cell {key} is not done ({row['status'] if row else 'missing'})")
+    return json.loads(row["result"] or "{}")
+
+
+def _adversary(cell: dict[str, Any], db) -> None:
+    from ..agent import load
+    from ..attacks.learned import train_adversary
+    from ..attacks.suite import default_eps
+
+    victim = _dependency(db, cell["train"], "training")
+    agent = load(victim["path"])
+    eps = cell["eps"] if cell["eps"] is not None else default_eps("mad", agent.env_id)
+    out = Path(cell["path"])
+    if out.exists():
+        shutil.rmtree(out)  # adversary training has no checkpoints to resume from
+    train_adversary(agent, cell["adversary"], cell["steps"], out, eps=eps, seed=cell["seed"], progress=False)
+    db.finish_cell(cell["key"], run_uid=agent.run.uid, result={"path": str(out), "eps": eps})
+
+
+def _evaluate(cell: dict[str, Any], db) -> None:
+    from ..agent import load
+    from ..attacks.suite import run_suite
+
+    victim = _dependency(db, cell["train"], "training")
+    agent = load(victim["path"])
+    spec, eps = cell["attack"], cell["eps"]
+    if cell.get("adversary"):
+        from ..attacks.base import parse_spec
+
+        adv = _dependency(db, cell["adversary"], "adversary")
+        name, params = parse_spec(cell["attack"])
+        params["path"] = adv["path"]
+        spec, eps = name + ":" + ",".join(f"{k}={v}" for k, v in params.items()), [adv["eps"]]
+    entries = run_suite(agent, [spec], eps, cell["episodes"], seed=cell["seed"], n_envs=cell["n_envs"],
+                        eps_preset=cell["eps_preset"])
+    db.upsert_run(agent.run.meta, agent.run.path, agent.config.to_dict())
+    own = cell["attack"].split(":", 1)[0]  # a `worst` cell keeps its own rows; its episodes name the members'
+    rows = [{"run_uid": agent.run.uid, "episodes": e.result.episodes, "seed": cell["seed"], "attack": e.attack,
+             "attack_params": e.params, "eps": e.eps} for e in entries if e.attack == own]
+    db.finish_cell(cell["key"], run_uid=agent.run.uid, evaluations=rows,
+                   result={"means": {f"{e.attack}@{e.eps:g}": e.result.mean for e in entries}})

@@ -1,0 +1,325 @@
+"""Benchmark grid specs: envs × methods × seeds → training cells; attacks × ε → evaluation cells.
+
+A spec is YAML (a shipped preset, ``presets/bench/NAME.yaml``, or a file)::
+
+    version: 1
+    name: quick
+    mirrors: what table of the paper this reproduces
+    envs: [Hopper-v5]                  # or {Hopper-v5: {steps: 300000}} for per-env keys
+    methods:                           # display name, algorithm, per-method config overrides
+      - {name: PPO, algo: ppo}
+      - {name: A3B, algo: a3b-ppo, set: {robust_lambda: 0.2}}
+    seeds: 1                           # a count (seeds 0..n-1) or a list
+    steps: 300000                      # training steps (per-env, then per-method `steps` win;
+                                       # none given: each algorithm preset's budget)
+    set: {}                            # config overrides for every training run
+    evaluation: {episodes: 50, seed: 0, n_envs: 10, eps_preset: paper,
+                 attacks: [none, random, pgd, mad, worst:members=random+pgd+mad],
+                 eps: null}             # null: each attack's preset ε; or a list (an ε sweep)
+    adversaries: [{kind: paad, steps: 100000, eps: 0.15, levels: [1, 3, 5]}]   # learned attackers,
+                                       # one per victim; `levels`: evaluate saved checkpoint levels
+    columns: [none, mad, pgd]          # the table's attack columns (default: every attack)
+
+Methods the project does not implement yet (the paper's baselines) are accepted and reported
+as missing; anything else unknown is refused with the path of the bad entry.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from ..errors import AcoeError, suggest
+
+SPEC_VERSION = 1
+TOP_KEYS = {"version", "name", "mirrors", "envs", "methods", "seeds", "steps", "set", "evaluation",
+            "adversaries", "columns", "notes"}
+EVAL_KEYS = {"episodes", "seed", "n_envs", "attacks", "eps", "eps_preset"}
+METHOD_KEYS = {"name", "algo", "set", "steps"}
+ADVERSARY_KEYS = {"kind", "steps", "eps", "seed", "levels"}
+
+#: The paper's baselines and variants that have no implementation here yet: a spec may name
+#: them, and the report lists them as missing rather than dropping them.
+PLANNED_METHODS = {
+    "sa-ppo": "SA-PPO", "radial-ppo": "RADIAL-PPO", "wocar-ppo": "WocaR-PPO", "rad-ppo": "RAD-PPO",
+    "protected-ppo": "Protected-PPO", "carrl": "CARRL", "bcl": "BCL", "sa-dqn": "SA-DQN",
+    "radial-dqn": "RADIAL-DQN", "wocar-dqn": "WocaR-DQN", "rad-dqn": "RAD-DQN", "car-dqn": "CAR-DQN",
+    "a2b-lstm-ppo": "A2B (LSTM)", "a3b-lstm-ppo": "A3B (LSTM)", "ppo-lstm": "PPO (LSTM)",
+}
+
+
+@dataclass
+class Method:
+    name: str
+    algo: str
+    overrides: dict[str, str] = field(default_factory=dict)
+    steps: int | None = None
+    missing: bool = False
+
+
+@dataclass
+class Adversary:
+    kind: str
+    steps: int
+    eps: float | None
+    seed: int = 0
+    levels: list[int] | None = None
+
+
+@dataclass
+class GridSpec:
+    """A validated grid. `envs` maps env id → its own keys (``steps``, ``set``)."""
+
+    name: str
+    mirrors: str
+    envs: dict[str, dict[str, Any]]
+    methods: list[Method]
+    seeds: list[int]
+    steps: int | None
+    overrides: dict[str, str]
+    episodes: int
+    eval_seed: int
+    n_envs: int
+    attacks: list[str]
+    eps: list[float] | None
+    eps_preset: str
+    adversaries: list[Adversary]
+    columns: list[str]
+    source: str = ""
+    raw: dict[str, Any] = field(default_factory=dict)
+    preset_steps: dict[tuple[str, str], int] = field(default_factory=dict)
+
+    def steps_for(self, env: str, method: Method) -> int:
+        given = method.steps or self.envs[env].get("steps") or self.steps
+        return int(given) if given else self.preset_steps[(env, method.name)]
+
+    def overrides_for(self, env: str, method: Method) -> dict[str, str]:
+        return {**self.overrides, **_as_set(self.envs[env].get("set", {}), f"envs.{env}.set"), **method.overrides}
+
+    def fingerprint(self) -> str:
+        return hashlib.sha256(json.dumps(self.raw, sort_keys=True, default=str).encode()).hexdigest()[:12]
+
+
+def preset_names() -> list[str]:
+    root = resources.files("acoe") / "presets" / "bench"
+    return sorted(p.name[:-5] for p in root.iterdir() if p.name.endswith(".yaml"))
+
+
+def preset_summaries() -> list[tuple[str, str]]:
+    """(name, what it mirrors) for every shipped preset."""
+    return [(n, str(_read_yaml_text(_preset_text(n), n).get("mirrors", ""))) for n in preset_names()]
+
+
+def _preset_text(name: str) -> str:
+    return (resources.files("acoe") / "presets" / "bench" / f"{name}.yaml").read_text()
+
+
+def _read_yaml_text(text: str, where: str) -> dict[str, Any]:
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise AcoeError(f"{where}: not valid YAML ({str(exc).splitlines()[0]})") from None
+    if not isinstance(data, dict):
+        raise AcoeError(f"{where}: a grid spec must be a mapping")
+    return data
+
+
+def load_spec(name_or_path: str | Path, seeds: int | None = None, steps: int | None = None,
+              episodes: int | None = None) -> GridSpec:
+    """A shipped preset by name, or a YAML file; `seeds`/`steps`/`episodes` override the spec's."""
+    text_name = str(name_or_path)
+    if text_name in preset_names():
+        data, where = _read_yaml_text(_preset_text(text_name), f"preset {text_name}"), f"preset {text_name}"
+    else:
+        path = Path(name_or_path)
+        if not path.is_file():
+            raise AcoeError(f"no preset or spec file '{text_name}'{suggest(text_name, preset_names())} "
+                            f"(presets: {', '.join(preset_names())})")
+        data, where = _read_yaml_text(path.read_text(), str(path)), str(path)
+    if seeds is not None:
+        data["seeds"] = seeds
+    if steps is not None:
+        data["steps"] = steps
+        for env_keys in (data.get("envs") or {}).values() if isinstance(data.get("envs"), dict) else []:
+            if isinstance(env_keys, dict):
+                env_keys.pop("steps", None)
+        for m in data.get("methods") or []:
+            if isinstance(m, dict):
+                m.pop("steps", None)
+    if episodes is not None:
+        data.setdefault("evaluation", {})["episodes"] = episodes
+    spec = parse_spec(data, where)
+    spec.source = where
+    return spec
+
+
+def _as_set(value: Any, path: str) -> dict[str, str]:
+    if value is None:
+        return {}
+    if not isinstance(value, dict):
+        raise AcoeError(f"{path}: expected a mapping of config keys")
+    return {str(k): (json.dumps(v) if isinstance(v, list | dict) else str(v).lower() if isinstance(v, bool) else str(v))
+            for k, v in value.items()}
+
+
+def _unknown(keys, allowed: set[str], path: str) -> None:
+    for k in keys:
+        if k not in allowed:
+            raise AcoeError(f"{path}.{k}: unknown key{suggest(str(k), sorted(allowed))} "
+                            f"(allowed: {', '.join(sorted(allowed))})")
+
+
+def _int(value: Any, path: str, minimum: int = 0) -> int:
+    if isinstance(value, bool) or not isinstance(value, int | float) or int(value) != value or value < minimum:
+        raise AcoeError(f"{path}: expected an integer ≥ {minimum}, got {value!r}")
+    return int(value)
+
+
+def parse_spec(data: dict[str, Any], where: str = "spec") -> GridSpec:
+    """Validate a spec mapping; every error names the path of the bad entry."""
+    from ..algorithms import ALGORITHMS
+    from ..attacks.suite import expand, validate
+    from ..envs import env_info
+
+    _unknown(data, TOP_KEYS, where)
+    if data.get("version", SPEC_VERSION) != SPEC_VERSION:
+        raise AcoeError(f"{where}.version: this acoe reads grid spec version {SPEC_VERSION}, got {data['version']}")
+    name = str(data.get("name") or Path(where).stem)
+    envs_raw = data.get("envs")
+    if isinstance(envs_raw, list):
+        envs_raw = {e: {} for e in envs_raw}
+    if not isinstance(envs_raw, dict) or not envs_raw:
+        raise AcoeError(f"{where}.envs: list at least one environment")
+    envs: dict[str, dict[str, Any]] = {}
+    for i, (env, keys) in enumerate(envs_raw.items()):
+        path = f"{where}.envs[{i}]"
+        try:
+            env_id = env_info(str(env)).id
+        except AcoeError as exc:
+            raise AcoeError(f"{path}: {exc}") from None
+        keys = keys or {}
+        if not isinstance(keys, dict):
+            raise AcoeError(f"{path}: expected a mapping (steps, set)")
+        _unknown(keys, {"steps", "set"}, path)
+        if "steps" in keys:
+            _int(keys["steps"], f"{path}.steps", 1)
+        envs[env_id] = dict(keys)
+
+    methods: list[Method] = []
+    raw_methods = data.get("methods")
+    if not isinstance(raw_methods, list) or not raw_methods:
+        raise AcoeError(f"{where}.methods: list at least one method")
+    for i, m in enumerate(raw_methods):
+        path = f"{where}.methods[{i}]"
+        if isinstance(m, str):
+            m = {"algo": m}
+        if not isinstance(m, dict) or "algo" not in m:
+            raise AcoeError(f"{path}: expected a mapping with at least 'algo'")
+        _unknown(m, METHOD_KEYS, path)
+        algo = str(m["algo"])
+        known = list(ALGORITHMS) + list(PLANNED_METHODS)
+        if algo not in known:
+            raise AcoeError(f"{path}.algo: unknown method '{algo}'{suggest(algo, known)}")
+        method = Method(name=str(m.get("name") or PLANNED_METHODS.get(algo, algo)), algo=algo,
+                        overrides=_as_set(m.get("set"), f"{path}.set"),
+                        steps=_int(m["steps"], f"{path}.steps", 1) if "steps" in m else None,
+                        missing=algo not in ALGORITHMS)
+        if any(method.name == o.name for o in methods):
+            raise AcoeError(f"{path}.name: method name '{method.name}' is used twice")
+        methods.append(method)
+
+    seeds_raw = data.get("seeds", 1)
+    if isinstance(seeds_raw, list):
+        seeds = [_int(s, f"{where}.seeds[{i}]") for i, s in enumerate(seeds_raw)]
+    else:
+        seeds = list(range(_int(seeds_raw, f"{where}.seeds", 1)))
+    if not seeds or len(set(seeds)) != len(seeds):
+        raise AcoeError(f"{where}.seeds: need at least one seed, without repeats")
+    steps = _int(data["steps"], f"{where}.steps", 1) if data.get("steps") is not None else None
+    overrides = _as_set(data.get("set"), f"{where}.set")
+
+    ev = data.get("evaluation") or {}
+    if not isinstance(ev, dict):
+        raise AcoeError(f"{where}.evaluation: expected a mapping")
+    _unknown(ev, EVAL_KEYS, f"{where}.evaluation")
+    attacks = ev.get("attacks", ["none", "random", "pgd", "mad"])
+    if isinstance(attacks, str) or not isinstance(attacks, list) or not attacks:
+        raise AcoeError(f"{where}.evaluation.attacks: expected a list of attack specs")
+    attacks = expand([str(a) for a in attacks])
+    eps = ev.get("eps")
+    if eps is not None:
+        if not isinstance(eps, list) or not eps:
+            raise AcoeError(f"{where}.evaluation.eps: expected a list of ε or null")
+        eps = [float(e) for e in eps]
+    for i, a in enumerate(attacks):
+        try:
+            validate([a], eps)
+        except AcoeError as exc:
+            raise AcoeError(f"{where}.evaluation.attacks[{i}]: {exc}") from None
+    eps_preset = str(ev.get("eps_preset", "paper"))
+    if eps_preset not in ("paper", "peers"):
+        raise AcoeError(f"{where}.evaluation.eps_preset: use paper or peers, got '{eps_preset}'")
+
+    adversaries = []
+    for i, a in enumerate(data.get("adversaries") or []):
+        path = f"{where}.adversaries[{i}]"
+        if not isinstance(a, dict) or "kind" not in a:
+            raise AcoeError(f"{path}: expected a mapping with 'kind'")
+        _unknown(a, ADVERSARY_KEYS, path)
+        if a["kind"] not in ("optimal", "paad", "rs"):
+            raise AcoeError(f"{path}.kind: unknown adversary '{a['kind']}' (use optimal, paad, rs)")
+        levels = a.get("levels")
+        if levels is not None:
+            if not isinstance(levels, list) or not levels:
+                raise AcoeError(f"{path}.levels: expected a list of attacker levels 1..5")
+            levels = [_int(k, f"{path}.levels[{j}]", 1) for j, k in enumerate(levels)]
+            if max(levels) > 5:
+                raise AcoeError(f"{path}.levels: attacker levels run from 1 to 5")
+        adversaries.append(Adversary(str(a["kind"]), _int(a.get("steps", 100_000), f"{path}.steps", 1),
+                                     float(a["eps"]) if a.get("eps") is not None else None,
+                                     _int(a.get("seed", 0), f"{path}.seed"), levels))
+
+    names = [a.split(":", 1)[0] for a in attacks] + [a.kind for a in adversaries]
+    columns = [str(c) for c in data.get("columns") or list(dict.fromkeys(names))]
+    for i, c in enumerate(columns):
+        if c not in names:
+            raise AcoeError(f"{where}.columns[{i}]: '{c}' is not one of the grid's attacks ({', '.join(names)})")
+
+    spec = GridSpec(name=name, mirrors=str(data.get("mirrors", "")), envs=envs, methods=methods, seeds=seeds,
+                    steps=steps, overrides=overrides, episodes=_int(ev.get("episodes", 50), f"{where}.evaluation.episodes", 1),
+                    eval_seed=_int(ev.get("seed", 0), f"{where}.evaluation.seed"),
+                    n_envs=_int(ev.get("n_envs", 1), f"{where}.evaluation.n_envs", 1),
+                    attacks=attacks, eps=eps, eps_preset=eps_preset, adversaries=adversaries, columns=columns,
+                    raw=data)
+    _check_combinations(spec, where)
+    return spec
+
+
+def _check_combinations(spec: GridSpec, where: str) -> None:
+    """Refuse impossible env × method pairs (and bad overrides) before any work starts."""
+    from ..algorithms import get_algo
+    from ..config import resolve_config
+    from ..envs import env_spaces
+
+    for env in spec.envs:
+        _, action_space = env_spaces(env)
+        kind = type(action_space).__name__
+        for i, m in enumerate(spec.methods):
+            if m.missing:
+                continue
+            algo = get_algo(m.algo)
+            if kind not in algo.action_spaces:
+                raise AcoeError(f"{where}.methods[{i}]: {m.algo} needs a {' or '.join(algo.action_spaces)} "
+                                f"action space, but {env} has {kind} actions")
+            given = m.steps or spec.envs[env].get("steps") or spec.steps
+            try:
+                cfg = resolve_config(env, m.algo, overrides=spec.overrides_for(env, m), extra={"steps": given})
+            except AcoeError as exc:
+                raise AcoeError(f"{where}.methods[{i}] on {env}: {exc}") from None
+            spec.preset_steps[(env, m.name)] = cfg.steps

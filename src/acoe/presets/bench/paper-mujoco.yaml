@@ -1,0 +1,17 @@
+version: 1
+name: paper-mujoco
+mirrors: "Table 3 (Hopper, Walker2d, HalfCheetah, Ant: unperturbed, MAD ε 0.15, PGD ε 0.1) and the PA-AD table (a PA-AD attacker trained per victim): PPO-based methods, 5 seeds × 50 episodes"
+envs: [Hopper-v5, Walker2d-v5, HalfCheetah-v5, Ant-v5]
+methods:
+  - {name: PPO, algo: ppo}
+  - {name: RADIAL, algo: radial-ppo}
+  - {name: WocaR, algo: wocar-ppo}
+  - {name: Protected, algo: protected-ppo}
+  - {name: RAD, algo: rad-ppo}
+  - {name: A2B, algo: a2b-ppo}
+  - {name: A3B, algo: a3b-ppo}
+seeds: 5
+evaluation: {episodes: 50, seed: 0, n_envs: 10, attacks: [none, mad, pgd]}
+adversaries:
+  - {kind: paad, steps: 500000, eps: 0.15}
+columns: [none, mad, pgd, paad]

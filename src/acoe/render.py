@@ -1,0 +1,87 @@
+"""Render one evaluation episode of a trained run to a GIF (Pillow) or MP4 (imageio-ffmpeg),
+clean or under an attack. MuJoCo renders offscreen (``MUJOCO_GL=egl`` or ``osmesa``), highway-env
+and Atari from their own frames."""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .errors import AcoeError
+
+
+@dataclass
+class Rendered:
+    path: Path
+    frames: int
+    episode_return: float
+    length: int
+
+
+def _write(frames: list[np.ndarray], path: Path, fps: int) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp{path.suffix}")
+    if path.suffix.lower() == ".gif":
+        from PIL import Image
+
+        images = [Image.fromarray(np.asarray(f, dtype=np.uint8)) for f in frames]
+        images[0].save(tmp, save_all=True, append_images=images[1:], duration=max(1, int(1000 / fps)), loop=0)
+    elif path.suffix.lower() == ".mp4":
+        try:
+            import imageio.v2 as imageio
+        except ImportError:
+            raise AcoeError("writing MP4 needs imageio and imageio-ffmpeg: pip install imageio imageio-ffmpeg "
+                            "(or write a .gif)") from None
+        imageio.mimwrite(tmp, [np.asarray(f, dtype=np.uint8) for f in frames], fps=fps)
+    else:
+        raise AcoeError(f"unknown video format '{path.suffix}' (use .gif or .mp4)")
+    os.replace(tmp, path)
+
+
+def render_episode(agent, out: str | Path, attack=None, seed: int = 0, max_steps: int = 1000,
+                   fps: int = 30, every: int = 1) -> Rendered:
+    """Play evaluation episode 0 of `seed` (the same episode `acoe evaluate --seed` plays first)
+    and write every `every`-th frame to `out` (.gif or .mp4)."""
+    from .evaluation import AttackedPolicy
+
+    out = Path(out)
+    if out.suffix.lower() not in (".gif", ".mp4"):
+        raise AcoeError(f"unknown video format '{out.suffix}' (use .gif or .mp4)")
+    if max_steps < 1 or fps < 1 or every < 1:
+        raise AcoeError("--max-steps, --fps and --every must be positive")
+    if agent.config.env.split("-")[0] in ("Hopper", "Walker2d", "HalfCheetah", "Ant", "Humanoid",
+                                          "InvertedPendulum", "InvertedDoublePendulum", "Reacher", "Swimmer"):
+        os.environ.setdefault("MUJOCO_GL", "egl")
+    policy = None
+    if attack is not None:
+        victim = agent.victim()
+        attack.check(victim)
+        policy = AttackedPolicy(victim, attack)
+    try:
+        venv = agent.make_env(n_envs=1, seed=seed, render_mode="rgb_array", episodes=1)
+    except Exception as exc:  # renderer back-ends fail in many ways
+        raise AcoeError(f"{agent.config.env} cannot render here: {exc}") from None
+    try:
+        if attack is not None:
+            attack.bind(venv)
+        obs = venv.reset()
+        frames = [venv.get_images()[0]]
+        total, length = 0.0, 0
+        for _ in range(max_steps):
+            action = policy(obs) if policy is not None else agent.act(obs)
+            obs, reward, done, info = venv.step(action)
+            length += 1
+            total += float(reward[0])  # evaluation envs give raw rewards
+            if done[0]:
+                break
+            if length % every == 0:
+                frames.append(venv.get_images()[0])
+    finally:
+        venv.close()
+    if any(f is None for f in frames):
+        raise AcoeError(f"{agent.config.env} returned no frames (is an offscreen renderer available?)")
+    _write(frames, out, fps)
+    return Rendered(out, len(frames), total, length)

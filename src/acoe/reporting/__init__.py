@@ -1,0 +1,1 @@
+"""Tables, robust statistics, plots and reports from the results database."""

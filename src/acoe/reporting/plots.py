@@ -1,0 +1,174 @@
+"""Figures (matplotlib, PNG and PDF) from a grid's `Results`.
+
+* `robustness_bars`: per env, return under each attack column, one bar per method (± std over seeds);
+* `return_vs_eps`: per env and attack evaluated at several ε, return against ε, one line per method;
+* `attacker_strength`: return against a long-horizon attack's strength parameter (budget, search
+  depth, learned attacker level);
+* `training_curves`: per env, episode return against steps, mean over seeds with a ±std band.
+"""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import numpy as np
+
+from .tables import ATTACK_LABELS, Results
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _save(fig, out: Path, stem: str) -> list[Path]:
+    out.mkdir(parents=True, exist_ok=True)
+    paths = [out / f"{stem}.png", out / f"{stem}.pdf"]
+    fig.savefig(paths[0], dpi=110, bbox_inches="tight")
+    fig.savefig(paths[1], bbox_inches="tight")
+    _plt().close(fig)
+    return paths
+
+
+def _slug(s: str) -> str:
+    return "".join(ch if ch.isalnum() else "-" for ch in s).strip("-").lower()
+
+
+def robustness_bars(res: Results, out: Path) -> list[Path]:
+    plt = _plt()
+    paths = []
+    methods = [m.name for m in res.spec.methods if not m.missing]
+    for env in res.spec.envs:
+        cols = [c for c in res.columns() if c.env == env]
+        if not any(res.seed_means(env, m, c) for m in methods for c in cols):
+            continue
+        fig, ax = plt.subplots(figsize=(1.6 + 1.1 * len(cols) * max(len(methods), 1) / 3, 3.4))
+        width = 0.8 / max(len(methods), 1)
+        for i, m in enumerate(methods):
+            vals = [list(res.seed_means(env, m, c).values()) for c in cols]
+            mu = [np.mean(v) if v else np.nan for v in vals]
+            sd = [np.std(v) if v else 0.0 for v in vals]
+            ax.bar(np.arange(len(cols)) + (i - (len(methods) - 1) / 2) * width, mu, width, yerr=sd, label=m, capsize=2)
+        ax.set_xticks(np.arange(len(cols)), [c.label for c in cols])
+        ax.set_ylabel("return")
+        ax.set_title(f"{env}: return under attack")
+        ax.legend(fontsize=8)
+        paths += _save(fig, out, f"robustness-{_slug(env)}")
+    return paths
+
+
+def _line_plot(res: Results, env: str, xs: list[float], keys: list[tuple[str, float]], title: str, xlabel: str,
+               out: Path, stem: str) -> list[Path]:
+    """Return against `xs`, one line per method; `keys[i]` = (attack spec, ε) of point i."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(4.5, 3.2))
+    for m in (m.name for m in res.spec.methods if not m.missing):
+        mu, sd = [], []
+        for sp, e in keys:
+            means = [float(np.mean(r)) for r in res.scores.get((env, m, sp, e), {}).values()]
+            mu.append(np.mean(means) if means else np.nan)
+            sd.append(np.std(means) if means else 0.0)
+        mu, sd = np.array(mu), np.array(sd)
+        ax.plot(xs, mu, marker="o", label=m)
+        ax.fill_between(xs, mu - sd, mu + sd, alpha=0.2)
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel("return")
+    ax.set_title(title)
+    ax.legend(fontsize=8)
+    return _save(fig, out, stem)
+
+
+def return_vs_eps(res: Results, out: Path) -> list[Path]:
+    """Per env and attack spec evaluated at several ε: return against ε."""
+    paths = []
+    for env in res.spec.envs:
+        for attack in res.spec.columns:
+            for sp in res.specs_of(attack):
+                eps = sorted({k[3] for k in res.scores if k[0] == env and k[2] == sp})
+                if len(eps) >= 2:
+                    paths += _line_plot(res, env, eps, [(sp, e) for e in eps], f"{env}: {ATTACK_LABELS.get(attack, attack)}",
+                                        "attack ε (policy-input units)", out, f"eps-{_slug(env)}-{_slug(sp)}")
+    return paths
+
+
+def attacker_strength(res: Results, out: Path) -> list[Path]:
+    """Per env and attack with several settings of one numeric parameter (a timed attack's
+    budget, a critical-point search depth, a learned attacker's checkpoint level): return
+    against that parameter — the paper's long-horizon figures."""
+    from ..attacks.base import parse_spec
+
+    paths = []
+    for env in res.spec.envs:
+        for attack in res.spec.columns:
+            specs = res.specs_of(attack)
+            if len(specs) < 2:
+                continue
+            params = [parse_spec(sp)[1] for sp in specs]
+            varying = [k for k in set().union(*params) if len({p.get(k) for p in params}) > 1]
+            if len(varying) != 1:
+                continue
+            key = varying[0]
+            try:
+                xs = [float(p[key]) for p in params]
+            except (KeyError, ValueError):
+                continue
+            order = np.argsort(xs)
+            keys = []
+            for i in order:
+                eps = sorted({k[3] for k in res.scores if k[0] == env and k[2] == specs[i]})
+                keys.append((specs[i], eps[0] if eps else 0.0))
+            paths += _line_plot(res, env, [xs[i] for i in order], keys,
+                                f"{env}: {ATTACK_LABELS.get(attack, attack)} by {key}", key, out,
+                                f"strength-{_slug(env)}-{_slug(attack)}-{_slug(key)}")
+    return paths
+
+
+def _curve(path: Path) -> tuple[np.ndarray, np.ndarray] | None:
+    f = Path(path) / "curve.csv"
+    if not f.is_file():
+        return None
+    with open(f, newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    if not rows:
+        return None
+    return np.array([float(r["step"]) for r in rows]), np.array([float(r["return"]) for r in rows])
+
+
+def training_curves(res: Results, out: Path, points: int = 100, window: int = 20) -> list[Path]:
+    plt = _plt()
+    paths = []
+    for env in res.spec.envs:
+        fig, ax, drew = None, None, False
+        for m in res.spec.methods:
+            curves = [c for c in (_curve(p) for p in res.run_paths.get((env, m.name), [])) if c is not None]
+            if not curves:
+                continue
+            if fig is None:
+                fig, ax = plt.subplots(figsize=(4.8, 3.2))
+            end = min(c[0][-1] for c in curves)
+            grid = np.linspace(0, end, points)
+            ys = []
+            for steps, rets in curves:
+                smooth = np.convolve(rets, np.ones(window) / window, mode="valid") if len(rets) >= window else rets
+                ys.append(np.interp(grid, steps[len(steps) - len(smooth):], smooth))
+            ys = np.array(ys)
+            mu, sd = ys.mean(0), ys.std(0)
+            ax.plot(grid, mu, label=f"{m.name} ({len(curves)} seed{'s' if len(curves) > 1 else ''})")
+            ax.fill_between(grid, mu - sd, mu + sd, alpha=0.2)
+            drew = True
+        if drew:
+            ax.set_xlabel("environment steps")
+            ax.set_ylabel(f"episode return ({window}-episode mean)")
+            ax.set_title(f"{env}: training")
+            ax.legend(fontsize=8)
+            paths += _save(fig, out, f"training-{_slug(env)}")
+    return paths
+
+
+def all_plots(res: Results, out: Path) -> list[Path]:
+    return robustness_bars(res, out) + return_vs_eps(res, out) + attacker_strength(res, out) + training_curves(res, out)

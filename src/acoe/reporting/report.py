@@ -1,0 +1,107 @@
+"""One report per grid: tables (Markdown, LaTeX, CSV), plots, and a self-contained HTML page
+(plots embedded as data URIs) plus a Markdown page, with the exact spec and package version."""
+
+from __future__ import annotations
+
+import base64
+import html
+import time
+from pathlib import Path
+
+from .. import __version__
+from ..rundir import atomic_write_text
+from . import plots
+from .tables import (Results, results_table, robust_table, robust_to_csv, robust_to_latex, robust_to_markdown,
+                     spec_json, status_line, to_csv, to_latex, to_markdown)
+
+FORMATS = ("md", "tex", "csv")
+
+
+def write_tables(res: Results, out: Path, formats: tuple[str, ...] = FORMATS) -> list[Path]:
+    """results.{md,tex,csv} and robust.{md,tex,csv} in `out`."""
+    out.mkdir(parents=True, exist_ok=True)
+    rows = robust_table(res)
+    base = next((m.name for m in res.spec.methods if not m.missing), "baseline")
+    render = {"md": (to_markdown(res), robust_to_markdown(rows, base)),
+              "tex": (to_latex(res), robust_to_latex(rows, base)),
+              "csv": (to_csv(res), robust_to_csv(rows))}
+    paths = []
+    for f in formats:
+        for stem, text in zip(("results", "robust"), render[f]):
+            p = out / f"{stem}.{f}"
+            atomic_write_text(p, text)
+            paths.append(p)
+    return paths
+
+
+def _html_table(res: Results) -> str:
+    cols, rows = results_table(res)
+    envs = list(dict.fromkeys(c.env for c in cols))
+    head1 = "<tr><th></th>" + "".join(
+        f'<th colspan="{sum(c.env == e for c in cols)}">{html.escape(e)}</th>' for e in envs) + "</tr>"
+    head2 = "<tr><th>Method</th>" + "".join(f"<th>{html.escape(c.label)}</th>" for c in cols) + "</tr>"
+    body = []
+    for name, cells in rows:
+        tds = "".join(f"<td>{'<b>' if c.bold else ''}{html.escape(c.text)}{'</b>' if c.bold else ''}</td>"
+                      for c in cells)
+        body.append(f"<tr><th>{html.escape(name)}</th>{tds}</tr>")
+    return f'<table class="results"><thead>{head1}{head2}</thead><tbody>{"".join(body)}</tbody></table>'
+
+
+def _html_robust(res: Results) -> str:
+    rows = robust_table(res)
+    base = next((m.name for m in res.spec.methods if not m.missing), "baseline")
+    out = [f"<tr><th>Env</th><th>Column</th><th>Method</th><th>IQM</th><th>95% CI</th><th>P(&gt; {html.escape(base)})</th>"
+           "<th>n</th></tr>"]
+    for r in rows:
+        p = "—" if r.p_improve is None else f"{r.p_improve:.2f}"
+        out.append(f"<tr><td>{html.escape(r.env)}</td><td>{html.escape(r.column)}</td><td>{html.escape(r.method)}</td>"
+                   f"<td>{r.iqm:.2f}</td><td>[{r.low:.2f}, {r.high:.2f}]</td><td>{p}</td><td>{r.n}</td></tr>")
+    return f'<table class="robust">{"".join(out)}</table>'
+
+
+CSS = """body{font-family:system-ui,sans-serif;margin:2em;max-width:1200px;color:#222}
+table{border-collapse:collapse;margin:1em 0}td,th{border:1px solid #ccc;padding:4px 8px;text-align:right}
+th:first-child{text-align:left}pre{background:#f6f6f6;padding:1em;overflow:auto}img{max-width:100%}
+.note{color:#666}"""
+
+
+def write_report(res: Results, out: Path, formats: tuple[str, ...] = FORMATS) -> dict[str, list[Path]]:
+    """Tables, plots (``plots/``), ``report.html`` and ``report.md`` in `out`."""
+    out = Path(out)
+    tables = write_tables(res, out, formats)
+    figs = plots.all_plots(res, out / "plots")
+    pngs = [p for p in figs if p.suffix == ".png"]
+    missing = [m.name for m in res.spec.methods if m.missing]
+    stamp = time.strftime("%Y-%m-%d %H:%M:%S")
+    errors = "".join(f"<li>{html.escape(w)}: {html.escape(e)}</li>" for w, e in res.errors)
+    imgs = "".join(
+        f'<figure><img alt="{p.stem}" src="data:image/png;base64,{base64.b64encode(p.read_bytes()).decode()}">'
+        f"<figcaption>{p.stem}</figcaption></figure>" for p in pngs)
+    page = f"""<!DOCTYPE html>
+<html lang="en"><head><meta charset="utf-8"><title>acoe report: {html.escape(res.spec.name)}</title>
+<style>{CSS}</style></head><body>
+<h1>acoe benchmark: {html.escape(res.spec.name)}</h1>
+<p>{html.escape(res.spec.mirrors)}</p>
+<p class="note">acoe {__version__} · generated {stamp} · {html.escape(status_line(res))} ·
+mean ± std over seeds of the per-seed mean return ({res.spec.episodes} episodes each); best per column in bold</p>
+<h2>Results</h2>{_html_table(res)}
+{f'<p class="note">— not implemented yet: {html.escape(", ".join(missing))}</p>' if missing else ''}
+<h2>Robust statistics</h2>
+<p class="note">IQM over seeds × episodes with a 95% stratified-bootstrap CI; probability of improvement over the first method.</p>
+{_html_robust(res)}
+<h2>Plots</h2>{imgs or '<p class="note">no data to plot yet</p>'}
+{f'<h2>Failed cells</h2><ul>{errors}</ul>' if errors else ''}
+<h2>Grid spec</h2><p class="note">{html.escape(res.spec.source)}</p><pre>{html.escape(spec_json(res))}</pre>
+</body></html>
+"""
+    atomic_write_text(out / "report.html", page)
+    md = [f"# acoe benchmark: {res.spec.name}", "", res.spec.mirrors, "",
+          f"acoe {__version__} · generated {stamp} · {status_line(res)}", "", "## Results", "", to_markdown(res),
+          "## Robust statistics", "",
+          robust_to_markdown(robust_table(res), next((m.name for m in res.spec.methods if not m.missing), "baseline")),
+          "## Plots", ""]
+    md += [f"![{p.stem}](plots/{p.name})" for p in pngs]
+    md += ["", "## Grid spec", "", "```json", spec_json(res), "```", ""]
+    atomic_write_text(out / "report.md", "\n".join(md))
+    return {"tables": tables, "plots": figs, "pages": [out / "report.html", out / "report.md"]}

@@ -1,0 +1,353 @@
+"""Benchmark grids: spec validation, local pool and Ray runs, resume, tables, statistics, report."""
+
+import sqlite3
+from dataclasses import dataclass, field
+
+import numpy as np
+import pytest
+
+from acoe.errors import AcoeError
+from acoe.experiments import load_spec, preset_names, run_grid
+from acoe.experiments.cells import build_cells
+from acoe.experiments.spec import parse_spec
+from acoe.reporting.report import write_report
+from acoe.reporting.stats import iqm, probability_of_improvement, stratified_bootstrap_ci
+from acoe.reporting.tables import collect, results_table, to_csv, to_latex, to_markdown
+from acoe.store import ResultsDB
+
+TINY = {
+    "version": 1, "name": "tiny", "mirrors": "a test grid", "envs": ["CartPole-v1"],
+    "methods": [{"name": "PPO", "algo": "ppo"}, {"name": "A2B", "algo": "a2b-ppo", "set": {"neighbours": 3}},
+                {"name": "WocaR", "algo": "wocar-ppo"}],
+    "seeds": 2, "steps": 512, "set": {"n_envs": 2, "n_steps": 128},
+    "evaluation": {"episodes": 2, "seed": 0, "n_envs": 2, "attacks": ["none", "mad"]},
+}
+
+
+# -- specs ----------------------------------------------------------------------------------
+def test_every_preset_loads_and_names_what_it_mirrors():
+    names = preset_names()
+    assert {"quick", "paper-highway", "paper-atari", "paper-mujoco", "ablation-eps", "ablation-lambda",
+            "ablation-neighbours", "lstm"} <= set(names)
+    for n in names:
+        spec = load_spec(n)
+        assert spec.mirrors and spec.methods and spec.envs
+    quick = load_spec("quick")
+    assert [m.algo for m in quick.methods] == ["ppo", "a2b-ppo", "a3b-ppo"] and quick.steps == 300_000
+    assert [m.name for m in load_spec("paper-mujoco").methods if m.missing] == ["RADIAL", "WocaR", "Protected", "RAD"]
+
+
+@pytest.mark.parametrize("change, message", [
+    (lambda d: d.update(envs=["CartPole-v1", "NoSuchEnv-v0"]), "tiny.envs[1]: unknown env 'NoSuchEnv-v0'"),
+    (lambda d: d["methods"].append({"algo": "ppo2"}), "tiny.methods[3].algo: unknown method 'ppo2'"),
+    (lambda d: d.update(colour="red"), "tiny.colour: unknown key"),
+    (lambda d: d["evaluation"].update(attacks=["none", "mdd"]), "tiny.evaluation.attacks[1]: unknown attack 'mdd'"),
+    (lambda d: d["methods"][1]["set"].update(neighbours=0), "tiny.methods[1] on CartPole-v1: neighbours must be"),
+    (lambda d: d.update(seeds=0), "tiny.seeds: expected an integer ≥ 1"),
+    (lambda d: d.update(columns=["pgd"]), "tiny.columns[0]: 'pgd' is not one of the grid's attacks"),
+])
+def test_bad_specs_are_refused_with_the_path_of_the_bad_entry(change, message):
+    import copy
+
+    data = copy.deepcopy(TINY)
+    change(data)
+    with pytest.raises(AcoeError, match=message.replace("[", r"\[").replace("]", r"\]")):
+        parse_spec(data, "tiny")
+
+
+def test_dqn_on_a_continuous_env_is_refused_before_any_work():
+    data = {**TINY, "envs": ["Pendulum-v1"], "methods": [{"name": "DQN", "algo": "dqn"}]}
+    with pytest.raises(AcoeError, match=r"tiny.methods\[0\]: dqn needs a Discrete action space, but Pendulum-v1 has Box"):
+        parse_spec(data, "tiny")
+
+
+def test_bench_cli_refusals(cli, tmp_path):
+    code, _, err = cli("bench", "no-such-preset")
+    assert code == 2 and "no preset or spec file 'no-such-preset'" in err
+    code, out, _ = cli("bench", "--list")
+    assert code == 0 and "paper-mujoco" in out and "Table 3" in out
+    code, _, err = cli("report", "--preset", "quick", "--db", str(tmp_path / "none.db"))
+    assert code == 2 and "does not exist" in err
+    code, _, err = cli("report", "--preset", "quick", "--format", "docx", "--db", str(tmp_path / "none.db"))
+    assert code == 2 and "unknown table format 'docx'" in err
+
+
+# -- statistics (hand-computed) ---------------------------------------------------------------
+def test_iqm_cuts_a_quarter_from_each_end():
+    assert iqm([1, 2, 3, 4, 5, 6, 7, 8]) == 4.5          # mean of 3, 4, 5, 6
+    assert iqm([8, 1, 100, 2, 3, -50, 4, 5]) == 3.5      # sorted: -50 1 2 3 4 5 8 100 → 2, 3, 4, 5
+    assert iqm([1, 2, 3]) == 2.0                          # ⌊3/4⌋ = 0 cut: the mean
+
+
+def test_stratified_bootstrap_ci_hand_cases():
+    # one stratum {0, 1}: resampled means are 0, 0.5 or 1 with probabilities ¼, ½, ¼ → 95% CI [0, 1]
+    assert stratified_bootstrap_ci([[0.0, 1.0]], reps=4000) == (0.0, 1.0)
+    # strata keep their sizes: always three 1s and three 5s → IQM of 1 1 1 5 5 5 cut 1 each end = 3
+    assert stratified_bootstrap_ci([[5, 5, 5], [1, 1, 1]], reps=500) == (3.0, 3.0)
+    lo, hi = stratified_bootstrap_ci([np.arange(50.0)], reps=2000, seed=1)
+    assert lo < iqm(np.arange(50.0)) < hi
+
+
+def test_probability_of_improvement():
+    assert probability_of_improvement([2, 3], [1, 2]) == pytest.approx((1 + 1 + 1 + 0.5) / 4)
+    assert probability_of_improvement([5], [1, 2, 3]) == 1.0
+    assert probability_of_improvement([1, 1], [1, 1]) == 0.5
+
+
+# -- tables from a fixture database -------------------------------------------------------------
+@dataclass
+class Ep:
+    ret: float
+    length: int = 10
+    extras: dict = field(default_factory=dict)
+
+
+RETURNS = {("PPO", 0, "none"): [10, 20], ("PPO", 1, "none"): [30, 30], ("PPO", 0, "mad"): [5, 5],
+           ("PPO", 1, "mad"): [7, 9], ("A2B", 0, "none"): [20, 20], ("A2B", 1, "none"): [24, 26],
+           ("A2B", 0, "mad"): [18, 20], ("A2B", 1, "mad"): [21, 21]}
+
+GOLDEN_MD = """| Method | CartPole-v1 · Unperturbed | CartPole-v1 · MAD |
+|:---|---:|---:|
+| PPO | **22.50 ± 7.50** | 6.50 ± 1.50 |
+| A2B | **22.50 ± 2.50** | **20.00 ± 1.00** |
+| WocaR | — | — |
+
+— not implemented yet: WocaR.
+"""
+
+GOLDEN_TEX = r"""\begin{tabular}{lrr}
+\toprule
+ & \multicolumn{2}{c}{CartPole-v1} \\
+\cmidrule(lr){2-3}
+Method & Unperturbed & MAD \\
+\midrule
+PPO & \textbf{22.50$\pm$7.50} & 6.50$\pm$1.50 \\
+A2B & \textbf{22.50$\pm$2.50} & \textbf{20.00$\pm$1.00} \\
+WocaR & -- & -- \\
+\bottomrule
+\end{tabular}
+% — not implemented yet: WocaR.
+"""
+
+
+def _fill(spec, db_path, out, returns):
+    """A database holding `spec`'s cells as done, evaluation returns from `returns(cell, ε)`."""
+    cells = build_cells(spec, out)
+    with ResultsDB(db_path) as db:
+        db.register_cells(spec.name, [(c["key"], c["kind"], c) for c in cells])
+        for c in cells:
+            if c["kind"] == "train":
+                meta = {"uid": c["key"], "env": c["env"], "algo": c["algo"], "seed": c["seed"], "steps": 512,
+                        "steps_done": 512, "status": "finished"}
+                db.upsert_run(meta, c["path"], {})
+                db.finish_cell(c["key"], run_uid=c["key"], result={"path": c["path"]})
+        for c in cells:
+            if c["kind"] == "eval":
+                rows = [{"run_uid": c["train"], "seed": 0, "attack": c["attack"].split(":")[0], "eps": e,
+                         "episodes": [Ep(r) for r in returns(c, e)]}
+                        for e in ([0.0] if c["attack"] == "none" else c["eps"] or [0.15])]
+                db.finish_cell(c["key"], run_uid=c["train"], evaluations=rows)
+
+
+def test_eps_sweeps_and_attack_settings_get_their_own_columns_and_plots(tmp_path):
+    data = {**TINY, "evaluation": {"episodes": 2, "attacks": ["none", "mad", "timed:budget=10", "timed:budget=20"],
+                                   "eps": [0.1, 0.2]}}
+    spec = parse_spec(data, "tiny")
+
+    def returns(c, e):
+        budget = {"timed:budget=10": 10, "timed:budget=20": 20}.get(c["attack"], 0)
+        return [100 - 100 * e - budget + c["run_seed"], 100 - 100 * e - budget - c["run_seed"]]
+
+    _fill(spec, tmp_path / "s.db", tmp_path / "bench", returns)
+    res = collect(spec, tmp_path / "s.db", tmp_path / "bench")
+    labels = [c.label for c in res.columns()]
+    assert labels == ["Unperturbed", "MAD ε 0.1", "MAD ε 0.2", "Timed budget=10 ε 0.1", "Timed budget=10 ε 0.2",
+                      "Timed budget=20 ε 0.1", "Timed budget=20 ε 0.2"]
+    cols, rows = results_table(res)
+    assert [c.text for c in rows[0][1]] == ["100 ± 0", "90.00 ± 0.00", "80.00 ± 0.00", "80.00 ± 0.00",
+                                            "70.00 ± 0.00", "70.00 ± 0.00", "60.00 ± 0.00"]
+    from acoe.reporting import plots
+
+    names = {p.name for p in plots.all_plots(res, tmp_path / "plots")}
+    assert {"eps-cartpole-v1-mad.png", "strength-cartpole-v1-timed-budget.png", "training-cartpole-v1.png"} - names \
+        == {"training-cartpole-v1.png"}  # no curve.csv in a fixture
+
+
+@pytest.fixture
+def fixture_db(tmp_path):
+    spec = parse_spec(TINY, "tiny")
+    _fill(spec, tmp_path / "fixture.db", tmp_path / "bench",
+          lambda c, e: RETURNS[(c["method"], c["run_seed"], c["attack"])])
+    return spec, tmp_path / "fixture.db", tmp_path / "bench"
+
+
+def test_golden_markdown_latex_and_bold(fixture_db):
+    spec, db_path, out = fixture_db
+    res = collect(spec, db_path, out)
+    assert to_markdown(res) == GOLDEN_MD
+    assert to_latex(res) == GOLDEN_TEX
+    cols, rows = results_table(res)
+    assert [[c.bold for c in cells] for _, cells in rows] == [[True, False], [True, True], [False, False]]
+    lines = to_csv(res).splitlines()
+    assert lines[0] == "env,method,column,attack,eps,seeds,mean,std,bold,status"
+    assert "CartPole-v1,A2B,MAD,mad,0.15,2,20,1,1,ok" in lines
+    assert "CartPole-v1,WocaR,MAD,mad,0.15,0,,,0,missing" in lines
+
+
+def test_report_and_plots_from_the_fixture_database(fixture_db, tmp_path):
+    spec, db_path, out = fixture_db
+    paths = write_report(collect(spec, db_path, out), tmp_path / "report")
+    page = (tmp_path / "report" / "report.html").read_text()
+    assert "<b>20.00 ± 1.00</b>" in page and "not implemented yet: WocaR" in page and "data:image/png;base64," in page
+    assert {p.name for p in paths["plots"]} >= {"robustness-cartpole-v1.png", "robustness-cartpole-v1.pdf"}
+    assert (tmp_path / "report" / "robust.md").read_text().count("CartPole-v1") == 4
+    assert "![robustness-cartpole-v1](plots/robustness-cartpole-v1.png)" in (tmp_path / "report" / "report.md").read_text()
+
+
+# -- running grids ----------------------------------------------------------------------------
+def _counts(db_path):
+    c = sqlite3.connect(db_path)
+    try:
+        return (c.execute("SELECT COUNT(*), COUNT(DISTINCT cell_key) FROM evaluations").fetchone(),
+                c.execute("SELECT COUNT(*) FROM runs").fetchone()[0],
+                dict(c.execute("SELECT status, COUNT(*) FROM cells GROUP BY status").fetchall()))
+    finally:
+        c.close()
+
+
+@pytest.fixture(scope="module")
+def local_grid(tmp_path_factory):
+    root = tmp_path_factory.mktemp("grid")
+    spec = parse_spec(TINY, "tiny")
+    outcome = run_grid(spec, root / "g.db", root / "bench", workers=2, progress=False, log=lambda line: None)
+    return spec, root, outcome
+
+
+def test_tiny_grid_on_the_local_pool(local_grid):
+    spec, root, outcome = local_grid
+    assert outcome.cells == 12 and outcome.done == 12 and not outcome.failed   # 4 runs + 4 × (none, mad)
+    (rows, distinct), runs, status = _counts(root / "g.db")
+    assert rows == distinct == 8 and runs == 4 and status == {"done": 12}
+    res = collect(spec, root / "g.db", root / "bench")
+    assert all(len(v) == 2 for v in res.scores.values()) and len(res.scores) == 4
+
+
+def test_killed_grid_resumes_with_one_row_per_cell(local_grid, tmp_path):
+    spec, _, _ = local_grid
+    seen = []
+
+    def kill_after_six(line):
+        seen.append(line)
+        if sum(line.startswith("done") for line in seen) == 6:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        run_grid(spec, tmp_path / "g.db", tmp_path / "bench", workers=1, progress=False, log=kill_after_six)
+    (rows, _), _, status = _counts(tmp_path / "g.db")
+    assert status.get("done") == 6 and rows == 2  # 4 runs, then 2 evaluations
+    # a done evaluation forced back to `running` (as a kill mid-cell leaves it) runs again
+    with ResultsDB(tmp_path / "g.db") as db:
+        db.start_cell(next(r["key"] for r in db.cells() if r["kind"] == "eval" and r["status"] == "done"))
+    outcome = run_grid(spec, tmp_path / "g.db", tmp_path / "bench", workers=1, progress=False, log=lambda line: None)
+    assert not outcome.failed
+    (rows, distinct), runs, status = _counts(tmp_path / "g.db")
+    assert rows == distinct == 8 and runs == 4 and status == {"done": 12}
+    assert run_grid(spec, tmp_path / "g.db", tmp_path / "bench", progress=False, log=lambda line: None).skipped == 12
+
+
+def test_same_table_on_a_local_ray(tmp_path):
+    pytest.importorskip("ray")
+    spec = parse_spec({**TINY, "seeds": 1, "methods": TINY["methods"][:1]}, "tiny")
+    local = run_grid(spec, tmp_path / "l.db", tmp_path / "bench", progress=False, log=lambda line: None)
+    on_ray = run_grid(spec, tmp_path / "r.db", tmp_path / "bench-ray", workers=2, ray=True, progress=False,
+                      log=lambda line: None)
+    assert local.done == on_ray.done == 3 and not on_ray.failed
+    table = to_markdown(collect(spec, tmp_path / "l.db", tmp_path / "bench"))
+    assert "n/a" not in table
+    assert to_markdown(collect(spec, tmp_path / "r.db", tmp_path / "bench-ray")) == table
+
+
+def test_a_failing_cell_is_logged_and_does_not_stop_the_grid(tmp_path, monkeypatch):
+    data = {**TINY, "seeds": 1, "methods": [{"name": "PPO", "algo": "ppo"}]}
+    spec = parse_spec(data, "tiny")
+    import acoe.experiments.cells as cells_mod
+
+    real = cells_mod._evaluate
+
+    def broken(cell, db):
+        if cell["attack"] == "mad":
+            raise RuntimeError("attack exploded")
+        return real(cell, db)
+
+    monkeypatch.setattr(cells_mod, "_evaluate", broken)
+    outcome = run_grid(spec, tmp_path / "f.db", tmp_path / "bench", progress=False, log=lambda line: None)
+    assert outcome.done == 2 and len(outcome.failed) == 1 and "attack exploded" in outcome.failed[0][1]
+    monkeypatch.setattr(cells_mod, "_evaluate", real)
+    outcome = run_grid(spec, tmp_path / "f.db", tmp_path / "bench", progress=False, log=lambda line: None)
+    assert outcome.done == 1 and outcome.skipped == 2 and not outcome.failed
+
+
+def test_ray_missing_names_the_extra(monkeypatch):
+    import builtins
+
+    from acoe.experiments.runner import RayPool
+
+    real_import = builtins.__import__
+
+    def no_ray(name, *args, **kwargs):
+        if name == "ray":
+            raise ImportError("no ray")
+        return real_import(name, *args, **kwargs)
+
+    monkeypatch.setattr(builtins, "__import__", no_ray)
+    with pytest.raises(AcoeError, match=r"pip install 'acoe\[ray\]'"):
+        RayPool(None, 2)
+
+
+def test_bench_cli_end_to_end(cli, tmp_path):
+    import yaml
+
+    (tmp_path / "tiny.yaml").write_text(yaml.safe_dump({**TINY, "seeds": 1}))
+    code, out, err = cli("bench", "tiny.yaml", "--db", "b.db", "--out", "bench", "--no-progress")
+    assert code == 0, err
+    assert "PPO" in out and "Unperturbed" in out and (tmp_path / "bench" / "tiny" / "report" / "report.html").is_file()
+    code, out, err = cli("report", "--preset", "tiny.yaml", "--db", "b.db", "--out", "bench", "--format", "md")
+    assert code == 0, err
+    assert "results.md" in out and (tmp_path / "bench" / "tiny" / "report" / "results.md").is_file()
+
+
+def _chromium():
+    import shutil
+
+    return shutil.which("chromium") or shutil.which("chromium-browser") or shutil.which("google-chrome")
+
+
+def test_report_opens_in_headless_chromium_and_shows_its_tables(fixture_db, tmp_path):
+    """Screenshot test: the page loads without console errors, the DOM holds both tables and
+    the screenshot is not blank. (.ci/run installs Debian's chromium.)"""
+    import subprocess
+
+    from PIL import Image
+
+    browser = _chromium()
+    if browser is None:
+        pytest.skip("needs Debian's chromium (apt-get install chromium; .ci/run installs it)")
+    spec, db_path, out = fixture_db
+    write_report(collect(spec, db_path, out), tmp_path / "report")
+    page = (tmp_path / "report" / "report.html").resolve().as_uri()
+    flags = [browser, "--headless", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage",
+             "--hide-scrollbars", f"--user-data-dir={tmp_path / 'profile'}"]
+    dom = subprocess.run(flags + ["--enable-logging=stderr", "--v=0", "--dump-dom", page],
+                         capture_output=True, text=True, timeout=120)
+    assert dom.returncode == 0, dom.stderr[-2000:]
+    assert '<table class="results">' in dom.stdout and '<table class="robust">' in dom.stdout
+    assert "<b>20.00 ± 1.00</b>" in dom.stdout
+    assert "Uncaught" not in dom.stderr and "CONSOLE" not in dom.stderr, dom.stderr[-2000:]
+    shot = tmp_path / "shot.png"
+    run = subprocess.run(flags + [f"--screenshot={shot}", "--window-size=1200,900", page],
+                         capture_output=True, text=True, timeout=120)
+    assert run.returncode == 0 and shot.is_file(), run.stderr[-2000:]
+    img = np.asarray(Image.open(shot).convert("L"))
+    assert img.shape == (900, 1200)
+    dark = (img < 128).mean()
+    assert 0.005 < dark < 0.5, dark  # text and table rules on a white page
