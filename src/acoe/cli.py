@@ -259,13 +259,16 @@ def _print_table(res) -> None:
     from .reporting.tables import results_table
 
     cols, rows = results_table(res)
-    table = Table(title=f"{res.spec.name}: mean ± std over {len(res.spec.seeds)} seed(s) of "
-                        f"{res.spec.episodes}-episode means (bold: best per column)")
+    n = len(res.spec.seeds)
+    table = Table(title=f"{res.spec.name}: " + (f"mean ± std over {n} seeds of {res.spec.episodes}-episode means"
+                                                if n > 1 else f"one seed, mean of {res.spec.episodes} episodes")
+                  + " (bold: best per column)")
     table.add_column("method")
     for c in cols:
         table.add_column(f"{c.env}\n{c.label}", justify="right")
+    bold = (lambda t: f"[bold]{t}[/bold]") if console.is_terminal else (lambda t: f"**{t}**")
     for name, cells in rows:
-        table.add_row(name, *[f"[bold]{c.text}[/bold]" if c.bold else c.text for c in cells])
+        table.add_row(name, *[bold(c.text) if c.bold else c.text for c in cells])
     console.print(table)
 
 

@@ -55,6 +55,8 @@ def render_episode(agent, out: str | Path, attack=None, seed: int = 0, max_steps
     if agent.config.env.split("-")[0] in ("Hopper", "Walker2d", "HalfCheetah", "Ant", "Humanoid",
                                           "InvertedPendulum", "InvertedDoublePendulum", "Reacher", "Swimmer"):
         os.environ.setdefault("MUJOCO_GL", "egl")
+    os.environ.setdefault("SDL_VIDEODRIVER", "dummy")  # pygame-drawn envs (classic control, highway)
+    os.environ.setdefault("SDL_AUDIODRIVER", "dummy")
     policy = None
     if attack is not None:
         victim = agent.victim()

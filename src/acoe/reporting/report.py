@@ -62,7 +62,7 @@ def _html_robust(res: Results) -> str:
 
 CSS = """body{font-family:system-ui,sans-serif;margin:2em;max-width:1200px;color:#222}
 table{border-collapse:collapse;margin:1em 0}td,th{border:1px solid #ccc;padding:4px 8px;text-align:right}
-th:first-child{text-align:left}pre{background:#f6f6f6;padding:1em;overflow:auto}img{max-width:100%}
+th:first-child{text-align:left}th[colspan]{text-align:center}pre{background:#f6f6f6;padding:1em;overflow:auto}img{max-width:100%}
 .note{color:#666}"""
 
 

@@ -2,7 +2,7 @@
 
 `collect` gathers, for a grid spec, every evaluation its cells recorded; `results_table`
 turns them into cells "mean ± std" over seeds of the per-seed mean return (50 episodes
-each in the paper's protocol), the best mean of each column marked bold; `robust_table`
+each in the paper's protocol; the mean alone for a single seed), the best mean of each column marked bold; `robust_table`
 gives IQM with a 95% stratified-bootstrap CI over seeds × episodes and the probability
 of improvement over the first method (PPO/DQN). Renderers: Markdown, LaTeX, CSV.
 """
@@ -143,7 +143,8 @@ def results_table(res: Results) -> tuple[list[Column], list[tuple[str, list[Tabl
                 cells.append(TableCell(None, None, 0, text="n/a"))
                 continue
             mu, sd = float(np.mean(means)), float(np.std(means))
-            cells.append(TableCell(mu, sd, len(means), text=f"{_fmt(mu)} ± {_fmt(sd, mu)}"))
+            text = f"{_fmt(mu)} ± {_fmt(sd, mu)}" if len(means) > 1 else _fmt(mu)  # one seed: no spread to show
+            cells.append(TableCell(mu, sd, len(means), text=text))
         rows.append((m.name, cells))
     for j in range(len(cols)):
         values = [r[1][j].mean for r in rows if r[1][j].mean is not None]

@@ -1,0 +1,42 @@
+"""`acoe render`: a GIF of evaluation episode 0, clean or attacked."""
+
+import numpy as np
+from PIL import Image
+
+import acoe
+
+
+def _frames(path):
+    im = Image.open(path)
+    n = 0
+    try:
+        while True:
+            n += 1
+            im.seek(im.tell() + 1)
+    except EOFError:
+        return n, im.size
+
+
+def test_render_writes_the_episode_evaluate_plays_first(cli, cartpole_run, tmp_path):
+    code, out, err = cli("render", cartpole_run, "--out", tmp_path / "clean.gif", "--seed", "3")
+    assert code == 0, err
+    clean = acoe.load(cartpole_run).evaluate(episodes=1, seed=3)
+    length = clean.episodes[0].length
+    assert f"{length} frames, {length} steps, return {clean.returns[0]:.2f}" in out  # reset + all but the last step
+    n, size = _frames(tmp_path / "clean.gif")
+    assert 1 < n <= length and size == (600, 400)  # the GIF writer merges identical consecutive frames
+    code, out, err = cli("render", cartpole_run, "--out", tmp_path / "mad.gif", "--attack", "mad", "--eps", "0.3",
+                         "--every", "5")
+    assert code == 0, err
+    assert "under mad ε 0.3" in out
+    assert np.asarray(Image.open(tmp_path / "mad.gif").convert("L")).std() > 0
+
+
+def test_render_refusals(cli, cartpole_run, tmp_path):
+    code, _, err = cli("render", cartpole_run, "--out", tmp_path / "x.avi")
+    assert code == 2 and "unknown video format '.avi'" in err
+    code, _, err = cli("render", cartpole_run, "--attack", "nope")
+    assert code == 2 and "unknown attack 'nope'" in err
+    code, _, err = cli("render", tmp_path / "missing")
+    assert code == 2
+    assert not (tmp_path / "x.avi").exists()
