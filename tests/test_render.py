@@ -40,3 +40,15 @@ def test_render_refusals(cli, cartpole_run, tmp_path):
     code, _, err = cli("render", tmp_path / "missing")
     assert code == 2
     assert not (tmp_path / "x.avi").exists()
+
+
+def test_highway_frames_move(cli, tmp_path):
+    """highway-env draws with pygame: its frames must change from step to step (SDL's dummy video
+    driver would give the same blank frame every time)."""
+    code, _, err = cli("train", "--env", "highway-fast-v0", "--steps", "32", "--set", "n_envs=1", "--set", "n_steps=32",
+                       "--out", "hw", "--no-progress")
+    assert code == 0, err
+    code, out, err = cli("render", "hw", "--max-steps", "8", "--out", tmp_path / "hw.gif")
+    assert code == 0, err
+    n, size = _frames(tmp_path / "hw.gif")
+    assert size == (600, 150) and n > 2

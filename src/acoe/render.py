@@ -55,8 +55,7 @@ def render_episode(agent, out: str | Path, attack=None, seed: int = 0, max_steps
     if agent.config.env.split("-")[0] in ("Hopper", "Walker2d", "HalfCheetah", "Ant", "Humanoid",
                                           "InvertedPendulum", "InvertedDoublePendulum", "Reacher", "Swimmer"):
         os.environ.setdefault("MUJOCO_GL", "egl")
-    os.environ.setdefault("SDL_VIDEODRIVER", "dummy")  # pygame-drawn envs (classic control, highway)
-    os.environ.setdefault("SDL_AUDIODRIVER", "dummy")
+    os.environ.setdefault("SDL_AUDIODRIVER", "dummy")  # (SDL's dummy *video* driver blanks highway-env's frames)
     policy = None
     if attack is not None:
         victim = agent.victim()
