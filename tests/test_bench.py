@@ -28,7 +28,7 @@ TINY = {
 def test_every_preset_loads_and_names_what_it_mirrors():
     names = preset_names()
     assert {"quick", "paper-highway", "paper-atari", "paper-mujoco", "ablation-eps", "ablation-lambda",
-            "ablation-neighbours", "lstm"} <= set(names)
+            "ablation-neighbours", "lstm", "long-horizon"} <= set(names)
     for n in names:
         spec = load_spec(n)
         assert spec.mirrors and spec.methods and spec.envs
@@ -351,3 +351,20 @@ def test_report_opens_in_headless_chromium_and_shows_its_tables(fixture_db, tmp_
     assert img.shape == (900, 1200)
     dark = (img < 128).mean()
     assert 0.005 < dark < 0.5, dark  # text and table rules on a white page
+
+
+def test_learned_adversaries_are_cells_and_their_levels_columns(tmp_path):
+    data = {**TINY, "seeds": 1, "methods": [{"name": "PPO", "algo": "ppo"}],
+            "evaluation": {"episodes": 2, "attacks": ["none"]},
+            "adversaries": [{"kind": "rs", "steps": 256, "eps": 0.1, "levels": [1, 5]}]}
+    spec = parse_spec(data, "tiny")
+    kinds = [(c["kind"], c.get("attack")) for c in build_cells(spec, tmp_path / "bench")]
+    assert kinds == [("train", None), ("adversary", None), ("eval", "none"), ("eval", "rs:level=1"),
+                     ("eval", "rs:level=5")]
+    outcome = run_grid(spec, tmp_path / "a.db", tmp_path / "bench", progress=False, log=lambda line: None)
+    assert outcome.done == 5 and not outcome.failed, outcome.failed
+    res = collect(spec, tmp_path / "a.db", tmp_path / "bench")
+    assert [c.label for c in res.columns()] == ["Unperturbed", "RS level=1", "RS level=5"]
+    assert all(c.text != "n/a" for _, cells in results_table(res)[1] for c in cells)
+    with pytest.raises(AcoeError, match=r"tiny.adversaries\[0\].levels: attacker levels run from 1 to 5"):
+        parse_spec({**data, "adversaries": [{"kind": "rs", "levels": [6]}]}, "tiny")

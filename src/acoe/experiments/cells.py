@@ -56,10 +56,12 @@ def build_cells(spec: GridSpec, out_root: str | Path) -> list[dict[str, Any]]:
                 train.append(tc)
                 targets = []
                 for a in spec.adversaries:
-                    ac_content = {"train": key, "adversary": a.kind, "steps": a.steps, "eps": a.eps, "seed": a.seed}
+                    ac_content = {"train": key, "adversary_kind": a.kind, "steps": a.steps, "eps": a.eps,
+                                  "seed": a.seed}
                     akey = _key("adversary", ac_content)
                     adv.append({"key": akey, "kind": "adversary", "grid": spec.name, "method": m.name, "env": env,
                                 "run_seed": seed, **ac_content,
+                                "adversary": None,
                                 "path": str(root / "adversaries" / f"{run_dir.name}_{a.kind}_{akey[-6:]}")})
                     for attack in ([a.kind] if not a.levels else [f"{a.kind}:level={k}" for k in a.levels]):
                         targets.append((attack, akey, [a.eps] if a.eps is not None else None))
@@ -79,7 +81,7 @@ def describe(cell: dict[str, Any]) -> str:
     if cell["kind"] == "train":
         what = f"{cell['steps']:,} steps"
     elif cell["kind"] == "adversary":
-        what = f"{cell['adversary']} adversary"
+        what = f"{cell['adversary_kind']} adversary"
     else:
         what = cell["attack"] + (f" ε {','.join(f'{e:g}' for e in cell['eps'])}" if cell.get("eps") else "")
     return f"{cell['kind']:9s} {cell['env']} {cell['method']} s{seed}: {what}"
@@ -157,7 +159,7 @@ def _adversary(cell: dict[str, Any], db) -> None:
     out = Path(cell["path"])
     if out.exists():
         shutil.rmtree(out)  # adversary training has no checkpoints to resume from
-    train_adversary(agent, cell["adversary"], cell["steps"], out, eps=eps, seed=cell["seed"], progress=False)
+    train_adversary(agent, cell["adversary_kind"], cell["steps"], out, eps=eps, seed=cell["seed"], progress=False)
     db.finish_cell(cell["key"], run_uid=agent.run.uid, result={"path": str(out), "eps": eps})
 
 

@@ -182,6 +182,12 @@ def run_grid(spec: GridSpec, db_path: str | Path, out_root: str | Path = "runs/b
                     pending.remove(c)
                     running[pool.submit(c, db_path)] = c
                 if not running:
+                    for c in pending:  # cannot happen with build_cells' order; never leave a cell silently
+                        error = "blocked: a cell it needs is neither done nor failed"
+                        with ResultsDB(db_path) as db:
+                            db.fail_cell(c["key"], error)
+                        outcome.failed.append((describe(c), error))
+                        report(f"FAILED {describe(c)}: {error}")
                     break
                 handle, result = pool.wait_any(list(running), db_path)
                 cell = running.pop(handle)
