@@ -1,0 +1,18 @@
+version: 1
+name: cacoe-hopper
+mirrors: "where C-ACoE's robustness comes from, on Hopper-v5 (cf. Table 3's Hopper column): PPO, A2B, A3B, A3B with the official code's recipe (profile=reference), and its smoothness term alone (λ 0), 1M steps × 3 seeds, under random, PGD, PGD-action and MAD"
+envs: [Hopper-v5]
+methods:
+  - {name: PPO, algo: ppo}
+  - {name: A2B, algo: a2b-ppo}
+  - {name: A3B, algo: a3b-ppo}
+  - {name: A3B (reference), algo: a3b-ppo, set: {profile: reference}}
+  - {name: "smoothness only (λ 0)", algo: a3b-ppo,
+     set: {robust_lambda: 0, belief: uniform, smoothness_coef: 0.1, smoothness_eps: 0.075}}
+seeds: 3
+steps: 1000000
+evaluation:
+  episodes: 50
+  seed: 0
+  n_envs: 25
+  attacks: [none, random, pgd, pgd-action, mad]
