@@ -311,6 +311,9 @@ def test_bench_cli_end_to_end(cli, tmp_path):
     code, out, err = cli("bench", "tiny.yaml", "--db", "b.db", "--out", "bench", "--no-progress")
     assert code == 0, err
     assert "PPO" in out and "Unperturbed" in out and (tmp_path / "bench" / "tiny" / "report" / "report.html").is_file()
+    code, out, _ = cli("bench", "tiny.yaml", "--db", "b.db", "--out", "bench", "--dry-run", "--seeds", "2")
+    assert code == 0 and out.count("done ") == 6 and out.count("new ") == 6
+    assert "12 cells, 6 done; 1,024 training steps to go" in out
     code, out, err = cli("report", "--preset", "tiny.yaml", "--db", "b.db", "--out", "bench", "--format", "md")
     assert code == 0, err
     assert "results.md" in out and (tmp_path / "bench" / "tiny" / "report" / "results.md").is_file()

@@ -285,6 +285,7 @@ def bench(
     out: Annotated[Path, typer.Option(help="where the grid's run directories go")] = Path("runs/bench"),
     report_dir: Annotated[Optional[Path], typer.Option("--report", help="report directory (default: OUT/GRID/report)")] = None,
     progress: Annotated[bool, typer.Option(help="show a progress bar")] = True,
+    dry_run: Annotated[bool, typer.Option("--dry-run", help="list the grid's cells and their status; run nothing")] = False,
     db: DbOption = None,
 ) -> None:
     """Run a benchmark grid (resumable: done cells are skipped), then print its table and write its report."""
@@ -303,9 +304,27 @@ def bench(
         raise AcoeError("name a preset or a grid spec file (acoe bench --list shows the presets)")
     spec = load_spec(grid, seeds=seeds, steps=steps, episodes=episodes)
     db_path = db or default_db_path()
-    outcome = run_grid(spec, db_path, out_root=out, workers=workers, ray=ray, ray_address=ray_address,
-                       progress=progress and sys.stderr.isatty(),
-                       log=lambda line: err_console.print(line, markup=False, highlight=False))
+    if dry_run:
+        from .experiments.cells import build_cells, describe
+
+        cells = build_cells(spec, Path(out).resolve())
+        status = {}
+        if Path(db_path).exists():
+            with _open_db(db_path) as store:
+                status = {r["key"]: r["status"] for r in store.cells(spec.name)}
+        for c in cells:
+            console.print(f"{status.get(c['key'], 'new'):8s} {describe(c)}", markup=False, highlight=False)
+        steps_total = sum(c["steps"] for c in cells if c["kind"] == "train" and status.get(c["key"]) != "done")
+        console.print(f"{len(cells)} cells, {sum(status.get(c['key']) == 'done' for c in cells)} done; "
+                      f"{steps_total:,} training steps to go")
+        return
+    try:
+        outcome = run_grid(spec, db_path, out_root=out, workers=workers, ray=ray, ray_address=ray_address,
+                           progress=progress and sys.stderr.isatty(),
+                           log=lambda line: err_console.print(line, markup=False, highlight=False))
+    except KeyboardInterrupt:
+        err_console.print("interrupted; finished cells are kept — rerun the same command to resume", highlight=False)
+        sys.exit(130)
     res = collect(spec, db_path, out)
     _print_table(res)
     where = report_dir or out / spec.name / "report"
