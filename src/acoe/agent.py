@@ -102,10 +102,34 @@ class Agent:
         return policy_input_bounds(self.config.env, self.config.normalize_obs, self.config.clip_obs,
                                    observation_space=self.model.observation_space)
 
+    @property
+    def recurrent(self) -> bool:
+        """An LSTM policy: `act` carries its state from call to call (see `reset`, `end_episode`)."""
+        return hasattr(self.model.policy, "lstm_actor")
+
     def act(self, obs: np.ndarray, deterministic: bool = True) -> np.ndarray:
-        """Actions for a batch of policy inputs ``[n_envs, *obs_shape]``."""
-        actions, _ = self.model.predict(obs, deterministic=deterministic)
+        """Actions for a batch of policy inputs ``[n_envs, *obs_shape]`` — one env step; an LSTM
+        policy remembers the inputs it has read (state per env, reset by `end_episode`)."""
+        if not self.recurrent:
+            actions, _ = self.model.predict(obs, deterministic=deterministic)
+            return actions
+        n = len(obs)
+        if getattr(self, "_starts", None) is None or len(self._starts) != n:
+            self.reset(n)
+        actions, self._lstm_state = self.model.predict(obs, state=self._lstm_state, episode_start=self._starts,
+                                                       deterministic=deterministic)
+        self._starts = np.zeros(n, dtype=bool)
         return actions
+
+    def reset(self, n: int = 1) -> None:
+        """Forget what an LSTM policy has read: the next `act` starts every env's episode."""
+        self._lstm_state, self._starts = None, np.ones(n, dtype=bool)
+
+    def end_episode(self, i: int) -> dict:
+        """Env i's episode ended: an LSTM policy starts the next one from a fresh state."""
+        if getattr(self, "_starts", None) is not None:
+            self._starts[i] = True
+        return {}
 
     def victim(self):
         """The differentiable `Victim` view of this agent's policy (for attacks)."""
@@ -127,7 +151,8 @@ class Agent:
             attack.check(victim)
             policy = AttackedPolicy(victim, attack)
         else:
-            policy = lambda o: self.act(o, deterministic)  # noqa: E731
+            policy = _Actor(self, deterministic)
+            self.reset(n_envs)
         venv = self.make_env(n_envs=n_envs, seed=seed, episodes=episodes)
         try:
             if attack is not None:
@@ -135,6 +160,19 @@ class Agent:
             return evaluate(policy, venv, episodes, progress=progress)
         finally:
             venv.close()
+
+
+class _Actor:
+    """The agent's own (clean) policy for `evaluation.evaluate`, told when episodes end."""
+
+    def __init__(self, agent: Agent, deterministic: bool):
+        self.agent, self.deterministic = agent, deterministic
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        return self.agent.act(obs, self.deterministic)
+
+    def end_episode(self, i: int) -> dict:
+        return self.agent.end_episode(i)
 
 
 def load(path: str | Path, device: str = "auto") -> Agent:

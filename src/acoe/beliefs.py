@@ -21,6 +21,7 @@ below float32 resolution. Everything is batched over B·n rows; the only Python 
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import torch
@@ -150,3 +151,57 @@ def uniform(points: torch.Tensor) -> Belief:
     B, n = points.shape[:2]
     w = torch.full((B, n), 1.0 / n, dtype=torch.float64, device=points.device)
     return Belief(w, torch.zeros_like(w))
+
+
+def belief(method: str, victim, x_obs: torch.Tensor, points: torch.Tensor, threat: ThreatModel,
+           temperature: float, pgd_steps: int = 50, pgd_step: float = 0.05,
+           generator: torch.Generator | None = None) -> Belief:
+    """`method` (a2b, a3b or uniform) over given `points` ``[B, n, *obs]``."""
+    if method == "a2b":
+        return a2b(victim, x_obs, points, temperature)
+    if method == "a3b":
+        return a3b(victim, x_obs, points, threat, pgd_steps, pgd_step, temperature, generator)
+    return uniform(points)
+
+
+def history(method: str, step_view: Callable, x_obs: torch.Tensor, points: torch.Tensor, threat: ThreatModel,
+            prev_index: torch.Tensor, has_prev: torch.Tensor, topk: int, temperature: float,
+            pgd_steps: int = 50, pgd_step: float = 0.05, generator: torch.Generator | None = None) -> Belief:
+    """Two-step (state-history) beliefs over each row's neighbourhood ``points`` ``[N, n, d]``.
+
+    `step_view(rows, pair)` returns the policy view (a `recurrent.BoundPolicy`) of those rows:
+    single-step at the actual history (pair False), or over pairs (s_0, s_1) read from the state
+    before the previous observation (pair True). Step 1: single-step beliefs b(s_1) for every row.
+    Step 2, for rows with a previous observation in the same episode (`has_prev` ``[N]`` bool, row
+    `prev_index`): pairs (s_1, s_0) ∈ N(s_o,1) × the previous row's k most believed neighbours,
+    b(s_1, s_0) ∝ exp(score(s_1, s_0)/T) over all k·n pairs (A2B: KL(π(s_1,s_0) ‖ π(s_o,1,s_o,0));
+    A3B: the ratio z with a joint surrogate attack ν on both steps), and b(s_1) = Σ_{s_0} b(s_1, s_0).
+    Rows without a previous observation keep the single-step belief.
+    """
+    N, n, d = points.shape
+    all_rows = torch.arange(N, device=points.device)
+    first = belief(method, step_view(all_rows, False), x_obs, points, threat, temperature, pgd_steps, pgd_step,
+                   generator)
+    rows = torch.nonzero(has_prev, as_tuple=False).squeeze(-1)
+    if method == "uniform" or len(rows) == 0:
+        return first
+    k = min(topk, n)
+    prev = prev_index[rows]
+    top = first.weights[prev].topk(k, -1).indices                                   # [R, k]
+    s0 = points[prev].gather(1, top.unsqueeze(-1).expand(-1, -1, d))               # [R, k, d]
+    s1 = points[rows]                                                               # [R, n, d]
+    R = len(rows)
+    pair_pts = torch.cat([s0.unsqueeze(2).expand(R, k, n, d), s1.unsqueeze(1).expand(R, k, n, d)], -1)
+    pair_obs = torch.cat([x_obs[prev], x_obs[rows]], -1)                            # [R, 2d]
+    view = step_view(rows, True)
+    pair_threat = ThreatModel(threat.eps, low=view.low, high=view.high)
+    second = belief(method, view, pair_obs, pair_pts.reshape(R, k * n, 2 * d), pair_threat, temperature,
+                    pgd_steps, pgd_step, generator)
+    weights, scores = first.weights.clone(), first.scores.clone()
+    weights[rows] = second.weights.view(R, k, n).sum(1)
+    scores[rows] = second.scores.view(R, k, n).max(1).values
+    clamped = None
+    if first.clamped is not None:
+        clamped = first.clamped.clone()
+        clamped[rows] = second.clamped.view(R, k, n).any(1)
+    return Belief(weights, scores, clamped)

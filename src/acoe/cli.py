@@ -46,7 +46,7 @@ def _record_run(db_path: Path | None):
 @app.command()
 def train(
     env: Annotated[Optional[str], typer.Option(help="environment id, e.g. CartPole-v1, Hopper-v5, ALE/Pong-v5, highway-fast-v0")] = None,
-    algo: Annotated[str, typer.Option(help="algorithm: ppo, dqn, a2b-ppo, a3b-ppo (δ-PPO), a2b-dqn, a3b-dqn (δ-DQN)")] = "ppo",
+    algo: Annotated[str, typer.Option(help="algorithm: ppo, dqn, a2b-ppo, a3b-ppo (δ-PPO), a2b-dqn, a3b-dqn (δ-DQN), ppo-lstm, a2b-lstm-ppo, a3b-lstm-ppo (history variant)")] = "ppo",
     seed: Annotated[Optional[int], typer.Option(help="random seed")] = None,
     steps: Annotated[Optional[int], typer.Option(help="total environment steps (default: the preset's)")] = None,
     out: Annotated[Optional[Path], typer.Option(help="run directory (default: runs/ENV_ALGO_sSEED_TIME)")] = None,

@@ -123,8 +123,12 @@ class AttackedPolicy:
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         v = self.victim
         x = v.to_input(obs)
+        if v.recurrent:
+            v.begin(len(x))
         x_adv = self.attack(v, x)
         a_clean, a_adv = v.act(x), v.act(x_adv)
+        if v.recurrent:  # an LSTM victim reads, and remembers, the attacked input
+            v.advance(x_adv)
         if a_adv.dim() > 1:
             diff = (a_adv - a_clean).float()
             changed = (diff.abs() > 1e-6).any(-1).float()
@@ -139,6 +143,8 @@ class AttackedPolicy:
 
     def end_episode(self, i: int) -> dict[str, float]:
         extras = self.attack.end_episode(i)
+        if self.victim.recurrent:
+            self.victim.reset_row(i)
         s = self._acc[i].copy() if self._acc is not None else np.zeros(4)
         if self._acc is not None:
             self._acc[i] = 0.0

@@ -69,6 +69,8 @@ def render_episode(agent, out: str | Path, attack=None, seed: int = 0, max_steps
         if attack is not None:
             attack.bind(venv)
         obs = venv.reset()
+        if agent.recurrent:
+            agent.reset(1)
         frames = [venv.get_images()[0]]
         total, length = 0.0, 0
         for _ in range(max_steps):

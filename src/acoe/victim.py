@@ -84,9 +84,13 @@ class Victim:
             self._a_low = torch.as_tensor(space.low, device=self.device)
             self._a_high = torch.as_tensor(space.high, device=self.device)
 
+    recurrent = False
+
     @classmethod
     def from_agent(cls, agent) -> Victim:
         low, high = agent.input_bounds()
+        if hasattr(agent.model.policy, "lstm_actor"):
+            cls = _recurrent_victim_class()
         victim = cls(agent.model, pixels=agent.config.hp.policy == "cnn" or agent.model.observation_space.dtype == np.uint8,
                      low=low, high=high)
         victim.uid = agent.run.uid if agent.run is not None else None
@@ -152,3 +156,15 @@ class Victim:
 
     def env_actions(self, actions: torch.Tensor) -> np.ndarray:
         return actions.detach().cpu().numpy()
+
+
+def _recurrent_victim_class():
+    """`Victim` with the LSTM-state handling of `recurrent.RecurrentVictim`."""
+    from .recurrent import RecurrentVictim
+
+    class LSTMVictim(RecurrentVictim, Victim):
+        def __init__(self, *args, **kwargs):
+            Victim.__init__(self, *args, **kwargs)
+            self._init_recurrent()
+
+    return LSTMVictim

@@ -9,6 +9,7 @@ from ..errors import AcoeError, suggest
 from .delta_dqn import A2BDQNParams, A3BDQNParams, build_delta_dqn
 from .delta_ppo import A2BPPOParams, A3BPPOParams, build_delta_ppo
 from .dqn import DQNParams, build_dqn
+from .lstm_ppo import A2BLSTMPPOParams, A3BLSTMPPOParams, LSTMPPOParams, build_delta_lstm_ppo, build_lstm_ppo
 from .ppo import PPOParams, build_ppo
 
 
@@ -47,6 +48,18 @@ def _delta_dqn_class():
     return DeltaDQN
 
 
+def _lstm_class():
+    from sb3_contrib import RecurrentPPO
+
+    return RecurrentPPO
+
+
+def _delta_lstm_class():
+    from .lstm_ppo import DeltaLSTMPPO
+
+    return DeltaLSTMPPO
+
+
 def _dqn_class():
     from stable_baselines3 import DQN
 
@@ -62,6 +75,12 @@ ALGORITHMS: dict[str, AlgoSpec] = {
                         "ppo", "δ-PPO with A2B beliefs (C-ACoE)"),
     "a3b-ppo": AlgoSpec("a3b-ppo", A3BPPOParams, build_delta_ppo, _delta_ppo_class, ("Box", "Discrete"),
                         "ppo", "δ-PPO with A3B beliefs (C-ACoE)"),
+    "ppo-lstm": AlgoSpec("ppo-lstm", LSTMPPOParams, build_lstm_ppo, _lstm_class, ("Box", "Discrete"), "ppo",
+                         "PPO with an LSTM policy (sb3-contrib RecurrentPPO)"),
+    "a2b-lstm-ppo": AlgoSpec("a2b-lstm-ppo", A2BLSTMPPOParams, build_delta_lstm_ppo, _delta_lstm_class,
+                             ("Box", "Discrete"), "ppo", "δ-PPO on an LSTM policy, two-step A2B beliefs"),
+    "a3b-lstm-ppo": AlgoSpec("a3b-lstm-ppo", A3BLSTMPPOParams, build_delta_lstm_ppo, _delta_lstm_class,
+                             ("Box", "Discrete"), "ppo", "δ-PPO on an LSTM policy, two-step A3B beliefs"),
     "a2b-dqn": AlgoSpec("a2b-dqn", A2BDQNParams, build_delta_dqn, _delta_dqn_class, ("Discrete",),
                         "delta-dqn", "δ-DQN with A2B beliefs (C-ACoE)"),
     "a3b-dqn": AlgoSpec("a3b-dqn", A3BDQNParams, build_delta_dqn, _delta_dqn_class, ("Discrete",),

@@ -119,8 +119,9 @@ class StepRecorder(VecEnvWrapper):
         return obs, rewards, dones, infos
 
 
-class DeltaPPO(PPO):
-    """SB3 PPO with the C-ACoE advantage correction; `delta` holds the C-ACoE settings."""
+class CACoEMixin:
+    """The C-ACoE advantage correction over an SB3 on-policy algorithm (PPO, RecurrentPPO);
+    `delta` holds the C-ACoE settings."""
 
     def __init__(self, *args, delta: DeltaPPOParams | None = None, **kwargs):
         self.delta = delta
@@ -245,7 +246,7 @@ class DeltaPPO(PPO):
         else:
             reward_loss = self._fit_reward_model(stored, acts, rewards)
 
-        pts, belief = belief_over_neighbourhood(victim, x, d, self._aux_generator)
+        pts, belief = self._beliefs(victim, x)
         dr = delta_r(self._on_inputs(victim, self.reward_model), x, acts, pts, belief.weights).view(T, E).cpu()
 
         delta_of = self._on_inputs(victim, self.delta_net)
@@ -275,6 +276,10 @@ class DeltaPPO(PPO):
                            "delta_hat_mean": float(dhat.mean()), "lambda": lam,
                            "reward_loss": reward_loss}.items():
             self.logger.record(f"cacoe/{key}", value)
+
+    def _beliefs(self, victim, x: torch.Tensor):
+        """(neighbourhood ``[N, n, *obs]``, Belief) for the rollout's inputs `x` ``[N, *obs]``."""
+        return belief_over_neighbourhood(victim, x, self.delta, self._aux_generator)
 
     def _ramp(self, warmup: float) -> float:
         if warmup <= 0:
@@ -346,6 +351,10 @@ class DeltaPPO(PPO):
         loss = regress(OnFeatures(self.delta_net, self._encode), self.delta_optimizer, (x,), target,
                        self.n_epochs * max(len(target) // batch, 1), batch, self._aux_generator)
         self.logger.record("cacoe/delta_loss", loss)
+
+
+class DeltaPPO(CACoEMixin, PPO):
+    """SB3 PPO with the C-ACoE advantage correction; `delta` holds the C-ACoE settings."""
 
 
 def build_delta_ppo(cfg, venv, device: str, tensorboard_log: str | None):

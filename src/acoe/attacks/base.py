@@ -56,8 +56,13 @@ class Attack:
     def run(self, victim, x: torch.Tensor) -> torch.Tensor:
         raise NotImplementedError
 
+    #: whether the attack works on LSTM victims (it only reads π and V at the current step)
+    supports_recurrent = False
+
     def check(self, victim) -> None:
         """Refuse, with the reason, a victim that lacks what this attack needs."""
+        if getattr(victim, "recurrent", False) and not self.supports_recurrent:
+            raise AcoeError(f"attack '{self.name}' does not support recurrent (LSTM) victims yet")
         for need in self.needs:
             if need == "q" and not victim.has_q:
                 raise AcoeError(f"attack '{self.name}' needs a Q-function, which this {victim.kind} victim lacks")

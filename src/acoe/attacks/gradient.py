@@ -104,6 +104,8 @@ class PGDParams:
 class GradientAttack(Attack):
     """Shared machinery: pick the objective, run signed ascent."""
 
+    supports_recurrent = True
+
     Params = PGDParams
     default_objective: str = "auto"
 
@@ -178,6 +180,8 @@ class MAD(GradientAttack):
 
 @register
 class Random(Attack):
+    supports_recurrent = True
+
     name = "random"
     summary = "uniform noise in the ε-ball"
 

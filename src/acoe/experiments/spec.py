@@ -50,7 +50,6 @@ PLANNED_METHODS = {
     "sa-ppo": "SA-PPO", "radial-ppo": "RADIAL-PPO", "wocar-ppo": "WocaR-PPO", "rad-ppo": "RAD-PPO",
     "protected-ppo": "Protected-PPO", "carrl": "CARRL", "bcl": "BCL", "sa-dqn": "SA-DQN",
     "radial-dqn": "RADIAL-DQN", "wocar-dqn": "WocaR-DQN", "rad-dqn": "RAD-DQN", "car-dqn": "CAR-DQN",
-    "a2b-lstm-ppo": "A2B (LSTM)", "a3b-lstm-ppo": "A3B (LSTM)", "ppo-lstm": "PPO (LSTM)",
 }
 
 
