@@ -96,10 +96,9 @@ class RecurrentVictim:
         if self.state is None or self.state[0].shape[1] != n:
             self.state, self.vstate = self.stepper.zero_state(n), self.stepper.zero_state(n)
 
-    def _rows(self, state, x: torch.Tensor):
-        if state is None:
-            self.begin(len(x))
-            state = self.state if state is None else state
+    @staticmethod
+    def _rows(state, x: torch.Tensor):
+        """`state` matched to the rows of `x` (B·m inputs ↔ state row ⌊i/m⌋)."""
         m = max(len(x) // state[0].shape[1], 1)
         return repeat_state(state, m) if m > 1 else state
 

@@ -52,8 +52,9 @@ def render_episode(agent, out: str | Path, attack=None, seed: int = 0, max_steps
         raise AcoeError(f"unknown video format '{out.suffix}' (use .gif or .mp4)")
     if max_steps < 1 or fps < 1 or every < 1:
         raise AcoeError("--max-steps, --fps and --every must be positive")
-    if agent.config.env.split("-")[0] in ("Hopper", "Walker2d", "HalfCheetah", "Ant", "Humanoid",
-                                          "InvertedPendulum", "InvertedDoublePendulum", "Reacher", "Swimmer"):
+    from .envs import env_info
+
+    if env_info(agent.config.env).family == "mujoco":
         os.environ.setdefault("MUJOCO_GL", "egl")
     os.environ.setdefault("SDL_AUDIODRIVER", "dummy")  # (SDL's dummy *video* driver blanks highway-env's frames)
     policy = None

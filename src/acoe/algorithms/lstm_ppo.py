@@ -100,10 +100,8 @@ class DeltaLSTMPPO(CACoEMixin, RecurrentPPO):
         has_prev = (rows >= E) & (starts < 0.5)
         prev_index = (rows - E).clamp_min(0)
         x = x.flatten(1)  # beliefs over flat inputs (highway's [vehicles, features] included)
-        low, high = (None if b is None or np.ndim(b) == 0 else np.asarray(b, dtype=np.float32).reshape(-1)
-                     for b in (victim.low, victim.high))
-        low = victim.low if low is None else low
-        high = victim.high if high is None else high
+        flat_bound = lambda b: b if b is None or np.ndim(b) == 0 else np.asarray(b, np.float32).reshape(-1)  # noqa: E731
+        low, high = flat_bound(victim.low), flat_bound(victim.high)
         threat = ThreatModel(d.belief_eps, low=low, high=high)
         pts = B.neighbourhood(x, threat, d.neighbours, d.neighbourhood, d.include_observed, self._aux_generator)
 

@@ -26,7 +26,8 @@ def _key(kind: str, content: dict[str, Any]) -> str:
     return f"{kind}-{digest}"
 
 
-def _slug(text: str) -> str:
+def slug(text: str) -> str:
+    """A file-name-safe lower-case form: runs of other characters become one dash."""
     return re.sub(r"[^A-Za-z0-9]+", "-", text).strip("-").lower()
 
 
@@ -40,7 +41,7 @@ def attack_specs(spec: GridSpec) -> list[str]:
 
 def build_cells(spec: GridSpec, out_root: str | Path) -> list[dict[str, Any]]:
     """Every cell of `spec`, in dependency order: training, then adversaries, then evaluations."""
-    root = Path(out_root) / _slug(spec.name)
+    root = Path(out_root) / slug(spec.name)
     train, adv, evals = [], [], []
     for env in spec.envs:
         for m in spec.methods:
@@ -50,7 +51,7 @@ def build_cells(spec: GridSpec, out_root: str | Path) -> list[dict[str, Any]]:
                 content = {"env": env, "algo": m.algo, "seed": seed, "steps": spec.steps_for(env, m),
                            "set": spec.overrides_for(env, m)}
                 key = _key("train", content)
-                run_dir = root / f"{_slug(env)}_{_slug(m.name)}_s{seed}_{key[-6:]}"
+                run_dir = root / f"{slug(env)}_{slug(m.name)}_s{seed}_{key[-6:]}"
                 tc = {"key": key, "kind": "train", "grid": spec.name, "method": m.name, **content,
                       "path": str(run_dir)}
                 train.append(tc)

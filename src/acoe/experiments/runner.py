@@ -207,11 +207,3 @@ def run_grid(spec: GridSpec, db_path: str | Path, out_root: str | Path = "runs/b
     log(f"grid {spec.name}: {outcome.done} cells done, {len(outcome.failed)} failed, "
         f"{outcome.skipped} already done, {outcome.wall:.0f} s")
     return outcome
-
-
-def grid_cells(spec: GridSpec, db_path: str | Path) -> list[Any]:
-    """The database rows of `spec`'s cells (status, errors)."""
-    from ..store import ResultsDB
-
-    with ResultsDB(db_path) as db:
-        return db.cells(spec.name)

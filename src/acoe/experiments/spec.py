@@ -26,7 +26,6 @@ as missing; anything else unknown is refused with the path of the bad entry.
 
 from __future__ import annotations
 
-import hashlib
 import json
 from dataclasses import dataclass, field
 from importlib import resources
@@ -100,9 +99,6 @@ class GridSpec:
 
     def overrides_for(self, env: str, method: Method) -> dict[str, str]:
         return {**self.overrides, **_as_set(self.envs[env].get("set", {}), f"envs.{env}.set"), **method.overrides}
-
-    def fingerprint(self) -> str:
-        return hashlib.sha256(json.dumps(self.raw, sort_keys=True, default=str).encode()).hexdigest()[:12]
 
 
 def preset_names() -> list[str]:

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..experiments.cells import slug
 from .tables import ATTACK_LABELS, Results
 
 
@@ -35,10 +36,6 @@ def _save(fig, out: Path, stem: str) -> list[Path]:
     return paths
 
 
-def _slug(s: str) -> str:
-    return "".join(ch if ch.isalnum() else "-" for ch in s).strip("-").lower()
-
-
 def robustness_bars(res: Results, out: Path) -> list[Path]:
     plt = _plt()
     paths = []
@@ -58,7 +55,7 @@ def robustness_bars(res: Results, out: Path) -> list[Path]:
         ax.set_ylabel("return")
         ax.set_title(f"{env}: return under attack")
         ax.legend(fontsize=8)
-        paths += _save(fig, out, f"robustness-{_slug(env)}")
+        paths += _save(fig, out, f"robustness-{slug(env)}")
     return paths
 
 
@@ -92,7 +89,7 @@ def return_vs_eps(res: Results, out: Path) -> list[Path]:
                 eps = sorted({k[3] for k in res.scores if k[0] == env and k[2] == sp})
                 if len(eps) >= 2:
                     paths += _line_plot(res, env, eps, [(sp, e) for e in eps], f"{env}: {ATTACK_LABELS.get(attack, attack)}",
-                                        "attack ε (policy-input units)", out, f"eps-{_slug(env)}-{_slug(sp)}")
+                                        "attack ε (policy-input units)", out, f"eps-{slug(env)}-{slug(sp)}")
     return paths
 
 
@@ -124,7 +121,7 @@ def attacker_strength(res: Results, out: Path) -> list[Path]:
                 keys.append((specs[i], eps[0] if eps else 0.0))
             paths += _line_plot(res, env, [xs[i] for i in order], keys,
                                 f"{env}: {ATTACK_LABELS.get(attack, attack)} by {key}", key, out,
-                                f"strength-{_slug(env)}-{_slug(attack)}-{_slug(key)}")
+                                f"strength-{slug(env)}-{slug(attack)}-{slug(key)}")
     return paths
 
 
@@ -166,7 +163,7 @@ def training_curves(res: Results, out: Path, points: int = 100, window: int = 20
             ax.set_ylabel(f"episode return ({window}-episode mean)")
             ax.set_title(f"{env}: training")
             ax.legend(fontsize=8)
-            paths += _save(fig, out, f"training-{_slug(env)}")
+            paths += _save(fig, out, f"training-{slug(env)}")
     return paths
 
 
