@@ -358,3 +358,26 @@ def test_critical_output_stays_in_the_ball(agents):
     fresh = agent.make_env(n_envs=3, seed=0)
     again.bind(fresh)
     assert torch.equal(again(victim, victim.to_input(fresh.reset())), out)  # same seed, same output
+
+
+def test_rowwise_ascent_drops_fixed_points_and_keeps_the_result():
+    """A linear objective walks each row to the box corner it points at, where the update is a
+    fixed point; a zero-gradient row is one from the start. The row-subset loop must return
+    exactly the full-batch result while evaluating the converged rows no more."""
+    from acoe.attacks.gradient import signed_ascent
+
+    x = torch.zeros(3, 2)
+    w = torch.tensor([[1.0, -1.0], [0.5, 2.0], [0.0, 0.0]])
+    threat = ThreatModel(0.1)
+    seen: list[int] = []
+
+    def f_rows(v, rows):
+        seen.append(len(rows))
+        return (v * w[rows]).sum(-1)
+
+    full = signed_ascent(lambda v: (v * w).sum(-1), x, threat, 20, 0.05, torch.Generator().manual_seed(3))
+    rows = signed_ascent(f_rows, x, threat, 20, 0.05, torch.Generator().manual_seed(3), rowwise=True)
+    assert torch.equal(full, rows)
+    assert torch.allclose(rows[:2], torch.tensor([[0.1, -0.1], [0.1, 0.1]]))
+    assert seen[0] == 3 and seen[1] == 2  # the zero-gradient row stops after its first step
+    assert len(seen) <= 6 and seen[-1] >= 1  # corners reached within 2ε/α = 4 steps, then done

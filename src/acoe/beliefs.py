@@ -121,7 +121,11 @@ def surrogate(victim, points: torch.Tensor, threat: ThreatModel, steps: int = 50
     with torch.no_grad():
         clean = victim.dist(flat).detach()
     g = generator if generator is not None else torch.Generator().manual_seed(0)
-    nu = signed_ascent(lambda v: kl(victim.dist(v), clean), flat, threat, steps, step * threat.eps, g)
+    if getattr(victim, "stateful", False):  # rows matched to LSTM states by position: whole batch
+        nu = signed_ascent(lambda v: kl(victim.dist(v), clean), flat, threat, steps, step * threat.eps, g)
+    else:  # rows that reach a fixed point of the PGD step drop out
+        nu = signed_ascent(lambda v, rows: kl(victim.dist(v), clean.rows(rows)), flat, threat, steps,
+                           step * threat.eps, g, rowwise=True)
     return nu.view_as(points)
 
 

@@ -57,6 +57,8 @@ def mask_state(state, starts: torch.Tensor):
 class BoundPolicy:
     """π(x | fixed state) per row; see the module docstring. `low`/`high` bound one input."""
 
+    stateful = True  # dist needs the whole batch (rows are matched to states by position)
+
     def __init__(self, stepper: LSTMStepper, state, pair: bool = False, obs_dim: int | None = None,
                  low=None, high=None):
         self.stepper, self.state, self.pair, self.obs_dim = stepper, state, pair, obs_dim
@@ -84,6 +86,7 @@ class RecurrentVictim:
     acted on, and `reset_row` starts env i's next episode from zeros."""
 
     recurrent = True
+    stateful = True  # dist needs the whole batch (rows are matched to states by position)
 
     def _init_recurrent(self) -> None:
         pol = self.policy

@@ -39,6 +39,11 @@ class ActionDist:
         det = lambda t: None if t is None else t.detach()  # noqa: E731
         return ActionDist(det(self.mean), det(self.log_std), det(self.logits))
 
+    def rows(self, index: torch.Tensor) -> ActionDist:
+        """The distributions of the batch rows `index` (a LongTensor)."""
+        pick = lambda t: None if t is None else t[index]  # noqa: E731
+        return ActionDist(pick(self.mean), pick(self.log_std), pick(self.logits))
+
 
 def kl(p: ActionDist, q: ActionDist) -> torch.Tensor:
     """KL(p ‖ q) per batch row ``[B]`` (nats), written without cancelling O(1) terms.

@@ -60,28 +60,59 @@ def objective(victim, name: str, x: torch.Tensor) -> Callable[[torch.Tensor], to
 
 
 def signed_ascent(f, x: torch.Tensor, threat, steps: int, step_size: float, generator: torch.Generator,
-                  random_start: bool = True, noise: float = 0.0) -> torch.Tensor:
-    """Maximize f over the feasible set around `x`; returns the best iterate per row.
+                  random_start: bool = True, noise: float = 0.0, rowwise: bool = False) -> torch.Tensor:
+    """Maximize f over the feasible set around `x` ``[B, *obs]``; returns the best iterate per row.
 
     Step i: x̃ ← Π(x̃ + α·sign(∇f + noise·√(2α)/(i+2)·ξ)), ξ ~ N(0, I) — stochastic-gradient
     Langevin noise with a decaying scale when noise > 0 (the peers' MAD uses noise = 1).
+
+    With `rowwise`, f is called as f(x̃_rows, rows) on the rows `rows` (a LongTensor) only, and
+    without noise a row whose step left it where it was (a fixed point of the update: every
+    coordinate at a face of the box it is pushed against, or with zero gradient) is dropped,
+    since every later step would repeat it — the same result for fewer evaluations.
     """
     xa = threat.sample(x, generator) if random_start else x.clone()
     best, best_val = xa.clone(), torch.full(x.shape[:1], -math.inf, dtype=torch.float64, device=x.device)
+    if not rowwise:
+        for i in range(steps + 1):
+            xa = xa.detach().requires_grad_(True)
+            val = f(xa)
+            better = val.detach().double() > best_val
+            best[better] = xa.detach()[better]
+            best_val = torch.where(better, val.detach().double(), best_val)
+            if i == steps:
+                break
+            (grad,) = torch.autograd.grad(val.sum(), xa)
+            xa = threat.project(xa.detach() + step_size * _noisy(grad, noise, step_size, i, generator), x)
+        return best
+    lo, hi = threat.box(x)
+    active = torch.arange(len(x), device=x.device)
     for i in range(steps + 1):
-        xa = xa.detach().requires_grad_(True)
-        val = f(xa)
-        better = val.detach().double() > best_val
-        best[better] = xa.detach()[better]
-        best_val = torch.where(better, val.detach().double(), best_val)
+        xs = xa[active].requires_grad_(True)
+        val = f(xs, active)
+        v = val.detach().double()
+        better = v > best_val[active]
+        best[active[better]] = xs.detach()[better]
+        best_val[active] = torch.where(better, v, best_val[active])
         if i == steps:
             break
-        (grad,) = torch.autograd.grad(val.sum(), xa)
-        if noise > 0:
-            xi = torch.randn(x.shape, generator=generator, dtype=x.dtype).to(x.device)
-            grad = grad + noise * math.sqrt(2 * step_size) / (i + 2) * xi
-        xa = threat.project(xa.detach() + step_size * grad.sign(), x)
+        (grad,) = torch.autograd.grad(val.sum(), xs)
+        step = xs.detach() + step_size * _noisy(grad, noise, step_size, i, generator)
+        new = torch.minimum(torch.maximum(step, lo[active]), hi[active])
+        xa[active] = new
+        if noise == 0:
+            active = active[(new != xs.detach()).flatten(1).any(1)]
+            if len(active) == 0:
+                break
     return best
+
+
+def _noisy(grad: torch.Tensor, noise: float, step_size: float, i: int, generator: torch.Generator) -> torch.Tensor:
+    """sign(∇f + Langevin noise of step i)."""
+    if noise > 0:
+        xi = torch.randn(grad.shape, generator=generator, dtype=grad.dtype).to(grad.device)
+        grad = grad + noise * math.sqrt(2 * step_size) / (i + 2) * xi
+    return grad.sign()
 
 
 @dataclass
