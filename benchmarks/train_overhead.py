@@ -7,7 +7,9 @@ Both run as fresh processes (imports included), alternating, on Hopper-v5 with t
 preset (2,048-step rollouts, 10 epochs, 32 minibatches, normalized observations and rewards,
 64-64 tanh networks, annealed learning rate). Prints each time and the ratio acoe / SB3
 (target ≤ 1.05: the acoe layer — progress bar, curve, checkpoints, database — adds nothing
-measurable).
+measurable). Against a δ-PPO algorithm it also prints the C-ACoE step's share of each δ-PPO
+run's wall time (the `seconds` of its stats.csv), a ratio that other load on the machine between
+runs cannot skew.
 
     python benchmarks/train_overhead.py --steps 40960 --repeats 3
     python benchmarks/train_overhead.py --against a3b-ppo --steps 20480 --repeats 2
@@ -16,6 +18,7 @@ measurable).
 from __future__ import annotations
 
 import argparse
+import csv
 import statistics
 import subprocess
 import sys
@@ -58,6 +61,7 @@ def main() -> None:
     acoe_cli = [sys.executable, "-m", "acoe.cli"]
     other = args.against or "sb3"
     times: dict[str, list[float]] = {"acoe": [], other: []}
+    shares: list[float] = []
     with tempfile.TemporaryDirectory() as tmp:
         for r in range(args.repeats):
             order = ("acoe", other) if r % 2 == 0 else (other, "acoe")
@@ -73,11 +77,21 @@ def main() -> None:
                     cmd = [sys.executable, "-c", PLAIN_SB3, str(args.steps), str(args.seed), str(out)]
                 t = timed(cmd)
                 times[which].append(t)
-                print(f"repeat {r} {which:>8}: {t:7.2f} s  ({args.steps / t:,.0f} steps/s)", flush=True)
+                extra = ""
+                if (out / "stats.csv").exists():  # δ-PPO: the wall time its C-ACoE step added
+                    with open(out / "stats.csv") as fh:
+                        added = sum(float(row["seconds"]) for row in csv.DictReader(fh))
+                    shares.append(added / t)
+                    extra = f", of which C-ACoE {added:.2f} s"
+                print(f"repeat {r} {which:>8}: {t:7.2f} s  ({args.steps / t:,.0f} steps/s{extra})", flush=True)
     a, b = statistics.median(times["acoe"]), statistics.median(times[other])
     if args.against:
         print(f"\nHopper-v5, {args.steps} steps, median of {args.repeats}: acoe ppo {a:.2f} s, "
               f"acoe {other} {b:.2f} s, ratio {other}/ppo = {b / a:.3f} (target ≤ 1.3)")
+        if shares:  # the same ratio from inside each δ-PPO run: immune to the machine's drift between runs
+            share = statistics.median(shares)
+            print(f"within the {other} runs: C-ACoE is {share:.1%} of the wall time, "
+                  f"so {other}/ppo ≈ {1 / (1 - share):.3f}")
     else:
         print(f"\nHopper-v5 PPO, {args.steps} steps, median of {args.repeats}: acoe {a:.2f} s, "
               f"plain SB3 {b:.2f} s, ratio acoe/SB3 = {a / b:.3f} (target ≤ 1.05)")

@@ -108,8 +108,12 @@ def test_q_proxy_estimator_trains_and_logs_stats(cli, tmp_path):
     import csv
     rows = list(csv.DictReader(open(tmp_path / "q" / "stats.csv")))
     assert [int(r["step"]) for r in rows] == [256, 512, 768, 1024]
-    for key in ("belief_ess", "delta_r_mean", "delta_hat_mean", "reward_loss", "delta_loss", "belief_clamped"):
+    for key in ("belief_ess", "delta_r_mean", "delta_hat_mean", "reward_loss", "delta_loss", "belief_clamped",
+                "delta_hat_std", "advantage_std", "correction_scale", "seconds"):
         assert all(np.isfinite(float(r[key])) for r in rows), key
+    for r in rows:  # the spread of λ·δ̂ over that of Â, as logged separately
+        want = 0.2 * float(r["delta_hat_std"]) / float(r["advantage_std"])
+        assert float(r["correction_scale"]) == pytest.approx(want, rel=1e-6)
     code, _, err = cli("train", "--env", "CartPole-v1", "--algo", "a3b-ppo", "--set", "reward_estimator=wocar",
                        "--out", "x")
     assert code == 2 and "unknown reward_estimator 'wocar'" in err
@@ -237,7 +241,8 @@ def test_delta_dqn_lambda_zero_is_plain_dqn(tmp_path):
                   tmp_path / "delta", progress=False)
     q = lambda m: torch.cat([p.detach().flatten() for p in m.policy.q_net.parameters()])  # noqa: E731
     assert torch.equal(q(dqn.agent.model), q(delta.agent.model))
-    assert delta.agent.model.logger.name_to_value  # δ statistics were recorded
+    logged = delta.agent.model.logger.name_to_value  # δ statistics were recorded
+    assert logged and logged["cacoe/decision_changed"] == 0.0  # λ = 0 changes no decision
 
 
 @pytest.mark.parametrize("target", ["min", "policy"])

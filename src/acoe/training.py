@@ -205,6 +205,25 @@ def train(cfg: TrainConfig, out: str | Path, progress: bool = True, venv=None,
     return _learn(run, model, progress, on_checkpoint)
 
 
+def load_for_training(cfg, ckpt):
+    """The learner of checkpoint `ckpt` on a fresh training env of `cfg`, with the checkpoint's
+    normalization statistics (and replay buffer), ready to go on learning."""
+    venv = prepare(cfg)
+    try:
+        model = get_algo(cfg.algo).sb3_class().load(ckpt.model, env=venv, device=cfg.device)
+    except Exception as exc:
+        venv.close()
+        raise AcoeError(f"checkpoint {ckpt.path} cannot be loaded: {exc}") from None
+    if isinstance(venv, VecNormalize):
+        if ckpt.normalizer is None:
+            raise AcoeError(f"checkpoint {ckpt.path} is incomplete: no normalization statistics")
+        saved = load_normalizer_stats(ckpt.normalizer)
+        venv.obs_rms, venv.ret_rms = saved.obs_rms, saved.ret_rms
+    if ckpt.replay_buffer is not None and hasattr(model, "load_replay_buffer"):
+        model.load_replay_buffer(ckpt.replay_buffer)
+    return model
+
+
 def resume(path: str | Path, progress: bool = True, device: str | None = None,
            on_checkpoint=None) -> TrainResult:
     """Continue a killed or interrupted run from its last checkpoint to its target steps."""
@@ -219,20 +238,7 @@ def resume(path: str | Path, progress: bool = True, device: str | None = None,
     if device is not None:
         cfg.device = device
     run.remove_stale_tmp()
-    venv = prepare(cfg)
-    spec = get_algo(cfg.algo)
-    try:
-        model = spec.sb3_class().load(ckpt.model, env=venv, device=cfg.device)
-    except Exception as exc:
-        venv.close()
-        raise AcoeError(f"checkpoint {ckpt.path} cannot be loaded: {exc}") from None
-    if isinstance(venv, VecNormalize):
-        if ckpt.normalizer is None:
-            raise AcoeError(f"checkpoint {ckpt.path} is incomplete: no normalization statistics")
-        saved = load_normalizer_stats(ckpt.normalizer)
-        venv.obs_rms, venv.ret_rms = saved.obs_rms, saved.ret_rms
-    if ckpt.replay_buffer is not None and hasattr(model, "load_replay_buffer"):
-        model.load_replay_buffer(ckpt.replay_buffer)
+    model = load_for_training(cfg, ckpt)
     model.set_random_seed(cfg.seed + ckpt.steps)
     model.tensorboard_log = str(run.tensorboard_dir)
     _truncate_curve(run.curve_path, ckpt.steps)

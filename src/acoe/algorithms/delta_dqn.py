@@ -189,7 +189,11 @@ class DeltaDQN(DQN):
         self.delta_optimizer.step()
         # SB3 clips the gradient norm over all policy parameters: leave no δ gradients behind
         self.delta_optimizer.zero_grad(set_to_none=True)
+        with torch.no_grad():  # does λ·δ change any decision? (argmax Q − λδ against argmax Q)
+            q = pol.q_net(data.observations)
+            changed = (q - pol.robust_lambda * pol.delta(data.observations)).argmax(-1) != q.argmax(-1)
         return {**{f"belief_{k}": v for k, v in belief.stats().items()}, "delta_r_mean": float(dr.mean()),
+                "delta_r_abs": float(dr.abs().mean()), "decision_changed": float(changed.float().mean()),
                 "delta_loss": float(loss.detach()), "reward_loss": float(r_loss.detach())}
 
     def _on_step(self) -> None:

@@ -18,6 +18,7 @@ under a forked RNG, so with λ = 0 the policy's parameters equal plain PPO's bit
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 
 import gymnasium as gym
@@ -227,6 +228,7 @@ class CACoEMixin:
         return nxt
 
     def _cacoe_advantages(self) -> None:
+        t0 = time.perf_counter()
         d, buf, rec = self.delta, self.rollout_buffer, self.env
         T, E = buf.buffer_size, buf.n_envs
         shape = self.observation_space.shape
@@ -266,16 +268,20 @@ class CACoEMixin:
         adv = torch.as_tensor(buf.advantages, dtype=torch.float64)
         if d.normalize_terms:
             norm = lambda t: (t - t.mean()) / (t.std() + 1e-8)  # noqa: E731
-            corrected = norm(adv) - lam * norm(dhat)
+            base, correction = norm(adv), lam * norm(dhat)
         else:
-            corrected = adv - lam * dhat
-        buf.advantages = corrected.numpy().astype(np.float32)
+            base, correction = adv, lam * dhat
+        buf.advantages = (base - correction).numpy().astype(np.float32)
         self._delta_targets = (stored, dhat.view(T * E).float().to(self.device))
         for key, value in {**{f"belief_{k}": v for k, v in belief.stats().items()},
                            "delta_r_mean": float(dr.mean()), "delta_r_abs": float(dr.abs().mean()),
-                           "delta_hat_mean": float(dhat.mean()), "lambda": lam,
+                           "delta_hat_mean": float(dhat.mean()), "delta_hat_std": float(dhat.std()),
+                           "advantage_std": float(adv.std()), "lambda": lam,
+                           # how far the correction moves the advantages, in units of their spread
+                           "correction_scale": float(correction.std() / (base.std() + 1e-12)),
                            "reward_loss": reward_loss}.items():
             self.logger.record(f"cacoe/{key}", value)
+        self._cacoe_seconds = time.perf_counter() - t0
 
     def _beliefs(self, victim, x: torch.Tensor):
         """(neighbourhood ``[N, n, *obs]``, Belief) for the rollout's inputs `x` ``[N, *obs]``."""
@@ -346,11 +352,14 @@ class CACoEMixin:
             self._train_with_smoothness()
         else:
             super().train()  # exactly SB3's PPO update
+        t0 = time.perf_counter()
         x, target = self._delta_targets
         batch = max(self.batch_size, 256)  # small MLP regression: larger minibatches, fewer steps
         loss = regress(OnFeatures(self.delta_net, self._encode), self.delta_optimizer, (x,), target,
                        self.n_epochs * max(len(target) // batch, 1), batch, self._aux_generator)
         self.logger.record("cacoe/delta_loss", loss)
+        # wall time of what δ-PPO adds to the iteration (not the smoothness term's share of the update)
+        self.logger.record("cacoe/seconds", self._cacoe_seconds + time.perf_counter() - t0)
 
 
 class DeltaPPO(CACoEMixin, PPO):
