@@ -28,7 +28,7 @@ TINY = {
 def test_every_preset_loads_and_names_what_it_mirrors():
     names = preset_names()
     assert {"quick", "paper-highway", "paper-atari", "paper-mujoco", "ablation-eps", "ablation-lambda",
-            "ablation-neighbours", "lstm", "long-horizon", "cacoe-hopper"} <= set(names)
+            "ablation-neighbours", "lstm", "long-horizon", "cacoe-hopper", "cacoe-hopper-5m"} <= set(names)
     for n in names:
         spec = load_spec(n)
         assert spec.mirrors and spec.methods and spec.envs
