@@ -314,6 +314,18 @@ def test_bench_cli_end_to_end(cli, tmp_path):
     code, out, _ = cli("bench", "tiny.yaml", "--db", "b.db", "--out", "bench", "--dry-run", "--seeds", "2")
     assert code == 0 and out.count("done ") == 6 and out.count("new ") == 6
     assert "12 cells, 6 done; 1,024 training steps to go" in out
+    # a part of the grid: only PPO's seed 1 runs, the report still covers every method
+    code, out, err = cli("bench", "tiny.yaml", "--db", "b.db", "--out", "bench", "--no-progress", "--seeds", "2",
+                         "--method", "PPO", "--seed", "1")
+    assert code == 0, err
+    assert "3 of 3 cells to run" in err and "A2B" in out
+    code, out, _ = cli("bench", "tiny.yaml", "--db", "b.db", "--out", "bench", "--dry-run", "--seeds", "2")
+    left = [line for line in out.splitlines() if line.startswith("pending")]
+    assert out.count("done ") == 9 and len(left) == 3 and all("A2B s1" in line for line in left)
+    code, _, err = cli("bench", "tiny.yaml", "--db", "b.db", "--method", "PP0", "--dry-run")
+    assert code == 2 and "grid tiny has no method 'PP0' (did you mean: PPO?)" in err
+    code, _, err = cli("bench", "tiny.yaml", "--db", "b.db", "--seed", "3", "--dry-run")
+    assert code == 2 and "grid tiny has no seed 3" in err
     code, out, err = cli("report", "--preset", "tiny.yaml", "--db", "b.db", "--out", "bench", "--format", "md")
     assert code == 0, err
     assert "results.md" in out and (tmp_path / "bench" / "tiny" / "report" / "results.md").is_file()

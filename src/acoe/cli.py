@@ -282,6 +282,9 @@ def bench(
     seeds: Annotated[Optional[int], typer.Option(help="training seeds 0..N-1 (default: the spec's)")] = None,
     steps: Annotated[Optional[int], typer.Option(help="training steps of every run (default: the spec's)")] = None,
     episodes: Annotated[Optional[int], typer.Option(help="evaluation episodes (default: the spec's)")] = None,
+    method: Annotated[Optional[list[str]], typer.Option(
+        help="run only this method of the grid (repeatable); the report still covers the whole grid")] = None,
+    seed: Annotated[Optional[list[int]], typer.Option(help="run only this training seed (repeatable)")] = None,
     out: Annotated[Path, typer.Option(help="where the grid's run directories go")] = Path("runs/bench"),
     report_dir: Annotated[Optional[Path], typer.Option("--report", help="report directory (default: OUT/GRID/report)")] = None,
     progress: Annotated[bool, typer.Option(help="show a progress bar")] = True,
@@ -290,6 +293,7 @@ def bench(
 ) -> None:
     """Run a benchmark grid (resumable: done cells are skipped), then print its table and write its report."""
     from .experiments import load_spec, preset_summaries, run_grid
+    from .experiments.cells import selection
     from .reporting.report import write_report
     from .reporting.tables import collect
     from .store import default_db_path
@@ -303,11 +307,12 @@ def bench(
     if grid is None:
         raise AcoeError("name a preset or a grid spec file (acoe bench --list shows the presets)")
     spec = load_spec(grid, seeds=seeds, steps=steps, episodes=episodes)
+    only = selection(spec, method, seed)
     db_path = db or default_db_path()
     if dry_run:
         from .experiments.cells import build_cells, describe
 
-        cells = build_cells(spec, Path(out).resolve())
+        cells = [c for c in build_cells(spec, Path(out).resolve()) if only is None or only(c)]
         status = {}
         if Path(db_path).exists():
             with _open_db(db_path) as store:
@@ -321,7 +326,7 @@ def bench(
     try:
         outcome = run_grid(spec, db_path, out_root=out, workers=workers, ray=ray, ray_address=ray_address,
                            progress=progress and sys.stderr.isatty(),
-                           log=lambda line: err_console.print(line, markup=False, highlight=False))
+                           log=lambda line: err_console.print(line, markup=False, highlight=False), only=only)
     except KeyboardInterrupt:
         err_console.print("interrupted; finished cells are kept — rerun the same command to resume", highlight=False)
         sys.exit(130)

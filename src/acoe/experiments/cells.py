@@ -14,10 +14,11 @@ import re
 import shutil
 import time
 import traceback
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from ..errors import AcoeError
+from ..errors import AcoeError, suggest
 from .spec import GridSpec
 
 
@@ -74,6 +75,25 @@ def build_cells(spec: GridSpec, out_root: str | Path) -> list[dict[str, Any]]:
                     evals.append({"key": _key("eval", ec), "kind": "eval", "grid": spec.name, "method": m.name,
                                   "env": env, "run_seed": seed, **ec})
     return train + adv + evals
+
+
+def selection(spec: GridSpec, methods: list[str] | None = None,
+              seeds: list[int] | None = None) -> Callable[[dict[str, Any]], bool] | None:
+    """A predicate keeping the cells of the named `methods` and training `seeds` (None: all), so
+    that parts of one grid can run in different processes or machines on one database."""
+    names = [m.name for m in spec.methods]
+    for name in methods or []:
+        if name not in names:
+            raise AcoeError(f"--method: grid {spec.name} has no method '{name}'{suggest(name, names)} "
+                            f"(its methods: {', '.join(names)})")
+    for seed in seeds or []:
+        if seed not in spec.seeds:
+            raise AcoeError(f"--seed: grid {spec.name} has no seed {seed} (its seeds: "
+                            f"{', '.join(map(str, spec.seeds))}; --seeds N sets how many)")
+    if not methods and not seeds:
+        return None
+    keep_m, keep_s = set(methods or names), set(seeds or spec.seeds)
+    return lambda c: c["method"] in keep_m and c.get("run_seed", c.get("seed")) in keep_s
 
 
 def describe(cell: dict[str, Any]) -> str:

@@ -123,9 +123,11 @@ def _priority(cell: dict) -> tuple:
 
 def run_grid(spec: GridSpec, db_path: str | Path, out_root: str | Path = "runs/bench", workers: int = 1,
              ray: bool = False, ray_address: str | None = None, progress: bool = True,
-             log: Callable[[str], None] | None = None) -> GridOutcome:
-    """Run every cell of `spec` not yet done, each as soon as the cells it needs are done
-    (an evaluation needs its training run, a learned attack its adversary)."""
+             log: Callable[[str], None] | None = None,
+             only: Callable[[dict], bool] | None = None) -> GridOutcome:
+    """Run every cell of `spec` not yet done (of those `only` keeps; see `cells.selection`), each
+    as soon as the cells it needs are done (an evaluation needs its training run, a learned
+    attack its adversary)."""
     from ..store import ResultsDB
 
     db_path = str(Path(db_path).resolve())
@@ -134,6 +136,8 @@ def run_grid(spec: GridSpec, db_path: str | Path, out_root: str | Path = "runs/b
     with ResultsDB(db_path) as db:
         db.register_cells(spec.name, [(c["key"], c["kind"], c) for c in cells])
         status = {r["key"]: r["status"] for r in db.cells(spec.name)}
+    if only is not None:
+        cells = [c for c in cells if only(c)]
     todo = sorted((c for c in cells if status.get(c["key"]) != "done"), key=_priority)
     outcome = GridOutcome(cells=len(cells), skipped=len(cells) - len(todo), done=0)
     if not todo:
