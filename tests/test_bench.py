@@ -232,6 +232,19 @@ def test_tiny_grid_on_the_local_pool(local_grid):
     assert all(len(v) == 2 for v in res.scores.values()) and len(res.scores) == 4
 
 
+def test_a_cell_finished_by_another_process_is_not_run_again(local_grid):
+    from acoe.experiments.cells import execute
+
+    spec, root, _ = local_grid
+    cell = next(c for c in build_cells(spec, (root / "bench").resolve()) if c["kind"] == "eval")
+    with ResultsDB(root / "g.db") as db:
+        before = dict(db.cell(cell["key"]))
+    result = execute(cell, str(root / "g.db"))
+    assert result["status"] == "done" and result["elsewhere"]
+    with ResultsDB(root / "g.db") as db:
+        assert dict(db.cell(cell["key"])) == before  # not restarted: same attempts, same times
+
+
 def test_killed_grid_resumes_with_one_row_per_cell(local_grid, tmp_path):
     spec, _, _ = local_grid
     seen = []

@@ -119,6 +119,9 @@ def execute(cell: dict[str, Any], db_path: str, threads: int | None = None) -> d
         torch.set_num_threads(threads)
     t0 = time.time()
     with ResultsDB(db_path) as db:
+        row = db.cell(cell["key"])
+        if row is not None and row["status"] == "done":  # finished meanwhile by another process
+            return {"key": cell["key"], "status": "done", "error": None, "wall": 0.0, "elsewhere": True}
         db.start_cell(cell["key"])
         try:
             {"train": _train, "adversary": _adversary, "eval": _evaluate}[cell["kind"]](cell, db)

@@ -195,7 +195,8 @@ def run_grid(spec: GridSpec, db_path: str | Path, out_root: str | Path = "runs/b
                     break
                 handle, result = pool.wait_any(list(running), db_path)
                 cell = running.pop(handle)
-                line = f"{'done  ' if result['status'] == 'done' else 'FAILED'} {describe(cell)} ({result['wall']:.0f} s)"
+                took = "done by another process" if result.get("elsewhere") else f"{result['wall']:.0f} s"
+                line = f"{'done  ' if result['status'] == 'done' else 'FAILED'} {describe(cell)} ({took})"
                 if result["status"] == "done":
                     outcome.done += 1
                     done_keys.add(cell["key"])
