@@ -194,6 +194,15 @@ def test_golden_markdown_latex_and_bold(fixture_db):
     assert "CartPole-v1,WocaR,MAD,mad,0.15,0,,,0,missing" in lines
 
 
+def test_cells_with_fewer_seeds_than_the_grid_say_how_many(fixture_db):
+    spec, db_path, out = fixture_db
+    spec3 = parse_spec({**TINY, "seeds": 3}, "tiny")  # same cells plus a seed 2 that has no results yet
+    cols, rows = results_table(collect(spec3, db_path, out))
+    assert [c.text for c in rows[0][1]] == ["22.50 ± 7.50 (2/3)", "6.50 ± 1.50 (2/3)"]
+    cols, rows = results_table(collect(spec, db_path, out))
+    assert rows[0][1][0].text == "22.50 ± 7.50"
+
+
 def test_report_and_plots_from_the_fixture_database(fixture_db, tmp_path):
     spec, db_path, out = fixture_db
     paths = write_report(collect(spec, db_path, out), tmp_path / "report")

@@ -262,7 +262,7 @@ def _print_table(res) -> None:
     n = len(res.spec.seeds)
     table = Table(title=f"{res.spec.name}: " + (f"mean ± std over {n} seeds of {res.spec.episodes}-episode means"
                                                 if n > 1 else f"one seed, mean of {res.spec.episodes} episodes")
-                  + " (bold: best per column)")
+                  + " (bold: best per column; k/n: seeds with results so far)")
     table.add_column("method")
     for c in cols:
         table.add_column(f"{c.env}\n{c.label}", justify="right")

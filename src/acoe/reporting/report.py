@@ -84,7 +84,7 @@ def write_report(res: Results, out: Path, formats: tuple[str, ...] = FORMATS) ->
 <h1>acoe benchmark: {html.escape(res.spec.name)}</h1>
 <p>{html.escape(res.spec.mirrors)}</p>
 <p class="note">acoe {__version__} · generated {stamp} · {html.escape(status_line(res))} ·
-mean ± std over seeds of the per-seed mean return ({res.spec.episodes} episodes each); best per column in bold</p>
+mean ± std over seeds of the per-seed mean return ({res.spec.episodes} episodes each); best per column in bold; (k/n): k of the grid's n seeds have results so far</p>
 <h2>Results</h2>{_html_table(res)}
 {f'<p class="note">— not implemented yet: {html.escape(", ".join(missing))}</p>' if missing else ''}
 <h2>Robust statistics</h2>

@@ -144,6 +144,8 @@ def results_table(res: Results) -> tuple[list[Column], list[tuple[str, list[Tabl
                 continue
             mu, sd = float(np.mean(means)), float(np.std(means))
             text = f"{_fmt(mu)} ± {_fmt(sd, mu)}" if len(means) > 1 else _fmt(mu)  # one seed: no spread to show
+            if len(means) < len(res.spec.seeds):  # a grid still running: say over how many
+                text += f" ({len(means)}/{len(res.spec.seeds)})"
             cells.append(TableCell(mu, sd, len(means), text=text))
         rows.append((m.name, cells))
     for j in range(len(cols)):
