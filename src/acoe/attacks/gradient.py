@@ -73,23 +73,13 @@ def signed_ascent(f, x: torch.Tensor, threat, steps: int, step_size: float, gene
     """
     xa = threat.sample(x, generator) if random_start else x.clone()
     best, best_val = xa.clone(), torch.full(x.shape[:1], -math.inf, dtype=torch.float64, device=x.device)
-    if not rowwise:
-        for i in range(steps + 1):
-            xa = xa.detach().requires_grad_(True)
-            val = f(xa)
-            better = val.detach().double() > best_val
-            best[better] = xa.detach()[better]
-            best_val = torch.where(better, val.detach().double(), best_val)
-            if i == steps:
-                break
-            (grad,) = torch.autograd.grad(val.sum(), xa)
-            xa = threat.project(xa.detach() + step_size * _noisy(grad, noise, step_size, i, generator), x)
-        return best
+    objective = f if rowwise else (lambda v, rows: f(v))  # without rowwise every row stays in
+    drop = rowwise and noise == 0
     lo, hi = threat.box(x)
     active = torch.arange(len(x), device=x.device)
     for i in range(steps + 1):
         xs = xa[active].requires_grad_(True)
-        val = f(xs, active)
+        val = objective(xs, active)
         v = val.detach().double()
         better = v > best_val[active]
         best[active[better]] = xs.detach()[better]
@@ -97,10 +87,10 @@ def signed_ascent(f, x: torch.Tensor, threat, steps: int, step_size: float, gene
         if i == steps:
             break
         (grad,) = torch.autograd.grad(val.sum(), xs)
-        step = xs.detach() + step_size * _noisy(grad, noise, step_size, i, generator)
-        new = torch.minimum(torch.maximum(step, lo[active]), hi[active])
+        new = torch.minimum(torch.maximum(xs.detach() + step_size * _noisy(grad, noise, step_size, i, generator),
+                                          lo[active]), hi[active])
         xa[active] = new
-        if noise == 0:
+        if drop:
             active = active[(new != xs.detach()).flatten(1).any(1)]
             if len(active) == 0:
                 break
