@@ -200,9 +200,9 @@ def train(cfg: TrainConfig, out: str | Path, progress: bool = True, venv=None,
     """Train a new run of `cfg` into the directory `out` (must be new or empty)."""
     venv = venv if venv is not None else prepare(cfg)
     run = RunDir.create(Path(out), cfg)
-    spec = get_algo(cfg.algo)
-    model = spec.build(cfg, venv, cfg.device, str(run.tensorboard_dir))
-    return _learn(run, model, progress, on_checkpoint)
+    with run.training_lock():
+        model = get_algo(cfg.algo).build(cfg, venv, cfg.device, str(run.tensorboard_dir))
+        return _learn(run, model, progress, on_checkpoint)
 
 
 def load_for_training(cfg, ckpt):
@@ -237,13 +237,14 @@ def resume(path: str | Path, progress: bool = True, device: str | None = None,
         raise AcoeError(f"run {run.path} already reached {ckpt.steps}/{cfg.steps} steps; nothing to resume")
     if device is not None:
         cfg.device = device
-    run.remove_stale_tmp()
-    model = load_for_training(cfg, ckpt)
-    model.set_random_seed(cfg.seed + ckpt.steps)
-    model.tensorboard_log = str(run.tensorboard_dir)
-    _truncate_curve(run.curve_path, ckpt.steps)
-    _truncate_curve(run.stats_path, ckpt.steps)
-    return _learn(run, model, progress, on_checkpoint)
+    with run.training_lock():  # before anything is removed or truncated
+        run.remove_stale_tmp()
+        model = load_for_training(cfg, ckpt)
+        model.set_random_seed(cfg.seed + ckpt.steps)
+        model.tensorboard_log = str(run.tensorboard_dir)
+        _truncate_curve(run.curve_path, ckpt.steps)
+        _truncate_curve(run.stats_path, ckpt.steps)
+        return _learn(run, model, progress, on_checkpoint)
 
 
 def _learn(run: RunDir, model, progress: bool, on_checkpoint) -> TrainResult:

@@ -147,6 +147,7 @@ def _train(cell: dict[str, Any], db) -> None:
     path = Path(cell["path"])
     if (path / "run.json").is_file():
         run = RunDir.open(path)
+        run.check_not_training()  # another grid process may hold it: touch nothing
         if not run.finished:
             try:
                 run.latest_checkpoint()
