@@ -46,3 +46,28 @@ def cartpole_run(tmp_path_factory):
     cfg = resolve_config("CartPole-v1", "ppo", extra={"steps": 2048, "seed": 0})
     train(cfg, out, progress=False)
     return Path(out)
+
+
+_HOLD_LOCK = ("import sys, time; from acoe.locks import FileLock; FileLock(sys.argv[1]).acquire(); "
+              "print('held', flush=True); time.sleep(120)")
+
+
+@pytest.fixture
+def hold_lock():
+    """Start a separate process holding the lock on a path (`proc = hold_lock(path)`; kill it
+    to let go); any still running are killed at teardown."""
+    import subprocess
+    import sys
+
+    procs = []
+
+    def start(path):
+        proc = subprocess.Popen([sys.executable, "-c", _HOLD_LOCK, str(path)], stdout=subprocess.PIPE, text=True)
+        procs.append(proc)
+        assert proc.stdout.readline().strip() == "held"
+        return proc
+
+    yield start
+    for proc in procs:
+        proc.kill()
+        proc.wait()

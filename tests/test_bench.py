@@ -254,6 +254,25 @@ def test_a_cell_finished_by_another_process_is_not_run_again(local_grid):
         assert dict(db.cell(cell["key"])) == before  # not restarted: same attempts, same times
 
 
+def test_a_training_cell_another_process_runs_is_left_to_it(tmp_path, hold_lock):
+    from pathlib import Path
+
+    spec = parse_spec({**TINY, "seeds": 1, "methods": TINY["methods"][:1]}, "tiny")
+    train_cell = next(c for c in build_cells(spec, (tmp_path / "bench").resolve()) if c["kind"] == "train")
+    path = Path(train_cell["path"])
+    proc = hold_lock(path.with_name(f".{path.name}.lock"))
+    lines: list[str] = []
+    outcome = run_grid(spec, tmp_path / "g.db", tmp_path / "bench", progress=False, log=lines.append)
+    proc.kill()
+    proc.wait()
+    assert outcome.busy == 3 and outcome.done == 0 and not outcome.failed  # the run and its 2 evaluations
+    assert any(line.startswith("busy") and f"process {proc.pid}" in line for line in lines)
+    with ResultsDB(tmp_path / "g.db") as db:
+        assert {r["status"] for r in db.cells("tiny")} == {"pending"}  # nothing marked failed
+    outcome = run_grid(spec, tmp_path / "g.db", tmp_path / "bench", progress=False, log=lambda line: None)
+    assert outcome.done == 3
+
+
 def test_killed_grid_resumes_with_one_row_per_cell(local_grid, tmp_path):
     spec, _, _ = local_grid
     seen = []

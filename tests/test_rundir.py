@@ -90,16 +90,13 @@ def test_atomic_write_leaves_old_file_on_failure(tmp_path, monkeypatch):
     assert list(tmp_path.iterdir()) == [target]
 
 
-def test_a_run_being_trained_is_not_trained_twice(tmp_path):
-    """A live process's train.lock refuses a second trainer (here: this test's parent process
-    holds it); a lock left by a process that is gone, or by a cut-short write, is taken over;
-    a lock from another host is refused with what to do; the lock goes when training ends."""
-    import os
+def test_a_run_being_trained_is_not_trained_twice(tmp_path, hold_lock):
+    """While another process holds train.lock a resume is refused, naming it; once that process
+    is gone (killed: the kernel drops its lock) the run resumes; the lock is free after training."""
     import socket
-    import subprocess
-    import sys
 
     from acoe.config import resolve_config
+    from acoe.locks import holder
     from acoe.rundir import LOCK_FILE
     from acoe.training import resume, train
 
@@ -113,16 +110,13 @@ def test_a_run_being_trained_is_not_trained_twice(tmp_path):
     with pytest.raises(AcoeError, match="interrupted"):
         train(cfg, tmp_path / "r", progress=False, on_checkpoint=stop)
     lock = tmp_path / "r" / LOCK_FILE
-    assert not lock.exists()
-    host = socket.gethostname()
-    lock.write_text(json.dumps({"host": host, "pid": os.getppid()}))
-    with pytest.raises(AcoeError, match=rf"being trained by process {os.getppid()}; wait for it"):
+    assert holder(lock) is None
+    proc = hold_lock(lock)
+    with pytest.raises(AcoeError, match=rf"being trained by process {proc.pid} on {socket.gethostname()}; wait"):
         resume(tmp_path / "r", progress=False)
-    lock.write_text(json.dumps({"host": "elsewhere", "pid": 7}))
-    with pytest.raises(AcoeError, match="by process 7 on elsewhere; if that process is gone, delete"):
-        RunDir.open(tmp_path / "r").check_not_training()
-    gone = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True)
-    lock.write_text(json.dumps({"host": host, "pid": int(gone.stdout)}))
-    assert RunDir.open(tmp_path / "r").lock_holder() is None
+    assert RunDir.open(tmp_path / "r").meta["steps_done"] == 128  # nothing touched
+    proc.kill()
+    proc.wait()
+    assert holder(lock) is None
     result = resume(tmp_path / "r", progress=False)
-    assert result.agent.model.num_timesteps == 256 and not lock.exists()
+    assert result.agent.model.num_timesteps == 256 and holder(lock) is None

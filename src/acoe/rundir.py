@@ -8,7 +8,7 @@ Layout of one run::
       config.yaml               the fully resolved configuration (flat keys)
       curve.csv                 training curve: one row per finished training episode
       tb/                       TensorBoard logs
-      train.lock                host and pid of the process training it, while one is
+      train.lock                flock-ed by the process training it (names its host and pid)
       checkpoints/
         step-000000050000/      one complete checkpoint, renamed into place atomically
           model.zip             SB3 weights and optimizer state
@@ -27,7 +27,6 @@ import hashlib
 import json
 import os
 import shutil
-import socket
 import subprocess
 import tempfile
 import time
@@ -43,6 +42,7 @@ from . import __version__
 from .config import TrainConfig, config_from_dict
 from .envs import env_info
 from .errors import AcoeError
+from .locks import FileLock, holder
 
 RUN_FILE = "run.json"
 CONFIG_FILE = "config.yaml"
@@ -258,71 +258,29 @@ class RunDir:
         path = dirs[-1]
         return verify_checkpoint(path)
 
-    def lock_holder(self) -> str | None:
-        """Who trains this run now ("process N [on HOST]"), or None when no live process holds
-        `train.lock` (none there, or left by a process of this host that is gone)."""
-        path = self.path / LOCK_FILE
-        try:
-            holder = json.loads(path.read_text())
-            host, pid = str(holder["host"]), int(holder["pid"])
-        except FileNotFoundError:
-            return None
-        except (OSError, ValueError, KeyError, TypeError):
-            return None  # unreadable: not a lock this code wrote
-        if host != socket.gethostname():
-            return f"process {pid} on {host}"
-        return f"process {pid}" if pid != os.getpid() and _alive(pid) else None
-
     def check_not_training(self) -> None:
-        """Refuse (one line) if another live process is training this run."""
-        holder = self.lock_holder()
-        if holder is not None:
-            hint = ("if that process is gone, delete " + str(self.path / LOCK_FILE)) if " on " in holder \
-                else "wait for it or stop it first"
-            raise AcoeError(f"run {self.path} is being trained by {holder}; {hint}")
+        """Refuse (one line) while another process trains this run (holds `train.lock`)."""
+        who = holder(self.path / LOCK_FILE)
+        if who is not None:
+            raise AcoeError(f"run {self.path} is being trained by {who}; wait for it or stop it first")
 
     @contextmanager
     def training_lock(self):
-        """Hold `train.lock` (host, pid) while this process trains the run, so that a second
-        `acoe train --resume` or grid cell on the same run is refused instead of writing over it.
-        A lock left by a process of this host that no longer exists is taken over."""
-        path = self.path / LOCK_FILE
-        mine = path.with_name(f".{LOCK_FILE}.{os.getpid()}")
-        mine.write_text(json.dumps({"host": socket.gethostname(), "pid": os.getpid()}))
-        try:
-            for _ in range(2):
-                try:
-                    os.link(mine, path)  # atomic, and never seen without its content
-                    break
-                except FileExistsError:
-                    self.check_not_training()
-                    path.unlink(missing_ok=True)  # stale
-            else:
-                raise AcoeError(f"cannot take the training lock {path}")
-        finally:
-            mine.unlink(missing_ok=True)
+        """Hold `train.lock` while this process trains the run, so that a second
+        `acoe train --resume` or grid cell on the same run is refused instead of writing over it."""
+        lock = FileLock(self.path / LOCK_FILE)
+        if not lock.acquire():
+            self.check_not_training()
+            raise AcoeError(f"run {self.path} is being trained by another process")
         try:
             yield
         finally:
-            path.unlink(missing_ok=True)
+            lock.release()
 
     def remove_stale_tmp(self) -> None:
         root = self.path / CHECKPOINTS
         for p in root.glob(".tmp-*"):
             shutil.rmtree(p, ignore_errors=True)
-
-
-def _alive(pid: int) -> bool:
-    """Whether process `pid` exists on this host."""
-    if pid <= 0:
-        return False
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
 
 
 def verify_checkpoint(path: Path) -> Checkpoint:

@@ -227,17 +227,17 @@ def load_for_training(cfg, ckpt):
 def resume(path: str | Path, progress: bool = True, device: str | None = None,
            on_checkpoint=None) -> TrainResult:
     """Continue a killed or interrupted run from its last checkpoint to its target steps."""
-    run = RunDir.open(path)
-    cfg = run.config
-    if run.finished:
-        raise AcoeError(f"run {run.path} is already finished ({run.meta['steps_done']}/"
-                        f"{cfg.steps} steps); nothing to resume")
-    ckpt = run.latest_checkpoint()
-    if ckpt.steps >= cfg.steps:
-        raise AcoeError(f"run {run.path} already reached {ckpt.steps}/{cfg.steps} steps; nothing to resume")
-    if device is not None:
-        cfg.device = device
-    with run.training_lock():  # before anything is removed or truncated
+    with RunDir.open(path).training_lock():  # before anything is read, removed or truncated
+        run = RunDir.open(path)
+        cfg = run.config
+        if run.finished:
+            raise AcoeError(f"run {run.path} is already finished ({run.meta['steps_done']}/"
+                            f"{cfg.steps} steps); nothing to resume")
+        ckpt = run.latest_checkpoint()
+        if ckpt.steps >= cfg.steps:
+            raise AcoeError(f"run {run.path} already reached {ckpt.steps}/{cfg.steps} steps; nothing to resume")
+        if device is not None:
+            cfg.device = device
         run.remove_stale_tmp()
         model = load_for_training(cfg, ckpt)
         model.set_random_seed(cfg.seed + ckpt.steps)

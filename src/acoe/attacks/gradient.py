@@ -69,7 +69,9 @@ def signed_ascent(f, x: torch.Tensor, threat, steps: int, step_size: float, gene
     With `rowwise`, f is called as f(x̃_rows, rows) on the rows `rows` (a LongTensor) only, and
     without noise a row whose step left it where it was (a fixed point of the update: every
     coordinate at a face of the box it is pushed against, or with zero gradient) is dropped,
-    since every later step would repeat it — the same result for fewer evaluations.
+    since every later step would repeat it — the same result for fewer evaluations, as long as a
+    row's value does not depend on the batch it is in (exact on CPU; GPU kernels chosen by batch
+    size may change the last bits).
     """
     xa = threat.sample(x, generator) if random_start else x.clone()
     best, best_val = xa.clone(), torch.full(x.shape[:1], -math.inf, dtype=torch.float64, device=x.device)

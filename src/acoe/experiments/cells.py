@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import AcoeError, suggest
+from ..locks import FileLock, holder
 from .spec import GridSpec
 
 
@@ -110,7 +111,8 @@ def describe(cell: dict[str, Any]) -> str:
 
 def execute(cell: dict[str, Any], db_path: str, threads: int | None = None) -> dict[str, Any]:
     """Run one cell and record it; returns {key, status, error, wall}. Never raises for a cell's
-    own failure (its error is stored and returned), so one bad cell does not stop a grid."""
+    own failure (its error is stored and returned), so one bad cell does not stop a grid. A
+    training cell another process is running comes back ``busy``, with nothing recorded."""
     import torch
 
     from ..store import ResultsDB
@@ -118,21 +120,32 @@ def execute(cell: dict[str, Any], db_path: str, threads: int | None = None) -> d
     if threads:
         torch.set_num_threads(threads)
     t0 = time.time()
-    with ResultsDB(db_path) as db:
-        row = db.cell(cell["key"])
-        if row is not None and row["status"] == "done":  # finished meanwhile by another process
-            return {"key": cell["key"], "status": "done", "error": None, "wall": 0.0, "elsewhere": True}
-        db.start_cell(cell["key"])
-        try:
-            {"train": _train, "adversary": _adversary, "eval": _evaluate}[cell["kind"]](cell, db)
-        except KeyboardInterrupt:
-            db.fail_cell(cell["key"], "interrupted")
-            raise
-        except Exception as exc:  # record it and let the grid go on
-            message = str(exc) if isinstance(exc, AcoeError) else f"{type(exc).__name__}: {exc}"
-            db.fail_cell(cell["key"], message if isinstance(exc, AcoeError) else
-                         message + "\n" + traceback.format_exc(limit=6))
-            return {"key": cell["key"], "status": "failed", "error": message, "wall": time.time() - t0}
+    lock = None
+    if cell["kind"] == "train":  # one process per training cell: a second one leaves it alone
+        path = Path(cell["path"])
+        lock = FileLock(path.with_name(f".{path.name}.lock"))
+        if not lock.acquire():
+            who = holder(lock.path) or "another process"
+            return {"key": cell["key"], "status": "busy", "error": f"being trained by {who}", "wall": 0.0}
+    try:
+        with ResultsDB(db_path) as db:
+            row = db.cell(cell["key"])
+            if row is not None and row["status"] == "done":  # finished meanwhile by another process
+                return {"key": cell["key"], "status": "done", "error": None, "wall": 0.0, "elsewhere": True}
+            db.start_cell(cell["key"])
+            try:
+                {"train": _train, "adversary": _adversary, "eval": _evaluate}[cell["kind"]](cell, db)
+            except KeyboardInterrupt:
+                db.fail_cell(cell["key"], "interrupted")
+                raise
+            except Exception as exc:  # record it and let the grid go on
+                message = str(exc) if isinstance(exc, AcoeError) else f"{type(exc).__name__}: {exc}"
+                db.fail_cell(cell["key"], message if isinstance(exc, AcoeError) else
+                             message + "\n" + traceback.format_exc(limit=6))
+                return {"key": cell["key"], "status": "failed", "error": message, "wall": time.time() - t0}
+    finally:
+        if lock is not None:
+            lock.release()
     return {"key": cell["key"], "status": "done", "error": None, "wall": time.time() - t0}
 
 

@@ -31,6 +31,7 @@ class GridOutcome:
     skipped: int
     done: int
     failed: list[tuple[str, str]] = field(default_factory=list)  # (description, error)
+    busy: int = 0  # training cells another process was running, with the cells that need them
     wall: float = 0.0
 
 
@@ -161,6 +162,7 @@ def run_grid(spec: GridSpec, db_path: str | Path, out_root: str | Path = "runs/b
 
     done_keys = {k for k, v in status.items() if v == "done"}
     failed_keys: set[str] = set()
+    busy_keys: set[str] = set()  # being trained by another process: its dependents wait for a rerun
     pending = list(todo)
     t0 = time.time()
     pool = RayPool(ray_address, workers) if ray or ray_address else LocalPool(workers)
@@ -169,6 +171,11 @@ def run_grid(spec: GridSpec, db_path: str | Path, out_root: str | Path = "runs/b
         with pool:
             running: dict[Any, dict] = {}
             while pending or running:
+                for c in list(pending):  # cells whose dependency another process is training
+                    if any(d in busy_keys for d in (c.get("train"), c.get("adversary"))):
+                        pending.remove(c)
+                        busy_keys.add(c["key"])
+                        outcome.busy += 1
                 for c in list(pending):  # cells whose dependency failed cannot run
                     bad = [d for d in (c.get("train"), c.get("adversary")) if d in failed_keys]
                     if bad:
@@ -200,6 +207,10 @@ def run_grid(spec: GridSpec, db_path: str | Path, out_root: str | Path = "runs/b
                 if result["status"] == "done":
                     outcome.done += 1
                     done_keys.add(cell["key"])
+                elif result["status"] == "busy":
+                    outcome.busy += 1
+                    busy_keys.add(cell["key"])
+                    line = f"busy   {describe(cell)}: {result['error']}; left to it (rerun the grid later)"
                 else:
                     failed_keys.add(cell["key"])
                     outcome.failed.append((describe(cell), result["error"]))
@@ -210,5 +221,6 @@ def run_grid(spec: GridSpec, db_path: str | Path, out_root: str | Path = "runs/b
             bar.close()
     outcome.wall = time.time() - t0
     log(f"grid {spec.name}: {outcome.done} cells done, {len(outcome.failed)} failed, "
-        f"{outcome.skipped} already done, {outcome.wall:.0f} s")
+        + (f"{outcome.busy} left to another process, " if outcome.busy else "")
+        + f"{outcome.skipped} already done, {outcome.wall:.0f} s")
     return outcome
