@@ -1,10 +1,10 @@
 version: 1
 name: cacoe-hopper-5m
-mirrors: "the official Hopper budget (≈5M steps for its A3B agent): PPO and the C-ACoE variant that kept the most under MAD at 1M (A3B with profile=reference), one seed each; training cells resume from their checkpoints when the grid is rerun"
+mirrors: "the official Hopper budget (≈5M steps for its A3B agent): PPO and the C-ACoE variant with the best worst-case return over the attacks at 1M (A3B with normalize_terms), one seed each; training cells resume from their checkpoints when the grid is rerun"
 envs: [Hopper-v5]
 methods:
   - {name: PPO, algo: ppo}
-  - {name: A3B (reference), algo: a3b-ppo, set: {profile: reference}}
+  - {name: A3B (normalized terms), algo: a3b-ppo, set: {normalize_terms: true}}
 seeds: 1
 steps: 5000000
 evaluation:
