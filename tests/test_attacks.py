@@ -380,4 +380,5 @@ def test_rowwise_ascent_drops_fixed_points_and_keeps_the_result():
     assert torch.equal(full, rows)
     assert torch.allclose(rows[:2], torch.tensor([[0.1, -0.1], [0.1, 0.1]]))
     assert seen[0] == 3 and seen[1] == 2  # the zero-gradient row stops after its first step
-    assert len(seen) <= 6 and seen[-1] >= 1  # corners reached within 2ε/α = 4 steps, then done
+    assert len(seen) <= 6  # corners reached within 2ε/α = 4 steps, then done (21 calls without dropping)
+    assert seen == sorted(seen, reverse=True)  # a dropped row never comes back

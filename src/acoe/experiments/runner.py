@@ -122,6 +122,11 @@ def _priority(cell: dict) -> tuple:
     return (PHASES.index(cell["kind"]), 0)
 
 
+def _needs(cell: dict) -> tuple:
+    """The keys of the cells `cell` depends on (its training run, its adversary; None where none)."""
+    return cell.get("train"), cell.get("adversary")
+
+
 def run_grid(spec: GridSpec, db_path: str | Path, out_root: str | Path = "runs/bench", workers: int = 1,
              ray: bool = False, ray_address: str | None = None, progress: bool = True,
              log: Callable[[str], None] | None = None,
@@ -172,12 +177,12 @@ def run_grid(spec: GridSpec, db_path: str | Path, out_root: str | Path = "runs/b
             running: dict[Any, dict] = {}
             while pending or running:
                 for c in list(pending):  # cells whose dependency another process is training
-                    if any(d in busy_keys for d in (c.get("train"), c.get("adversary"))):
+                    if any(d in busy_keys for d in _needs(c)):
                         pending.remove(c)
                         busy_keys.add(c["key"])
                         outcome.busy += 1
                 for c in list(pending):  # cells whose dependency failed cannot run
-                    bad = [d for d in (c.get("train"), c.get("adversary")) if d in failed_keys]
+                    bad = [d for d in _needs(c) if d in failed_keys]
                     if bad:
                         pending.remove(c)
                         error = f"skipped: its {'training' if bad[0] == c.get('train') else 'adversary'} cell failed"
@@ -186,8 +191,7 @@ def run_grid(spec: GridSpec, db_path: str | Path, out_root: str | Path = "runs/b
                         failed_keys.add(c["key"])
                         outcome.failed.append((describe(c), error))
                         report(f"FAILED {describe(c)}: {error}")
-                ready = [c for c in pending if all(d is None or d in done_keys
-                                                    for d in (c.get("train"), c.get("adversary")))]
+                ready = [c for c in pending if all(d is None or d in done_keys for d in _needs(c))]
                 while ready and len(running) < slots:
                     c = ready.pop(0)
                     pending.remove(c)
