@@ -141,3 +141,19 @@ def test_a_version_1_database_is_migrated_keeping_its_rows(tmp_path):
         rows = db.conn.execute("SELECT id, mean_return FROM evaluations WHERE cell_key = 'eval-1'").fetchall()
         assert [tuple(r) for r in rows] == [(ids2[0], 4.0)] and ids != ids2
         assert db.cell("eval-1")["status"] == "done" and db.cell("eval-1")["attempts"] == 1
+
+
+def test_an_interrupt_after_commit_stays_an_interrupt(tmp_path):
+    """A KeyboardInterrupt that lands once the transaction has ended must reach the caller as
+    itself: a failing ROLLBACK used to replace it with an OperationalError, and a training run
+    then shrugged the Ctrl-C off as a database warning."""
+    from acoe.store import ResultsDB
+
+    def commit_then_interrupt(conn):
+        conn.execute("COMMIT")
+        raise KeyboardInterrupt
+
+    with ResultsDB(tmp_path / "x.db") as db:
+        with pytest.raises(KeyboardInterrupt):
+            db._write(commit_then_interrupt)
+        assert not db.conn.in_transaction

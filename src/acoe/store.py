@@ -158,7 +158,10 @@ class ResultsDB:
                 self.conn.execute(f"PRAGMA user_version = {v}")
             self.conn.execute("COMMIT")
         except BaseException:
-            self.conn.execute("ROLLBACK")
+            # A Ctrl-C can land after COMMIT or before BEGIN took effect: roll back only an open
+            # transaction, so the rollback never replaces the interrupt with an error of its own.
+            if self.conn.in_transaction:
+                self.conn.execute("ROLLBACK")
             raise
 
     def _write(self, fn):
@@ -169,7 +172,10 @@ class ResultsDB:
             self.conn.execute("COMMIT")
             return out
         except BaseException:
-            self.conn.execute("ROLLBACK")
+            # A Ctrl-C can land after COMMIT or before BEGIN took effect: roll back only an open
+            # transaction, so the rollback never replaces the interrupt with an error of its own.
+            if self.conn.in_transaction:
+                self.conn.execute("ROLLBACK")
             raise
 
     # -- writes -------------------------------------------------------------------------
