@@ -143,26 +143,19 @@ class ResultsDB:
         return int(self.conn.execute("PRAGMA user_version").fetchone()[0])
 
     def _migrate(self) -> None:
-        if self.schema_version == SCHEMA_VERSION:
-            return
-        self.conn.execute("BEGIN IMMEDIATE")
-        try:
-            version = self.schema_version  # re-read under the write lock
-            if version > SCHEMA_VERSION:
-                raise AcoeError(f"results database {self.path} has schema version {version}, "
-                                f"newer than this acoe ({SCHEMA_VERSION}); upgrade acoe")
-            for v in range(version + 1, SCHEMA_VERSION + 1):
-                for statement in MIGRATIONS[v].split(";"):
-                    if statement.strip():
-                        self.conn.execute(statement)
-                self.conn.execute(f"PRAGMA user_version = {v}")
-            self.conn.execute("COMMIT")
-        except BaseException:
-            # A Ctrl-C can land after COMMIT or before BEGIN took effect: roll back only an open
-            # transaction, so the rollback never replaces the interrupt with an error of its own.
-            if self.conn.in_transaction:
-                self.conn.execute("ROLLBACK")
-            raise
+        if self.schema_version != SCHEMA_VERSION:
+            self._write(self._apply_migrations)
+
+    def _apply_migrations(self, conn: sqlite3.Connection) -> None:
+        version = self.schema_version  # re-read under the write lock
+        if version > SCHEMA_VERSION:
+            raise AcoeError(f"results database {self.path} has schema version {version}, "
+                            f"newer than this acoe ({SCHEMA_VERSION}); upgrade acoe")
+        for v in range(version + 1, SCHEMA_VERSION + 1):
+            for statement in MIGRATIONS[v].split(";"):
+                if statement.strip():
+                    conn.execute(statement)
+            conn.execute(f"PRAGMA user_version = {v}")
 
     def _write(self, fn):
         """Run `fn(conn)` in one immediate transaction; returns its result."""
