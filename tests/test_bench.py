@@ -12,7 +12,7 @@ from acoe.experiments.cells import build_cells
 from acoe.experiments.spec import parse_spec
 from acoe.reporting.report import write_report
 from acoe.reporting.stats import iqm, probability_of_improvement, stratified_bootstrap_ci
-from acoe.reporting.tables import collect, results_table, to_csv, to_latex, to_markdown
+from acoe.reporting.tables import collect, results_table, robust_table, to_csv, to_latex, to_markdown
 from acoe.store import ResultsDB
 
 TINY = {
@@ -211,6 +211,25 @@ def test_report_and_plots_from_the_fixture_database(fixture_db, tmp_path):
     assert {p.name for p in paths["plots"]} >= {"robustness-cartpole-v1.png", "robustness-cartpole-v1.pdf"}
     assert (tmp_path / "report" / "robust.md").read_text().count("CartPole-v1") == 4
     assert "![robustness-cartpole-v1](plots/robustness-cartpole-v1.png)" in (tmp_path / "report" / "report.md").read_text()
+
+
+def test_probability_of_improvement_is_measured_against_the_chosen_baseline(fixture_db, tmp_path):
+    spec, db_path, out = fixture_db
+    # Unperturbed, pooled over seeds: PPO [10, 20, 30, 30], A2B [20, 20, 24, 26]. PPO beats A2B
+    # in 8 of 16 pairs and ties in 2: P(PPO > A2B) = 9/16. Under MAD PPO never wins.
+    p = {(r.column, r.method): r.p_improve for r in robust_table(collect(spec, db_path, out))}
+    assert p == {("Unperturbed", "PPO"): None, ("Unperturbed", "A2B"): pytest.approx(7 / 16),
+                 ("MAD", "PPO"): None, ("MAD", "A2B"): 1.0}
+    res = collect(spec, db_path, out, baseline="A2B")
+    p = {(r.column, r.method): r.p_improve for r in robust_table(res)}
+    assert p == {("Unperturbed", "PPO"): pytest.approx(9 / 16), ("Unperturbed", "A2B"): None,
+                 ("MAD", "PPO"): 0.0, ("MAD", "A2B"): None}
+    write_report(res, tmp_path / "report")
+    assert "| Env | Column | Method | IQM | 95% CI | P(> A2B) | n |" in (tmp_path / "report" / "robust.md").read_text()
+    with pytest.raises(AcoeError, match=r"baseline 'A2C' is not an implemented method of grid tiny \(did you mean: A2B"):
+        collect(spec, db_path, out, baseline="A2C")
+    with pytest.raises(AcoeError, match="baseline 'WocaR' is not an implemented method"):
+        collect(spec, db_path, out, baseline="WocaR")
 
 
 # -- running grids ----------------------------------------------------------------------------

@@ -350,6 +350,8 @@ def report(
     seeds: Annotated[Optional[int], typer.Option(help="as given to acoe bench")] = None,
     steps: Annotated[Optional[int], typer.Option(help="as given to acoe bench")] = None,
     episodes: Annotated[Optional[int], typer.Option(help="as given to acoe bench")] = None,
+    baseline: Annotated[Optional[str], typer.Option(
+        help="method the robust statistics' P(improvement) compares against (default: the grid's first)")] = None,
     db: DbOption = None,
 ) -> None:
     """Render a grid's tables (the paper's layout and robust statistics), plots and HTML/Markdown report."""
@@ -366,7 +368,7 @@ def report(
     db_path = db or default_db_path()
     if not Path(db_path).exists():
         raise AcoeError(f"results database {db_path} does not exist; run acoe bench {preset} first")
-    res = collect(spec, db_path, out)
+    res = collect(spec, db_path, out, baseline=baseline)
     _print_table(res)
     paths = write_report(res, report_dir or out / spec.name / "report", formats)
     console.print(f"report: {paths['pages'][0]}")

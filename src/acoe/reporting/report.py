@@ -21,7 +21,7 @@ def write_tables(res: Results, out: Path, formats: tuple[str, ...] = FORMATS) ->
     """results.{md,tex,csv} and robust.{md,tex,csv} in `out`."""
     out.mkdir(parents=True, exist_ok=True)
     rows = robust_table(res)
-    base = next((m.name for m in res.spec.methods if not m.missing), "baseline")
+    base = res.baseline_name()
     render = {"md": (to_markdown(res), robust_to_markdown(rows, base)),
               "tex": (to_latex(res), robust_to_latex(rows, base)),
               "csv": (to_csv(res), robust_to_csv(rows))}
@@ -50,7 +50,7 @@ def _html_table(res: Results) -> str:
 
 def _html_robust(res: Results) -> str:
     rows = robust_table(res)
-    base = next((m.name for m in res.spec.methods if not m.missing), "baseline")
+    base = res.baseline_name()
     out = [f"<tr><th>Env</th><th>Column</th><th>Method</th><th>IQM</th><th>95% CI</th><th>P(&gt; {html.escape(base)})</th>"
            "<th>n</th></tr>"]
     for r in rows:
@@ -88,7 +88,7 @@ mean ± std over seeds of the per-seed mean return ({res.spec.episodes} episodes
 <h2>Results</h2>{_html_table(res)}
 {f'<p class="note">— not implemented yet: {html.escape(", ".join(missing))}</p>' if missing else ''}
 <h2>Robust statistics</h2>
-<p class="note">IQM over seeds × episodes with a 95% stratified-bootstrap CI; probability of improvement over the first method.</p>
+<p class="note">IQM over seeds × episodes with a 95% stratified-bootstrap CI; probability of improvement over {html.escape(res.baseline_name())}.</p>
 {_html_robust(res)}
 <h2>Plots</h2>{imgs or '<p class="note">no data to plot yet</p>'}
 {f'<h2>Failed cells</h2><ul>{errors}</ul>' if errors else ''}
@@ -99,7 +99,7 @@ mean ± std over seeds of the per-seed mean return ({res.spec.episodes} episodes
     md = [f"# acoe benchmark: {res.spec.name}", "", res.spec.mirrors, "",
           f"acoe {__version__} · generated {stamp} · {status_line(res)}", "", "## Results", "", to_markdown(res),
           "## Robust statistics", "",
-          robust_to_markdown(robust_table(res), next((m.name for m in res.spec.methods if not m.missing), "baseline")),
+          robust_to_markdown(robust_table(res), res.baseline_name()),
           "## Plots", ""]
     md += [f"![{p.stem}](plots/{p.name})" for p in pngs]
     md += ["", "## Grid spec", "", "```json", spec_json(res), "```", ""]

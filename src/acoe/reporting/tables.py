@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..errors import AcoeError, suggest
 from ..experiments.cells import build_cells
 from ..experiments.spec import GridSpec
 from .stats import iqm, probability_of_improvement, stratified_bootstrap_ci
@@ -44,6 +45,14 @@ class Results:
     status: dict[str, int] = field(default_factory=dict)      # cell status → count
     errors: list[tuple[str, str]] = field(default_factory=list)
     run_paths: dict[tuple[str, str], list[str]] = field(default_factory=dict)  # (env, method) → run dirs
+    baseline: str | None = None  # the method P(improvement) is measured against; None: the first one
+
+    def baseline_name(self) -> str:
+        """The method the robust statistics compare against: `baseline`, else the spec's first
+        implemented method."""
+        if self.baseline is not None:
+            return self.baseline
+        return next((m.name for m in self.spec.methods if not m.missing), "baseline")
 
     def specs_of(self, attack: str) -> list[str]:
         """The grid's attack specs named `attack`, in spec order (``timed:budget=10``, ...)."""
@@ -80,13 +89,20 @@ class Results:
         return {}
 
 
-def collect(spec: GridSpec, db_path: str | Path, out_root: str | Path = "runs/bench") -> Results:
+def collect(spec: GridSpec, db_path: str | Path, out_root: str | Path = "runs/bench",
+            baseline: str | None = None) -> Results:
     """Every evaluation the cells of `spec` stored (a `worst` cell's member rows excluded:
-    a column shows each attack's own cell)."""
+    a column shows each attack's own cell). `baseline` names the method the robust statistics
+    compare against (default: the first implemented one)."""
     from ..store import ResultsDB
 
+    if baseline is not None:
+        names = [m.name for m in spec.methods if not m.missing]
+        if baseline not in names:
+            raise AcoeError(f"baseline '{baseline}' is not an implemented method of grid {spec.name}"
+                            f"{suggest(baseline, names)}; its methods: {', '.join(names)}")
     cells = {c["key"]: c for c in build_cells(spec, Path(out_root).resolve())}
-    res = Results(spec)
+    res = Results(spec, baseline=baseline)
     if not Path(db_path).exists():
         res.status = {"pending": len(cells)}
         return res
@@ -172,12 +188,12 @@ class RobustRow:
 
 def robust_table(res: Results, reps: int = 2000, seed: int = 0) -> list[RobustRow]:
     """IQM [95% CI] over seeds × episodes per (env, column, method), and P(method > baseline),
-    the baseline being the spec's first method."""
+    the baseline being `res.baseline_name()`."""
     out = []
     methods = [m for m in res.spec.methods if not m.missing]
     if not methods:
         return out
-    base = methods[0].name
+    base = res.baseline_name()
     for col in res.columns():
         base_scores = res._get(col.env, base, col)
         pooled_base = np.concatenate(list(base_scores.values())) if base_scores else None
