@@ -51,6 +51,9 @@ def threat_for(agent, eps):
 
 
 ALL_CASES = [(name, kind) for name in STEP_ATTACKS for kind in ("gaussian", "categorical", "q", "pixels")]
+#: the peers' recipes are defined for some victims only (pixels are a DQN, i.e. a q victim)
+APPLIES = {"mad-sappo": ("gaussian", "categorical"), "critic-sappo": ("gaussian", "categorical"),
+           "pgd-sadqn": ("categorical", "q", "pixels")}
 
 
 def _spec(name, kind):
@@ -64,6 +67,11 @@ def test_contract(agents, name, kind):
     x = visited_states(agent, 8)
     eps = 0.05 if kind == "pixels" else 0.3
     threat = threat_for(agent, eps)
+    if kind not in APPLIES.get(name, (kind,)):  # refused up front, with the victim kinds it is for
+        with pytest.raises(AcoeError, match="is defined for"):
+            make_attack(name, threat).check(victim)
+        return
+    make_attack(_spec(name, kind), threat).check(victim)
     out = make_attack(_spec(name, kind), threat, seed=3)(victim, x)
     assert out.shape == x.shape and out.dtype == x.dtype
     assert torch.all((out - x).abs() <= eps + 1e-6)
@@ -78,11 +86,12 @@ def test_contract(agents, name, kind):
 
 @pytest.mark.parametrize("name", STEP_ATTACKS)
 def test_batched_equals_unbatched(agents, name):
-    agent = agents["gaussian"]
+    kind = "gaussian" if "gaussian" in APPLIES.get(name, ("gaussian",)) else "categorical"
+    agent = agents[kind]
     victim = agent.victim()
     x = visited_states(agent, 6)
     threat = threat_for(agent, 0.1)
-    params = {"noise": "0"} if name == "mad" else {}
+    params = {"noise": "0"} if getattr(ATTACKS[name].Params(), "noise", 0) > 0 else {}  # noise draws follow B
     batched = make_attack(name, threat, seed=1, **params)(victim, x)
     single = make_attack(name, threat, seed=1, **params)
     rows = torch.cat([single(victim, x[i:i + 1]) for i in range(len(x))])
@@ -143,8 +152,9 @@ def test_more_steps_never_weaker(agents, spec, obj):
     states = visited_states(agent, 64)
     f = objective(victim, obj, states)
     values = []
-    for steps in (0, 2, 5, 10, 20):
-        out = make_attack(f"{spec}:steps={steps}", threat_for(agent, 0.1), seed=4)(victim, states)
+    for steps in (0, 2, 5, 10, 20):  # a fixed step of 0.25ε, so each run extends the previous one
+        out = make_attack(f"{spec}:steps={steps},travel={0.25 * max(steps, 1)}", threat_for(agent, 0.1),
+                          seed=4)(victim, states)
         with torch.no_grad():
             values.append(f(out))
     for weaker, stronger in zip(values, values[1:]):
@@ -182,8 +192,10 @@ def test_clean_evaluation_does_not_depend_on_env_count(agents):
 
 @pytest.mark.parametrize("spec, message", [
     ("nope", "unknown attack 'nope'"),
-    ("mad:stepz=3", "unknown parameter 'stepz' for attack 'mad' (did you mean: step, steps"),
+    ("mad:stepz=3", "unknown parameter 'stepz' for attack 'mad' (did you mean: steps?)"),
     ("pgd:steps=-1", "steps must be non-negative"),
+    ("pgd:travel=0", "travel must be positive"),
+    ("mad:start=middle", "unknown start 'middle'"),
     ("pgd:objective=banana", "unknown objective 'banana'"),
     ("pgd:steps", "is not key=value"),
 ])

@@ -223,7 +223,7 @@ def test_smoothness_term_trains_and_makes_the_policy_smoother(tmp_path):
         for _ in range(30):
             x = torch.cat([x, victim.to_input(venv.step(agent.act(x[-4:].numpy()))[0])])
         low, high = agent.input_bounds()
-        out = make_attack("mad", ThreatModel(0.3, low=low, high=high))(victim, x)
+        out = make_attack("mad:steps=50", ThreatModel(0.3, low=low, high=high))(victim, x)  # close to the max
         with torch.no_grad():
             kls.append(objective(victim, "kl", x)(out).mean().item())
     assert kls[1] < kls[0], kls

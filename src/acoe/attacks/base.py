@@ -32,6 +32,9 @@ class Attack:
     """
 
     name: ClassVar[str] = ""
+    #: implementation version: bumped when the same spec would give different numbers, so a
+    #: grid's evaluation cells of an older version are not taken as done (see `spec_version`)
+    version: ClassVar[int] = 1
     Params: ClassVar[type] = NoParams
     needs: ClassVar[tuple[str, ...]] = ()
     summary: ClassVar[str] = ""
@@ -79,7 +82,7 @@ class Attack:
 
     def describe(self) -> dict[str, Any]:
         """The attack's full parameters, as recorded in the results database."""
-        return {**dataclasses.asdict(self.params), "seed": self.seed}
+        return {**dataclasses.asdict(self.params), "seed": self.seed, "version": self.version}
 
 
 def build_params(cls: type, given: dict[str, Any], attack: str):
@@ -118,6 +121,25 @@ def parse_spec(spec: str) -> tuple[str, dict[str, str]]:
             raise AcoeError(f"attack parameter '{item}' in '{spec}' is not key=value")
         params[key.strip()] = value.strip()
     return name, params
+
+
+def spec_version(spec: str) -> str | None:
+    """The implementation version(s) an attack spec evaluates with, for grid cell keys: None
+    where every attack involved is at version 1 (so cells from before versioning keep their
+    keys), else e.g. ``"2"`` or, for ``worst``, ``"mad=2,pgd=2"`` over its members."""
+    import acoe.attacks  # noqa: F401  (registers every attack module)
+
+    name, params = parse_spec(spec)
+    if name == "worst":
+        from .suite import STANDARD
+
+        members = [m for m in params.get("members", "+".join(STANDARD)).split("+") if m]
+        versions = {parse_spec(m)[0]: ATTACKS[parse_spec(m)[0]].version for m in members
+                    if parse_spec(m)[0] in ATTACKS}
+        changed = {k: v for k, v in sorted(versions.items()) if v != 1}
+        return ",".join(f"{k}={v}" for k, v in changed.items()) or None
+    cls = ATTACKS.get(name)
+    return str(cls.version) if cls is not None and cls.version != 1 else None
 
 
 def make_attack(spec: str, threat: ThreatModel, seed: int = 0, **extra: Any) -> Attack:
