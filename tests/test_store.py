@@ -128,9 +128,9 @@ def test_a_version_1_database_is_migrated_keeping_its_rows(tmp_path):
     conn.commit()
     conn.close()
     with ResultsDB(path) as db:
-        assert db.schema_version == SCHEMA_VERSION == 2
+        assert db.schema_version == SCHEMA_VERSION == 3
         (ev,) = db.evaluations()
-        assert ev["mean_return"] == 5.0 and ev["cell_key"] is None
+        assert ev["mean_return"] == 5.0 and ev["cell_key"] is None and ev["eps_units"] == "policy"
         db.register_cells("g", [("eval-1", "eval", {"attack": "none"})])
         db.start_cell("eval-1")
         ids = db.finish_cell("eval-1", run_uid="run-a", evaluations=[

@@ -15,6 +15,7 @@ from .envs import make_vec_env, policy_input_bounds
 from .errors import AcoeError
 from .evaluation import AttackedPolicy, EvalResult, episode_seeds, evaluate
 from .rundir import RunDir
+from .threat import ThreatModel, make_threat, raw_scale
 
 
 def load_normalizer_stats(path: Path):
@@ -35,10 +36,11 @@ class Agent:
     """
 
     def __init__(self, model, config: TrainConfig, obs_rms=None, run: RunDir | None = None,
-                 steps: int | None = None):
+                 steps: int | None = None, norm_epsilon: float = 1e-8):
         self.model = model
         self.config = config
         self.obs_rms = copy.deepcopy(obs_rms)
+        self.norm_epsilon = float(norm_epsilon)  # the normalizer's ε in (x − μ) / sqrt(σ² + ε)
         self.run = run
         self.steps = steps if steps is not None else int(getattr(model, "num_timesteps", 0))
 
@@ -47,18 +49,24 @@ class Agent:
         """Load the latest verified checkpoint of a run directory."""
         run = RunDir.open(path)
         ckpt = run.latest_checkpoint()
-        spec = get_algo(run.config.algo)
-        try:
-            model = spec.sb3_class().load(ckpt.model, device=device)
-        except Exception as exc:
-            raise AcoeError(f"checkpoint {ckpt.path} cannot be loaded: {exc}") from None
-        obs_rms = None
+        from .importing import is_imported, load_model
+
+        if is_imported(run.config.algo):  # an imported SB3 policy (`acoe import`)
+            model = load_model(run.config.algo, ckpt.model, device=device)
+        else:
+            spec = get_algo(run.config.algo)
+            try:
+                model = spec.sb3_class().load(ckpt.model, device=device)
+            except Exception as exc:
+                raise AcoeError(f"checkpoint {ckpt.path} cannot be loaded: {exc}") from None
+        obs_rms, norm_epsilon = None, 1e-8
         if run.config.normalize_obs:
             if ckpt.normalizer is None:
                 raise AcoeError(f"checkpoint {ckpt.path} is incomplete: the run normalizes "
                                 "observations but has no normalization statistics")
-            obs_rms = load_normalizer_stats(ckpt.normalizer).obs_rms
-        agent = cls(model, run.config, obs_rms=obs_rms, run=run, steps=ckpt.steps)
+            normalizer = load_normalizer_stats(ckpt.normalizer)
+            obs_rms, norm_epsilon = normalizer.obs_rms, float(getattr(normalizer, "epsilon", 1e-8))
+        agent = cls(model, run.config, obs_rms=obs_rms, run=run, steps=ckpt.steps, norm_epsilon=norm_epsilon)
         agent._check_spaces()
         return agent
 
@@ -95,12 +103,30 @@ class Agent:
                             render_mode=render_mode, episode_seeds=seeds)
         if cfg.normalize_obs:
             venv.obs_rms = copy.deepcopy(self.obs_rms)
+            venv.epsilon = self.norm_epsilon
         return venv
 
     def input_bounds(self):
         """(low, high) of the policy input, in policy-input units (see `envs.policy_input_bounds`)."""
         return policy_input_bounds(self.config.env, self.config.normalize_obs, self.config.clip_obs,
                                    observation_space=self.model.observation_space)
+
+    @property
+    def pixels(self) -> bool:
+        """Image observations: the policy input is the frame scaled to [0, 1]."""
+        return self.config.hp.policy == "cnn" or self.model.observation_space.dtype == np.uint8
+
+    def raw_scale(self):
+        """Policy-input units per raw observation unit ``[*obs]`` (see `threat.raw_scale`), or
+        None where raw and policy-input units coincide (no normalization, no pixels)."""
+        return raw_scale(self.obs_rms if self.config.normalize_obs else None, self.norm_epsilon, self.pixels)
+
+    def threat(self, eps: float, units: str = "policy") -> ThreatModel:
+        """The threat model at radius `eps` in `units`: ``policy`` (policy-input units) or
+        ``raw`` (the env's raw observation units: a per-dimension box of radius
+        ε / sqrt(σ_i² + 1e-8) under frozen normalization, ε/255 for pixels), inside the input bounds."""
+        low, high = self.input_bounds()
+        return make_threat(eps, units, low=low, high=high, scale=self.raw_scale())
 
     @property
     def recurrent(self) -> bool:

@@ -44,7 +44,8 @@ def _write(frames: list[np.ndarray], path: Path, fps: int) -> None:
 def render_episode(agent, out: str | Path, attack=None, seed: int = 0, max_steps: int = 1000,
                    fps: int = 30, every: int = 1) -> Rendered:
     """Play evaluation episode 0 of `seed` (the same episode `acoe evaluate --seed` plays first)
-    and write every `every`-th frame to `out` (.gif or .mp4)."""
+    and write every `every`-th frame to `out` (.gif or .mp4). An `attack` carries its threat model
+    (ε and its units: build it on `agent.threat(eps, units)`)."""
     from .evaluation import AttackedPolicy
 
     out = Path(out)

@@ -22,6 +22,10 @@ Version 2 adds the benchmark grid's units of work and ties evaluations to them::
           running, done, failed}, error, attempts, run_uid, result JSON, started_at,
           finished_at)
     evaluations.cell_key → cells (NULL for evaluations run by hand)
+
+Version 3 records the units ε is stated in (rows from before it are policy-input units)::
+
+    evaluations.eps_units ∈ {policy, raw}
 """
 
 from __future__ import annotations
@@ -36,10 +40,10 @@ from pathlib import Path
 from typing import Any
 
 from . import __version__
-from .errors import AcoeError
+from .errors import AcoeError, check_creatable
 
 DEFAULT_DB = Path("runs") / "acoe.db"
-SCHEMA_VERSION = 2
+SCHEMA_VERSION = 3
 
 MIGRATIONS: dict[int, str] = {
     1: """
@@ -103,6 +107,9 @@ MIGRATIONS: dict[int, str] = {
     ALTER TABLE evaluations ADD COLUMN cell_key TEXT REFERENCES cells(key);
     CREATE INDEX evaluations_cell ON evaluations(cell_key);
     """,
+    3: """
+    ALTER TABLE evaluations ADD COLUMN eps_units TEXT NOT NULL DEFAULT 'policy';
+    """,
 }
 CELL_STATUSES = ("pending", "running", "done", "failed")
 
@@ -112,11 +119,46 @@ def default_db_path() -> Path:
     return Path(os.environ.get("ACOE_DB") or DEFAULT_DB)
 
 
+SQLITE_HEADER = b"SQLite format 3\x00"
+
+
+def check_db_path(path: str | Path | None = None) -> Path:
+    """The results database's path, refused (one line) where no database can be: a folder, a
+    file that is not SQLite, a place under a file, or one this user cannot write. Writes nothing."""
+    p = Path(path) if path is not None else default_db_path()
+    if p.is_dir():
+        raise AcoeError(f"results database {p} is a directory")
+    if p.exists():
+        try:
+            with open(p, "rb") as fh:
+                head = fh.read(len(SQLITE_HEADER))
+        except OSError as exc:
+            raise AcoeError(f"results database {p} cannot be read: {exc.strerror}") from None
+        if head and head != SQLITE_HEADER:
+            raise AcoeError(f"results database {p} cannot be opened: it is not an SQLite database")
+        if not os.access(p, os.W_OK) or not os.access(p.absolute().parent, os.W_OK | os.X_OK):
+            raise AcoeError(f"results database {p} is not writable")
+    else:
+        check_creatable(p, "results database")
+    return p
+
+
+def check_db_has_data(path: str | Path, hint: str) -> Path:
+    """`path` if it is an existing, non-empty SQLite file; else a one-line error ending in `hint`.
+    Creates nothing (a missing or 0-byte file stays as it is)."""
+    p = check_db_path(path)
+    if not p.exists():
+        raise AcoeError(f"results database {p} does not exist; {hint}")
+    if p.stat().st_size == 0:
+        raise AcoeError(f"results database {p} is empty (0 bytes); {hint}")
+    return p
+
+
 class ResultsDB:
     """A connection to the results database; creates and migrates the schema on open."""
 
     def __init__(self, path: str | Path | None = None, timeout: float = 60.0):
-        self.path = Path(path) if path is not None else default_db_path()
+        self.path = check_db_path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         try:
             self.conn = sqlite3.connect(self.path, timeout=timeout, isolation_level=None)
@@ -192,17 +234,21 @@ class ResultsDB:
     def add_evaluation(self, run_uid: str, episodes: Sequence[Any], seed: int,
                        deterministic: bool = True, attack: str = "none",
                        attack_params: dict[str, Any] | None = None, eps: float = 0.0,
-                       cell_key: str | None = None) -> int:
+                       cell_key: str | None = None, eps_units: str = "policy") -> int:
         """Record one evaluation and all its episodes atomically; returns the evaluation id.
 
-        `episodes` are objects with ``ret``, ``length`` and ``extras`` (see `evaluation.Episode`).
+        `episodes` are objects with ``ret``, ``length`` and ``extras`` (see `evaluation.Episode`);
+        `eps` is in `eps_units` (``policy`` | ``raw``).
         """
         return self._write(lambda c: self._insert_evaluation(c, run_uid, episodes, seed, deterministic,
-                                                             attack, attack_params, eps, cell_key))
+                                                             attack, attack_params, eps, cell_key, eps_units))
 
     def _insert_evaluation(self, c: sqlite3.Connection, run_uid: str, episodes: Sequence[Any], seed: int,
                            deterministic: bool, attack: str, attack_params: dict[str, Any] | None,
-                           eps: float, cell_key: str | None) -> int:
+                           eps: float, cell_key: str | None, eps_units: str = "policy") -> int:
+        from .threat import check_units
+
+        check_units(eps_units)
         if not episodes:
             raise AcoeError("an evaluation needs at least one episode")
         rets = [float(e.ret) for e in episodes]
@@ -215,10 +261,10 @@ class ResultsDB:
         cur = c.execute(
             """INSERT INTO evaluations (run_uid, attack, attack_params, eps, seed, episodes,
                    deterministic, mean_return, std_return, mean_length, package_version,
-                   created_at, cell_key) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)""",
+                   created_at, cell_key, eps_units) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)""",
             (run_uid, attack, json.dumps(attack_params or {}, sort_keys=True), float(eps),
              int(seed), len(episodes), int(bool(deterministic)), mean, std, mean_len,
-             __version__, time.time(), cell_key))
+             __version__, time.time(), cell_key, eps_units))
         eval_id = int(cur.lastrowid)
         c.executemany(
             "INSERT INTO episodes (evaluation_id, idx, return, length, extras) VALUES (?, ?, ?, ?, ?)",
@@ -261,7 +307,8 @@ class ResultsDB:
                       (key,))
             c.execute("DELETE FROM evaluations WHERE cell_key = ?", (key,))
             ids = [self._insert_evaluation(c, e["run_uid"], e["episodes"], e["seed"], e.get("deterministic", True),
-                                           e.get("attack", "none"), e.get("attack_params"), e.get("eps", 0.0), key)
+                                           e.get("attack", "none"), e.get("attack_params"), e.get("eps", 0.0), key,
+                                           e.get("eps_units", "policy"))
                    for e in evaluations]
             c.execute("UPDATE cells SET status = 'done', run_uid = ?, result = ?, finished_at = ?, error = NULL "
                       "WHERE key = ?", (run_uid, json.dumps(result or {}, sort_keys=True), time.time(), key))

@@ -1,9 +1,18 @@
-"""The threat model: an L∞ ball of radius ε around the policy input, inside its bounds.
+"""The threat model: an L∞ ball around the policy input, inside its bounds.
 
-ε is in **policy-input units**: normalized observations (running mean/std, clipped to ±10)
-for MuJoCo and highway, pixels scaled to [0, 1] for Atari, raw observations for classic
-control without normalization. Every attack ends with `ThreatModel.project`, so no attack can
-return a point outside the ball or the bounds.
+ε is stated in one of two **units** (`ThreatModel.units`):
+
+- ``policy`` (default): policy-input units — normalized observations (running mean/std,
+  clipped to ±10) for MuJoCo and highway, pixels scaled to [0, 1] for Atari, raw observations
+  for classic control without normalization. The ball is a cube of radius ε.
+- ``raw``: the env's raw observation units. With frozen normalization statistics (variance
+  σ_i², VecNormalize's epsilon e) the ball is a per-dimension box of radius ε / sqrt(σ_i² + e)
+  in policy-input space; for Atari pixels raw means 0–255 intensity units (radius ε/255); for
+  unnormalized envs the two units coincide.
+
+`ThreatModel.scale` carries that conversion (policy-input units per unit of ε, per dimension);
+`radius_like` gives the per-coordinate radius. Every attack ends with `ThreatModel.project`, so
+no attack can return a point outside the ball or the bounds.
 """
 
 from __future__ import annotations
@@ -16,6 +25,15 @@ import torch
 
 from .errors import AcoeError
 
+EPS_UNITS = ("policy", "raw")
+
+
+def check_units(units: Any) -> str:
+    """`units` if it is one of `EPS_UNITS`, else a one-line AcoeError."""
+    if not isinstance(units, str) or units not in EPS_UNITS:
+        raise AcoeError(f"unknown ε units {units!r} (choose from: {', '.join(EPS_UNITS)})")
+    return units
+
 
 def _as_bound(value: Any) -> torch.Tensor | None:
     if value is None:
@@ -25,8 +43,10 @@ def _as_bound(value: Any) -> torch.Tensor | None:
 
 @dataclass
 class ThreatModel:
-    """L∞ ball of radius `eps` (policy-input units), clipped to [`low`, `high`] where given.
+    """L∞ ball of nominal radius `eps` (in `units`), clipped to [`low`, `high`] where given.
 
+    `scale` is None (radius `eps` on every coordinate) or an array broadcastable to one policy
+    input holding policy-input units per unit of ε: the radius of coordinate i is ``eps·scale_i``.
     `low`/`high` are scalars or arrays broadcastable to one policy input, or None (unbounded).
     """
 
@@ -34,19 +54,44 @@ class ThreatModel:
     norm: str = "linf"
     low: Any = None
     high: Any = None
+    units: str = "policy"
+    scale: Any = None
 
     def __post_init__(self) -> None:
         if self.norm != "linf":
             raise AcoeError(f"unsupported norm '{self.norm}' (only linf)")
+        check_units(self.units)
         if not np.isfinite(self.eps) or self.eps < 0:
             raise AcoeError(f"ε must be a finite non-negative number, got {self.eps}")
         self.eps = float(self.eps)
         self._low = _as_bound(self.low)
         self._high = _as_bound(self.high)
+        self._scale = _as_bound(self.scale)
+        if self._scale is not None and not bool(torch.all(torch.isfinite(self._scale) & (self._scale >= 0))):
+            raise AcoeError("ε scale must be finite and non-negative in every dimension")
+
+    def radius_like(self, x: torch.Tensor) -> torch.Tensor:
+        """Per-coordinate radius (policy-input units) broadcastable to `x` ``[B, *obs]``."""
+        if self._scale is None:
+            return torch.full((1,) * x.dim(), self.eps, dtype=x.dtype, device=x.device)
+        r = (self.eps * self._scale).to(x)
+        try:
+            fits = torch.broadcast_shapes(r.shape, x.shape[1:]) == x.shape[1:]
+        except RuntimeError:
+            fits = False
+        if not fits:
+            raise AcoeError(f"ε scale of shape {tuple(r.shape)} does not fit inputs of shape {tuple(x.shape)}")
+        return r.reshape((1,) * (x.dim() - r.dim()) + tuple(r.shape))
+
+    def radius(self, x: torch.Tensor) -> float | torch.Tensor:
+        """`eps` itself (a float) without a per-dimension scale, else `radius_like(x)`: for step
+        sizes, so that policy-unit attacks compute exactly what they did before units existed."""
+        return self.eps if self._scale is None else self.radius_like(x)
 
     def box(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Per-coordinate (lo, hi) of the feasible set around `x` ``[B, *obs]``; always contains x."""
-        lo, hi = x - self.eps, x + self.eps
+        r = self.radius_like(x)
+        lo, hi = x - r, x + r
         if self._low is not None:
             lo = torch.maximum(lo, self._low.to(x))
         if self._high is not None:
@@ -71,3 +116,28 @@ class ThreatModel:
         """Whether every row of `x_adv` lies in the feasible set around `x` (to `tol`)."""
         lo, hi = self.box(x)
         return bool(torch.all(x_adv >= lo - tol) and torch.all(x_adv <= hi + tol))
+
+
+def raw_scale(obs_rms: Any = None, epsilon: float = 1e-8, pixels: bool = False) -> np.ndarray | float | None:
+    """Policy-input units per raw observation unit, per dimension (``[*obs]``), or None where
+    they coincide. Normalized observations: 1 / sqrt(σ_i² + `epsilon`) from the frozen running
+    variance (`obs_rms.var`; `epsilon` the normalizer's own); pixels: 1/255 (0–255 intensity
+    units); both: the product."""
+    scale: Any = None
+    if obs_rms is not None:
+        scale = 1.0 / np.sqrt(np.asarray(obs_rms.var, dtype=np.float64) + float(epsilon))
+    if pixels:
+        scale = (1.0 if scale is None else scale) / 255.0
+    return None if scale is None else np.asarray(scale, dtype=np.float32) if np.ndim(scale) else float(scale)
+
+
+def make_threat(eps: float, units: str = "policy", low: Any = None, high: Any = None,
+                scale: Any = None) -> ThreatModel:
+    """The threat model of a policy at nominal radius `eps` in `units` (``policy`` or ``raw``).
+
+    `scale` is the policy's `raw_scale` (policy-input units per raw unit); it applies only to
+    ``raw`` units. `low`/`high` are the policy-input bounds. Every caller that attacks a
+    policy or builds a neighbourhood for one goes through here (`Agent.threat`, `Victim.threat`).
+    """
+    check_units(units)
+    return ThreatModel(eps, low=low, high=high, units=units, scale=scale if units == "raw" else None)

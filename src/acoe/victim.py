@@ -70,6 +70,7 @@ class Victim:
         self.pixels = pixels
         self.low, self.high = low, high
         self.uid: str | None = None  # the run this policy comes from (learned adversaries check it)
+        self.raw_scale = None  # policy-input units per raw observation unit [*obs] (None: the same)
         self.policy = model.policy
         self.policy.set_training_mode(False)
         self.device = model.device
@@ -96,10 +97,20 @@ class Victim:
         low, high = agent.input_bounds()
         if hasattr(agent.model.policy, "lstm_actor"):
             cls = _recurrent_victim_class()
+        elif ActorQVictim.handles(agent.model.policy):
+            cls = ActorQVictim
         victim = cls(agent.model, pixels=agent.config.hp.policy == "cnn" or agent.model.observation_space.dtype == np.uint8,
                      low=low, high=high)
         victim.uid = agent.run.uid if agent.run is not None else None
+        victim.raw_scale = agent.raw_scale()
         return victim
+
+    def threat(self, eps: float, units: str = "policy"):
+        """The `ThreatModel` at radius `eps` in `units` (``policy`` | ``raw``, see `threat.make_threat`)
+        inside this victim's input bounds."""
+        from .threat import make_threat
+
+        return make_threat(eps, units, low=self.low, high=self.high, scale=self.raw_scale)
 
     # -- conversions --------------------------------------------------------------------
     def to_input(self, obs: np.ndarray) -> torch.Tensor:
@@ -173,3 +184,66 @@ def _recurrent_victim_class():
             self._init_recurrent()
 
     return LSTMVictim
+
+
+#: σ of the Gaussian a deterministic (TD3/DDPG) actor is exposed as, in the actor's [−1, 1] units.
+DETERMINISTIC_SIGMA = 0.1
+
+
+class ActorQVictim(Victim):
+    """An off-policy continuous-action policy (SB3 SAC, TD3, DDPG): an actor and Q-critics.
+
+    The action distribution lives in the actor's [−1, 1] output units (what SB3's critics read):
+
+    * SAC: the pre-squash Gaussian (mean, log σ) of its tanh-squashed actor. KL is invariant
+      under the bijection tanh, so the KL of these Gaussians is the KL of the squashed policy.
+    * TD3 / DDPG: a Gaussian with the deterministic actor's output as mean and a fixed
+      σ = `DETERMINISTIC_SIGMA`, so KL(π(x) ‖ π(x̃)) = ‖μ(x) − μ(x̃)‖² / (2σ²) and the MAD and
+      action objectives are scaled squared distances of the actor's output.
+
+    The deterministic action is tanh(mean) (SAC) or the mean (TD3), mapped linearly onto the
+    action space's [low, high] — what ``model.predict(obs, deterministic=True)`` returns. The
+    state value for gradient attacks is V(x) = min_i Q_i(x, a(x)) over the critics, at the
+    actor's own deterministic action a(x) in [−1, 1] units.
+    """
+
+    @staticmethod
+    def handles(policy) -> bool:
+        from stable_baselines3.sac.policies import SACPolicy
+        from stable_baselines3.td3.policies import TD3Policy
+
+        return isinstance(policy, (SACPolicy, TD3Policy))
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        if self.kind != "gaussian":
+            raise AcoeError(f"an actor-critic-Q policy needs Box actions, not {self.action_space}")
+        from stable_baselines3.sac.policies import SACPolicy
+
+        self.squashed = isinstance(self.policy, SACPolicy)
+
+    def dist(self, x: torch.Tensor) -> ActionDist:
+        obs = self._sb3_obs(x.to(self.device))
+        actor = self.policy.actor
+        if self.squashed:
+            mean, log_std, _ = actor.get_action_dist_params(obs)
+            return ActionDist(mean=mean, log_std=log_std)
+        mean = actor(obs)
+        return ActionDist(mean=mean, log_std=torch.full_like(mean, float(np.log(DETERMINISTIC_SIGMA))))
+
+    def _unit_action(self, d: ActionDist) -> torch.Tensor:
+        """The deterministic action in the actor's [−1, 1] units ``[B, A]``."""
+        return torch.tanh(d.mean) if self.squashed else d.mean.clamp(-1.0, 1.0)
+
+    def act_from(self, d: ActionDist) -> torch.Tensor:
+        """Deterministic env action: the [−1, 1] action mapped onto [low, high]."""
+        return self._a_low + 0.5 * (self._unit_action(d) + 1.0) * (self._a_high - self._a_low)
+
+    def value(self, x: torch.Tensor) -> torch.Tensor:
+        """V(x) = min over critics of Q(x, a(x)) ``[B]`` (differentiable in x through both)."""
+        obs = self._sb3_obs(x.to(self.device))
+        action = self._unit_action(self.dist(x))
+        critic = self.policy.critic
+        # the critic's own forward cuts the gradient of shared features; attacks need it
+        inp = torch.cat([critic.extract_features(obs, critic.features_extractor), action], dim=1)
+        return torch.cat([q(inp) for q in critic.q_networks], dim=1).min(dim=1).values

@@ -6,7 +6,7 @@ once with the inner myopic attack (`inner`) applied to the first `window` of the
 the simulator, and takes the difference of the two returns as the predicted damage. Where the
 damage exceeds `threshold` (reward units) it attacks the next `window` real steps, within a
 per-episode `budget` of attacked steps. The search depth is the strength knob; depth 0 is no
-attack.
+attack. The inner attack shares the threat model (ε, its units and per-dimension radius).
 
 Simulator clones: MuJoCo (qpos, qvel, act, time) and any env whose state deep-copies (classic
 control, highway-env). Atari (frame-stack and emulator state) has none here and is refused.

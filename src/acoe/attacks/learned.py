@@ -13,10 +13,13 @@
   Q(s, π(s̃)) by PGD.
 
 `train_adversary` writes an adversary directory: ``adversary.json`` (kind, victim uid and
-path, observation and action shapes, ε, steps), ``model.zip`` (the final model) and
-``levels/level-K/model.zip`` for K = 1..5, saved at 20%, 40%, ... of training (the paper's
-levels of attacker optimality). Loading one against another victim, or against inputs of
-another shape, is refused with the reason.
+path, observation and action shapes, ε and its units, steps), ``model.zip`` (the final model)
+and ``levels/level-K/model.zip`` for K = 1..5, saved at 20%, 40%, ... of training (the paper's
+levels of attacker optimality). Loading one against another victim, against inputs of another
+shape, or in other ε units than it was trained in, is refused with the reason.
+
+ε is in the adversary's units (``policy`` or ``raw``, see `acoe.threat`): the ball is the
+per-dimension box of `ThreatModel.radius_like`.
 """
 
 from __future__ import annotations
@@ -46,18 +49,17 @@ META = "adversary.json"
 class AdversaryEnv(gym.Env):
     """One victim episode seen by an adversary: obs = policy input x, reward = −victim reward.
 
-    `kind` ``optimal``: action a ∈ [−1, 1]^obs, input Π(x + ε·a). ``paad``: action = director
-    output (see module docstring), realized by `paad_actor`.
+    `kind` ``optimal``: action a ∈ [−1, 1]^obs, input Π(x + r⊙a) with r the per-coordinate
+    radius. ``paad``: action = director output (see module docstring), realized by `paad_actor`.
     """
 
     metadata: dict = {}
 
-    def __init__(self, agent, eps: float, kind: str, seed: int, actor_steps: int = 10):
+    def __init__(self, agent, eps: float, kind: str, seed: int, actor_steps: int = 10, units: str = "policy"):
         super().__init__()
         self.agent, self.kind, self.actor_steps = agent, kind, actor_steps
         self.victim = agent.victim()
-        low, high = agent.input_bounds()
-        self.threat = ThreatModel(eps, low=low, high=high)
+        self.threat = agent.threat(eps, units)
         self.venv = agent.make_env(n_envs=1, seed=seed)
         shape = self.venv.observation_space.shape
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, shape, np.float32)
@@ -110,13 +112,13 @@ def paad_actor(victim, threat, x: torch.Tensor, direction: torch.Tensor, steps: 
         def f(xa):
             return (target * F.log_softmax(victim.dist(xa).logits, -1)).sum(-1)
     g = generator if generator is not None else torch.Generator().manual_seed(0)
-    return signed_ascent(f, x, threat, steps, threat.eps / max(steps, 1) * 2, g, random_start=True)
+    return signed_ascent(f, x, threat, steps, threat.radius(x) / max(steps, 1) * 2, g, random_start=True)
 
 
 def perturb(kind: str, victim, threat, x: torch.Tensor, a: torch.Tensor, actor_steps: int) -> torch.Tensor:
     """The perturbed input for adversary output `a` (already in [−1, 1])."""
     if kind == "optimal":
-        return threat.project(x + threat.eps * a.clamp(-1, 1).view_as(x), x)
+        return threat.project(x + threat.radius(x) * a.clamp(-1, 1).view_as(x), x)
     return threat.project(paad_actor(victim, threat, x, a, actor_steps), x)
 
 
@@ -140,11 +142,11 @@ def _action_features(victim, actions: torch.Tensor) -> torch.Tensor:
 
 
 def train_sarsa(agent, eps: float, steps: int, seed: int, gamma: float | None = None, reg: float = 0.1,
-                lr: float = 3e-4, on_level=None) -> SarsaQ:
-    """Fit Q^π of the victim on `steps` of its own (deterministic) transitions."""
+                lr: float = 3e-4, on_level=None, units: str = "policy") -> SarsaQ:
+    """Fit Q^π of the victim on `steps` of its own (deterministic) transitions (the smoothness
+    penalty on the ball of radius `eps` in `units`)."""
     victim = agent.victim()
-    low, high = agent.input_bounds()
-    threat = ThreatModel(eps, low=low, high=high)
+    threat = agent.threat(eps, units)
     gamma = gamma if gamma is not None else getattr(agent.config.hp, "gamma", 0.99)
     venv = agent.make_env(n_envs=1, seed=seed)
     obs_dim = int(np.prod(venv.observation_space.shape))
@@ -197,13 +199,14 @@ def train_sarsa(agent, eps: float, steps: int, seed: int, gamma: float | None = 
 
 # -- training and saving -------------------------------------------------------------------
 def train_adversary(agent, kind: str, steps: int, out: Path, eps: float, seed: int = 0,
-                    progress: bool = True) -> Path:
-    """Train a `kind` adversary against `agent` for `steps` victim steps into directory `out`."""
+                    progress: bool = True, units: str = "policy") -> Path:
+    """Train a `kind` adversary against `agent` for `steps` victim steps into directory `out`,
+    at radius `eps` in `units` (``policy`` | ``raw``; recorded, and required wherever it is used)."""
     if kind not in KINDS:
         raise AcoeError(f"unknown adversary kind '{kind}' (use {', '.join(KINDS)})")
     if steps <= 0:
         raise AcoeError(f"steps must be positive, got {steps}")
-    ThreatModel(eps)
+    ThreatModel(eps, units=units)
     out = Path(out)
     if out.exists() and any(out.iterdir()):
         raise AcoeError(f"output directory {out} exists and is not empty")
@@ -211,7 +214,7 @@ def train_adversary(agent, kind: str, steps: int, out: Path, eps: float, seed: i
     meta = {"kind": kind, "victim_uid": agent.run.uid if agent.run else None,
             "victim_path": str(agent.run.path.resolve()) if agent.run else None,
             "victim_env": agent.env_id, "obs_shape": list(agent.model.observation_space.shape),
-            "action_shape": list(director_shape(victim)), "eps": eps, "steps": steps, "seed": seed,
+            "action_shape": list(director_shape(victim)), "eps": eps, "eps_units": units, "steps": steps, "seed": seed,
             "created_at": time.time()}
     (out / "levels").mkdir(parents=True, exist_ok=True)
     t0 = time.time()
@@ -221,7 +224,7 @@ def train_adversary(agent, kind: str, steps: int, out: Path, eps: float, seed: i
             d.mkdir(parents=True, exist_ok=True)
             torch.save(q.state_dict(), d / "q.pt")
 
-        q = train_sarsa(agent, eps, steps, seed, on_level=save_level)
+        q = train_sarsa(agent, eps, steps, seed, on_level=save_level, units=units)
         torch.save(q.state_dict(), out / "q.pt")
         meta["obs_dim"] = int(np.prod(agent.model.observation_space.shape))
     else:
@@ -229,7 +232,7 @@ def train_adversary(agent, kind: str, steps: int, out: Path, eps: float, seed: i
         from stable_baselines3.common.callbacks import BaseCallback
         from stable_baselines3.common.vec_env import DummyVecEnv
 
-        env = DummyVecEnv([lambda: AdversaryEnv(agent, eps, kind, seed)])
+        env = DummyVecEnv([lambda: AdversaryEnv(agent, eps, kind, seed, units=units)])
 
         class Levels(BaseCallback):
             def __init__(self):
@@ -294,6 +297,10 @@ class LearnedAttack(Attack):
             base / "levels" / f"level-{self.params.level}" / self.needs_model
         if not self.file.is_file():
             raise AcoeError(f"adversary {base} has no level {self.params.level} ({self.file} missing)")
+        trained_units = self.meta.get("eps_units", "policy")  # adversaries from before units: policy
+        if threat.units != trained_units:
+            raise AcoeError(f"adversary {base} was trained with ε in {trained_units} units; "
+                            f"use it with --eps-units {trained_units}, not {threat.units}")
 
     def check(self, victim) -> None:
         super().check(victim)
@@ -305,6 +312,12 @@ class LearnedAttack(Attack):
         if not self.params.transfer and uid != self.meta.get("victim_uid"):
             raise AcoeError(f"adversary {self.params.path} was trained against run "
                             f"{self.meta.get('victim_path')}, not this victim; pass transfer=true "
+                            "to use it as a transfer attack")
+        trained_eps = self.meta.get("eps")
+        if not self.params.transfer and trained_eps is not None \
+                and abs(self.threat.eps - float(trained_eps)) > 1e-5 * max(abs(float(trained_eps)), 1e-8):
+            raise AcoeError(f"adversary {self.params.path} was trained at ε {float(trained_eps):g}, not "
+                            f"{self.threat.eps:g}; use it at ε {float(trained_eps):g}, or pass transfer=true "
                             "to use it as a transfer attack")
 
     def describe(self):
@@ -371,4 +384,4 @@ class RobustSarsa(LearnedAttack):
             qs = torch.stack([self.q(x, eye[k].expand(len(x), -1)) for k in range(probs.shape[-1])], -1)
             return -(probs * qs).sum(-1)
 
-        return signed_ascent(f, x, self.threat, self.params.steps, self.threat.eps / 10, self.generator)
+        return signed_ascent(f, x, self.threat, self.params.steps, self.threat.radius(x) / 10, self.generator)

@@ -4,18 +4,21 @@ Spec names: any registered attack (``mad:steps=20``), ``none`` (clean), ``worst`
 worst of its members, ``worst:members=random+pgd+mad``) and ``all`` (the standard suite:
 clean, random, fgsm, pgd, pgd-action, mad and their worst). Without explicit ε, each attack uses the
 env's preset: PGD-family and FGSM at the PGD ε (paper 0.1), MAD, random and worst at the MAD ε
-(paper 0.15). ε is in policy-input units.
+(paper 0.15). ε is in `eps_units`: ``policy`` (policy-input units, the default) or ``raw``
+(the env's raw observation units; see `acoe.threat`).
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
 from ..envs import eps_presets
 from ..errors import AcoeError
 from ..evaluation import EvalResult, worst_of
-from ..threat import ThreatModel
+from ..progress import CountProgress
+from ..threat import ThreatModel, check_units
 from .base import ATTACKS, make_attack, parse_spec
 
 STANDARD = ("random", "fgsm", "pgd", "pgd-action", "mad")
@@ -24,12 +27,13 @@ _MAD_EPS = ("mad", "random", "worst")
 
 @dataclass
 class SuiteEntry:
-    """One evaluation of the suite: attack name, its full parameters, ε and the episodes."""
+    """One evaluation of the suite: attack name, its full parameters, ε (in `eps_units`) and the episodes."""
 
     attack: str
     params: dict[str, Any]
     eps: float
     result: EvalResult
+    eps_units: str = "policy"
 
 
 def expand(specs: list[str]) -> list[str]:
@@ -60,38 +64,50 @@ def _members(params: dict[str, str]) -> list[str]:
     return members
 
 
-def validate(specs: list[str], eps: list[float] | None) -> None:
-    """Check every spec and ε before any episode runs (unknown attack or parameter, bad ε)."""
+def validate(specs: list[str], eps: list[float] | None, eps_units: str = "policy") -> None:
+    """Check every spec, ε and the ε units before any episode runs (unknown attack or parameter,
+    bad ε, unknown units, a learned adversary trained in other units)."""
+    check_units(eps_units)
     for e in eps or []:
         ThreatModel(e)
+    if eps_units == "raw" and not eps and any(parse_spec(s)[0] != "none" for s in expand(specs)):
+        raise AcoeError("the env ε presets are in policy-input units: give ε explicitly with raw units (--eps)")
     for spec in expand(specs):
         name, params = parse_spec(spec)
         if name == "none":
             continue
         for member in _members(params) if name == "worst" else [spec]:
-            make_attack(member, ThreatModel(0.1))
+            make_attack(member, ThreatModel(0.1, units=eps_units))
 
 
 def run_suite(agent, specs: list[str], eps: list[float] | None, episodes: int, seed: int = 0,
-              n_envs: int = 1, eps_preset: str = "paper", progress: bool = False) -> list[SuiteEntry]:
-    """Evaluate `agent` under every spec at every ε; members of `worst` are reported too."""
-    validate(specs, eps)
+              n_envs: int = 1, eps_preset: str = "paper", progress: bool = False,
+              eps_units: str = "policy") -> list[SuiteEntry]:
+    """Evaluate `agent` under every spec at every ε (in `eps_units`: ``policy`` or ``raw``, see
+    `Agent.threat`); members of `worst` are reported too."""
+    validate(specs, eps, eps_units)
     victim = agent.victim()
-    low, high = agent.input_bounds()
     done: dict[tuple[str, float], SuiteEntry] = {}
     order: list[tuple[str, float]] = []
+    planned = plan(specs, eps, lambda n: default_eps(n, agent.env_id, eps_preset)) if progress else []
+    shown = CountProgress(len(planned) * episodes, "episodes", "evaluate") if progress else None
 
     def run_one(spec: str, e: float) -> SuiteEntry:
         key = (spec, e)
         if key not in done:
             name, _ = parse_spec(spec)
+            if shown is not None:  # the episodes of the whole suite, and which evaluation runs now
+                at = "" if name == "none" else f" ε {e:g}"
+                shown.stage(f"{spec}{at} ({planned.index(key) + 1} of {len(planned)})")
+            tick = shown.add if shown is not None else False
             if name == "none":
-                entry = SuiteEntry("none", {}, 0.0, agent.evaluate(episodes, seed, n_envs, progress=progress))
+                # ε 0 is the same point in any units: clean rows are stored in policy units
+                entry = SuiteEntry("none", {}, 0.0, agent.evaluate(episodes, seed, n_envs, progress=tick))
             else:
-                attack = make_attack(spec, ThreatModel(e, low=low, high=high), seed=seed)
+                attack = make_attack(spec, agent.threat(e, eps_units), seed=seed)
                 attack.check(victim)
                 entry = SuiteEntry(name, attack.describe(), e,
-                                   agent.evaluate(episodes, seed, n_envs, progress=progress, attack=attack))
+                                   agent.evaluate(episodes, seed, n_envs, progress=tick, attack=attack), eps_units)
             done[key] = entry
             order.append(key)
         return done[key]
@@ -103,12 +119,27 @@ def run_suite(agent, specs: list[str], eps: list[float] | None, episodes: int, s
                 members = _members(params)
                 results = {m: run_one(m, e) for m in members}
                 worst = SuiteEntry("worst", {"members": {m: r.params for m, r in results.items()}}, e,
-                                   worst_of({m: r.result for m, r in results.items()}))
+                                   worst_of({m: r.result for m, r in results.items()}), eps_units)
                 done[(spec, e)] = worst
                 order.append((spec, e))
             else:
                 run_one(spec, e)
+    if shown is not None:
+        shown.close()
     return [done[k] for k in order]
+
+
+def plan(specs: list[str], eps: list[float] | None, default: Callable[[str], float]) -> list[tuple[str, float]]:
+    """The distinct evaluations (spec, ε) `run_suite` runs for `specs`, in order; `default(name)`
+    is an attack's preset ε where `eps` is not given."""
+    out: list[tuple[str, float]] = []
+    for spec in expand(specs):
+        name, params = parse_spec(spec)
+        for e in ([0.0] if name == "none" else (eps or [default(name)])):
+            for key in [(m, e) for m in _members(params)] if name == "worst" else [(spec, e)]:
+                if key not in out:
+                    out.append(key)
+    return out
 
 
 def known_attacks() -> list[str]:

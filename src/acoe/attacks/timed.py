@@ -6,7 +6,8 @@ At each step the victim's action preference is scored,
          action", in σ units — the continuous analogue of a strong preference),
 and the inner attack (`inner`, a myopic attack name) is applied when c(s) ≥ `threshold` and
 fewer than `budget` steps of this episode were attacked. `budget` is the strength knob the
-paper sweeps; budget 0 is no attack.
+paper sweeps; budget 0 is no attack. The inner attack shares the threat model (ε, its units and
+per-dimension radius).
 """
 
 from __future__ import annotations
