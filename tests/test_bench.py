@@ -215,17 +215,19 @@ def test_report_and_plots_from_the_fixture_database(fixture_db, tmp_path):
 
 def test_probability_of_improvement_is_measured_against_the_chosen_baseline(fixture_db, tmp_path):
     spec, db_path, out = fixture_db
-    # Unperturbed, pooled over seeds: PPO [10, 20, 30, 30], A2B [20, 20, 24, 26]. PPO beats A2B
-    # in 8 of 16 pairs and ties in 2: P(PPO > A2B) = 9/16. Under MAD PPO never wins.
-    p = {(r.column, r.method): r.p_improve for r in robust_table(collect(spec, db_path, out))}
-    assert p == {("Unperturbed", "PPO"): None, ("Unperturbed", "A2B"): pytest.approx(7 / 16),
-                 ("MAD", "PPO"): None, ("MAD", "A2B"): 1.0}
+    # the training run is the unit: 2 runs per method → IQM of run scores only, no CI, no P
+    # (Unperturbed run scores: PPO [15, 30], A2B [20, 25]; P with 3 runs: tests/test_run_level_stats.py)
+    rows = robust_table(collect(spec, db_path, out))
+    assert {(r.column, r.method): (r.iqm, r.n, r.low, r.p_improve) for r in rows} == {
+        ("Unperturbed", "PPO"): (22.5, 2, None, None), ("Unperturbed", "A2B"): (22.5, 2, None, None),
+        ("MAD", "PPO"): (6.5, 2, None, None), ("MAD", "A2B"): (20.0, 2, None, None)}
+    assert all(r.note == "n=2: CI and P need ≥ 3 runs per method" for r in rows)
     res = collect(spec, db_path, out, baseline="A2B")
-    p = {(r.column, r.method): r.p_improve for r in robust_table(res)}
-    assert p == {("Unperturbed", "PPO"): pytest.approx(9 / 16), ("Unperturbed", "A2B"): None,
-                 ("MAD", "PPO"): 0.0, ("MAD", "A2B"): None}
+    assert all(r.p_improve is None for r in robust_table(res))
     write_report(res, tmp_path / "report")
-    assert "| Env | Column | Method | IQM | 95% CI | P(> A2B) | n |" in (tmp_path / "report" / "robust.md").read_text()
+    robust_md = (tmp_path / "report" / "robust.md").read_text()
+    assert "| Env | Column | Method | n (runs) | IQM | 95% CI (runs) | P(> A2B) | eval-noise CI (episodes) |" in robust_md
+    assert "CI and P need ≥ 3 runs per method on both sides" in robust_md and "here: n=2." in robust_md
     with pytest.raises(AcoeError, match=r"baseline 'A2C' is not an implemented method of grid tiny \(did you mean: A2B"):
         collect(spec, db_path, out, baseline="A2C")
     with pytest.raises(AcoeError, match="baseline 'WocaR' is not an implemented method"):
@@ -443,3 +445,32 @@ def test_learned_adversaries_are_cells_and_their_levels_columns(tmp_path):
     assert all(c.text != "n/a" for _, cells in results_table(res)[1] for c in cells)
     with pytest.raises(AcoeError, match=r"tiny.adversaries\[0\].levels: attacker levels run from 1 to 5"):
         parse_spec({**data, "adversaries": [{"kind": "rs", "levels": [6]}]}, "tiny")
+
+
+def test_a_grid_evaluates_existing_runs_without_training_them(cartpole_run, tmp_path):
+    """`runs:` (e.g. from `acoe import`) stand for the grid's seeds in order: their cells record the
+    run as it is, their evaluations are the grid's, and nothing is trained or written beside them."""
+    import shutil
+
+    mine = tmp_path / "mine"
+    shutil.copytree(cartpole_run, mine)
+    before = sorted(p.name for p in tmp_path.iterdir())
+    data = {**TINY, "methods": [{"name": "Mine", "runs": [str(mine)]}], "seeds": 2,
+            "evaluation": {**TINY["evaluation"], "attacks": ["none"]}}
+    spec = parse_spec(data, "tiny")
+    cells = build_cells(spec, tmp_path / "bench")
+    assert [c["kind"] for c in cells] == ["train", "eval"]  # one run for two seeds: seed 0 only
+    assert cells[0]["existing"] and cells[0]["path"] == str(mine.resolve())
+    outcome = run_grid(spec, tmp_path / "g.db", tmp_path / "bench", progress=False, log=lambda line: None)
+    assert outcome.done == 2 and not outcome.failed
+    res = collect(spec, tmp_path / "g.db", tmp_path / "bench")
+    (scores,) = res.scores.values()
+    assert list(scores) == [0] and len(scores[0]) == 2
+    assert not (mine / "checkpoints" / "step-000000004096").exists()  # not trained further
+    assert not (set(p.name for p in tmp_path.iterdir()) - set(before) - {"bench", "g.db", "g.db-wal", "g.db-shm"})
+    with pytest.raises(AcoeError, match="runs of one method|is a CartPole-v1 run|not one of the grid's envs"):
+        parse_spec({**data, "methods": [{"name": "Mine", "runs": {"Acrobot-v1": [str(mine)]}}]}, "tiny")
+    with pytest.raises(AcoeError, match="3 runs for 2 seeds"):
+        parse_spec({**data, "methods": [{"name": "Mine", "runs": [str(mine)] * 3}]}, "tiny")
+    with pytest.raises(AcoeError, match=r"methods\[0\]\.runs\.CartPole-v1\[0\]"):
+        parse_spec({**data, "methods": [{"name": "Mine", "runs": [str(tmp_path / "nowhere")]}]}, "tiny")

@@ -1,7 +1,9 @@
 """Figures (matplotlib, PNG and PDF) from a grid's `Results`.
 
-* `robustness_bars`: per env, return under each attack column, one bar per method (± std over seeds);
-* `return_vs_eps`: per env and attack evaluated at several ε, return against ε, one line per method;
+* `robustness_bars`: per env, return under each attack column, one bar per method: the mean over
+  training runs of each run's mean return, ± the std over runs (the results table's numbers);
+* `return_vs_eps`: per env and attack evaluated at several ε, return against ε, one line per method
+  (mean ± std over runs, as above);
 * `attacker_strength`: return against a long-horizon attack's strength parameter (budget, search
   depth, learned attacker level);
 * `training_curves`: per env, episode return against steps, mean over seeds with a ±std band.
@@ -52,29 +54,29 @@ def robustness_bars(res: Results, out: Path) -> list[Path]:
             sd = [np.std(v) if v else 0.0 for v in vals]
             ax.bar(np.arange(len(cols)) + (i - (len(methods) - 1) / 2) * width, mu, width, yerr=sd, label=m, capsize=2)
         ax.set_xticks(np.arange(len(cols)), [c.label for c in cols])
-        ax.set_ylabel("return")
+        ax.set_ylabel("return (mean ± std over runs)")
         ax.set_title(f"{env}: return under attack")
         ax.legend(fontsize=8)
         paths += _save(fig, out, f"robustness-{slug(env)}")
     return paths
 
 
-def _line_plot(res: Results, env: str, xs: list[float], keys: list[tuple[str, float]], title: str, xlabel: str,
+def _line_plot(res: Results, env: str, xs: list[float], keys: list[tuple[str, float, str]], title: str, xlabel: str,
                out: Path, stem: str) -> list[Path]:
-    """Return against `xs`, one line per method; `keys[i]` = (attack spec, ε) of point i."""
+    """Return against `xs`, one line per method; `keys[i]` = (attack spec, ε, ε units) of point i."""
     plt = _plt()
     fig, ax = plt.subplots(figsize=(4.5, 3.2))
     for m in (m.name for m in res.spec.methods if not m.missing):
         mu, sd = [], []
-        for sp, e in keys:
-            means = [float(np.mean(r)) for r in res.scores.get((env, m, sp, e), {}).values()]
+        for sp, e, units in keys:
+            means = [float(np.mean(r)) for r in res.scores.get((env, m, sp, e, units), {}).values()]
             mu.append(np.mean(means) if means else np.nan)
             sd.append(np.std(means) if means else 0.0)
         mu, sd = np.array(mu), np.array(sd)
         ax.plot(xs, mu, marker="o", label=m)
         ax.fill_between(xs, mu - sd, mu + sd, alpha=0.2)
     ax.set_xlabel(xlabel)
-    ax.set_ylabel("return")
+    ax.set_ylabel("return (mean ± std over runs)")
     ax.set_title(title)
     ax.legend(fontsize=8)
     return _save(fig, out, stem)
@@ -86,10 +88,14 @@ def return_vs_eps(res: Results, out: Path) -> list[Path]:
     for env in res.spec.envs:
         for attack in res.spec.columns:
             for sp in res.specs_of(attack):
-                eps = sorted({k[3] for k in res.scores if k[0] == env and k[2] == sp})
-                if len(eps) >= 2:
-                    paths += _line_plot(res, env, eps, [(sp, e) for e in eps], f"{env}: {ATTACK_LABELS.get(attack, attack)}",
-                                        "attack ε (policy-input units)", out, f"eps-{slug(env)}-{slug(sp)}")
+                for units in ("policy", "raw"):  # one figure per ε units; raw ones say so
+                    eps = sorted({k[3] for k in res.scores if k[0] == env and k[2] == sp and k[4] == units})
+                    raw = units == "raw"
+                    if len(eps) >= 2:
+                        paths += _line_plot(res, env, eps, [(sp, e, units) for e in eps],
+                                            f"{env}: {ATTACK_LABELS.get(attack, attack)}" + (" (raw ε)" if raw else ""),
+                                            f"attack ε ({'raw observation' if raw else 'policy-input'} units)", out,
+                                            f"eps-{slug(env)}-{slug(sp)}" + ("-raw" if raw else ""))
     return paths
 
 
@@ -117,8 +123,8 @@ def attacker_strength(res: Results, out: Path) -> list[Path]:
             order = np.argsort(xs)
             keys = []
             for i in order:
-                eps = sorted({k[3] for k in res.scores if k[0] == env and k[2] == specs[i]})
-                keys.append((specs[i], eps[0] if eps else 0.0))
+                seen = sorted({(k[4] == "raw", k[3]) for k in res.scores if k[0] == env and k[2] == specs[i]})
+                keys.append((specs[i], seen[0][1], "raw" if seen[0][0] else "policy") if seen else (specs[i], 0.0, "policy"))
             paths += _line_plot(res, env, [xs[i] for i in order], keys,
                                 f"{env}: {ATTACK_LABELS.get(attack, attack)} by {key}", key, out,
                                 f"strength-{slug(env)}-{slug(attack)}-{slug(key)}")

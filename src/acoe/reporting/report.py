@@ -1,20 +1,31 @@
 """One report per grid: tables (Markdown, LaTeX, CSV), plots, and a self-contained HTML page
-(plots embedded as data URIs) plus a Markdown page, with the exact spec and package version."""
+(plots embedded as data URIs) plus a Markdown page, with the exact spec and package version.
+
+The robust tables use rliable's statistics with the training run as the unit (see
+`tables.robust_table`); `write_export(res, out, "rliable")` writes the runs × tasks score
+matrices those statistics start from, for rliable's own functions."""
 
 from __future__ import annotations
 
 import base64
+import csv
 import html
+import io
 import time
 from pathlib import Path
 
+import numpy as np
+
 from .. import __version__
+from ..errors import AcoeError
 from ..rundir import atomic_write_text
 from . import plots
-from .tables import (Results, results_table, robust_table, robust_to_csv, robust_to_latex, robust_to_markdown,
-                     spec_json, status_line, to_csv, to_latex, to_markdown)
+from .tables import (EXPORT_FIELDS, Results, export_rows, results_table, robust_legend, robust_table, robust_to_csv,
+                     robust_to_latex, robust_to_markdown, score_matrices, spec_json, status_line, to_csv, to_latex,
+                     to_markdown)
 
 FORMATS = ("md", "tex", "csv")
+EXPORTS = ("rliable",)
 
 
 def write_tables(res: Results, out: Path, formats: tuple[str, ...] = FORMATS) -> list[Path]:
@@ -51,13 +62,19 @@ def _html_table(res: Results) -> str:
 def _html_robust(res: Results) -> str:
     rows = robust_table(res)
     base = res.baseline_name()
-    out = [f"<tr><th>Env</th><th>Column</th><th>Method</th><th>IQM</th><th>95% CI</th><th>P(&gt; {html.escape(base)})</th>"
-           "<th>n</th></tr>"]
+    out = [f"<tr><th>Env</th><th>Column</th><th>Method</th><th>n (runs)</th><th>IQM</th><th>95% CI (runs)</th>"
+           f"<th>P(&gt; {html.escape(base)})</th><th>eval-noise CI (episodes)</th></tr>"]
+
+    def interval(lo, hi):
+        return "—" if lo is None or hi is None else f"[{lo:.2f}, {hi:.2f}]"
+
     for r in rows:
         p = "—" if r.p_improve is None else f"{r.p_improve:.2f}"
         out.append(f"<tr><td>{html.escape(r.env)}</td><td>{html.escape(r.column)}</td><td>{html.escape(r.method)}</td>"
-                   f"<td>{r.iqm:.2f}</td><td>[{r.low:.2f}, {r.high:.2f}]</td><td>{p}</td><td>{r.n}</td></tr>")
-    return f'<table class="robust">{"".join(out)}</table>'
+                   f"<td>{r.n}</td><td>{r.iqm:.2f}</td><td>{interval(r.low, r.high)}</td><td>{p}</td>"
+                   f"<td>{interval(r.noise_low, r.noise_high)}</td></tr>")
+    legend = "".join(f"<li>{html.escape(t)}</li>" for t in robust_legend(rows, base))
+    return f'<table class="robust">{"".join(out)}</table>\n<ul class="note legend">{legend}</ul>'
 
 
 CSS = """body{font-family:system-ui,sans-serif;margin:2em;max-width:1200px;color:#222}
@@ -88,7 +105,7 @@ mean ± std over seeds of the per-seed mean return ({res.spec.episodes} episodes
 <h2>Results</h2>{_html_table(res)}
 {f'<p class="note">— not implemented yet: {html.escape(", ".join(missing))}</p>' if missing else ''}
 <h2>Robust statistics</h2>
-<p class="note">IQM over seeds × episodes with a 95% stratified-bootstrap CI; probability of improvement over {html.escape(res.baseline_name())}.</p>
+<p class="note">rliable's statistics with the training run as the unit: IQM of run scores, a 95% CI from resampling runs, probability of improvement over {html.escape(res.baseline_name())}.</p>
 {_html_robust(res)}
 <h2>Plots</h2>{imgs or '<p class="note">no data to plot yet</p>'}
 {f'<h2>Failed cells</h2><ul>{errors}</ul>' if errors else ''}
@@ -105,3 +122,38 @@ mean ± std over seeds of the per-seed mean return ({res.spec.episodes} episodes
     md += ["", "## Grid spec", "", "```json", spec_json(res), "```", ""]
     atomic_write_text(out / "report.md", "\n".join(md))
     return {"tables": tables, "plots": figs, "pages": [out / "report.html", out / "report.md"]}
+
+
+def write_export(res: Results, out: Path, kind: str = "rliable") -> list[Path]:
+    """``rliable.npz`` and ``rliable.csv`` in `out`.
+
+    The NPZ holds one float array ``[runs, tasks]`` of run scores (mean return of a run's
+    evaluation episodes) per method and column, under the key ``"METHOD|COLUMN"`` (COLUMN the
+    table's column label, e.g. ``"PPO|MAD"``), plus ``tasks`` (env ids, the columns' order),
+    ``run_seeds`` (the rows' order), ``methods`` and ``columns``; NaN where a run has no result
+    yet. Load with ``np.load(path)`` (no pickle) and pass ``{m: d[f"{m}|{c}"] for m in methods}``
+    to rliable. The CSV is the tidy form, one row per (env, method, column, run): ``env, method,
+    column, attack, eps, eps_units, run_seed, run_uid, score, episodes``.
+    """
+    if kind not in EXPORTS:
+        raise AcoeError(f"unknown export format '{kind}' (use {', '.join(EXPORTS)})")
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    mats, tasks, seeds = score_matrices(res)
+    arrays = {f"{m}|{c}": a for (m, c), a in mats.items()}
+    arrays.update(tasks=np.array(tasks, dtype=str), run_seeds=np.array(seeds, dtype=np.int64),
+                  methods=np.array(list(dict.fromkeys(m for m, _ in mats)), dtype=str),
+                  columns=np.array(list(dict.fromkeys(c for _, c in mats)), dtype=str))
+    npz = out / "rliable.npz"
+    tmp = npz.with_name(f".{npz.name}.tmp")
+    with open(tmp, "wb") as fh:
+        np.savez(fh, **arrays)
+    tmp.replace(npz)
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=EXPORT_FIELDS, lineterminator="\n")
+    w.writeheader()
+    for row in export_rows(res):
+        w.writerow({**row, "score": f"{row['score']:.10g}"})
+    table = out / "rliable.csv"
+    atomic_write_text(table, buf.getvalue())
+    return [npz, table]

@@ -2,9 +2,15 @@
 
 `collect` gathers, for a grid spec, every evaluation its cells recorded; `results_table`
 turns them into cells "mean ± std" over seeds of the per-seed mean return (50 episodes
-each in the paper's protocol; the mean alone for a single seed), the best mean of each column marked bold; `robust_table`
-gives IQM with a 95% stratified-bootstrap CI over seeds × episodes and the probability
-of improvement over the first method (PPO/DQN). Renderers: Markdown, LaTeX, CSV.
+each in the paper's protocol; the mean alone for a single seed), the best mean of each column
+marked bold. `robust_table` gives rliable's statistics with the training run as the unit: a
+run's score is the mean return of its evaluation episodes; per (env, column, method) the IQM of
+the run scores, a 95% percentile CI from a bootstrap that resamples runs (within the env), and
+P(method > baseline) from the two methods' run scores (Mann–Whitney, ties ½) — CI and P only
+with at least `MIN_RUNS` (3) runs per method; an "eval-noise" interval resamples each run's
+episodes instead (evaluation noise only). `score_matrices` / `export_rows` give the runs × tasks
+(envs) score matrix per method and column for rliable's own functions.
+Renderers: Markdown, LaTeX, CSV.
 """
 
 from __future__ import annotations
@@ -20,7 +26,7 @@ import numpy as np
 from ..errors import AcoeError, suggest
 from ..experiments.cells import build_cells
 from ..experiments.spec import GridSpec
-from .stats import iqm, probability_of_improvement, stratified_bootstrap_ci
+from .stats import MIN_RUNS, eval_noise_ci, iqm, probability_of_improvement, stratified_bootstrap_ci
 
 ATTACK_LABELS = {"none": "Unperturbed", "random": "Random", "fgsm": "FGSM", "pgd": "PGD", "pgd-action": "PGD-action",
                  "mad": "MAD", "worst": "Worst", "rs": "RS", "optimal": "Optimal", "paad": "PA-AD",
@@ -34,18 +40,20 @@ class Column:
     spec: str        # the grid's attack spec (name[:params]) this column shows
     eps: float
     label: str
+    eps_units: str = "policy"  # units of `eps` (policy | raw); a raw column's label says "(raw)"
 
 
 @dataclass
 class Results:
-    """Episode returns by (env, method, attack spec, ε) → {seed: returns ``[episodes]``}."""
+    """Episode returns by (env, method, attack spec, ε, ε units) → {seed: returns ``[episodes]``}."""
 
     spec: GridSpec
-    scores: dict[tuple[str, str, str, float], dict[int, np.ndarray]] = field(default_factory=dict)
+    scores: dict[tuple[str, str, str, float, str], dict[int, np.ndarray]] = field(default_factory=dict)
     status: dict[str, int] = field(default_factory=dict)      # cell status → count
     errors: list[tuple[str, str]] = field(default_factory=list)
     run_paths: dict[tuple[str, str], list[str]] = field(default_factory=dict)  # (env, method) → run dirs
     baseline: str | None = None  # the method P(improvement) is measured against; None: the first one
+    run_uids: dict[tuple[str, str, int], str] = field(default_factory=dict)  # (env, method, run seed) → run uid
 
     def baseline_name(self) -> str:
         """The method the robust statistics compare against: `baseline`, else the spec's first
@@ -62,20 +70,22 @@ class Results:
 
     def columns(self) -> list[Column]:
         """Per env, the spec's attack columns; an attack with several parameter settings gets a
-        column per setting, one seen at several ε a column per ε."""
+        column per setting, one seen at several ε (or ε units) a column per ε, policy units first;
+        a column whose ε is in raw units always names it: "PGD ε 0.1 (raw)"."""
         out = []
         for env in self.spec.envs:
             for attack in self.spec.columns:
                 specs = self.specs_of(attack)
                 for sp in specs:
-                    eps = sorted({k[3] for k in self.scores if k[0] == env and k[2] == sp})
+                    seen = sorted({(k[4] == "raw", k[3]) for k in self.scores if k[0] == env and k[2] == sp})
                     label = ATTACK_LABELS.get(attack, attack)
                     if len(specs) > 1 and ":" in sp:
                         label += " " + sp.split(":", 1)[1]
-                    if len(eps) > 1:
-                        out += [Column(env, attack, sp, e, f"{label} ε {e:g}") for e in eps]
+                    if len(seen) > 1 or (seen and seen[0][0]):
+                        out += [Column(env, attack, sp, e, f"{label} ε {e:g}" + (" (raw)" if raw else ""),
+                                       "raw" if raw else "policy") for raw, e in seen]
                     else:
-                        out.append(Column(env, attack, sp, eps[0] if eps else float("nan"), label))
+                        out.append(Column(env, attack, sp, seen[0][1] if seen else float("nan"), label))
         return out
 
     def seed_means(self, env: str, method: str, col: Column) -> dict[int, float]:
@@ -83,8 +93,9 @@ class Results:
         return {s: float(np.mean(r)) for s, r in sorted(per_seed.items())}
 
     def _get(self, env: str, method: str, col: Column) -> dict[int, np.ndarray]:
-        for (e, m, sp, eps), v in self.scores.items():
-            if e == env and m == method and sp == col.spec and (np.isnan(col.eps) or np.isclose(eps, col.eps)):
+        for (e, m, sp, eps, units), v in self.scores.items():
+            if e == env and m == method and sp == col.spec and units == col.eps_units and (
+                    np.isnan(col.eps) or np.isclose(eps, col.eps)):
                 return v
         return {}
 
@@ -125,7 +136,9 @@ def collect(spec: GridSpec, db_path: str | Path, out_root: str | Path = "runs/be
                 if ev["attack"] != c["attack"].split(":", 1)[0]:
                     continue
                 returns = np.array([r["return"] for r in db.episodes(ev["id"])], dtype=np.float64)
-                res.scores.setdefault((c["env"], c["method"], c["attack"], float(ev["eps"])), {})[c["run_seed"]] = returns
+                skey = (c["env"], c["method"], c["attack"], float(ev["eps"]), ev["eps_units"])
+                res.scores.setdefault(skey, {})[c["run_seed"]] = returns
+                res.run_uids[(c["env"], c["method"], c["run_seed"])] = ev["run_uid"]
     return res
 
 
@@ -176,37 +189,124 @@ def results_table(res: Results) -> tuple[list[Column], list[tuple[str, list[Tabl
 
 @dataclass
 class RobustRow:
+    """rliable's statistics of one method in one (env, column), the training run as the unit."""
+
     env: str
     column: str
     method: str
-    iqm: float
-    low: float
-    high: float
-    p_improve: float | None
-    n: int
+    iqm: float                # IQM of the run scores (a run's score: mean return of its episodes)
+    low: float | None         # 95% CI from resampling runs; None with fewer than MIN_RUNS runs
+    high: float | None
+    p_improve: float | None   # P(method > baseline) over run scores; None for the baseline itself or < MIN_RUNS runs
+    n: int                    # runs (training seeds) with results
+    episodes: int = 0         # evaluation episodes over those runs
+    noise_low: float | None = None   # eval-noise interval: each run's episodes resampled, runs kept
+    noise_high: float | None = None
+    note: str = ""            # why CI or P is left out
+
+
+def run_scores(per_seed: dict[int, np.ndarray]) -> np.ndarray:
+    """Run scores ``[runs]`` (seed order): the mean return of each run's evaluation episodes."""
+    return np.array([float(np.mean(per_seed[s])) for s in sorted(per_seed)], dtype=np.float64)
 
 
 def robust_table(res: Results, reps: int = 2000, seed: int = 0) -> list[RobustRow]:
-    """IQM [95% CI] over seeds × episodes per (env, column, method), and P(method > baseline),
-    the baseline being `res.baseline_name()`."""
+    """Per (env, column, method): IQM of the run scores, its 95% CI (bootstrap over runs, `reps`
+    resamples), P(method > baseline) from the run scores (the baseline being
+    `res.baseline_name()`), and the eval-noise interval. CI and P need ≥ MIN_RUNS runs per
+    method on both sides; otherwise they are None and `note` says why."""
     out = []
     methods = [m for m in res.spec.methods if not m.missing]
     if not methods:
         return out
     base = res.baseline_name()
     for col in res.columns():
-        base_scores = res._get(col.env, base, col)
-        pooled_base = np.concatenate(list(base_scores.values())) if base_scores else None
+        base_seeds = res._get(col.env, base, col)
+        base_scores = run_scores(base_seeds) if base_seeds else None
         for m in methods:
             per_seed = res._get(col.env, m.name, col)
             if not per_seed:
                 continue
-            strata = [per_seed[s] for s in sorted(per_seed)]
-            pooled = np.concatenate(strata)
-            lo, hi = stratified_bootstrap_ci(strata, reps=reps, seed=seed)
-            p = None if m.name == base or pooled_base is None else probability_of_improvement(pooled, pooled_base)
-            out.append(RobustRow(col.env, col.label, m.name, iqm(pooled), lo, hi, p, len(pooled)))
+            scores = run_scores(per_seed)
+            n = scores.size
+            lo = hi = p = None
+            note = ""
+            if n >= MIN_RUNS:
+                lo, hi = stratified_bootstrap_ci([scores], reps=reps, seed=seed)
+            else:
+                note = f"n={n}: CI and P need ≥ {MIN_RUNS} runs per method"
+            if m.name != base and base_scores is not None and n >= MIN_RUNS:
+                if base_scores.size >= MIN_RUNS:
+                    p = probability_of_improvement(scores, base_scores)
+                else:
+                    note = f"{base} n={base_scores.size}: P needs ≥ {MIN_RUNS} runs per method"
+            episodes = [per_seed[s] for s in sorted(per_seed)]
+            nlo, nhi = eval_noise_ci(episodes, reps=reps, seed=seed)
+            out.append(RobustRow(col.env, col.label, m.name, iqm(scores), lo, hi, p, n,
+                                 sum(len(e) for e in episodes), nlo, nhi, note))
     return out
+
+
+def robust_legend(rows: list[RobustRow], baseline: str, reps: int = 2000) -> list[str]:
+    """The robust table's legend: the unit, what each column computes, and the ≥ 3-runs rule."""
+    few = sorted({r.n for r in rows if r.n < MIN_RUNS})
+    lines = [
+        "Unit: the training run. n = runs (training seeds) with results; a run's score is the mean return "
+        "of its evaluation episodes (episodes: their total over the runs).",
+        f"IQM: interquartile mean of the run scores. 95% CI: percentile interval of the IQM over {reps} "
+        "bootstrap resamples of the runs (stratified by env).",
+        f"P(> {baseline}): probability that a run of the method scores above a run of {baseline} "
+        "(Mann–Whitney over run scores, ties count ½), per env.",
+        f"CI and P need ≥ {MIN_RUNS} runs per method on both sides; with fewer the row shows the IQM only (—)"
+        + (f"; here: {', '.join(f'n={k}' for k in few)}." if few else "."),
+        "eval-noise CI (episodes): the IQM's 95% interval when only each run's episodes are resampled — "
+        "evaluation noise, not the variation between training runs; it supports no claim about methods.",
+    ]
+    return lines
+
+
+def _interval_text(lo: float | None, hi: float | None, like: float) -> str:
+    return "—" if lo is None or hi is None else f"[{_fmt(lo, like)}, {_fmt(hi, like)}]"
+
+
+def score_matrices(res: Results) -> tuple[dict[tuple[str, str], np.ndarray], list[str], list[int]]:
+    """({(method, column label): run scores ``[runs, tasks]``}, tasks, run seeds): the layout
+    rliable's functions take, tasks being the grid's envs and runs its training seeds (both in
+    spec order, seeds sorted); NaN where a run has no result (yet) in an env. A (method, column)
+    with no result at all is left out."""
+    tasks = list(res.spec.envs)
+    seeds = sorted(res.spec.seeds)
+    labels = list(dict.fromkeys(c.label for c in res.columns()))
+    out: dict[tuple[str, str], np.ndarray] = {}
+    for m in (m.name for m in res.spec.methods if not m.missing):
+        for label in labels:
+            mat = np.full((len(seeds), len(tasks)), np.nan)
+            for col in (c for c in res.columns() if c.label == label):
+                for s, score in res.seed_means(col.env, m, col).items():
+                    if s in seeds:
+                        mat[seeds.index(s), tasks.index(col.env)] = score
+            if not np.isnan(mat).all():
+                out[(m, label)] = mat
+    return out, tasks, seeds
+
+
+EXPORT_FIELDS = ["env", "method", "column", "attack", "eps", "eps_units", "run_seed", "run_uid", "score", "episodes"]
+
+
+def export_rows(res: Results) -> list[dict]:
+    """One tidy row per (env, method, column, run): `score` is the run's mean return over its
+    `episodes` evaluation episodes; `eps_units` the units of `eps` (policy | raw)."""
+    rows = []
+    for col in res.columns():
+        units = col.eps_units
+        for m in (m.name for m in res.spec.methods if not m.missing):
+            per_seed = res._get(col.env, m, col)
+            for s in sorted(per_seed):
+                rows.append({"env": col.env, "method": m, "column": col.label, "attack": col.attack,
+                             "eps": "" if np.isnan(col.eps) else f"{col.eps:g}", "eps_units": units, "run_seed": s,
+                             "run_uid": res.run_uids.get((col.env, m, s), ""),
+                             "score": float(np.mean(per_seed[s])), "episodes": int(len(per_seed[s]))})
+    return rows
 
 
 # -- renderers ----------------------------------------------------------------------------
@@ -269,32 +369,48 @@ def to_csv(res: Results) -> str:
     return buf.getvalue()
 
 
-def robust_to_markdown(rows: list[RobustRow], baseline: str) -> str:
-    lines = [f"| Env | Column | Method | IQM | 95% CI | P(> {baseline}) | n |", "|:---|:---|:---|---:|---:|---:|---:|"]
+def robust_to_markdown(rows: list[RobustRow], baseline: str, reps: int = 2000) -> str:
+    lines = [f"| Env | Column | Method | n (runs) | IQM | 95% CI (runs) | P(> {baseline}) | eval-noise CI (episodes) |",
+             "|:---|:---|:---|---:|---:|---:|---:|---:|"]
     for r in rows:
         p = "—" if r.p_improve is None else f"{r.p_improve:.2f}"
-        lines.append(f"| {r.env} | {r.column} | {r.method} | {_fmt(r.iqm)} | [{_fmt(r.low, r.iqm)}, {_fmt(r.high, r.iqm)}] | {p} | {r.n} |")
-    return "\n".join(lines) + "\n"
+        lines.append(f"| {r.env} | {r.column} | {r.method} | {r.n} | {_fmt(r.iqm)} | "
+                     f"{_interval_text(r.low, r.high, r.iqm)} | {p} | {_interval_text(r.noise_low, r.noise_high, r.iqm)} |")
+    return "\n".join(lines) + "\n\n" + "\n".join(f"- {t}" for t in robust_legend(rows, baseline, reps)) + "\n"
 
 
-def robust_to_latex(rows: list[RobustRow], baseline: str) -> str:
-    lines = [r"\begin{tabular}{lllrrrr}", r"\toprule",
-             rf"Env & Column & Method & IQM & 95\% CI & P($>$ {_tex_escape(baseline)}) & $n$ \\", r"\midrule"]
+def _tex_legend(s: str) -> str:
+    return _tex_escape(s).replace("≥", r"$\geq$").replace("½", r"$\frac{1}{2}$").replace("—", "--") \
+        .replace("–", "--").replace("<", r"$<$").replace(">", r"$>$")
+
+
+def robust_to_latex(rows: list[RobustRow], baseline: str, reps: int = 2000) -> str:
+    lines = [r"\begin{tabular}{lllrrrrr}", r"\toprule",
+             rf"Env & Column & Method & $n$ (runs) & IQM & 95\% CI (runs) & P($>$ {_tex_escape(baseline)}) & "
+             r"eval-noise CI (episodes) \\", r"\midrule"]
     for r in rows:
         p = "--" if r.p_improve is None else f"{r.p_improve:.2f}"
-        lines.append(rf"{_tex_escape(r.env)} & {_tex_escape(r.column)} & {_tex_escape(r.method)} & {_fmt(r.iqm)} & "
-                     rf"[{_fmt(r.low)}, {_fmt(r.high)}] & {p} & {r.n} \\")
-    lines += [r"\bottomrule", r"\end{tabular}"]
+        ci = _interval_text(r.low, r.high, r.iqm).replace("—", "--")
+        noise = _interval_text(r.noise_low, r.noise_high, r.iqm).replace("—", "--")
+        lines.append(rf"{_tex_escape(r.env)} & {_tex_escape(r.column)} & {_tex_escape(r.method)} & {r.n} & "
+                     rf"{_fmt(r.iqm)} & {ci} & {p} & {noise} \\")
+    lines.append(r"\bottomrule")
+    legend = " ".join(_tex_legend(t) for t in robust_legend(rows, baseline, reps))
+    lines += [rf"\multicolumn{{8}}{{p{{0.95\linewidth}}}}{{\footnotesize {legend}}} \\", r"\end{tabular}"]
     return "\n".join(lines) + "\n"
 
 
 def robust_to_csv(rows: list[RobustRow]) -> str:
+    """One row per (env, column, method); `n_runs` runs, statistics over run scores, `note` says
+    why a CI or P is empty (fewer than 3 runs per method)."""
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
-    w.writerow(["env", "column", "method", "iqm", "ci_low", "ci_high", "p_improvement", "n"])
+    w.writerow(["env", "column", "method", "n_runs", "episodes", "iqm", "ci_low", "ci_high", "p_improvement",
+                "eval_noise_low", "eval_noise_high", "note"])
+    g = lambda x: "" if x is None else f"{x:.6g}"  # noqa: E731
     for r in rows:
-        w.writerow([r.env, r.column, r.method, f"{r.iqm:.6g}", f"{r.low:.6g}", f"{r.high:.6g}",
-                    "" if r.p_improve is None else f"{r.p_improve:.4f}", r.n])
+        w.writerow([r.env, r.column, r.method, r.n, r.episodes, f"{r.iqm:.6g}", g(r.low), g(r.high),
+                    "" if r.p_improve is None else f"{r.p_improve:.4f}", g(r.noise_low), g(r.noise_high), r.note])
     return buf.getvalue()
 
 
