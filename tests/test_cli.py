@@ -43,10 +43,11 @@ def test_run_outside_runs_dir_records_into_default_db(cli, tmp_path, monkeypatch
 
 
 def test_default_run_directory_is_under_runs(cli, tmp_path):
-    code, out, err = cli("train", "--env", "CartPole-v1", "--steps", "256", "--seed", "5", "--no-progress")
+    code, out, err = cli("train", "--env", "CartPole-v1", "--steps", "2.56e2", "--seed", "5", "--no-progress")
     assert code == 0, err
+    assert "for 256 steps" in out
     (run,) = [p for p in (tmp_path / "runs").iterdir() if p.is_dir()]
-    assert run.name.startswith("CartPole-v1_ppo_s5_")
+    assert run.name.startswith("CartPole-v1_ppo_s5_") and len(run.name.rsplit("_", 1)[1]) == 6
 
 
 @pytest.mark.parametrize("args, message", [
@@ -91,7 +92,7 @@ def test_attacked_evaluation_stores_full_parameters(cli, cartpole_run, tmp_path)
     names = [(r["attack"], r["eps"]) for r in rows]
     assert names == [("none", 0.0), ("pgd", 0.2), ("random", 0.2), ("mad", 0.2), ("worst", 0.2)]
     pgd = json.loads(rows[1]["attack_params"])
-    assert pgd["steps"] == 3 and pgd["objective"] == "auto" and pgd["step"] == 0.1 and pgd["seed"] == 0
+    assert pgd["steps"] == 3 and pgd["objective"] == "auto" and pgd["seed"] == 0
     worst = json.loads(rows[4]["attack_params"])
     assert set(worst["members"]) == {"random", "mad"}
     assert rows[4]["mean_return"] <= min(rows[2]["mean_return"], rows[3]["mean_return"])

@@ -75,3 +75,76 @@ def test_config_file_for_another_env_is_refused(tmp_path):
 def test_parse_set_requires_key_value():
     with pytest.raises(AcoeError, match="key=value"):
         parse_set(["learning_rate"])
+
+
+@pytest.mark.parametrize("value, expected", [
+    ("1e6", 1_000_000), ("2.5e5", 250_000), ("256", 256), ("1_000", 1000), (3.0, 3), (7, 7), ("-2", -2),
+])
+def test_integers_take_scientific_notation(value, expected):
+    from acoe.config import parse_int
+
+    assert parse_int(value, "--steps") == expected and isinstance(parse_int(value, "--steps"), int)
+
+
+@pytest.mark.parametrize("value", ["1.5", "abc", "1e400", "nan", True, 2.5, ""])
+def test_non_integers_are_refused(value):
+    from acoe.config import parse_int
+
+    with pytest.raises(AcoeError, match="--steps must be an integer"):
+        parse_int(value, "--steps")
+
+
+def test_set_takes_scientific_notation_for_integer_keys():
+    cfg = resolve_config("CartPole-v1", "dqn", overrides=parse_set(["buffer_size=2.5e5", "steps=1e6"]))
+    assert (cfg.hp.buffer_size, cfg.steps) == (250_000, 1_000_000)
+    with pytest.raises(AcoeError, match="'buffer_size' must be int, got 1.5"):
+        resolve_config("CartPole-v1", "dqn", overrides=parse_set(["buffer_size=1.5"]))
+
+
+@pytest.mark.parametrize("algo, key, value, message", [
+    ("ppo", "gamma", "5", "gamma must be in (0, 1], got 5.0"),
+    ("ppo", "gamma", "0", "gamma must be in (0, 1], got 0.0"),
+    ("ppo", "gae_lambda", "1.01", "gae_lambda must be in (0, 1], got 1.01"),
+    ("ppo", "learning_rate", "0", "learning_rate must be positive, got 0.0"),
+    ("ppo", "learning_rate", "nan", "learning_rate must be a finite number, got nan"),
+    ("ppo", "n_epochs", "0", "n_epochs must be positive, got 0"),
+    ("ppo", "seed", "4294967296", "seed must be in [0, 4294967295], got 4294967296"),
+    ("ppo", "seed", "-1", "seed must be in [0, 4294967295], got -1"),
+    ("ppo", "device", "gpu", "unknown device 'gpu' (use auto, cpu, cuda or cuda:N)"),
+    ("ppo", "vf_layers", "[0]", "vf_layers must list positive layer sizes, got [0]"),
+    ("dqn", "exploration_final_eps", "-0.1", "exploration_final_eps must be in [0, 1], got -0.1"),
+    ("dqn", "gradient_steps", "0", "gradient_steps must be positive (or -1: one per env step), got 0"),
+    ("a3b-ppo", "pgd_step", "0", "pgd_step must be positive, got 0.0"),
+    ("a3b-ppo", "smoothness_warmup", "2", "smoothness_warmup must be in [0, 1], got 2.0"),
+    ("a3b-ppo", "reward_epochs", "0", "reward_epochs must be positive, got 0"),
+    ("a2b-dqn", "belief_fraction", "0", "belief_fraction must be in (0, 1], got 0.0"),
+    ("ppo-lstm", "lstm_hidden_size", "0", "lstm_hidden_size must be positive, got 0"),
+    ("a3b-lstm-ppo", "history_topk", "0", "history_topk must be positive, got 0"),
+])
+def test_out_of_range_values_are_refused_with_the_range(algo, key, value, message):
+    with pytest.raises(AcoeError) as exc:
+        resolve_config("CartPole-v1", algo, overrides={key: value})
+    assert str(exc.value) == message
+
+
+@pytest.mark.parametrize("key, value", [("gamma", "1"), ("gae_lambda", "1"), ("seed", "4294967295"),
+                                        ("ent_coef", "0"), ("device", "cuda:0"), ("device", "cpu")])
+def test_range_bounds_that_are_allowed(key, value):
+    resolve_config("CartPole-v1", "ppo", overrides={key: value})
+
+
+def test_dqn_gradient_steps_may_be_minus_one():
+    assert resolve_config("CartPole-v1", "dqn", overrides={"gradient_steps": "-1"}).hp.gradient_steps == -1
+
+
+@pytest.mark.parametrize("env", ["CartPole-v1", "Pendulum-v1", "Hopper-v5", "ALE/Pong-v5", "highway-fast-v0"])
+def test_every_shipped_preset_is_within_the_ranges(env):
+    from acoe.algorithms import ALGORITHMS
+    from acoe.config import RANGES, validate
+
+    for algo in ALGORITHMS:
+        if env.startswith("ALE/") and "lstm" in algo:
+            continue  # the LSTM variants take vector observations
+        cfg = resolve_config(env, algo)  # validates
+        validate(cfg)
+        assert set(RANGES) & set(cfg.to_dict())  # the ranges name keys that exist

@@ -120,3 +120,95 @@ def test_a_run_being_trained_is_not_trained_twice(tmp_path, hold_lock):
     assert holder(lock) is None
     result = resume(tmp_path / "r", progress=False)
     assert result.agent.model.num_timesteps == 256 and holder(lock) is None
+
+
+def test_run_json_records_the_versions_that_decide_the_numbers(cartpole_run, tmp_path):
+    import importlib.metadata
+    import platform
+
+    from acoe.rundir import VERSIONED_PACKAGES
+
+    versions = json.loads((cartpole_run / "run.json").read_text())["versions"]
+    assert set(versions) == {"acoe", "python", *VERSIONED_PACKAGES}
+    assert versions["acoe"] == acoe.__version__ and versions["python"] == platform.python_version()
+    assert versions["torch"] == importlib.metadata.version("torch")
+    assert versions["stable-baselines3"] == importlib.metadata.version("stable-baselines3")
+    assert versions["gymnasium"] == importlib.metadata.version("gymnasium")
+    # a run.json from before versions were recorded still opens
+    run = _copy(cartpole_run, tmp_path)
+    meta = json.loads((run / "run.json").read_text())
+    del meta["versions"]
+    (run / "run.json").write_text(json.dumps(meta))
+    assert acoe.load(run).steps == meta["steps_done"]
+
+
+@pytest.mark.parametrize("mask, file_mode, dir_mode", [(0o022, 0o644, 0o755), (0o027, 0o640, 0o750)])
+def test_run_files_follow_the_umask(tmp_path, mask, file_mode, dir_mode):
+    import os
+    import stat
+
+    from acoe.config import resolve_config
+
+    class Model:  # stands in for an SB3 model: save() writes a file
+        def save(self, path):
+            with open(path, "wb") as fh:
+                fh.write(b"weights")
+
+    old = os.umask(mask)
+    try:
+        run = RunDir.create(tmp_path / "r", resolve_config("CartPole-v1", "ppo"))
+        run.save_meta(status="running")
+        ckpt = run.save_checkpoint(Model(), 64)
+    finally:
+        os.umask(old)
+
+    def mode(p):
+        return stat.S_IMODE(p.stat().st_mode)
+
+    for f in (run.path / "run.json", run.path / "config.yaml", ckpt.path / "manifest.json", ckpt.model):
+        assert mode(f) == file_mode, f
+    for d in (run.path, run.path / "checkpoints", ckpt.path):
+        assert mode(d) == dir_mode, d
+
+
+def test_default_run_names_differ_by_config_and_never_collide(tmp_path, monkeypatch):
+    from acoe.config import parse_set, resolve_config
+    from acoe.rundir import default_run_name
+
+    monkeypatch.setattr("acoe.rundir.time.strftime", lambda fmt: "20260101-120000")
+    a = resolve_config("CartPole-v1", "ppo", overrides=parse_set(["learning_rate=1e-3"]))
+    b = resolve_config("CartPole-v1", "ppo", overrides=parse_set(["learning_rate=2e-3"]))
+    assert default_run_name(a) != default_run_name(b)
+    assert default_run_name(a) == default_run_name(resolve_config("CartPole-v1", "ppo", overrides=parse_set(
+        ["learning_rate=1e-3"])))
+    name = default_run_name(a)
+    assert name.startswith("CartPole-v1_ppo_s0_20260101-120000_") and len(name.rsplit("_", 1)[1]) == 6
+    # the same config twice in the same second: the second run gets the next free name
+    first = RunDir.create(tmp_path / name, a, unique=True)
+    second = RunDir.create(tmp_path / name, a, unique=True)
+    assert (first.path.name, second.path.name) == (name, f"{name}-2")
+    assert first.uid != second.uid and second.meta["name"] == f"{name}-2"
+    with pytest.raises(AcoeError, match="exists and is an acoe run"):
+        RunDir.create(tmp_path / name, a)
+
+
+@pytest.mark.parametrize("text, message", [
+    ("null", "holds null, not a JSON object"),
+    ("[1, 2]", "holds [1, 2], not a JSON object"),
+])
+def test_run_json_that_is_not_an_object_is_refused(cartpole_run, tmp_path, text, message):
+    run = _copy(cartpole_run, tmp_path)
+    (run / "run.json").write_text(text)
+    with pytest.raises(AcoeError, match=message.replace("[", r"\[").replace("]", r"\]")):
+        RunDir.open(run)
+
+
+@pytest.mark.parametrize("key, value", [("seed", "0"), ("steps", 2.5), ("status", 3), ("uid", None),
+                                        ("steps_done", True), ("steps_done", -1)])
+def test_run_json_fields_of_the_wrong_type_are_refused(cartpole_run, tmp_path, key, value):
+    run = _copy(cartpole_run, tmp_path)
+    meta = json.loads((run / "run.json").read_text())
+    meta[key] = value
+    (run / "run.json").write_text(json.dumps(meta))
+    with pytest.raises(AcoeError, match=rf"run.json is corrupt: '{key}'"):
+        RunDir.open(run)

@@ -13,6 +13,7 @@ recorded in every run's resolved config.
 from __future__ import annotations
 
 import dataclasses
+import math
 import typing
 from dataclasses import dataclass, field
 from importlib import resources
@@ -56,6 +57,113 @@ class TrainConfig:
 
 RUN_KEYS = tuple(f.name for f in dataclasses.fields(TrainConfig) if f.name not in ("hp", "env", "algo"))
 _AUTO_KEYS = ("preset", "preset_version")
+
+#: Largest seed: numpy's legacy seeding (which SB3 uses) takes 32-bit seeds.
+MAX_SEED = 2**32 - 1
+_INF = float("inf")
+
+#: Allowed values of the numeric config keys, as (low, low included, high, high included);
+#: a key an algorithm does not have is skipped. Floats must also be finite.
+RANGES: dict[str, tuple[float, bool, float, bool]] = {
+    # run-level
+    "steps": (1, True, _INF, False), "seed": (0, True, MAX_SEED, True), "n_envs": (1, True, _INF, False),
+    "clip_obs": (0, False, _INF, False), "checkpoint_every": (1, True, _INF, False),
+    "keep_checkpoints": (1, True, _INF, False),
+    # PPO and its variants
+    "learning_rate": (0, False, _INF, False), "n_steps": (1, True, _INF, False),
+    "n_minibatches": (1, True, _INF, False), "n_epochs": (1, True, _INF, False),
+    "gamma": (0, False, 1, True), "gae_lambda": (0, False, 1, True), "clip_range": (0, False, _INF, False),
+    "ent_coef": (0, True, _INF, False), "vf_coef": (0, True, _INF, False),
+    "max_grad_norm": (0, False, _INF, False), "log_std_init": (-_INF, False, _INF, False),
+    "lstm_hidden_size": (1, True, _INF, False), "n_lstm_layers": (1, True, _INF, False),
+    "history_topk": (1, True, _INF, False),
+    # DQN and δ-DQN
+    "buffer_size": (1, True, _INF, False), "learning_starts": (0, True, _INF, False),
+    "batch_size": (1, True, _INF, False), "tau": (0, False, 1, True), "train_freq": (1, True, _INF, False),
+    "target_update_interval": (1, True, _INF, False), "exploration_fraction": (0, True, 1, True),
+    "exploration_initial_eps": (0, True, 1, True), "exploration_final_eps": (0, True, 1, True),
+    "belief_fraction": (0, False, 1, True),
+    # C-ACoE (ε in policy-input units)
+    "robust_lambda": (0, True, _INF, False), "neighbours": (1, True, _INF, False),
+    "belief_eps": (0, True, _INF, False), "pgd_steps": (0, True, _INF, False), "pgd_step": (0, False, _INF, False),
+    "temperature": (0, False, _INF, False), "delta_lr": (0, False, _INF, False), "reward_lr": (0, False, _INF, False),
+    "reward_epochs": (1, True, _INF, False), "reward_buffer": (1, True, _INF, False),
+    "lambda_warmup": (0, True, 1, True), "smoothness_coef": (0, True, _INF, False),
+    "smoothness_eps": (0, True, _INF, False), "smoothness_steps": (0, True, _INF, False),
+    "smoothness_warmup": (0, True, 1, True),
+}
+#: Keys holding hidden-layer sizes: every entry at least 1.
+LAYER_KEYS = ("pi_layers", "vf_layers", "net_arch", "delta_layers", "reward_layers")
+
+
+def _range_text(low: float, low_in: bool, high: float, high_in: bool, integer: bool) -> str:
+    """'positive', 'non-negative', 'at most 5' or interval notation such as '(0, 1]'."""
+    if high == _INF:
+        if low == -_INF:
+            return "finite"
+        if (low == 0 and not low_in) or (integer and low == 1 and low_in):
+            return "positive"
+        if low == 0 and low_in:
+            return "non-negative"
+        return f"{'≥' if low_in else '>'} {_num(low)}"
+    return f"in {'[' if low_in else '('}{_num(low)}, {_num(high)}{']' if high_in else ')'}"
+
+
+def _num(x: float) -> str:
+    return str(int(x)) if float(x).is_integer() else f"{x:g}"
+
+
+def check_range(key: str, value: float) -> None:
+    """Refuse (one line) a value of `key` outside `RANGES[key]` (or a non-finite float)."""
+    low, low_in, high, high_in = RANGES[key]
+    if not isinstance(value, int) and not math.isfinite(value):
+        raise AcoeError(f"{key} must be a finite number, got {value}")
+    ok = (low < value or (low_in and value == low)) \
+        and (value < high or (high_in and value == high))
+    if not ok:
+        rng = _range_text(low, low_in, high, high_in, isinstance(value, int))
+        raise AcoeError(f"{key} must be {rng}, got {value}")
+
+
+def parse_int(value: Any, what: str = "value") -> int:
+    """An integer from an int, an integer-valued float or a string such as ``1e6`` or ``2.5e5``
+    (a command-line option's text); 1.5 or ``abc`` is a one-line AcoeError naming `what`."""
+    if isinstance(value, bool):
+        raise AcoeError(f"{what} must be an integer, got {value!r}")
+    if isinstance(value, int):
+        return value
+    text = value.strip().replace("_", "") if isinstance(value, str) else value
+    if isinstance(text, str):
+        try:
+            return int(text)
+        except ValueError:
+            pass
+    try:
+        f = float(text)
+    except (TypeError, ValueError):
+        f = math.nan
+    if not math.isfinite(f) or not f.is_integer():
+        raise AcoeError(f"{what} must be an integer (1e6 and 2.5e5 are), got {value!r}")
+    return int(f)
+
+
+def check_device(device: Any, here: bool = False) -> str:
+    """`device` if torch can parse it (auto, cpu, cuda, cuda:N, mps), else a one-line AcoeError.
+    With `here`, a GPU index this machine does not have is refused too."""
+    import torch
+
+    if device == "auto":
+        return device
+    try:
+        d = torch.device(device)
+    except (RuntimeError, TypeError, ValueError):
+        d = None
+    if d is None or d.type not in ("cpu", "cuda", "mps"):
+        raise AcoeError(f"unknown device '{device}' (use auto, cpu, cuda or cuda:N)")
+    if here and d.type == "cuda" and d.index is not None and torch.cuda.is_available() \
+            and d.index >= torch.cuda.device_count():
+        raise AcoeError(f"device {device}: this machine has {torch.cuda.device_count()} GPU(s)")
+    return device
 
 
 def _coerce(key: str, tp: Any, value: Any, where: str) -> Any:
@@ -207,14 +315,42 @@ def resolve_config(env: str, algo: str, config_file: str | Path | None = None,
 
 def validate(cfg: TrainConfig) -> None:
     """Range checks that need no environment (action-space checks happen in training)."""
-    for key in ("steps", "n_envs", "checkpoint_every", "keep_checkpoints"):
-        if getattr(cfg, key) <= 0:
-            raise AcoeError(f"{key} must be positive, got {getattr(cfg, key)}")
-    if cfg.clip_obs <= 0:
-        raise AcoeError(f"clip_obs must be positive, got {cfg.clip_obs}")
-    if cfg.seed < 0:
-        raise AcoeError(f"seed must be non-negative, got {cfg.seed}")
+    for key in RANGES:
+        for obj in (cfg, cfg.hp):
+            if key in getattr(type(obj), "__dataclass_fields__", {}):
+                check_range(key, getattr(obj, key))
+    for key in LAYER_KEYS:
+        sizes = getattr(cfg.hp, key, None)
+        if sizes is not None and any(n < 1 for n in sizes):
+            raise AcoeError(f"{key} must list positive layer sizes, got {sizes}")
+    steps = getattr(cfg.hp, "gradient_steps", None)
+    if steps is not None and steps < 1 and steps != -1:
+        raise AcoeError(f"gradient_steps must be positive (or -1: one per env step), got {steps}")
+    check_device(cfg.device)
     cfg.hp.validate(cfg.n_envs)
+    if getattr(cfg.hp, "normalize_advantage", False) and hasattr(cfg.hp, "n_minibatches"):
+        batch = cfg.hp.n_steps * cfg.n_envs // cfg.hp.n_minibatches
+        if batch < 2:
+            raise AcoeError(f"minibatches of n_steps·n_envs/n_minibatches = {batch} sample(s) cannot have "
+                            "their advantages normalized; use at least 2 (or normalize_advantage=false)")
+
+
+def build_config(env: str, algo: str, params: type, data: dict[str, Any], where: str) -> TrainConfig:
+    """A validated TrainConfig from flat saved keys: run-level keys go to the config, the rest to
+    the hyperparameter dataclass `params`; an unknown key is refused."""
+    run_types = {k: t for k, t in _field_types(TrainConfig).items() if k in RUN_KEYS}
+    hp_types = _field_types(params)
+    run_values, hp_values = {}, {}
+    for key, value in data.items():
+        if key in run_types:
+            run_values[key] = _coerce(key, run_types[key], value, where)
+        elif key in hp_types:
+            hp_values[key] = _coerce(key, hp_types[key], value, where)
+        else:
+            raise AcoeError(f"{where}: unknown config key '{key}'")
+    cfg = TrainConfig(env=env, algo=algo, hp=params(**hp_values), **run_values)
+    validate(cfg)
+    return cfg
 
 
 def config_from_dict(data: dict[str, Any], where: str) -> TrainConfig:
@@ -224,17 +360,8 @@ def config_from_dict(data: dict[str, Any], where: str) -> TrainConfig:
         env, algo = data.pop("env"), data.pop("algo")
     except KeyError as exc:
         raise AcoeError(f"{where}: missing key {exc}") from None
-    spec = get_algo(algo)
-    run_types = {k: t for k, t in _field_types(TrainConfig).items() if k in RUN_KEYS}
-    hp_types = _field_types(spec.params)
-    run_values, hp_values = {}, {}
-    for key, value in data.items():
-        if key in run_types:
-            run_values[key] = _coerce(key, run_types[key], value, where)
-        elif key in hp_types:
-            hp_values[key] = _coerce(key, hp_types[key], value, where)
-        else:
-            raise AcoeError(f"{where}: unknown config key '{key}'")
-    cfg = TrainConfig(env=env, algo=algo, hp=spec.params(**hp_values), **run_values)
-    validate(cfg)
+    for key, value in (("env", env), ("algo", algo)):
+        if not isinstance(value, str):
+            raise AcoeError(f"{where}: '{key}' must be a string, got {value!r}")
+    cfg = build_config(env, algo, get_algo(algo).params, data, where)
     return cfg

@@ -151,6 +151,24 @@ def episode_seed(seed: int, index: int) -> int:
     return int(np.random.SeedSequence([seed, index]).generate_state(1)[0])
 
 
+def _make(env_id: str, kwargs: dict[str, Any], env_kwargs: dict[str, Any]) -> gym.Env:
+    """``gymnasium.make`` with one-line errors for a missing optional dependency (naming what to
+    install) and for user-given `env_kwargs` the env does not take."""
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", DeprecationWarning)
+            return gym.make(env_id, **kwargs)
+    except gym.error.DependencyNotInstalled as exc:
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise AcoeError(f"{env_id} needs an optional package that is not installed: {first}") from None
+    except (TypeError, ValueError, gym.error.Error) as exc:
+        if not env_kwargs:
+            raise
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        first = first.split(" was raised from the environment creator")[0]
+        raise AcoeError(f"env_kwargs {env_kwargs} are not accepted by {env_id}: {first}") from None
+
+
 def _single_env_thunk(info: EnvInfo, training: bool, env_kwargs: dict[str, Any],
                       render_mode: str | None, seeds: list[int] | None = None):
     from stable_baselines3.common.monitor import Monitor
@@ -164,9 +182,7 @@ def _single_env_thunk(info: EnvInfo, training: bool, env_kwargs: dict[str, Any],
             # the convention of the robust-RL literature (NoFrameskip-v4).
             kwargs.setdefault("frameskip", 1)
             kwargs.setdefault("repeat_action_probability", 0.0)
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", DeprecationWarning)
-            env = gym.make(info.id, **kwargs)
+        env = _make(info.id, kwargs, env_kwargs)
         if seeds is not None:
             env = EpisodeSeeds(env, seeds)
         env = Monitor(env)  # inside the Atari wrapper: records true game returns

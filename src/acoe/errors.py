@@ -1,9 +1,11 @@
-"""The one exception type the CLI turns into a one-line error message."""
+"""The one exception type the CLI turns into a one-line error message, and checks that raise it."""
 
 from __future__ import annotations
 
 import difflib
+import os
 from collections.abc import Iterable
+from pathlib import Path
 
 
 class AcoeError(Exception):
@@ -18,3 +20,16 @@ def suggest(name: str, choices: Iterable[str], n: int = 3) -> str:
         lowered = {c.lower(): c for c in choices}
         close = [lowered[c] for c in difflib.get_close_matches(name.lower(), list(lowered), n=n, cutoff=0.5)]
     return f" (did you mean: {', '.join(close)}?)" if close else ""
+
+
+def check_creatable(path, what: str) -> None:
+    """Refuse (one line) a path that cannot be created: its nearest existing ancestor is a file,
+    or a folder this user cannot write into. Touches nothing."""
+    p = Path(path).absolute()
+    for parent in p.parents:
+        if parent.exists():
+            if not parent.is_dir():
+                raise AcoeError(f"{what} {path} cannot be created: {parent} is a file, not a folder")
+            if not os.access(parent, os.W_OK | os.X_OK):
+                raise AcoeError(f"{what} {path} cannot be created: {parent} is not writable")
+            return

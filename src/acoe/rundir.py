@@ -4,7 +4,8 @@ Layout of one run::
 
     RUN/
       run.json                  identity: uid, env, family, algo, seed, target steps, status,
-                                steps done, package version, git revision, times
+                                steps done, package version, git revision, the versions of
+                                the packages that decide the numbers (refreshed on resume), times
       config.yaml               the fully resolved configuration (flat keys)
       curve.csv                 training curve: one row per finished training episode
       tb/                       TensorBoard logs
@@ -18,14 +19,17 @@ Layout of one run::
 
 A checkpoint directory is built under a temporary name and renamed when complete, so a
 killed process leaves either the previous checkpoint or the new one, never a half-written
-file; the manifest's checksums catch later truncation or tampering.
+file; the manifest's checksums catch later truncation or tampering. Files and folders get the
+user's umask (0666/0777 masked), like any other file the user writes.
 """
 
 from __future__ import annotations
 
 import hashlib
+import importlib.metadata
 import json
 import os
+import platform
 import shutil
 import subprocess
 import tempfile
@@ -41,7 +45,7 @@ import yaml
 from . import __version__
 from .config import TrainConfig, config_from_dict
 from .envs import env_info
-from .errors import AcoeError
+from .errors import AcoeError, check_creatable
 from .locks import FileLock, holder
 
 RUN_FILE = "run.json"
@@ -54,13 +58,45 @@ MODEL_FILE = "model.zip"
 NORM_FILE = "vecnormalize.pkl"
 BUFFER_FILE = "replay_buffer.pkl"
 LOCK_FILE = "train.lock"
+#: Distributions whose versions decide a run's numbers, recorded in run.json beside acoe's.
+VERSIONED_PACKAGES = ("torch", "stable-baselines3", "sb3-contrib", "gymnasium", "mujoco", "ale-py",
+                      "highway-env", "numpy")
+#: run.json keys every run has, with their types.
+META_TYPES: dict[str, type] = {"uid": str, "env": str, "algo": str, "seed": int, "steps": int,
+                               "steps_done": int, "status": str}
+
+
+def package_versions() -> dict[str, str | None]:
+    """{"acoe": ..., "python": ..., package: version or None when not installed}."""
+    out: dict[str, str | None] = {"acoe": __version__, "python": platform.python_version()}
+    for name in VERSIONED_PACKAGES:
+        try:
+            out[name] = importlib.metadata.version(name)
+        except importlib.metadata.PackageNotFoundError:
+            out[name] = None
+    return out
+
+
+def umask() -> int:
+    """This process's umask (from /proc where it can; else set and put back at once)."""
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("Umask:"):
+                return int(line.split()[1], 8)
+    except (OSError, ValueError, IndexError):
+        pass
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
 
 
 def atomic_write_text(path: Path, text: str) -> None:
-    """Write `text` to `path` through a temporary file in the same folder and a rename."""
+    """Write `text` to `path` through a temporary file in the same folder and a rename; the file
+    ends with mode 0666 less the umask, as a plain open() would give it."""
     path = Path(path)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
+        os.fchmod(fd, 0o666 & ~umask())
         with os.fdopen(fd, "w") as fh:
             fh.write(text)
             fh.flush()
@@ -93,8 +129,42 @@ def git_revision() -> str:
 
 
 def default_run_name(cfg: TrainConfig) -> str:
+    """``ENV_ALGO_sSEED_YYYYmmdd-HHMMSS_HASH``; HASH (6 hex digits) is of the resolved config, so
+    runs of different configs started in the same second differ (`RunDir.create` with
+    ``unique=True`` adds ``-2``, ``-3``, ... for identical ones)."""
     stamp = time.strftime("%Y%m%d-%H%M%S")
-    return f"{cfg.env.replace('/', '-')}_{cfg.algo}_s{cfg.seed}_{stamp}"
+    digest = hashlib.sha256(json.dumps(cfg.to_dict(), sort_keys=True, default=str).encode()).hexdigest()[:6]
+    return f"{cfg.env.replace('/', '-')}_{cfg.algo}_s{cfg.seed}_{stamp}_{digest}"
+
+
+def check_new_run_dir(path: str | Path) -> None:
+    """Refuse (one line) a path a new run cannot be created in: a file, a folder that is not
+    empty, or a place this user cannot write. Touches nothing."""
+    path = Path(path)
+    if path.exists():
+        if not path.is_dir():
+            raise AcoeError(f"output directory {path} is a file; choose another --out")
+        if any(path.iterdir()):
+            kind = "an acoe run" if (path / RUN_FILE).exists() else "not empty"
+            raise AcoeError(f"output directory {path} exists and is {kind}; "
+                            "choose another --out or resume it with --resume")
+        if not os.access(path, os.W_OK | os.X_OK):
+            raise AcoeError(f"output directory {path} is not writable")
+    else:
+        check_creatable(path, "output directory")
+
+
+def _claim(path: Path, meta: dict[str, Any]) -> bool:
+    """Write run.json into `path` only if it has none (O_EXCL): False when another process got there first."""
+    try:
+        fd = os.open(path / RUN_FILE, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o666)
+    except FileExistsError:
+        return False
+    with os.fdopen(fd, "w") as fh:
+        fh.write(json.dumps(meta, indent=2) + "\n")
+        fh.flush()
+        os.fsync(fh.fileno())
+    return True
 
 
 @dataclass
@@ -129,16 +199,41 @@ class RunDir:
 
     # -- creation and opening ------------------------------------------------------------
     @classmethod
-    def create(cls, path: Path, cfg: TrainConfig) -> RunDir:
+    def create(cls, path: Path, cfg: TrainConfig, unique: bool = False) -> RunDir:
+        """A new run directory at `path` (must be new or empty). With `unique`, a taken `path`
+        is not an error: the first free ``path-2``, ``path-3``, ... is used instead."""
         path = Path(path)
-        if path.exists() and any(path.iterdir()):
-            kind = "an acoe run" if (path / RUN_FILE).exists() else "not empty"
-            raise AcoeError(f"output directory {path} exists and is {kind}; "
-                            "choose another --out or resume it with --resume")
-        path.mkdir(parents=True, exist_ok=True)
-        (path / CHECKPOINTS).mkdir()
+        if not unique:
+            check_new_run_dir(path)
+        else:
+            check_creatable(path, "output directory")
+        for n in range(1, 10_000):
+            target = path if n == 1 else path.with_name(f"{path.name}-{n}")
+            if unique and target.exists():
+                continue
+            made = not target.exists()
+            (target / CHECKPOINTS).mkdir(parents=True, exist_ok=True)
+            meta = cls._new_meta(target, cfg)
+            if _claim(target, meta):
+                break
+            if not unique:
+                raise AcoeError(f"output directory {target} exists and is an acoe run; "
+                                "choose another --out or resume it with --resume")
+        else:
+            raise AcoeError(f"no free run directory name next to {path}")
+        try:
+            run = cls(target, meta, cfg)
+            atomic_write_text(target / CONFIG_FILE, yaml.safe_dump(cfg.to_dict(), sort_keys=False))
+        except BaseException:
+            if made:
+                shutil.rmtree(target, ignore_errors=True)
+            raise
+        return run
+
+    @staticmethod
+    def _new_meta(path: Path, cfg: TrainConfig) -> dict[str, Any]:
         now = time.time()
-        meta = {
+        return {
             "uid": uuid.uuid4().hex,
             "name": path.name,
             "env": cfg.env,
@@ -150,13 +245,10 @@ class RunDir:
             "status": "created",
             "package_version": __version__,
             "git_revision": git_revision(),
+            "versions": package_versions(),
             "created_at": now,
             "updated_at": now,
         }
-        run = cls(path, meta, cfg)
-        atomic_write_text(path / CONFIG_FILE, yaml.safe_dump(cfg.to_dict(), sort_keys=False))
-        run.save_meta()
-        return run
 
     @classmethod
     def open(cls, path: str | Path) -> RunDir:
@@ -170,9 +262,19 @@ class RunDir:
             meta = json.loads((path / RUN_FILE).read_text())
         except (json.JSONDecodeError, UnicodeDecodeError):
             raise AcoeError(f"{path / RUN_FILE} is corrupt (not valid JSON)") from None
-        for key in ("uid", "env", "algo", "seed", "steps", "steps_done", "status"):
+        except OSError as exc:
+            raise AcoeError(f"{path / RUN_FILE} cannot be read: {exc.strerror}") from None
+        if not isinstance(meta, dict):
+            raise AcoeError(f"{path / RUN_FILE} is corrupt (holds {json.dumps(meta)[:40]}, not a JSON object)")
+        for key, tp in META_TYPES.items():
             if key not in meta:
                 raise AcoeError(f"{path / RUN_FILE} is incomplete (no '{key}')")
+            if not isinstance(meta[key], tp) or isinstance(meta[key], bool):
+                kind = "an integer" if tp is int else "a string"
+                raise AcoeError(f"{path / RUN_FILE} is corrupt: '{key}' must be {kind}, "
+                                f"got {json.dumps(meta[key])[:40]}")
+        if not 0 <= meta["steps_done"]:
+            raise AcoeError(f"{path / RUN_FILE} is corrupt: 'steps_done' is negative ({meta['steps_done']})")
         if not (path / CONFIG_FILE).is_file():
             raise AcoeError(f"run {path} is incomplete (no {CONFIG_FILE})")
         try:
@@ -181,7 +283,11 @@ class RunDir:
             raise AcoeError(f"{path / CONFIG_FILE} is corrupt (not valid YAML)") from None
         if not isinstance(data, dict):
             raise AcoeError(f"{path / CONFIG_FILE} is corrupt (not a mapping)")
-        cfg = config_from_dict(data, str(path / CONFIG_FILE))
+        if str(data.get("algo", "")).startswith("sb3-"):  # an imported SB3 policy (`acoe import`)
+            from .importing import imported_config_from_dict as from_dict
+        else:
+            from_dict = config_from_dict
+        cfg = from_dict(data, str(path / CONFIG_FILE))
         if cfg.env != meta["env"]:
             raise AcoeError(f"run {path} is inconsistent: {CONFIG_FILE} is for env '{cfg.env}' "
                             f"but {RUN_FILE} says '{meta['env']}'")
@@ -232,6 +338,7 @@ class RunDir:
         final = root / f"step-{steps:012d}"
         tmp = Path(tempfile.mkdtemp(dir=root, prefix=".tmp-"))
         try:
+            os.chmod(tmp, 0o777 & ~umask())
             model.save(tmp / MODEL_FILE)
             if normalizer is not None:
                 normalizer.save(tmp / NORM_FILE)

@@ -1,7 +1,9 @@
 """Training: build envs and the SB3 model from a TrainConfig, checkpoint, log, resume.
 
-`prepare` does every check that can fail on bad input (env, action space) before anything is
-written; `train` then creates or continues the run directory and learns to ``cfg.steps``.
+`prepare` does every check that can fail on bad input (device, env, action space) before
+anything is written; `train` builds the learner, then creates the run directory and learns to
+``cfg.steps``; `resume` continues one from its last checkpoint (from step 0 when it was killed
+before its first one; a run killed after its final checkpoint is only marked finished).
 """
 
 from __future__ import annotations
@@ -20,10 +22,10 @@ from stable_baselines3.common.vec_env import VecNormalize
 
 from .agent import Agent, load_normalizer_stats
 from .algorithms import get_algo
-from .config import TrainConfig
+from .config import MAX_SEED, TrainConfig, check_device
 from .envs import make_vec_env
 from .errors import AcoeError
-from .rundir import RunDir, atomic_write_text
+from .rundir import RunDir, atomic_write_text, check_new_run_dir, default_run_name, package_versions
 
 CURVE_HEADER = ["step", "episode", "return", "length", "wall_time"]
 
@@ -48,7 +50,8 @@ def make_train_env(cfg: TrainConfig):
 
 
 def prepare(cfg: TrainConfig):
-    """Build the training env and check the algorithm fits it. Writes nothing."""
+    """Build the training env and check the device and the algorithm fit it. Writes nothing."""
+    check_device(cfg.device, here=True)
     venv = make_train_env(cfg)
     try:
         check_action_space(cfg, venv.action_space)
@@ -193,15 +196,24 @@ class TrainResult:
     run: RunDir
     agent: Agent
     wall_time: float
+    marked_finished: bool = False  # a resume found the final checkpoint and only marked the run finished
 
 
-def train(cfg: TrainConfig, out: str | Path, progress: bool = True, venv=None,
+def train(cfg: TrainConfig, out: str | Path | None = None, progress: bool = True, venv=None,
           on_checkpoint=None) -> TrainResult:
-    """Train a new run of `cfg` into the directory `out` (must be new or empty)."""
+    """Train a new run of `cfg` into the directory `out` (must be new or empty; None: a new
+    ``runs/`` + `default_run_name`). The learner is built before the directory is made, so a
+    configuration SB3 refuses leaves nothing behind."""
+    if out is not None:
+        check_new_run_dir(out)
     venv = venv if venv is not None else prepare(cfg)
-    run = RunDir.create(Path(out), cfg)
+    model = get_algo(cfg.algo).build(cfg, venv, cfg.device, None)
+    if out is None:
+        run = RunDir.create(Path("runs") / default_run_name(cfg), cfg, unique=True)
+    else:
+        run = RunDir.create(Path(out), cfg)
+    model.tensorboard_log = str(run.tensorboard_dir)
     with run.training_lock():
-        model = get_algo(cfg.algo).build(cfg, venv, cfg.device, str(run.tensorboard_dir))
         return _learn(run, model, progress, on_checkpoint)
 
 
@@ -226,32 +238,68 @@ def load_for_training(cfg, ckpt):
 
 def resume(path: str | Path, progress: bool = True, device: str | None = None,
            on_checkpoint=None) -> TrainResult:
-    """Continue a killed or interrupted run from its last checkpoint to its target steps."""
+    """Continue a killed or interrupted run from its last checkpoint to its target steps.
+
+    Killed before its first checkpoint: it starts again from step 0 (same config, same uid).
+    Killed after its final checkpoint but before it was marked finished: it is marked finished
+    (``wall_time`` 0). The run's package versions are refreshed when it trains on."""
+    if device is not None:
+        check_device(device, here=True)
     with RunDir.open(path).training_lock():  # before anything is read, removed or truncated
         run = RunDir.open(path)
         cfg = run.config
         if run.finished:
             raise AcoeError(f"run {run.path} is already finished ({run.meta['steps_done']}/"
                             f"{cfg.steps} steps); nothing to resume")
-        ckpt = run.latest_checkpoint()
-        if ckpt.steps >= cfg.steps:
-            raise AcoeError(f"run {run.path} already reached {ckpt.steps}/{cfg.steps} steps; nothing to resume")
         if device is not None:
             cfg.device = device
+        if not run.checkpoint_dirs():
+            if run.meta["steps_done"] > 0:
+                raise AcoeError(f"run {run.path} is damaged: run.json records {run.meta['steps_done']} steps "
+                                "but it has no checkpoint")
+            return _restart(run, progress, on_checkpoint)
+        ckpt = run.latest_checkpoint()
+        if ckpt.steps >= cfg.steps:
+            return _mark_finished(run, ckpt, on_checkpoint)
         run.remove_stale_tmp()
         model = load_for_training(cfg, ckpt)
-        model.set_random_seed(cfg.seed + ckpt.steps)
+        model.set_random_seed((cfg.seed + ckpt.steps) % (MAX_SEED + 1))
         model.tensorboard_log = str(run.tensorboard_dir)
         _truncate_curve(run.curve_path, ckpt.steps)
         _truncate_curve(run.stats_path, ckpt.steps)
         return _learn(run, model, progress, on_checkpoint)
 
 
+def _restart(run: RunDir, progress: bool, on_checkpoint) -> TrainResult:
+    """Train a run that has no checkpoint from step 0, dropping what its first attempt logged."""
+    import shutil
+
+    cfg = run.config
+    venv = prepare(cfg)
+    model = get_algo(cfg.algo).build(cfg, venv, cfg.device, str(run.tensorboard_dir))
+    run.remove_stale_tmp()
+    for p in (run.curve_path, run.stats_path):
+        p.unlink(missing_ok=True)
+    shutil.rmtree(run.tensorboard_dir, ignore_errors=True)
+    return _learn(run, model, progress, on_checkpoint)
+
+
+def _mark_finished(run: RunDir, ckpt, on_checkpoint) -> TrainResult:
+    """Finish a run whose last checkpoint already holds its target steps."""
+    from .agent import load
+
+    run.remove_stale_tmp()
+    run.save_meta(status="finished", steps_done=ckpt.steps)
+    if on_checkpoint is not None:
+        on_checkpoint(run)
+    return TrainResult(run=run, agent=load(run.path, device=run.config.device), wall_time=0.0, marked_finished=True)
+
+
 def _learn(run: RunDir, model, progress: bool, on_checkpoint) -> TrainResult:
     cfg = run.config
     done = int(model.num_timesteps)
     callback = RunCallback(run, cfg, progress, on_checkpoint)
-    run.save_meta(status="running", steps_done=done)
+    run.save_meta(status="running", steps_done=done, versions=package_versions())
     if on_checkpoint is not None:
         on_checkpoint(run)
     t0 = time.time()
@@ -263,6 +311,9 @@ def _learn(run: RunDir, model, progress: bool, on_checkpoint) -> TrainResult:
         run.save_meta(status="interrupted")
         if on_checkpoint is not None:
             on_checkpoint(run)
+        if not run.checkpoint_dirs():
+            raise TrainingInterrupted(f"interrupted before the first checkpoint — start it again from step 0 "
+                                      f"with: acoe train --resume {run.path}") from None
         raise TrainingInterrupted(
             f"interrupted; last checkpoint at step {run.meta['steps_done']} is intact — "
             f"continue with: acoe train --resume {run.path}") from None
