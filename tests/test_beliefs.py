@@ -191,3 +191,83 @@ def test_neighbourhoods():
         neighbourhood(x, threat, 3, scheme="gaussian")
     with pytest.raises(AcoeError, match="n ≥ 1"):
         neighbourhood(x, threat, 0)
+
+
+class Identity:
+    """μ(s) = s, σ = 1: KL(π(s) ‖ π(s_o)) = ‖s − s_o‖² / 2, NaN/∞ inputs give NaN/∞ KLs."""
+
+    kind = "gaussian"
+
+    def dist(self, x):
+        mean = x.to(D)
+        return ActionDist(mean=mean, log_std=torch.zeros_like(mean))
+
+
+def test_a2b_is_exact_beyond_the_old_score_clip():
+    """σ = 1e-6: every KL exceeds 1e6, yet the softmax is the formula's, not uniform."""
+    tiny = LinearGaussian([[1.0, -2.0]], [0.3], sigma=1e-6)
+    b = a2b(tiny, X_OBS, POINTS)
+    kls = [d ** 2 / 2e-12 for d in (0.1, 0.2, 0.15)]  # 5e9, 2e10, 1.125e10: differences ≫ T = 1
+    torch.testing.assert_close(b.scores[0], torch.tensor(kls, dtype=D), rtol=1e-9, atol=0)
+    assert b.weights[0].tolist() == [0.0, 1.0, 0.0]
+    # two KLs 1 nat apart at 2e7: the weights are softmax([0, 1]), exact
+    one_d = LinearGaussian([[1.0]], [0.0], sigma=1e-6)
+    pts = torch.tensor([[[math.sqrt(2e7 * 2e-12)], [math.sqrt((2e7 + 1) * 2e-12)]]], dtype=D)
+    w = a2b(one_d, torch.zeros(1, 1, dtype=D), pts).weights[0]
+    torch.testing.assert_close(w, torch.tensor([1 / (1 + math.e), math.e / (1 + math.e)], dtype=D), atol=1e-6, rtol=0)
+    assert not b.nonfinite.any() and b.stats()["nonfinite"] == 0.0
+
+
+def test_nonfinite_scores_fall_back_and_are_counted():
+    x = torch.zeros(2, 1, dtype=D)
+    nan, inf = float("nan"), float("inf")
+    pts = torch.tensor([[[0.2], [nan], [0.4], [0.0]], [[0.2], [inf], [inf], [0.4]]], dtype=D)
+    b = a2b(Identity(), x, pts, temperature=0.1)
+    # row 0: the NaN counts as score 0 (like s_o itself); row 1: the two +∞ share the weight
+    torch.testing.assert_close(b.weights[0], torch.tensor(_softmax([0.02, 0.0, 0.08, 0.0], 0.1), dtype=D),
+                               atol=1e-12, rtol=0)
+    assert b.weights[1].tolist() == [0.0, 0.5, 0.5, 0.0]
+    assert b.nonfinite.tolist() == [[False, True, False, False], [False, True, True, False]]
+    assert b.stats()["nonfinite"] == 3 / 8
+    assert torch.all(torch.isfinite(b.weights)) and torch.all(b.weights >= 0)
+    torch.testing.assert_close(b.weights.sum(-1), torch.ones(2, dtype=D))
+
+
+NU = POINTS + torch.tensor([0.1, -0.1], dtype=D)  # the worst vertex around each point: Δμ = 0.3, KL 0.18
+
+
+@pytest.mark.parametrize("scale", [1e-3, 1e-6, 1e-9])
+def test_a3b_scores_are_invariant_to_scaling_the_kls(scale):
+    """A near-flat policy (W·scale: every KL × scale²) gives the same z as the original."""
+    nu = NU.clone()
+    nu[0, 2] = POINTS[0, 2]  # a surrogate that did not move: denominator 0, floored
+    flat = LinearGaussian([[scale, -2 * scale]], [0.3], sigma=0.5)
+    ref, low = a3b_scores(GAUSS, X_OBS, POINTS, nu), a3b_scores(flat, X_OBS, POINTS, nu)
+    z = [KLS[0] / 0.18, KLS[1] / 0.18, KLS[2] / (1e-8 * 0.18)]  # floor: 1e-8 × the row's largest
+    torch.testing.assert_close(ref.scores[0], torch.tensor(z, dtype=D), rtol=1e-9, atol=0)
+    torch.testing.assert_close(low.scores, ref.scores, rtol=1e-6, atol=0)
+    torch.testing.assert_close(low.weights, ref.weights, rtol=0, atol=1e-9)
+    assert ref.clamped.tolist() == low.clamped.tolist() == [[False, False, True]]
+
+
+def test_a3b_is_invariant_to_a_tiny_eps():
+    """Shrinking ε, the neighbourhood and the surrogate's ball by 1e-5 scales every KL by 1e-10."""
+    g = lambda: torch.Generator().manual_seed(0)  # noqa: E731
+    big = a3b(GAUSS, X_OBS, POINTS, ThreatModel(0.1), steps=50, generator=g())
+    small = a3b(GAUSS, X_OBS, POINTS * 1e-5, ThreatModel(1e-6), steps=50, generator=g())
+    torch.testing.assert_close(big.scores[0], torch.tensor([k / 0.18 for k in KLS], dtype=D), atol=1e-9, rtol=0)
+    torch.testing.assert_close(small.scores, big.scores, rtol=1e-6, atol=0)
+    assert not small.clamped.any()
+
+
+def test_each_belief_keeps_its_own_temperature():
+    from acoe.config import resolve_config
+
+    assert resolve_config("Hopper-v5", "a3b-ppo").hp.temperature == 0.01
+    assert resolve_config("Hopper-v5", "a2b-ppo", overrides={"profile": "reference"}).hp.temperature == 1.0
+    assert resolve_config("Hopper-v5", "a3b-ppo", overrides={"belief": "a2b"}).hp.temperature == 1.0
+    assert resolve_config("Hopper-v5", "a2b-ppo", overrides={"belief": "a3b"}).hp.temperature == 0.01
+    assert resolve_config("CartPole-v1", "a3b-dqn", overrides={"belief": "a2b"}).hp.temperature == 1.0
+    assert resolve_config("Hopper-v5", "a3b-lstm-ppo", overrides={"belief": "a2b"}).hp.temperature == 1.0
+    mine = resolve_config("Hopper-v5", "a2b-ppo", overrides={"profile": "reference", "temperature": "0.05"}).hp
+    assert mine.temperature == 0.05

@@ -1,7 +1,8 @@
 """Beliefs over the true state given an observed (possibly attacked) policy input.
 
 Shapes: observed inputs ``x_obs [B, *obs]``; neighbourhoods ``[B, n, *obs]``; weights ``[B, n]``
-(float64, finite, non-negative, each row sums to 1). ε is in policy-input units.
+(float64, finite, non-negative, each row sums to 1). The ball is the threat model's: radius ε in
+policy-input units, or per dimension (`ThreatModel.radius_like`) where ε is in raw units.
 
 * `neighbourhood` — N(s_o): n points uniform in the L∞ ball of radius ε (the paper's
   "continuous state sampling"), or the official code's ``reference`` scheme
@@ -10,10 +11,16 @@ Shapes: observed inputs ``x_obs [B, *obs]``; neighbourhoods ``[B, n, *obs]``; we
 * `a3b` — z(s) = KL(π(s_o) ‖ π(s)) / KL(π(ν(s)) ‖ π(s)), b = softmax(z / T), where ν(s) is a
   surrogate attack on s: `surrogate` runs PGD (50 steps by default) maximizing
   KL(π(ν) ‖ π(s)) from a random point of the ball around s (the gradient vanishes at ν = s).
-  The denominator is clamped at `min_denominator`, z is clipped to [0, `max_score`], the
-  softmax goes through log-sum-exp. T = 0.01 by default (the official code's softmax(100·z));
-  T = 1 is the paper's literal formula and gives nearly uniform weights.
+  The denominator is floored relative to its row, at `min_denominator` × the row's largest
+  denominator (an absolute `min_denominator` only where a whole row is zero), so z keeps the
+  formula's invariance to scaling every KL by a constant. T = 0.01 by default (the official
+  code's softmax(100·z)); T = 1 is the paper's literal formula and gives nearly uniform weights.
 * `uniform` — the ablation: 1/n.
+
+Both softmaxes subtract each row's largest score, exact for any finite scores (no clipping).
+Non-finite scores are counted in `Belief.nonfinite`: a NaN (or −∞) counts as 0, the lowest score
+a KL can have; the +∞ entries of a row share its weight equally (the formula's limit). Weights
+are always finite, non-negative and sum to 1.
 
 KLs for the weights are computed in float64: freshly initialized policies have KLs near 1e-7,
 below float32 resolution. Everything is batched over B·n rows; the only Python loop is PGD's.
@@ -39,7 +46,8 @@ class Belief:
 
     weights: torch.Tensor
     scores: torch.Tensor
-    clamped: torch.Tensor | None = None  # [B, n] bool: A3B denominators that hit the clamp
+    clamped: torch.Tensor | None = None  # [B, n] bool: A3B denominators that hit the floor
+    nonfinite: torch.Tensor | None = None  # [B, n] bool: NaN/inf scores replaced by the fallback
 
     @property
     def ess(self) -> torch.Tensor:
@@ -54,12 +62,15 @@ class Belief:
         return -(w * torch.log(w.clamp_min(1e-300))).sum(-1)
 
     def stats(self) -> dict[str, float]:
-        """Means over the batch: ESS/n, entropy, largest weight × n, fraction of clamped denominators."""
+        """Means over the batch: ESS/n, entropy, largest weight × n, fractions of floored A3B
+        denominators (`clamped`) and of non-finite scores (`nonfinite`)."""
         n = self.weights.shape[-1]
         out = {"ess": float(self.ess.mean()), "entropy": float(self.entropy.mean()),
                "max_weight_x_n": float(self.weights.max(-1).values.mean() * n)}
         if self.clamped is not None:
             out["clamped"] = float(self.clamped.double().mean())
+        if self.nonfinite is not None:
+            out["nonfinite"] = float(self.nonfinite.double().mean())
         return out
 
 
@@ -77,7 +88,8 @@ def neighbourhood(x: torch.Tensor, threat: ThreatModel, n: int, scheme: str = "u
         u = torch.rand((x.shape[0], m, *x.shape[1:]), generator=generator, dtype=x.dtype).to(x.device) * 2 - 1
         w = torch.softmax(u.flatten(2), -1).view_as(u)
         xs = x.unsqueeze(1)
-        pts = xs + threat.eps * w * xs
+        r = threat.radius(x)  # ε, or the per-dimension radius [1, *obs] where ε is in raw units
+        pts = xs + (r if isinstance(r, float) else r.unsqueeze(1)) * w * xs
         lo, hi = threat.box(x)
         pts = torch.minimum(torch.maximum(pts, lo.unsqueeze(1)), hi.unsqueeze(1))
     if include_observed:
@@ -96,20 +108,28 @@ def _repeat(d: ActionDist, n: int) -> ActionDist:
     return ActionDist(rep(d.mean), rep(d.log_std), rep(d.logits))
 
 
-def _softmax(scores: torch.Tensor, temperature: float) -> torch.Tensor:
+def _softmax(scores: torch.Tensor, temperature: float) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """(weights, cleaned scores, nonfinite) for scores ``[B, n]``: softmax(z / T) per row with the
+    row's maximum subtracted. NaN and −∞ become 0 (a KL's lowest value; negative round-off too);
+    where a row holds +∞, its +∞ entries share the weight equally. `nonfinite` ``[B, n]`` bool."""
     if not temperature > 0:
         raise AcoeError(f"belief temperature must be positive, got {temperature}")
-    return torch.softmax(scores / temperature, -1)
+    nonfinite = ~torch.isfinite(scores)
+    inf = scores == float("inf")
+    z = torch.where(nonfinite, torch.zeros_like(scores), scores).clamp_min(0.0)
+    top = z.max(-1, keepdim=True).values
+    w = torch.softmax((z - top) / temperature, -1)
+    has_inf = inf.any(-1, keepdim=True)
+    w = torch.where(has_inf, inf.to(w.dtype) / inf.sum(-1, keepdim=True).clamp_min(1), w)
+    return w, torch.where(inf, scores, z), nonfinite
 
 
-def a2b(victim, x_obs: torch.Tensor, points: torch.Tensor, temperature: float = 1.0,
-        max_score: float = 1e6) -> Belief:
+def a2b(victim, x_obs: torch.Tensor, points: torch.Tensor, temperature: float = 1.0) -> Belief:
     """A2B: b(s) ∝ exp(KL(π(s) ‖ π(s_o)) / T) over the neighbourhood `points` ``[B, n, *obs]``."""
     B, n = points.shape[:2]
     obs = _repeat(_dists(victim, x_obs.unsqueeze(1)), n)
-    z = kl(_dists(victim, points), obs).view(B, n)
-    z = torch.nan_to_num(z, nan=0.0, posinf=max_score).clamp(0.0, max_score)
-    return Belief(_softmax(z, temperature), z)
+    w, z, bad = _softmax(kl(_dists(victim, points), obs).view(B, n), temperature)
+    return Belief(w, z, nonfinite=bad)
 
 
 def surrogate(victim, points: torch.Tensor, threat: ThreatModel, steps: int = 50, step: float = 0.05,
@@ -122,32 +142,43 @@ def surrogate(victim, points: torch.Tensor, threat: ThreatModel, steps: int = 50
         clean = victim.dist(flat).detach()
     g = generator if generator is not None else torch.Generator().manual_seed(0)
     if getattr(victim, "stateful", False):  # rows matched to LSTM states by position: whole batch
-        nu = signed_ascent(lambda v: kl(victim.dist(v), clean), flat, threat, steps, step * threat.eps, g)
+        nu = signed_ascent(lambda v: kl(victim.dist(v), clean), flat, threat, steps, step * threat.radius(flat), g)
     else:  # rows that reach a fixed point of the PGD step drop out
         nu = signed_ascent(lambda v, rows: kl(victim.dist(v), clean.rows(rows)), flat, threat, steps,
-                           step * threat.eps, g, rowwise=True)
+                           step * threat.radius(flat), g, rowwise=True)
     return nu.view_as(points)
 
 
+def denominator_floor(den: torch.Tensor, min_denominator: float = 1e-8) -> torch.Tensor:
+    """Per-row floor ``[B, 1]`` of A3B denominators ``[B, n]``: `min_denominator` × the row's
+    largest finite denominator, or `min_denominator` itself where that is 0 (an all-zero row)."""
+    finite = torch.where(torch.isfinite(den), den, torch.zeros_like(den))
+    scale = finite.max(-1, keepdim=True).values
+    return torch.where(scale > 0, min_denominator * scale, torch.full_like(scale, min_denominator))
+
+
 def a3b_scores(victim, x_obs: torch.Tensor, points: torch.Tensor, nu: torch.Tensor,
-               temperature: float = 0.01, min_denominator: float = 1e-8, max_score: float = 1e6) -> Belief:
-    """A3B weights from given surrogate attacks `nu` ``[B, n, *obs]`` on the neighbourhood `points`."""
+               temperature: float = 0.01, min_denominator: float = 1e-8) -> Belief:
+    """A3B weights from given surrogate attacks `nu` ``[B, n, *obs]`` on the neighbourhood `points`.
+
+    Denominators at or below `denominator_floor` (relative: `min_denominator` × the row's largest)
+    are raised to it and marked in `clamped`; the scores are invariant to scaling all KLs."""
     B, n = points.shape[:2]
     at_s = _dists(victim, points)
     num = kl(_repeat(_dists(victim, x_obs.unsqueeze(1)), n), at_s).view(B, n)
     den = kl(_dists(victim, nu), at_s).view(B, n)
-    clamped = ~(den > min_denominator)
-    z = num / torch.where(clamped, torch.full_like(den, min_denominator), den)
-    z = torch.nan_to_num(z, nan=0.0, posinf=max_score).clamp(0.0, max_score)
-    return Belief(_softmax(z, temperature), z, clamped)
+    floor = denominator_floor(den, min_denominator)
+    clamped = ~(den > floor)
+    w, z, bad = _softmax(num / torch.where(clamped, floor.expand_as(den), den), temperature)
+    return Belief(w, z, clamped, bad)
 
 
 def a3b(victim, x_obs: torch.Tensor, points: torch.Tensor, threat: ThreatModel, steps: int = 50,
         step: float = 0.05, temperature: float = 0.01, generator: torch.Generator | None = None,
-        min_denominator: float = 1e-8, max_score: float = 1e6) -> Belief:
+        min_denominator: float = 1e-8) -> Belief:
     """A3B belief over `points` ``[B, n, *obs]``: surrogate PGD (`steps`, step `step`·ε) then scores."""
     nu = surrogate(victim, points, threat, steps, step, generator)
-    return a3b_scores(victim, x_obs, points, nu, temperature, min_denominator, max_score)
+    return a3b_scores(victim, x_obs, points, nu, temperature, min_denominator)
 
 
 def uniform(points: torch.Tensor) -> Belief:
@@ -198,14 +229,16 @@ def history(method: str, step_view: Callable, x_obs: torch.Tensor, points: torch
     pair_pts = torch.cat([s0.unsqueeze(2).expand(R, k, n, d), s1.unsqueeze(1).expand(R, k, n, d)], -1)
     pair_obs = torch.cat([x_obs[prev], x_obs[rows]], -1)                            # [R, 2d]
     view = step_view(rows, True)
-    pair_threat = ThreatModel(threat.eps, low=view.low, high=view.high)
+    scale = None if threat.scale is None else torch.as_tensor(threat.scale).float().expand(d).repeat(2)
+    pair_threat = ThreatModel(threat.eps, low=view.low, high=view.high, units=threat.units, scale=scale)
     second = belief(method, view, pair_obs, pair_pts.reshape(R, k * n, 2 * d), pair_threat, temperature,
                     pgd_steps, pgd_step, generator)
     weights, scores = first.weights.clone(), first.scores.clone()
     weights[rows] = second.weights.view(R, k, n).sum(1)
     scores[rows] = second.scores.view(R, k, n).max(1).values
-    clamped = None
-    if first.clamped is not None:
-        clamped = first.clamped.clone()
-        clamped[rows] = second.clamped.view(R, k, n).any(1)
-    return Belief(weights, scores, clamped)
+    flags = {}
+    for name in ("clamped", "nonfinite"):
+        if getattr(first, name) is not None:
+            flags[name] = getattr(first, name).clone()
+            flags[name][rows] = getattr(second, name).view(R, k, n).any(1)
+    return Belief(weights, scores, **flags)

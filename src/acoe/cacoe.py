@@ -28,7 +28,6 @@ import torch.nn as nn
 import torch.nn.functional as F
 
 from .errors import AcoeError
-from .threat import ThreatModel
 
 
 def mlp(inp: int, out: int, hidden: list[int], activation=nn.Tanh) -> nn.Sequential:
@@ -149,23 +148,40 @@ def delta_to_go(delta: torch.Tensor, dones: torch.Tensor, bootstrap: torch.Tenso
     return out
 
 
+#: Each belief's own softmax temperature, used wherever the user does not set `temperature`:
+#: A2B's is the paper's T = 1; A3B's is the official code's softmax(100·z).
+BELIEF_TEMPERATURE = {"a2b": 1.0, "a3b": 0.01}
+
+
 @dataclass
 class BeliefParams:
-    """The C-ACoE settings δ-PPO and δ-DQN share (ε in policy-input units)."""
+    """The C-ACoE settings δ-PPO and δ-DQN share (ε in `belief_eps_units`: policy-input by default)."""
 
     robust_lambda: float = field(default=0.2, metadata={"help": "λ, weight of the C-ACoE term"})
     belief: str = field(default="a3b", metadata={"help": "a2b | a3b | uniform (ablation)"})
     neighbours: int = field(default=10, metadata={"help": "n, neighbourhood samples per input"})
-    belief_eps: float = field(default=0.1, metadata={"help": "neighbourhood radius ε (policy-input units)"})
+    belief_eps: float = field(default=0.1, metadata={"help": "neighbourhood radius ε (in belief_eps_units)"})
+    belief_eps_units: str = field(default="policy", metadata={
+        "help": "units of belief_eps: policy (policy-input) | raw (raw observation units: per-dimension radius "
+                "ε / sqrt(σ_i² + 1e-8) from the normalization statistics at each rollout; ε/255 for pixels)"})
     neighbourhood: str = field(default="uniform", metadata={"help": "uniform (L∞ ball) | reference (official code)"})
     include_observed: bool = field(default=False, metadata={"help": "include s_o itself in N(s_o)"})
     pgd_steps: int = field(default=50, metadata={"help": "A3B surrogate attack steps"})
     pgd_step: float = field(default=0.05, metadata={"help": "A3B surrogate step size, fraction of ε"})
-    temperature: float = field(default=0.01, metadata={"help": "belief softmax temperature T (paper's literal A3B: 1)"})
+    temperature: float = field(default=0.01, metadata={
+        "help": "belief softmax temperature T; unset, the belief's own: A2B 1 (paper), "
+                "A3B 0.01 (official code; paper's literal: 1)"})
     delta_layers: list[int] = field(default_factory=lambda: [64, 64], metadata={"help": "δ-network hidden sizes"})
     delta_lr: float = field(default=3e-4, metadata={"help": "δ-network learning rate"})
     reward_layers: list[int] = field(default_factory=lambda: [64, 64], metadata={"help": "r_φ hidden sizes"})
     reward_lr: float = field(default=1e-3, metadata={"help": "r_φ learning rate"})
+
+    def apply_profile(self, explicit: set[str]) -> None:
+        """Unless the user set `temperature` (a config file, a CLI option or ``--set``), give the
+        belief in use its own T, `BELIEF_TEMPERATURE`: A2B keeps 1 whatever the algorithm's name
+        (``belief=a2b`` on ``a3b-*``) or profile (``reference``, whose T 0.01 is A3B's) says."""
+        if "temperature" not in explicit and self.belief in BELIEF_TEMPERATURE:
+            self.temperature = BELIEF_TEMPERATURE[self.belief]
 
     def validate_belief(self) -> None:
         from .beliefs import SCHEMES
@@ -178,6 +194,14 @@ class BeliefParams:
             raise AcoeError(f"neighbours must be at least 1, got {self.neighbours}")
         if not self.belief_eps >= 0:
             raise AcoeError(f"belief_eps must be non-negative, got {self.belief_eps}")
+        from .threat import check_units
+
+        try:
+            check_units(self.belief_eps_units)
+        except AcoeError as exc:
+            raise AcoeError(f"belief_eps_units: {exc}") from None
+        if self.belief_eps_units != "policy" and hasattr(self, "history_topk"):
+            raise AcoeError("the LSTM variants take belief_eps in policy-input units (belief_eps_units=policy)")
         if not self.temperature > 0:
             raise AcoeError(f"temperature must be positive, got {self.temperature}")
         if self.robust_lambda < 0:
@@ -187,10 +211,11 @@ class BeliefParams:
 
 
 def belief_over_neighbourhood(victim, x: torch.Tensor, p: BeliefParams, generator: torch.Generator):
-    """(points ``[N, n, *obs]``, Belief) for inputs `x` under the settings `p`."""
+    """(points ``[N, n, *obs]``, Belief) for inputs `x` under the settings `p` (radius `belief_eps`
+    in `belief_eps_units`, per dimension where raw: see `Victim.threat`)."""
     from . import beliefs as B
 
-    threat = ThreatModel(p.belief_eps, low=victim.low, high=victim.high)
+    threat = victim.threat(p.belief_eps, getattr(p, "belief_eps_units", "policy"))
     pts = B.neighbourhood(x, threat, p.neighbours, p.neighbourhood, p.include_observed, generator)
     if p.belief == "a2b":
         return pts, B.a2b(victim, x, pts, p.temperature)
@@ -201,11 +226,16 @@ def belief_over_neighbourhood(victim, x: torch.Tensor, p: BeliefParams, generato
 
 def training_victim(model, decision: bool = True):
     """A `Victim` over a model being trained: inputs bounded by its normalization clip (±clip_obs),
-    [0, 1] for pixels, unbounded otherwise."""
+    [0, 1] for pixels, unbounded otherwise; its `raw_scale` from the normalization statistics
+    as they are now (a rollout's raw-unit radius uses the statistics at that rollout)."""
+    from .threat import raw_scale
     from .victim import Victim
 
     pixels = len(model.observation_space.shape) == 3
     venv = model.get_vec_normalize_env()
-    clip = venv.clip_obs if venv is not None and venv.norm_obs else None
+    normalized = venv is not None and venv.norm_obs
+    clip = venv.clip_obs if normalized else None
     low, high = (0.0, 1.0) if pixels else ((-clip, clip) if clip is not None else (None, None))
-    return Victim(model, pixels=pixels, low=low, high=high, decision=decision)
+    victim = Victim(model, pixels=pixels, low=low, high=high, decision=decision)
+    victim.raw_scale = raw_scale(venv.obs_rms if normalized else None, venv.epsilon if normalized else 1e-8, pixels)
+    return victim

@@ -8,7 +8,8 @@ of the `worst` ensemble, are compared episode by episode.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterator, Mapping
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -65,13 +66,28 @@ def episode_seeds(seed: int, episodes: int, n_envs: int) -> list[list[int]]:
     return out
 
 
+_EPISODE_HOOKS: list[Callable[[int], None]] = []
+
+
+@contextmanager
+def counting_episodes(hook: Callable[[int], None]) -> Iterator[None]:
+    """Within the block, every `evaluate` in this process calls ``hook(n)`` after each env step,
+    n being the episodes it finished (and kept) in that step, often 0."""
+    _EPISODE_HOOKS.append(hook)
+    try:
+        yield
+    finally:
+        _EPISODE_HOOKS.remove(hook)
+
+
 def evaluate(policy: Callable[[np.ndarray], np.ndarray], venv, episodes: int,
-             progress: bool = False) -> EvalResult:
+             progress: bool | Callable[[int], None] = False) -> EvalResult:
     """Run `policy` (batch of observations → batch of actions) until `episodes` episodes end.
 
     A policy with an ``end_episode(i) -> dict`` method is told when env i's episode ends; the
     dict becomes that episode's extras. Returns come from the env's own rewards: evaluation
-    envs neither clip nor normalize them.
+    envs neither clip nor normalize them. `progress`: True for a tqdm bar of this evaluation, or
+    a callable told after each env step how many episodes it finished (see `counting_episodes`).
     """
     if episodes < 1:
         raise ValueError("episodes must be positive")
@@ -83,7 +99,8 @@ def evaluate(policy: Callable[[np.ndarray], np.ndarray], venv, episodes: int,
     done_by_env: list[list[Episode]] = [[] for _ in range(n)]
     end_episode = getattr(policy, "end_episode", None)
     bar = None
-    if progress:
+    hooks = list(_EPISODE_HOOKS) + ([progress] if callable(progress) else [])
+    if progress and not callable(progress):
         from tqdm import tqdm
 
         bar = tqdm(total=episodes, unit="ep", desc="evaluate", leave=False)
@@ -92,15 +109,19 @@ def evaluate(policy: Callable[[np.ndarray], np.ndarray], venv, episodes: int,
         obs, rewards, dones, _ = venv.step(policy(obs))
         ret += rewards
         length += 1
+        kept = 0
         for i in np.flatnonzero(dones):
             extras = end_episode(int(i)) if end_episode is not None else {}
             if counts[i] < targets[i]:
                 done_by_env[i].append(Episode(float(ret[i]), int(length[i]), extras))
+                kept += 1
                 if bar is not None:
                     bar.update(1)
             counts[i] += 1
         ret[dones] = 0.0
         length[dones] = 0
+        for hook in hooks:
+            hook(kept)
     if bar is not None:
         bar.close()
     return EvalResult([e for env_eps in done_by_env for e in env_eps])

@@ -36,9 +36,10 @@ from ..threat import ThreatModel
 from .ppo import PPOParams, build_ppo_kwargs
 
 #: What the official implementation does beyond the paper and without its WocaR base:
-#: relative neighbourhood, softmax(100·z), separately normalized Â and δ̂, λ ramped from 0 over
-#: the run, and the SA-PPO-style KL smoothness term (weight 0.1, ε 0.075 as in its Hopper config).
-REFERENCE_PROFILE = {"neighbourhood": "reference", "temperature": 0.01, "normalize_terms": True,
+#: relative neighbourhood, separately normalized Â and δ̂, λ ramped from 0 over the run, and the
+#: SA-PPO-style KL smoothness term (weight 0.1, ε 0.075 as in its Hopper config). Its softmax(100·z)
+#: is A3B's own T 0.01 (`BELIEF_TEMPERATURE`), so the profile leaves T alone: A2B keeps its T 1.
+REFERENCE_PROFILE = {"neighbourhood": "reference", "normalize_terms": True,
                      "lambda_warmup": 1.0, "smoothness_coef": 0.1, "smoothness_eps": 0.075}
 PROFILES: dict[str, dict] = {"paper": {}, "reference": REFERENCE_PROFILE}
 ESTIMATORS = ("model", "q_proxy")
@@ -61,12 +62,14 @@ class DeltaPPOParams(BeliefParams, PPOParams):
     profile: str = field(default="paper", metadata={"help": "paper | reference (the official code's recipe, see REFERENCE_PROFILE)"})
 
     def apply_profile(self, explicit: set[str]) -> None:
-        """Fill in the profile's values for every key the user did not set explicitly."""
+        """Fill in the profile's values for every key the user did not set explicitly, then the
+        belief's own temperature (`BeliefParams.apply_profile`)."""
         if self.profile not in PROFILES:
             raise AcoeError(f"unknown profile '{self.profile}' (use {', '.join(PROFILES)})")
         for key, value in PROFILES[self.profile].items():
             if key not in explicit:
                 setattr(self, key, value)
+        super().apply_profile(explicit)
 
     def validate(self, n_envs: int) -> None:
         super().validate(n_envs)

@@ -6,23 +6,33 @@ as the cells it needs are done (an evaluation its training run, a learned attack
 adversary); training cells go first, the longest first. Workers write to the database
 themselves (SQLite WAL, immediate transactions); on Ray the database path and the run
 directories must be on storage every node sees.
+
+Progress: each worker writes its cell's progress (training steps, or evaluation episodes of the
+cell's whole suite) to a small file under ``OUT/GRID/.progress/`` (`acoe.progress`), replaced
+atomically about once a second; the grid polls those files and shows, live on a terminal or as
+one plain line every 30 s otherwise, the cells done, each running cell's units done of total
+and rate, and the grid's ETA (`grid_eta`).
 """
 
 from __future__ import annotations
 
 import os
 import sys
+import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from ..errors import AcoeError
-from .cells import build_cells, describe, execute
+from ..progress import FileReporter, Progress, Throttle, fmt_duration, fmt_rate, is_terminal, read_progress
+from .cells import build_cells, describe, execute, slug
 from .spec import GridSpec
 
 PHASES = ("train", "adversary", "eval")
+REPORT_EVERY = 1.0  # seconds between a worker's progress-file updates
 
 
 @dataclass
@@ -39,6 +49,297 @@ def _threads_per_worker(workers: int) -> int:
     return max(1, (os.cpu_count() or 1) // max(workers, 1))
 
 
+# -- progress ---------------------------------------------------------------------------------
+def _suite_episodes(cell: dict) -> int | None:
+    """Episodes an evaluation cell plays in all (its `worst` members included), None if unknown."""
+    from ..attacks.suite import default_eps, plan
+
+    try:
+        evaluations = plan([cell["attack"]], cell.get("eps"),
+                           lambda name: default_eps(name, cell["env"], cell.get("eps_preset", "paper")))
+    except Exception:  # the cell itself reports a bad spec
+        return None
+    return len(evaluations) * int(cell["episodes"])
+
+
+@contextmanager
+def _reporting(cell: dict, path: Path) -> Iterator[None]:
+    """While a cell runs in this process, keep its progress file `path` current: a training cell's
+    steps (from the run's own callback), an evaluation cell's episodes (`counting_episodes`)."""
+    if cell["kind"] == "train":
+        from .. import training
+
+        reporter = FileReporter(path, int(cell["steps"]), "steps", every=REPORT_EVERY)
+        base = training.RunCallback
+
+        class Reporting(base):  # the run's callback, also telling the grid its steps
+            def _on_training_start(self) -> None:
+                super()._on_training_start()
+                reporter.start(int(self.model.num_timesteps))
+
+            def _on_step(self) -> bool:
+                keep_going = super()._on_step()
+                reporter.update(int(self.model.num_timesteps))
+                return keep_going
+
+        training.RunCallback = Reporting
+        try:
+            yield
+        finally:
+            training.RunCallback = base
+            reporter.remove()
+    elif cell["kind"] == "eval":
+        from ..evaluation import counting_episodes
+
+        reporter = FileReporter(path, _suite_episodes(cell), "episodes", every=REPORT_EVERY)
+        try:
+            with counting_episodes(reporter.add):
+                yield
+        finally:
+            reporter.remove()
+    else:  # learned adversaries: the grid shows their time so far
+        yield
+
+
+def _execute(cell: dict, db_path: str, threads: int | None, progress_dir: str | None) -> dict:
+    """`cells.execute` in a worker, reporting progress to ``progress_dir/KEY.json`` when given."""
+    if progress_dir is None:
+        return execute(cell, db_path, threads)
+    with _reporting(cell, Path(progress_dir) / f"{cell['key']}.json"):
+        return execute(cell, db_path, threads)
+
+
+def _mean(values: list[float]) -> float | None:
+    return sum(values) / len(values) if values else None
+
+
+def grid_eta(running: list[tuple[dict, float, Progress | None]], pending: list[dict],
+             finished: list[tuple[dict, float, float | None]], slots: int) -> tuple[float | None, int, str]:
+    """(seconds left, cells without an estimate, what the estimate is based on).
+
+    `running`: (cell, seconds since it started, its progress or None); `finished`: (cell, wall
+    seconds, its last steps/s or None) of the cells done in this grid run. A cell's time left:
+    a running cell's units left over its own rate; a training cell otherwise its steps over the
+    mean steps/s of this algorithm's cells (of all training cells where it has none yet);
+    another cell the mean wall time of its kind (finished cells, and running ones' projections)
+    less its time so far (none once it has run longer than that). The ETA is the largest of:
+    the longest running cell's time left, the total time left over the `slots` workers, and each
+    training cell's time left plus that of the cells that need it over the workers (they cannot
+    start before it ends).
+    """
+    rates: dict[str, list[float]] = {}
+    walls: dict[str, list[float]] = {}
+    n_rates = 0
+    for cell, wall, rate in finished:
+        if cell["kind"] == "train":
+            rate = rate if rate else (cell["steps"] / wall if wall > 0 else None)
+            if rate:
+                rates.setdefault(cell["algo"], []).append(rate)
+        else:
+            walls.setdefault(cell["kind"], []).append(wall)
+    for cell, elapsed, prog in running:
+        if prog is not None and prog.rate:
+            n_rates += 1
+            if cell["kind"] == "train":
+                rates.setdefault(cell["algo"], []).append(prog.rate)
+            elif prog.remaining_s is not None:
+                walls.setdefault(cell["kind"], []).append(elapsed + prog.remaining_s)
+    every_rate = [r for rs in rates.values() for r in rs]
+
+    def needed(cell: dict, elapsed: float, prog: Progress | None) -> float | None:
+        if prog is not None and prog.remaining_s is not None:
+            return prog.remaining_s
+        if cell["kind"] == "train":
+            rate = _mean(rates.get(cell["algo"], [])) or _mean(every_rate)
+            done = prog.done if prog is not None else 0
+            return None if rate is None else max(cell["steps"] - done, 0) / rate
+        wall = _mean(walls.get(cell["kind"], []))
+        return None if wall is None or wall <= elapsed else wall - elapsed  # overdue: no estimate
+
+    left = {c["key"]: needed(c, e, p) for c, e, p in running}
+    longest = max((v for v in left.values() if v is not None), default=0.0)
+    left.update({c["key"]: needed(c, 0.0, None) for c in pending})
+    cells = [c for c, _, _ in running] + list(pending)
+    known = [v for v in left.values() if v is not None]
+    unknown = len(left) - len(known)
+    basis = f"from {_whose(n_rates, 'running', 'rate')} and {_whose(len(finished), 'finished', 'wall time')}"
+    if not known:
+        return None, unknown, basis
+    slots = max(slots, 1)
+    eta = max(longest, sum(known) / slots)
+    for c in cells:
+        if c["kind"] == "train" and left[c["key"]] is not None:
+            after = sum(left[d["key"]] or 0.0 for d in cells if d.get("train") == c["key"])
+            eta = max(eta, left[c["key"]] + after / slots)
+    return eta, unknown, basis
+
+
+def _whose(n: int, which: str, what: str) -> str:
+    """``1 running cell's rate``, ``2 running cells' rates``."""
+    return f"1 {which} cell's {what}" if n == 1 else f"{n} {which} cells' {what}s"
+
+
+def _short(cell: dict) -> str:
+    if cell["kind"] == "train":
+        return f"train {cell['env']} {cell['method']} s{cell['seed']}"
+    what = cell["attack"] if cell["kind"] == "eval" else cell["adversary_kind"] + " adversary"
+    return f"{cell['kind']} {cell['env']} {cell['method']} s{cell.get('run_seed')} {what}"
+
+
+@dataclass
+class _Running:
+    cell: dict
+    started: float
+    progress: Progress | None = None
+
+
+class GridProgress:
+    """What a running grid shows: cells done of those to run, each running cell's progress (read
+    from its worker's progress file) and the ETA (`grid_eta`) — live when `terminal`, else one
+    plain line through `write` every `every` seconds (`progress.PLAIN_EVERY`). Thread-safe: a
+    ticker thread refreshes it."""
+
+    def __init__(self, name: str, total: int, slots: int, progress_dir: str | Path | None, terminal: bool,
+                 write: Callable[[str], None], every: float | None = None, clock: Callable[[], float] = time.time):
+        self.name, self.total, self.slots, self.terminal, self.write = name, total, slots, terminal, write
+        self.dir = Path(progress_dir) if progress_dir is not None else None
+        self.clock, self.t0 = clock, clock()
+        self.throttle = Throttle(every, clock)
+        self.lock = threading.RLock()
+        self.running: dict[str, _Running] = {}
+        self.finished: list[tuple[dict, float, float | None]] = []
+        self.pending: list[dict] = []
+        self.done = self.failed = 0
+        self.live = None
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    # -- bookkeeping (the grid's loop) ------------------------------------------------------
+    def start(self, cell: dict) -> None:
+        with self.lock:
+            self.running[cell["key"]] = _Running(cell, self.clock())
+
+    def finish(self, cell: dict, result: dict) -> None:
+        with self.lock:
+            r = self.running.pop(cell["key"], None)
+            if result.get("status") == "done":
+                self.done += 1
+                if not result.get("elsewhere"):
+                    rate = r.progress.rate if r is not None and r.progress is not None else None
+                    self.finished.append((cell, float(result.get("wall", 0.0)), rate))
+            elif result.get("status") != "busy":
+                self.failed += 1
+            if self.dir is not None:
+                (self.dir / f"{cell['key']}.json").unlink(missing_ok=True)
+
+    def poll(self) -> None:
+        """Read every running cell's progress file (keeping the last good reading)."""
+        if self.dir is None:
+            return
+        with self.lock:
+            for key, r in self.running.items():
+                r.progress = read_progress(self.dir / f"{key}.json") or r.progress
+
+    # -- what is shown ----------------------------------------------------------------------
+    def eta(self) -> tuple[float | None, int, str]:
+        now = self.clock()
+        with self.lock:
+            running = [(r.cell, now - r.started, r.progress) for r in self.running.values()]
+            return grid_eta(running, list(self.pending), list(self.finished), self.slots)
+
+    def _eta_parts(self) -> tuple[str, str]:
+        """(``ETA ≥ 5m 10s``, what it is based on), or ("finishing", "") when nothing is left."""
+        if not self.running and not self.pending:
+            return "finishing", ""
+        eta, unknown, based = self.eta()
+        more = f"; {unknown} cell{'s' if unknown != 1 else ''} not yet estimable" if unknown else ""
+        if eta is None:
+            return "ETA unknown until a cell reports", ""
+        return f"ETA {'≥ ' if unknown else ''}{fmt_duration(eta)}", based + more
+
+    def _eta_text(self) -> str:
+        eta, based = self._eta_parts()
+        return f"{eta} ({based})" if based else eta
+
+    def _cell_text(self, r: _Running, now: float) -> str:
+        p = r.progress
+        if p is None or p.total is None:
+            return f"{_short(r.cell)}: {fmt_duration(now - r.started)} so far"
+        out = f"{_short(r.cell)}: {p.done:,}/{p.total:,} {p.unit} ({100 * p.done / max(p.total, 1):.0f}%"
+        return out + (f", {fmt_rate(p.rate)} {p.unit}/s)" if p.rate else ")")
+
+    def _head(self, now: float) -> str:
+        failed = f", {self.failed} failed" if self.failed else ""
+        return (f"bench {self.name}, {fmt_duration(now - self.t0)}: {self.done} of {self.total} cells done{failed}, "
+                f"{len(self.running)} running, {len(self.pending)} waiting")
+
+    def line(self) -> str:
+        """The plain line: cells finished, each running cell's progress, the ETA."""
+        now = self.clock()
+        with self.lock:
+            cells = "; ".join(self._cell_text(r, now) for r in self.running.values())
+            return f"{self._head(now)}{': ' + cells if cells else ''} — {self._eta_text()}"
+
+    def renderable(self):
+        from rich.console import Group
+        from rich.text import Text
+
+        now = self.clock()
+        with self.lock:
+            eta, based = self._eta_parts()
+            lines = [Text(f"{self._head(now)} — {eta}")]
+            lines += [Text("  " + self._cell_text(r, now)) for r in self.running.values()]
+            if based:
+                lines.append(Text(f"  (ETA {based})", style="dim"))
+        return Group(*lines)
+
+    def tick(self) -> None:
+        """Poll the progress files; refresh the live view, or write a plain line when one is due."""
+        with self.lock:
+            self.poll()
+            if self.live is not None:
+                self.live.update(self.renderable(), refresh=True)
+            elif self.throttle.due():
+                self.write(self.line())
+
+    def print(self, line: str) -> None:
+        """A log line (a cell done or failed), above the live view where there is one."""
+        with self.lock:
+            if self.live is not None:
+                self.live.console.print(line, markup=False, highlight=False)
+            else:
+                self.write(line)
+
+    def __enter__(self):
+        if self.terminal:
+            from rich.console import Console
+            from rich.live import Live
+
+            self.live = Live(self.renderable(), console=Console(stderr=True), auto_refresh=False, transient=True)
+            self.live.start()
+        self._thread = threading.Thread(target=self._run, name="acoe-grid-progress", daemon=True)
+        self._thread.start()
+        return self
+
+    def _run(self) -> None:
+        while not self._stop.wait(1.0):
+            try:
+                self.tick()
+            except Exception:  # progress must never stop the grid
+                pass
+
+    def __exit__(self, *exc) -> None:
+        """Stop the thread and the live view (again: a no-op)."""
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=5)
+            self._thread = None
+        with self.lock:
+            if self.live is not None:
+                self.live.stop()
+                self.live = None
+
+
 class LocalPool:
     """`workers` processes (spawned, torch threads split between them); 1 worker runs in-process."""
 
@@ -47,6 +348,7 @@ class LocalPool:
             raise AcoeError(f"--workers must be at least 1, got {workers}")
         self.workers = workers
         self.executor = None
+        self.progress_dir: str | None = None
         self._inline: list[dict] = []
 
     def __enter__(self):
@@ -65,12 +367,12 @@ class LocalPool:
         if self.executor is None:
             self._inline.append(cell)
             return cell["key"]
-        return self.executor.submit(execute, cell, db_path, _threads_per_worker(self.workers))
+        return self.executor.submit(_execute, cell, db_path, _threads_per_worker(self.workers), self.progress_dir)
 
     def wait_any(self, handles: list, db_path: str) -> tuple[Any, dict]:
         if self.executor is None:
             cell = self._inline.pop(0)
-            return cell["key"], execute(cell, db_path, None)
+            return cell["key"], _execute(cell, db_path, None, self.progress_dir)
         from concurrent.futures import FIRST_COMPLETED, wait
 
         done, _ = wait(handles, return_when=FIRST_COMPLETED)
@@ -88,6 +390,7 @@ class RayPool:
             raise AcoeError("Ray is not installed: pip install 'acoe[ray]'") from None
         self.ray = ray
         self.address, self.workers = address, workers
+        self.progress_dir: str | None = None
 
     def __enter__(self):
         ray = self.ray
@@ -101,14 +404,14 @@ class RayPool:
                          include_dashboard=False)
         except Exception as exc:  # connection errors come in many types
             raise AcoeError(f"cannot reach the Ray cluster at {self.address or 'local'}: {exc}") from None
-        self.remote = self.ray.remote(num_cpus=1)(execute)
+        self.remote = self.ray.remote(num_cpus=1)(_execute)
         return self
 
     def __exit__(self, *exc):
         self.ray.shutdown()
 
     def submit(self, cell: dict, db_path: str):
-        return self.remote.remote(cell, db_path, 1)
+        return self.remote.remote(cell, db_path, 1, self.progress_dir)
 
     def wait_any(self, handles: list, db_path: str) -> tuple[Any, dict]:
         ready, _ = self.ray.wait(handles, num_returns=1)
@@ -133,7 +436,8 @@ def run_grid(spec: GridSpec, db_path: str | Path, out_root: str | Path = "runs/b
              only: Callable[[dict], bool] | None = None) -> GridOutcome:
     """Run every cell of `spec` not yet done (of those `only` keeps; see `cells.selection`), each
     as soon as the cells it needs are done (an evaluation needs its training run, a learned
-    attack its adversary)."""
+    attack its adversary). With `progress`, show each running cell's progress and the ETA: live
+    when stderr is a terminal, else a line through `log` every `progress.PLAIN_EVERY` seconds."""
     from ..store import ResultsDB
 
     db_path = str(Path(db_path).resolve())
@@ -151,17 +455,18 @@ def run_grid(spec: GridSpec, db_path: str | Path, out_root: str | Path = "runs/b
         return outcome
     where = f"Ray ({ray_address or 'local'})" if ray or ray_address else f"{workers} local worker(s)"
     log(f"grid {spec.name}: {len(todo)} of {len(cells)} cells to run ({outcome.skipped} already done) on {where}")
-    bar = None
+    pool = RayPool(ray_address, workers) if ray or ray_address else LocalPool(workers)
+    slots = 1 if isinstance(pool, LocalPool) and workers == 1 else max(workers, 1)
+    shown = None
     if progress:
-        from tqdm import tqdm
-
-        bar = tqdm(total=len(todo), unit="cell", dynamic_ncols=True, desc=f"bench {spec.name}",
-                   mininterval=0.5 if sys.stderr.isatty() else 30.0)
+        progress_dir = Path(out_root).resolve() / slug(spec.name) / ".progress"
+        progress_dir.mkdir(parents=True, exist_ok=True)
+        pool.progress_dir = str(progress_dir)
+        shown = GridProgress(spec.name, len(todo), slots, progress_dir, is_terminal(), log)
 
     def report(line: str) -> None:
-        if bar is not None:
-            bar.write(line, file=sys.stderr)
-            bar.update(1)
+        if shown is not None:
+            shown.print(line)
         else:
             log(line)
 
@@ -169,9 +474,10 @@ def run_grid(spec: GridSpec, db_path: str | Path, out_root: str | Path = "runs/b
     failed_keys: set[str] = set()
     busy_keys: set[str] = set()  # being trained by another process: its dependents wait for a rerun
     pending = list(todo)
+    if shown is not None:
+        shown.pending = pending  # the loop's own list; the progress thread only reads it
+        shown.__enter__()
     t0 = time.time()
-    pool = RayPool(ray_address, workers) if ray or ray_address else LocalPool(workers)
-    slots = 1 if isinstance(pool, LocalPool) and workers == 1 else max(workers, 1)
     try:
         with pool:
             running: dict[Any, dict] = {}
@@ -190,11 +496,15 @@ def run_grid(spec: GridSpec, db_path: str | Path, out_root: str | Path = "runs/b
                             db.fail_cell(c["key"], error)
                         failed_keys.add(c["key"])
                         outcome.failed.append((describe(c), error))
+                        if shown is not None:
+                            shown.finish(c, {"status": "failed"})
                         report(f"FAILED {describe(c)}: {error}")
                 ready = [c for c in pending if all(d is None or d in done_keys for d in _needs(c))]
                 while ready and len(running) < slots:
                     c = ready.pop(0)
                     pending.remove(c)
+                    if shown is not None:
+                        shown.start(c)
                     running[pool.submit(c, db_path)] = c
                 if not running:
                     for c in pending:  # cannot happen with build_cells' order; never leave a cell silently
@@ -206,6 +516,8 @@ def run_grid(spec: GridSpec, db_path: str | Path, out_root: str | Path = "runs/b
                     break
                 handle, result = pool.wait_any(list(running), db_path)
                 cell = running.pop(handle)
+                if shown is not None:
+                    shown.finish(cell, result)
                 took = "done by another process" if result.get("elsewhere") else f"{result['wall']:.0f} s"
                 line = f"{'done  ' if result['status'] == 'done' else 'FAILED'} {describe(cell)} ({took})"
                 if result["status"] == "done":
@@ -220,11 +532,21 @@ def run_grid(spec: GridSpec, db_path: str | Path, out_root: str | Path = "runs/b
                     outcome.failed.append((describe(cell), result["error"]))
                     line += f": {result['error'].splitlines()[0]}"
                 report(line)
+            if shown is not None:  # before the pool's shutdown waits for its workers
+                shown.__exit__(None, None, None)
     finally:
-        if bar is not None:
-            bar.close()
+        if shown is not None:
+            shown.__exit__(None, None, None)
+            _remove_empty(Path(pool.progress_dir))
     outcome.wall = time.time() - t0
     log(f"grid {spec.name}: {outcome.done} cells done, {len(outcome.failed)} failed, "
         + (f"{outcome.busy} left to another process, " if outcome.busy else "")
         + f"{outcome.skipped} already done, {outcome.wall:.0f} s")
     return outcome
+
+
+def _remove_empty(folder: Path) -> None:
+    try:
+        folder.rmdir()  # only if empty: another grid process may still report there
+    except OSError:
+        pass
