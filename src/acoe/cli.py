@@ -14,6 +14,7 @@ from typing import Annotated, Optional
 import typer
 from rich.console import Console
 from rich.table import Table
+from rich.text import Text
 
 from .errors import AcoeError
 
@@ -24,6 +25,20 @@ err_console = Console(stderr=True)
 
 DbOption = Annotated[Optional[Path], typer.Option(
     "--db", help="results database (default: $ACOE_DB or runs/acoe.db)")]
+EpsUnitsOption = Annotated[str, typer.Option(
+    "--eps-units", help="units of ε: policy (policy-input units: normalized observations, [0, 1] pixels) | raw "
+                        "(the env's raw observation units: per-dimension radius ε / sqrt(σ_i² + 1e-8) under the run's "
+                        "frozen normalization statistics, ε/255 for Atari pixels, the same as policy for "
+                        "unnormalized envs; needs an explicit ε)")]
+
+
+def _count(name: str):
+    """A parser for an integer option that also takes scientific notation (1e6, 2.5e5; not 1.5)."""
+    def parse(value):
+        from .config import parse_int
+
+        return parse_int(value, name)
+    return parse
 
 
 def _open_db(db: Path | None):
@@ -48,20 +63,21 @@ def train(
     env: Annotated[Optional[str], typer.Option(help="environment id, e.g. CartPole-v1, Hopper-v5, ALE/Pong-v5, highway-fast-v0")] = None,
     algo: Annotated[str, typer.Option(help="algorithm: ppo, dqn, a2b-ppo, a3b-ppo (δ-PPO), a2b-dqn, a3b-dqn (δ-DQN), ppo-lstm, a2b-lstm-ppo, a3b-lstm-ppo (history variant)")] = "ppo",
     seed: Annotated[Optional[int], typer.Option(help="random seed")] = None,
-    steps: Annotated[Optional[int], typer.Option(help="total environment steps (default: the preset's)")] = None,
-    out: Annotated[Optional[Path], typer.Option(help="run directory (default: runs/ENV_ALGO_sSEED_TIME)")] = None,
+    steps: Annotated[Optional[int], typer.Option(parser=_count("--steps"), help="total environment steps, e.g. 1e6 (default: the preset's)")] = None,
+    out: Annotated[Optional[Path], typer.Option(help="run directory (default: runs/ENV_ALGO_sSEED_TIME_HASH)")] = None,
     config: Annotated[Optional[Path], typer.Option(help="YAML file of config keys")] = None,
     set_: Annotated[Optional[list[str]], typer.Option("--set", help="override a config key: --set learning_rate=1e-3 (repeatable)")] = None,
     device: Annotated[Optional[str], typer.Option(help="auto | cpu | cuda (auto uses a GPU where present)")] = None,
-    resume: Annotated[Optional[Path], typer.Option(help="continue this killed run from its last checkpoint")] = None,
+    resume: Annotated[Optional[Path], typer.Option(help="continue this killed run from its last checkpoint (from step 0 if it had none)")] = None,
     progress: Annotated[bool, typer.Option(help="show a progress bar")] = True,
     db: DbOption = None,
 ) -> None:
     """Train an agent; writes a run directory and records it in the results database."""
     from .config import parse_set, resolve_config
-    from .rundir import default_run_name
-    from .training import prepare, resume as resume_run, train as train_run
+    from .store import check_db_path
+    from .training import resume as resume_run, train as train_run
 
+    check_db_path(db)
     hook = _record_run(db)
     if resume is not None:
         if any(v is not None for v in (env, seed, steps, out, config, set_)):
@@ -73,10 +89,11 @@ def train(
             raise AcoeError("--env is required (or --resume RUN)")
         cfg = resolve_config(env, algo, config, parse_set(set_),
                              extra={"seed": seed, "steps": steps, "device": device})
-        venv = prepare(cfg)
-        run_dir = out if out is not None else Path("runs") / default_run_name(cfg)
-        result = train_run(cfg, run_dir, progress=progress, venv=venv, on_checkpoint=hook)
+        result = train_run(cfg, out, progress=progress, on_checkpoint=hook)
     run = result.run
+    if result.marked_finished:
+        console.print(f"{run.path} already had its final checkpoint ({run.meta['steps_done']} steps); marked it finished")
+        return
     console.print(f"trained {run.config.algo} on {run.config.env} for {run.meta['steps_done']} steps "
                   f"in {result.wall_time:.1f}s → {run.path}")
 
@@ -94,49 +111,74 @@ def _parse_eps(text: str | None) -> list[float] | None:
     return values or None
 
 
+def _check_suite(agent, specs: list[str], eps: list[float] | None, eps_preset: str, eps_units: str,
+                 seed: int) -> None:
+    """Build every attack of the suite once and check it fits the victim, before any episode."""
+    from .attacks.base import make_attack, parse_spec
+    from .attacks.suite import default_eps, plan
+    from .envs import eps_presets
+
+    presets = eps_presets(agent.env_id)
+    if eps_preset not in presets:
+        raise AcoeError(f"no ε preset '{eps_preset}' for {agent.env_id} (available: {', '.join(presets)})")
+    victim = agent.victim()
+    for spec, e in plan(specs, eps, lambda name: default_eps(name, agent.env_id, eps_preset)):
+        if parse_spec(spec)[0] != "none":
+            make_attack(spec, agent.threat(e, eps_units), seed=seed).check(victim)
+
+
 @app.command()
 def evaluate(
     run: Annotated[Path, typer.Argument(help="run directory")],
-    episodes: Annotated[int, typer.Option(help="test episodes per (attack, ε)")] = 50,
+    episodes: Annotated[int, typer.Option(parser=_count("--episodes"), help="test episodes per (attack, ε)")] = 50,
     seed: Annotated[int, typer.Option(help="seed of the evaluation episodes (and of the attacks)")] = 0,
     attack: Annotated[Optional[list[str]], typer.Option(
         help="attack spec NAME[:key=value,...] (repeatable): none, random, fgsm, pgd, pgd-action, mad, "
              "worst[:members=a+b], or all")] = None,
     eps: Annotated[Optional[str], typer.Option(
-        help="comma-separated ε in policy-input units (default: the env's preset per attack)")] = None,
+        help="comma-separated ε in --eps-units (default: the env's preset per attack, policy units)")] = None,
+    eps_units: EpsUnitsOption = "policy",
     eps_preset: Annotated[str, typer.Option(help="paper | peers (MuJoCo per-env ε)")] = "paper",
     n_envs: Annotated[int, typer.Option(help="parallel evaluation envs")] = 1,
     stochastic: Annotated[bool, typer.Option(help="sample actions instead of the deterministic action (clean only)")] = False,
     device: Annotated[str, typer.Option(help="auto | cpu | cuda")] = "auto",
     show_episodes: Annotated[bool, typer.Option(help="print every episode")] = False,
+    progress: Annotated[bool, typer.Option(
+        help="show the suite's episodes done of total: live on a terminal, else a line every 30 s")] = True,
     db: DbOption = None,
 ) -> None:
     """Evaluate a trained run, clean or under attack; stores every episode in the database."""
     from .agent import load
     from .attacks.suite import run_suite, validate
+    from .config import check_device
+    from .store import check_db_path
 
+    check_db_path(db)
+    check_device(device, here=True)
     if episodes < 1:
         raise AcoeError(f"--episodes must be positive, got {episodes}")
     if n_envs < 1:
         raise AcoeError(f"--n-envs must be positive, got {n_envs}")
     specs = attack or ["none"]
     eps_values = _parse_eps(eps)
-    validate(specs, eps_values)
+    validate(specs, eps_values, eps_units)
+    if stochastic and specs != ["none"]:
+        raise AcoeError("--stochastic applies to clean evaluation only")
     agent = load(run, device=device)
+    _check_suite(agent, specs, eps_values, eps_preset, eps_units, seed)
     if stochastic:
-        if specs != ["none"]:
-            raise AcoeError("--stochastic applies to clean evaluation only")
         from .attacks.suite import SuiteEntry
 
         entries = [SuiteEntry("none", {}, 0.0, agent.evaluate(episodes, seed, n_envs, deterministic=False,
-                                                               progress=sys.stderr.isatty()))]
+                                                               progress=progress and sys.stderr.isatty()))]
     else:
         entries = run_suite(agent, specs, eps_values, episodes, seed=seed, n_envs=n_envs,
-                            eps_preset=eps_preset, progress=sys.stderr.isatty())
+                            eps_preset=eps_preset, progress=progress, eps_units=eps_units)
     with _open_db(db) as store:
         store.upsert_run(agent.run.meta, agent.run.path, agent.config.to_dict())
         ids = [store.add_evaluation(agent.run.uid, e.result.episodes, seed=seed, deterministic=not stochastic,
-                                    attack=e.attack, attack_params=e.params, eps=e.eps) for e in entries]
+                                    attack=e.attack, attack_params=e.params, eps=e.eps,
+                                    eps_units=e.eps_units) for e in entries]
         where = store.path
     if show_episodes:
         table = Table("attack", "ε", "episode", "return", "length")
@@ -156,7 +198,8 @@ def evaluate(
         pert = (f"{sum(ep.extras['perturbation_linf'] for ep in e.result.episodes) / len(e.result.episodes):.3f}"
                 if "perturbation_linf" in ex else "-")
         ratio = f"{100 * e.result.mean / clean:.0f}%" if clean not in (None, 0.0) and e.attack != "none" else "-"
-        table.add_row(e.attack, f"{e.eps:g}", f"{e.result.mean:.2f} ± {e.result.std:.2f}", ratio,
+        table.add_row(e.attack, f"{e.eps:g}" + (" (raw)" if e.eps_units == "raw" else ""),
+                      f"{e.result.mean:.2f} ± {e.result.std:.2f}", ratio,
                       f"{e.result.lengths.mean():.1f}", changed, pert, str(eid))
     console.print(table)
     console.print(f"stored {len(ids)} evaluation(s) in {where}")
@@ -170,8 +213,9 @@ app.add_typer(attack_app, name="attack")
 def attack_train(
     victim: Annotated[Path, typer.Option(help="run directory of the victim")],
     kind: Annotated[str, typer.Option(help="optimal (SA-RL) | paad (PA-AD) | rs (Robust-Sarsa)")],
-    steps: Annotated[int, typer.Option(help="victim environment steps to train on")] = 100_000,
-    eps: Annotated[Optional[float], typer.Option(help="ε in policy-input units (default: the env's PGD preset)")] = None,
+    steps: Annotated[int, typer.Option(parser=_count("--steps"), help="victim environment steps to train on")] = 100_000,
+    eps: Annotated[Optional[float], typer.Option(help="ε in --eps-units (default: the env's PGD preset, policy units)")] = None,
+    eps_units: EpsUnitsOption = "policy",
     seed: Annotated[int, typer.Option(help="random seed")] = 0,
     out: Annotated[Optional[Path], typer.Option(help="adversary directory (default: runs/adversaries/RUN-KIND-epsE-sS)")] = None,
     progress: Annotated[bool, typer.Option(help="show a progress bar")] = True,
@@ -188,12 +232,43 @@ def attack_train(
         raise AcoeError(f"--steps must be positive, got {steps}")
     if eps is not None and not eps >= 0:
         raise AcoeError(f"ε must be non-negative, got {eps}")
+    from .threat import check_units
+
+    check_units(eps_units)
+    if eps_units == "raw" and eps is None:
+        raise AcoeError("the env ε presets are in policy-input units: give --eps with --eps-units raw")
     agent = load(victim, device="cpu")
     e = eps if eps is not None else default_eps("pgd", agent.env_id)
-    target = out if out is not None else Path("runs") / "adversaries" / f"{agent.run.path.name}-{kind}-eps{e:g}-s{seed}"
-    path = train_adversary(agent, kind, steps, target, e, seed=seed, progress=progress)
-    console.print(f"trained {kind} adversary (ε {e:g}, {steps} steps) against {agent.run.path} → {path}\n"
-                  f"use it with: acoe evaluate {agent.run.path} --attack {kind}:path={path} --eps {e:g}")
+    raw = "-raw" if eps_units == "raw" else ""
+    target = out if out is not None else Path("runs") / "adversaries" / f"{agent.run.path.name}-{kind}-eps{e:g}{raw}-s{seed}"
+    path = train_adversary(agent, kind, steps, target, e, seed=seed, progress=progress, units=eps_units)
+    console.print(f"trained {kind} adversary (ε {e:g} {eps_units} units, {steps} steps) against {agent.run.path} → {path}\n"
+                  f"use it with: acoe evaluate {agent.run.path} --attack {kind}:path={path} --eps {e:g}"
+                  + (" --eps-units raw" if eps_units == "raw" else ""))
+
+
+@app.command("import")
+def import_(
+    env: Annotated[str, typer.Option(help="environment the policy acts in, e.g. CartPole-v1, Hopper-v5")],
+    model: Annotated[Optional[Path], typer.Option(
+        help="stable-baselines3 model .zip, or an RL Zoo run folder (logs/ALGO/ENV_N/)")] = None,
+    vecnormalize: Annotated[Optional[Path], typer.Option(
+        help="its VecNormalize statistics (vecnormalize.pkl); without: raw observations")] = None,
+    algo: Annotated[Optional[str], typer.Option(
+        help="ppo, a2c, dqn, sac, td3, ddpg, trpo, ppo_lstm (default: read from the zip)")] = None,
+    zoo: Annotated[Optional[Path], typer.Option(help="an RL Zoo run folder (finds the zip and vecnormalize.pkl)")] = None,
+    out: Annotated[Optional[Path], typer.Option(help="new run directory (default: runs/ENV_sb3-ALGO_imported_TIME)")] = None,
+) -> None:
+    """Make a run directory from your own SB3 policy, for evaluate, attack train and render."""
+    from .importing import import_policy
+
+    done = import_policy(env, model=model, vecnormalize=vecnormalize, algo=algo, out=out, zoo=zoo)
+    src = done.source
+    norm = (f"observations normalized with the frozen statistics of {src.vecnormalize}" if done.normalized
+            else "raw observations (no normalization)")
+    console.print(f"imported {done.algo} on {done.run.config.env} ({done.steps} steps) from {src.model}; "
+                  f"{norm} → {done.run.path}\nevaluate it with: acoe evaluate {done.run.path} --attack none "
+                  "--attack pgd", markup=False, highlight=False)
 
 
 @app.command()
@@ -213,7 +288,7 @@ def runs(db: DbOption = None) -> None:
     for col in ("run", "env", "algo", "seed", "steps", "status", "evaluations (attack ε: mean ± std, episodes)"):
         table.add_column(col)
     for r in rows:
-        ev = "; ".join(f"{e['attack']} {e['eps']:g}: {e['mean_return']:.1f} ± {e['std_return']:.1f} ({e['episodes']})"
+        ev = "; ".join(f"{e['attack']} {e['eps']:g}{' (raw)' if e['eps_units'] == 'raw' else ''}: {e['mean_return']:.1f} ± {e['std_return']:.1f} ({e['episodes']})"
                        for e in by_run.get(r["uid"], [])) or "-"
         table.add_row(r["name"], r["env"], r["algo"], str(r["seed"]),
                       f"{r['steps_done']}/{r['steps']}", r["status"], ev)
@@ -225,7 +300,8 @@ def render(
     run: Annotated[Path, typer.Argument(help="run directory")],
     out: Annotated[Optional[Path], typer.Option(help="video file, .gif or .mp4 (default: RUN/videos/ATTACK-epsE-sS.gif)")] = None,
     attack: Annotated[str, typer.Option(help="attack spec NAME[:key=value,...] or none")] = "none",
-    eps: Annotated[Optional[float], typer.Option(help="ε in policy-input units (default: the env's preset for the attack)")] = None,
+    eps: Annotated[Optional[float], typer.Option(help="ε in --eps-units (default: the env's preset for the attack, policy units)")] = None,
+    eps_units: EpsUnitsOption = "policy",
     seed: Annotated[int, typer.Option(help="evaluation seed: renders that seed's first evaluation episode")] = 0,
     max_steps: Annotated[int, typer.Option(help="stop after this many steps")] = 1000,
     fps: Annotated[int, typer.Option(help="frames per second of the video")] = 30,
@@ -237,9 +313,8 @@ def render(
     from .attacks.base import make_attack, parse_spec
     from .attacks.suite import default_eps, validate
     from .render import render_episode
-    from .threat import ThreatModel
 
-    validate([attack], [eps] if eps is not None else None)
+    validate([attack], [eps] if eps is not None else None, eps_units)
     name, _ = parse_spec(attack)
     if name == "worst":
         raise AcoeError("render one attack at a time (worst is an evaluation-time ensemble)")
@@ -247,12 +322,12 @@ def render(
     attacker, e = None, 0.0
     if name != "none":
         e = eps if eps is not None else default_eps(name, agent.env_id)
-        low, high = agent.input_bounds()
-        attacker = make_attack(attack, ThreatModel(e, low=low, high=high), seed=seed)
-    path = out or Path(run) / "videos" / f"{name}-eps{e:g}-s{seed}.gif"
+        attacker = make_attack(attack, agent.threat(e, eps_units), seed=seed)
+    raw = "-raw" if eps_units == "raw" and attacker is not None else ""
+    path = out or Path(run) / "videos" / f"{name}-eps{e:g}{raw}-s{seed}.gif"
     result = render_episode(agent, path, attack=attacker, seed=seed, max_steps=max_steps, fps=fps, every=every)
     console.print(f"{result.path}: {result.frames} frames, {result.length} steps, return {result.episode_return:.2f}"
-                  + (f" under {name} ε {e:g}" if attacker is not None else ""))
+                  + (f" under {name} ε {e:g}" + (" (raw units)" if raw else "") if attacker is not None else ""))
 
 
 def _print_table(res) -> None:
@@ -262,13 +337,13 @@ def _print_table(res) -> None:
     n = len(res.spec.seeds)
     table = Table(title=f"{res.spec.name}: " + (f"mean ± std over {n} seeds of {res.spec.episodes}-episode means"
                                                 if n > 1 else f"one seed, mean of {res.spec.episodes} episodes")
-                  + " (bold: best per column; k/n: seeds with results so far)")
+                  + (" (bold: best per column;" if console.is_terminal else " (best per column: bold in results.md;")
+                  + " k/n: seeds with results so far)")
     table.add_column("method")
     for c in cols:
         table.add_column(f"{c.env}\n{c.label}", justify="right")
-    bold = (lambda t: f"[bold]{t}[/bold]") if console.is_terminal else (lambda t: f"**{t}**")
-    for name, cells in rows:
-        table.add_row(name, *[bold(c.text) if c.bold else c.text for c in cells])
+    for name, cells in rows:  # the terminal's bold (a style, not markup: cell text is printed as is)
+        table.add_row(Text(name), *[Text(c.text, style="bold" if c.bold else "") for c in cells])
     console.print(table)
 
 
@@ -280,14 +355,15 @@ def bench(
     ray: Annotated[bool, typer.Option("--ray", help="run the cells on a local Ray")] = False,
     ray_address: Annotated[Optional[str], typer.Option(help="run the cells on the Ray cluster at this address")] = None,
     seeds: Annotated[Optional[int], typer.Option(help="training seeds 0..N-1 (default: the spec's)")] = None,
-    steps: Annotated[Optional[int], typer.Option(help="training steps of every run (default: the spec's)")] = None,
-    episodes: Annotated[Optional[int], typer.Option(help="evaluation episodes (default: the spec's)")] = None,
+    steps: Annotated[Optional[int], typer.Option(parser=_count("--steps"), help="training steps of every run, e.g. 1e6 (default: the spec's)")] = None,
+    episodes: Annotated[Optional[int], typer.Option(parser=_count("--episodes"), help="evaluation episodes (default: the spec's)")] = None,
     method: Annotated[Optional[list[str]], typer.Option(
         help="run only this method of the grid (repeatable); the report still covers the whole grid")] = None,
     seed: Annotated[Optional[list[int]], typer.Option(help="run only this training seed (repeatable)")] = None,
     out: Annotated[Path, typer.Option(help="where the grid's run directories go")] = Path("runs/bench"),
     report_dir: Annotated[Optional[Path], typer.Option("--report", help="report directory (default: OUT/GRID/report)")] = None,
-    progress: Annotated[bool, typer.Option(help="show a progress bar")] = True,
+    progress: Annotated[bool, typer.Option(
+        help="show each running cell's progress and the grid's ETA: live on a terminal, else a line every 30 s")] = True,
     dry_run: Annotated[bool, typer.Option("--dry-run", help="list the grid's cells and their status; run nothing")] = False,
     db: DbOption = None,
 ) -> None:
@@ -296,7 +372,7 @@ def bench(
     from .experiments.cells import selection
     from .reporting.report import write_report
     from .reporting.tables import collect
-    from .store import default_db_path
+    from .store import check_db_path, default_db_path
 
     if list_:
         table = Table("preset", "mirrors")
@@ -308,7 +384,7 @@ def bench(
         raise AcoeError("name a preset or a grid spec file (acoe bench --list shows the presets)")
     spec = load_spec(grid, seeds=seeds, steps=steps, episodes=episodes)
     only = selection(spec, method, seed)
-    db_path = db or default_db_path()
+    db_path = check_db_path(db or default_db_path())
     if dry_run:
         from .experiments.cells import build_cells, describe
 
@@ -325,7 +401,7 @@ def bench(
         return
     try:
         outcome = run_grid(spec, db_path, out_root=out, workers=workers, ray=ray, ray_address=ray_address,
-                           progress=progress and sys.stderr.isatty(),
+                           progress=progress,
                            log=lambda line: err_console.print(line, markup=False, highlight=False), only=only)
     except KeyboardInterrupt:
         err_console.print("interrupted; finished cells are kept — rerun the same command to resume", highlight=False)
@@ -348,32 +424,41 @@ def report(
     out: Annotated[Path, typer.Option(help="the grid's run directory root (as given to acoe bench --out)")] = Path("runs/bench"),
     report_dir: Annotated[Optional[Path], typer.Option("--report", help="report directory (default: OUT/GRID/report)")] = None,
     seeds: Annotated[Optional[int], typer.Option(help="as given to acoe bench")] = None,
-    steps: Annotated[Optional[int], typer.Option(help="as given to acoe bench")] = None,
-    episodes: Annotated[Optional[int], typer.Option(help="as given to acoe bench")] = None,
+    steps: Annotated[Optional[int], typer.Option(parser=_count("--steps"), help="as given to acoe bench")] = None,
+    episodes: Annotated[Optional[int], typer.Option(parser=_count("--episodes"), help="as given to acoe bench")] = None,
     baseline: Annotated[Optional[str], typer.Option(
         help="method the robust statistics' P(improvement) compares against (default: the grid's first)")] = None,
+    export: Annotated[Optional[str], typer.Option(
+        help="also export the data: rliable (runs × tasks score matrix per method and column: "
+             "rliable.npz and tidy rliable.csv in the report directory)")] = None,
     db: DbOption = None,
 ) -> None:
     """Render a grid's tables (the paper's layout and robust statistics), plots and HTML/Markdown report."""
     from .experiments import load_spec
-    from .reporting.report import FORMATS, write_report
+    from .reporting.report import EXPORTS, FORMATS, write_export, write_report
     from .reporting.tables import collect
-    from .store import default_db_path
+    from .store import check_db_has_data, default_db_path
 
     formats = tuple(f.strip() for f in format_.split(",") if f.strip())
     bad = [f for f in formats if f not in FORMATS]
     if bad or not formats:
         raise AcoeError(f"unknown table format '{bad[0] if bad else format_}' (use {', '.join(FORMATS)})")
+    if export is not None and export not in EXPORTS:
+        raise AcoeError(f"unknown export format '{export}' (use {', '.join(EXPORTS)})")
     spec = load_spec(preset, seeds=seeds, steps=steps, episodes=episodes)
-    db_path = db or default_db_path()
-    if not Path(db_path).exists():
-        raise AcoeError(f"results database {db_path} does not exist; run acoe bench {preset} first")
+    db_path = check_db_has_data(db or default_db_path(), f"run acoe bench {preset} first")
     res = collect(spec, db_path, out, baseline=baseline)
+    if not res.scores:
+        raise AcoeError(f"results database {db_path} holds no results of grid {spec.name}; "
+                        f"run acoe bench {preset} first")
     _print_table(res)
-    paths = write_report(res, report_dir or out / spec.name / "report", formats)
+    where = report_dir or out / spec.name / "report"
+    paths = write_report(res, where, formats)
     console.print(f"report: {paths['pages'][0]}")
     for p in paths["tables"]:
         console.print(f"table: {p}")
+    for p in (write_export(res, where, export) if export is not None else []):
+        console.print(f"export: {p}")
 
 
 def main() -> None:

@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import AcoeError, suggest
+from ..attacks.base import spec_version
 from ..locks import FileLock, holder
 from .spec import GridSpec
 
@@ -49,13 +50,21 @@ def build_cells(spec: GridSpec, out_root: str | Path) -> list[dict[str, Any]]:
         for m in spec.methods:
             if m.missing:
                 continue
-            for seed in spec.seeds:
-                content = {"env": env, "algo": m.algo, "seed": seed, "steps": spec.steps_for(env, m),
-                           "set": spec.overrides_for(env, m)}
-                key = _key("train", content)
-                run_dir = root / f"{slug(env)}_{slug(m.name)}_s{seed}_{key[-6:]}"
-                tc = {"key": key, "kind": "train", "grid": spec.name, "method": m.name, **content,
-                      "path": str(run_dir)}
+            existing = (m.runs or {}).get(env, []) if m.runs is not None else None
+            for seed in spec.seeds[:len(existing)] if existing is not None else spec.seeds:
+                if existing is not None:  # an existing run stands for this seed: recorded, not trained
+                    run_dir = Path(existing[spec.seeds.index(seed)])
+                    key = _key("train", {"env": env, "run": str(run_dir)})
+                    tc = {"key": key, "kind": "train", "grid": spec.name, "method": m.name, "env": env,
+                          "algo": m.algo, "seed": seed, "steps": 0, "set": {}, "path": str(run_dir),
+                          "existing": True}
+                else:
+                    content = {"env": env, "algo": m.algo, "seed": seed, "steps": spec.steps_for(env, m),
+                               "set": spec.overrides_for(env, m)}
+                    key = _key("train", content)
+                    run_dir = root / f"{slug(env)}_{slug(m.name)}_s{seed}_{key[-6:]}"
+                    tc = {"key": key, "kind": "train", "grid": spec.name, "method": m.name, **content,
+                          "path": str(run_dir)}
                 train.append(tc)
                 targets = []
                 for a in spec.adversaries:
@@ -68,11 +77,18 @@ def build_cells(spec: GridSpec, out_root: str | Path) -> list[dict[str, Any]]:
                                 "path": str(root / "adversaries" / f"{run_dir.name}_{a.kind}_{akey[-6:]}")})
                     for attack in ([a.kind] if not a.levels else [f"{a.kind}:level={k}" for k in a.levels]):
                         targets.append((attack, akey, [a.eps] if a.eps is not None else None))
-                targets = [(attack, None, spec.eps) for attack in spec.attacks] + targets
-                for attack, akey, eps in targets:
+                # per ε units (a clean cell once: ε 0 has none); learned adversaries in their own (policy)
+                targets = [(attack, None, spec.eps, u) for j, u in enumerate(spec.eps_units) for attack in spec.attacks
+                           if j == 0 or attack.split(":", 1)[0] != "none"] + [(*t, "policy") for t in targets]
+                for attack, akey, eps, units in targets:
                     ec = {"train": key, "attack": attack, "eps": eps, "episodes": spec.episodes,
                           "seed": spec.eval_seed, "n_envs": spec.n_envs, "eps_preset": spec.eps_preset,
                           "adversary": akey}
+                    if units != "policy" and attack.split(":", 1)[0] != "none":  # the default stays out of the key
+                        ec["eps_units"] = units
+                    version = spec_version(attack)
+                    if version is not None:  # only attacks changed since keys began: others keep theirs
+                        ec["attack_version"] = version
                     evals.append({"key": _key("eval", ec), "kind": "eval", "grid": spec.name, "method": m.name,
                                   "env": env, "run_seed": seed, **ec})
     return train + adv + evals
@@ -101,11 +117,12 @@ def describe(cell: dict[str, Any]) -> str:
     """One line naming a cell for progress output."""
     seed = cell.get("seed") if cell["kind"] == "train" else cell.get("run_seed")
     if cell["kind"] == "train":
-        what = f"{cell['steps']:,} steps"
+        what = f"existing run {cell['path']}" if cell.get("existing") else f"{cell['steps']:,} steps"
     elif cell["kind"] == "adversary":
         what = f"{cell['adversary_kind']} adversary"
     else:
-        what = cell["attack"] + (f" ε {','.join(f'{e:g}' for e in cell['eps'])}" if cell.get("eps") else "")
+        what = cell["attack"] + (f" ε {','.join(f'{e:g}' for e in cell['eps'])}" if cell.get("eps") else "") \
+            + (f" ({cell['eps_units']})" if cell.get("eps_units") else "")
     return f"{cell['kind']:9s} {cell['env']} {cell['method']} s{seed}: {what}"
 
 
@@ -121,7 +138,7 @@ def execute(cell: dict[str, Any], db_path: str, threads: int | None = None) -> d
         torch.set_num_threads(threads)
     t0 = time.time()
     lock = None
-    if cell["kind"] == "train":  # one process per training cell: a second one leaves it alone
+    if cell["kind"] == "train" and not cell.get("existing"):  # one process per training cell
         path = Path(cell["path"])
         lock = FileLock(path.with_name(f".{path.name}.lock"))
         if not lock.acquire():
@@ -158,6 +175,13 @@ def _train(cell: dict[str, Any], db) -> None:
         db.upsert_run(run.meta, run.path, run.config.to_dict())
 
     path = Path(cell["path"])
+    if cell.get("existing"):  # a run made elsewhere (acoe import, another grid): record it as it is
+        run = RunDir.open(path)
+        if not run.finished:
+            raise AcoeError(f"run {path} is not finished")
+        hook(run)
+        db.finish_cell(cell["key"], run_uid=run.uid, result={"path": str(path), "steps": run.meta["steps_done"]})
+        return
     if (path / "run.json").is_file():
         run = RunDir.open(path)
         run.check_not_training()  # another grid process may hold it: touch nothing
@@ -216,10 +240,10 @@ def _evaluate(cell: dict[str, Any], db) -> None:
         params["path"] = adv["path"]
         spec, eps = name + ":" + ",".join(f"{k}={v}" for k, v in params.items()), [adv["eps"]]
     entries = run_suite(agent, [spec], eps, cell["episodes"], seed=cell["seed"], n_envs=cell["n_envs"],
-                        eps_preset=cell["eps_preset"])
+                        eps_preset=cell["eps_preset"], eps_units=cell.get("eps_units", "policy"))
     db.upsert_run(agent.run.meta, agent.run.path, agent.config.to_dict())
     own = cell["attack"].split(":", 1)[0]  # a `worst` cell keeps its own rows; its episodes name the members'
     rows = [{"run_uid": agent.run.uid, "episodes": e.result.episodes, "seed": cell["seed"], "attack": e.attack,
-             "attack_params": e.params, "eps": e.eps} for e in entries if e.attack == own]
+             "attack_params": e.params, "eps": e.eps, "eps_units": e.eps_units} for e in entries if e.attack == own]
     db.finish_cell(cell["key"], run_uid=agent.run.uid, evaluations=rows,
                    result={"means": {f"{e.attack}@{e.eps:g}": e.result.mean for e in entries}})

@@ -9,13 +9,17 @@ A spec is YAML (a shipped preset, ``presets/bench/NAME.yaml``, or a file)::
     methods:                           # display name, algorithm, per-method config overrides
       - {name: PPO, algo: ppo}
       - {name: A3B, algo: a3b-ppo, set: {robust_lambda: 0.2}}
+      - {name: Zoo PPO, runs: [runs/zoo-s0, runs/zoo-s1]}   # existing runs (acoe import), one
+                                       # per seed in order: evaluated, never trained
     seeds: 1                           # a count (seeds 0..n-1) or a list
     steps: 300000                      # training steps (per-env, then per-method `steps` win;
                                        # none given: each algorithm preset's budget)
     set: {}                            # config overrides for every training run
     evaluation: {episodes: 50, seed: 0, n_envs: 10, eps_preset: paper,
                  attacks: [none, random, pgd, mad, worst:members=random+pgd+mad],
-                 eps: null}             # null: each attack's preset ε; or a list (an ε sweep)
+                 eps: null,             # null: each attack's preset ε; or a list (an ε sweep)
+                 eps_units: policy}     # ε units: policy (policy-input) | raw (the env's own
+                                       # observation units; needs explicit eps), or a list of both
     adversaries: [{kind: paad, steps: 100000, eps: 0.15, levels: [1, 3, 5]}]   # learned attackers,
                                        # one per victim; `levels`: evaluate saved checkpoint levels
     columns: [none, mad, pgd]          # the table's attack columns (default: every attack)
@@ -27,6 +31,7 @@ as missing; anything else unknown is refused with the path of the bad entry.
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
@@ -39,8 +44,8 @@ from ..errors import AcoeError, suggest
 SPEC_VERSION = 1
 TOP_KEYS = {"version", "name", "mirrors", "envs", "methods", "seeds", "steps", "set", "evaluation",
             "adversaries", "columns", "notes"}
-EVAL_KEYS = {"episodes", "seed", "n_envs", "attacks", "eps", "eps_preset"}
-METHOD_KEYS = {"name", "algo", "set", "steps"}
+EVAL_KEYS = {"episodes", "seed", "n_envs", "attacks", "eps", "eps_preset", "eps_units"}
+METHOD_KEYS = {"name", "algo", "set", "steps", "runs"}
 ADVERSARY_KEYS = {"kind", "steps", "eps", "seed", "levels"}
 
 #: The paper's baselines and variants that have no implementation here yet: a spec may name
@@ -59,6 +64,9 @@ class Method:
     overrides: dict[str, str] = field(default_factory=dict)
     steps: int | None = None
     missing: bool = False
+    #: existing run directories (e.g. from `acoe import`) per env, one per seed in seed order;
+    #: such a method trains nothing and its runs are evaluated like the grid's own
+    runs: dict[str, list[str]] | None = None
 
 
 @dataclass
@@ -92,6 +100,7 @@ class GridSpec:
     source: str = ""
     raw: dict[str, Any] = field(default_factory=dict)
     preset_steps: dict[tuple[str, str], int] = field(default_factory=dict)
+    eps_units: list[str] = field(default_factory=lambda: ["policy"])  # evaluation cells per units
 
     def steps_for(self, env: str, method: Method) -> int:
         given = method.steps or self.envs[env].get("steps") or self.steps
@@ -170,10 +179,81 @@ def _unknown(keys, allowed: set[str], path: str) -> None:
                             f"(allowed: {', '.join(sorted(allowed))})")
 
 
+def _eps(value: Any, path: str) -> float:
+    """A finite non-negative ε (a number, or a numeric string such as YAML 1.1's ``1e-1``)."""
+    try:
+        e = float(value) if not isinstance(value, bool) else None
+    except (TypeError, ValueError):
+        e = None
+    if e is None or not e >= 0 or not math.isfinite(e):
+        raise AcoeError(f"{path}: expected a non-negative number for ε, got {value!r}")
+    return e
+
+
 def _int(value: Any, path: str, minimum: int = 0) -> int:
-    if isinstance(value, bool) or not isinstance(value, int | float) or int(value) != value or value < minimum:
-        raise AcoeError(f"{path}: expected an integer ≥ {minimum}, got {value!r}")
+    given = value
+    if isinstance(value, str):  # YAML 1.1 reads 1e6 as a string
+        try:
+            value = float(value)
+        except ValueError:
+            pass
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value) \
+            or int(value) != value or value < minimum:
+        raise AcoeError(f"{path}: expected an integer ≥ {minimum}, got {given!r}")
     return int(value)
+
+
+def _eps_units(value: Any, path: str) -> list[str]:
+    """`evaluation.eps_units`: one units name or a non-empty list of distinct ones."""
+    from ..threat import check_units
+
+    values = value if isinstance(value, list) else [value]
+    if not values or len(set(map(str, values))) != len(values):
+        raise AcoeError(f"{path}: expected policy, raw or a list of them without repeats")
+    try:
+        return [check_units(v) for v in values]
+    except AcoeError as exc:
+        raise AcoeError(f"{path}: {exc}") from None
+
+
+def _existing_method(m: dict[str, Any], path: str, envs: list[str], before: list[Method]) -> Method:
+    """A method of existing run directories: ``runs: [DIR, ...]`` (a one-env grid) or
+    ``runs: {ENV: [DIR, ...]}``; each must be a finished run of that env, all of one algorithm."""
+    from ..rundir import RunDir
+
+    _unknown(m, {"name", "runs"}, path)
+    raw = m["runs"]
+    if isinstance(raw, list):
+        if len(envs) != 1:
+            raise AcoeError(f"{path}.runs: a grid of several envs needs runs per env ({{ENV: [DIR, ...]}})")
+        raw = {envs[0]: raw}
+    if not isinstance(raw, dict) or not raw:
+        raise AcoeError(f"{path}.runs: expected a list of run directories or a mapping env → list")
+    runs: dict[str, list[str]] = {}
+    algos = set()
+    for env, dirs in raw.items():
+        if env not in envs:
+            raise AcoeError(f"{path}.runs.{env}: not one of the grid's envs ({', '.join(envs)})")
+        if not isinstance(dirs, list) or not dirs:
+            raise AcoeError(f"{path}.runs.{env}: expected a non-empty list of run directories")
+        runs[env] = []
+        for j, d in enumerate(dirs):
+            try:
+                run = RunDir.open(Path(str(d)))
+            except AcoeError as exc:
+                raise AcoeError(f"{path}.runs.{env}[{j}]: {exc}") from None
+            if not run.finished:
+                raise AcoeError(f"{path}.runs.{env}[{j}]: run {d} is not finished")
+            if run.config.env != env:
+                raise AcoeError(f"{path}.runs.{env}[{j}]: run {d} is a {run.config.env} run, not {env}")
+            algos.add(run.config.algo)
+            runs[env].append(str(Path(str(d)).resolve()))
+    if len(algos) != 1:
+        raise AcoeError(f"{path}.runs: runs of one method must share an algorithm, got {', '.join(sorted(algos))}")
+    method = Method(name=str(m.get("name") or next(iter(algos))), algo=next(iter(algos)), runs=runs)
+    if any(method.name == o.name for o in before):
+        raise AcoeError(f"{path}.name: method name '{method.name}' is used twice")
+    return method
 
 
 def parse_spec(data: dict[str, Any], where: str = "spec") -> GridSpec:
@@ -214,9 +294,12 @@ def parse_spec(data: dict[str, Any], where: str = "spec") -> GridSpec:
         path = f"{where}.methods[{i}]"
         if isinstance(m, str):
             m = {"algo": m}
-        if not isinstance(m, dict) or "algo" not in m:
-            raise AcoeError(f"{path}: expected a mapping with at least 'algo'")
+        if not isinstance(m, dict) or ("algo" not in m and "runs" not in m):
+            raise AcoeError(f"{path}: expected a mapping with at least 'algo' (or 'runs')")
         _unknown(m, METHOD_KEYS, path)
+        if "runs" in m:
+            methods.append(_existing_method(m, path, list(envs), methods))
+            continue
         algo = str(m["algo"])
         known = list(ALGORITHMS) + list(PLANNED_METHODS)
         if algo not in known:
@@ -236,6 +319,11 @@ def parse_spec(data: dict[str, Any], where: str = "spec") -> GridSpec:
         seeds = list(range(_int(seeds_raw, f"{where}.seeds", 1)))
     if not seeds or len(set(seeds)) != len(seeds):
         raise AcoeError(f"{where}.seeds: need at least one seed, without repeats")
+    for i, m in enumerate(methods):
+        for env, dirs in (m.runs or {}).items():
+            if len(dirs) > len(seeds):
+                raise AcoeError(f"{where}.methods[{i}].runs.{env}: {len(dirs)} runs for {len(seeds)} seeds "
+                                f"(the runs stand for the seeds in order)")
     steps = _int(data["steps"], f"{where}.steps", 1) if data.get("steps") is not None else None
     overrides = _as_set(data.get("set"), f"{where}.set")
 
@@ -251,10 +339,12 @@ def parse_spec(data: dict[str, Any], where: str = "spec") -> GridSpec:
     if eps is not None:
         if not isinstance(eps, list) or not eps:
             raise AcoeError(f"{where}.evaluation.eps: expected a list of ε or null")
-        eps = [float(e) for e in eps]
+        eps = [_eps(e, f"{where}.evaluation.eps[{i}]") for i, e in enumerate(eps)]
+    eps_units = _eps_units(ev.get("eps_units", "policy"), f"{where}.evaluation.eps_units")
     for i, a in enumerate(attacks):
         try:
-            validate([a], eps)
+            for units in eps_units:
+                validate([a], eps, units)
         except AcoeError as exc:
             raise AcoeError(f"{where}.evaluation.attacks[{i}]: {exc}") from None
     eps_preset = str(ev.get("eps_preset", "paper"))
@@ -277,7 +367,7 @@ def parse_spec(data: dict[str, Any], where: str = "spec") -> GridSpec:
             if max(levels) > 5:
                 raise AcoeError(f"{path}.levels: attacker levels run from 1 to 5")
         adversaries.append(Adversary(str(a["kind"]), _int(a.get("steps", 100_000), f"{path}.steps", 1),
-                                     float(a["eps"]) if a.get("eps") is not None else None,
+                                     _eps(a["eps"], f"{path}.eps") if a.get("eps") is not None else None,
                                      _int(a.get("seed", 0), f"{path}.seed"), levels))
 
     names = [a.split(":", 1)[0] for a in attacks] + [a.kind for a in adversaries]
@@ -291,7 +381,7 @@ def parse_spec(data: dict[str, Any], where: str = "spec") -> GridSpec:
                     eval_seed=_int(ev.get("seed", 0), f"{where}.evaluation.seed"),
                     n_envs=_int(ev.get("n_envs", 1), f"{where}.evaluation.n_envs", 1),
                     attacks=attacks, eps=eps, eps_preset=eps_preset, adversaries=adversaries, columns=columns,
-                    raw=data)
+                    raw=data, eps_units=eps_units)
     _check_combinations(spec, where)
     return spec
 
@@ -306,7 +396,7 @@ def _check_combinations(spec: GridSpec, where: str) -> None:
         _, action_space = env_spaces(env)
         kind = type(action_space).__name__
         for i, m in enumerate(spec.methods):
-            if m.missing:
+            if m.missing or m.runs is not None:
                 continue
             algo = get_algo(m.algo)
             if kind not in algo.action_spaces:
