@@ -121,6 +121,7 @@ CASES = [
     ("bad --eps-preset", None, EVAL + ["--attack", "pgd", "--eps-preset", "foo"], "no ε preset 'foo' for CartPole-v1"),
     ("bad --eps-preset, clean", None, EVAL + ["--eps-preset", "foo"], "no ε preset 'foo' for CartPole-v1"),
     ("evaluate --device foo", None, EVAL + ["--device", "foo"], "unknown device 'foo'"),
+    ("render --device foo", None, ["render", "run", "--device", "foo"], "unknown device 'foo'"),
     ("episodes 1.5", None, ["evaluate", "run", "--episodes", "1.5"], "--episodes must be an integer"),
     ("adversary at another ε", None, EVAL + ["--attack", "none", "--attack", "rs:path=adv", "--eps", "0.3"],
      "was trained at ε 0.1, not 0.3"),
@@ -273,3 +274,11 @@ def test_resume_restarts_a_run_killed_before_its_first_checkpoint(cli, tmp_path,
     assert "-1.0" not in "".join(rows) and rows[1].split(",")[1] == "1"
     assert not (tmp_path / "r2" / "tb" / "train_1" / "events.out.tfevents.stale").exists()
     assert json.loads((tmp_path / "r2" / "run.json").read_text())["uid"] == run.uid
+
+
+def test_a_dry_run_leaves_a_zero_byte_database_alone(cli, tmp_path):
+    (tmp_path / "zero.db").write_bytes(b"")
+    code, out, err = cli("bench", "quick", "--dry-run", "--db", str(tmp_path / "zero.db"))
+    assert code == 0, err
+    assert "18 cells, 0 done" in out
+    assert (tmp_path / "zero.db").stat().st_size == 0 and not (tmp_path / "zero.db-wal").exists()

@@ -314,6 +314,9 @@ def render(
     from .attacks.suite import default_eps, validate
     from .render import render_episode
 
+    from .config import check_device
+
+    check_device(device, here=True)
     validate([attack], [eps] if eps is not None else None, eps_units)
     name, _ = parse_spec(attack)
     if name == "worst":
@@ -390,7 +393,7 @@ def bench(
 
         cells = [c for c in build_cells(spec, Path(out).resolve()) if only is None or only(c)]
         status = {}
-        if Path(db_path).exists():
+        if Path(db_path).is_file() and Path(db_path).stat().st_size > 0:  # a dry run creates no database
             with _open_db(db_path) as store:
                 status = {r["key"]: r["status"] for r in store.cells(spec.name)}
         for c in cells:
