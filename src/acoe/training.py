@@ -13,6 +13,8 @@ import io
 import sys
 import time
 from collections import deque
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -61,6 +63,20 @@ def prepare(cfg: TrainConfig):
     return venv
 
 
+_STEP_HOOKS: list[Callable[[int], None]] = []
+
+
+@contextmanager
+def counting_steps(hook: Callable[[int], None]) -> Iterator[None]:
+    """Within the block, every run trained in this process calls ``hook(steps)`` with its step
+    count when training starts (or resumes) and after each env step."""
+    _STEP_HOOKS.append(hook)
+    try:
+        yield
+    finally:
+        _STEP_HOOKS.remove(hook)
+
+
 class RunCallback(BaseCallback):
     """Progress bar, training curve and periodic atomic checkpoints for one run."""
 
@@ -96,6 +112,8 @@ class RunCallback(BaseCallback):
                             unit_scale=True, dynamic_ncols=True, smoothing=0.05,
                             mininterval=0.5 if tty else 30.0, desc=f"{self.cfg.algo} {self.cfg.env}")
         self._last_refresh = 0.0
+        for hook in _STEP_HOOKS:
+            hook(int(self.model.num_timesteps))
 
     def _on_step(self) -> bool:
         dones = self.locals.get("dones")
@@ -114,6 +132,8 @@ class RunCallback(BaseCallback):
             if self.recent and now - self._last_refresh > 1.0:
                 self._last_refresh = now
                 self.bar.set_postfix(ret=f"{np.mean(self.recent):.1f}", refresh=False)
+        for hook in _STEP_HOOKS:
+            hook(int(self.model.num_timesteps))
         return True
 
     def record_stats(self) -> None:

@@ -65,28 +65,25 @@ def _suite_episodes(cell: dict) -> int | None:
 @contextmanager
 def _reporting(cell: dict, path: Path) -> Iterator[None]:
     """While a cell runs in this process, keep its progress file `path` current: a training cell's
-    steps (from the run's own callback), an evaluation cell's episodes (`counting_episodes`)."""
+    steps (`counting_steps`), an evaluation cell's episodes (`counting_episodes`)."""
     if cell["kind"] == "train":
-        from .. import training
+        from ..training import counting_steps
 
         reporter = FileReporter(path, int(cell["steps"]), "steps", every=REPORT_EVERY)
-        base = training.RunCallback
+        started = False
 
-        class Reporting(base):  # the run's callback, also telling the grid its steps
-            def _on_training_start(self) -> None:
-                super()._on_training_start()
-                reporter.start(int(self.model.num_timesteps))
+        def steps(done: int) -> None:
+            nonlocal started
+            if not started:  # the first call is the run's own start (0, or where it resumes)
+                reporter.start(done)
+                started = True
+            else:
+                reporter.update(done)
 
-            def _on_step(self) -> bool:
-                keep_going = super()._on_step()
-                reporter.update(int(self.model.num_timesteps))
-                return keep_going
-
-        training.RunCallback = Reporting
         try:
-            yield
+            with counting_steps(steps):
+                yield
         finally:
-            training.RunCallback = base
             reporter.remove()
     elif cell["kind"] == "eval":
         from ..evaluation import counting_episodes
