@@ -1,20 +1,30 @@
-"""A3B belief throughput: batched over states × neighbours against a per-state loop.
+"""A3B belief throughput: the library's batch against plain batched torch and a per-state loop.
 
-Same inputs, same random draws (the generator is consumed in the same order), so the weights
-must agree; prints both times, the speed-up (target ≥ 50×) and the largest weight difference
-(target ≤ 1e-5). The timing uses the policy as it trains (float32). In float32 a different batch
+Plain torch: the same A3B written directly on the actor's layers (μ = action_net(policy_net(x)),
+its log σ): signed-gradient PGD of KL(π(ν) ‖ π(s)) from the library's start (uniform in the
+ball, same generator), clipped to the ball and the input bounds, keeping each row's best
+iterate; then z = KL(π(s_o) ‖ π(s)) / KL(π(ν) ‖ π(s)) with the library's relative denominator
+floor, and softmax(z / T). The library also drops rows that reach a fixed point of the PGD
+step, which leaves ν as it is; the reference runs every row for every step. Prints the median
+times over `--repeats` alternating runs (one warm-up each, not counted), their ratio (target
+≤ 1.1) and the largest weight difference (float32 rounding).
+
+Against the loop: same inputs, same random draws (the generator is consumed in the same order),
+so the weights must agree; prints both times, the speed-up (target ≥ 50×) and the largest
+weight difference (target ≤ 1e-5). The timing uses the policy as it trains (float32). In float32 a different batch
 size changes the order of the matmul sums, a gradient coordinate near 0 can flip the sign of a
 PGD step, and T = 0.01 scales score differences by 100; so the agreement is also checked on a
 float64 copy of the actor, where rounding cannot hide a batching bug. Uses a trained run's
 policy if given, else a fresh Hopper-v5 PPO policy.
 
-    python benchmarks/belief_throughput.py [--run runs/hopper-ppo-s0] [--states 2048]
+    python benchmarks/belief_throughput.py [--run runs/hopper-ppo-s0] [--states 2048] [--repeats 5] [--no-loop]
 """
 
 from __future__ import annotations
 
 import argparse
 import copy
+import statistics
 import time
 
 import torch
@@ -75,6 +85,74 @@ def batched_and_loop(victim, x: torch.Tensor, pts: torch.Tensor, threat, steps: 
     return batched, t_batched, t_loop, (torch.cat(rows) - batched.weights).abs().max().item()
 
 
+def plain_a3b(policy, x_obs: torch.Tensor, pts: torch.Tensor, eps: float, low, high, steps: int,
+              generator: torch.Generator, step: float = 0.05, temperature: float = 0.01,
+              min_denominator: float = 1e-8) -> torch.Tensor:
+    """A3B weights ``[B, n]`` for an SB3 Gaussian MLP actor, in plain batched torch."""
+    net, head, log_std = policy.mlp_extractor.policy_net, policy.action_net, policy.log_std
+
+    def dist(v):
+        mean = head(net(v))
+        return mean, log_std.expand_as(mean)
+
+    def kl(pm, pl, qm, ql):  # KL(p ‖ q) of diagonal Gaussians, summed over actions
+        d = pl - ql
+        return (-d + 0.5 * torch.expm1(2 * d) + 0.5 * ((pm - qm) / ql.exp()) ** 2).sum(-1)
+
+    B, n = pts.shape[:2]
+    s = pts.flatten(0, 1)
+    lo, hi = s - eps, s + eps
+    if low is not None:
+        lo = torch.maximum(lo, torch.as_tensor(low, dtype=s.dtype))
+    if high is not None:
+        hi = torch.minimum(hi, torch.as_tensor(high, dtype=s.dtype))
+    lo, hi = torch.minimum(lo, s), torch.maximum(hi, s)
+    with torch.no_grad():
+        clean = dist(s)
+        nu = lo + torch.rand(s.shape, generator=generator, dtype=s.dtype) * (hi - lo)
+        nu = torch.minimum(torch.maximum(nu, lo), hi)
+    best, best_val = nu, torch.full((len(s),), -float("inf"))
+    for i in range(steps + 1):
+        nu.requires_grad_(True)
+        val = kl(*dist(nu), *clean)
+        with torch.no_grad():
+            better = val > best_val
+            best, best_val = torch.where(better[:, None], nu, best), torch.where(better, val, best_val)
+        if i == steps:
+            break
+        (grad,) = torch.autograd.grad(val.sum(), nu)
+        with torch.no_grad():
+            nu = torch.minimum(torch.maximum(nu + step * eps * grad.sign(), lo), hi)
+    with torch.no_grad():
+        at_s = [t.double() for t in dist(s)]
+        num = kl(*[t.double().repeat_interleave(n, 0) for t in dist(x_obs)], *at_s).view(B, n)
+        den = kl(*[t.double() for t in dist(best)], *at_s).view(B, n)
+        top = torch.where(torch.isfinite(den), den, 0).max(-1, keepdim=True).values
+        floor = torch.where(top > 0, min_denominator * top, min_denominator)
+        z = (num / torch.maximum(den, floor)).clamp_min(0)
+        return torch.softmax(z / temperature, -1)
+
+
+def library_and_plain(victim, x: torch.Tensor, pts: torch.Tensor, threat, steps: int, repeats: int):
+    """Median seconds of the library's A3B and of `plain_a3b`, alternating, after one warm-up each:
+    (library s, plain s, max |Δweight|)."""
+    def library():
+        return a3b(victim, x, pts, threat, steps=steps, generator=torch.Generator().manual_seed(1)).weights
+
+    def plain():
+        return plain_a3b(victim.policy, x, pts, threat.eps, victim.low, victim.high, steps,
+                         torch.Generator().manual_seed(1))
+
+    diff = (library() - plain()).abs().max().item()
+    times: dict = {library: [], plain: []}
+    for _ in range(repeats):
+        for fn in times:
+            t0 = time.perf_counter()
+            fn()
+            times[fn].append(time.perf_counter() - t0)
+    return statistics.median(times[library]), statistics.median(times[plain]), diff
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--run")
@@ -83,14 +161,24 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=50)
     ap.add_argument("--eps", type=float, default=0.1)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--repeats", type=int, default=5, help="timed runs of library and plain torch each")
+    ap.add_argument("--no-loop", action="store_true", help="skip the per-state loop")
     args = ap.parse_args()
     victim, x = victim_and_states(args.run, args.states, args.seed)
+    if victim.kind != "gaussian":
+        raise SystemExit("the plain-torch reference is written for Gaussian MLP actors")
     threat = ThreatModel(args.eps, low=victim.low, high=victim.high)
     pts = neighbourhood(x, threat, args.neighbours, generator=torch.Generator().manual_seed(args.seed))
+    t_lib, t_plain, diff_plain = library_and_plain(victim, x, pts, threat, args.steps, args.repeats)
+    print(f"A3B, {args.states} states × {args.neighbours} neighbours × {args.steps} PGD steps "
+          f"({'trained ' + args.run if args.run else 'fresh Hopper-v5 PPO policy'}, "
+          f"{torch.get_num_threads()} threads):")
+    print(f"  library {t_lib:.3f} s, plain torch {t_plain:.3f} s (medians of {args.repeats}), "
+          f"ratio {t_lib / t_plain:.2f} (target ≤ 1.1); max |Δweight| {diff_plain:.2e}")
+    if args.no_loop:
+        return
     batched, t_batched, t_loop, diff = batched_and_loop(victim, x, pts, threat, args.steps)
     *_, diff64 = batched_and_loop(Float64Actor(victim), x.double(), pts.double(), threat, args.steps)
-    print(f"A3B, {args.states} states × {args.neighbours} neighbours × {args.steps} PGD steps "
-          f"({'trained ' + args.run if args.run else 'fresh Hopper-v5 PPO policy'}):")
     print(f"  batched {t_batched:.3f} s, per-state loop {t_loop:.2f} s, speed-up ×{t_loop / t_batched:.0f} "
           f"(target ≥ 50)")
     print(f"  max |Δweight| batched vs loop: float32 {diff:.2e}, float64 {diff64:.2e} (target ≤ 1e-5)")

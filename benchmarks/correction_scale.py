@@ -14,6 +14,8 @@ from __future__ import annotations
 
 import argparse
 
+import torch
+
 from acoe.rundir import RunDir
 from acoe.training import load_for_training
 
@@ -26,14 +28,16 @@ def correction_stats(path: str, seed: int = 0) -> dict[str, float]:
     cfg = run.config
     cfg.device = "cpu"
     model = load_for_training(cfg, run.latest_checkpoint())
-    if not hasattr(model, "_cacoe_advantages"):
-        raise SystemExit(f"{path}: {cfg.algo} has no C-ACoE step")
+    cacoe = [p for p in getattr(model, "parts", ()) if p.prefix == "cacoe"]
+    if not cacoe:
+        raise SystemExit(f"{path}: {cfg.algo} has no C-ACoE part")
     model.tensorboard_log = None
     model.set_random_seed(seed)
     _, callback = model._setup_learn(model.n_steps, None, reset_num_timesteps=False)
     callback.on_training_start(locals(), globals())
     model.collect_rollouts(model.env, callback, model.rollout_buffer, model.n_steps)
-    model._cacoe_advantages()
+    cacoe[0].after_collect(model)
+    cacoe[0].advantages(model, torch.as_tensor(model.rollout_buffer.advantages, dtype=torch.float64))
     logged = model.logger.name_to_value
     return {k.split("/", 1)[1]: float(v) for k, v in logged.items() if k.startswith("cacoe/")}
 

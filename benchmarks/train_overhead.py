@@ -1,7 +1,10 @@
 """Wall time of `acoe train` against plain stable-baselines3 PPO with the same settings.
 
 With ``--against ALGO`` (e.g. a3b-ppo) it instead times `acoe train --algo ALGO` against
-`acoe train --algo ppo` (target for C-ACoE: ≤ 1.3×).
+`acoe train --algo BASE` (``--base``, default ppo; dqn for a DQN method) on ``--env`` (default
+Hopper-v5) with each method's preset, and splits what the method adds: the belief batch
+(`belief_seconds` of its stats.csv) and the rest of its parts (`seconds` − beliefs), each as a
+share of the base method's time per iteration.
 
 Both run as fresh processes (imports included), alternating, on Hopper-v5 with the MuJoCo
 preset (2,048-step rollouts, 10 epochs, 32 minibatches, normalized observations and rewards,
@@ -13,6 +16,8 @@ runs cannot skew.
 
     python benchmarks/train_overhead.py --steps 40960 --repeats 3
     python benchmarks/train_overhead.py --against a3b-ppo --steps 20480 --repeats 2
+    python benchmarks/train_overhead.py --env CartPole-v1 --base dqn --against a3b-dqn --steps 20000 --repeats 2
+    python benchmarks/train_overhead.py --env ALE/Pong-v5 --base dqn --against a3b-dqn --steps 3000 --repeats 1
 """
 
 from __future__ import annotations
@@ -56,20 +61,26 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=40_960)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--against", help="an acoe algorithm to time against acoe's ppo (instead of plain SB3)")
+    ap.add_argument("--against", help="an acoe algorithm to time against acoe's --base (instead of plain SB3)")
+    ap.add_argument("--base", default="ppo", help="the method --against is compared with (ppo or dqn)")
+    ap.add_argument("--env", default="Hopper-v5")
     args = ap.parse_args()
+    if not args.against and (args.env != "Hopper-v5" or args.base != "ppo"):
+        ap.error("the plain-SB3 comparison is PPO on Hopper-v5; use --against for other envs and bases")
     acoe_cli = [sys.executable, "-m", "acoe.cli"]
     other = args.against or "sb3"
     times: dict[str, list[float]] = {"acoe": [], other: []}
     shares: list[float] = []
+    belief_shares: list[float] = []
+    iterations: list[int] = []
     with tempfile.TemporaryDirectory() as tmp:
         for r in range(args.repeats):
             order = ("acoe", other) if r % 2 == 0 else (other, "acoe")
             for which in order:
                 out = Path(tmp) / f"{which}-{r}"
                 if which != "sb3":
-                    algo = "ppo" if which == "acoe" else which
-                    cmd = acoe_cli + ["train", "--env", "Hopper-v5", "--algo", algo, "--seed", str(args.seed),
+                    algo = args.base if which == "acoe" else which
+                    cmd = acoe_cli + ["train", "--env", args.env, "--algo", algo, "--seed", str(args.seed),
                                       "--steps", str(args.steps), "--out", str(out), "--device", "cpu",
                                       "--db", str(Path(tmp) / "bench.db")]
                 else:
@@ -78,20 +89,25 @@ def main() -> None:
                 t = timed(cmd)
                 times[which].append(t)
                 extra = ""
-                if (out / "stats.csv").exists():  # δ-PPO: the wall time its C-ACoE step added
+                if which == other and (out / "stats.csv").exists():  # the wall time the method's parts added
                     with open(out / "stats.csv") as fh:
-                        added = sum(float(row["seconds"]) for row in csv.DictReader(fh))
+                        rows = list(csv.DictReader(fh))
+                    added = sum(float(row["seconds"]) for row in rows)
+                    beliefs = sum(float(row.get("belief_seconds") or 0) for row in rows)
                     shares.append(added / t)
-                    extra = f", of which C-ACoE {added:.2f} s"
+                    belief_shares.append(beliefs / t)
+                    iterations.append(len(rows))
+                    extra = f", of which its parts {added:.2f} s (beliefs {beliefs:.2f} s)"
                 print(f"repeat {r} {which:>8}: {t:7.2f} s  ({args.steps / t:,.0f} steps/s{extra})", flush=True)
     a, b = statistics.median(times["acoe"]), statistics.median(times[other])
     if args.against:
-        print(f"\nHopper-v5, {args.steps} steps, median of {args.repeats}: acoe ppo {a:.2f} s, "
-              f"acoe {other} {b:.2f} s, ratio {other}/ppo = {b / a:.3f} (target ≤ 1.3)")
-        if shares:  # the same ratio from inside each δ-PPO run: immune to the machine's drift between runs
-            share = statistics.median(shares)
-            print(f"within the {other} runs: C-ACoE is {share:.1%} of the wall time, "
-                  f"so {other}/ppo ≈ {1 / (1 - share):.3f}")
+        print(f"\n{args.env}, {args.steps} steps, median of {args.repeats}: acoe {args.base} {a:.2f} s, "
+              f"acoe {other} {b:.2f} s, ratio {other}/{args.base} = {b / a:.3f}")
+        if shares:  # the same ratio from inside each run: immune to the machine's drift between runs
+            share, bshare = statistics.median(shares), statistics.median(belief_shares)
+            print(f"within the {other} runs: its parts are {share:.1%} of the wall time (beliefs {bshare:.1%}, "
+                  f"the rest {share - bshare:.1%}), so {other}/{args.base} ≈ {1 / (1 - share):.3f}; "
+                  f"the rest is {(share - bshare) / (1 - share):.1%} of a {args.base} iteration")
     else:
         print(f"\nHopper-v5 PPO, {args.steps} steps, median of {args.repeats}: acoe {a:.2f} s, "
               f"plain SB3 {b:.2f} s, ratio acoe/SB3 = {a / b:.3f} (target ≤ 1.05)")

@@ -127,7 +127,7 @@ def test_delta_ppo_on_pixels_uses_cnn_features(tmp_path):
     model = result.agent.model
     assert model.reward_model.net[0].in_features == model.policy.features_dim + 6  # 512 features + 6 actions
     assert model.delta_net.net[0].in_features == model.policy.features_dim
-    assert model._reward_data[0][0].dtype == torch.uint8
+    assert model.parts[0].reward_data[0][0].dtype == torch.uint8
     rows = (tmp_path / "pong" / "stats.csv").read_text().splitlines()
     assert len(rows) == 3 and "belief_ess" in rows[0]
     loaded = acoe.load(tmp_path / "pong")
@@ -168,7 +168,7 @@ def test_a3b_ppo_continuous_trains_logs_saves_resumes(tmp_path):
     assert result.agent.model.num_timesteps == 1536
     model = result.agent.model
     loaded = acoe.load(tmp_path / "run")
-    assert type(loaded.model).__name__ == "DeltaPPO"
+    assert type(loaded.model).__name__ == "RobustPPO" and [type(p).__name__ for p in loaded.model.parts] == ["CACoE"]
     for name in ("reward_model", "delta_net"):
         a = torch.cat([p.flatten() for p in getattr(model, name).parameters()])
         b = torch.cat([p.flatten() for p in getattr(loaded.model, name).parameters()])
@@ -253,7 +253,7 @@ def test_delta_dqn_acts_on_q_minus_lambda_delta_and_round_trips(cli, tmp_path, t
     assert code == 0, err
     agent = acoe.load("r")
     pol = agent.model.policy
-    assert type(agent.model).__name__ == "DeltaDQN" and pol.robust_lambda == 0.2
+    assert type(agent.model).__name__ == "RobustDQN" and type(pol).__name__ == "DeltaDQNPolicy" and pol.robust_lambda == 0.2
     assert any(p.abs().sum() > 0 for p in pol.delta_net.parameters())
     venv = agent.make_env(n_envs=3, seed=0)
     obs = venv.reset()

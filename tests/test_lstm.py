@@ -101,7 +101,8 @@ def test_lambda_zero_is_plain_lstm_ppo(tmp_path):
     delta = train(resolve_config("CartPole-v1", "a3b-lstm-ppo", overrides={**small, "robust_lambda": "0",
                                                                            "pgd_steps": "2", "neighbours": "3"},
                                  extra=common), tmp_path / "d", progress=False)
-    assert type(delta.agent.model).__name__ == "DeltaLSTMPPO"
+    assert type(delta.agent.model).__name__ == "RobustRecurrentPPO"
+    assert [type(p).__name__ for p in delta.agent.model.parts] == ["HistoryCACoE"]
     assert torch.equal(_params(plain.agent.model), _params(delta.agent.model))
 
 

@@ -128,7 +128,7 @@ def test_a_version_1_database_is_migrated_keeping_its_rows(tmp_path):
     conn.commit()
     conn.close()
     with ResultsDB(path) as db:
-        assert db.schema_version == SCHEMA_VERSION == 3
+        assert db.schema_version == SCHEMA_VERSION == 4
         (ev,) = db.evaluations()
         assert ev["mean_return"] == 5.0 and ev["cell_key"] is None and ev["eps_units"] == "policy"
         db.register_cells("g", [("eval-1", "eval", {"attack": "none"})])

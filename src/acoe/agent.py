@@ -11,11 +11,14 @@ import numpy as np
 
 from .algorithms import get_algo
 from .config import TrainConfig
-from .envs import make_vec_env, policy_input_bounds
+from .envs import check_vec_env, make_vec_env, policy_input_bounds
 from .errors import AcoeError
 from .evaluation import AttackedPolicy, EvalResult, episode_seeds, evaluate
+from .inputs import PolicyInput
+from .recurrent import RecurrentVictim  # (importing it registers the LSTM policies' Victim adapter)
 from .rundir import RunDir
-from .threat import ThreatModel, make_threat, raw_scale
+from .threat import ThreatModel, raw_scale
+from .victim import Victim
 
 
 def load_normalizer_stats(path: Path):
@@ -90,17 +93,19 @@ class Agent:
         return self.config.env
 
     def make_env(self, n_envs: int = 1, seed: int | None = 0, render_mode: str | None = None,
-                 env_kwargs: dict[str, Any] | None = None, episodes: int | None = None):
+                 env_kwargs: dict[str, Any] | None = None, episodes: int | None = None,
+                 vec_env: str = "dummy"):
         """Evaluation env: frozen normalization, raw rewards, no reward clipping or life loss.
 
         With `episodes`, episode k (env-major) is reset with `envs.episode_seed(seed, k)`.
+        `vec_env`: ``dummy`` (envs in this process) or ``subproc`` (one process per env).
         """
         cfg = self.config
         seeds = episode_seeds(seed, episodes, n_envs) if episodes is not None and seed is not None else None
         venv = make_vec_env(cfg.env, n_envs=n_envs, seed=seed, training=False,
                             normalize_obs=cfg.normalize_obs, clip_obs=cfg.clip_obs,
                             env_kwargs=env_kwargs if env_kwargs is not None else cfg.env_kwargs,
-                            render_mode=render_mode, episode_seeds=seeds)
+                            render_mode=render_mode, episode_seeds=seeds, vec_env=vec_env)
         if cfg.normalize_obs:
             venv.obs_rms = copy.deepcopy(self.obs_rms)
             venv.epsilon = self.norm_epsilon
@@ -121,17 +126,21 @@ class Agent:
         None where raw and policy-input units coincide (no normalization, no pixels)."""
         return raw_scale(self.obs_rms if self.config.normalize_obs else None, self.norm_epsilon, self.pixels)
 
+    @property
+    def input(self) -> PolicyInput:
+        """What the policy reads: pixels or a vector, its bounds and raw-unit scale (`PolicyInput`)."""
+        return PolicyInput.from_agent(self)
+
     def threat(self, eps: float, units: str = "policy") -> ThreatModel:
         """The threat model at radius `eps` in `units`: ``policy`` (policy-input units) or
         ``raw`` (the env's raw observation units: a per-dimension box of radius
         ε / sqrt(σ_i² + 1e-8) under frozen normalization, ε/255 for pixels), inside the input bounds."""
-        low, high = self.input_bounds()
-        return make_threat(eps, units, low=low, high=high, scale=self.raw_scale())
+        return self.input.threat(eps, units)
 
     @property
     def recurrent(self) -> bool:
         """An LSTM policy: `act` carries its state from call to call (see `reset`, `end_episode`)."""
-        return hasattr(self.model.policy, "lstm_actor")
+        return RecurrentVictim.handles(self.model.policy)
 
     def act(self, obs: np.ndarray, deterministic: bool = True) -> np.ndarray:
         """Actions for a batch of policy inputs ``[n_envs, *obs_shape]`` — one env step; an LSTM
@@ -158,18 +167,26 @@ class Agent:
         return {}
 
     def victim(self):
-        """The differentiable `Victim` view of this agent's policy (for attacks)."""
-        from .victim import Victim
+        """The differentiable `Victim` view of this agent's policy (for attacks): the adapter its
+        method registers (`MethodSpec.victim`), else the one for its policy class."""
+        from .algorithms import methods
 
-        return Victim.from_agent(self)
+        spec = methods().get(self.config.algo)
+        return Victim.from_agent(self, adapter=spec.victim_adapter() if spec is not None else None)
 
     def evaluate(self, episodes: int = 50, seed: int = 0, n_envs: int = 1,
-                 deterministic: bool = True, progress: bool = False, attack=None) -> EvalResult:
+                 deterministic: bool = True, progress: bool = False, attack=None,
+                 vec_env: str = "dummy", observe=None) -> EvalResult:
         """Play `episodes` episodes on fresh evaluation envs seeded with `seed`.
 
         With an `attack` (see `acoe.attacks`), the victim acts deterministically on the
         attacked policy input and each episode records attack statistics in its extras.
+        `vec_env` (``dummy`` | ``subproc``) does not change the episodes; an attack that reads
+        the envs themselves (it overrides ``bind``, e.g. ``critical``) always gets ``dummy``.
+        `observe(obs, active)` sees each env step's (clean) policy inputs before the policy acts
+        (see `evaluation.evaluate`); it changes nothing about the episodes.
         """
+        check_vec_env(vec_env)
         if episodes < 1:
             raise AcoeError(f"episodes must be positive, got {episodes}")
         if attack is not None:
@@ -179,13 +196,22 @@ class Agent:
         else:
             policy = _Actor(self, deterministic)
             self.reset(n_envs)
-        venv = self.make_env(n_envs=n_envs, seed=seed, episodes=episodes)
+        if attack is not None and _reads_envs(attack):
+            vec_env = "dummy"
+        venv = self.make_env(n_envs=n_envs, seed=seed, episodes=episodes, vec_env=vec_env)
         try:
             if attack is not None:
                 attack.bind(venv)
-            return evaluate(policy, venv, episodes, progress=progress)
+            return evaluate(policy, venv, episodes, progress=progress, observe=observe)
         finally:
             venv.close()
+
+
+def _reads_envs(attack) -> bool:
+    """Whether `attack` needs the evaluation envs in this process (its ``bind`` looks at them)."""
+    from .attacks.base import Attack
+
+    return getattr(type(attack), "bind", Attack.bind) is not Attack.bind
 
 
 class _Actor:

@@ -33,9 +33,11 @@ from dataclasses import dataclass
 
 import torch
 
+from .ascent import signed_ascent
+from .distributions import ActionDist, kl
 from .errors import AcoeError
+from .inputs import PolicyInput
 from .threat import ThreatModel
-from .victim import ActionDist, kl
 
 SCHEMES = ("uniform", "reference")
 
@@ -103,11 +105,6 @@ def _dists(victim, points: torch.Tensor) -> ActionDist:
         return victim.dist(points.flatten(0, 1)).to(torch.float64)
 
 
-def _repeat(d: ActionDist, n: int) -> ActionDist:
-    rep = lambda t: None if t is None else t.repeat_interleave(n, 0)  # noqa: E731
-    return ActionDist(rep(d.mean), rep(d.log_std), rep(d.logits))
-
-
 def _softmax(scores: torch.Tensor, temperature: float) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """(weights, cleaned scores, nonfinite) for scores ``[B, n]``: softmax(z / T) per row with the
     row's maximum subtracted. NaN and −∞ become 0 (a KL's lowest value; negative round-off too);
@@ -127,7 +124,7 @@ def _softmax(scores: torch.Tensor, temperature: float) -> tuple[torch.Tensor, to
 def a2b(victim, x_obs: torch.Tensor, points: torch.Tensor, temperature: float = 1.0) -> Belief:
     """A2B: b(s) ∝ exp(KL(π(s) ‖ π(s_o)) / T) over the neighbourhood `points` ``[B, n, *obs]``."""
     B, n = points.shape[:2]
-    obs = _repeat(_dists(victim, x_obs.unsqueeze(1)), n)
+    obs = _dists(victim, x_obs.unsqueeze(1)).repeat_rows(n)
     w, z, bad = _softmax(kl(_dists(victim, points), obs).view(B, n), temperature)
     return Belief(w, z, nonfinite=bad)
 
@@ -135,8 +132,6 @@ def a2b(victim, x_obs: torch.Tensor, points: torch.Tensor, temperature: float = 
 def surrogate(victim, points: torch.Tensor, threat: ThreatModel, steps: int = 50, step: float = 0.05,
               generator: torch.Generator | None = None) -> torch.Tensor:
     """ν(s): PGD maximizing KL(π(ν) ‖ π(s)) in the ball around each point ``[B, n, *obs]`` → same shape."""
-    from .attacks.gradient import signed_ascent
-
     flat = points.flatten(0, 1)
     with torch.no_grad():
         clean = victim.dist(flat).detach()
@@ -144,9 +139,22 @@ def surrogate(victim, points: torch.Tensor, threat: ThreatModel, steps: int = 50
     if getattr(victim, "stateful", False):  # rows matched to LSTM states by position: whole batch
         nu = signed_ascent(lambda v: kl(victim.dist(v), clean), flat, threat, steps, step * threat.radius(flat), g)
     else:  # rows that reach a fixed point of the PGD step drop out
-        nu = signed_ascent(lambda v, rows: kl(victim.dist(v), clean.rows(rows)), flat, threat, steps,
-                           step * threat.radius(flat), g, rowwise=True)
+        nu = signed_ascent(_RowsKL(victim, clean), flat, threat, steps, step * threat.radius(flat), g,
+                           rowwise=True)
     return nu.view_as(points)
+
+
+class _RowsKL:
+    """The surrogate's row-wise objective: KL(π(ν) ‖ π(s)) ``[R]`` for the rows `rows` of `clean`,
+    gathered once per row set (`signed_ascent` passes the same `rows` until rows drop out)."""
+
+    def __init__(self, victim, clean: ActionDist):
+        self.victim, self.clean, self.rows, self.picked = victim, clean, None, clean
+
+    def __call__(self, v: torch.Tensor, rows: torch.Tensor) -> torch.Tensor:
+        if rows is not self.rows:
+            self.rows, self.picked = rows, self.clean.rows(rows)
+        return kl(self.victim.dist(v), self.picked)
 
 
 def denominator_floor(den: torch.Tensor, min_denominator: float = 1e-8) -> torch.Tensor:
@@ -165,7 +173,7 @@ def a3b_scores(victim, x_obs: torch.Tensor, points: torch.Tensor, nu: torch.Tens
     are raised to it and marked in `clamped`; the scores are invariant to scaling all KLs."""
     B, n = points.shape[:2]
     at_s = _dists(victim, points)
-    num = kl(_repeat(_dists(victim, x_obs.unsqueeze(1)), n), at_s).view(B, n)
+    num = kl(_dists(victim, x_obs.unsqueeze(1)).repeat_rows(n), at_s).view(B, n)
     den = kl(_dists(victim, nu), at_s).view(B, n)
     floor = denominator_floor(den, min_denominator)
     clamped = ~(den > floor)
@@ -230,7 +238,8 @@ def history(method: str, step_view: Callable, x_obs: torch.Tensor, points: torch
     pair_obs = torch.cat([x_obs[prev], x_obs[rows]], -1)                            # [R, 2d]
     view = step_view(rows, True)
     scale = None if threat.scale is None else torch.as_tensor(threat.scale).float().expand(d).repeat(2)
-    pair_threat = ThreatModel(threat.eps, low=view.low, high=view.high, units=threat.units, scale=scale)
+    pair_input = PolicyInput((2 * d,), low=view.low, high=view.high, raw_scale=scale)  # the pair view's bounds
+    pair_threat = pair_input.threat(threat.eps, threat.units)
     second = belief(method, view, pair_obs, pair_pts.reshape(R, k * n, 2 * d), pair_threat, temperature,
                     pgd_steps, pgd_step, generator)
     weights, scores = first.weights.clone(), first.scores.clone()

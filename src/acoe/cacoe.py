@@ -27,7 +27,10 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
+from . import beliefs as B
 from .errors import AcoeError
+from .inputs import PolicyInput
+from .victim import Victim
 
 
 def mlp(inp: int, out: int, hidden: list[int], activation=nn.Tanh) -> nn.Sequential:
@@ -213,8 +216,6 @@ class BeliefParams:
 def belief_over_neighbourhood(victim, x: torch.Tensor, p: BeliefParams, generator: torch.Generator):
     """(points ``[N, n, *obs]``, Belief) for inputs `x` under the settings `p` (radius `belief_eps`
     in `belief_eps_units`, per dimension where raw: see `Victim.threat`)."""
-    from . import beliefs as B
-
     threat = victim.threat(p.belief_eps, getattr(p, "belief_eps_units", "policy"))
     pts = B.neighbourhood(x, threat, p.neighbours, p.neighbourhood, p.include_observed, generator)
     if p.belief == "a2b":
@@ -225,17 +226,8 @@ def belief_over_neighbourhood(victim, x: torch.Tensor, p: BeliefParams, generato
 
 
 def training_victim(model, decision: bool = True):
-    """A `Victim` over a model being trained: inputs bounded by its normalization clip (±clip_obs),
-    [0, 1] for pixels, unbounded otherwise; its `raw_scale` from the normalization statistics
-    as they are now (a rollout's raw-unit radius uses the statistics at that rollout)."""
-    from .threat import raw_scale
-    from .victim import Victim
-
-    pixels = len(model.observation_space.shape) == 3
-    venv = model.get_vec_normalize_env()
-    normalized = venv is not None and venv.norm_obs
-    clip = venv.clip_obs if normalized else None
-    low, high = (0.0, 1.0) if pixels else ((-clip, clip) if clip is not None else (None, None))
-    victim = Victim(model, pixels=pixels, low=low, high=high, decision=decision)
-    victim.raw_scale = raw_scale(venv.obs_rms if normalized else None, venv.epsilon if normalized else 1e-8, pixels)
-    return victim
+    """A `Victim` over a model being trained, on `PolicyInput.from_model(model)`: inputs bounded by
+    its normalization clip (±clip_obs), [0, 1] for pixels, unbounded otherwise; its raw-unit scale
+    from the normalization statistics as they are now (a rollout's raw-unit radius uses the
+    statistics at that rollout). `victim.threat(eps, units)` is the threat model of that input."""
+    return Victim(model, PolicyInput.from_model(model), decision=decision)

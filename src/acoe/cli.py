@@ -58,16 +58,34 @@ def _record_run(db_path: Path | None):
     return hook
 
 
+def _print_methods() -> None:
+    from .algorithms import methods, planned_methods
+
+    table = Table("method", "label", "base", "actions", "what")
+    for spec in methods().values():
+        table.add_row(spec.name, spec.label, spec.base, ", ".join(spec.action_spaces), spec.summary)
+    for p in planned_methods().values():
+        table.add_row(p.name, p.label, "", "", "[dim]planned: a grid may name it; reported as missing[/]")
+    console.print(table)
+
+
+@app.command("methods")
+def methods_cmd() -> None:
+    """List the registered methods (what --algo and grid specs accept) and the planned ones."""
+    _print_methods()
+
+
 @app.command()
 def train(
     env: Annotated[Optional[str], typer.Option(help="environment id, e.g. CartPole-v1, Hopper-v5, ALE/Pong-v5, highway-fast-v0")] = None,
-    algo: Annotated[str, typer.Option(help="algorithm: ppo, dqn, a2b-ppo, a3b-ppo (δ-PPO), a2b-dqn, a3b-dqn (δ-DQN), ppo-lstm, a2b-lstm-ppo, a3b-lstm-ppo (history variant)")] = "ppo",
+    algo: Annotated[str, typer.Option(help="method: a registered name, e.g. ppo, dqn, a3b-ppo, a3b-dqn, sa-ppo, sa-dqn (`acoe methods` lists them all)")] = "ppo",
     seed: Annotated[Optional[int], typer.Option(help="random seed")] = None,
     steps: Annotated[Optional[int], typer.Option(parser=_count("--steps"), help="total environment steps, e.g. 1e6 (default: the preset's)")] = None,
     out: Annotated[Optional[Path], typer.Option(help="run directory (default: runs/ENV_ALGO_sSEED_TIME_HASH)")] = None,
     config: Annotated[Optional[Path], typer.Option(help="YAML file of config keys")] = None,
     set_: Annotated[Optional[list[str]], typer.Option("--set", help="override a config key: --set learning_rate=1e-3 (repeatable)")] = None,
     device: Annotated[Optional[str], typer.Option(help="auto | cpu | cuda (auto uses a GPU where present)")] = None,
+    vec_env: Annotated[Optional[str], typer.Option(help="dummy | subproc: training envs stepped in turn in this process, or one process each (faster for slow envs such as highway); the same results either way")] = None,
     resume: Annotated[Optional[Path], typer.Option(help="continue this killed run from its last checkpoint (from step 0 if it had none)")] = None,
     progress: Annotated[bool, typer.Option(help="show a progress bar")] = True,
     db: DbOption = None,
@@ -77,18 +95,22 @@ def train(
     from .store import check_db_path
     from .training import resume as resume_run, train as train_run
 
+    from .envs import check_vec_env
+
     check_db_path(db)
+    if vec_env is not None:
+        check_vec_env(vec_env)
     hook = _record_run(db)
     if resume is not None:
         if any(v is not None for v in (env, seed, steps, out, config, set_)):
             raise AcoeError("--resume continues a run with its saved config; "
-                            "pass only --resume RUN (and optionally --device)")
-        result = resume_run(resume, progress=progress, device=device, on_checkpoint=hook)
+                            "pass only --resume RUN (and optionally --device, --vec-env)")
+        result = resume_run(resume, progress=progress, device=device, vec_env=vec_env, on_checkpoint=hook)
     else:
         if env is None:
             raise AcoeError("--env is required (or --resume RUN)")
         cfg = resolve_config(env, algo, config, parse_set(set_),
-                             extra={"seed": seed, "steps": steps, "device": device})
+                             extra={"seed": seed, "steps": steps, "device": device, "vec_env": vec_env})
         result = train_run(cfg, out, progress=progress, on_checkpoint=hook)
     run = result.run
     if result.marked_finished:
@@ -115,7 +137,7 @@ def _check_suite(agent, specs: list[str], eps: list[float] | None, eps_preset: s
                  seed: int) -> None:
     """Build every attack of the suite once and check it fits the victim, before any episode."""
     from .attacks.base import make_attack, parse_spec
-    from .attacks.suite import default_eps, plan
+    from .evaluation_suite import default_eps, plan
     from .envs import eps_presets
 
     presets = eps_presets(agent.env_id)
@@ -140,6 +162,7 @@ def evaluate(
     eps_units: EpsUnitsOption = "policy",
     eps_preset: Annotated[str, typer.Option(help="paper | peers (MuJoCo per-env ε)")] = "paper",
     n_envs: Annotated[int, typer.Option(help="parallel evaluation envs")] = 1,
+    vec_env: Annotated[str, typer.Option(help="dummy | subproc: evaluation envs stepped in turn in this process, or one process each; the same episodes either way")] = "dummy",
     stochastic: Annotated[bool, typer.Option(help="sample actions instead of the deterministic action (clean only)")] = False,
     device: Annotated[str, typer.Option(help="auto | cpu | cuda")] = "auto",
     show_episodes: Annotated[bool, typer.Option(help="print every episode")] = False,
@@ -149,12 +172,14 @@ def evaluate(
 ) -> None:
     """Evaluate a trained run, clean or under attack; stores every episode in the database."""
     from .agent import load
-    from .attacks.suite import run_suite, validate
     from .config import check_device
+    from .envs import check_vec_env
+    from .evaluation_suite import run_suite, validate
     from .store import check_db_path
 
     check_db_path(db)
     check_device(device, here=True)
+    check_vec_env(vec_env)
     if episodes < 1:
         raise AcoeError(f"--episodes must be positive, got {episodes}")
     if n_envs < 1:
@@ -167,13 +192,14 @@ def evaluate(
     agent = load(run, device=device)
     _check_suite(agent, specs, eps_values, eps_preset, eps_units, seed)
     if stochastic:
-        from .attacks.suite import SuiteEntry
+        from .evaluation_suite import SuiteEntry
 
         entries = [SuiteEntry("none", {}, 0.0, agent.evaluate(episodes, seed, n_envs, deterministic=False,
-                                                               progress=progress and sys.stderr.isatty()))]
+                                                               progress=progress and sys.stderr.isatty(),
+                                                               vec_env=vec_env))]
     else:
         entries = run_suite(agent, specs, eps_values, episodes, seed=seed, n_envs=n_envs,
-                            eps_preset=eps_preset, progress=progress, eps_units=eps_units)
+                            eps_preset=eps_preset, progress=progress, eps_units=eps_units, vec_env=vec_env)
     with _open_db(db) as store:
         store.upsert_run(agent.run.meta, agent.run.path, agent.config.to_dict())
         ids = [store.add_evaluation(agent.run.uid, e.result.episodes, seed=seed, deterministic=not stochastic,
@@ -205,6 +231,61 @@ def evaluate(
     console.print(f"stored {len(ids)} evaluation(s) in {where}")
 
 
+@app.command()
+def certify(
+    run: Annotated[Path, typer.Argument(help="run directory")],
+    eps: Annotated[str, typer.Option(help="comma-separated ε in --eps-units, e.g. 0.01 or 0.01,0.05")],
+    episodes: Annotated[int, typer.Option(parser=_count("--episodes"), help="clean evaluation episodes whose states are certified (those acoe evaluate plays)")] = 50,
+    seed: Annotated[int, typer.Option(help="seed of the evaluation episodes")] = 0,
+    bound: Annotated[str, typer.Option(help="bound method: ibp | crown-ibp")] = "ibp",
+    eps_units: EpsUnitsOption = "policy",
+    n_envs: Annotated[int, typer.Option(help="parallel evaluation envs (the same states either way)")] = 1,
+    device: Annotated[str, typer.Option(help="auto | cpu | cuda")] = "auto",
+    progress: Annotated[bool, typer.Option(help="show a progress bar of the episodes")] = True,
+    db: DbOption = None,
+) -> None:
+    """Certified robustness over the ε-ball at every state of the clean evaluation episodes:
+    the certified rate of the greedy action (ACR; discrete actions) or the certified width of the
+    mean action and a bound on KL(π(s) ‖ π(ŝ)) (Gaussian policies); stored in the database."""
+    from .agent import load
+    from .certify import certify as certify_run, certifier_for, check_eps_list, check_method, record
+    from .config import check_device
+    from .store import check_db_path
+    from .threat import check_units
+
+    check_db_path(db)
+    check_device(device, here=True)
+    if episodes < 1:
+        raise AcoeError(f"--episodes must be positive, got {episodes}")
+    if n_envs < 1:
+        raise AcoeError(f"--n-envs must be positive, got {n_envs}")
+    values = check_eps_list(_parse_eps(eps) or [])
+    check_units(eps_units)
+    check_method(bound)
+    agent = load(run, device=device)
+    certifier_for(agent, bound)  # an unsupported policy is refused before any episode
+    results = certify_run(agent, values, episodes, seed=seed, method=bound, eps_units=eps_units, n_envs=n_envs,
+                          progress=progress and sys.stderr.isatty())
+    with _open_db(db) as store:
+        ids = record(store, agent, results)
+        where = store.path
+    discrete = results[0].kind == "discrete"
+    console.print(f"{agent.config.env} {agent.config.algo} ({agent.steps} steps): certified over the states of "
+                  f"{episodes} clean episodes, seed {seed}" + (" (δ-DQN: Q − λ·δ)" if results[0].extras.get("rule")
+                                                              == "q-lambda-delta" else ""), highlight=False)
+    table = Table()
+    cols = ["ε", "states"] + (["ACR"] if discrete else ["width mean", "width max", "KL bound mean", "KL bound max"])
+    for col in cols + ["bound", "seconds", "id"]:
+        table.add_column(col, justify="right")
+    for r, rid in zip(results, ids):
+        stats = [f"{r.acr:.3f}"] if discrete else [f"{r.width_mean:.4g}", f"{r.width_max:.4g}", f"{r.kl_mean:.4g}",
+                                                    f"{r.kl_max:.4g}"]
+        table.add_row(f"{r.eps:g}" + (" (raw)" if r.eps_units == "raw" else ""), str(r.states), *stats, r.bound,
+                      f"{r.wall_time:.1f}", str(rid))
+    console.print(table)
+    console.print(f"stored {len(ids)} certification(s) in {where}")
+
+
 attack_app = typer.Typer(no_args_is_help=True, help="Learned adversaries: train them against a victim run.")
 app.add_typer(attack_app, name="attack")
 
@@ -223,7 +304,7 @@ def attack_train(
     """Train a learned adversary tied to its victim; saves 5 levels of attacker optimality."""
     from .agent import load
     from .attacks.learned import KINDS, train_adversary
-    from .attacks.suite import default_eps
+    from .evaluation_suite import default_eps
     from .errors import suggest
 
     if kind not in KINDS:
@@ -311,7 +392,7 @@ def render(
     """Write a GIF/MP4 of one evaluation episode, clean or under an attack."""
     from .agent import load
     from .attacks.base import make_attack, parse_spec
-    from .attacks.suite import default_eps, validate
+    from .evaluation_suite import default_eps, validate
     from .render import render_episode
 
     from .config import check_device
@@ -382,6 +463,7 @@ def bench(
         for name, mirrors in preset_summaries():
             table.add_row(name, mirrors)
         console.print(table)
+        _print_methods()
         return
     if grid is None:
         raise AcoeError("name a preset or a grid spec file (acoe bench --list shows the presets)")

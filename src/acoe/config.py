@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import typing
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
@@ -23,7 +22,8 @@ from typing import Any
 import yaml
 
 from .algorithms import get_algo
-from .envs import env_info
+from .coercion import coerce as _coerce, field_types as _field_types
+from .envs import check_vec_env, env_info
 from .errors import AcoeError, suggest
 
 
@@ -37,6 +37,9 @@ class TrainConfig:
     seed: int = field(default=0, metadata={"help": "random seed (torch, numpy, envs)"})
     device: str = field(default="auto", metadata={"help": "auto | cpu | cuda[:N]"})
     n_envs: int = field(default=1, metadata={"help": "parallel training envs"})
+    vec_env: str = field(default="dummy", metadata={"help": "dummy (envs stepped in turn in this process) | subproc "
+                                                            "(one process per env; faster for slow envs such as highway "
+                                                            "or MuJoCo); the same results either way"})
     normalize_obs: bool = field(default=False, metadata={"help": "running mean/std observation normalization"})
     normalize_reward: bool = field(default=False, metadata={"help": "return-based reward scaling in training"})
     clip_obs: float = field(default=10.0, metadata={"help": "clip normalized observations to ±clip_obs"})
@@ -166,54 +169,6 @@ def check_device(device: Any, here: bool = False) -> str:
     return device
 
 
-def _coerce(key: str, tp: Any, value: Any, where: str) -> Any:
-    """Convert `value` (a YAML value or a string from --set) to the field type `tp`."""
-    origin = typing.get_origin(tp)
-    try:
-        if isinstance(value, str) and tp is not str:
-            value = yaml.safe_load(value)
-        if tp is bool:
-            if isinstance(value, bool):
-                return value
-            raise TypeError
-        if tp is int:
-            if isinstance(value, bool):
-                raise TypeError
-            if isinstance(value, float) and value.is_integer():
-                return int(value)
-            if isinstance(value, str):  # "1e6" is a string in YAML 1.1
-                f = float(value)
-                if f.is_integer():
-                    return int(f)
-            if isinstance(value, int):
-                return value
-            raise TypeError
-        if tp is float:
-            if isinstance(value, bool):
-                raise TypeError
-            return float(value)
-        if tp is str:
-            return str(value)
-        if origin is list:
-            (item_tp,) = typing.get_args(tp)
-            if not isinstance(value, list):
-                raise TypeError
-            return [_coerce(key, item_tp, v, where) for v in value]
-        if tp is dict or origin is dict:
-            if not isinstance(value, dict):
-                raise TypeError
-            return dict(value)
-    except (TypeError, ValueError, yaml.YAMLError):
-        pass
-    name = getattr(tp, "__name__", str(tp))
-    raise AcoeError(f"{where}: '{key}' must be {name}, got {value!r}")
-
-
-def _field_types(cls: type) -> dict[str, Any]:
-    hints = typing.get_type_hints(cls)
-    return {f.name: hints[f.name] for f in dataclasses.fields(cls)}
-
-
 def parse_set(items: list[str] | None) -> dict[str, str]:
     """Parse ``--set key=value`` items into a dict of raw strings."""
     out: dict[str, str] = {}
@@ -327,6 +282,7 @@ def validate(cfg: TrainConfig) -> None:
     if steps is not None and steps < 1 and steps != -1:
         raise AcoeError(f"gradient_steps must be positive (or -1: one per env step), got {steps}")
     check_device(cfg.device)
+    check_vec_env(cfg.vec_env)
     cfg.hp.validate(cfg.n_envs)
     if getattr(cfg.hp, "normalize_advantage", False) and hasattr(cfg.hp, "n_minibatches"):
         batch = cfg.hp.n_steps * cfg.n_envs // cfg.hp.n_minibatches

@@ -19,6 +19,7 @@ gives the box the policy input lives in (for attacks), ``eps_presets`` the paper
 
 from __future__ import annotations
 
+import functools
 import os
 import warnings
 from dataclasses import dataclass
@@ -94,6 +95,7 @@ class EnvInfo:
 
     @property
     def is_pixels(self) -> bool:
+        """Whether the policy input is pixels (Atari frames, scaled to [0, 1])."""
         return self.family == "atari"
 
 
@@ -169,56 +171,164 @@ def _make(env_id: str, kwargs: dict[str, Any], env_kwargs: dict[str, Any]) -> gy
         raise AcoeError(f"env_kwargs {env_kwargs} are not accepted by {env_id}: {first}") from None
 
 
-def _single_env_thunk(info: EnvInfo, training: bool, env_kwargs: dict[str, Any],
-                      render_mode: str | None, seeds: list[int] | None = None):
-    from stable_baselines3.common.monitor import Monitor
+@dataclass(frozen=True)
+class _EnvThunk:
+    """Builds one env of a vectorized env: a plain picklable object (not a closure), so that
+    subprocess envs can be built from it under any multiprocessing start method."""
 
-    def thunk() -> gym.Env:
-        kwargs = dict(env_kwargs)
-        if render_mode is not None:
-            kwargs["render_mode"] = render_mode
+    info: EnvInfo
+    training: bool
+    env_kwargs: dict[str, Any]
+    render_mode: str | None = None
+    seeds: tuple[int, ...] | None = None
+
+    def __call__(self) -> gym.Env:
+        from stable_baselines3.common.monitor import Monitor
+
+        info = self.info
+        if info.family in ("atari", "highway"):  # a fresh subprocess has not registered them yet
+            _register_extras()
+        kwargs = dict(self.env_kwargs)
+        if self.render_mode is not None:
+            kwargs["render_mode"] = self.render_mode
         if info.family == "atari":
             # Frame skipping happens in the wrapper (with max-pooling); no sticky actions,
             # the convention of the robust-RL literature (NoFrameskip-v4).
             kwargs.setdefault("frameskip", 1)
             kwargs.setdefault("repeat_action_probability", 0.0)
-        env = _make(info.id, kwargs, env_kwargs)
-        if seeds is not None:
-            env = EpisodeSeeds(env, seeds)
+        env = _make(info.id, kwargs, self.env_kwargs)
+        if self.seeds is not None:
+            env = EpisodeSeeds(env, list(self.seeds))
         env = Monitor(env)  # inside the Atari wrapper: records true game returns
         if info.family == "atari":
             from stable_baselines3.common.atari_wrappers import AtariWrapper
 
             env = AtariWrapper(env, noop_max=30, frame_skip=4, screen_size=84,
-                               terminal_on_life_loss=training, clip_reward=training)
+                               terminal_on_life_loss=self.training, clip_reward=self.training)
         return env
 
-    return thunk
+
+def _single_env_thunk(info: EnvInfo, training: bool, env_kwargs: dict[str, Any],
+                      render_mode: str | None, seeds: list[int] | None = None) -> _EnvThunk:
+    """A picklable zero-argument callable that builds one env (see `_EnvThunk`)."""
+    return _EnvThunk(info, training, dict(env_kwargs), render_mode,
+                     None if seeds is None else tuple(int(s) for s in seeds))
+
+
+#: How the envs of a vectorized env run: ``dummy`` one after another in this process,
+#: ``subproc`` each in its own process (SB3 ``SubprocVecEnv``). Results are the same.
+VEC_ENVS = ("dummy", "subproc")
+#: Start method of subprocess envs: they are forked from a clean server process, not from this
+#: one, whose torch threads make plain ``fork`` unsafe.
+SUBPROC_START_METHOD = "forkserver"
+
+
+def check_vec_env(vec_env: Any) -> str:
+    """`vec_env` if it is one of `VEC_ENVS`, else a one-line AcoeError."""
+    if vec_env not in VEC_ENVS:
+        raise AcoeError(f"unknown vec_env '{vec_env}' (use {' or '.join(VEC_ENVS)})")
+    return vec_env
+
+
+def _start_method() -> str:
+    import multiprocessing as mp
+
+    if SUBPROC_START_METHOD not in mp.get_all_start_methods():
+        return "spawn"
+    # the env server imports these once; each env process is forked from it ready to go
+    mp.get_context(SUBPROC_START_METHOD).set_forkserver_preload(
+        ["__main__", "stable_baselines3.common.vec_env.subproc_vec_env", "acoe.envs"])
+    return SUBPROC_START_METHOD
+
+
+def _subproc_vec_env(thunks: list[_EnvThunk]):
+    """A ``SubprocVecEnv`` of `thunks` that returns what ``DummyVecEnv`` would (see
+    `_as_dummy_class`). An env that cannot be built fails here as it would in this process."""
+    from stable_baselines3.common.vec_env import SubprocVecEnv
+
+    try:
+        venv = SubprocVecEnv([_InSubprocess(t) for t in thunks], start_method=_start_method())
+    except (EOFError, ConnectionError):
+        thunks[0]().close()  # raises the env's own one-line error where it is one
+        raise AcoeError("an env process failed to start (see the traceback above); "
+                        "vec_env dummy runs the envs in this process") from None
+    return _as_dummy_class()(venv)
+
+
+@dataclass(frozen=True)
+class _InSubprocess:
+    """`thunk` run in an env process: an AcoeError (bad input, reproduced and reported by the
+    parent) ends the process quietly instead of printing a traceback."""
+
+    thunk: _EnvThunk
+
+    def __call__(self) -> gym.Env:
+        try:
+            return self.thunk()
+        except AcoeError:
+            os._exit(1)
+
+
+@functools.cache
+def _as_dummy_class():
+    from stable_baselines3.common.vec_env import VecEnvWrapper
+
+    class AsDummy(VecEnvWrapper):
+        """Subprocess envs made to return exactly what ``DummyVecEnv`` returns: observations in
+        the observation space's dtype, rewards as float32 (``[n_envs]``) and infos as a list.
+        ``SubprocVecEnv`` stacks whatever the envs return (float64 rewards), which would change
+        normalized rewards and evaluation returns in their last bits."""
+
+        def __init__(self, venv):
+            super().__init__(venv)
+            space = venv.observation_space
+            self._obs_dtype = getattr(space, "dtype", None) if not isinstance(
+                space, gym.spaces.Dict | gym.spaces.Tuple) else None
+
+        def _obs(self, obs):
+            return obs if self._obs_dtype is None else np.asarray(obs, dtype=self._obs_dtype)
+
+        def reset(self):
+            return self._obs(self.venv.reset())
+
+        def step_wait(self):
+            obs, rewards, dones, infos = self.venv.step_wait()
+            return self._obs(obs), np.asarray(rewards, dtype=np.float32), dones, list(infos)
+
+    return AsDummy
 
 
 def make_vec_env(name: str, n_envs: int = 1, seed: int | None = 0, training: bool = True,
                  normalize_obs: bool = False, normalize_reward: bool = False,
                  clip_obs: float = 10.0, gamma: float = 0.99,
                  env_kwargs: dict[str, Any] | None = None, render_mode: str | None = None,
-                 episode_seeds: list[list[int]] | None = None):
-    """A vectorized env (``DummyVecEnv``) whose observations are the policy input's source.
+                 episode_seeds: list[list[int]] | None = None, vec_env: str = "dummy"):
+    """A vectorized env whose observations are the policy input's source.
 
+    `vec_env`: ``dummy`` (``DummyVecEnv``, envs stepped in turn in this process) or ``subproc``
+    (``SubprocVecEnv``, one process per env, for envs slow to step such as highway or MuJoCo);
+    both give the same observations, rewards and episodes for the same seeds.
     MuJoCo/highway/classic with ``normalize_obs``: wrapped in ``VecNormalize`` (observations
     clipped to ±``clip_obs``; in evaluation, ``training=False`` freezes the statistics and
     leaves rewards raw). Atari: frame-stacked and channel-first, ``uint8 [n_envs, 4, 84, 84]``.
     `episode_seeds[i]` fixes the reset seed of each of env i's episodes, in order.
     """
-    from stable_baselines3.common.vec_env import (DummyVecEnv, VecFrameStack,
-                                                  VecNormalize, VecTransposeImage)
-
+    check_vec_env(vec_env)
     info = env_info(name)
     if n_envs < 1:
         raise AcoeError(f"n_envs must be positive, got {n_envs}")
     if episode_seeds is not None and len(episode_seeds) != n_envs:
         raise AcoeError(f"episode_seeds needs one list per env ({n_envs}), got {len(episode_seeds)}")
-    venv = DummyVecEnv([_single_env_thunk(info, training, env_kwargs or {}, render_mode,
-                                          None if episode_seeds is None else episode_seeds[i])
-                        for i in range(n_envs)])
+    from stable_baselines3.common.vec_env import (DummyVecEnv, VecFrameStack,
+                                                  VecNormalize, VecTransposeImage)
+
+    thunks = [_single_env_thunk(info, training, env_kwargs or {}, render_mode,
+                                None if episode_seeds is None else episode_seeds[i])
+              for i in range(n_envs)]
+    if vec_env == "subproc":
+        venv = _subproc_vec_env(thunks)
+    else:
+        venv = DummyVecEnv(thunks)
     if seed is not None:
         venv.seed(seed)
     if info.family == "atari":
@@ -238,7 +348,7 @@ def policy_input_bounds(name: str, normalize_obs: bool, clip_obs: float = 10.0,
     pixels, else the observation space's own finite bounds.
     """
     info = env_info(name)
-    if info.family == "atari":
+    if info.is_pixels:
         return 0.0, 1.0
     if normalize_obs:
         return -float(clip_obs), float(clip_obs)

@@ -81,13 +81,17 @@ def counting_episodes(hook: Callable[[int], None]) -> Iterator[None]:
 
 
 def evaluate(policy: Callable[[np.ndarray], np.ndarray], venv, episodes: int,
-             progress: bool | Callable[[int], None] = False) -> EvalResult:
+             progress: bool | Callable[[int], None] = False,
+             observe: Callable[[np.ndarray, np.ndarray], None] | None = None) -> EvalResult:
     """Run `policy` (batch of observations → batch of actions) until `episodes` episodes end.
 
     A policy with an ``end_episode(i) -> dict`` method is told when env i's episode ends; the
     dict becomes that episode's extras. Returns come from the env's own rewards: evaluation
     envs neither clip nor normalize them. `progress`: True for a tqdm bar of this evaluation, or
     a callable told after each env step how many episodes it finished (see `counting_episodes`).
+    `observe(obs, active)`, where given, is called before each env step with the observations
+    the policy is about to read ``[n_envs, *obs]`` and a bool mask ``[n_envs]`` of the envs whose
+    current episode is one of the `episodes` kept (an env past its share plays on unrecorded).
     """
     if episodes < 1:
         raise ValueError("episodes must be positive")
@@ -106,6 +110,8 @@ def evaluate(policy: Callable[[np.ndarray], np.ndarray], venv, episodes: int,
         bar = tqdm(total=episodes, unit="ep", desc="evaluate", leave=False)
     obs = venv.reset()
     while np.any(counts < targets):
+        if observe is not None:
+            observe(obs, counts < targets)
         obs, rewards, dones, _ = venv.step(policy(obs))
         ret += rewards
         length += 1

@@ -7,22 +7,25 @@
   ⌊i/m⌋ (m points per state, row-major), so a neighbourhood ``[B, n, obs]`` flattened to B·n
   rows sees its own state. With `pair=True` an input row is the concatenation (s_0, s_1) of two
   consecutive observations and π(s_1, s_0) is the policy after reading both.
+* `RecurrentVictim`: the `victim.Victim` of an LSTM policy, registered as the adapter for policies
+  with an ``lstm_actor`` (so `Victim.from_agent` picks it once this module is imported, as
+  `acoe.agent` does).
 """
 
 from __future__ import annotations
 
+import gymnasium as gym
 import numpy as np
 import torch
 
-from .victim import ActionDist
+from .distributions import ActionDist
+from .victim import Victim, register_adapter
 
 
 class LSTMStepper:
     """The actor side of a RecurrentActorCriticPolicy, one step at a time."""
 
     def __init__(self, model):
-        import gymnasium as gym
-
         self.policy = model.policy
         self.gaussian = not isinstance(model.action_space, gym.spaces.Discrete)
         lstm = self.policy.lstm_actor
@@ -79,18 +82,23 @@ class BoundPolicy:
         return self.stepper.step(x, st)[0]
 
 
-class RecurrentVictim:
-    """Mixin for `victim.Victim` over an LSTM policy: the LSTM states of the envs being played
-    (actor and critic, ``[layers, n_envs, hidden]``) are held here; `dist`/`value` read inputs
-    from them (B·m inputs ↔ state row ⌊i/m⌋), `advance` moves them past the inputs the policy
-    acted on, and `reset_row` starts env i's next episode from zeros."""
+@register_adapter
+class RecurrentVictim(Victim):
+    """`victim.Victim` over an LSTM policy: the LSTM states of the envs being played (actor and
+    critic, ``[layers, n_envs, hidden]``) are held here; `dist`/`value` read inputs from them
+    (B·m inputs ↔ state row ⌊i/m⌋), `advance` moves them past the inputs the policy acted on, and
+    `reset_row` starts env i's next episode from zeros."""
 
     recurrent = True
     stateful = True  # dist needs the whole batch (rows are matched to states by position)
 
-    def _init_recurrent(self) -> None:
-        pol = self.policy
-        if getattr(pol, "lstm_critic", None) is None:
+    @staticmethod
+    def handles(policy) -> bool:
+        return hasattr(policy, "lstm_actor")
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        if getattr(self.policy, "lstm_critic", None) is None:
             raise ValueError("only LSTM policies with their own critic LSTM are supported")
         self.stepper = LSTMStepper(self.model)
         self.state = self.vstate = None

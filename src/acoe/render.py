@@ -10,7 +10,9 @@ from pathlib import Path
 
 import numpy as np
 
+from .envs import env_info
 from .errors import AcoeError
+from .evaluation import AttackedPolicy
 
 
 @dataclass
@@ -46,15 +48,11 @@ def render_episode(agent, out: str | Path, attack=None, seed: int = 0, max_steps
     """Play evaluation episode 0 of `seed` (the same episode `acoe evaluate --seed` plays first)
     and write every `every`-th frame to `out` (.gif or .mp4). An `attack` carries its threat model
     (ε and its units: build it on `agent.threat(eps, units)`)."""
-    from .evaluation import AttackedPolicy
-
     out = Path(out)
     if out.suffix.lower() not in (".gif", ".mp4"):
         raise AcoeError(f"unknown video format '{out.suffix}' (use .gif or .mp4)")
     if max_steps < 1 or fps < 1 or every < 1:
         raise AcoeError("--max-steps, --fps and --every must be positive")
-    from .envs import env_info
-
     if env_info(agent.config.env).family == "mujoco":
         os.environ.setdefault("MUJOCO_GL", "egl")
     os.environ.setdefault("SDL_AUDIODRIVER", "dummy")  # (SDL's dummy *video* driver blanks highway-env's frames)

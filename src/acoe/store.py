@@ -26,6 +26,17 @@ Version 2 adds the benchmark grid's units of work and ties evaluations to them::
 Version 3 records the units ε is stated in (rows from before it are policy-input units)::
 
     evaluations.eps_units ∈ {policy, raw}
+
+Version 4 adds certified robustness (`acoe.certify`), one row per (run, ε, units, bound method,
+episodes, seed), written by upsert (recording the same certification again replaces it)::
+
+    certifications(id PK, run_uid → runs, eps, eps_units, bound ∈ {ibp, crown-ibp}, episodes,
+                   seed, kind ∈ {discrete, continuous}, states, acr, width_mean, width_max,
+                   kl_mean, kl_max, wall_time, extras JSON, cell_key → cells, package_version,
+                   created_at; UNIQUE (run_uid, eps, eps_units, bound, episodes, seed))
+
+(`cells.kind` gains ``certify``.) `acr` (discrete actions) is the fraction of states whose greedy
+action is certified; widths (continuous) are in action units, KL bounds in nats.
 """
 
 from __future__ import annotations
@@ -43,7 +54,7 @@ from . import __version__
 from .errors import AcoeError, check_creatable
 
 DEFAULT_DB = Path("runs") / "acoe.db"
-SCHEMA_VERSION = 3
+SCHEMA_VERSION = 4
 
 MIGRATIONS: dict[int, str] = {
     1: """
@@ -110,7 +121,36 @@ MIGRATIONS: dict[int, str] = {
     3: """
     ALTER TABLE evaluations ADD COLUMN eps_units TEXT NOT NULL DEFAULT 'policy';
     """,
+    4: """
+    CREATE TABLE certifications (
+        id INTEGER PRIMARY KEY AUTOINCREMENT,
+        run_uid TEXT NOT NULL REFERENCES runs(uid),
+        eps REAL NOT NULL,
+        eps_units TEXT NOT NULL DEFAULT 'policy',
+        bound TEXT NOT NULL,
+        episodes INTEGER NOT NULL,
+        seed INTEGER NOT NULL,
+        kind TEXT NOT NULL,
+        states INTEGER NOT NULL,
+        acr REAL,
+        width_mean REAL,
+        width_max REAL,
+        kl_mean REAL,
+        kl_max REAL,
+        wall_time REAL NOT NULL,
+        extras TEXT NOT NULL DEFAULT '{}',
+        cell_key TEXT REFERENCES cells(key),
+        package_version TEXT,
+        created_at REAL NOT NULL,
+        UNIQUE (run_uid, eps, eps_units, bound, episodes, seed)
+    );
+    CREATE INDEX certifications_run ON certifications(run_uid);
+    CREATE INDEX certifications_cell ON certifications(cell_key);
+    """,
 }
+CERT_KINDS = ("discrete", "continuous")
+#: what a certification row stores per kind (the others stay NULL)
+CERT_FIELDS = {"discrete": ("acr",), "continuous": ("width_mean", "width_max", "kl_mean", "kl_max")}
 CELL_STATUSES = ("pending", "running", "done", "failed")
 
 
@@ -272,6 +312,72 @@ class ResultsDB:
              for i, e in enumerate(episodes)])
         return eval_id
 
+    def add_certification(self, run_uid: str, *, eps: float, bound: str, episodes: int, seed: int, kind: str,
+                          states: int, wall_time: float, eps_units: str = "policy", acr: float | None = None,
+                          width_mean: float | None = None, width_max: float | None = None,
+                          kl_mean: float | None = None, kl_max: float | None = None,
+                          extras: dict[str, Any] | None = None, cell_key: str | None = None) -> int:
+        """Record (insert or replace) one certification atomically; returns its row id.
+
+        Keyed by (run_uid, eps, eps_units, bound, episodes, seed): recording it again updates
+        the row. `kind` ``discrete`` needs `acr` in [0, 1]; ``continuous`` needs the four width
+        and KL statistics (all ≥ 0). `eps` is in `eps_units`; `wall_time` in seconds.
+        """
+        return self.add_certifications(run_uid, [dict(
+            eps=eps, eps_units=eps_units, bound=bound, episodes=episodes, seed=seed, kind=kind, states=states,
+            acr=acr, width_mean=width_mean, width_max=width_max, kl_mean=kl_mean, kl_max=kl_max,
+            wall_time=wall_time, extras=extras)], cell_key=cell_key)[0]
+
+    def add_certifications(self, run_uid: str, rows: Sequence[dict[str, Any]],
+                           cell_key: str | None = None) -> list[int]:
+        """Record several certifications of one run (keyword arguments of `add_certification`
+        without `run_uid`) in one transaction: all of them or none; returns their ids."""
+        return self._write(lambda c: [self._upsert_certification(c, {**r, "run_uid": run_uid, "cell_key": cell_key})
+                                      for r in rows])
+
+    def _upsert_certification(self, c: sqlite3.Connection, row: dict[str, Any]) -> int:
+        from .bounds import METHODS
+        from .threat import check_eps, check_units
+
+        check_units(row.get("eps_units", "policy"))
+        eps = check_eps(row["eps"])
+        if row["bound"] not in METHODS:
+            raise AcoeError(f"unknown bound method {row['bound']!r} (choose from: {', '.join(METHODS)})")
+        kind = row["kind"]
+        if kind not in CERT_KINDS:
+            raise AcoeError(f"unknown certification kind {kind!r} (choose from: {', '.join(CERT_KINDS)})")
+        if int(row["states"]) < 1 or int(row["episodes"]) < 1:
+            raise AcoeError("a certification needs at least one episode and one state")
+        values = {}
+        for name in ("acr", "width_mean", "width_max", "kl_mean", "kl_max"):
+            v = row.get(name)
+            if name in CERT_FIELDS[kind]:
+                if v is None or not math.isfinite(float(v)) or float(v) < 0 or (name == "acr" and float(v) > 1):
+                    raise AcoeError(f"a {kind} certification needs a finite, non-negative {name}"
+                                    + (" in [0, 1]" if name == "acr" else "") + f", got {v!r}")
+                values[name] = float(v)
+            elif v is not None:
+                raise AcoeError(f"a {kind} certification has no {name}")
+            else:
+                values[name] = None
+        if c.execute("SELECT 1 FROM runs WHERE uid = ?", (row["run_uid"],)).fetchone() is None:
+            raise AcoeError(f"run {row['run_uid']} is not in the results database {self.path}")
+        params = (row["run_uid"], eps, row.get("eps_units", "policy"), row["bound"], int(row["episodes"]),
+                  int(row["seed"]), kind, int(row["states"]), values["acr"], values["width_mean"], values["width_max"],
+                  values["kl_mean"], values["kl_max"], float(row["wall_time"]),
+                  json.dumps(row.get("extras") or {}, sort_keys=True), row.get("cell_key"), __version__, time.time())
+        c.execute(
+            """INSERT INTO certifications (run_uid, eps, eps_units, bound, episodes, seed, kind, states, acr,
+                   width_mean, width_max, kl_mean, kl_max, wall_time, extras, cell_key, package_version, created_at)
+               VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)
+               ON CONFLICT(run_uid, eps, eps_units, bound, episodes, seed) DO UPDATE SET
+                   kind=excluded.kind, states=excluded.states, acr=excluded.acr, width_mean=excluded.width_mean,
+                   width_max=excluded.width_max, kl_mean=excluded.kl_mean, kl_max=excluded.kl_max,
+                   wall_time=excluded.wall_time, extras=excluded.extras, cell_key=excluded.cell_key,
+                   package_version=excluded.package_version, created_at=excluded.created_at""", params)
+        return int(c.execute("SELECT id FROM certifications WHERE run_uid = ? AND eps = ? AND eps_units = ? AND "
+                             "bound = ? AND episodes = ? AND seed = ?", params[:6]).fetchone()[0])
+
     # -- benchmark cells ------------------------------------------------------------------
     def register_cells(self, grid: str, cells: Sequence[tuple[str, str, dict[str, Any]]]) -> None:
         """Add (key, kind, spec) cells of `grid` that are not there yet (existing ones keep their status)."""
@@ -298,11 +404,15 @@ class ResultsDB:
             (error, time.time(), key)))
 
     def finish_cell(self, key: str, run_uid: str | None = None, result: dict[str, Any] | None = None,
-                    evaluations: Sequence[dict[str, Any]] = ()) -> list[int]:
+                    evaluations: Sequence[dict[str, Any]] = (),
+                    certifications: Sequence[dict[str, Any]] = ()) -> list[int]:
         """Mark a cell done and, in the same transaction, replace its evaluations by `evaluations`
-        (keyword arguments of `add_evaluation`), so a retried cell never leaves duplicate rows."""
+        (keyword arguments of `add_evaluation`) and its certifications by `certifications`
+        (keyword arguments of `add_certification`), so a retried cell never leaves duplicate rows.
+        Returns the evaluation ids, then the certification ids."""
 
         def write(c: sqlite3.Connection) -> list[int]:
+            c.execute("DELETE FROM certifications WHERE cell_key = ?", (key,))
             c.execute("DELETE FROM episodes WHERE evaluation_id IN (SELECT id FROM evaluations WHERE cell_key = ?)",
                       (key,))
             c.execute("DELETE FROM evaluations WHERE cell_key = ?", (key,))
@@ -310,6 +420,7 @@ class ResultsDB:
                                            e.get("attack", "none"), e.get("attack_params"), e.get("eps", 0.0), key,
                                            e.get("eps_units", "policy"))
                    for e in evaluations]
+            ids += [self._upsert_certification(c, {**r, "cell_key": key}) for r in certifications]
             c.execute("UPDATE cells SET status = 'done', run_uid = ?, result = ?, finished_at = ?, error = NULL "
                       "WHERE key = ?", (run_uid, json.dumps(result or {}, sort_keys=True), time.time(), key))
             return ids
@@ -324,6 +435,13 @@ class ResultsDB:
         if run_uid is None:
             return self.conn.execute("SELECT * FROM evaluations ORDER BY id").fetchall()
         return self.conn.execute("SELECT * FROM evaluations WHERE run_uid = ? ORDER BY id",
+                                 (run_uid,)).fetchall()
+
+    def certifications(self, run_uid: str | None = None) -> list[sqlite3.Row]:
+        """Certification rows (of one run, or all), oldest first."""
+        if run_uid is None:
+            return self.conn.execute("SELECT * FROM certifications ORDER BY id").fetchall()
+        return self.conn.execute("SELECT * FROM certifications WHERE run_uid = ? ORDER BY id",
                                  (run_uid,)).fetchall()
 
     def episodes(self, evaluation_id: int) -> list[sqlite3.Row]:

@@ -35,6 +35,14 @@ def check_units(units: Any) -> str:
     return units
 
 
+def check_eps(eps: Any) -> float:
+    """`eps` as a float if it is a finite non-negative number, else a one-line AcoeError (the
+    check every `ThreatModel` makes, for validating ε before any threat model exists)."""
+    if not np.isfinite(eps) or eps < 0:
+        raise AcoeError(f"ε must be a finite non-negative number, got {eps}")
+    return float(eps)
+
+
 def _as_bound(value: Any) -> torch.Tensor | None:
     if value is None:
         return None
@@ -61,9 +69,7 @@ class ThreatModel:
         if self.norm != "linf":
             raise AcoeError(f"unsupported norm '{self.norm}' (only linf)")
         check_units(self.units)
-        if not np.isfinite(self.eps) or self.eps < 0:
-            raise AcoeError(f"ε must be a finite non-negative number, got {self.eps}")
-        self.eps = float(self.eps)
+        self.eps = check_eps(self.eps)
         self._low = _as_bound(self.low)
         self._high = _as_bound(self.high)
         self._scale = _as_bound(self.scale)
@@ -137,7 +143,8 @@ def make_threat(eps: float, units: str = "policy", low: Any = None, high: Any = 
 
     `scale` is the policy's `raw_scale` (policy-input units per raw unit); it applies only to
     ``raw`` units. `low`/`high` are the policy-input bounds. Every caller that attacks a
-    policy or builds a neighbourhood for one goes through here (`Agent.threat`, `Victim.threat`).
+    policy or builds a neighbourhood for one goes through here, by way of
+    `inputs.PolicyInput.threat` (`Agent.threat`, `Victim.threat`).
     """
     check_units(units)
     return ThreatModel(eps, low=low, high=high, units=units, scale=scale if units == "raw" else None)

@@ -45,10 +45,12 @@ def check_action_space(cfg: TrainConfig, action_space) -> None:
 
 
 def make_train_env(cfg: TrainConfig):
-    """The training VecEnv of `cfg` (normalization statistics updating, rewards as trained)."""
+    """The training VecEnv of `cfg` (normalization statistics updating, rewards as trained;
+    ``cfg.vec_env`` says whether its envs run in this process or one process each)."""
     return make_vec_env(cfg.env, n_envs=cfg.n_envs, seed=cfg.seed, training=True,
                         normalize_obs=cfg.normalize_obs, normalize_reward=cfg.normalize_reward,
-                        clip_obs=cfg.clip_obs, gamma=cfg.hp.gamma, env_kwargs=cfg.env_kwargs)
+                        clip_obs=cfg.clip_obs, gamma=cfg.hp.gamma, env_kwargs=cfg.env_kwargs,
+                        vec_env=cfg.vec_env)
 
 
 def prepare(cfg: TrainConfig):
@@ -86,6 +88,7 @@ class RunCallback(BaseCallback):
         self.cfg = cfg
         self.progress = progress
         self.on_checkpoint = on_checkpoint
+        self.log_prefix = get_algo(cfg.algo).log_prefix
         self.rows: list[list] = []
         self.stats_rows: list[list] = []
         self.stats_keys: list[str] | None = None
@@ -137,10 +140,16 @@ class RunCallback(BaseCallback):
         return True
 
     def record_stats(self) -> None:
-        """Append the latest `cacoe/*` values the learner logged (after its update) to stats.csv."""
+        """Append the latest values the learner's parts logged (``{prefix}/{key}``, after its update)
+        to stats.csv, one column per key: the keys of the method's `log_prefix` part (the first
+        part's where it names none) without their prefix, the other parts' as ``prefix/key``."""
         steps = int(self.model.num_timesteps)
-        values = {k.split("/", 1)[1]: v for k, v in self.model.logger.name_to_value.items()
-                  if k.startswith("cacoe/")}
+        prefixes = tuple(f"{p}/" for p in getattr(self.model, "log_prefixes", ()))
+        if not prefixes:
+            return
+        primary = f"{self.log_prefix}/" if self.log_prefix else prefixes[0]
+        values = {(k.split("/", 1)[1] if k.startswith(primary) else k): v
+                  for k, v in self.model.logger.name_to_value.items() if k.startswith(prefixes)}
         if not values or steps - self.last_stats < self.stats_every:
             return
         if self.stats_keys is None:
@@ -257,7 +266,7 @@ def load_for_training(cfg, ckpt):
 
 
 def resume(path: str | Path, progress: bool = True, device: str | None = None,
-           on_checkpoint=None) -> TrainResult:
+           on_checkpoint=None, vec_env: str | None = None) -> TrainResult:
     """Continue a killed or interrupted run from its last checkpoint to its target steps.
 
     Killed before its first checkpoint: it starts again from step 0 (same config, same uid).
@@ -273,6 +282,8 @@ def resume(path: str | Path, progress: bool = True, device: str | None = None,
                             f"{cfg.steps} steps); nothing to resume")
         if device is not None:
             cfg.device = device
+        if vec_env is not None:  # how the envs are stepped, never what they return
+            cfg.vec_env = vec_env
         if not run.checkpoint_dirs():
             if run.meta["steps_done"] > 0:
                 raise AcoeError(f"run {run.path} is damaged: run.json records {run.meta['steps_done']} steps "
@@ -350,5 +361,7 @@ def _learn(run: RunDir, model, progress: bool, on_checkpoint) -> TrainResult:
         on_checkpoint(run)
     env = model.get_vec_normalize_env()
     obs_rms = env.obs_rms if env is not None and cfg.normalize_obs else None
+    if getattr(cfg, "vec_env", "dummy") == "subproc" and model.get_env() is not None:
+        model.get_env().close()  # its env processes end with the run, not at garbage collection
     agent = Agent(model, cfg, obs_rms=obs_rms, run=run)
     return TrainResult(run=run, agent=agent, wall_time=time.time() - t0)

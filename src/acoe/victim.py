@@ -4,73 +4,45 @@ The policy input ``x`` is a float tensor ``[B, *obs_shape]``: the (normalized) o
 vector envs, pixels scaled to [0, 1] for Atari. `Victim` exposes the action distribution
 `dist(x)`, the critic `value(x)` (PPO) or Q-values `q(x)` (DQN), and the deterministic
 action `act(x)` — the same action `model.predict` takes on the unperturbed observation.
+
+Policies that need another view register an adapter class (`register_adapter`): SB3's SAC, TD3
+and DDPG here (`ActorQVictim`), LSTM policies in `acoe.recurrent` (`RecurrentVictim`, which
+builds on this module; this module never imports it).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import replace
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
 import torch
-import torch.nn.functional as F
 
+from .distributions import ActionDist, kl  # noqa: F401  (kl: re-exported from its home, acoe.distributions)
 from .errors import AcoeError
-
-
-@dataclass
-class ActionDist:
-    """A batch of action distributions: diagonal Gaussian (`mean`, `log_std` ``[B, A]``) or
-    categorical (`logits` ``[B, A]``)."""
-
-    mean: torch.Tensor | None = None
-    log_std: torch.Tensor | None = None
-    logits: torch.Tensor | None = None
-
-    @property
-    def is_gaussian(self) -> bool:
-        return self.mean is not None
-
-    def to(self, dtype: torch.dtype) -> ActionDist:
-        cast = lambda t: None if t is None else t.to(dtype)  # noqa: E731
-        return ActionDist(cast(self.mean), cast(self.log_std), cast(self.logits))
-
-    def detach(self) -> ActionDist:
-        det = lambda t: None if t is None else t.detach()  # noqa: E731
-        return ActionDist(det(self.mean), det(self.log_std), det(self.logits))
-
-    def rows(self, index: torch.Tensor) -> ActionDist:
-        """The distributions of the batch rows `index` (a LongTensor)."""
-        pick = lambda t: None if t is None else t[index]  # noqa: E731
-        return ActionDist(pick(self.mean), pick(self.log_std), pick(self.logits))
-
-
-def kl(p: ActionDist, q: ActionDist) -> torch.Tensor:
-    """KL(p ‖ q) per batch row ``[B]`` (nats), written without cancelling O(1) terms.
-
-    Gaussian: Σ_a [log σq − log σp + ½·expm1(2(log σp − log σq)) + (μp − μq)² / (2σq²)].
-    Categorical: Σ_a p_a (log p_a − log q_a).
-    """
-    if p.is_gaussian:
-        d = p.log_std - q.log_std
-        return (-d + 0.5 * torch.expm1(2 * d) + 0.5 * ((p.mean - q.mean) / q.log_std.exp()) ** 2).sum(-1)
-    lp, lq = F.log_softmax(p.logits, -1), F.log_softmax(q.logits, -1)
-    return (lp.exp() * (lp - lq)).sum(-1)
+from .inputs import PolicyInput
+from .threat import ThreatModel
 
 
 class Victim:
     """Adapter over an SB3 PPO (Gaussian or categorical) or DQN policy.
 
     `kind` is ``gaussian``, ``categorical`` or ``q``. For a Q-policy, `dist` is softmax(Q).
+    `input` (a `PolicyInput`) describes what the policy reads: pixels or a vector, its bounds and
+    the raw-unit scale; without one it is built from `pixels`, `low` and `high` (no raw scale).
     """
 
-    def __init__(self, model, pixels: bool, low=None, high=None, decision: bool = True):
+    recurrent = False
+
+    def __init__(self, model, input: PolicyInput | None = None, decision: bool = True, *,
+                 pixels: bool = False, low=None, high=None):
         self.model = model
         self.decision = decision  # Q-policies: use the acting scores (δ-DQN's Q − λδ) where present
-        self.pixels = pixels
-        self.low, self.high = low, high
+        if input is None:
+            input = PolicyInput(tuple(model.observation_space.shape), pixels=bool(pixels), low=low, high=high)
+        self.input = input
         self.uid: str | None = None  # the run this policy comes from (learned adversaries check it)
-        self.raw_scale = None  # policy-input units per raw observation unit [*obs] (None: the same)
         self.policy = model.policy
         self.policy.set_training_mode(False)
         self.device = model.device
@@ -90,27 +62,43 @@ class Victim:
             self._a_low = torch.as_tensor(space.low, device=self.device)
             self._a_high = torch.as_tensor(space.high, device=self.device)
 
-    recurrent = False
-
     @classmethod
-    def from_agent(cls, agent) -> Victim:
-        low, high = agent.input_bounds()
-        if hasattr(agent.model.policy, "lstm_actor"):
-            cls = _recurrent_victim_class()
-        elif ActorQVictim.handles(agent.model.policy):
-            cls = ActorQVictim
-        victim = cls(agent.model, pixels=agent.config.hp.policy == "cnn" or agent.model.observation_space.dtype == np.uint8,
-                     low=low, high=high)
+    def from_agent(cls, agent, adapter: type[Victim] | None = None) -> Victim:
+        """The victim of a trained `agent.Agent` over `PolicyInput.from_agent(agent)`: `adapter`
+        where given (a method's registered adapter), else the registered adapter for its policy
+        (`register_adapter`; the LSTM one registers from `acoe.recurrent`, which `acoe.agent`
+        imports), else `cls`."""
+        kind = adapter or adapter_for(agent.model.policy, default=cls)
+        victim = kind(agent.model, PolicyInput.from_agent(agent))
         victim.uid = agent.run.uid if agent.run is not None else None
-        victim.raw_scale = agent.raw_scale()
         return victim
 
-    def threat(self, eps: float, units: str = "policy"):
-        """The `ThreatModel` at radius `eps` in `units` (``policy`` | ``raw``, see `threat.make_threat`)
-        inside this victim's input bounds."""
-        from .threat import make_threat
+    # -- the policy input (see `PolicyInput`) --------------------------------------------
+    @property
+    def pixels(self) -> bool:
+        return self.input.pixels
 
-        return make_threat(eps, units, low=self.low, high=self.high, scale=self.raw_scale)
+    @property
+    def low(self) -> Any:
+        return self.input.low
+
+    @property
+    def high(self) -> Any:
+        return self.input.high
+
+    @property
+    def raw_scale(self) -> Any:
+        """Policy-input units per raw observation unit (`PolicyInput.raw_scale`; None: the same)."""
+        return self.input.raw_scale
+
+    @raw_scale.setter
+    def raw_scale(self, value: Any) -> None:
+        self.input = replace(self.input, raw_scale=value)
+
+    def threat(self, eps: float, units: str = "policy") -> ThreatModel:
+        """The `ThreatModel` at radius `eps` in `units` (``policy`` | ``raw``, see `threat.make_threat`)
+        inside this victim's input bounds (`PolicyInput.threat`)."""
+        return self.input.threat(eps, units)
 
     # -- conversions --------------------------------------------------------------------
     def to_input(self, obs: np.ndarray) -> torch.Tensor:
@@ -174,22 +162,29 @@ class Victim:
         return actions.detach().cpu().numpy()
 
 
-def _recurrent_victim_class():
-    """`Victim` with the LSTM-state handling of `recurrent.RecurrentVictim`."""
-    from .recurrent import RecurrentVictim
+#: Victim classes for the policies the base class does not handle, tried in order by `adapter_for`.
+_ADAPTERS: list[type[Victim]] = []
 
-    class LSTMVictim(RecurrentVictim, Victim):
-        def __init__(self, *args, **kwargs):
-            Victim.__init__(self, *args, **kwargs)
-            self._init_recurrent()
 
-    return LSTMVictim
+def register_adapter(cls: type[Victim]) -> type[Victim]:
+    """Class decorator: `Victim.from_agent` uses `cls` for every policy ``cls.handles(policy)``
+    accepts (adapters are tried in registration order)."""
+    if not callable(getattr(cls, "handles", None)):
+        raise TypeError(f"{cls.__name__} needs a handles(policy) -> bool static method to be an adapter")
+    _ADAPTERS.append(cls)
+    return cls
+
+
+def adapter_for(policy, default: type[Victim] = Victim) -> type[Victim]:
+    """The registered `Victim` class for `policy`, or `default` where none handles it."""
+    return next((cls for cls in _ADAPTERS if cls.handles(policy)), default)
 
 
 #: σ of the Gaussian a deterministic (TD3/DDPG) actor is exposed as, in the actor's [−1, 1] units.
 DETERMINISTIC_SIGMA = 0.1
 
 
+@register_adapter
 class ActorQVictim(Victim):
     """An off-policy continuous-action policy (SB3 SAC, TD3, DDPG): an actor and Q-critics.
 

@@ -24,14 +24,15 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 import torch.nn.functional as F
-from stable_baselines3 import DQN
 from stable_baselines3.common.torch_layers import NatureCNN
 from stable_baselines3.common.utils import polyak_update
 from stable_baselines3.dqn.policies import DQNPolicy
 
 from ..cacoe import BeliefParams, OnFeatures, RewardModel, belief_over_neighbourhood, delta_r, mlp, training_victim
 from ..errors import AcoeError
-from .dqn import DQNParams, dqn_kwargs
+from .base import Part, TransitionExtras
+from .dqn import DQNParams
+from .registry import method
 
 
 @dataclass
@@ -40,25 +41,19 @@ class DeltaDQNParams(BeliefParams, DQNParams):
 
     belief_fraction: float = field(default=1.0, metadata={"help": "fraction of gradient steps that update δ (cost knob)"})
     delta_target: str = field(default="min", metadata={"help": "min (paper) | policy (δ⁻ at argmax(Q − λδ))"})
+    delta_r_at: str = field(default="acting", metadata={
+        "help": "acting (paper: δ_R stored with each transition, from the Q and r_φ it was collected under) | "
+                "replay (recomputed with today's Q and r_φ on every replayed minibatch)"})
 
     def validate(self, n_envs: int) -> None:
         super().validate(n_envs)
         self.validate_belief()
         if self.delta_target not in ("min", "policy"):
             raise AcoeError(f"unknown delta_target '{self.delta_target}' (use min or policy)")
+        if self.delta_r_at not in ("acting", "replay"):
+            raise AcoeError(f"unknown delta_r_at '{self.delta_r_at}' (use acting or replay)")
         if not 0 < self.belief_fraction <= 1:
             raise AcoeError(f"belief_fraction must be in (0, 1], got {self.belief_fraction}")
-
-
-@dataclass
-class A2BDQNParams(DeltaDQNParams):
-    belief: str = "a2b"
-    temperature: float = 1.0
-
-
-@dataclass
-class A3BDQNParams(DeltaDQNParams):
-    belief: str = "a3b"
 
 
 class DeltaDQNPolicy(DQNPolicy):
@@ -100,80 +95,106 @@ class DeltaCnnPolicy(DeltaDQNPolicy):
         super().__init__(*args, features_extractor_class=features_extractor_class, **kwargs)
 
 
-class DeltaDQN(DQN):
-    """SB3 DQN with the δ-network, reward model and beliefs of δ-DQN; `delta` holds the settings."""
+class DeltaDQNPart(Part):
+    """δ-DQN's part on `RobustDQN`: r_φ, δ_R per transition, the δ-network's TD update."""
 
-    policy_aliases = {"MlpPolicy": DeltaDQNPolicy, "CnnPolicy": DeltaCnnPolicy}
+    prefix = "cacoe"
 
-    def __init__(self, *args, delta: DeltaDQNParams | None = None, **kwargs):
-        self.delta = delta
-        super().__init__(*args, **kwargs)
+    def setup(self, algo) -> None:
+        d, pol = self.hp, algo.policy
+        n_actions = int(algo.action_space.n)
+        with algo.part_rng(104729):
+            self.reward_model = RewardModel(pol.q_net.features_dim, n_actions, n_actions,
+                                            d.reward_layers).to(algo.device)
+        self.delta_target = copy.deepcopy(pol.delta_net)
+        self.delta_optimizer = torch.optim.Adam(pol.delta_net.parameters(), lr=d.delta_lr)
+        self.reward_optimizer = torch.optim.Adam(self.reward_model.parameters(), lr=d.reward_lr)
+        self.np_rng = np.random.default_rng(int(algo.seed or 0) + 15485863)
+        self.gen = torch.Generator().manual_seed(int(algo.seed or 0) + 32452843)
+        self.credit = 0.0
+        acting = getattr(d, "delta_r_at", "replay") == "acting"  # models saved before the option: replay
+        self.extras = TransitionExtras.like(algo.replay_buffer, {"delta_r": ()}) if acting else None
+        self.pending_stats: list[dict[str, float]] = []
 
-    def _setup_model(self) -> None:
-        super()._setup_model()
-        if self.delta is None:
-            raise AcoeError("DeltaDQN needs its C-ACoE settings (delta=...)")
-        n_actions = int(self.action_space.n)
-        with torch.random.fork_rng():
-            torch.manual_seed(int(self.seed or 0) + 104729)
-            self.reward_model = RewardModel(self.policy.q_net.features_dim, n_actions, n_actions,
-                                            self.delta.reward_layers).to(self.device)
-        self.delta_target = copy.deepcopy(self.policy.delta_net)
-        self.delta_optimizer = torch.optim.Adam(self.policy.delta_net.parameters(), lr=self.delta.delta_lr)
-        self.reward_optimizer = torch.optim.Adam(self.reward_model.parameters(), lr=self.delta.reward_lr)
-        self._np_rng = np.random.default_rng(int(self.seed or 0) + 15485863)
-        self._aux_generator = torch.Generator().manual_seed(int(self.seed or 0) + 32452843)
-        self._belief_credit = 0.0
+    def modules(self) -> dict:
+        return {"reward_model": self.reward_model, "delta_target": self.delta_target,
+                "delta_optimizer": self.delta_optimizer, "reward_optimizer": self.reward_optimizer}
 
-    def _excluded_save_params(self) -> list[str]:
-        return super()._excluded_save_params() + ["reward_model", "delta_target", "delta_optimizer",
-                                                  "reward_optimizer", "_np_rng", "_aux_generator"]
+    def on_step(self, algo) -> None:
+        if algo._n_calls % max(algo.target_update_interval // algo.n_envs, 1) == 0:
+            polyak_update(algo.policy.delta_net.parameters(), self.delta_target.parameters(), algo.tau)
 
-    def _get_torch_save_params(self):
-        state_dicts, other = super()._get_torch_save_params()
-        return state_dicts + ["reward_model", "delta_target", "delta_optimizer", "reward_optimizer"], other
+    # -- δ_R --------------------------------------------------------------------------------
+    def delta_r(self, algo, obs: torch.Tensor, acts: torch.Tensor) -> tuple[torch.Tensor, dict[str, float]]:
+        """δ_R ``[N]`` of SB3-form observations `obs` and actions `acts` ``[N]`` under the current
+        Q (beliefs with π = softmax Q) and r_φ; with the beliefs' statistics."""
+        pol = algo.policy
+        victim = training_victim(algo, decision=False)
+        x = victim.to_input(obs)
+        pts, belief = belief_over_neighbourhood(victim, x, self.hp, self.gen)
+        feats = lambda p: pol.features(victim._sb3_obs(p))  # noqa: E731
+        dr = delta_r(OnFeatures(self.reward_model, feats), x, acts, pts, belief.weights).float()
+        return dr, {f"belief_{k}": v for k, v in belief.stats().items()}
 
-    def train(self, gradient_steps: int, batch_size: int = 100) -> None:
-        super().train(gradient_steps, batch_size)
-        self._belief_credit += self.delta.belief_fraction * gradient_steps
-        n = int(self._belief_credit)
-        self._belief_credit -= n
-        stats = [self._delta_update(batch_size) for _ in range(n)]
-        self.policy.set_training_mode(False)
-        if stats:
-            for key in stats[0]:
-                self.logger.record(f"cacoe/{key}", float(np.mean([s[key] for s in stats])))
+    def after_collect(self, algo) -> None:
+        """Acting-time δ_R (the paper's Algorithm 3): Q and r_φ are unchanged since the last
+        training call, so the δ_R of every transition stored since then is computed here in one
+        batch — the numbers acting would have produced, without a belief per env step."""
+        if self.extras is None:
+            return
+        rb = algo.replay_buffer
+        pos = self.extras.pending(rb)
+        if len(pos) == 0:
+            return
+        obs = rb._normalize_obs(rb.observations[pos].reshape(-1, *rb.obs_shape), algo._vec_normalize_env)
+        acts = torch.as_tensor(rb.actions[pos].reshape(-1), device=algo.device).long()
+        dr, stats = self.delta_r(algo, rb.to_torch(obs), acts)
+        self.extras.arrays["delta_r"][pos] = dr.detach().cpu().numpy().reshape(len(pos), rb.n_envs)
+        self.extras.mark_done(rb)
+        self.pending_stats.append(stats)
 
-    def _sample(self, batch_size: int):
-        """A replay minibatch drawn with δ-DQN's own generator (SB3's sampler uses the global one)."""
+    # -- the δ update -------------------------------------------------------------------------
+    def after_update(self, algo) -> None:
+        self.credit += self.hp.belief_fraction * algo.last_gradient_steps
+        n = int(self.credit)
+        self.credit -= n
+        stats = [self.update(algo, algo.batch_size) for _ in range(n)]
+        algo.policy.set_training_mode(False)
+        stats += self.pending_stats
+        self.pending_stats = []
+        keys = sorted({k for s in stats for k in s})
+        for key in keys:
+            self.record(algo, key, float(np.mean([s[key] for s in stats if key in s])))
+
+    def sample(self, algo, batch_size: int):
+        """A replay minibatch drawn with δ-DQN's own generator (SB3's sampler uses the global one):
+        (samples, buffer positions ``[B]``, env indices ``[B]``)."""
         from stable_baselines3.common.type_aliases import ReplayBufferSamples
 
-        rb, env = self.replay_buffer, self._vec_normalize_env
+        rb, env = algo.replay_buffer, algo._vec_normalize_env
         upper = rb.buffer_size if rb.full else rb.pos
-        i = self._np_rng.integers(0, upper, size=batch_size)
-        e = self._np_rng.integers(0, rb.n_envs, size=batch_size)
+        i = self.np_rng.integers(0, upper, size=batch_size)
+        e = self.np_rng.integers(0, rb.n_envs, size=batch_size)
         nxt = rb.observations[(i + 1) % rb.buffer_size, e] if rb.optimize_memory_usage else rb.next_observations[i, e]
         dones = rb.dones[i, e] * (1 - rb.timeouts[i, e])
         parts = (rb._normalize_obs(rb.observations[i, e], env), rb.actions[i, e], rb._normalize_obs(nxt, env),
                  dones.reshape(-1, 1), rb._normalize_reward(rb.rewards[i, e].reshape(-1, 1), env))
-        return ReplayBufferSamples(*(rb.to_torch(p) for p in parts))
+        return ReplayBufferSamples(*(rb.to_torch(p) for p in parts)), i, e
 
-    def _delta_update(self, batch_size: int) -> dict[str, float]:
-        d, pol = self.delta, self.policy
-        data = self._sample(batch_size)
+    def update(self, algo, batch_size: int) -> dict[str, float]:
+        d, pol = self.hp, algo.policy
+        data, i, e = self.sample(algo, batch_size)
         acts = data.actions.long().flatten()
-        victim = training_victim(self, decision=False)  # π = softmax(Q) for the beliefs
-        x = victim.to_input(data.observations)
-        sb3 = victim._sb3_obs
         # reward model on this minibatch (online regression)
         r_loss = F.mse_loss(self.reward_model(pol.features(data.observations), acts), data.rewards.flatten())
         self.reward_optimizer.zero_grad()
         r_loss.backward()
         self.reward_optimizer.step()
-
-        pts, belief = belief_over_neighbourhood(victim, x, d, self._aux_generator)
-        feats = lambda p: pol.features(sb3(p))  # noqa: E731
-        dr = delta_r(OnFeatures(self.reward_model, feats), x, acts, pts, belief.weights).float()
+        stats: dict[str, float] = {}
+        if self.extras is not None:
+            dr = torch.as_tensor(self.extras.arrays["delta_r"][i, e], device=algo.device)
+        else:  # replay-time δ_R: recomputed with today's Q and r_φ on every minibatch
+            dr, stats = self.delta_r(algo, data.observations, acts)
         with torch.no_grad():
             next_delta = self.delta_target(pol.features(data.next_observations))
             if d.delta_target == "min":
@@ -181,7 +202,7 @@ class DeltaDQN(DQN):
             else:
                 best = (pol.q_net(data.next_observations) - pol.robust_lambda * pol.delta(data.next_observations)).argmax(-1)
                 nd = next_delta.gather(1, best.view(-1, 1)).squeeze(1)
-            target = dr + (1 - data.dones.flatten()) * self.gamma * nd
+            target = dr + (1 - data.dones.flatten()) * algo.gamma * nd
         pred = pol.delta_net(pol.features(data.observations)).gather(1, acts.view(-1, 1)).squeeze(1)
         loss = F.smooth_l1_loss(pred, target)
         self.delta_optimizer.zero_grad()
@@ -192,19 +213,32 @@ class DeltaDQN(DQN):
         with torch.no_grad():  # does λ·δ change any decision? (argmax Q − λδ against argmax Q)
             q = pol.q_net(data.observations)
             changed = (q - pol.robust_lambda * pol.delta(data.observations)).argmax(-1) != q.argmax(-1)
-        return {**{f"belief_{k}": v for k, v in belief.stats().items()}, "delta_r_mean": float(dr.mean()),
-                "delta_r_abs": float(dr.abs().mean()), "decision_changed": float(changed.float().mean()),
-                "delta_loss": float(loss.detach()), "reward_loss": float(r_loss.detach())}
-
-    def _on_step(self) -> None:
-        super()._on_step()
-        if self._n_calls % max(self.target_update_interval // self.n_envs, 1) == 0:
-            polyak_update(self.policy.delta_net.parameters(), self.delta_target.parameters(), self.tau)
+        return {**stats, "delta_r_mean": float(dr.mean()), "delta_r_abs": float(dr.abs().mean()),
+                "decision_changed": float(changed.float().mean()), "delta_loss": float(loss.detach()),
+                "reward_loss": float(r_loss.detach())}
 
 
-def build_delta_dqn(cfg, venv, device: str, tensorboard_log: str | None):
-    """A fresh DeltaDQN for the resolved TrainConfig `cfg` on `venv`."""
-    hp: DeltaDQNParams = cfg.hp
-    kwargs = dqn_kwargs(cfg, tensorboard_log, device)
+def delta_dqn_parts(hp) -> tuple:
+    return (DeltaDQNPart,)
+
+
+def delta_dqn_policy(cfg, kwargs: dict) -> None:
+    """δ-DQN acts on Q − λδ: its own policy classes, with λ and the δ head's sizes."""
+    hp = cfg.hp
+    kwargs["policy"] = DeltaCnnPolicy if kwargs["policy"] == "CnnPolicy" else DeltaDQNPolicy
     kwargs["policy_kwargs"].update(robust_lambda=hp.robust_lambda, delta_layers=list(hp.delta_layers))
-    return DeltaDQN(kwargs.pop("policy"), venv, delta=hp, **kwargs)
+
+
+@method("a2b-dqn", base="dqn", label="A2B-DQN", summary="δ-DQN with A2B beliefs (C-ACoE)", parts=delta_dqn_parts,
+        preset="delta-dqn", cost=1.5, log_prefix="cacoe", customize=delta_dqn_policy)
+@dataclass
+class A2BDQNParams(DeltaDQNParams):
+    belief: str = "a2b"
+    temperature: float = 1.0
+
+
+@method("a3b-dqn", base="dqn", label="A3B-DQN", summary="δ-DQN with A3B beliefs (C-ACoE)", parts=delta_dqn_parts,
+        preset="delta-dqn", cost=2.5, log_prefix="cacoe", customize=delta_dqn_policy)
+@dataclass
+class A3BDQNParams(DeltaDQNParams):
+    belief: str = "a3b"

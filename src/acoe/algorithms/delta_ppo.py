@@ -8,9 +8,11 @@ After each rollout, before the PPO update:
     episode, bootstrapped from δ_ψ at truncations and at the rollout's end;
  4. the rollout's advantages become Â − λ·δ̂ (or norm(Â) − λ·norm(δ̂) with `normalize_terms`,
     λ ramped linearly from 0 over the first `lambda_warmup` fraction of training);
-then the standard PPO update runs, and δ_ψ is fitted to δ̂ by MSE. With `smoothness_coef` > 0
-the update adds the official code's SA-PPO-style term κ·KL(π(s) ‖ π(ŝ)), ŝ from an SGLD
-maximization in a ball whose radius ramps from 0 over `smoothness_warmup` of training.
+then the standard PPO update runs, and δ_ψ is fitted to δ̂ by MSE. Steps 1–4 and the δ_ψ fit
+are the `CACoE` part (an after-collect hook, an advantage transform and an after-update hook on
+`RobustPPO`). With `smoothness_coef` > 0 the method adds a second part, `sa_ppo.Smoothness`:
+the official code's SA-PPO-style term κ·KL(π(s) ‖ π(ŝ)), ŝ from an SGLD maximization in a ball
+whose radius ramps from 0 over `smoothness_warmup` of training.
 
 Everything beyond PPO draws from its own random generators and initializes its networks
 under a forked RNG, so with λ = 0 the policy's parameters equal plain PPO's bit for bit.
@@ -24,16 +26,15 @@ from dataclasses import dataclass, field
 import gymnasium as gym
 import numpy as np
 import torch
-import torch.nn.functional as F
-from stable_baselines3 import PPO
-from stable_baselines3.common.utils import explained_variance
 from stable_baselines3.common.vec_env import VecEnvWrapper
 
 from ..cacoe import (BeliefParams, DeltaNet, OnFeatures, RewardModel, belief_over_neighbourhood, delta_r,
                      delta_to_go, regress, td_targets, training_victim)
 from ..errors import AcoeError
-from ..threat import ThreatModel
-from .ppo import PPOParams, build_ppo_kwargs
+from ..inputs import PolicyInput
+from .base import Part
+from .ppo import PPOParams
+from .registry import method
 
 #: What the official implementation does beyond the paper and without its WocaR base:
 #: relative neighbourhood, separately normalized Â and δ̂, λ ramped from 0 over the run, and the
@@ -83,12 +84,23 @@ class DeltaPPOParams(BeliefParams, PPOParams):
             raise AcoeError("smoothness_coef, smoothness_eps and smoothness_steps must be non-negative")
 
 
+def cacoe_parts(hp) -> tuple:
+    """δ-PPO's parts: the C-ACoE correction, and the KL smoothness term where its weight is > 0."""
+    from .sa_ppo import Smoothness
+
+    return (CACoE,) + ((Smoothness,) if hp.smoothness_coef > 0 else ())
+
+
+@method("a2b-ppo", base="ppo", label="A2B-PPO", summary="δ-PPO with A2B beliefs (C-ACoE)", parts=cacoe_parts,
+        cost=1.3, log_prefix="cacoe")
 @dataclass
 class A2BPPOParams(DeltaPPOParams):
     belief: str = "a2b"
     temperature: float = 1.0
 
 
+@method("a3b-ppo", base="ppo", label="A3B-PPO", summary="δ-PPO with A3B beliefs (C-ACoE)", parts=cacoe_parts,
+        cost=1.4, log_prefix="cacoe")
 @dataclass
 class A3BPPOParams(DeltaPPOParams):
     belief: str = "a3b"
@@ -123,138 +135,130 @@ class StepRecorder(VecEnvWrapper):
         return obs, rewards, dones, infos
 
 
-class CACoEMixin:
-    """The C-ACoE advantage correction over an SB3 on-policy algorithm (PPO, RecurrentPPO);
-    `delta` holds the C-ACoE settings."""
+class CACoE(Part):
+    """The C-ACoE advantage correction (after each rollout: r_φ, beliefs, δ_R, δ̂; then
+    Â − λ·δ̂; after the update: δ_ψ fitted to δ̂). Settings: the method's `DeltaPPOParams`."""
 
-    def __init__(self, *args, delta: DeltaPPOParams | None = None, **kwargs):
-        self.delta = delta
-        super().__init__(*args, **kwargs)
+    prefix = "cacoe"
 
-    # -- setup, saving ------------------------------------------------------------------
-    def _setup_model(self) -> None:
-        super()._setup_model()
-        if self.delta is None:
-            raise AcoeError("DeltaPPO needs its C-ACoE settings (delta=...)")
-        obs_space, act_space = self.observation_space, self.action_space
-        self._pixels = len(obs_space.shape) == 3
-        in_dim = self.policy.features_dim if self._pixels else int(np.prod(obs_space.shape))
-        self._n_actions = int(act_space.n) if isinstance(act_space, gym.spaces.Discrete) else None
-        act_dim = self._n_actions or int(np.prod(act_space.shape))
-        with torch.random.fork_rng():
-            torch.manual_seed(int(self.seed or 0) + 7919)
-            self.reward_model = RewardModel(in_dim, act_dim, self._n_actions, self.delta.reward_layers).to(self.device)
-            self.delta_net = DeltaNet(in_dim, self.delta.delta_layers).to(self.device)
-        self.reward_optimizer = torch.optim.Adam(self.reward_model.parameters(), lr=self.delta.reward_lr)
-        self.delta_optimizer = torch.optim.Adam(self.delta_net.parameters(), lr=self.delta.delta_lr)
-        self._aux_generator = torch.Generator().manual_seed(int(self.seed or 0) + 104729)
-        self._reward_data: list[tuple[torch.Tensor, torch.Tensor, torch.Tensor]] = []
-        if self.env is not None and not isinstance(self.env, StepRecorder):
-            self.env = StepRecorder(self.env)
+    def setup(self, algo) -> None:
+        d = self.hp
+        obs_space, act_space = algo.observation_space, algo.action_space
+        self.pixels = PolicyInput.from_model(algo).pixels
+        in_dim = algo.policy.features_dim if self.pixels else int(np.prod(obs_space.shape))
+        self.n_actions = int(act_space.n) if isinstance(act_space, gym.spaces.Discrete) else None
+        act_dim = self.n_actions or int(np.prod(act_space.shape))
+        with algo.part_rng(7919):
+            self.reward_model = RewardModel(in_dim, act_dim, self.n_actions, d.reward_layers).to(algo.device)
+            self.delta_net = DeltaNet(in_dim, d.delta_layers).to(algo.device)
+        self.reward_optimizer = torch.optim.Adam(self.reward_model.parameters(), lr=d.reward_lr)
+        self.delta_optimizer = torch.optim.Adam(self.delta_net.parameters(), lr=d.delta_lr)
+        self.gen = torch.Generator().manual_seed(int(algo.seed or 0) + 104729)
+        self.reward_data: list[tuple[torch.Tensor, torch.Tensor, torch.Tensor]] = []
+        self.recorder: StepRecorder | None = None
 
-    def _encode(self, obs: torch.Tensor) -> torch.Tensor:
+    def modules(self) -> dict:
+        return {"reward_model": self.reward_model, "delta_net": self.delta_net,
+                "reward_optimizer": self.reward_optimizer, "delta_optimizer": self.delta_optimizer}
+
+    def wrap_env(self, env):
+        self.recorder = env if isinstance(env, StepRecorder) else StepRecorder(env)
+        return self.recorder
+
+    def rollout_start(self, algo) -> None:
+        self.recorder.clear()
+
+    # -- encodings ------------------------------------------------------------------------
+    def encode(self, algo, obs: torch.Tensor) -> torch.Tensor:
         """Stored inputs → what r_φ and δ_ψ take: vectors as they are; pixels (uint8, SB3 layout)
         → the policy's detached CNN features ``[N, F]``."""
-        if not self._pixels:
+        if not self.pixels:
             return obs
-        pol = self.policy
+        pol = algo.policy
         with torch.no_grad():
-            return pol.extract_features(obs.to(self.device).float(), pol.pi_features_extractor)
+            return pol.extract_features(obs.to(algo.device).float(), pol.pi_features_extractor)
 
-    def _stored(self, victim, x: torch.Tensor) -> torch.Tensor:
+    def stored(self, victim, x: torch.Tensor) -> torch.Tensor:
         """Policy inputs → the form kept for r_φ's buffer (pixels as uint8: 4× less memory)."""
-        return (victim._sb3_obs(x)).round().to(torch.uint8) if self._pixels else x
+        return (victim._sb3_obs(x)).round().to(torch.uint8) if self.pixels else x
 
-    def _on_inputs(self, victim, net) -> torch.nn.Module:
+    def on_inputs(self, algo, victim, net) -> torch.nn.Module:
         """`net` (over r_φ/δ_ψ inputs) as a function of policy inputs."""
-        return OnFeatures(net, lambda x: self._encode(victim._sb3_obs(x)))
+        return OnFeatures(net, lambda x: self.encode(algo, victim._sb3_obs(x)))
 
-    def set_env(self, env, force_reset: bool = True) -> None:
-        super().set_env(env if isinstance(env, StepRecorder) else StepRecorder(env), force_reset)
-
-    def _excluded_save_params(self) -> list[str]:
-        return super()._excluded_save_params() + ["reward_model", "delta_net", "reward_optimizer",
-                                                  "delta_optimizer", "_aux_generator", "_reward_data"]
-
-    def _get_torch_save_params(self):
-        state_dicts, other = super()._get_torch_save_params()
-        return state_dicts + ["reward_model", "delta_net", "reward_optimizer", "delta_optimizer"], other
-
-    # -- the C-ACoE step ------------------------------------------------------------------
-    def collect_rollouts(self, env, callback, rollout_buffer, n_rollout_steps: int) -> bool:
-        self.env.clear()
-        return super().collect_rollouts(env, callback, rollout_buffer, n_rollout_steps)
-
-    def current_lambda(self) -> float:
-        d = self.delta
+    def current_lambda(self, algo) -> float:
+        d = self.hp
         if d.lambda_warmup <= 0:
             return d.robust_lambda
-        done = 1.0 - self._current_progress_remaining
+        done = 1.0 - algo._current_progress_remaining
         return d.robust_lambda * min(1.0, done / d.lambda_warmup)
 
-    def _fit_reward_model(self, x: torch.Tensor, a: torch.Tensor, r: torch.Tensor) -> float:
+    # -- fitting ----------------------------------------------------------------------------
+    def fit_reward_model(self, algo, x: torch.Tensor, a: torch.Tensor, r: torch.Tensor) -> float:
         """Regress r_φ on the rewards of a bounded buffer of past transitions (`x` stored form)."""
-        self._reward_data.append((x, a, r))
-        total = sum(len(t[0]) for t in self._reward_data)
-        while total - len(self._reward_data[0][0]) >= self.delta.reward_buffer and len(self._reward_data) > 1:
-            total -= len(self._reward_data.pop(0)[0])
-        X, A, R = (torch.cat([t[i] for t in self._reward_data]) for i in range(3))
-        batch = max(self.batch_size, 256)
-        updates = self.delta.reward_epochs * max(len(x) // batch, 1)
-        return regress(OnFeatures(self.reward_model, self._encode), self.reward_optimizer, (X, A),
-                       R.float().to(self.device), updates, batch, self._aux_generator)
+        self.reward_data.append((x, a, r))
+        total = sum(len(t[0]) for t in self.reward_data)
+        while total - len(self.reward_data[0][0]) >= self.hp.reward_buffer and len(self.reward_data) > 1:
+            total -= len(self.reward_data.pop(0)[0])
+        X, A, R = (torch.cat([t[i] for t in self.reward_data]) for i in range(3))
+        batch = max(algo.batch_size, 256)
+        updates = self.hp.reward_epochs * max(len(x) // batch, 1)
+        return regress(OnFeatures(self.reward_model, lambda o: self.encode(algo, o)), self.reward_optimizer,
+                       (X, A), R.float().to(algo.device), updates, batch, self.gen)
 
-    def _fit_q_proxy(self, victim, x: torch.Tensor, a: torch.Tensor, r: torch.Tensor,
-                     x_next: torch.Tensor, not_terminal: torch.Tensor) -> float:
+    def fit_q_proxy(self, algo, victim, x: torch.Tensor, a: torch.Tensor, r: torch.Tensor,
+                    x_next: torch.Tensor, not_terminal: torch.Tensor) -> float:
         """Q^π on this rollout (on-policy): `reward_epochs` sweeps of expected-SARSA targets, each
         followed by one regression pass. Inputs in stored form, ``[N, ...]``."""
-        q = OnFeatures(self.reward_model, self._encode)
+        q = OnFeatures(self.reward_model, lambda o: self.encode(algo, o))
         with torch.no_grad():
-            nd = victim.dist(x_next.float() / 255.0 if self._pixels else x_next)
+            nd = victim.dist(x_next.float() / 255.0 if self.pixels else x_next)
         probs = None if nd.is_gaussian else torch.softmax(nd.logits, -1)
-        batch = max(self.batch_size, 256)
+        batch = max(algo.batch_size, 256)
         loss = 0.0
-        for _ in range(self.delta.reward_epochs):
-            target = td_targets(q, r.to(self.device), x_next, nd.mean if nd.is_gaussian else None, probs,
-                                not_terminal.to(self.device), self.gamma)
-            loss = regress(q, self.reward_optimizer, (x, a), target, max(len(x) // batch, 1), batch,
-                           self._aux_generator)
+        for _ in range(self.hp.reward_epochs):
+            target = td_targets(q, r.to(algo.device), x_next, nd.mean if nd.is_gaussian else None, probs,
+                                not_terminal.to(algo.device), algo.gamma)
+            loss = regress(q, self.reward_optimizer, (x, a), target, max(len(x) // batch, 1), batch, self.gen)
         return loss
 
-    def _next_inputs(self, rec) -> np.ndarray:
+    def next_inputs(self, algo) -> np.ndarray:
         """The observation after each rollout step ``[T, E, *obs]``: the next one in the buffer,
         the truncated episode's own last one, or (at the rollout's end) PPO's `_last_obs`."""
-        obs = self.rollout_buffer.observations
-        nxt = np.concatenate([obs[1:], np.asarray(self._last_obs, dtype=obs.dtype)[None]], 0)
-        for (t, i), o in rec.terminal.items():
+        obs = algo.rollout_buffer.observations
+        nxt = np.concatenate([obs[1:], np.asarray(algo._last_obs, dtype=obs.dtype)[None]], 0)
+        for (t, i), o in self.recorder.terminal.items():
             nxt[t, i] = o
         return nxt
 
-    def _cacoe_advantages(self) -> None:
-        t0 = time.perf_counter()
-        d, buf, rec = self.delta, self.rollout_buffer, self.env
+    # -- hooks ------------------------------------------------------------------------------
+    def after_collect(self, algo) -> None:
+        """r_φ (or Q^π) on the rollout, beliefs over every input's neighbourhood, δ_R and δ̂."""
+        d, buf, rec = self.hp, algo.rollout_buffer, self.recorder
         T, E = buf.buffer_size, buf.n_envs
-        shape = self.observation_space.shape
-        victim = training_victim(self)
+        shape = algo.observation_space.shape
+        victim = training_victim(algo)
         x = victim.to_input(buf.observations.reshape(T * E, *shape))
-        acts = torch.as_tensor(buf.actions.reshape(T * E, -1), device=self.device)
-        if self._n_actions is not None:
+        acts = torch.as_tensor(buf.actions.reshape(T * E, -1), device=algo.device)
+        if self.n_actions is not None:
             acts = acts.view(-1).long()
         rewards = torch.as_tensor(np.stack(rec.rewards)).view(T * E)
         done_np = np.stack(rec.dones)
         dones = torch.as_tensor(done_np, dtype=torch.float64)
-        stored = self._stored(victim, x)
+        stored = self.stored(victim, x)
         if d.reward_estimator == "q_proxy":
-            x_next = self._stored(victim, victim.to_input(self._next_inputs(rec).reshape(T * E, *shape)))
+            x_next = self.stored(victim, victim.to_input(self.next_inputs(algo).reshape(T * E, *shape)))
             not_terminal = torch.as_tensor(~(done_np & ~np.stack(rec.truncated))).view(T * E)
-            reward_loss = self._fit_q_proxy(victim, stored, acts, rewards, x_next, not_terminal)
+            reward_loss = self.fit_q_proxy(algo, victim, stored, acts, rewards, x_next, not_terminal)
         else:
-            reward_loss = self._fit_reward_model(stored, acts, rewards)
+            reward_loss = self.fit_reward_model(algo, stored, acts, rewards)
 
-        pts, belief = self._beliefs(victim, x)
-        dr = delta_r(self._on_inputs(victim, self.reward_model), x, acts, pts, belief.weights).view(T, E).cpu()
+        t0 = time.perf_counter()
+        pts, belief = self.beliefs(algo, victim, x)
+        self.record(algo, "belief_seconds", time.perf_counter() - t0)
+        dr = delta_r(self.on_inputs(algo, victim, self.reward_model), x, acts, pts, belief.weights).view(T, E).cpu()
 
-        delta_of = self._on_inputs(victim, self.delta_net)
+        delta_of = self.on_inputs(algo, victim, self.delta_net)
         boot = torch.zeros(T, E, dtype=torch.float64)
         with torch.no_grad():
             if rec.terminal:
@@ -263,114 +267,37 @@ class CACoEMixin:
                 vals = delta_of(term).double().cpu()
                 for (t, i), v in zip(keys, vals):
                     boot[t, i] = v
-            last = delta_of(victim.to_input(self._last_obs)).double().cpu()
+            last = delta_of(victim.to_input(algo._last_obs)).double().cpu()
             boot[T - 1] += (1.0 - dones[T - 1]) * last
-        dhat = delta_to_go(dr, dones, boot, self.gamma)
-
-        lam = self.current_lambda()
-        adv = torch.as_tensor(buf.advantages, dtype=torch.float64)
-        if d.normalize_terms:
-            norm = lambda t: (t - t.mean()) / (t.std() + 1e-8)  # noqa: E731
-            base, correction = norm(adv), lam * norm(dhat)
-        else:
-            base, correction = adv, lam * dhat
-        buf.advantages = (base - correction).numpy().astype(np.float32)
-        self._delta_targets = (stored, dhat.view(T * E).float().to(self.device))
+        self.dhat = delta_to_go(dr, dones, boot, algo.gamma)
+        self.delta_targets = (stored, self.dhat.view(T * E).float().to(algo.device))
         for key, value in {**{f"belief_{k}": v for k, v in belief.stats().items()},
                            "delta_r_mean": float(dr.mean()), "delta_r_abs": float(dr.abs().mean()),
-                           "delta_hat_mean": float(dhat.mean()), "delta_hat_std": float(dhat.std()),
-                           "advantage_std": float(adv.std()), "lambda": lam,
-                           # how far the correction moves the advantages, in units of their spread
-                           "correction_scale": float(correction.std() / (base.std() + 1e-12)),
+                           "delta_hat_mean": float(self.dhat.mean()), "delta_hat_std": float(self.dhat.std()),
                            "reward_loss": reward_loss}.items():
-            self.logger.record(f"cacoe/{key}", value)
-        self._cacoe_seconds = time.perf_counter() - t0
+            self.record(algo, key, value)
 
-    def _beliefs(self, victim, x: torch.Tensor):
+    def beliefs(self, algo, victim, x: torch.Tensor):
         """(neighbourhood ``[N, n, *obs]``, Belief) for the rollout's inputs `x` ``[N, *obs]``."""
-        return belief_over_neighbourhood(victim, x, self.delta, self._aux_generator)
+        return belief_over_neighbourhood(victim, x, self.hp, self.gen)
 
-    def _ramp(self, warmup: float) -> float:
-        if warmup <= 0:
-            return 1.0
-        return min(1.0, (1.0 - self._current_progress_remaining) / warmup)
-
-    def smoothness_loss(self, victim, obs: torch.Tensor) -> torch.Tensor:
-        """κ-free SA-PPO-style term: KL(π(s) ‖ π(ŝ)), ŝ from an SGLD maximization in the ball."""
-        from ..attacks.gradient import signed_ascent
-        from ..victim import kl
-
-        d = self.delta
-        eps = d.smoothness_eps * self._ramp(d.smoothness_warmup)
-        x = victim.to_input(obs) if obs.dtype == torch.uint8 else obs
-        if eps <= 0:
-            return torch.zeros((), device=x.device)
-        threat = ThreatModel(eps, low=victim.low, high=victim.high)
-        with torch.no_grad():
-            clean = victim.dist(x)
-        x_hat = signed_ascent(lambda v: kl(clean, victim.dist(v)), x, threat, d.smoothness_steps,
-                              eps / max(d.smoothness_steps, 1), self._aux_generator, noise=1.0)
-        return kl(victim.dist(x), victim.dist(x_hat.detach())).mean()
-
-    def _train_with_smoothness(self) -> None:
-        """The PPO-clip update with the smoothness term added to each minibatch's loss."""
-        victim = training_victim(self)
-        self.policy.set_training_mode(True)
-        self._update_learning_rate(self.policy.optimizer)
-        clip = self.clip_range(self._current_progress_remaining)
-        discrete = isinstance(self.action_space, gym.spaces.Discrete)
-        logs: dict[str, list[float]] = {"pg": [], "vf": [], "ent": [], "smooth": [], "clipfrac": []}
-        for _ in range(self.n_epochs):
-            for batch in self.rollout_buffer.get(self.batch_size):
-                actions = batch.actions.long().flatten() if discrete else batch.actions
-                values, log_prob, entropy = self.policy.evaluate_actions(batch.observations, actions)
-                adv = batch.advantages
-                if self.normalize_advantage and len(adv) > 1:
-                    adv = (adv - adv.mean()) / (adv.std() + 1e-8)
-                ratio = torch.exp(log_prob - batch.old_log_prob)
-                pg = -torch.min(adv * ratio, adv * torch.clamp(ratio, 1 - clip, 1 + clip)).mean()
-                vf = F.mse_loss(batch.returns, values.flatten())
-                ent = -torch.mean(entropy) if entropy is not None else torch.mean(log_prob)
-                smooth = self.smoothness_loss(victim, batch.observations)
-                loss = pg + self.ent_coef * ent + self.vf_coef * vf + self.delta.smoothness_coef * smooth
-                self.policy.optimizer.zero_grad()
-                loss.backward()
-                torch.nn.utils.clip_grad_norm_(self.policy.parameters(), self.max_grad_norm)
-                self.policy.optimizer.step()
-                for k, v in (("pg", pg), ("vf", vf), ("ent", ent), ("smooth", smooth)):
-                    logs[k].append(float(v.detach()))
-                logs["clipfrac"].append(float((torch.abs(ratio - 1) > clip).float().mean()))
-            self._n_updates += 1
-        self.logger.record("train/policy_gradient_loss", np.mean(logs["pg"]))
-        self.logger.record("train/value_loss", np.mean(logs["vf"]))
-        self.logger.record("train/entropy_loss", np.mean(logs["ent"]))
-        self.logger.record("train/clip_fraction", np.mean(logs["clipfrac"]))
-        self.logger.record("train/explained_variance", explained_variance(
-            self.rollout_buffer.values.flatten(), self.rollout_buffer.returns.flatten()))
-        self.logger.record("cacoe/smoothness_loss", np.mean(logs["smooth"]))
-
-    def train(self) -> None:
-        self._cacoe_advantages()
-        if self.delta.smoothness_coef > 0:
-            self._train_with_smoothness()
+    def advantages(self, algo, adv: torch.Tensor) -> torch.Tensor:
+        """A_c = Â − λ·δ̂ (or norm(Â) − λ·norm(δ̂) with `normalize_terms`)."""
+        lam = self.current_lambda(algo)
+        if self.hp.normalize_terms:
+            norm = lambda t: (t - t.mean()) / (t.std() + 1e-8)  # noqa: E731
+            base, correction = norm(adv), lam * norm(self.dhat)
         else:
-            super().train()  # exactly SB3's PPO update
-        t0 = time.perf_counter()
-        x, target = self._delta_targets
-        batch = max(self.batch_size, 256)  # small MLP regression: larger minibatches, fewer steps
-        loss = regress(OnFeatures(self.delta_net, self._encode), self.delta_optimizer, (x,), target,
-                       self.n_epochs * max(len(target) // batch, 1), batch, self._aux_generator)
-        self.logger.record("cacoe/delta_loss", loss)
-        # wall time of what δ-PPO adds to the iteration (not the smoothness term's share of the update)
-        self.logger.record("cacoe/seconds", self._cacoe_seconds + time.perf_counter() - t0)
+            base, correction = adv, lam * self.dhat
+        self.record(algo, "advantage_std", float(adv.std()))
+        self.record(algo, "lambda", lam)
+        # how far the correction moves the advantages, in units of their spread
+        self.record(algo, "correction_scale", float(correction.std() / (base.std() + 1e-12)))
+        return base - correction
 
-
-class DeltaPPO(CACoEMixin, PPO):
-    """SB3 PPO with the C-ACoE advantage correction; `delta` holds the C-ACoE settings."""
-
-
-def build_delta_ppo(cfg, venv, device: str, tensorboard_log: str | None):
-    """A fresh DeltaPPO for the resolved TrainConfig `cfg` on `venv`."""
-    hp: DeltaPPOParams = cfg.hp
-    kwargs = build_ppo_kwargs(cfg, tensorboard_log, device)
-    return DeltaPPO(kwargs.pop("policy"), venv, delta=hp, **kwargs)
+    def after_update(self, algo) -> None:
+        x, target = self.delta_targets
+        batch = max(algo.batch_size, 256)  # small MLP regression: larger minibatches, fewer steps
+        loss = regress(OnFeatures(self.delta_net, lambda o: self.encode(algo, o)), self.delta_optimizer, (x,),
+                       target, algo.n_epochs * max(len(target) // batch, 1), batch, self.gen)
+        self.record(algo, "delta_loss", loss)

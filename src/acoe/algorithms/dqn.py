@@ -6,8 +6,10 @@ from dataclasses import dataclass, field
 
 from ..errors import AcoeError
 from .ppo import schedule
+from .registry import method
 
 
+@method("dqn", base="dqn", label="DQN", summary="DQN (stable-baselines3's update)")
 @dataclass
 class DQNParams:
     """DQN hyperparameters (SB3 names). ε-greedy exploration anneals over a fraction of the run."""
@@ -51,11 +53,3 @@ def dqn_kwargs(cfg, tensorboard_log: str | None, device: str) -> dict:
         exploration_final_eps=hp.exploration_final_eps, max_grad_norm=hp.max_grad_norm,
         policy_kwargs=dict(net_arch=list(hp.net_arch)), tensorboard_log=tensorboard_log,
         seed=cfg.seed, device=device, verbose=0)
-
-
-def build_dqn(cfg, venv, device: str, tensorboard_log: str | None):
-    """A fresh SB3 DQN for the resolved TrainConfig `cfg` on `venv`."""
-    from stable_baselines3 import DQN
-
-    kwargs = dqn_kwargs(cfg, tensorboard_log, device)
-    return DQN(kwargs.pop("policy"), venv, **kwargs)

@@ -15,12 +15,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import torch
-from sb3_contrib import RecurrentPPO
 
 from ..errors import AcoeError
-from ..threat import ThreatModel
-from .delta_ppo import A2BPPOParams, A3BPPOParams, CACoEMixin
+from .delta_ppo import A2BPPOParams, A3BPPOParams, CACoE
 from .ppo import PPOParams, build_ppo_kwargs
+from .registry import method
 
 
 @dataclass
@@ -52,16 +51,31 @@ class HistoryFields(LSTMFields):
             raise AcoeError("the LSTM variants use the reward model (reward_estimator=model)")
 
 
+RECURRENT_VICTIM = "acoe.recurrent:RecurrentVictim"
+
+
+@method("ppo-lstm", base="ppo-lstm", label="PPO-LSTM", summary="PPO with an LSTM policy (sb3-contrib RecurrentPPO)",
+        victim=RECURRENT_VICTIM)
 @dataclass
 class LSTMPPOParams(LSTMFields, PPOParams):
     pass
 
 
+def history_parts(hp) -> tuple:
+    return (HistoryCACoE,)
+
+
+@method("a2b-lstm-ppo", base="ppo-lstm", label="A2B-LSTM-PPO", parts=history_parts, cost=1.3, log_prefix="cacoe",
+        victim=RECURRENT_VICTIM,
+        summary="δ-PPO on an LSTM policy, two-step A2B beliefs")
 @dataclass
 class A2BLSTMPPOParams(HistoryFields, A2BPPOParams):
     pass
 
 
+@method("a3b-lstm-ppo", base="ppo-lstm", label="A3B-LSTM-PPO", parts=history_parts, cost=1.4, log_prefix="cacoe",
+        victim=RECURRENT_VICTIM,
+        summary="δ-PPO on an LSTM policy, two-step A3B beliefs")
 @dataclass
 class A3BLSTMPPOParams(HistoryFields, A3BPPOParams):
     pass
@@ -74,36 +88,31 @@ def lstm_kwargs(cfg, tensorboard_log: str | None, device: str) -> dict:
     return kwargs
 
 
-def build_lstm_ppo(cfg, venv, device: str, tensorboard_log: str | None):
-    kwargs = lstm_kwargs(cfg, tensorboard_log, device)
-    return RecurrentPPO(kwargs.pop("policy"), venv, **kwargs)
+class HistoryCACoE(CACoE):
+    """The C-ACoE part with two-step (history) beliefs read through the policy's LSTM."""
 
-
-class DeltaLSTMPPO(CACoEMixin, RecurrentPPO):
-    """RecurrentPPO with the C-ACoE advantage correction and two-step (history) beliefs."""
-
-    def _beliefs(self, victim, x: torch.Tensor):
+    def beliefs(self, algo, victim, x: torch.Tensor):
         from .. import beliefs as B
         from ..recurrent import BoundPolicy, LSTMStepper, mask_state
 
-        d, buf = self.delta, self.rollout_buffer
+        d, buf = self.hp, algo.rollout_buffer
         T, E = buf.buffer_size, buf.n_envs
-        stepper = LSTMStepper(self)
+        stepper = LSTMStepper(algo)
         L, H = stepper.layers, stepper.hidden
 
         def flat(a: np.ndarray) -> torch.Tensor:  # [T, L, E, H] → [L, T·E, H] (t-major rows)
-            return torch.as_tensor(a, device=self.device).permute(1, 0, 2, 3).reshape(L, T * E, H)
+            return torch.as_tensor(a, device=algo.device).permute(1, 0, 2, 3).reshape(L, T * E, H)
 
-        starts = torch.as_tensor(buf.episode_starts, device=self.device).reshape(T * E)
+        starts = torch.as_tensor(buf.episode_starts, device=algo.device).reshape(T * E)
         state = mask_state((flat(buf.hidden_states_pi), flat(buf.cell_states_pi)), starts)
-        rows = torch.arange(T * E, device=self.device)
+        rows = torch.arange(T * E, device=algo.device)
         has_prev = (rows >= E) & (starts < 0.5)
         prev_index = (rows - E).clamp_min(0)
         x = x.flatten(1)  # beliefs over flat inputs (highway's [vehicles, features] included)
-        flat_bound = lambda b: b if b is None or np.ndim(b) == 0 else np.asarray(b, np.float32).reshape(-1)  # noqa: E731
-        low, high = flat_bound(victim.low), flat_bound(victim.high)
-        threat = ThreatModel(d.belief_eps, low=low, high=high)
-        pts = B.neighbourhood(x, threat, d.neighbours, d.neighbourhood, d.include_observed, self._aux_generator)
+        vector = victim.input.flat()  # the LSTM reads one vector per step
+        low, high = vector.low, vector.high
+        threat = vector.threat(d.belief_eps)
+        pts = B.neighbourhood(x, threat, d.neighbours, d.neighbourhood, d.include_observed, self.gen)
 
         def view(idx: torch.Tensor, pair: bool):
             src = prev_index[idx] if pair else idx
@@ -111,9 +120,4 @@ class DeltaLSTMPPO(CACoEMixin, RecurrentPPO):
             return BoundPolicy(stepper, st, pair=pair, obs_dim=x.shape[1], low=low, high=high)
 
         return pts, B.history(d.belief, view, x, pts, threat, prev_index, has_prev, d.history_topk,
-                              d.temperature, d.pgd_steps, d.pgd_step, self._aux_generator)
-
-
-def build_delta_lstm_ppo(cfg, venv, device: str, tensorboard_log: str | None):
-    kwargs = lstm_kwargs(cfg, tensorboard_log, device)
-    return DeltaLSTMPPO(kwargs.pop("policy"), venv, delta=cfg.hp, **kwargs)
+                              d.temperature, d.pgd_steps, d.pgd_step, self.gen)

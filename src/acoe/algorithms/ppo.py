@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 import torch.nn as nn
 
 from ..errors import AcoeError
+from .registry import method
 
 ACTIVATIONS = {"tanh": nn.Tanh, "relu": nn.ReLU, "elu": nn.ELU}
 
@@ -30,6 +31,7 @@ class _Linear:
         return self.value * progress_remaining
 
 
+@method("ppo", base="ppo", label="PPO", summary="PPO-clip (stable-baselines3's update)")
 @dataclass
 class PPOParams:
     """PPO hyperparameters. Batch size is n_steps · n_envs / n_minibatches."""
@@ -43,6 +45,10 @@ class PPOParams:
     gae_lambda: float = field(default=0.95, metadata={"help": "GAE λ"})
     clip_range: float = field(default=0.2, metadata={"help": "PPO clip ε (ratio clipping, not the attack ε)"})
     clip_schedule: str = field(default="constant", metadata={"help": "constant | linear"})
+    clip_range_vf: float = field(default=0.0, metadata={
+        "help": "clip new values to old ± this (in return units; 0: off)"})
+    target_kl: float = field(default=0.0, metadata={
+        "help": "stop an update's epochs once the approximate KL passes 1.5·target_kl (0: off)"})
     ent_coef: float = field(default=0.0, metadata={"help": "entropy bonus weight"})
     vf_coef: float = field(default=0.5, metadata={"help": "value loss weight"})
     max_grad_norm: float = field(default=0.5, metadata={"help": "gradient clipping norm"})
@@ -64,6 +70,9 @@ class PPOParams:
             raise AcoeError(f"unknown policy '{self.policy}' (use mlp or cnn)")
         schedule(self.learning_rate, self.lr_schedule)
         schedule(self.clip_range, self.clip_schedule)
+        for key in ("clip_range_vf", "target_kl"):
+            if not getattr(self, key) >= 0:
+                raise AcoeError(f"{key} must be non-negative (0: off), got {getattr(self, key)}")
 
 
 def build_ppo_kwargs(cfg, tensorboard_log: str | None, device: str) -> dict:
@@ -79,15 +88,8 @@ def build_ppo_kwargs(cfg, tensorboard_log: str | None, device: str) -> dict:
         learning_rate=schedule(hp.learning_rate, hp.lr_schedule),
         n_steps=hp.n_steps, batch_size=hp.n_steps * cfg.n_envs // hp.n_minibatches,
         n_epochs=hp.n_epochs, gamma=hp.gamma, gae_lambda=hp.gae_lambda,
-        clip_range=schedule(hp.clip_range, hp.clip_schedule), ent_coef=hp.ent_coef,
+        clip_range=schedule(hp.clip_range, hp.clip_schedule), clip_range_vf=hp.clip_range_vf or None,
+        target_kl=hp.target_kl or None, ent_coef=hp.ent_coef,
         vf_coef=hp.vf_coef, max_grad_norm=hp.max_grad_norm,
         normalize_advantage=hp.normalize_advantage, policy_kwargs=policy_kwargs,
         tensorboard_log=tensorboard_log, seed=cfg.seed, device=device, verbose=0)
-
-
-def build_ppo(cfg, venv, device: str, tensorboard_log: str | None):
-    """A fresh SB3 PPO for the resolved TrainConfig `cfg` on `venv`."""
-    from stable_baselines3 import PPO
-
-    kwargs = build_ppo_kwargs(cfg, tensorboard_log, device)
-    return PPO(kwargs.pop("policy"), venv, **kwargs)

@@ -5,6 +5,15 @@ is final: it runs the subclass's `run` and always projects the result onto the t
 so no attack can leave the ε-ball (policy-input units) or the input bounds; ε = 0 returns
 the input unchanged. Attacks that keep state across steps (budgets, learned adversaries) get
 `end_episode(i)` when env i's episode ends.
+
+What the rest of acoe needs to know about an attack lives on its class (ClassVars): its display
+`label`, its `kind` (one of `ATTACK_KINDS`), the env ε preset it defaults to (`eps_group`), its
+place in the standard suite (`standard`), the victims it is defined for (`victim_kinds`), the
+capabilities it needs (`needs`), whether it handles LSTM victims (`supports_recurrent`) and
+whether it acts on the current input alone (`myopic`). `register` files a class under its name
+in `ATTACKS` (what `make_attack` builds) and `CATALOG` (every name an evaluation can show: the
+attacks, ``none`` for the unperturbed policy and ``worst``, the per-episode ensemble that the
+evaluation suite computes); `attack_label`, `eps_group` and `standard_suite` read them.
 """
 
 from __future__ import annotations
@@ -16,8 +25,14 @@ from typing import Any, ClassVar
 
 import torch
 
+from ..coercion import coerce
 from ..errors import AcoeError, suggest
 from ..threat import ThreatModel
+
+#: Attack families (`Attack.kind`).
+ATTACK_KINDS = ("none", "random", "gradient", "learned", "timed", "critical-state", "ensemble")
+#: Entries of an env's ε preset (`envs.eps_presets`) an attack can default to (`Attack.eps_group`).
+EPS_GROUPS = ("pgd", "mad")
 
 
 @dataclass
@@ -26,7 +41,8 @@ class NoParams:
 
 
 class Attack:
-    """Base class. Subclasses set `name`, `Params` (a dataclass of defaults) and implement `run`.
+    """Base class. Subclasses set `name`, `kind`, `Params` (a dataclass of defaults) and
+    implement `run`; the other ClassVars below describe the attack to the rest of acoe.
 
     `needs` lists victim capabilities the attack requires (``value``, ``q``).
     """
@@ -38,6 +54,21 @@ class Attack:
     Params: ClassVar[type] = NoParams
     needs: ClassVar[tuple[str, ...]] = ()
     summary: ClassVar[str] = ""
+    #: the name in tables and plots ("": the attack's `name`)
+    label: ClassVar[str] = ""
+    #: the attack's family, one of `ATTACK_KINDS`
+    kind: ClassVar[str] = ""
+    #: the entry of the env's ε preset it uses where no ε is given (one of `EPS_GROUPS`)
+    eps_group: ClassVar[str] = "pgd"
+    #: position in the standard suite (``all``, and ``worst``'s default members); None: not in it
+    standard: ClassVar[int | None] = None
+    #: the victim kinds (gaussian, categorical, q) the attack is defined for; None: any
+    victim_kinds: ClassVar[tuple[str, ...] | None] = None
+    #: whether the attack works on LSTM victims (it only reads π and V at the current step)
+    supports_recurrent: ClassVar[bool] = False
+    #: whether it acts on the current input alone (it can then be a timed or critical-point
+    #: attack's inner attack); false for attacks that choose when, or per episode
+    myopic: ClassVar[bool] = True
 
     def __init_subclass__(cls, **kw):
         super().__init_subclass__(**kw)
@@ -59,9 +90,6 @@ class Attack:
     def run(self, victim, x: torch.Tensor) -> torch.Tensor:
         raise NotImplementedError
 
-    #: whether the attack works on LSTM victims (it only reads π and V at the current step)
-    supports_recurrent = False
-
     def check(self, victim) -> None:
         """Refuse, with the reason, a victim that lacks what this attack needs."""
         if getattr(victim, "recurrent", False) and not self.supports_recurrent:
@@ -71,6 +99,9 @@ class Attack:
                 raise AcoeError(f"attack '{self.name}' needs a Q-function, which this {victim.kind} victim lacks")
             if need == "value" and not victim.has_value:
                 raise AcoeError(f"attack '{self.name}' needs a value head, which this {victim.kind} victim lacks")
+        if self.victim_kinds is not None and victim.kind not in self.victim_kinds:
+            raise AcoeError(f"attack '{self.name}' is defined for {' or '.join(self.victim_kinds)} victims, "
+                            f"not this {victim.kind} one")
 
     def bind(self, venv) -> None:
         """Called with the evaluation envs before the first step (lookahead attacks need them)."""
@@ -86,8 +117,8 @@ class Attack:
 
 
 def build_params(cls: type, given: dict[str, Any], attack: str):
-    from ..config import _coerce
-
+    """The `Params` dataclass `cls` from spec strings `given` (coerced to the field types, then
+    the dataclass's own ``validate``); an unknown key names the attack's parameters."""
     hints = typing.get_type_hints(cls)
     names = [f.name for f in dataclasses.fields(cls)]
     values = {}
@@ -96,19 +127,59 @@ def build_params(cls: type, given: dict[str, Any], attack: str):
             known = ", ".join(names) or "none"
             raise AcoeError(f"unknown parameter '{key}' for attack '{attack}'{suggest(key, names)}; "
                             f"its parameters: {known}")
-        values[key] = _coerce(key, hints[key], value, f"attack {attack}")
+        values[key] = coerce(key, hints[key], value, f"attack {attack}")
     params = cls(**values)
     if hasattr(params, "validate"):
         params.validate()
     return params
 
 
+#: The attacks `make_attack` builds, by name, in registration order.
 ATTACKS: dict[str, type[Attack]] = {}
+#: Every name an evaluation can show: the attacks, ``none`` and ``worst`` (see the module docstring).
+CATALOG: dict[str, type[Attack]] = {}
 
 
-def register(cls: type[Attack]) -> type[Attack]:
-    ATTACKS[cls.name] = cls
+def register(cls: type[Attack], buildable: bool = True) -> type[Attack]:
+    """File `cls` under its name (class decorator); `buildable` false keeps it out of `ATTACKS`
+    (``none`` and ``worst``: names an evaluation knows, but no attack to build)."""
+    if not cls.name:
+        raise TypeError(f"{cls.__name__} needs a name to be registered")
+    if cls.kind not in ATTACK_KINDS:
+        raise TypeError(f"attack '{cls.name}': kind {cls.kind!r} is not one of {', '.join(ATTACK_KINDS)}")
+    if cls.eps_group not in EPS_GROUPS:
+        raise TypeError(f"attack '{cls.name}': eps_group {cls.eps_group!r} is not one of {', '.join(EPS_GROUPS)}")
+    CATALOG[cls.name] = cls
+    if buildable:
+        ATTACKS[cls.name] = cls
     return cls
+
+
+def attack_label(name: str) -> str:
+    """The display name of attack `name` (``pgd`` → ``PGD``, ``none`` → ``Unperturbed``); an
+    unknown name is its own label."""
+    cls = CATALOG.get(name)
+    return (cls.label or cls.name) if cls is not None else name
+
+
+def eps_group(name: str) -> str:
+    """The ε preset entry (``pgd`` | ``mad``) attack `name` defaults to; ``pgd`` for unknown names."""
+    cls = CATALOG.get(name)
+    return cls.eps_group if cls is not None else "pgd"
+
+
+def standard_suite() -> tuple[str, ...]:
+    """The standard suite's attacks (``all`` without ``none`` and ``worst``; ``worst``'s default
+    members), in their `Attack.standard` order."""
+    return tuple(c.name for c in sorted((c for c in ATTACKS.values() if c.standard is not None),
+                                        key=lambda c: c.standard))
+
+
+def is_myopic(spec: str) -> bool:
+    """Whether the attack of `spec` acts on the current input alone (`Attack.myopic`); an unknown
+    name counts as myopic here (building it reports it)."""
+    cls = CATALOG.get(parse_spec(spec)[0])
+    return cls is None or cls.myopic
 
 
 def parse_spec(spec: str) -> tuple[str, dict[str, str]]:
@@ -127,13 +198,9 @@ def spec_version(spec: str) -> str | None:
     """The implementation version(s) an attack spec evaluates with, for grid cell keys: None
     where every attack involved is at version 1 (so cells from before versioning keep their
     keys), else e.g. ``"2"`` or, for ``worst``, ``"mad=2,pgd=2"`` over its members."""
-    import acoe.attacks  # noqa: F401  (registers every attack module)
-
     name, params = parse_spec(spec)
     if name == "worst":
-        from .suite import STANDARD
-
-        members = [m for m in params.get("members", "+".join(STANDARD)).split("+") if m]
+        members = [m for m in params.get("members", "+".join(standard_suite())).split("+") if m]
         versions = {parse_spec(m)[0]: ATTACKS[parse_spec(m)[0]].version for m in members
                     if parse_spec(m)[0] in ATTACKS}
         changed = {k: v for k, v in sorted(versions.items()) if v != 1}
@@ -144,9 +211,36 @@ def spec_version(spec: str) -> str | None:
 
 def make_attack(spec: str, threat: ThreatModel, seed: int = 0, **extra: Any) -> Attack:
     """An attack from its spec string (``name[:key=value,...]``) and a threat model."""
-    import acoe.attacks  # noqa: F401  (registers every attack module)
-
     name, params = parse_spec(spec)
     if name not in ATTACKS:
         raise AcoeError(f"unknown attack '{name}'{suggest(name, ATTACKS)}; available: {', '.join(ATTACKS)}")
     return ATTACKS[name](threat, seed=seed, **params, **extra)
+
+
+class Clean(Attack):
+    """``none``: the unperturbed policy (evaluated without an attack, at ε 0)."""
+
+    name = "none"
+    label = "Unperturbed"
+    kind = "none"
+    supports_recurrent = True
+    summary = "no attack: the unperturbed policy"
+
+    def run(self, victim, x):
+        return x
+
+
+class Worst(Attack):
+    """``worst``: per episode, the worst of its member attacks (an AutoAttack-style ensemble); the
+    evaluation suite computes it from the members' episodes (`evaluation.worst_of`)."""
+
+    name = "worst"
+    label = "Worst"
+    kind = "ensemble"
+    eps_group = "mad"
+    myopic = False
+    summary = "per-episode worst of its members (default: the standard suite)"
+
+
+register(Clean, buildable=False)
+register(Worst, buildable=False)

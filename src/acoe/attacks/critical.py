@@ -21,7 +21,7 @@ import numpy as np
 import torch
 
 from ..errors import AcoeError
-from .base import Attack, make_attack, register
+from .base import Attack, is_myopic, make_attack, register
 
 
 @dataclass
@@ -40,7 +40,7 @@ class CriticalParams:
         for key in ("window", "stride"):
             if getattr(self, key) < 1:
                 raise AcoeError(f"{key} must be at least 1, got {getattr(self, key)}")
-        if self.inner in ("timed", "critical", "worst"):
+        if not is_myopic(self.inner):
             raise AcoeError(f"inner attack must be myopic, got '{self.inner}'")
 
 
@@ -73,6 +73,9 @@ class Snapshot:
 @register
 class Critical(Attack):
     name = "critical"
+    label = "Critical"
+    kind = "critical-state"
+    myopic = False
     Params = CriticalParams
     summary = "Critical-Point: simulate ahead, attack the steps whose perturbation lowers future return most"
 

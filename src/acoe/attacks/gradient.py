@@ -28,8 +28,9 @@ from dataclasses import dataclass
 import torch
 import torch.nn.functional as F
 
+from ..ascent import STARTS, _noisy, signed_ascent, start_point  # noqa: F401  (re-exported; home: acoe.ascent)
+from ..distributions import kl
 from ..errors import AcoeError
-from ..victim import kl
 from .base import Attack, register
 
 OBJECTIVES = ("ce", "critic", "action", "kl", "mad")
@@ -64,96 +65,6 @@ def objective(victim, name: str, x: torch.Tensor) -> Callable[[torch.Tensor], to
     raise AcoeError(f"unknown objective '{name}' (use {', '.join(OBJECTIVES)})")
 
 
-STARTS = ("ball", "one-step", "step-uniform", "clean")
-
-
-def start_point(threat, x: torch.Tensor, start: str, step_size, generator: torch.Generator) -> torch.Tensor:
-    """The first iterate ``[B, *obs]`` (before projection) of an ascent from `x`.
-
-    ``ball``: uniform in the feasible set; ``one-step``: x ± one step per coordinate, the sign
-    drawn at random (SA-PPO's MAD); ``step-uniform``: x + U(−step, step) (SA-PPO's critic
-    attack); ``clean``: x itself. `step_size` is a float or a tensor broadcastable to `x`.
-    """
-    if start == "ball":
-        return threat.sample(x, generator)
-    if start == "clean":
-        return x.clone()
-    u = torch.rand(x.shape, generator=generator, dtype=x.dtype).to(x.device)
-    alpha = torch.as_tensor(step_size, dtype=x.dtype, device=x.device)
-    if start == "one-step":
-        return x + torch.where(u < 0.5, -alpha, alpha)
-    if start == "step-uniform":
-        return x + (2 * u - 1) * alpha
-    raise AcoeError(f"unknown start '{start}' (use {', '.join(STARTS)})")
-
-
-def signed_ascent(f, x: torch.Tensor, threat, steps: int, step_size, generator: torch.Generator,
-                  random_start: bool = True, noise: float = 0.0, rowwise: bool = False,
-                  start: str | None = None, keep_best: bool = True) -> torch.Tensor:
-    """Maximize f over the feasible set around `x` ``[B, *obs]``.
-
-    Step i: x̃ ← Π(x̃ + α·sign(∇f + noise·√(2α)/(i+2)·ξ)), ξ ~ N(0, I) — stochastic-gradient
-    Langevin noise with a decaying scale when noise > 0 (the peers' MAD uses noise = 1). The
-    step α (policy-input units) is a float or a per-coordinate tensor broadcastable to `x`
-    (a per-dimension ball). `start` names the first iterate (see `start_point`; default
-    ``ball``, or ``clean`` when `random_start` is false). With `keep_best` (default) the result
-    is, per row, the best iterate seen — so more steps never give a weaker objective value;
-    without it, the last iterate (the peers' recipes).
-
-    With `rowwise`, f is called as f(x̃_rows, rows) on the rows `rows` (a LongTensor) only, and
-    without noise a row whose step left it where it was (a fixed point of the update: every
-    coordinate at a face of the box it is pushed against, or with zero gradient) is dropped,
-    since every later step would repeat it — the same result for fewer evaluations, as long as a
-    row's value does not depend on the batch it is in (exact on CPU; GPU kernels chosen by batch
-    size may change the last bits).
-    """
-    start = start or ("ball" if random_start else "clean")
-    alpha = torch.as_tensor(step_size, dtype=x.dtype, device=x.device)
-    per_row = alpha.dim() == x.dim() and alpha.dim() > 0 and alpha.shape[0] == len(x) and len(x) > 1
-    lo, hi = threat.box(x)
-    xa = torch.minimum(torch.maximum(start_point(threat, x, start, alpha, generator), lo), hi)
-    best, best_val = xa.clone(), torch.full(x.shape[:1], -math.inf, dtype=torch.float64, device=x.device)
-    objective = f if rowwise else (lambda v, rows: f(v))  # without rowwise every row stays in
-    drop = rowwise and noise == 0
-    active = torch.arange(len(x), device=x.device)
-    with torch.enable_grad():  # an attack called inside no_grad still needs its gradients
-        for i in range(steps + 1):
-            xs = xa[active].requires_grad_(True)
-            if i == steps and not keep_best:
-                best[active] = xs.detach()
-                break
-            val = objective(xs, active)
-            if keep_best:
-                v = val.detach().double()
-                better = v > best_val[active]
-                best[active[better]] = xs.detach()[better]
-                best_val[active] = torch.where(better, v, best_val[active])
-            if i == steps:
-                break
-            (grad,) = torch.autograd.grad(val.sum(), xs)
-            a = alpha[active] if per_row else alpha
-            new = torch.minimum(torch.maximum(xs.detach() + a * _noisy(grad, noise, a, i, generator),
-                                              lo[active]), hi[active])
-            xa[active] = new
-            if drop:
-                moved = (new != xs.detach()).flatten(1).any(1)
-                if not keep_best:  # a dropped row's last iterate is where it stopped
-                    best[active[~moved]] = new[~moved]
-                active = active[moved]
-                if len(active) == 0:
-                    break
-    return best
-
-
-def _noisy(grad: torch.Tensor, noise: float, alpha: torch.Tensor, i: int, generator: torch.Generator) -> torch.Tensor:
-    """sign(∇f + Langevin noise of step i); `alpha` the step size (scalar or per coordinate)."""
-    if noise > 0:
-        xi = torch.randn(grad.shape, generator=generator, dtype=grad.dtype).to(grad.device)
-        scale = math.sqrt(2 * float(alpha)) if alpha.dim() == 0 else torch.sqrt(2 * alpha)
-        grad = grad + noise * scale / (i + 2) * xi
-    return grad.sign()
-
-
 #: Total path length of the default ascent, in units of ε: from a uniform start a coordinate is
 #: at most 2ε from the face its gradient points at, so 2.5ε lets every coordinate reach it.
 DEFAULT_TRAVEL = 2.5
@@ -185,12 +96,11 @@ class GradientAttack(Attack):
     """Shared machinery: pick the objective, run signed ascent with step travel·ε/steps (per
     dimension where the threat model's radius is)."""
 
+    kind = "gradient"
     supports_recurrent = True
 
     Params = PGDParams
     default_objective: str = "auto"
-    #: which victims the attack is meant for (None: any); peers' recipes name theirs
-    victim_kinds: tuple[str, ...] | None = None
 
     def objective_name(self, victim) -> str:
         name = self.params.objective
@@ -201,10 +111,7 @@ class GradientAttack(Attack):
         return name
 
     def check(self, victim) -> None:
-        super().check(victim)
-        if self.victim_kinds is not None and victim.kind not in self.victim_kinds:
-            raise AcoeError(f"attack '{self.name}' is defined for {' or '.join(self.victim_kinds)} victims, "
-                            f"not this {victim.kind} one")
+        super().check(victim)  # (the peers' recipes name their victim_kinds)
         name = self.objective_name(victim)
         if name == "critic" and not victim.has_value:
             raise AcoeError(f"attack '{self.name}' with objective critic needs a value head, "
@@ -227,6 +134,8 @@ class GradientAttack(Attack):
 @register
 class PGD(GradientAttack):
     name = "pgd"
+    label = "PGD"
+    standard = 2
     version = 2
     summary = ("PGD: cross-entropy of the clean action (discrete/DQN), critic value (actor-critic); "
                "uniform start, 10 steps of 0.25ε, best iterate")
@@ -240,6 +149,8 @@ class PGDActionParams(PGDParams):
 @register
 class PGDAction(GradientAttack):
     name = "pgd-action"
+    label = "PGD-action"
+    standard = 3
     version = 2
     Params = PGDActionParams
     summary = "PGD on the action: σ-scaled distance of the mean (continuous), clean action's CE (discrete)"
@@ -255,6 +166,8 @@ class FGSMParams(PGDParams):
 @register
 class FGSM(GradientAttack):
     name = "fgsm"
+    label = "FGSM"
+    standard = 1
     Params = FGSMParams
     summary = "FGSM: one signed-gradient step of size ε on the pgd objective"
 
@@ -268,6 +181,9 @@ class MADParams(PGDParams):
 @register
 class MAD(GradientAttack):
     name = "mad"
+    label = "MAD"
+    eps_group = "mad"
+    standard = 4
     version = 2
     Params = MADParams
     summary = ("MAD: maximize the policy divergence KL(π(s) ‖ π(s̃)) by signed ascent with SGLD noise; "
@@ -326,9 +242,12 @@ class SADQNPGD(GradientAttack):
 
 @register
 class Random(Attack):
-    supports_recurrent = True
-
     name = "random"
+    label = "Random"
+    kind = "random"
+    eps_group = "mad"
+    standard = 0
+    supports_recurrent = True
     summary = "uniform noise in the ε-ball"
 
     def run(self, victim, x):

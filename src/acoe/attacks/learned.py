@@ -35,12 +35,12 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
+from ..ascent import signed_ascent
 from ..errors import AcoeError
 from ..rundir import atomic_write_text
-from ..threat import ThreatModel
-from .base import Attack, register
+from ..threat import check_eps, check_units
+from .base import ATTACKS, Attack, register
 
-KINDS = ("optimal", "paad", "rs")
 LEVELS = 5
 META = "adversary.json"
 
@@ -96,8 +96,6 @@ def paad_actor(victim, threat, x: torch.Tensor, direction: torch.Tensor, steps: 
     Gaussian: maximize cos(μ(x̃) − μ(x), d) + ‖μ(x̃) − μ(x)‖ / σ̄. Discrete: maximize
     −CE(softmax(d), π(x̃)), pulling π towards the director's target distribution.
     """
-    from .gradient import signed_ascent
-
     with torch.no_grad():
         clean = victim.dist(x)
     if clean.is_gaussian:
@@ -206,7 +204,8 @@ def train_adversary(agent, kind: str, steps: int, out: Path, eps: float, seed: i
         raise AcoeError(f"unknown adversary kind '{kind}' (use {', '.join(KINDS)})")
     if steps <= 0:
         raise AcoeError(f"steps must be positive, got {steps}")
-    ThreatModel(eps, units=units)
+    check_units(units)
+    check_eps(eps)
     out = Path(out)
     if out.exists() and any(out.iterdir()):
         raise AcoeError(f"output directory {out} exists and is not empty")
@@ -286,6 +285,7 @@ class LearnedParams:
 
 
 class LearnedAttack(Attack):
+    kind = "learned"
     Params = LearnedParams
     needs_model = "model.zip"
 
@@ -342,6 +342,7 @@ class PolicyAdversary(LearnedAttack):
 @register
 class Optimal(PolicyAdversary):
     name = "optimal"
+    label = "Optimal"
     summary = "learned optimal adversary (SA-RL): a PPO policy that outputs the perturbation"
 
     def run(self, victim, x):
@@ -351,6 +352,7 @@ class Optimal(PolicyAdversary):
 @register
 class PAAD(PolicyAdversary):
     name = "paad"
+    label = "PA-AD"
     summary = "PA-AD: a learned director picks the policy-perturbation direction, a gradient actor realizes it"
 
     def run(self, victim, x):
@@ -360,6 +362,7 @@ class PAAD(PolicyAdversary):
 @register
 class RobustSarsa(LearnedAttack):
     name = "rs"
+    label = "RS"
     needs_model = "q.pt"
     summary = "Robust-Sarsa: PGD minimizing the learned Q^π(s, π(s̃)) of the victim"
 
@@ -373,8 +376,6 @@ class RobustSarsa(LearnedAttack):
         self.q.eval()
 
     def run(self, victim, x):
-        from .gradient import signed_ascent
-
         def f(xa):  # −Q(s, π(s̃)); expected over π(s̃) for discrete actions
             d = victim.dist(xa)
             if d.is_gaussian:
@@ -385,3 +386,7 @@ class RobustSarsa(LearnedAttack):
             return -(probs * qs).sum(-1)
 
         return signed_ascent(f, x, self.threat, self.params.steps, self.threat.radius(x) / 10, self.generator)
+
+
+#: The adversaries `train_adversary` trains (the learned attacks), in registration order.
+KINDS = tuple(name for name, cls in ATTACKS.items() if cls.kind == "learned")

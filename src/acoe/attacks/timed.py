@@ -18,7 +18,7 @@ import numpy as np
 import torch
 
 from ..errors import AcoeError
-from .base import Attack, make_attack, register
+from .base import Attack, is_myopic, make_attack, register
 
 
 def preference(victim, x: torch.Tensor) -> torch.Tensor:
@@ -40,13 +40,16 @@ class TimedParams:
     def validate(self) -> None:
         if self.budget < 0:
             raise AcoeError(f"budget must be non-negative, got {self.budget}")
-        if self.inner in ("timed", "critical", "worst"):
+        if not is_myopic(self.inner):
             raise AcoeError(f"inner attack must be myopic, got '{self.inner}'")
 
 
 @register
 class Timed(Attack):
     name = "timed"
+    label = "Timed"
+    kind = "timed"
+    myopic = False
     Params = TimedParams
     summary = "Strategically-Timed: inner attack only where the action preference is strong, within a budget"
 

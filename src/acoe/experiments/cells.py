@@ -24,6 +24,10 @@ from ..locks import FileLock, holder
 from .spec import GridSpec
 
 
+#: settings that change how a run is executed, not what it computes (left out of cell keys)
+RUN_ONLY_KEYS = ("device", "vec_env")
+
+
 def _key(kind: str, content: dict[str, Any]) -> str:
     digest = hashlib.sha256(json.dumps(content, sort_keys=True).encode()).hexdigest()[:16]
     return f"{kind}-{digest}"
@@ -43,9 +47,10 @@ def attack_specs(spec: GridSpec) -> list[str]:
 
 
 def build_cells(spec: GridSpec, out_root: str | Path) -> list[dict[str, Any]]:
-    """Every cell of `spec`, in dependency order: training, then adversaries, then evaluations."""
+    """Every cell of `spec`, in dependency order: training, then adversaries, then evaluations
+    and certifications (a grid without `certify` has none)."""
     root = Path(out_root) / slug(spec.name)
-    train, adv, evals = [], [], []
+    train, adv, evals, certs = [], [], [], []
     for env in spec.envs:
         for m in spec.methods:
             if m.missing:
@@ -61,7 +66,9 @@ def build_cells(spec: GridSpec, out_root: str | Path) -> list[dict[str, Any]]:
                 else:
                     content = {"env": env, "algo": m.algo, "seed": seed, "steps": spec.steps_for(env, m),
                                "set": spec.overrides_for(env, m)}
-                    key = _key("train", content)
+                    # how a run is stepped (device, vec_env) never changes its numbers: not in its key
+                    key = _key("train", {**content, "set": {k: v for k, v in content["set"].items()
+                                                            if k not in RUN_ONLY_KEYS}})
                     run_dir = root / f"{slug(env)}_{slug(m.name)}_s{seed}_{key[-6:]}"
                     tc = {"key": key, "kind": "train", "grid": spec.name, "method": m.name, **content,
                           "path": str(run_dir)}
@@ -91,7 +98,12 @@ def build_cells(spec: GridSpec, out_root: str | Path) -> list[dict[str, Any]]:
                         ec["attack_version"] = version
                     evals.append({"key": _key("eval", ec), "kind": "eval", "grid": spec.name, "method": m.name,
                                   "env": env, "run_seed": seed, **ec})
-    return train + adv + evals
+                for units in spec.eps_units if spec.certify else []:  # one cell per run and ε units
+                    cc = {"train": key, "eps": list(spec.certify), "eps_units": units, "bound": spec.certify_bound,
+                          "episodes": spec.episodes, "seed": spec.eval_seed}
+                    certs.append({"key": _key("certify", cc), "kind": "certify", "grid": spec.name, "method": m.name,
+                                  "env": env, "run_seed": seed, "n_envs": spec.n_envs, **cc})
+    return train + adv + evals + certs
 
 
 def selection(spec: GridSpec, methods: list[str] | None = None,
@@ -120,6 +132,9 @@ def describe(cell: dict[str, Any]) -> str:
         what = f"existing run {cell['path']}" if cell.get("existing") else f"{cell['steps']:,} steps"
     elif cell["kind"] == "adversary":
         what = f"{cell['adversary_kind']} adversary"
+    elif cell["kind"] == "certify":
+        what = f"{cell['bound']} ε {','.join(f'{e:g}' for e in cell['eps'])}" + (
+            " (raw)" if cell["eps_units"] == "raw" else "")
     else:
         what = cell["attack"] + (f" ε {','.join(f'{e:g}' for e in cell['eps'])}" if cell.get("eps") else "") \
             + (f" ({cell['eps_units']})" if cell.get("eps_units") else "")
@@ -151,7 +166,8 @@ def execute(cell: dict[str, Any], db_path: str, threads: int | None = None) -> d
                 return {"key": cell["key"], "status": "done", "error": None, "wall": 0.0, "elsewhere": True}
             db.start_cell(cell["key"])
             try:
-                {"train": _train, "adversary": _adversary, "eval": _evaluate}[cell["kind"]](cell, db)
+                {"train": _train, "adversary": _adversary, "eval": _evaluate,
+                 "certify": _certify}[cell["kind"]](cell, db)
             except KeyboardInterrupt:
                 db.fail_cell(cell["key"], "interrupted")
                 raise
@@ -213,7 +229,7 @@ def _dependency(db, key: str, what: str) -> dict[str, Any]:
 def _adversary(cell: dict[str, Any], db) -> None:
     from ..agent import load
     from ..attacks.learned import train_adversary
-    from ..attacks.suite import default_eps
+    from ..evaluation_suite import default_eps
 
     victim = _dependency(db, cell["train"], "training")
     agent = load(victim["path"])
@@ -227,7 +243,7 @@ def _adversary(cell: dict[str, Any], db) -> None:
 
 def _evaluate(cell: dict[str, Any], db) -> None:
     from ..agent import load
-    from ..attacks.suite import run_suite
+    from ..evaluation_suite import run_suite
 
     victim = _dependency(db, cell["train"], "training")
     agent = load(victim["path"])
@@ -247,3 +263,18 @@ def _evaluate(cell: dict[str, Any], db) -> None:
              "attack_params": e.params, "eps": e.eps, "eps_units": e.eps_units} for e in entries if e.attack == own]
     db.finish_cell(cell["key"], run_uid=agent.run.uid, evaluations=rows,
                    result={"means": {f"{e.attack}@{e.eps:g}": e.result.mean for e in entries}})
+
+
+def _certify(cell: dict[str, Any], db) -> None:
+    from ..agent import load
+    from ..certify import certify
+
+    victim = _dependency(db, cell["train"], "training")
+    agent = load(victim["path"])
+    results = certify(agent, cell["eps"], cell["episodes"], seed=cell["seed"], method=cell["bound"],
+                      eps_units=cell["eps_units"], n_envs=cell.get("n_envs", 1))
+    db.upsert_run(agent.run.meta, agent.run.path, agent.config.to_dict())
+    rows = [{**r.row(), "run_uid": agent.run.uid} for r in results]
+    db.finish_cell(cell["key"], run_uid=agent.run.uid, certifications=rows,
+                   result={"kind": results[0].kind, "states": results[0].states,
+                           **{f"{r.eps:g}": r.acr if r.kind == "discrete" else r.kl_mean for r in results}})

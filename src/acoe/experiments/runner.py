@@ -31,7 +31,7 @@ from ..progress import FileReporter, Progress, Throttle, fmt_duration, fmt_rate,
 from .cells import build_cells, describe, execute, slug
 from .spec import GridSpec
 
-PHASES = ("train", "adversary", "eval")
+PHASES = ("train", "adversary", "eval", "certify")
 REPORT_EVERY = 1.0  # seconds between a worker's progress-file updates
 
 
@@ -52,7 +52,7 @@ def _threads_per_worker(workers: int) -> int:
 # -- progress ---------------------------------------------------------------------------------
 def _suite_episodes(cell: dict) -> int | None:
     """Episodes an evaluation cell plays in all (its `worst` members included), None if unknown."""
-    from ..attacks.suite import default_eps, plan
+    from ..evaluation_suite import default_eps, plan
 
     try:
         evaluations = plan([cell["attack"]], cell.get("eps"),
@@ -85,10 +85,11 @@ def _reporting(cell: dict, path: Path) -> Iterator[None]:
                 yield
         finally:
             reporter.remove()
-    elif cell["kind"] == "eval":
+    elif cell["kind"] in ("eval", "certify"):
         from ..evaluation import counting_episodes
 
-        reporter = FileReporter(path, _suite_episodes(cell), "episodes", every=REPORT_EVERY)
+        total = _suite_episodes(cell) if cell["kind"] == "eval" else int(cell["episodes"])
+        reporter = FileReporter(path, total, "episodes", every=REPORT_EVERY)
         try:
             with counting_episodes(reporter.add):
                 yield
@@ -179,7 +180,8 @@ def _whose(n: int, which: str, what: str) -> str:
 def _short(cell: dict) -> str:
     if cell["kind"] == "train":
         return f"train {cell['env']} {cell['method']} s{cell['seed']}"
-    what = cell["attack"] if cell["kind"] == "eval" else cell["adversary_kind"] + " adversary"
+    what = (cell["attack"] if cell["kind"] == "eval" else f"{cell['bound']} certification"
+            if cell["kind"] == "certify" else cell["adversary_kind"] + " adversary")
     return f"{cell['kind']} {cell['env']} {cell['method']} s{cell.get('run_seed')} {what}"
 
 
@@ -416,9 +418,13 @@ class RayPool:
 
 
 def _priority(cell: dict) -> tuple:
-    """Training first (longest first, δ-methods counted heavier), then adversaries, then evaluations."""
+    """Training first (longest first, each method's steps weighted by its registered cost), then
+    adversaries, then evaluations."""
     if cell["kind"] == "train":
-        return (0, -cell["steps"] * (1.0 if cell["algo"] in ("ppo", "dqn") else 1.4))
+        from ..algorithms import methods
+
+        spec = methods().get(cell["algo"])
+        return (0, -cell["steps"] * (spec.cost if spec is not None else 1.0))
     return (PHASES.index(cell["kind"]), 0)
 
 

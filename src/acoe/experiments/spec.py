@@ -20,6 +20,8 @@ A spec is YAML (a shipped preset, ``presets/bench/NAME.yaml``, or a file)::
                  eps: null,             # null: each attack's preset ε; or a list (an ε sweep)
                  eps_units: policy}     # ε units: policy (policy-input) | raw (the env's own
                                        # observation units; needs explicit eps), or a list of both
+    # certify: [0.01, 0.05]            # also certify every run at these ε (in eps_units; acoe
+    # certify_bound: ibp               #   certify: ACR or KL-bound columns), ibp | crown-ibp
     adversaries: [{kind: paad, steps: 100000, eps: 0.15, levels: [1, 3, 5]}]   # learned attackers,
                                        # one per victim; `levels`: evaluate saved checkpoint levels
     columns: [none, mad, pgd]          # the table's attack columns (default: every attack)
@@ -44,18 +46,9 @@ from ..errors import AcoeError, suggest
 SPEC_VERSION = 1
 TOP_KEYS = {"version", "name", "mirrors", "envs", "methods", "seeds", "steps", "set", "evaluation",
             "adversaries", "columns", "notes"}
-EVAL_KEYS = {"episodes", "seed", "n_envs", "attacks", "eps", "eps_preset", "eps_units"}
+EVAL_KEYS = {"episodes", "seed", "n_envs", "attacks", "eps", "eps_preset", "eps_units", "certify", "certify_bound"}
 METHOD_KEYS = {"name", "algo", "set", "steps", "runs"}
 ADVERSARY_KEYS = {"kind", "steps", "eps", "seed", "levels"}
-
-#: The paper's baselines and variants that have no implementation here yet: a spec may name
-#: them, and the report lists them as missing rather than dropping them.
-PLANNED_METHODS = {
-    "sa-ppo": "SA-PPO", "radial-ppo": "RADIAL-PPO", "wocar-ppo": "WocaR-PPO", "rad-ppo": "RAD-PPO",
-    "protected-ppo": "Protected-PPO", "carrl": "CARRL", "bcl": "BCL", "sa-dqn": "SA-DQN",
-    "radial-dqn": "RADIAL-DQN", "wocar-dqn": "WocaR-DQN", "rad-dqn": "RAD-DQN", "car-dqn": "CAR-DQN",
-}
-
 
 @dataclass
 class Method:
@@ -101,6 +94,8 @@ class GridSpec:
     raw: dict[str, Any] = field(default_factory=dict)
     preset_steps: dict[tuple[str, str], int] = field(default_factory=dict)
     eps_units: list[str] = field(default_factory=lambda: ["policy"])  # evaluation cells per units
+    certify: list[float] = field(default_factory=list)  # ε of the certification cells (none: no cells)
+    certify_bound: str = "ibp"  # their bound method (acoe.certify)
 
     def steps_for(self, env: str, method: Method) -> int:
         given = method.steps or self.envs[env].get("steps") or self.steps
@@ -258,8 +253,8 @@ def _existing_method(m: dict[str, Any], path: str, envs: list[str], before: list
 
 def parse_spec(data: dict[str, Any], where: str = "spec") -> GridSpec:
     """Validate a spec mapping; every error names the path of the bad entry."""
-    from ..algorithms import ALGORITHMS
-    from ..attacks.suite import expand, validate
+    from ..algorithms import methods as registered, planned_methods
+    from ..evaluation_suite import expand, validate
     from ..envs import env_info
 
     _unknown(data, TOP_KEYS, where)
@@ -301,13 +296,15 @@ def parse_spec(data: dict[str, Any], where: str = "spec") -> GridSpec:
             methods.append(_existing_method(m, path, list(envs), methods))
             continue
         algo = str(m["algo"])
-        known = list(ALGORITHMS) + list(PLANNED_METHODS)
+        implemented, planned = registered(), planned_methods()
+        known = list(implemented) + list(planned)
         if algo not in known:
             raise AcoeError(f"{path}.algo: unknown method '{algo}'{suggest(algo, known)}")
-        method = Method(name=str(m.get("name") or PLANNED_METHODS.get(algo, algo)), algo=algo,
+        default_name = planned[algo].label if algo in planned else algo
+        method = Method(name=str(m.get("name") or default_name), algo=algo,
                         overrides=_as_set(m.get("set"), f"{path}.set"),
                         steps=_int(m["steps"], f"{path}.steps", 1) if "steps" in m else None,
-                        missing=algo not in ALGORITHMS)
+                        missing=algo not in implemented)
         if any(method.name == o.name for o in methods):
             raise AcoeError(f"{path}.name: method name '{method.name}' is used twice")
         methods.append(method)
@@ -347,6 +344,13 @@ def parse_spec(data: dict[str, Any], where: str = "spec") -> GridSpec:
                 validate([a], eps, units)
         except AcoeError as exc:
             raise AcoeError(f"{where}.evaluation.attacks[{i}]: {exc}") from None
+    certify = ev.get("certify") or []
+    if not isinstance(certify, list):
+        raise AcoeError(f"{where}.evaluation.certify: expected a list of ε")
+    certify = list(dict.fromkeys(_eps(e, f"{where}.evaluation.certify[{i}]") for i, e in enumerate(certify)))
+    certify_bound = str(ev.get("certify_bound", "ibp"))
+    if certify_bound not in ("ibp", "crown-ibp"):
+        raise AcoeError(f"{where}.evaluation.certify_bound: use ibp or crown-ibp, got '{certify_bound}'")
     eps_preset = str(ev.get("eps_preset", "paper"))
     if eps_preset not in ("paper", "peers"):
         raise AcoeError(f"{where}.evaluation.eps_preset: use paper or peers, got '{eps_preset}'")
@@ -381,7 +385,7 @@ def parse_spec(data: dict[str, Any], where: str = "spec") -> GridSpec:
                     eval_seed=_int(ev.get("seed", 0), f"{where}.evaluation.seed"),
                     n_envs=_int(ev.get("n_envs", 1), f"{where}.evaluation.n_envs", 1),
                     attacks=attacks, eps=eps, eps_preset=eps_preset, adversaries=adversaries, columns=columns,
-                    raw=data, eps_units=eps_units)
+                    raw=data, eps_units=eps_units, certify=certify, certify_bound=certify_bound)
     _check_combinations(spec, where)
     return spec
 

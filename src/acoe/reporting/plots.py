@@ -16,8 +16,9 @@ from pathlib import Path
 
 import numpy as np
 
+from ..attacks.base import attack_label, parse_spec
 from ..experiments.cells import slug
-from .tables import ATTACK_LABELS, Results
+from .tables import Results
 
 
 def _plt():
@@ -93,7 +94,7 @@ def return_vs_eps(res: Results, out: Path) -> list[Path]:
                     raw = units == "raw"
                     if len(eps) >= 2:
                         paths += _line_plot(res, env, eps, [(sp, e, units) for e in eps],
-                                            f"{env}: {ATTACK_LABELS.get(attack, attack)}" + (" (raw ε)" if raw else ""),
+                                            f"{env}: {attack_label(attack)}" + (" (raw ε)" if raw else ""),
                                             f"attack ε ({'raw observation' if raw else 'policy-input'} units)", out,
                                             f"eps-{slug(env)}-{slug(sp)}" + ("-raw" if raw else ""))
     return paths
@@ -103,8 +104,6 @@ def attacker_strength(res: Results, out: Path) -> list[Path]:
     """Per env and attack with several settings of one numeric parameter (a timed attack's
     budget, a critical-point search depth, a learned attacker's checkpoint level): return
     against that parameter — the paper's long-horizon figures."""
-    from ..attacks.base import parse_spec
-
     paths = []
     for env in res.spec.envs:
         for attack in res.spec.columns:
@@ -126,7 +125,7 @@ def attacker_strength(res: Results, out: Path) -> list[Path]:
                 seen = sorted({(k[4] == "raw", k[3]) for k in res.scores if k[0] == env and k[2] == specs[i]})
                 keys.append((specs[i], seen[0][1], "raw" if seen[0][0] else "policy") if seen else (specs[i], 0.0, "policy"))
             paths += _line_plot(res, env, [xs[i] for i in order], keys,
-                                f"{env}: {ATTACK_LABELS.get(attack, attack)} by {key}", key, out,
+                                f"{env}: {attack_label(attack)} by {key}", key, out,
                                 f"strength-{slug(env)}-{slug(attack)}-{slug(key)}")
     return paths
 

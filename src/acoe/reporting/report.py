@@ -20,9 +20,9 @@ from .. import __version__
 from ..errors import AcoeError
 from ..rundir import atomic_write_text
 from . import plots
-from .tables import (EXPORT_FIELDS, Results, export_rows, results_table, robust_legend, robust_table, robust_to_csv,
-                     robust_to_latex, robust_to_markdown, score_matrices, spec_json, status_line, to_csv, to_latex,
-                     to_markdown)
+from .tables import (EXPORT_FIELDS, Results, certification_note, export_rows, results_table, robust_legend,
+                     robust_table, robust_to_csv, robust_to_latex, robust_to_markdown, score_matrices, spec_json,
+                     status_line, to_csv, to_latex, to_markdown)
 
 FORMATS = ("md", "tex", "csv")
 EXPORTS = ("rliable",)
@@ -103,6 +103,7 @@ def write_report(res: Results, out: Path, formats: tuple[str, ...] = FORMATS) ->
 <p class="note">acoe {__version__} · generated {stamp} · {html.escape(status_line(res))} ·
 mean ± std over seeds of the per-seed mean return ({res.spec.episodes} episodes each); best per column in bold; (k/n): k of the grid's n seeds have results so far</p>
 <h2>Results</h2>{_html_table(res)}
+{f'<p class="note">{html.escape(certification_note(res))}</p>' if certification_note(res) else ''}
 {f'<p class="note">— not implemented yet: {html.escape(", ".join(missing))}</p>' if missing else ''}
 <h2>Robust statistics</h2>
 <p class="note">rliable's statistics with the training run as the unit: IQM of run scores, a 95% CI from resampling runs, probability of improvement over {html.escape(res.baseline_name())}.</p>
@@ -115,6 +116,7 @@ mean ± std over seeds of the per-seed mean return ({res.spec.episodes} episodes
     atomic_write_text(out / "report.html", page)
     md = [f"# acoe benchmark: {res.spec.name}", "", res.spec.mirrors, "",
           f"acoe {__version__} · generated {stamp} · {status_line(res)}", "", "## Results", "", to_markdown(res),
+          *([certification_note(res), ""] if certification_note(res) else []),
           "## Robust statistics", "",
           robust_to_markdown(robust_table(res), res.baseline_name()),
           "## Plots", ""]

@@ -23,14 +23,11 @@ from pathlib import Path
 
 import numpy as np
 
+from ..attacks.base import attack_label
 from ..errors import AcoeError, suggest
-from ..experiments.cells import build_cells
+from ..experiments.cells import attack_specs, build_cells
 from ..experiments.spec import GridSpec
 from .stats import MIN_RUNS, eval_noise_ci, iqm, probability_of_improvement, stratified_bootstrap_ci
-
-ATTACK_LABELS = {"none": "Unperturbed", "random": "Random", "fgsm": "FGSM", "pgd": "PGD", "pgd-action": "PGD-action",
-                 "mad": "MAD", "worst": "Worst", "rs": "RS", "optimal": "Optimal", "paad": "PA-AD",
-                 "timed": "Timed", "critical": "Critical"}
 
 
 @dataclass
@@ -41,6 +38,8 @@ class Column:
     eps: float
     label: str
     eps_units: str = "policy"  # units of `eps` (policy | raw); a raw column's label says "(raw)"
+    kind: str = "attack"       # or "certify": `attack` is then the metric (acr | kl_bound), `spec` the bound method
+    better: str = "higher"     # which end of the column is bold: higher | lower
 
 
 @dataclass
@@ -54,6 +53,8 @@ class Results:
     run_paths: dict[tuple[str, str], list[str]] = field(default_factory=dict)  # (env, method) → run dirs
     baseline: str | None = None  # the method P(improvement) is measured against; None: the first one
     run_uids: dict[tuple[str, str, int], str] = field(default_factory=dict)  # (env, method, run seed) → run uid
+    #: certification results (`acoe.certify`) by (env, method, metric, bound, ε, ε units) → {seed: value}
+    certs: dict[tuple[str, str, str, str, float, str], dict[int, float]] = field(default_factory=dict)
 
     def baseline_name(self) -> str:
         """The method the robust statistics compare against: `baseline`, else the spec's first
@@ -64,8 +65,6 @@ class Results:
 
     def specs_of(self, attack: str) -> list[str]:
         """The grid's attack specs named `attack`, in spec order (``timed:budget=10``, ...)."""
-        from ..experiments.cells import attack_specs
-
         return [a for a in attack_specs(self.spec) if a.split(":", 1)[0] == attack]
 
     def columns(self) -> list[Column]:
@@ -78,7 +77,7 @@ class Results:
                 specs = self.specs_of(attack)
                 for sp in specs:
                     seen = sorted({(k[4] == "raw", k[3]) for k in self.scores if k[0] == env and k[2] == sp})
-                    label = ATTACK_LABELS.get(attack, attack)
+                    label = attack_label(attack)  # the attack class's `label`
                     if len(specs) > 1 and ":" in sp:
                         label += " " + sp.split(":", 1)[1]
                     if len(seen) > 1 or (seen and seen[0][0]):
@@ -139,6 +138,7 @@ def collect(spec: GridSpec, db_path: str | Path, out_root: str | Path = "runs/be
                 skey = (c["env"], c["method"], c["attack"], float(ev["eps"]), ev["eps_units"])
                 res.scores.setdefault(skey, {})[c["run_seed"]] = returns
                 res.run_uids[(c["env"], c["method"], c["run_seed"])] = ev["run_uid"]
+        _collect_certifications(res, db, cells, rows)
     return res
 
 
@@ -159,7 +159,7 @@ class TableCell:
 
 def results_table(res: Results) -> tuple[list[Column], list[tuple[str, list[TableCell]]]]:
     """(columns, rows): rows are (method name, one cell per column); best mean per column bold."""
-    cols = res.columns()
+    cols = with_certifications(res, res.columns())
     rows = []
     for m in res.spec.methods:
         cells = []
@@ -167,12 +167,14 @@ def results_table(res: Results) -> tuple[list[Column], list[tuple[str, list[Tabl
             if m.missing:
                 cells.append(TableCell(None, None, 0, text="—"))
                 continue
-            means = list(res.seed_means(col.env, m.name, col).values())
+            means = list((certification_values(res, m.name, col) if col.kind == "certify"
+                          else res.seed_means(col.env, m.name, col)).values())
             if not means:
                 cells.append(TableCell(None, None, 0, text="n/a"))
                 continue
             mu, sd = float(np.mean(means)), float(np.std(means))
-            text = f"{_fmt(mu)} ± {_fmt(sd, mu)}" if len(means) > 1 else _fmt(mu)  # one seed: no spread to show
+            fmt = CERT_FORMATS[col.attack] if col.kind == "certify" else _fmt
+            text = f"{fmt(mu)} ± {fmt(sd, mu)}" if len(means) > 1 else fmt(mu)  # one seed: no spread to show
             if len(means) < len(res.spec.seeds):  # a grid still running: say over how many
                 text += f" ({len(means)}/{len(res.spec.seeds)})"
             cells.append(TableCell(mu, sd, len(means), text=text))
@@ -180,7 +182,7 @@ def results_table(res: Results) -> tuple[list[Column], list[tuple[str, list[Tabl
     for j in range(len(cols)):
         values = [r[1][j].mean for r in rows if r[1][j].mean is not None]
         if values:
-            best = max(values)
+            best = min(values) if cols[j].better == "lower" else max(values)
             for r in rows:
                 if r[1][j].mean is not None and np.isclose(r[1][j].mean, best):
                     r[1][j].bold = True
@@ -307,6 +309,85 @@ def export_rows(res: Results) -> list[dict]:
                              "run_uid": res.run_uids.get((col.env, m, s), ""),
                              "score": float(np.mean(per_seed[s])), "episodes": int(len(per_seed[s]))})
     return rows
+
+
+# -- certification columns (acoe.certify) -------------------------------------------------
+CERT_METRICS = {"acr": ("ACR", "higher"), "kl_bound": ("KL bound", "lower")}
+
+
+def _collect_certifications(res: Results, db, cells: dict, rows: dict) -> None:
+    """Fill `res.certs` from the certification rows of the grid's finished runs (grid cells or
+    `acoe certify` by hand): per run the ACR (discrete actions) or the mean KL bound (Gaussian).
+    Where a run has several rows for one (bound, ε, units), the one with the grid's episodes and
+    seed wins, else the latest."""
+    runs = {}
+    for key, c in cells.items():
+        row = rows.get(key)
+        if c["kind"] == "train" and row is not None and row["status"] == "done" and row["run_uid"]:
+            runs[row["run_uid"]] = (c["env"], c["method"], c["seed"])
+    uids = list(runs)
+    found = []
+    for i in range(0, len(uids), 500):
+        chunk = uids[i:i + 500]
+        q = ",".join("?" * len(chunk))
+        found += db.conn.execute(f"SELECT * FROM certifications WHERE run_uid IN ({q})", chunk).fetchall()
+    spec = res.spec
+    found.sort(key=lambda r: (r["episodes"] == spec.episodes and r["seed"] == spec.eval_seed, r["created_at"]))
+    for r in found:
+        env, method, seed = runs[r["run_uid"]]
+        metric, value = ("acr", r["acr"]) if r["kind"] == "discrete" else ("kl_bound", r["kl_mean"])
+        if value is not None:
+            key = (env, method, metric, r["bound"], float(r["eps"]), r["eps_units"])
+            res.certs.setdefault(key, {})[seed] = float(value)
+
+
+def certification_columns(res: Results) -> list[Column]:
+    """One column per (env, metric, bound, ε, ε units) with certification results, e.g.
+    "ACR ε 0.01" (higher is better) or "KL bound ε 0.075 (raw)" (lower is better); a bound other
+    than IBP is named ("ACR ε 0.01 CROWN-IBP")."""
+    out = []
+    order = {m: i for i, m in enumerate(CERT_METRICS)}
+    for env, metric, bound, eps, units in sorted({k[:1] + k[2:] for k in res.certs},
+                                                  key=lambda k: (k[0], order[k[1]], k[4] == "raw", k[2], k[3])):
+        name, better = CERT_METRICS[metric]
+        label = f"{name} ε {eps:g}" + (" (raw)" if units == "raw" else "") + (f" {bound.upper()}" if bound != "ibp" else "")
+        out.append(Column(env, metric, bound, eps, label, units, kind="certify", better=better))
+    return out
+
+
+def with_certifications(res: Results, cols: list[Column]) -> list[Column]:
+    """`cols` with the certification columns after each env's own (envs in spec order)."""
+    certs = certification_columns(res)
+    if not certs:
+        return cols
+    envs = list(dict.fromkeys(list(res.spec.envs) + [c.env for c in cols]))
+    return [c for e in envs for c in cols + certs if c.env == e]
+
+
+def certification_values(res: Results, method: str, col: Column) -> dict[int, float]:
+    """{run seed: value} of a certification column for `method` (seed order)."""
+    per_seed = res.certs.get((col.env, method, col.attack, col.spec, col.eps, col.eps_units), {})
+    return dict(sorted(per_seed.items()))
+
+
+def certification_note(res: Results) -> str:
+    """What the certification columns show ("" where there are none)."""
+    cols = certification_columns(res)
+    if not cols:
+        return ""
+    parts = []
+    if any(c.attack == "acr" for c in cols):
+        parts.append("ACR: fraction of the clean evaluation states whose greedy action is certified over the ε-ball "
+                     "(higher is better)")
+    if any(c.attack == "kl_bound" for c in cols):
+        parts.append("KL bound: mean over those states of a certified upper bound on KL(π(s) ‖ π(ŝ)) over the ε-ball, "
+                     "nats (lower is better)")
+    return "; ".join(parts) + "; certified by acoe certify (IBP unless the column names CROWN-IBP); mean ± std over seeds."
+
+
+#: cell text of a certification column's values (a `_fmt`-like function of the value and its mean):
+#: ACRs with two decimals, KL bounds (they span many decades) with three significant digits
+CERT_FORMATS = {"acr": lambda x, like=None: f"{x:.2f}", "kl_bound": lambda x, like=None: f"{x:.3g}"}
 
 
 # -- renderers ----------------------------------------------------------------------------

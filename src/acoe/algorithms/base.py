@@ -1,0 +1,406 @@
+"""The training seam: `RobustPPO`, `RobustRecurrentPPO` and `RobustDQN` own one update loop each
+and call a method's **parts** (`Part`) at fixed points; with no parts they train exactly like
+stable-baselines3's PPO, sb3-contrib's RecurrentPPO and SB3's DQN (bit for bit on one seed).
+
+Hook points, in the order one iteration calls them:
+
+==================  ==========================================  ==================================
+hook                PPO (once per rollout)                      DQN (once per `train` call)
+==================  ==========================================  ==================================
+``rollout_start``   before the rollout is collected             —
+``after_collect``   after GAE, before the epochs                on the transitions stored since
+                                                                the last call, before the updates
+``advantages``      Â ``[T, E]`` float64 → Â' (chained)         —
+``loss``            every minibatch: extra terms added to the   every replay batch: extra terms
+                    PPO loss before its one backward pass       added to the TD loss
+``after_update``    after the epochs                            after the gradient steps
+==================  ==========================================  ==================================
+
+A part's auxiliary networks and optimizers (`Part.modules`) become attributes of the learner
+and are saved, loaded and checkpointed with it (state dicts in the SB3 zip). Its settings are
+the method's hyperparameter dataclass (`hp`, pickled with the model); each part logs under its
+own `prefix` (``{prefix}/{key}``, collected into the run's stats.csv), and the framework logs
+the wall time of its hooks as ``{prefix}/seconds``.
+"""
+
+from __future__ import annotations
+
+import time
+from contextlib import contextmanager
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from gymnasium import spaces
+from sb3_contrib import RecurrentPPO
+from stable_baselines3 import DQN, PPO
+from stable_baselines3.common.utils import explained_variance
+
+from ..errors import AcoeError
+
+
+class Part:
+    """One piece of a robust method (see the module docstring for when each hook runs).
+
+    Subclasses set `prefix` (their log prefix) and override the hooks they need. `hp` is the
+    method's hyperparameter dataclass. Parts draw randomness only from their own generators
+    (`Part.generator`) and build their networks inside `RobustMixin.part_rng`, so a part that
+    changes nothing leaves the policy's training bit for bit as without it.
+    """
+
+    prefix: ClassVar[str] = "part"
+    #: offset of this part's seeds from the run's seed (distinct per part class)
+    seed_offset: ClassVar[int] = 0
+
+    def __init__(self, hp: Any):
+        self.hp = hp
+
+    def setup(self, algo) -> None:
+        """Build networks and optimizers (called at construction and again at load)."""
+
+    def modules(self) -> dict[str, Any]:
+        """``{attribute name: nn.Module | Optimizer}`` saved with the learner."""
+        return {}
+
+    def wrap_env(self, env):
+        """The training VecEnv as this part needs it (e.g. recording raw rewards)."""
+        return env
+
+    def rollout_start(self, algo) -> None: ...
+
+    def after_collect(self, algo) -> None: ...
+
+    def advantages(self, algo, adv: torch.Tensor) -> torch.Tensor:
+        """The rollout's advantages ``[T, E]`` (float64, after the previous part's transform)."""
+        return adv
+
+    def loss(self, algo, batch, out: dict[str, Any]) -> dict[str, tuple[float, torch.Tensor]]:
+        """Extra loss terms for one minibatch: ``{name: (weight, scalar tensor)}``; the learner adds
+        ``weight·term`` to its loss and logs each term's mean as ``{prefix}/{name}``. `out` holds
+        the minibatch's forward results (PPO: values, log_prob, entropy, actions, mask; DQN: q)."""
+        return {}
+
+    def after_update(self, algo) -> None: ...
+
+    # helpers
+    def generator(self, algo, extra: int = 0) -> torch.Generator:
+        """A CPU generator seeded from the run's seed, this part's `seed_offset` and `extra`."""
+        return torch.Generator().manual_seed(int(algo.seed or 0) + self.seed_offset + extra)
+
+    def record(self, algo, key: str, value: float) -> None:
+        algo.logger.record(f"{self.prefix}/{key}", value)
+
+
+def _overrides(part: Part, hook: str) -> bool:
+    return getattr(type(part), hook) is not getattr(Part, hook)
+
+
+class RobustMixin:
+    """What RobustPPO, RobustRecurrentPPO and RobustDQN share: parts, their modules, saving.
+
+    `parts` is a tuple of `Part` classes, `hp` the method's settings; both are pickled with the
+    model, so a loaded model rebuilds the same parts.
+    """
+
+    def __init__(self, *args, parts: tuple[type[Part], ...] = (), hp: Any = None, **kwargs):
+        self.part_classes = tuple(parts)
+        self.hp = hp
+        super().__init__(*args, **kwargs)
+
+    @contextmanager
+    def part_rng(self, offset: int):
+        """Within the block the global torch RNG is seeded from the run's seed + `offset` and is
+        restored afterwards (networks of parts are initialized here)."""
+        with torch.random.fork_rng():
+            torch.manual_seed(int(self.seed or 0) + offset)
+            yield
+
+    def _setup_parts(self) -> None:
+        self._legacy_parts()
+        self.parts = [cls(self.hp) for cls in self.part_classes]
+        prefixes = [p.prefix for p in self.parts]
+        if len(set(prefixes)) != len(prefixes):
+            raise AcoeError(f"two parts share a log prefix: {prefixes}")
+        self._part_modules: list[str] = []
+        self.part_seconds = {p.prefix: 0.0 for p in self.parts}
+        for p in self.parts:
+            p.setup(self)
+            for name, module in p.modules().items():
+                if name in self._part_modules or name in self.__dict__:
+                    raise AcoeError(f"part {type(p).__name__}: module name '{name}' is taken")
+                setattr(self, name, module)
+                self._part_modules.append(name)
+        if self.env is not None:
+            self.env = self._wrap_for_parts(self.env)
+
+    def _legacy_parts(self) -> None:
+        """Models saved before the parts existed (DeltaPPO, DeltaLSTMPPO, DeltaDQN kept their
+        settings as `delta`): rebuild their parts from those settings."""
+        legacy = self.__dict__.get("delta")
+        if not self.part_classes and legacy is not None:
+            from .registry import legacy_parts
+
+            self.hp = legacy
+            self.part_classes = legacy_parts(self, legacy)
+
+    def _wrap_for_parts(self, env):
+        for p in self.parts:
+            env = p.wrap_env(env)
+        return env
+
+    def set_env(self, env, force_reset: bool = True) -> None:
+        super().set_env(self._wrap_for_parts(env), force_reset)
+
+    @property
+    def log_prefixes(self) -> tuple[str, ...]:
+        return tuple(p.prefix for p in self.parts)
+
+    def _excluded_save_params(self) -> list[str]:
+        return super()._excluded_save_params() + ["parts", "_part_modules", "part_seconds", *self._part_modules]
+
+    def _get_torch_save_params(self):
+        state_dicts, other = super()._get_torch_save_params()
+        return state_dicts + list(self._part_modules), other
+
+    def _call_parts(self, hook: str, *args) -> None:
+        for p in self.parts:
+            if _overrides(p, hook):
+                t0 = time.perf_counter()
+                getattr(p, hook)(self, *args)
+                self.part_seconds[p.prefix] += time.perf_counter() - t0
+
+    def _part_losses(self, batch, out: dict[str, Any], logs: dict[str, list[float]]) -> torch.Tensor | None:
+        """The weighted sum of every part's extra terms on this minibatch (None: no terms)."""
+        total = None
+        for p in self.parts:
+            if not _overrides(p, "loss"):
+                continue
+            t0 = time.perf_counter()
+            for name, (weight, term) in p.loss(self, batch, out).items():
+                logs.setdefault(f"{p.prefix}/{name}", []).append(float(term.detach()))
+                total = weight * term if total is None else total + weight * term
+            self.part_seconds[p.prefix] += time.perf_counter() - t0
+        return total
+
+    def _optimize(self, loss: torch.Tensor, batch, out: dict[str, Any] | None, logs: dict[str, list[float]]) -> None:
+        """One policy optimizer step on `loss` plus the parts' terms on `batch` (none where `out`
+        is None), with SB3's gradient clipping over all policy parameters."""
+        if out is not None:
+            terms = self._part_losses(batch, out, logs)
+            if terms is not None:
+                loss = loss + terms
+        self.policy.optimizer.zero_grad()
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(self.policy.parameters(), self.max_grad_norm)
+        self.policy.optimizer.step()
+
+    def _record_part_logs(self, logs: dict[str, list[float]]) -> None:
+        for key, values in logs.items():
+            self.logger.record(key, float(np.mean(values)))
+        for prefix, seconds in self.part_seconds.items():
+            self.logger.record(f"{prefix}/seconds", seconds)
+            self.part_seconds[prefix] = 0.0
+
+
+# -- PPO ----------------------------------------------------------------------------------------
+class RobustOnPolicyMixin(RobustMixin):
+    """The PPO-clip update with the parts' hooks; every SB3 PPO option kept (value clipping,
+    `target_kl` early stop, entropy and value weights, gradient clipping, advantage
+    normalization). Subclasses say how a minibatch is evaluated and masked."""
+
+    def _setup_model(self) -> None:
+        super()._setup_model()
+        self._setup_parts()
+
+    def collect_rollouts(self, env, callback, rollout_buffer, n_rollout_steps: int) -> bool:
+        self._call_parts("rollout_start")
+        return super().collect_rollouts(env, callback, rollout_buffer, n_rollout_steps)
+
+    # minibatch evaluation (feed-forward; the recurrent twin overrides these)
+    def _evaluate(self, batch, actions):
+        return self.policy.evaluate_actions(batch.observations, actions)
+
+    def _mask(self, batch):
+        return None
+
+    def train(self) -> None:
+        self._call_parts("after_collect")
+        if any(_overrides(p, "advantages") for p in self.parts):
+            t0 = time.perf_counter()
+            buf = self.rollout_buffer
+            adv = torch.as_tensor(buf.advantages, dtype=torch.float64)
+            for p in self.parts:
+                adv = p.advantages(self, adv)
+            buf.advantages = adv.numpy().astype(np.float32)
+            self.part_seconds[self.parts[0].prefix] += time.perf_counter() - t0
+        logs: dict[str, list[float]] = {}
+        self._ppo_update(logs)
+        self._call_parts("after_update")
+        self._record_part_logs(logs)
+
+    def _ppo_update(self, logs: dict[str, list[float]]) -> None:
+        """SB3's PPO update (the same operations in the same order), plus the parts' terms."""
+        self.policy.set_training_mode(True)
+        self._update_learning_rate(self.policy.optimizer)
+        clip_range = self.clip_range(self._current_progress_remaining)
+        clip_range_vf = None
+        if self.clip_range_vf is not None:
+            clip_range_vf = self.clip_range_vf(self._current_progress_remaining)
+        entropy_losses, pg_losses, value_losses, clip_fractions = [], [], [], []
+        extra = any(_overrides(p, "loss") for p in self.parts)
+        continue_training = True
+        for epoch in range(self.n_epochs):
+            approx_kl_divs = []
+            for batch in self.rollout_buffer.get(self.batch_size):
+                actions = batch.actions
+                if isinstance(self.action_space, spaces.Discrete):
+                    actions = batch.actions.long().flatten()
+                mask = self._mask(batch)
+                values, log_prob, entropy = self._evaluate(batch, actions)
+                values = values.flatten()
+                sel = (lambda t: t) if mask is None else (lambda t: t[mask])  # noqa: E731
+                advantages = batch.advantages
+                if mask is None:
+                    if self.normalize_advantage and len(advantages) > 1:
+                        advantages = (advantages - advantages.mean()) / (advantages.std() + 1e-8)
+                elif self.normalize_advantage:
+                    advantages = (advantages - advantages[mask].mean()) / (advantages[mask].std() + 1e-8)
+                ratio = torch.exp(log_prob - batch.old_log_prob)
+                policy_loss_1 = advantages * ratio
+                policy_loss_2 = advantages * torch.clamp(ratio, 1 - clip_range, 1 + clip_range)
+                policy_loss = -torch.mean(sel(torch.min(policy_loss_1, policy_loss_2)))
+                pg_losses.append(policy_loss.item())
+                clip_fractions.append(torch.mean(sel((torch.abs(ratio - 1) > clip_range).float())).item())
+                if clip_range_vf is None:
+                    values_pred = values
+                else:
+                    values_pred = batch.old_values + torch.clamp(values - batch.old_values, -clip_range_vf,
+                                                                 clip_range_vf)
+                if mask is None:
+                    value_loss = F.mse_loss(batch.returns, values_pred)
+                else:
+                    value_loss = torch.mean(((batch.returns - values_pred) ** 2)[mask])
+                value_losses.append(value_loss.item())
+                entropy_loss = -torch.mean(sel(-log_prob)) if entropy is None else -torch.mean(sel(entropy))
+                entropy_losses.append(entropy_loss.item())
+                loss = policy_loss + self.ent_coef * entropy_loss + self.vf_coef * value_loss
+                with torch.no_grad():
+                    log_ratio = log_prob - batch.old_log_prob
+                    approx_kl_div = torch.mean(sel((torch.exp(log_ratio) - 1) - log_ratio)).cpu().numpy()
+                    approx_kl_divs.append(approx_kl_div)
+                if self.target_kl is not None and approx_kl_div > 1.5 * self.target_kl:
+                    continue_training = False
+                    break
+                self._optimize(loss, batch, {"values": values, "log_prob": log_prob, "entropy": entropy,
+                                             "actions": actions, "mask": mask} if extra else None, logs)
+            self._n_updates += 1
+            if not continue_training:
+                break
+        explained_var = explained_variance(self.rollout_buffer.values.flatten(), self.rollout_buffer.returns.flatten())
+        self.logger.record("train/entropy_loss", np.mean(entropy_losses))
+        self.logger.record("train/policy_gradient_loss", np.mean(pg_losses))
+        self.logger.record("train/value_loss", np.mean(value_losses))
+        self.logger.record("train/approx_kl", np.mean(approx_kl_divs))
+        self.logger.record("train/clip_fraction", np.mean(clip_fractions))
+        self.logger.record("train/loss", loss.item())
+        self.logger.record("train/explained_variance", explained_var)
+        if hasattr(self.policy, "log_std"):
+            self.logger.record("train/std", torch.exp(self.policy.log_std).mean().item())
+        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
+        self.logger.record("train/clip_range", clip_range)
+        if clip_range_vf is not None:
+            self.logger.record("train/clip_range_vf", clip_range_vf)
+
+
+class RobustPPO(RobustOnPolicyMixin, PPO):
+    """SB3's PPO with a method's parts (see `Part`)."""
+
+
+class RobustRecurrentPPO(RobustOnPolicyMixin, RecurrentPPO):
+    """sb3-contrib's RecurrentPPO (LSTM policy) with a method's parts; minibatches are padded
+    sequences, so every mean is over the mask's valid steps."""
+
+    def _evaluate(self, batch, actions):
+        return self.policy.evaluate_actions(batch.observations, actions, batch.lstm_states, batch.episode_starts)
+
+    def _mask(self, batch):
+        return batch.mask > 1e-8
+
+
+# -- DQN ----------------------------------------------------------------------------------------
+@dataclass
+class TransitionExtras:
+    """Per-transition values stored beside SB3's replay buffer, at the same (position, env) slots:
+    ``arrays[name]`` is ``[buffer_size, n_envs, *shape]``. `pending(rb)` gives the positions
+    written since the last `mark_done(rb)`; the first call (a new learner, or one loaded with its
+    replay buffer but not its extras) gives every position that holds a transition."""
+
+    buffer_size: int
+    n_envs: int
+    arrays: dict[str, np.ndarray]
+    last_pos: int = 0
+    fresh: bool = True
+
+    @classmethod
+    def like(cls, rb, shapes: dict[str, tuple[int, ...]], dtype=np.float32) -> TransitionExtras:
+        return cls(rb.buffer_size, rb.n_envs,
+                   {k: np.zeros((rb.buffer_size, rb.n_envs, *s), dtype=dtype) for k, s in shapes.items()})
+
+    def pending(self, rb) -> np.ndarray:
+        """Buffer positions ``[P]`` to fill, oldest first (fewer than one ring between calls)."""
+        if self.fresh:
+            return np.arange(rb.buffer_size if rb.full else rb.pos)
+        if rb.pos >= self.last_pos:
+            return np.arange(self.last_pos, rb.pos)
+        return np.concatenate([np.arange(self.last_pos, rb.buffer_size), np.arange(0, rb.pos)])
+
+    def mark_done(self, rb) -> None:
+        self.last_pos, self.fresh = rb.pos, False
+
+
+class RobustDQN(RobustMixin, DQN):
+    """SB3's DQN with a method's parts (see `Part`). The action rule is the policy class's
+    (a method passes its own, e.g. δ-DQN's argmax Q − λδ)."""
+
+    def _setup_model(self) -> None:
+        super()._setup_model()
+        self._setup_parts()
+
+    def _on_step(self) -> None:
+        super()._on_step()
+        for p in self.parts:
+            step = getattr(p, "on_step", None)
+            if step is not None:
+                step(self)
+
+    def train(self, gradient_steps: int, batch_size: int = 100) -> None:
+        self.last_gradient_steps = gradient_steps
+        self._call_parts("after_collect")
+        logs: dict[str, list[float]] = {}
+        self._dqn_update(gradient_steps, batch_size, logs)
+        self._call_parts("after_update")
+        self._record_part_logs(logs)
+
+    def _dqn_update(self, gradient_steps: int, batch_size: int, logs: dict[str, list[float]]) -> None:
+        """SB3's DQN update (the same operations in the same order), plus the parts' terms."""
+        self.policy.set_training_mode(True)
+        self._update_learning_rate(self.policy.optimizer)
+        extra = any(_overrides(p, "loss") for p in self.parts)
+        losses = []
+        for _ in range(gradient_steps):
+            data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)
+            discounts = data.discounts if data.discounts is not None else self.gamma
+            with torch.no_grad():
+                next_q_values, _ = self.q_net_target(data.next_observations).max(dim=1)
+                next_q_values = next_q_values.reshape(-1, 1)
+                target_q_values = data.rewards + (1 - data.dones) * discounts * next_q_values
+            q_all = self.q_net(data.observations)
+            current_q_values = torch.gather(q_all, dim=1, index=data.actions.long())
+            loss = F.smooth_l1_loss(current_q_values, target_q_values)
+            losses.append(loss.item())
+            self._optimize(loss, data, {"q": q_all, "target": target_q_values} if extra else None, logs)
+        self._n_updates += gradient_steps
+        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
+        self.logger.record("train/loss", np.mean(losses))

@@ -1,0 +1,10 @@
+"""The paper's baselines that are not implemented yet: a grid spec may name them, and the report
+lists them as missing instead of dropping them. Each entry disappears once its method registers."""
+
+from .registry import planned
+
+for _name, _label in [("radial-ppo", "RADIAL-PPO"), ("wocar-ppo", "WocaR-PPO"), ("rad-ppo", "RAD-PPO"),
+                      ("protected-ppo", "Protected-PPO"), ("carrl", "CARRL"), ("bcl", "BCL"),
+                      ("radial-dqn", "RADIAL-DQN"), ("wocar-dqn", "WocaR-DQN"), ("rad-dqn", "RAD-DQN"),
+                      ("car-dqn", "CAR-DQN")]:
+    planned(_name, _label)
