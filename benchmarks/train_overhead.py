@@ -17,7 +17,8 @@ runs cannot skew.
     python benchmarks/train_overhead.py --steps 40960 --repeats 3
     python benchmarks/train_overhead.py --against a3b-ppo --steps 20480 --repeats 2
     python benchmarks/train_overhead.py --env CartPole-v1 --base dqn --against a3b-dqn --steps 20000 --repeats 2
-    python benchmarks/train_overhead.py --env ALE/Pong-v5 --base dqn --against a3b-dqn --steps 3000 --repeats 1
+    python benchmarks/train_overhead.py --env ALE/Pong-v5 --base dqn --against a3b-dqn --steps 3000 --repeats 1 \
+        --set learning_starts=1000
 """
 
 from __future__ import annotations
@@ -64,6 +65,7 @@ def main() -> None:
     ap.add_argument("--against", help="an acoe algorithm to time against acoe's --base (instead of plain SB3)")
     ap.add_argument("--base", default="ppo", help="the method --against is compared with (ppo or dqn)")
     ap.add_argument("--env", default="Hopper-v5")
+    ap.add_argument("--set", action="append", default=[], help="config override for both methods, e.g. learning_starts=500")
     args = ap.parse_args()
     if not args.against and (args.env != "Hopper-v5" or args.base != "ppo"):
         ap.error("the plain-SB3 comparison is PPO on Hopper-v5; use --against for other envs and bases")
@@ -82,7 +84,8 @@ def main() -> None:
                     algo = args.base if which == "acoe" else which
                     cmd = acoe_cli + ["train", "--env", args.env, "--algo", algo, "--seed", str(args.seed),
                                       "--steps", str(args.steps), "--out", str(out), "--device", "cpu",
-                                      "--db", str(Path(tmp) / "bench.db")]
+                                      "--db", str(Path(tmp) / "bench.db"), "--no-progress"]
+                    cmd += [f"--set={kv}" for kv in args.set]
                 else:
                     out.mkdir()
                     cmd = [sys.executable, "-c", PLAIN_SB3, str(args.steps), str(args.seed), str(out)]

@@ -282,3 +282,12 @@ def test_a_dry_run_leaves_a_zero_byte_database_alone(cli, tmp_path):
     assert code == 0, err
     assert "18 cells, 0 done" in out
     assert (tmp_path / "zero.db").stat().st_size == 0 and not (tmp_path / "zero.db-wal").exists()
+
+
+def test_attacks_refuse_policies_with_discrete_observations(cli, tmp_path):
+    code, _, err = cli("train", "--env", "FrozenLake-v1", "--steps", "256", "--out", "fl", "--no-progress",
+                       "--set", "n_steps=64", "--set", "n_envs=2", "--set", "n_minibatches=2", "--set", "n_epochs=1")
+    assert code == 0, err
+    code, _, err = cli("evaluate", "fl", "--attack", "mad", "--episodes", "1")
+    assert code == 2 and "Box" in err and "Traceback" not in err
+    assert len(err.strip().splitlines()) == 1

@@ -135,6 +135,7 @@ def test_sa_ppo_lowers_the_kl_mad_reaches(tmp_path):
         x_adv = attack(victim, x)
         with torch.no_grad():
             reached[algo] = float(kl(clean, victim.dist(x_adv)).mean())
+    print("max-KL reached by MAD at ε 0.1:", reached)
     assert reached["sa-ppo"] < 0.5 * reached["ppo"], reached
 
 
@@ -154,4 +155,5 @@ def test_sa_dqn_certifies_more_actions_than_dqn(tmp_path):
         with torch.no_grad():
             greedy = agent.model.policy.q_net(x).argmax(-1)
             rate[algo] = float(bounds.certified(agent.model.policy.q_net, lo, hi, greedy).float().mean())
+    print("certified-action rate at ε 0.05 (IBP):", rate)
     assert rate["sa-dqn"] > rate["dqn"] + 0.2, rate

@@ -92,6 +92,10 @@ class Attack:
 
     def check(self, victim) -> None:
         """Refuse, with the reason, a victim that lacks what this attack needs."""
+        space = getattr(getattr(victim, "model", None), "observation_space", None)
+        if space is not None and type(space).__name__ != "Box":
+            raise AcoeError(f"attack '{self.name}' perturbs vector or image (Box) observations; "
+                            f"this policy observes {space}")
         if getattr(victim, "recurrent", False) and not self.supports_recurrent:
             raise AcoeError(f"attack '{self.name}' does not support recurrent (LSTM) victims yet")
         for need in self.needs:
