@@ -87,6 +87,7 @@ def test_others_min_ignores_the_greedy_column():
 
 @pytest.mark.parametrize("algo,env,extra", [
     ("sa-ppo", "Pendulum-v1", {}), ("sa-ppo", "Pendulum-v1", {"solver": "convex", "bound": "ibp"}),
+    ("sa-ppo", "Hopper-v5", {"solver": "convex"}),  # float64 observations, a float32 network
     ("sa-ppo", "CartPole-v1", {}),
     ("sa-dqn", "CartPole-v1", {"bound": "ibp"}), ("sa-dqn", "CartPole-v1", {"solver": "pgd"}),
 ])

@@ -68,7 +68,8 @@ class CertifiedMargin(Part):
             from .. import bounds
 
             lo, hi = threat.box(x)
-            lo, hi = victim._sb3_obs(lo), victim._sb3_obs(hi)
+            dtype = next(q_net.parameters()).dtype  # the box in the network's precision
+            lo, hi = victim._sb3_obs(lo.to(dtype)), victim._sb3_obs(hi.to(dtype))
             lb = bounds.q_margin_lower(q_net, lo, hi, greedy, method="ibp")
             beta = 1.0 - frac  # CROWN-IBP's share: 1 at the start of the ramp, 0 at ε_max
             if h.bound == "crown-ibp" and beta > 0:

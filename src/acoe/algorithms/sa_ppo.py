@@ -125,7 +125,8 @@ class StateAdversarialKL(Part):
         from .. import bounds
 
         lo, hi = threat.box(x)
-        lo, hi = victim._sb3_obs(lo), victim._sb3_obs(hi)
+        dtype = next(algo.policy.parameters()).dtype  # the box in the network's precision (Hopper observations are float64)
+        lo, hi = victim._sb3_obs(lo.to(dtype)), victim._sb3_obs(hi.to(dtype))
         l_ibp, u_ibp = bounds.policy_output_bounds(algo.policy, lo, hi, method="ibp")
         if self.s.bound == "crown-ibp" and beta < 1:
             l_c, u_c = bounds.policy_output_bounds(algo.policy, lo, hi, method="crown-ibp")
