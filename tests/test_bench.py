@@ -34,7 +34,7 @@ def test_every_preset_loads_and_names_what_it_mirrors():
         assert spec.mirrors and spec.methods and spec.envs
     quick = load_spec("quick")
     assert [m.algo for m in quick.methods] == ["ppo", "a2b-ppo", "a3b-ppo"] and quick.steps == 300_000
-    assert [m.name for m in load_spec("paper-mujoco").methods if m.missing] == ["RADIAL", "WocaR", "Protected", "RAD"]
+    assert [m.name for m in load_spec("paper-mujoco").methods if m.missing] == ["WocaR", "Protected", "RAD"]
 
 
 @pytest.mark.parametrize("change, message", [

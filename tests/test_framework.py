@@ -160,14 +160,14 @@ def test_registry_feeds_specs_cli_and_scheduler(toy_method, tmp_path):
     from acoe.experiments.spec import parse_spec
 
     assert get_algo(toy_method).label == "Toy-PPO"
-    spec = parse_spec({"name": "g", "envs": ["CartPole-v1"], "methods": ["ppo", toy_method, "radial-ppo"],
+    spec = parse_spec({"name": "g", "envs": ["CartPole-v1"], "methods": ["ppo", toy_method, "wocar-ppo"],
                        "steps": 256, "evaluation": {"episodes": 1, "attacks": ["none"]}})
-    assert [(m.name, m.missing) for m in spec.methods] == [("ppo", False), (toy_method, False), ("RADIAL-PPO", True)]
+    assert [(m.name, m.missing) for m in spec.methods] == [("ppo", False), (toy_method, False), ("WocaR-PPO", True)]
     cell = {"kind": "train", "steps": 100}
     assert _priority({**cell, "algo": toy_method}) < _priority({**cell, "algo": "ppo"})  # cost 2 starts first
-    assert "radial-ppo" in planned_methods() and "radial-ppo" not in methods()
+    assert "wocar-ppo" in planned_methods() and "wocar-ppo" not in methods()
     with pytest.raises(AcoeError, match="not implemented yet"):
-        get_algo("radial-ppo")
+        get_algo("wocar-ppo")
     with pytest.raises(AcoeError, match="unknown algorithm 'toy-ppp'.*toy-ppo"):
         get_algo("toy-ppp")
 
@@ -186,7 +186,7 @@ def test_registering_a_name_twice_with_other_settings_is_refused(toy_method):
 def test_cli_lists_methods(cli):
     code, out, _ = cli("methods")
     assert code == 0
-    for name in ("ppo", "a3b-ppo", "sa-ppo", "a3b-dqn", "radial-ppo"):
+    for name in ("ppo", "a3b-ppo", "sa-ppo", "a3b-dqn", "radial-ppo", "carrl", "wocar-ppo"):
         assert name in out
 
 
@@ -216,3 +216,16 @@ def test_transition_extras_pending_positions_follow_the_ring():
     assert ex.pending(rb).tolist() == [4, 0, 1]
     fresh = TransitionExtras.like(rb, {"v": ()})  # e.g. loaded with its replay buffer: everything
     assert fresh.pending(rb).tolist() == [0, 1, 2, 3, 4]
+
+
+def test_the_docs_methods_table_lists_every_registered_method():
+    from pathlib import Path
+
+    text = (Path(__file__).resolve().parents[1] / "docs" / "methods.md").read_text()
+    table = text[text.index("<!-- METHODS TABLE"):text.index("<!-- END METHODS TABLE -->")]
+    listed = [line.split("|")[1].strip().strip("`") for line in table.splitlines()
+              if line.startswith("| `") and not line.startswith("| `--algo`")]
+    assert sorted(listed) == sorted(methods()), "docs/methods.md's table and the registry disagree"
+    for name, spec in methods().items():
+        row = next(line for line in table.splitlines() if line.startswith(f"| `{name}` |"))
+        assert ", ".join(spec.action_spaces) in row, (name, row)

@@ -158,24 +158,3 @@ def test_sa_dqn_certifies_more_actions_than_dqn(tmp_path):
             rate[algo] = float(bounds.certified(agent.model.policy.q_net, lo, hi, greedy).float().mean())
     print("certified-action rate at ε 0.05 (IBP):", rate)
     assert rate["sa-dqn"] > rate["dqn"] + 0.2, rate
-
-
-@pytest.mark.parametrize("algo,env", [("sa-ppo", "Pendulum-v1"), ("sa-dqn", "CartPole-v1")])
-def test_sa_methods_resume_after_an_interrupt(tmp_path, algo, env):
-    from acoe.training import resume
-
-    fast = PPO_FAST if algo == "sa-ppo" else DQN_FAST
-    cfg = resolve_config(env, algo, overrides=fast, extra={"steps": 1024, "seed": 0, "checkpoint_every": 512})
-
-    def stop(run):
-        if run.meta["steps_done"] >= 512 and run.meta["status"] == "running":
-            raise KeyboardInterrupt
-
-    with pytest.raises(AcoeError, match="interrupted"):
-        train(cfg, tmp_path / "run", progress=False, on_checkpoint=stop)
-    result = resume(tmp_path / "run", progress=False)
-    assert result.agent.model.num_timesteps >= 1024
-    assert [p.prefix for p in result.agent.model.parts] == ["sa"]
-    loaded = acoe.load(tmp_path / "run")
-    np.testing.assert_array_equal(loaded.evaluate(episodes=2, seed=0).returns,
-                                  result.agent.evaluate(episodes=2, seed=0).returns)

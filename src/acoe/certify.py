@@ -85,6 +85,12 @@ class StateBounds:
     kl: torch.Tensor | None = None
 
 
+def _uses_certified_rule(policy: Any) -> bool:
+    from .algorithms.carrl import _CertifiedRule
+
+    return isinstance(policy, _CertifiedRule)
+
+
 def _uses_delta_rule(policy: Any) -> bool:
     from .algorithms.delta_dqn import DeltaDQNPolicy
 
@@ -95,7 +101,8 @@ class Certifier:
     """Certified bounds for batches of policy inputs of one policy (a `Victim`).
 
     `kind` is ``discrete`` or ``continuous``; `rule` names what is bounded: ``q`` (Q-values),
-    ``q-lambda-delta`` (δ-DQN's Q − λ·δ), ``logits`` (categorical PPO), ``gaussian-mean``.
+    ``q-lambda-delta`` (δ-DQN's Q − λ·δ), ``logits`` (categorical PPO), ``gaussian-mean``, ``carrl``
+    (CARRL's argmax of certified lower bounds over its own ε_rob ball, of Q or of the logits).
     Construction checks the policy (one-line AcoeError where it is not supported).
     """
 
@@ -110,7 +117,12 @@ class Certifier:
         if isinstance(victim, ActorQVictim):
             raise AcoeError(f"certification does not support {type(policy).__name__} (SAC/TD3/DDPG actors); "
                             "it covers PPO/A2C/TRPO (Gaussian or categorical) and DQN policies")
-        if victim.kind == "q":
+        if victim.kind != "gaussian" and _uses_certified_rule(policy) and victim.decision:
+            self.rule = "carrl"
+            self.rob_eps = float(policy.carrl_eps)
+            split_last_linear(q_layers(policy) if victim.kind == "q" else actor_layers(policy))
+            self.n_actions = int(victim.action_space.n)
+        elif victim.kind == "q":
             if _uses_delta_rule(policy) and victim.decision:
                 self.rule = "q-lambda-delta"
                 self.lam = float(policy.robust_lambda)
@@ -141,8 +153,29 @@ class Certifier:
         lo, hi = threat.box(x)
         return (lo * 255.0, hi * 255.0) if self.victim.pixels else (lo, hi)
 
+    def _scores_bounds(self, lo: torch.Tensor, hi: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        layers = q_layers(self.policy) if self.victim.kind == "q" else actor_layers(self.policy)
+        return bound(layers, lo, hi, self.method)
+
+    def carrl_margin_lower(self, lo: torch.Tensor, hi: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+        """CARRL's rule argmax_a L_a(ŝ), L_a(ŝ) its certified lower bound of score a over B(ŝ, ε_rob):
+        for every ŝ in the box, L_{a*}(ŝ) ≥ the IBP lower bound of score a* over the box widened
+        by ε_rob (IBP is monotone in the box, and CARRL's bound is never looser than IBP), and
+        L_y(ŝ) ≤ score_y(ŝ) ≤ the upper bound over the box; their difference bounds the margin."""
+        wide = self.victim.threat(self.rob_eps, "policy")
+        scale = 255.0 if self.victim.pixels else 1.0
+        wlo = wide.box(lo / scale)[0] * scale
+        whi = wide.box(hi / scale)[1] * scale
+        low_a = ibp_layers(q_layers(self.policy) if self.victim.kind == "q" else actor_layers(self.policy),
+                           wlo, whi)[0].gather(1, actions.view(-1, 1))
+        _, up = self._scores_bounds(lo, hi)
+        margin = low_a - up
+        return margin.masked_fill(torch.nn.functional.one_hot(actions, self.n_actions).bool(), 0.0)
+
     def margin_lower(self, lo: torch.Tensor, hi: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
         """Lower bounds ``[B, n_actions]`` of s(a*) − s(y) over the SB3-input box, 0 at y = a*."""
+        if self.rule == "carrl":
+            return self.carrl_margin_lower(lo, hi, actions)
         if self.rule == "q":
             return q_margin_lower(self.policy, lo, hi, actions, self.method)
         spec = margin_spec(actions, self.n_actions, lo.dtype)

@@ -87,6 +87,7 @@ def train(
     device: Annotated[Optional[str], typer.Option(help="auto | cpu | cuda (auto uses a GPU where present)")] = None,
     vec_env: Annotated[Optional[str], typer.Option(help="dummy | subproc: training envs stepped in turn in this process, or one process each (faster for slow envs such as highway); the same results either way")] = None,
     resume: Annotated[Optional[Path], typer.Option(help="continue this killed run from its last checkpoint (from step 0 if it had none)")] = None,
+    from_: Annotated[Optional[Path], typer.Option("--from", help="wrap this finished run without training (a decision-time method: --algo carrl around a dqn run, carrl-ppo around a ppo run)")] = None,
     progress: Annotated[bool, typer.Option(help="show a progress bar")] = True,
     db: DbOption = None,
 ) -> None:
@@ -101,6 +102,16 @@ def train(
     if vec_env is not None:
         check_vec_env(vec_env)
     hook = _record_run(db)
+    if from_ is not None:
+        from .training import wrap
+
+        if any(v is not None for v in (env, seed, steps, config, resume)):
+            raise AcoeError("--from wraps a trained run with its saved config; pass only --from RUN --algo NAME "
+                            "(and optionally --set of the method's own keys, --out, --device)")
+        result = wrap(from_, algo, parse_set(set_), out, device=device, on_checkpoint=hook)
+        console.print(f"wrapped {result.run.meta['wrapped_from']} ({result.run.meta['steps_done']} steps) as "
+                      f"{algo} → {result.run.path}")
+        return
     if resume is not None:
         if any(v is not None for v in (env, seed, steps, out, config, set_)):
             raise AcoeError("--resume continues a run with its saved config; "

@@ -17,12 +17,13 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import VecNormalize
 
-from .agent import Agent, load_normalizer_stats
+from .agent import Agent, load, load_normalizer_stats
 from .algorithms import get_algo
 from .config import MAX_SEED, TrainConfig, check_device
 from .envs import make_vec_env
@@ -365,3 +366,59 @@ def _learn(run: RunDir, model, progress: bool, on_checkpoint) -> TrainResult:
         model.get_env().close()  # its env processes end with the run, not at garbage collection
     agent = Agent(model, cfg, obs_rms=obs_rms, run=run)
     return TrainResult(run=run, agent=agent, wall_time=time.time() - t0)
+
+
+def wrap(source: str | Path, algo: str, overrides: dict[str, Any] | None = None, out: str | Path | None = None,
+         device: str | None = None, on_checkpoint=None) -> TrainResult:
+    """A finished run of `algo` around the weights of the finished run `source`, trained by a
+    method `algo` wraps (`MethodSpec.wraps`: CARRL around a DQN) — nothing is trained. The new run
+    keeps the source's settings, steps, normalization statistics and learning curve; its own keys
+    come from its preset, then `overrides` (only its own keys: the training is the source's)."""
+    from .config import build_config, load_preset
+
+    spec = get_algo(algo)
+    if not spec.wraps:
+        raise AcoeError(f"--from: {algo} trains its own networks; only a decision-time method wraps a run "
+                        f"(e.g. carrl)")
+    src = RunDir.open(source)
+    if src.config.algo not in spec.wraps:
+        raise AcoeError(f"--from: {algo} wraps runs of {', '.join(spec.wraps)}, but {source} is a "
+                        f"{src.config.algo} run")
+    if not src.finished:
+        raise AcoeError(f"--from: run {source} is not finished ({src.meta['steps_done']}/{src.config.steps} steps)")
+    data = src.config.to_dict()
+    env = data.pop("env")
+    data.pop("algo")
+    own = set(spec.params.__dataclass_fields__) - set(data)
+    bad = sorted(set(overrides or {}) - own)
+    if bad:
+        raise AcoeError(f"--from keeps the trained run's settings; --set only {algo}'s own keys "
+                        f"({', '.join(sorted(own))}), not {', '.join(bad)}")
+    preset_name, preset_version, preset_values = load_preset(algo, env)
+    data.update({k: v for k, v in preset_values.items() if k in own})
+    data.update(overrides or {})
+    data.update(preset=preset_name, preset_version=preset_version)
+    if device is not None:
+        data["device"] = device
+    cfg = build_config(env, algo, spec.params, data, "--from")
+    if out is not None:
+        check_new_run_dir(out)
+    t0 = time.time()
+    trained = load_for_training(src.config, src.latest_checkpoint())
+    venv = trained.get_env()
+    model = spec.build(cfg, venv, cfg.device, None)
+    model.policy.load_state_dict(trained.policy.state_dict())
+    model.num_timesteps = int(trained.num_timesteps)
+    run = RunDir.create(Path("runs") / default_run_name(cfg), cfg, unique=True) if out is None else \
+        RunDir.create(Path(out), cfg)
+    with run.training_lock():
+        steps = int(src.meta["steps_done"])
+        run.save_checkpoint(model, steps, normalizer=model.get_vec_normalize_env(), keep=cfg.keep_checkpoints)
+        if src.curve_path.exists():
+            atomic_write_text(run.curve_path, src.curve_path.read_text())
+        run.save_meta(status="finished", steps_done=steps, wrapped_from=str(Path(source).resolve()),
+                      wrapped_uid=src.uid, versions=package_versions())
+    venv.close()
+    if on_checkpoint is not None:
+        on_checkpoint(run)
+    return TrainResult(run=run, agent=load(run.path, device=cfg.device), wall_time=time.time() - t0)

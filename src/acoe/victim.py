@@ -110,6 +110,14 @@ class Victim:
         """Policy input → what the SB3 network expects (it divides images by 255 itself)."""
         return x * 255.0 if self.pixels else x
 
+    def network_box(self, x: torch.Tensor, threat: ThreatModel, dtype: torch.dtype | None = None):
+        """The threat's box around policy inputs `x` ``[B, *obs]`` as SB3 network inputs (pixels
+        × 255) in `dtype` (the network's precision: Hopper's observations are float64)."""
+        lo, hi = threat.box(x)
+        if dtype is not None:
+            lo, hi = lo.to(dtype), hi.to(dtype)
+        return self._sb3_obs(lo), self._sb3_obs(hi)
+
     # -- differentiable views -----------------------------------------------------------
     @property
     def has_value(self) -> bool:
@@ -122,9 +130,9 @@ class Victim:
     def dist(self, x: torch.Tensor) -> ActionDist:
         """Action distribution at policy inputs `x` ``[B, *obs]``."""
         obs = self._sb3_obs(x.to(self.device))
+        if self.decision and self.kind != "gaussian" and hasattr(self.policy, "action_scores"):
+            return ActionDist(logits=self.policy.action_scores(obs))  # the policy's own acting rule
         if self.kind == "q":
-            if self.decision and hasattr(self.policy, "action_scores"):
-                return ActionDist(logits=self.policy.action_scores(obs))
             return ActionDist(logits=self.policy.q_net(obs))
         # the actor's head directly (SB3's get_distribution also builds a validated torch
         # Distribution on every call, which dominates the cost of batched PGD)

@@ -79,8 +79,16 @@ class Part:
     def loss(self, algo, batch, out: dict[str, Any]) -> dict[str, tuple[float, torch.Tensor]]:
         """Extra loss terms for one minibatch: ``{name: (weight, scalar tensor)}``; the learner adds
         ``weight·term`` to its loss and logs each term's mean as ``{prefix}/{name}``. `out` holds
-        the minibatch's forward results (PPO: values, log_prob, entropy, actions, mask; DQN: q)."""
+        the minibatch's forward results (PPO: values, log_prob, entropy, actions, mask, the
+        normalized advantages, clip_range, policy_loss; DQN: q, target, td_loss). Return (and
+        `record`) the same names on every call: stats.csv's columns are fixed by the first update."""
         return {}
+
+    def base_weight(self, algo) -> float:
+        """Weight of the learner's own objective on this minibatch — PPO's clipped surrogate, DQN's
+        TD loss — for methods that mix it with their own (RADIAL: 0.5 or κ; CAR-DQN: 0). The
+        learner multiplies the weights of all parts that override this hook."""
+        return 1.0
 
     def after_update(self, algo) -> None: ...
 
@@ -171,6 +179,14 @@ class RobustMixin:
                 getattr(p, hook)(self, *args)
                 self.part_seconds[p.prefix] += time.perf_counter() - t0
 
+    def _base_weight(self) -> float | None:
+        """Product of the parts' `base_weight` (None where no part sets one: nothing to multiply)."""
+        weight = None
+        for p in self.parts:
+            if _overrides(p, "base_weight"):
+                weight = p.base_weight(self) * (1.0 if weight is None else weight)
+        return weight
+
     def _part_losses(self, batch, out: dict[str, Any], logs: dict[str, list[float]]) -> torch.Tensor | None:
         """The weighted sum of every part's extra terms on this minibatch (None: no terms)."""
         total = None
@@ -249,7 +265,7 @@ class RobustOnPolicyMixin(RobustMixin):
         if self.clip_range_vf is not None:
             clip_range_vf = self.clip_range_vf(self._current_progress_remaining)
         entropy_losses, pg_losses, value_losses, clip_fractions = [], [], [], []
-        extra = any(_overrides(p, "loss") for p in self.parts)
+        extra = any(_overrides(p, "loss") or _overrides(p, "base_weight") for p in self.parts)
         continue_training = True
         for epoch in range(self.n_epochs):
             approx_kl_divs = []
@@ -293,8 +309,14 @@ class RobustOnPolicyMixin(RobustMixin):
                 if self.target_kl is not None and approx_kl_div > 1.5 * self.target_kl:
                     continue_training = False
                     break
-                self._optimize(loss, batch, {"values": values, "log_prob": log_prob, "entropy": entropy,
-                                             "actions": actions, "mask": mask} if extra else None, logs)
+                if extra:
+                    weight = self._base_weight()
+                    if weight is not None and weight != 1.0:  # a method that mixes the surrogate with its own
+                        loss = loss + (weight - 1.0) * policy_loss
+                    out = {"values": values, "log_prob": log_prob, "entropy": entropy, "actions": actions,
+                           "mask": mask, "advantages": advantages, "clip_range": clip_range,
+                           "policy_loss": policy_loss}
+                self._optimize(loss, batch, out if extra else None, logs)
             self._n_updates += 1
             if not continue_training:
                 break
@@ -330,6 +352,19 @@ class RobustRecurrentPPO(RobustOnPolicyMixin, RecurrentPPO):
 
 
 # -- DQN ----------------------------------------------------------------------------------------
+TD_LOSSES = ("huber", "min-sq-abs")
+
+
+def td_error_loss(err: torch.Tensor, kind: str = "huber") -> torch.Tensor:
+    """Elementwise loss of TD errors `err` (any shape): ``huber`` (SB3's smooth L1, δ = 1) or
+    ``min-sq-abs`` = min(err², |err|), the TD loss of RADIAL-DQN and CAR-DQN."""
+    if kind == "huber":
+        return F.smooth_l1_loss(err, torch.zeros_like(err), reduction="none")
+    if kind == "min-sq-abs":
+        return torch.minimum(err ** 2, err.abs())
+    raise AcoeError(f"unknown td_loss '{kind}' (use {', '.join(TD_LOSSES)})")
+
+
 @dataclass
 class TransitionExtras:
     """Per-transition values stored beside SB3's replay buffer, at the same (position, env) slots:
@@ -387,20 +422,33 @@ class RobustDQN(RobustMixin, DQN):
         """SB3's DQN update (the same operations in the same order), plus the parts' terms."""
         self.policy.set_training_mode(True)
         self._update_learning_rate(self.policy.optimizer)
-        extra = any(_overrides(p, "loss") for p in self.parts)
+        extra = any(_overrides(p, "loss") or _overrides(p, "base_weight") for p in self.parts)
+        double_q = bool(getattr(self.hp, "double_q", False))
+        td_loss = getattr(self.hp, "td_loss", "huber")
         losses = []
         for _ in range(gradient_steps):
             data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)
             discounts = data.discounts if data.discounts is not None else self.gamma
             with torch.no_grad():
-                next_q_values, _ = self.q_net_target(data.next_observations).max(dim=1)
-                next_q_values = next_q_values.reshape(-1, 1)
+                if double_q:  # the online network picks a', the target network values it
+                    best = self.q_net(data.next_observations).argmax(dim=1, keepdim=True)
+                    next_q_values = self.q_net_target(data.next_observations).gather(1, best)
+                else:
+                    next_q_values, _ = self.q_net_target(data.next_observations).max(dim=1)
+                    next_q_values = next_q_values.reshape(-1, 1)
                 target_q_values = data.rewards + (1 - data.dones) * discounts * next_q_values
             q_all = self.q_net(data.observations)
             current_q_values = torch.gather(q_all, dim=1, index=data.actions.long())
-            loss = F.smooth_l1_loss(current_q_values, target_q_values)
+            loss = td_error_loss(current_q_values - target_q_values, td_loss).mean() if td_loss != "huber" \
+                else F.smooth_l1_loss(current_q_values, target_q_values)
             losses.append(loss.item())
-            self._optimize(loss, data, {"q": q_all, "target": target_q_values} if extra else None, logs)
+            out = None
+            if extra:
+                out = {"q": q_all, "target": target_q_values, "td_loss": loss}
+                weight = self._base_weight()
+                if weight is not None and weight != 1.0:
+                    loss = weight * loss
+            self._optimize(loss, data, out, logs)
         self._n_updates += gradient_steps
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
         self.logger.record("train/loss", np.mean(losses))

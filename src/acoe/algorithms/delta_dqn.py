@@ -48,6 +48,8 @@ class DeltaDQNParams(BeliefParams, DQNParams):
     def validate(self, n_envs: int) -> None:
         super().validate(n_envs)
         self.validate_belief()
+        if self.dueling:
+            raise AcoeError("δ-DQN's Q − λδ networks are not dueling: leave dueling off")
         if self.delta_target not in ("min", "policy"):
             raise AcoeError(f"unknown delta_target '{self.delta_target}' (use min or policy)")
         if self.delta_r_at not in ("acting", "replay"):

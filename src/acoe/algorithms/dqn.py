@@ -30,10 +30,17 @@ class DQNParams:
     max_grad_norm: float = field(default=10.0, metadata={"help": "gradient clipping norm"})
     net_arch: list[int] = field(default_factory=lambda: [64, 64], metadata={"help": "Q-network hidden sizes (after the CNN for pixels)"})
     policy: str = field(default="mlp", metadata={"help": "mlp | cnn (Nature CNN, for pixels)"})
+    dueling: bool = field(default=False, metadata={"help": "dueling Q-network: V + A − mean(A), each stream net_arch"})
+    double_q: bool = field(default=False, metadata={"help": "double-DQN target: a' by the online net, valued by the target net"})
+    td_loss: str = field(default="huber", metadata={"help": "huber (SB3) | min-sq-abs: min(δ², |δ|) (RADIAL, CAR-DQN)"})
 
     def validate(self, n_envs: int) -> None:
+        from .base import TD_LOSSES
+
         if self.policy not in ("mlp", "cnn"):
             raise AcoeError(f"unknown policy '{self.policy}' (use mlp or cnn)")
+        if self.td_loss not in TD_LOSSES:
+            raise AcoeError(f"unknown td_loss '{self.td_loss}' (use {', '.join(TD_LOSSES)})")
         if not 0.0 <= self.exploration_final_eps <= self.exploration_initial_eps <= 1.0:
             raise AcoeError("need 0 ≤ exploration_final_eps ≤ exploration_initial_eps ≤ 1")
         schedule(self.learning_rate, self.lr_schedule)
@@ -42,8 +49,13 @@ class DQNParams:
 def dqn_kwargs(cfg, tensorboard_log: str | None, device: str) -> dict:
     """SB3 DQN constructor arguments (policy name first) for the resolved TrainConfig `cfg`."""
     hp: DQNParams = cfg.hp
+    policy: object = "CnnPolicy" if hp.policy == "cnn" else "MlpPolicy"
+    if hp.dueling:
+        from ..dueling import DuelingCnnPolicy, DuelingDQNPolicy
+
+        policy = DuelingCnnPolicy if hp.policy == "cnn" else DuelingDQNPolicy
     return dict(
-        policy="CnnPolicy" if hp.policy == "cnn" else "MlpPolicy",
+        policy=policy,
         learning_rate=schedule(hp.learning_rate, hp.lr_schedule), buffer_size=hp.buffer_size,
         learning_starts=hp.learning_starts, batch_size=hp.batch_size, tau=hp.tau,
         gamma=hp.gamma, train_freq=hp.train_freq, gradient_steps=hp.gradient_steps,

@@ -3,8 +3,6 @@ lists them as missing instead of dropping them. Each entry disappears once its m
 
 from .registry import planned
 
-for _name, _label in [("radial-ppo", "RADIAL-PPO"), ("wocar-ppo", "WocaR-PPO"), ("rad-ppo", "RAD-PPO"),
-                      ("protected-ppo", "Protected-PPO"), ("carrl", "CARRL"), ("bcl", "BCL"),
-                      ("radial-dqn", "RADIAL-DQN"), ("wocar-dqn", "WocaR-DQN"), ("rad-dqn", "RAD-DQN"),
-                      ("car-dqn", "CAR-DQN")]:
+for _name, _label in [("wocar-ppo", "WocaR-PPO"), ("rad-ppo", "RAD-PPO"), ("protected-ppo", "Protected-PPO"),
+                      ("bcl", "BCL"), ("wocar-dqn", "WocaR-DQN"), ("rad-dqn", "RAD-DQN")]:
     planned(_name, _label)

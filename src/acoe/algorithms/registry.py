@@ -56,7 +56,9 @@ class MethodSpec:
     `action_spaces` the gymnasium space class names it accepts; `cost` its wall time relative to
     its base at equal steps (scheduling only); `log_prefix` the prefix of the part whose logged
     keys name the run's stats.csv columns unprefixed; `victim` the ``module:Class`` of the
-    `Victim` adapter attacks use on its policies (None: chosen by policy class).
+    `Victim` adapter attacks use on its policies (None: chosen by policy class); `wraps` the
+    methods whose finished runs it can wrap without training (``acoe train --from RUN``: a
+    decision-time method around trained weights, CARRL around a DQN).
     """
 
     name: str
@@ -71,6 +73,7 @@ class MethodSpec:
     log_prefix: str = ""
     customize: Callable[[Any, dict], None] | None = None
     victim: str | None = None
+    wraps: tuple[str, ...] = ()
 
     def victim_adapter(self) -> type | None:
         """The `Victim` class attacks use on this method's policies (None: chosen by policy class)."""
@@ -116,7 +119,7 @@ def register(spec: MethodSpec) -> MethodSpec:
 def method(name: str, *, base: str, label: str, summary: str, parts: Callable[[Any], tuple] = _no_parts,
            action_spaces: tuple[str, ...] | None = None, preset: str | None = None, cost: float = 1.0,
            log_prefix: str = "", customize: Callable[[Any, dict], None] | None = None,
-           victim: str | None = None):
+           victim: str | None = None, wraps: tuple[str, ...] = ()):
     """Class decorator on a method's settings dataclass: registers the method `name`."""
     if base not in BASES:
         raise AcoeError(f"method {name}: unknown base '{base}' (use {', '.join(BASES)})")
@@ -125,7 +128,7 @@ def method(name: str, *, base: str, label: str, summary: str, parts: Callable[[A
         register(MethodSpec(name=name, params=params, base=base, label=label, summary=summary, parts=parts,
                             action_spaces=tuple(action_spaces or BASES[base][2]),
                             preset=preset or BASES[base][3], cost=cost, log_prefix=log_prefix,
-                            customize=customize, victim=victim))
+                            customize=customize, victim=victim, wraps=tuple(wraps)))
         return params
 
     return wrap

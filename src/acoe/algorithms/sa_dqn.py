@@ -11,9 +11,9 @@ With a* = argmax_a Q(s, a) (the current greedy action, no gradient) and hinge co
 * ``solver=pgd``: R = mean_s clamp(max_{y≠a*} Q(ŝ,y) − Q(ŝ,a*), min=−c), ŝ from `sa_pgd_steps`
   signed-gradient steps maximizing that margin in the ball (5 in SA-DQN's training).
 
-ε (policy-input units: [0, 1] pixels, so Atari's 1/255) ramps linearly from 0 to `sa_eps`
-between `sa_start` and `sa_start + sa_length` (fractions of the run's steps; SA-DQN starts at
-1.5M of 6M frames and ramps over 4M with its "smoothed" schedule — here linear, a deviation).
+ε (policy-input units: [0, 1] pixels, so Atari's 1/255) ramps from 0 to `sa_eps` between
+`sa_start` and `sa_start + sa_length` (fractions of the run's steps; SA-DQN starts at 1.5M of 6M
+frames and ramps over 4M) on SA-DQN's "smoothed" curve (`sa_schedule`, `acoe.schedules.ramp`).
 """
 
 from __future__ import annotations
@@ -46,11 +46,10 @@ class CertifiedMargin(Part):
         self.gen = self.generator(algo)
 
     def eps_fraction(self, algo) -> float:
+        from ..schedules import ramp
+
         h = self.hp
-        done = algo.num_timesteps / max(algo._total_timesteps, 1)
-        if h.sa_length <= 0:
-            return float(done >= h.sa_start)
-        return min(1.0, max(0.0, (done - h.sa_start) / h.sa_length))
+        return ramp(algo.num_timesteps / max(algo._total_timesteps, 1), h.sa_start, h.sa_length, h.sa_schedule)
 
     def loss(self, algo, data, out) -> dict:
         h = self.hp
@@ -106,6 +105,7 @@ class SADQNParams(DQNParams):
     sa_eps_units: str = field(default="policy", metadata={"help": "units of sa_eps: policy | raw"})
     sa_start: float = field(default=0.25, metadata={"help": "fraction of the run at which ε starts ramping from 0"})
     sa_length: float = field(default=2 / 3, metadata={"help": "fraction of the run over which ε ramps to sa_eps"})
+    sa_schedule: str = field(default="smoothed", metadata={"help": "ε ramp: smoothed (SA-DQN's) | linear | expo"})
     hinge_c: float = field(default=1.0, metadata={"help": "hinge constant c"})
     sa_pgd_steps: int = field(default=5, metadata={"help": "PGD steps of solver=pgd"})
     bound: str = field(default="crown-ibp", metadata={
@@ -113,17 +113,12 @@ class SADQNParams(DQNParams):
 
     def validate(self, n_envs: int) -> None:
         super().validate(n_envs)
-        from ..threat import check_units
-
         if self.solver not in ("convex", "pgd"):
             raise AcoeError(f"unknown solver '{self.solver}' (use convex or pgd)")
         if self.bound not in ("ibp", "crown-ibp"):
             raise AcoeError(f"unknown bound '{self.bound}' (use ibp or crown-ibp)")
         if self.kappa < 0 or not self.sa_eps >= 0 or self.hinge_c < 0 or self.sa_pgd_steps < 0:
             raise AcoeError("kappa, sa_eps, hinge_c and sa_pgd_steps must be non-negative")
-        if not (0 <= self.sa_start <= 1 and 0 <= self.sa_length <= 1):
-            raise AcoeError("sa_start and sa_length are fractions of the run, in [0, 1]")
-        try:
-            check_units(self.sa_eps_units)
-        except AcoeError as exc:
-            raise AcoeError(f"sa_eps_units: {exc}") from None
+        from ..schedules import check_ramp
+
+        check_ramp(self, "sa")

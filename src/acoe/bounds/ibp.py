@@ -98,6 +98,10 @@ def layers_of(module: nn.Module) -> list[nn.Module]:
         raise AcoeError("an MlpExtractor has two outputs: bound both branches with interval(), or use policy_output_bounds")
     if _own_forward(module, QNetwork):
         return preprocess_layers(module) + layers_of(module.features_extractor) + layers_of(module.q_net)
+    from ..dueling import DuelingHead
+
+    if isinstance(module, DuelingHead):
+        return layers_of(module.as_sequential())
     for cls in _LEAVES:
         if _own_forward(module, cls):
             return [module]

@@ -106,9 +106,23 @@ def q_layers(q_policy: Any) -> list[nn.Module]:
     return layers_of(q_policy)
 
 
+def dueling_streams(q_policy: Any):
+    """(trunk layers, value stream, advantage stream) of a dueling SB3 Q-network (a DQNPolicy or
+    QNetwork whose head is `acoe.dueling.DuelingHead`), else None."""
+    from stable_baselines3.dqn.policies import DQNPolicy
+
+    from ..dueling import DuelingHead
+
+    net = q_policy.q_net if isinstance(q_policy, DQNPolicy) else q_policy
+    head = getattr(net, "q_net", None)
+    if not isinstance(head, DuelingHead):
+        return None
+    return preprocess_layers(net) + layers_of(net.features_extractor), head.value, head.advantage
+
+
 def q_bounds(q_policy: Any, lo: Any, hi: Any, method: str = "ibp") -> Box:
-    """Bounds ``[N, A]`` on the Q-values of `q_policy` (see `q_layers`) over the box ``[lo, hi]``
-    of SB3 network inputs ``[N, *obs]``."""
+    """Bounds ``[N, A]`` on the Q-values of `q_policy` (see `q_layers`; a dueling head is bounded as
+    its equivalent MLP) over the box ``[lo, hi]`` of SB3 network inputs ``[N, *obs]``."""
     _check_method(method)
     lo, hi = check_box(lo, hi)
     layers = q_layers(q_policy)
@@ -194,6 +208,19 @@ def dueling_q_bounds(trunk: Any, value: Any, advantage: Any, lo: Any, hi: Any) -
     (weights ``[w_v; W_a − mean_rows(W_a)]``), so V, A and mean(A) are never bounded apart."""
     lo, hi = check_box(lo, hi)
     weight, bias, l, u = _dueling_fold(trunk, value, advantage, lo, hi)
+    return linear_box(weight, bias, l, u)
+
+
+def dueling_advantage_bounds(trunk: Any, advantage: Any, lo: Any, hi: Any) -> Box:
+    """IBP bounds ``[N, A]`` of a dueling network's centred advantage ``A − mean_a A`` over the box
+    (the mean folded into the advantage stream's last layer; V not included)."""
+    lo, hi = check_box(lo, hi)
+    if trunk is not None:
+        lo, hi = ibp_layers(layers_of(trunk), lo, hi)
+    body, last = split_last_linear(advantage)
+    l, u = ibp_layers(body, lo, hi)
+    weight = last.weight - last.weight.mean(0, keepdim=True)
+    bias = None if last.bias is None else last.bias - last.bias.mean()
     return linear_box(weight, bias, l, u)
 
 

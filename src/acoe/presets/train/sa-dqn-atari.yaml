@@ -1,7 +1,7 @@
 # SA-DQN for Atari: the DQN preset plus SA-DQN's regularizer, from chenhongge/SA_DQN
 # defaults.json and config/*_cov.json: ε 1/255 in [0, 1] pixels, hinge c 1, convex (CROWN-IBP
-# mixed into IBP) solver, ε ramped from 1.5M to 5.5M of 6M frames (here as fractions of the run,
-# linear instead of SA-DQN's "smoothed" curve), κ 0.005 (Pong, Freeway), 0.02 (BankHeist),
+# mixed into IBP) solver, ε ramped from 1.5M to 5.5M of 6M frames on its "smoothed" curve (here as
+# fractions of the run), κ 0.005 (Pong, Freeway), 0.02 (BankHeist),
 # 0.01 (RoadRunner). SA-DQN's dueling network, PER, single-frame input and Adam ε are not mirrored.
 version: 1
 inherit: dqn-atari

@@ -1,0 +1,8 @@
+# RADIAL-DQN (classic): the DQN preset with RADIAL-DQN's natural variant (dueling streams of the
+# preset's net_arch, double-DQN target, min(δ², |δ|)) and robust loss (κ 0.8, smoothed ε ramp over
+# the same fractions of the run as its Atari schedule). RADIAL publishes no settings for this
+# family: ε 0.05 in policy-input units is this project's choice (SA-DQN's classic preset's ε).
+version: 1
+inherit: dqn-classic
+defaults:
+  radial_eps: 0.05

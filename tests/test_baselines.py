@@ -1,0 +1,467 @@
+"""The certified-training baselines — RADIAL-PPO, RADIAL-DQN, CAR-DQN — their schedules, the DQN
+natural variants they build on (dueling head, double-DQN target, min(δ², |δ|)), the bounds they
+use, and that each reduces to its natural variant at robustness weight 0."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+import acoe
+from acoe import bounds
+from acoe.algorithms.base import Part, td_error_loss
+from acoe.algorithms.car_dqn import soft_worst
+from acoe.algorithms.radial import categorical_logp_bounds, gaussian_logp_bounds
+from acoe.config import resolve_config
+from acoe.dueling import DuelingHead
+from acoe.errors import AcoeError
+from acoe.schedules import ramp
+from acoe.training import train
+
+PPO_FAST = {"n_envs": "2", "n_steps": "128", "n_minibatches": "4", "n_epochs": "2"}
+DQN_FAST = {"learning_starts": "200", "train_freq": "4", "gradient_steps": "1", "target_update_interval": "100",
+            "buffer_size": "2000"}
+
+
+def _params(model) -> torch.Tensor:
+    return torch.cat([p.detach().flatten() for p in model.policy.parameters()])
+
+
+def _train(tmp_path, name, env, algo, steps, **over):
+    cfg = resolve_config(env, algo, overrides={k: str(v) for k, v in over.items()}, extra={"steps": steps, "seed": 3})
+    return train(cfg, tmp_path / name, progress=False).agent.model
+
+
+# -- schedules ------------------------------------------------------------------------------------
+def test_ramps_hand_computed():
+    assert ramp(0.1, 0.25, 0.5) == 0.0 and ramp(0.5, 0.25, 0.5) == 0.5 and ramp(0.8, 0.25, 0.5) == 1.0
+    # smoothed, m 0.25, β 4: at the mid point v = m / ((1 − m)·β + m) = 1/13; before it α·u⁴
+    assert ramp(0.25 + 0.5 * 0.25, 0.25, 0.5, "smoothed") == pytest.approx(1 / 13)
+    alpha = 1 / (0.25 ** 3 * 3.25)
+    assert ramp(0.25 + 0.5 * 0.1, 0.25, 0.5, "smoothed") == pytest.approx(alpha * 0.1 ** 4)
+    assert ramp(0.25 + 0.5 * 0.625, 0.25, 0.5, "smoothed") == pytest.approx(1 / 13 + (12 / 13) * 0.5)
+    # expo: floor at the start, geometric to the mid point, where r·ln r = m/((1 − m)·floor)
+    floor = 1e-10 / 0.075
+    assert ramp(0.0, 0.25, 0.5, "expo", floor=floor) == floor
+    v_mid = ramp(0.25 + 0.5 * 0.25, 0.25, 0.5, "expo", floor=floor)
+    r = v_mid / floor
+    assert r * math.log(r) == pytest.approx(0.25 / 0.75 / floor, rel=1e-9)
+    for kind in ("linear", "smoothed", "expo"):
+        values = [ramp(p, 0.25, 0.5, kind) for p in np.linspace(0, 1, 401)]
+        assert all(b >= a for a, b in zip(values, values[1:])) and values[-1] == 1.0
+        # continuous at the mid point
+        mid = 0.25 + 0.5 * 0.25
+        assert abs(ramp(mid - 1e-9, 0.25, 0.5, kind) - ramp(mid, 0.25, 0.5, kind)) < 1e-6
+    assert ramp(0.3, 0.3, 0.0) == 1.0 and ramp(0.29, 0.3, 0.0) == 0.0
+    with pytest.raises(ValueError, match="unknown schedule"):
+        ramp(0.5, 0, 1, "cosine")
+
+
+# -- dueling heads and their bounds ---------------------------------------------------------------
+@pytest.mark.parametrize("arch", [[], [8], [8, 6]])
+def test_dueling_head_as_one_mlp_is_exact_and_bounds_contain_samples(arch):
+    torch.manual_seed(0)
+    head = DuelingHead(5, 3, arch).double()
+    x = torch.randn(16, 5, dtype=torch.float64)
+    q = head(x)
+    torch.testing.assert_close(q, head.advantage(x) - head.advantage(x).mean(1, keepdim=True) + head.value(x))
+    torch.testing.assert_close(head.as_sequential()(x), q, rtol=0, atol=1e-12)
+    lo, hi = x - 0.1, x + 0.1
+    xs = (lo + (hi - lo) * torch.rand(500, 16, 5, dtype=torch.float64)).reshape(-1, 5)
+    qs = head(xs).reshape(500, 16, 3)
+    for method in ("ibp", "crown-ibp"):
+        l, u = bounds.bound(head, lo, hi, method)
+        assert bool(((qs >= l - 1e-12) & (qs <= u + 1e-12)).all()), method
+        l0, u0 = bounds.bound(head, x, x, method)
+        torch.testing.assert_close(l0, q, rtol=0, atol=1e-10)
+        torch.testing.assert_close(u0, q, rtol=0, atol=1e-10)
+    # as tight as bounding the two streams apart (tighter without hidden layers: one linear map)
+    l, u = bounds.bound(head, lo, hi, "ibp")
+    lf, uf = bounds.dueling_q_bounds(None, head.value, head.advantage, lo, hi)
+    assert bool((u - l <= uf - lf + 1e-12).all())
+    # the margin folded into the same layer: at least the difference of separate bounds
+    a = q.argmax(1)
+    margin = bounds.q_margin_lower(torch.nn.Sequential(head), lo, hi, a)
+    assert bool((margin >= l.gather(1, a.view(-1, 1)) - u - 1e-12).all())
+
+
+def test_dueling_advantage_bounds_contain_the_centred_advantage():
+    torch.manual_seed(1)
+    head = DuelingHead(4, 3, [6]).double()
+    x = torch.randn(8, 4, dtype=torch.float64)
+    lo, hi = x - 0.2, x + 0.2
+    l, u = bounds.dueling_advantage_bounds(None, head.advantage, lo, hi)
+    xs = (lo + (hi - lo) * torch.rand(400, 8, 4, dtype=torch.float64)).reshape(-1, 4)
+    adv = head.advantage(xs)
+    centred = (adv - adv.mean(1, keepdim=True)).reshape(400, 8, 3)
+    assert bool(((centred >= l - 1e-12) & (centred <= u + 1e-12)).all())
+
+
+def test_dueling_dqn_trains_saves_loads_and_certifies(cli, tmp_path):
+    code, _, err = cli("train", "--env", "CartPole-v1", "--algo", "dqn", "--steps", "400", "--out", "r", "--no-progress",
+                       "--set", "dueling=true", *[f"--set={k}={v}" for k, v in DQN_FAST.items()])
+    assert code == 0, err
+    agent = acoe.load(tmp_path / "r")
+    assert type(agent.model.policy.q_net.q_net).__name__ == "DuelingHead"
+    for bound in ("ibp", "crown-ibp"):
+        code, out, err = cli("certify", "r", "--eps", "0.01", "--episodes", "1", "--bound", bound)
+        assert code == 0, err
+
+
+# -- the DQN natural variants ---------------------------------------------------------------------
+class Probe(Part):
+    """Records what the learner hands the parts on each replay batch."""
+
+    prefix = "probe"
+    seen: list = []
+
+    def loss(self, algo, data, out):
+        pol = algo.policy
+        with torch.no_grad():
+            best = pol.q_net(data.next_observations).argmax(1, keepdim=True)
+            double = data.rewards + (1 - data.dones) * algo.gamma * pol.q_net_target(data.next_observations).gather(1, best)
+            err = out["q"].gather(1, data.actions.long()) - out["target"]
+        Probe.seen.append((out["target"].clone(), double, out["td_loss"].detach(), err))
+        return {}
+
+
+@pytest.mark.parametrize("td_loss", ["huber", "min-sq-abs"])
+def test_double_q_target_and_td_loss_are_what_the_learner_uses(td_loss):
+    from stable_baselines3.common.env_util import make_vec_env
+
+    from acoe.algorithms.base import RobustDQN
+    from acoe.algorithms.dqn import DQNParams
+
+    Probe.seen = []
+    hp = DQNParams(double_q=True, td_loss=td_loss)
+    model = RobustDQN("MlpPolicy", make_vec_env("CartPole-v1", n_envs=1, seed=0), seed=0, device="cpu",
+                      learning_starts=100, train_freq=4, target_update_interval=50, parts=(Probe,), hp=hp)
+    model.learn(400)
+    assert len(Probe.seen) > 50
+    for target, double, loss, err in Probe.seen:
+        torch.testing.assert_close(target, double)
+        torch.testing.assert_close(loss, td_error_loss(err, td_loss).mean())
+
+
+def test_td_error_losses_hand_computed():
+    err = torch.tensor([-3.0, -0.5, 0.0, 0.25, 2.0])
+    torch.testing.assert_close(td_error_loss(err, "min-sq-abs"), torch.tensor([3.0, 0.25, 0.0, 0.0625, 2.0]))
+    torch.testing.assert_close(td_error_loss(err, "huber"), torch.tensor([2.5, 0.125, 0.0, 0.03125, 1.5]))
+    with pytest.raises(AcoeError, match="unknown td_loss"):
+        td_error_loss(err, "l2")
+
+
+# -- RADIAL-PPO's log-likelihood bounds -----------------------------------------------------------
+def test_gaussian_logp_bounds_contain_every_mean_in_the_box():
+    torch.manual_seed(0)
+    n, d = 32, 3
+    lo = torch.randn(n, d, dtype=torch.float64)
+    hi = lo + torch.rand(n, d, dtype=torch.float64)
+    a = torch.randn(n, d, dtype=torch.float64)
+    log_std = torch.tensor([-0.3, 0.0, 0.4], dtype=torch.float64)
+    low, up = gaussian_logp_bounds(a, lo, hi, log_std)
+    mus = lo + (hi - lo) * torch.rand(1000, n, d, dtype=torch.float64)
+    dist = torch.distributions.Normal(mus, log_std.exp())
+    lp = dist.log_prob(a).sum(-1)
+    assert bool(((lp >= low - 1e-9) & (lp <= up + 1e-9)).all())
+    # attained: at the box corner farthest from a, and at a's projection onto the box
+    far = torch.where((hi - a).abs() > (lo - a).abs(), hi, lo)
+    near = torch.minimum(torch.maximum(a, lo), hi)
+    torch.testing.assert_close(torch.distributions.Normal(far, log_std.exp()).log_prob(a).sum(-1), low)
+    torch.testing.assert_close(torch.distributions.Normal(near, log_std.exp()).log_prob(a).sum(-1), up)
+
+
+def test_categorical_logp_bounds_contain_every_logit_vector_in_the_box():
+    torch.manual_seed(0)
+    n, k = 32, 4
+    lo = torch.randn(n, k, dtype=torch.float64)
+    hi = lo + 2 * torch.rand(n, k, dtype=torch.float64)
+    a = torch.randint(0, k, (n,))
+    low, up = categorical_logp_bounds(a, lo, hi)
+    z = lo + (hi - lo) * torch.rand(2000, n, k, dtype=torch.float64)
+    lp = torch.log_softmax(z, -1).gather(2, a.view(1, n, 1).expand(2000, n, 1)).squeeze(-1)
+    assert bool(((lp >= low - 1e-12) & (lp <= up + 1e-12)).all())
+    # attained at the corners: own logit low and the others high (lower), and the reverse (upper)
+    own = torch.nn.functional.one_hot(a, k).bool()
+    at = lambda z: torch.log_softmax(z, -1).gather(1, a.view(-1, 1)).squeeze(1)  # noqa: E731
+    torch.testing.assert_close(at(torch.where(own, lo, hi)), low)
+    torch.testing.assert_close(at(torch.where(own, hi, lo)), up)
+    low0, up0 = categorical_logp_bounds(a, lo, lo)
+    torch.testing.assert_close(low0, torch.log_softmax(lo, -1).gather(1, a.view(-1, 1)).squeeze(1))
+    torch.testing.assert_close(up0, low0)
+
+
+# -- parity with the natural variants ---------------------------------------------------------------
+@pytest.mark.parametrize("env,over", [
+    ("CartPole-v1", {"radial_weight": 0.0}),
+    ("Pendulum-v1", {"radial_eps": 0.0}),
+])
+def test_radial_ppo_at_weight_or_eps_zero_is_ppo_bit_for_bit(tmp_path, env, over):
+    plain = _train(tmp_path, "ppo", env, "ppo", 512, **PPO_FAST)
+    radial = _train(tmp_path, "radial", env, "radial-ppo", 512, radial_start=0, radial_length=0.5, **PPO_FAST, **over)
+    assert torch.equal(_params(plain), _params(radial))
+
+
+NATURAL = {"dueling": "true", "double_q": "true", "td_loss": "min-sq-abs"}
+
+
+@pytest.mark.parametrize("algo,over", [("radial-dqn", {"kappa": 1.0}), ("car-dqn", {"td_weight": 1.0})])
+def test_dqn_baselines_at_weight_zero_are_their_natural_variant_bit_for_bit(tmp_path, algo, over):
+    natural = _train(tmp_path, "dqn", "CartPole-v1", "dqn", 500, **DQN_FAST, **NATURAL)
+    robust = _train(tmp_path, algo, "CartPole-v1", algo, 500, **DQN_FAST, **over)
+    assert torch.equal(_params(natural), _params(robust))
+
+
+def test_natural_variant_with_everything_off_is_our_dqn(tmp_path):
+    plain = _train(tmp_path, "dqn", "CartPole-v1", "dqn", 500, **DQN_FAST)
+    natural = _train(tmp_path, "radial", "CartPole-v1", "radial-dqn", 500, **DQN_FAST, kappa=1.0, dueling="false",
+                     double_q="false", td_loss="huber")
+    assert torch.equal(_params(plain), _params(natural))
+
+
+# -- CAR-DQN's loss -------------------------------------------------------------------------------
+def test_soft_worst_lies_between_mean_and_max():
+    losses = torch.tensor([0.0, 1.0, 3.0])
+    p = torch.softmax(losses, 0)
+    assert float(soft_worst(losses, 1.0)) == pytest.approx(float((p * losses).sum()))
+    torch.manual_seed(0)
+    for lam in (0.1, 1.0, 10.0):
+        x = torch.rand(64) * 3
+        v = float(soft_worst(x, lam))
+        assert float(x.mean()) - 1e-6 <= v <= float(x.max()) + 1e-6
+    assert float(soft_worst(torch.tensor([0.0, 5.0]), 0.01)) == pytest.approx(5.0)
+
+
+def test_car_dqn_weighted_loss_is_at_least_the_mean_td_loss(tmp_path):
+    model = _train(tmp_path, "car", "CartPole-v1", "car-dqn", 600, **DQN_FAST, car_eps=0.05, car_start=0, car_length=0.5)
+    rows = (tmp_path / "car" / "stats.csv").read_text().splitlines()
+    header = rows[0].split(",")
+    table = [dict(zip(header, r.split(","))) for r in rows[1:]]
+    assert table and all(float(r["inf_loss"]) >= float(r["mean_loss"]) - 1e-6 for r in table)
+    # and the certified per-state loss is at least the nominal one, state by state
+    from acoe.algorithms.radial import q_bounds_over
+    from acoe.cacoe import training_victim
+
+    data = model.replay_buffer.sample(64)
+    with torch.no_grad():
+        q = model.q_net(data.observations)
+        y = data.rewards.flatten()
+        a = data.actions.long().view(-1, 1)
+        victim = training_victim(model, decision=False)
+        lower, upper = q_bounds_over(model, victim, data.observations, 0.05, "policy")
+        worst = torch.maximum((upper.gather(1, a).squeeze(1) - y).abs(), (lower.gather(1, a).squeeze(1) - y).abs())
+        nominal = (q.gather(1, a).squeeze(1) - y).abs()
+    assert bool((worst >= nominal - 1e-6).all())
+
+
+# -- end to end -----------------------------------------------------------------------------------
+@pytest.mark.parametrize("algo,env,extra,columns", [
+    ("radial-ppo", "CartPole-v1", {}, ("adv_surrogate", "logp_gap")),
+    ("radial-ppo", "Pendulum-v1", {}, ("adv_surrogate", "logp_gap")),
+    ("radial-dqn", "CartPole-v1", {}, ("overlap", "overlap_rate")),
+    ("car-dqn", "CartPole-v1", {}, ("inf_loss", "mean_loss")),
+    ("car-dqn", "CartPole-v1", {"solver": "pgd", "td_loss": "huber"}, ("inf_loss", "mean_loss")),
+])
+def test_baselines_train_end_to_end_through_the_cli(cli, tmp_path, algo, env, extra, columns):
+    fast = PPO_FAST if algo.endswith("ppo") else DQN_FAST
+    prefix = algo.split("-")[0]
+    ramp_keys = {f"{prefix}_start": "0", f"{prefix}_length": "0.5"}
+    over = [f"--set={k}={v}" for k, v in {**fast, **ramp_keys, **extra}.items()]
+    code, _, err = cli("train", "--env", env, "--algo", algo, "--steps", "512", "--out", "r", "--no-progress", *over)
+    assert code == 0, err
+    rows = (tmp_path / "r" / "stats.csv").read_text().splitlines()
+    header = rows[0].split(",")
+    last = dict(zip(header, rows[-1].split(",")))
+    assert float(last["eps"]) > 0
+    assert all(np.isfinite(float(last[c])) for c in columns), last
+    agent = acoe.load(tmp_path / "r")
+    assert [p.prefix for p in agent.model.parts] == [prefix]
+    code, out, err = cli("evaluate", "r", "--episodes", "2", "--attack", "pgd", "--eps", "0.05")
+    assert code == 0, err
+    code, out, err = cli("certify", "r", "--eps", "0.05", "--episodes", "1", "--bound", "ibp")
+    assert code == 0, err
+
+
+@pytest.mark.parametrize("algo,env,prefix", [
+    ("sa-ppo", "Pendulum-v1", "sa"), ("sa-dqn", "CartPole-v1", "sa"), ("radial-ppo", "Pendulum-v1", "radial"),
+    ("radial-dqn", "CartPole-v1", "radial"), ("car-dqn", "CartPole-v1", "car"),
+])
+def test_baselines_resume_after_an_interrupt(tmp_path, algo, env, prefix):
+    """Killed at a checkpoint, resumed: the same parts, and the same evaluation as a fresh load."""
+    from acoe.training import resume
+
+    fast = PPO_FAST if algo.endswith("ppo") else DQN_FAST
+    cfg = resolve_config(env, algo, overrides=fast, extra={"steps": 1024, "seed": 0, "checkpoint_every": 512})
+
+    def stop(run):
+        if run.meta["steps_done"] >= 512 and run.meta["status"] == "running":
+            raise KeyboardInterrupt
+
+    with pytest.raises(AcoeError, match="interrupted"):
+        train(cfg, tmp_path / "run", progress=False, on_checkpoint=stop)
+    result = resume(tmp_path / "run", progress=False)
+    assert result.agent.model.num_timesteps >= 1024
+    assert [p.prefix for p in result.agent.model.parts] == [prefix]
+    loaded = acoe.load(tmp_path / "run")
+    np.testing.assert_array_equal(loaded.evaluate(episodes=2, seed=0).returns,
+                                  result.agent.evaluate(episodes=2, seed=0).returns)
+
+
+@pytest.mark.parametrize("algo,key,value,match", [
+    ("radial-ppo", "radial_weight", "1.5", "radial_weight must be in"),
+    ("radial-ppo", "radial_schedule", "cosine", "unknown radial_schedule"),
+    ("radial-dqn", "kappa", "-0.1", "kappa must be in"),
+    ("radial-dqn", "radial_start", "2", "fractions of the run"),
+    ("car-dqn", "solver", "crown", "unknown solver"),
+    ("car-dqn", "car_lambda", "0", "car_lambda must be positive"),
+    ("dqn", "td_loss", "l2", "unknown td_loss"),
+    ("a3b-dqn", "dueling", "true", "not dueling"),
+    ("sa-dqn", "sa_schedule", "cosine", "unknown sa_schedule"),
+])
+def test_bad_baseline_settings_are_refused_before_training(cli, algo, key, value, match):
+    code, _, err = cli("train", "--env", "CartPole-v1", "--algo", algo, "--steps", "64", "--set", f"{key}={value}")
+    assert code != 0 and match in err, err
+    assert len(err.strip().splitlines()) == 1, err
+
+
+# -- CARRL ----------------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def dqn_run(tmp_path_factory):
+    path = tmp_path_factory.mktemp("carrl") / "dqn"
+    cfg = resolve_config("CartPole-v1", "dqn", overrides=DQN_FAST, extra={"steps": 1500, "seed": 1})
+    train(cfg, path, progress=False)
+    return path
+
+
+def _cartpole_states(n: int = 64) -> torch.Tensor:
+    torch.manual_seed(0)
+    return torch.randn(n, 4) * torch.tensor([0.5, 0.5, 0.1, 0.5])
+
+
+def test_carrl_from_a_dqn_run_keeps_its_weights_and_at_eps_zero_its_actions(cli, dqn_run, tmp_path):
+    code, out, err = cli("train", "--from", str(dqn_run), "--algo", "carrl", "--out", "w0", "--set", "carrl_eps=0")
+    assert code == 0, err
+    source, wrapped = acoe.load(dqn_run), acoe.load(tmp_path / "w0")
+    assert torch.equal(_params(source.model), _params(wrapped.model))
+    assert wrapped.run.meta["status"] == "finished" and wrapped.run.meta["steps_done"] == source.run.meta["steps_done"]
+    assert wrapped.run.meta["wrapped_uid"] == source.run.meta["uid"]
+    np.testing.assert_array_equal(source.evaluate(episodes=3, seed=0).returns, wrapped.evaluate(episodes=3, seed=0).returns)
+
+
+def test_carrl_never_acts_on_an_action_whose_certified_lower_bound_is_beaten(cli, dqn_run, tmp_path):
+    code, _, err = cli("train", "--from", str(dqn_run), "--algo", "carrl", "--out", "w", "--set", "carrl_eps=0.1")
+    assert code == 0, err
+    agent = acoe.load(tmp_path / "w")
+    x = _cartpole_states()
+    actions = torch.as_tensor(agent.act(x.numpy()))
+    lower, _ = bounds.q_bounds(agent.model.policy.q_net, x - 0.1, x + 0.1, method="crown-ibp")
+    chosen = lower.gather(1, actions.long().view(-1, 1)).squeeze(1)
+    assert bool((chosen >= lower.max(1).values - 1e-6).all())
+    plain = agent.model.policy.q_net(x).argmax(1)
+    assert bool((actions != plain).any()), "at ε_rob 0.1 some decisions should differ from argmax Q"
+    # attacks and certify see the same rule
+    victim = agent.victim()
+    assert torch.equal(victim.act(x).cpu(), actions.long())
+    code, _, err = cli("certify", "w", "--eps", "0.01", "--episodes", "1")
+    assert code == 0, err
+
+
+def test_carrl_certificates_hold_on_sampled_perturbations(cli, dqn_run, tmp_path):
+    from acoe.certify import Certifier
+
+    code, _, err = cli("train", "--from", str(dqn_run), "--algo", "carrl", "--out", "w", "--set", "carrl_eps=0.02")
+    assert code == 0, err
+    agent = acoe.load(tmp_path / "w")
+    victim = agent.victim()
+    cert = Certifier(victim, "crown-ibp")
+    assert cert.rule == "carrl"
+    x = _cartpole_states(128)
+    eps = 0.005
+    res = cert(x, victim.threat(eps))
+    assert 0 < int(res.certified.sum()) and bool((res.actions == victim.act(x)).all())
+    xs = x[res.certified]
+    for _ in range(20):
+        noise = (torch.rand_like(xs) * 2 - 1) * eps
+        assert bool((victim.act(xs + noise) == res.actions[res.certified]).all())
+
+
+def test_carrl_ppo_at_eps_zero_is_ppos_greedy_action(tmp_path):
+    plain = _train(tmp_path, "ppo", "CartPole-v1", "ppo", 512, **PPO_FAST)
+    carrl = _train(tmp_path, "carrl", "CartPole-v1", "carrl-ppo", 512, carrl_eps=0.0, **PPO_FAST)
+    assert torch.equal(_params(plain), _params(carrl))  # training is plain PPO
+    x = _cartpole_states().numpy()
+    np.testing.assert_array_equal(plain.predict(x, deterministic=True)[0], carrl.predict(x, deterministic=True)[0])
+
+
+def test_carrl_trains_like_dqn(tmp_path):
+    plain = _train(tmp_path, "dqn", "CartPole-v1", "dqn", 500, **DQN_FAST)
+    carrl = _train(tmp_path, "carrl", "CartPole-v1", "carrl", 500, **DQN_FAST)
+    assert torch.equal(_params(plain), _params(carrl))
+
+
+@pytest.mark.parametrize("args,match", [
+    (["--algo", "carrl", "--set", "learning_rate=0.1"], "only carrl's own keys"),
+    (["--algo", "radial-dqn"], "trains its own networks"),
+    (["--algo", "carrl-ppo"], "wraps runs of ppo"),
+    (["--algo", "carrl", "--env", "CartPole-v1"], "--from wraps a trained run"),
+])
+def test_bad_from_is_refused_in_one_line(cli, dqn_run, args, match):
+    code, _, err = cli("train", "--from", str(dqn_run), *args)
+    assert code != 0 and match in err, err
+    assert len(err.strip().splitlines()) == 1, err
+
+
+# -- behaviour at equal budget (one seed) -----------------------------------------------------------
+def _visited(agent, n_episodes: int = 3) -> torch.Tensor:
+    from acoe.victim import Victim
+
+    venv = agent.make_env(n_envs=1, seed=0)
+    obs, xs, episodes = venv.reset(), [], 0
+    victim = Victim.from_agent(agent)
+    while episodes < n_episodes:
+        xs.append(victim.to_input(obs))
+        obs, _, done, _ = venv.step(agent.model.predict(obs, deterministic=True)[0])
+        episodes += int(done[0])
+    return torch.cat(xs)
+
+
+@pytest.mark.slow
+def test_radial_dqn_certifies_more_actions_than_dqn(tmp_path):
+    """Same seed and budget (6,000 CartPole steps): RADIAL-DQN's certified-action rate at ε 0.05 on
+    the states its own greedy policy visits is higher than DQN's."""
+    over = {"learning_starts": "500", "train_freq": "4", "gradient_steps": "1", "target_update_interval": "250",
+            "exploration_fraction": "0.3", "net_arch": "[64, 64]"}
+    rate = {}
+    for algo, extra in (("dqn", {}), ("radial-dqn", {"radial_eps": "0.05", "kappa": "0.2", "radial_start": "0.1",
+                                                     "radial_length": "0.4"})):
+        agent = train(resolve_config("CartPole-v1", algo, overrides={**over, **extra}, extra={"steps": 6000, "seed": 0}),
+                      tmp_path / algo, progress=False).agent
+        x = _visited(agent)
+        lo, hi = agent.victim().threat(0.05).box(x)
+        with torch.no_grad():
+            greedy = agent.model.policy.q_net(x).argmax(-1)
+            rate[algo] = float(bounds.certified(agent.model.policy.q_net, lo, hi, greedy).float().mean())
+    print("certified-action rate at ε 0.05 (IBP):", rate)
+    assert rate["radial-dqn"] > rate["dqn"] + 0.2, rate
+
+
+@pytest.mark.slow
+def test_radial_ppo_narrows_its_certified_action_box(tmp_path):
+    """Same seed and budget on Pendulum: the IBP width of μ over the ε 0.05 ball, on the states each
+    policy visits, is smaller for RADIAL-PPO than for PPO."""
+    over = {"n_envs": "2", "n_steps": "256", "n_minibatches": "8", "n_epochs": "4"}
+    width = {}
+    for algo, extra in (("ppo", {}), ("radial-ppo", {"radial_eps": "0.05", "radial_start": "0.1",
+                                                     "radial_length": "0.3", "radial_schedule": "linear"})):
+        agent = train(resolve_config("Pendulum-v1", algo, overrides={**over, **extra}, extra={"steps": 8192, "seed": 0}),
+                      tmp_path / algo, progress=False).agent
+        x = _visited(agent, 1)
+        lo, hi = agent.victim().threat(0.05).box(x)
+        with torch.no_grad():
+            l, u = bounds.policy_output_bounds(agent.model.policy, lo, hi)
+        width[algo] = float((u - l).mean())
+    print("IBP width of μ at ε 0.05:", width)
+    assert width["radial-ppo"] < 0.7 * width["ppo"], width
