@@ -22,6 +22,7 @@ from acoe.schedules import ramp
 from acoe.training import train
 
 PPO_FAST = {"n_envs": "2", "n_steps": "128", "n_minibatches": "4", "n_epochs": "2"}
+WOCAR_FAST = {"q_epochs": "2", "q_minibatches": "4", "sa_warmup": "0.3"}
 DQN_FAST = {"learning_starts": "200", "train_freq": "4", "gradient_steps": "1", "target_update_interval": "100",
             "buffer_size": "2000"}
 
@@ -264,21 +265,23 @@ def test_car_dqn_weighted_loss_is_at_least_the_mean_td_loss(tmp_path):
     ("radial-dqn", "CartPole-v1", {}, ("overlap", "overlap_rate")),
     ("car-dqn", "CartPole-v1", {}, ("inf_loss", "mean_loss")),
     ("car-dqn", "CartPole-v1", {"solver": "pgd", "td_loss": "huber"}, ("inf_loss", "mean_loss")),
+    ("wocar-ppo", "Pendulum-v1", WOCAR_FAST, ("q_loss", "worst_q_mean", "weight", "sa/kl")),
+    ("wocar-ppo", "CartPole-v1", WOCAR_FAST, ("q_loss", "worst_q_mean", "weight", "sa/kl")),
 ])
 def test_baselines_train_end_to_end_through_the_cli(cli, tmp_path, algo, env, extra, columns):
     fast = PPO_FAST if algo.endswith("ppo") else DQN_FAST
     prefix = algo.split("-")[0]
-    ramp_keys = {f"{prefix}_start": "0", f"{prefix}_length": "0.5"}
+    ramp_keys = {} if prefix == "wocar" else {f"{prefix}_start": "0", f"{prefix}_length": "0.5"}
     over = [f"--set={k}={v}" for k, v in {**fast, **ramp_keys, **extra}.items()]
     code, _, err = cli("train", "--env", env, "--algo", algo, "--steps", "512", "--out", "r", "--no-progress", *over)
     assert code == 0, err
     rows = (tmp_path / "r" / "stats.csv").read_text().splitlines()
     header = rows[0].split(",")
     last = dict(zip(header, rows[-1].split(",")))
-    assert float(last["eps"]) > 0
+    assert float(last["sa/eps" if prefix == "wocar" else "eps"]) > 0
     assert all(np.isfinite(float(last[c])) for c in columns), last
     agent = acoe.load(tmp_path / "r")
-    assert [p.prefix for p in agent.model.parts] == [prefix]
+    assert [p.prefix for p in agent.model.parts] == ([prefix, "sa"] if prefix == "wocar" else [prefix])
     code, out, err = cli("evaluate", "r", "--episodes", "2", "--attack", "pgd", "--eps", "0.05")
     assert code == 0, err
     code, out, err = cli("certify", "r", "--eps", "0.05", "--episodes", "1", "--bound", "ibp")
@@ -288,12 +291,14 @@ def test_baselines_train_end_to_end_through_the_cli(cli, tmp_path, algo, env, ex
 @pytest.mark.parametrize("algo,env,prefix", [
     ("sa-ppo", "Pendulum-v1", "sa"), ("sa-dqn", "CartPole-v1", "sa"), ("radial-ppo", "Pendulum-v1", "radial"),
     ("radial-dqn", "CartPole-v1", "radial"), ("car-dqn", "CartPole-v1", "car"),
+    ("wocar-ppo", "Pendulum-v1", "wocar"),
 ])
 def test_baselines_resume_after_an_interrupt(tmp_path, algo, env, prefix):
     """Killed at a checkpoint, resumed: the same parts, and the same evaluation as a fresh load."""
     from acoe.training import resume
 
     fast = PPO_FAST if algo.endswith("ppo") else DQN_FAST
+    fast = {**fast, **WOCAR_FAST} if prefix == "wocar" else fast
     cfg = resolve_config(env, algo, overrides=fast, extra={"steps": 1024, "seed": 0, "checkpoint_every": 512})
 
     def stop(run):
@@ -304,7 +309,7 @@ def test_baselines_resume_after_an_interrupt(tmp_path, algo, env, prefix):
         train(cfg, tmp_path / "run", progress=False, on_checkpoint=stop)
     result = resume(tmp_path / "run", progress=False)
     assert result.agent.model.num_timesteps >= 1024
-    assert [p.prefix for p in result.agent.model.parts] == [prefix]
+    assert [p.prefix for p in result.agent.model.parts][0] == prefix
     loaded = acoe.load(tmp_path / "run")
     np.testing.assert_array_equal(loaded.evaluate(episodes=2, seed=0).returns,
                                   result.agent.evaluate(episodes=2, seed=0).returns)
@@ -320,6 +325,9 @@ def test_baselines_resume_after_an_interrupt(tmp_path, algo, env, prefix):
     ("dqn", "td_loss", "l2", "unknown td_loss"),
     ("a3b-dqn", "dueling", "true", "not dueling"),
     ("sa-dqn", "sa_schedule", "cosine", "unknown sa_schedule"),
+    ("wocar-ppo", "q_schedule", "stage", "unknown q_schedule"),
+    ("wocar-ppo", "q_tau", "0", "q_tau must be in"),
+    ("wocar-ppo", "worst_eps", "-1", "must be non-negative"),
 ])
 def test_bad_baseline_settings_are_refused_before_training(cli, algo, key, value, match):
     code, _, err = cli("train", "--env", "CartPole-v1", "--algo", algo, "--steps", "64", "--set", f"{key}={value}")
@@ -465,3 +473,84 @@ def test_radial_ppo_narrows_its_certified_action_box(tmp_path):
         width[algo] = float((u - l).mean())
     print("IBP width of μ at ε 0.05:", width)
     assert width["radial-ppo"] < 0.7 * width["ppo"], width
+
+
+# -- WocaR-PPO ------------------------------------------------------------------------------------
+def test_undominated_actions_hand_computed():
+    from acoe.algorithms.wocar import undominated
+
+    lo = torch.tensor([[0.0, 1.0, -2.0], [0.0, 0.0, 0.0]])
+    hi = torch.tensor([[2.0, 1.5, 0.9], [0.0, 0.0, 0.0]])
+    # row 0: max lower bound 1.0; action 2's upper bound 0.9 cannot reach it
+    assert undominated(lo, hi).tolist() == [[True, True, False], [True, True, True]]
+
+
+@pytest.fixture(scope="module")
+def pendulum_wocar(tmp_path_factory):
+    cfg = resolve_config("Pendulum-v1", "wocar-ppo", overrides={**PPO_FAST, **WOCAR_FAST},
+                         extra={"steps": 1024, "seed": 0})
+    return train(cfg, tmp_path_factory.mktemp("wocar") / "r", progress=False).agent.model
+
+
+def test_worst_action_search_stays_in_a_sound_ibp_box(pendulum_wocar):
+    from acoe.algorithms.wocar import WorstCaseCritic, worst_gaussian_action
+    from acoe.cacoe import training_victim
+
+    model = pendulum_wocar
+    part = next(p for p in model.parts if isinstance(p, WorstCaseCritic))
+    victim = training_victim(model)
+    torch.manual_seed(0)
+    x = torch.randn(64, 3) * torch.tensor([0.6, 0.6, 2.0])
+    threat = victim.threat(0.075)
+    lo, hi = victim.network_box(x, threat, torch.float32)
+    l, u = bounds.policy_output_bounds(model.policy, lo, hi)
+    # the box contains μ(ŝ) for sampled ŝ in the ball
+    with torch.no_grad():
+        for _ in range(50):
+            xs = lo + (hi - lo) * torch.rand_like(x)
+            mu = victim.dist(xs).mean
+            assert bool(((mu >= l - 1e-6) & (mu <= u + 1e-6)).all())
+    with torch.no_grad():
+        mu0 = victim.dist(x).mean
+    a = worst_gaussian_action(part.worst_q_target, x, mu0, l, u, 50)
+    assert bool(((a >= l) & (a <= u)).all())
+    with torch.no_grad():
+        assert bool((part.worst_q_target(x, a) <= part.worst_q_target(x, mu0) + 1e-6).all())
+    a_part = part.worst_actions(model, victim, x)
+    torch.testing.assert_close(a_part, a)
+
+
+def test_wocar_ppo_without_its_terms_is_ppo_bit_for_bit(tmp_path):
+    plain = _train(tmp_path, "ppo", "Pendulum-v1", "ppo", 512, **PPO_FAST)
+    wocar = _train(tmp_path, "wocar", "Pendulum-v1", "wocar-ppo", 512, q_weight=0.0, kappa=0.0, **PPO_FAST,
+                   **WOCAR_FAST)
+    assert torch.equal(_params(plain), _params(wocar))
+
+
+@pytest.mark.slow
+def test_worst_case_critic_is_below_the_policy_critic_on_the_same_states(tmp_path, pendulum_wocar):
+    """The worst-attack target r + γ·Q̲(s', a⁻) is never above the policy's r + γ·Q̲(s', μ(s')) on
+    the same transitions and critic (a⁻ minimizes over a box holding μ(s')); and trained on the same
+    rollouts (the policy as plain PPO: q_weight 0, κ 0) from the same initial critic, Q̲ with an
+    attacker set of radius 0.2 lies below the critic of the unattacked mean action (radius 0)."""
+    from acoe.algorithms.wocar import WorstCaseCritic
+    from acoe.cacoe import training_victim
+
+    model = pendulum_wocar
+    part = next(p for p in model.parts if isinstance(p, WorstCaseCritic))
+    victim = training_victim(model)
+    torch.manual_seed(1)
+    x_next = torch.randn(256, 3) * torch.tensor([0.6, 0.6, 2.0])
+    with torch.no_grad():
+        nominal = part.worst_q_target(x_next, victim.dist(x_next).mean)
+        worst = part.worst_q_target(x_next, part.worst_actions(model, victim, x_next))
+    assert bool((worst <= nominal + 1e-6).all()) and bool((worst < nominal - 1e-4).any())
+
+    over = {**PPO_FAST, "q_weight": 0.0, "kappa": 0.0, "q_epochs": "8", "q_minibatches": "8", "q_tau": "0.1",
+            "q_lr": "1e-3"}
+    q = {}
+    for name, eps in (("plain", 0.0), ("worst", 0.2)):
+        trained = _train(tmp_path, name, "Pendulum-v1", "wocar-ppo", 2048, worst_eps=eps, **over)
+        q[name] = next(p for p in trained.parts if isinstance(p, WorstCaseCritic)).q_taken
+    print("mean Q̲, mean Q on the last rollout:", float(q["worst"].mean()), float(q["plain"].mean()))
+    assert float(q["worst"].mean()) < float(q["plain"].mean())

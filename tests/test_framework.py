@@ -160,14 +160,14 @@ def test_registry_feeds_specs_cli_and_scheduler(toy_method, tmp_path):
     from acoe.experiments.spec import parse_spec
 
     assert get_algo(toy_method).label == "Toy-PPO"
-    spec = parse_spec({"name": "g", "envs": ["CartPole-v1"], "methods": ["ppo", toy_method, "wocar-ppo"],
+    spec = parse_spec({"name": "g", "envs": ["CartPole-v1"], "methods": ["ppo", toy_method, "rad-ppo"],
                        "steps": 256, "evaluation": {"episodes": 1, "attacks": ["none"]}})
-    assert [(m.name, m.missing) for m in spec.methods] == [("ppo", False), (toy_method, False), ("WocaR-PPO", True)]
+    assert [(m.name, m.missing) for m in spec.methods] == [("ppo", False), (toy_method, False), ("RAD-PPO", True)]
     cell = {"kind": "train", "steps": 100}
     assert _priority({**cell, "algo": toy_method}) < _priority({**cell, "algo": "ppo"})  # cost 2 starts first
-    assert "wocar-ppo" in planned_methods() and "wocar-ppo" not in methods()
+    assert "rad-ppo" in planned_methods() and "rad-ppo" not in methods()
     with pytest.raises(AcoeError, match="not implemented yet"):
-        get_algo("wocar-ppo")
+        get_algo("rad-ppo")
     with pytest.raises(AcoeError, match="unknown algorithm 'toy-ppp'.*toy-ppo"):
         get_algo("toy-ppp")
 
@@ -186,7 +186,7 @@ def test_registering_a_name_twice_with_other_settings_is_refused(toy_method):
 def test_cli_lists_methods(cli):
     code, out, _ = cli("methods")
     assert code == 0
-    for name in ("ppo", "a3b-ppo", "sa-ppo", "a3b-dqn", "radial-ppo", "carrl", "wocar-ppo"):
+    for name in ("ppo", "a3b-ppo", "sa-ppo", "a3b-dqn", "radial-ppo", "carrl", "wocar-ppo", "rad-ppo"):
         assert name in out
 
 

@@ -135,6 +135,16 @@ class StepRecorder(VecEnvWrapper):
         return obs, rewards, dones, infos
 
 
+def next_observations(algo, recorder: StepRecorder) -> np.ndarray:
+    """The observation after each rollout step ``[T, E, *obs]``: the next one in the buffer, the
+    truncated episode's own last one (from `recorder`), or (at the rollout's end) PPO's `_last_obs`."""
+    obs = algo.rollout_buffer.observations
+    nxt = np.concatenate([obs[1:], np.asarray(algo._last_obs, dtype=obs.dtype)[None]], 0)
+    for (t, i), o in recorder.terminal.items():
+        nxt[t, i] = o
+    return nxt
+
+
 class CACoE(Part):
     """The C-ACoE advantage correction (after each rollout: r_φ, beliefs, δ_R, δ̂; then
     Â − λ·δ̂; after the update: δ_ψ fitted to δ̂). Settings: the method's `DeltaPPOParams`."""
@@ -223,13 +233,8 @@ class CACoE(Part):
         return loss
 
     def next_inputs(self, algo) -> np.ndarray:
-        """The observation after each rollout step ``[T, E, *obs]``: the next one in the buffer,
-        the truncated episode's own last one, or (at the rollout's end) PPO's `_last_obs`."""
-        obs = algo.rollout_buffer.observations
-        nxt = np.concatenate([obs[1:], np.asarray(algo._last_obs, dtype=obs.dtype)[None]], 0)
-        for (t, i), o in self.recorder.terminal.items():
-            nxt[t, i] = o
-        return nxt
+        """The observation after each rollout step ``[T, E, *obs]`` (`next_observations`)."""
+        return next_observations(algo, self.recorder)
 
     # -- hooks ------------------------------------------------------------------------------
     def after_collect(self, algo) -> None:

@@ -3,6 +3,6 @@ lists them as missing instead of dropping them. Each entry disappears once its m
 
 from .registry import planned
 
-for _name, _label in [("wocar-ppo", "WocaR-PPO"), ("rad-ppo", "RAD-PPO"), ("protected-ppo", "Protected-PPO"),
+for _name, _label in [("rad-ppo", "RAD-PPO"), ("protected-ppo", "Protected-PPO"),
                       ("bcl", "BCL"), ("wocar-dqn", "WocaR-DQN"), ("rad-dqn", "RAD-DQN")]:
     planned(_name, _label)

@@ -1,0 +1,25 @@
+# The DQN-family baselines on CartPole-v1 (the DQN classic presets), attacked and certified in raw
+# observation units (CartPole is not normalized). DQN, SA-DQN and A3B-DQN share their training
+# cells with the sa-cartpole grid (same algo and --set). CARRL acts on its preset's ε_rob 0.05
+# (this project's choice) over its own plain DQN, whose weights are the DQN row's.
+version: 1
+name: baselines-cartpole
+mirrors: "DQN, SA-DQN, RADIAL-DQN, CAR-DQN, CARRL and A3B-DQN on CartPole-v1 × 3 seeds, under random, PGD and MAD, with the certified-action rate (RADIAL's ACR)"
+envs: [CartPole-v1]
+methods:
+  - {name: DQN, algo: dqn}
+  - {name: SA-DQN, algo: sa-dqn}
+  - {name: RADIAL-DQN, algo: radial-dqn}
+  - {name: WocaR-DQN, algo: wocar-dqn}
+  - {name: CAR-DQN, algo: car-dqn}
+  - {name: CARRL, algo: carrl}
+  - {name: A3B-DQN, algo: a3b-dqn}
+seeds: 3
+evaluation:
+  episodes: 50
+  seed: 0
+  n_envs: 10
+  attacks: [none, random, pgd, mad]
+  eps: [0.05, 0.1]
+  certify: [0.01, 0.05]
+  certify_bound: crown-ibp
