@@ -209,9 +209,11 @@ def test_radial_ppo_at_weight_or_eps_zero_is_ppo_bit_for_bit(tmp_path, env, over
 NATURAL = {"dueling": "true", "double_q": "true", "td_loss": "min-sq-abs"}
 
 
-@pytest.mark.parametrize("algo,over", [("radial-dqn", {"kappa": 1.0}), ("car-dqn", {"td_weight": 1.0})])
+@pytest.mark.parametrize("algo,over", [("radial-dqn", {"kappa": 1.0}), ("car-dqn", {"td_weight": 1.0}),
+                                       ("wocar-dqn", {"kappa_end": 1.0, "worst_ratio": 0.0, "dueling": "false"})])
 def test_dqn_baselines_at_weight_zero_are_their_natural_variant_bit_for_bit(tmp_path, algo, over):
-    natural = _train(tmp_path, "dqn", "CartPole-v1", "dqn", 500, **DQN_FAST, **NATURAL)
+    natural = _train(tmp_path, "dqn", "CartPole-v1", "dqn", 500, **DQN_FAST,
+                     **{**NATURAL, **({"dueling": "false"} if algo == "wocar-dqn" else {})})
     robust = _train(tmp_path, algo, "CartPole-v1", algo, 500, **DQN_FAST, **over)
     assert torch.equal(_params(natural), _params(robust))
 
@@ -267,21 +269,22 @@ def test_car_dqn_weighted_loss_is_at_least_the_mean_td_loss(tmp_path):
     ("car-dqn", "CartPole-v1", {"solver": "pgd", "td_loss": "huber"}, ("inf_loss", "mean_loss")),
     ("wocar-ppo", "Pendulum-v1", WOCAR_FAST, ("q_loss", "worst_q_mean", "weight", "sa/kl")),
     ("wocar-ppo", "CartPole-v1", WOCAR_FAST, ("q_loss", "worst_q_mean", "weight", "sa/kl")),
+    ("wocar-dqn", "CartPole-v1", {}, ("td", "radial", "worst_loss", "kappa")),
 ])
 def test_baselines_train_end_to_end_through_the_cli(cli, tmp_path, algo, env, extra, columns):
     fast = PPO_FAST if algo.endswith("ppo") else DQN_FAST
     prefix = algo.split("-")[0]
-    ramp_keys = {} if prefix == "wocar" else {f"{prefix}_start": "0", f"{prefix}_length": "0.5"}
+    ramp_keys = {} if algo == "wocar-ppo" else {f"{prefix}_start": "0", f"{prefix}_length": "0.5"}
     over = [f"--set={k}={v}" for k, v in {**fast, **ramp_keys, **extra}.items()]
     code, _, err = cli("train", "--env", env, "--algo", algo, "--steps", "512", "--out", "r", "--no-progress", *over)
     assert code == 0, err
     rows = (tmp_path / "r" / "stats.csv").read_text().splitlines()
     header = rows[0].split(",")
     last = dict(zip(header, rows[-1].split(",")))
-    assert float(last["sa/eps" if prefix == "wocar" else "eps"]) > 0
+    assert float(last["sa/eps" if algo == "wocar-ppo" else "eps"]) > 0
     assert all(np.isfinite(float(last[c])) for c in columns), last
     agent = acoe.load(tmp_path / "r")
-    assert [p.prefix for p in agent.model.parts] == ([prefix, "sa"] if prefix == "wocar" else [prefix])
+    assert [p.prefix for p in agent.model.parts] == ([prefix, "sa"] if algo == "wocar-ppo" else [prefix])
     code, out, err = cli("evaluate", "r", "--episodes", "2", "--attack", "pgd", "--eps", "0.05")
     assert code == 0, err
     code, out, err = cli("certify", "r", "--eps", "0.05", "--episodes", "1", "--bound", "ibp")
@@ -291,14 +294,14 @@ def test_baselines_train_end_to_end_through_the_cli(cli, tmp_path, algo, env, ex
 @pytest.mark.parametrize("algo,env,prefix", [
     ("sa-ppo", "Pendulum-v1", "sa"), ("sa-dqn", "CartPole-v1", "sa"), ("radial-ppo", "Pendulum-v1", "radial"),
     ("radial-dqn", "CartPole-v1", "radial"), ("car-dqn", "CartPole-v1", "car"),
-    ("wocar-ppo", "Pendulum-v1", "wocar"),
+    ("wocar-ppo", "Pendulum-v1", "wocar"), ("wocar-dqn", "CartPole-v1", "wocar"),
 ])
 def test_baselines_resume_after_an_interrupt(tmp_path, algo, env, prefix):
     """Killed at a checkpoint, resumed: the same parts, and the same evaluation as a fresh load."""
     from acoe.training import resume
 
     fast = PPO_FAST if algo.endswith("ppo") else DQN_FAST
-    fast = {**fast, **WOCAR_FAST} if prefix == "wocar" else fast
+    fast = {**fast, **WOCAR_FAST} if algo == "wocar-ppo" else fast
     cfg = resolve_config(env, algo, overrides=fast, extra={"steps": 1024, "seed": 0, "checkpoint_every": 512})
 
     def stop(run):
@@ -328,6 +331,9 @@ def test_baselines_resume_after_an_interrupt(tmp_path, algo, env, prefix):
     ("wocar-ppo", "q_schedule", "stage", "unknown q_schedule"),
     ("wocar-ppo", "q_tau", "0", "q_tau must be in"),
     ("wocar-ppo", "worst_eps", "-1", "must be non-negative"),
+    ("wocar-dqn", "dueling", "true", "not dueling"),
+    ("wocar-dqn", "kappa_end", "2", "kappa_end and worst_ratio"),
+    ("wocar-dqn", "wocar_schedule", "cosine", "unknown wocar_schedule"),
 ])
 def test_bad_baseline_settings_are_refused_before_training(cli, algo, key, value, match):
     code, _, err = cli("train", "--env", "CartPole-v1", "--algo", algo, "--steps", "64", "--set", f"{key}={value}")
@@ -554,3 +560,30 @@ def test_worst_case_critic_is_below_the_policy_critic_on_the_same_states(tmp_pat
         q[name] = next(p for p in trained.parts if isinstance(p, WorstCaseCritic)).q_taken
     print("mean Q̲, mean Q on the last rollout:", float(q["worst"].mean()), float(q["plain"].mean()))
     assert float(q["worst"].mean()) < float(q["plain"].mean())
+
+
+# -- WocaR-DQN ------------------------------------------------------------------------------------
+def test_wocar_dqn_worst_target_is_never_above_the_greedy_one(tmp_path):
+    """min of Q̲(s') over the attacker-reachable actions (IBP at ε_w) ≤ Q̲(s', argmax Q(s')): the
+    greedy action is always reachable, and a larger radius can only lower the minimum."""
+    from acoe.algorithms.radial import q_bounds_over
+    from acoe.algorithms.wocar import undominated
+    from acoe.algorithms.wocar_dqn import WorstAttackQ
+    from acoe.cacoe import training_victim
+
+    model = _train(tmp_path, "w", "CartPole-v1", "wocar-dqn", 600, **DQN_FAST, wocar_length=0.5)
+    part = next(p for p in model.parts if isinstance(p, WorstAttackQ))
+    victim = training_victim(model, decision=False)
+    x = _cartpole_states(256)
+    with torch.no_grad():
+        w, greedy = part.worst_q(x), model.q_net(x).argmax(1, keepdim=True)
+        at_greedy = w.gather(1, greedy).squeeze(1)
+        mins = []
+        for eps in (0.0, 0.05, 0.2):
+            lo, hi = q_bounds_over(model, victim, x, eps, "policy")
+            reach = undominated(lo, hi)
+            assert bool(reach.gather(1, greedy).all())
+            mins.append(w.masked_fill(~reach, float("inf")).min(-1).values)
+    assert bool((mins[0] <= at_greedy + 1e-6).all())
+    assert bool((mins[1] <= mins[0] + 1e-6).all()) and bool((mins[2] <= mins[1] + 1e-6).all())
+    assert bool((mins[2] < at_greedy - 1e-6).any())

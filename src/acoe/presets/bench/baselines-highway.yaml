@@ -1,0 +1,20 @@
+# The PPO-family baselines on highway-fast-v0 (the paper's Table 1) at a CPU budget: 100k steps
+# per run (the paper trains longer; PPO here runs at about 50 env steps/s per core), under MAD
+# ε 0.15 and PGD ε 0.1 (the env family's ε presets). CARRL is this project's PPO variant (no source
+# says how the paper applied it to PPO); its training is the PPO row's, bit for bit. Add merge-v0
+# with --set or a copy of this file where the budget allows.
+version: 1
+name: baselines-highway
+mirrors: "Table 1's highway-fast-v0 column at 100k steps × 3 seeds: PPO, RADIAL-PPO, WocaR-PPO, CARRL (PPO, ours), A2B, A3B under none, MAD ε 0.15 and PGD ε 0.1"
+envs: [highway-fast-v0]
+methods:
+  - {name: PPO, algo: ppo}
+  - {name: "CARRL (PPO, ours)", algo: carrl-ppo}
+  - {name: RADIAL, algo: radial-ppo}
+  - {name: WocaR, algo: wocar-ppo}
+  - {name: A2B, algo: a2b-ppo}
+  - {name: A3B, algo: a3b-ppo}
+seeds: 3
+steps: 100000
+evaluation: {episodes: 50, seed: 0, n_envs: 10, attacks: [none, mad, pgd]}
+columns: [none, mad, pgd]
