@@ -7,6 +7,7 @@ methods:
   - {name: CARRL, algo: carrl}
   - {name: RADIAL, algo: radial-dqn}
   - {name: WocaR, algo: wocar-dqn}
+  - {name: CAR-DQN, algo: car-dqn}
   - {name: RAD, algo: rad-dqn}
   - {name: A2B, algo: a2b-dqn}
   - {name: A3B, algo: a3b-dqn}
