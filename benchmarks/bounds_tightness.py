@@ -32,25 +32,8 @@ def lr(_):
 def reached_width(f, lo, hi, steps=20):
     """Mean over states and outputs of (max − min) found inside the box: a lower bound on the
     true output range."""
-    n = lo.shape[0]
-    with torch.no_grad():
-        out = f(lo).shape[-1]
-    shape = (n, out) + tuple(lo.shape[1:])
-    lo_, hi_ = lo.unsqueeze(1).expand(shape), hi.unsqueeze(1).expand(shape)
-    ends = []
-    for sign in (1.0, -1.0):
-        x = lo_ + torch.rand(shape) * (hi_ - lo_)
-        step = (hi_ - lo_) / 4
-        for i in range(steps):
-            x = x.detach().requires_grad_(True)
-            y = f(x.reshape(n * out, *lo.shape[1:])).reshape(n, out, out)
-            (g,) = torch.autograd.grad(sign * torch.diagonal(y, dim1=1, dim2=2).sum(), x)
-            x = torch.minimum(torch.maximum(x + step * g.sign(), lo_), hi_)
-            if i % 5 == 4:
-                step = step / 2
-        with torch.no_grad():
-            ends.append(torch.diagonal(f(x.reshape(n * out, *lo.shape[1:])).reshape(n, out, out), dim1=1, dim2=2))
-    return float((ends[0] - ends[1]).mean())
+    high, low = B.attained_extremes(f, lo, hi, steps, halve_every=5)
+    return float((high - low).mean())
 
 
 def timed(fn, repeat=3):

@@ -34,28 +34,8 @@ def outputs_at(f, pts):
 
 
 def pgd_extremes(f, lo, hi, steps=40):
-    """(max, min) ``[N, out]`` of each output of f over each box, found by sign-gradient ascent /
-    descent from random starts, one copy of the input per output, batched."""
-    n = lo.shape[0]
-    with torch.no_grad():
-        out = f(lo).shape[-1]
-    shape = (n, out) + tuple(lo.shape[1:])
-    lo_, hi_ = lo.unsqueeze(1).expand(shape), hi.unsqueeze(1).expand(shape)
-    found = []
-    for sign in (1.0, -1.0):
-        x = lo_ + torch.rand(shape, dtype=lo.dtype) * (hi_ - lo_)
-        step = (hi_ - lo_) / 4
-        for i in range(steps):
-            x = x.detach().requires_grad_(True)
-            y = f(x.reshape(n * out, *lo.shape[1:])).reshape(n, out, out)
-            (g,) = torch.autograd.grad(sign * torch.diagonal(y, dim1=1, dim2=2).sum(), x)
-            x = torch.minimum(torch.maximum(x + step * g.sign(), lo_), hi_)
-            if i % 10 == 9:
-                step = step / 2
-        with torch.no_grad():
-            y = f(x.reshape(n * out, *lo.shape[1:])).reshape(n, out, out)
-        found.append(torch.diagonal(y, dim1=1, dim2=2))
-    return found[0], found[1]
+    """(max, min) ``[N, out]`` of each output of f over each box (`bounds.attained_extremes`)."""
+    return B.attained_extremes(f, lo, hi, steps, halve_every=10)
 
 
 def assert_contains(f, lo, hi, low, up, n=2000):

@@ -27,14 +27,14 @@ naming its type.
 """
 
 from .crown import crown_ibp_layers, relaxation
-from .ibp import (PixelScale, box, check_box, ibp_layer, ibp_layers, interval, layers_of, linear_box,
+from .ibp import (PixelScale, attained_extremes, box, check_box, ibp_layer, ibp_layers, interval, layers_of, linear_box,
                   margin_linear_lower, split_last_linear)
 from .policies import (METHODS, actor_layers, bound, certified, critic_layers, dueling_advantage_bounds,
                        dueling_margin_lower, dueling_q_bounds, dueling_streams, margin_spec, policy_output_bounds,
                        q_bounds, q_layers, q_margin_lower, value_bounds)
 
 __all__ = [
-    "METHODS", "PixelScale", "actor_layers", "bound", "box", "certified", "check_box", "critic_layers",
+    "METHODS", "PixelScale", "actor_layers", "attained_extremes", "bound", "box", "certified", "check_box", "critic_layers",
     "crown_ibp_layers", "dueling_advantage_bounds", "dueling_margin_lower", "dueling_q_bounds", "dueling_streams",
     "ibp_layer", "ibp_layers", "interval", "layers_of", "linear_box", "margin_linear_lower", "margin_spec",
     "policy_output_bounds", "q_bounds", "q_layers", "q_margin_lower", "relaxation", "split_last_linear",

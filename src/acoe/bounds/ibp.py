@@ -296,3 +296,32 @@ def spec_box(spec: torch.Tensor, lo: torch.Tensor, hi: torch.Tensor) -> Box:
     low = torch.einsum("nmo,no->nm", pos, lo) + torch.einsum("nmo,no->nm", neg, hi)
     up = torch.einsum("nmo,no->nm", pos, hi) + torch.einsum("nmo,no->nm", neg, lo)
     return low, up
+
+
+def attained_extremes(f, lo: torch.Tensor, hi: torch.Tensor, steps: int = 40, halve_every: int = 10,
+                      generator: torch.Generator | None = None) -> Box:
+    """(max, min) ``[N, out]`` of every output of `f` found inside each box ``[lo, hi]`` ``[N, *in]``
+    by signed-gradient ascent / descent from a random start (one copy of the input per output,
+    batched; the step starts at a quarter of the box and halves every `halve_every` steps).
+    Values that `f` attains: an inner estimate of its range, against which certified bounds'
+    soundness and tightness are measured."""
+    n = lo.shape[0]
+    with torch.no_grad():
+        out = f(lo).shape[-1]
+    shape = (n, out) + tuple(lo.shape[1:])
+    lo_, hi_ = lo.unsqueeze(1).expand(shape), hi.unsqueeze(1).expand(shape)
+    found = []
+    for sign in (1.0, -1.0):
+        x = lo_ + torch.rand(shape, dtype=lo.dtype, generator=generator) * (hi_ - lo_)
+        step = (hi_ - lo_) / 4
+        for i in range(steps):
+            x = x.detach().requires_grad_(True)
+            y = f(x.reshape(n * out, *lo.shape[1:])).reshape(n, out, out)
+            (g,) = torch.autograd.grad(sign * torch.diagonal(y, dim1=1, dim2=2).sum(), x)
+            x = torch.minimum(torch.maximum(x + step * g.sign(), lo_), hi_)
+            if i % halve_every == halve_every - 1:
+                step = step / 2
+        with torch.no_grad():
+            y = f(x.reshape(n * out, *lo.shape[1:])).reshape(n, out, out)
+        found.append(torch.diagonal(y, dim1=1, dim2=2))
+    return found[0], found[1]
