@@ -26,7 +26,7 @@ from ..cacoe import training_victim
 from ..errors import AcoeError
 from ..schedules import check_ramp, ramp
 from .base import Part, td_error_loss
-from .dqn import DQNParams
+from .dqn import NaturalDQNParams
 from .radial import _policy_input, q_bounds_over
 from .registry import method
 
@@ -105,13 +105,11 @@ def car_parts(hp) -> tuple:
         summary="DQN on a softmax-weighted worst-case (IBP or PGD) TD error: the Bellman ∞-error surrogate",
         parts=car_parts, preset="car-dqn", cost=1.4, log_prefix="car")
 @dataclass
-class CARDQNParams(DQNParams):
-    """DQN settings with CAR-DQN's natural variant (dueling, double-DQN, min(δ², |δ|)) and its
-    ∞-error loss (ε in `car_eps_units`, policy-input by default: Atari's 1/255)."""
+class CARDQNParams(NaturalDQNParams):
+    """DQN settings with CAR-DQN's natural variant (dueling, double-DQN, h = min(δ², |δ|) for its
+    IBP solver, huber for PGD) and its ∞-error loss (ε in `car_eps_units`, policy-input by default:
+    Atari's 1/255)."""
 
-    dueling: bool = field(default=True, metadata={"help": "dueling Q-network (CAR-DQN's)"})
-    double_q: bool = field(default=True, metadata={"help": "double-DQN target (CAR-DQN's)"})
-    td_loss: str = field(default="min-sq-abs", metadata={"help": "h: min-sq-abs (CAR-DQN IBP) | huber (CAR-DQN PGD)"})
     solver: str = field(default="ibp", metadata={"help": "ibp (certified worst-case TD error) | pgd (attacked)"})
     car_eps: float = field(default=1 / 255, metadata={"help": "radius ε of the ball at the end of the ramp"})
     car_eps_units: str = field(default="policy", metadata={"help": "units of car_eps: policy | raw"})

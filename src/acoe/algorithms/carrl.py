@@ -113,11 +113,19 @@ class CertifiedActorCriticCnnPolicy(CertifiedActorCriticPolicy):
         super().__init__(*args, **kwargs)
 
 
-def _check(hp) -> None:
-    if not hp.carrl_eps >= 0:
-        raise AcoeError(f"carrl_eps must be non-negative, got {hp.carrl_eps}")
-    if hp.carrl_bound not in BOUNDS:
-        raise AcoeError(f"unknown carrl_bound '{hp.carrl_bound}' (use {', '.join(BOUNDS)})")
+@dataclass
+class CARRLSettings:
+    """CARRL's defender radius (policy-input units) and bound, mixed into a base's settings."""
+
+    carrl_eps: float = field(default=0.05, metadata={"help": "ε_rob: the defender's assumed radius (policy-input units)"})
+    carrl_bound: str = field(default="crown-ibp", metadata={"help": "certified lower bounds: crown-ibp | ibp"})
+
+    def validate(self, n_envs: int) -> None:
+        super().validate(n_envs)
+        if not self.carrl_eps >= 0:
+            raise AcoeError(f"carrl_eps must be non-negative, got {self.carrl_eps}")
+        if self.carrl_bound not in BOUNDS:
+            raise AcoeError(f"unknown carrl_bound '{self.carrl_bound}' (use {', '.join(BOUNDS)})")
 
 
 def carrl_dqn_policy(cfg, kwargs: dict) -> None:
@@ -138,27 +146,13 @@ def carrl_ppo_policy(cfg, kwargs: dict) -> None:
         "(decision time; --from RUN wraps a trained DQN)", parts=lambda hp: (), preset="carrl", cost=1.0,
         customize=carrl_dqn_policy, wraps=("dqn",))
 @dataclass
-class CARRLParams(DQNParams):
-    """DQN settings plus CARRL's defender radius (policy-input units) and bound."""
-
-    carrl_eps: float = field(default=0.05, metadata={"help": "ε_rob: the defender's assumed radius (policy-input units)"})
-    carrl_bound: str = field(default="crown-ibp", metadata={"help": "lower bounds of Q: crown-ibp | ibp"})
-
-    def validate(self, n_envs: int) -> None:
-        super().validate(n_envs)
-        _check(self)
+class CARRLParams(CARRLSettings, DQNParams):
+    """DQN settings plus CARRL's defender radius and bound."""
 
 
 @method("carrl-ppo", base="ppo", label="CARRL (PPO, ours)", summary="PPO acting on certified lower bounds of its "
         "logits over the ε_rob ball (ours: no source defines CARRL on PPO)", parts=lambda hp: (), preset="carrl-ppo",
         cost=1.0, action_spaces=("Discrete",), customize=carrl_ppo_policy, wraps=("ppo",))
 @dataclass
-class CARRLPPOParams(PPOParams):
-    """PPO settings plus CARRL's defender radius (policy-input units) and bound."""
-
-    carrl_eps: float = field(default=0.05, metadata={"help": "ε_rob: the defender's assumed radius (policy-input units)"})
-    carrl_bound: str = field(default="crown-ibp", metadata={"help": "lower bounds of the logits: crown-ibp | ibp"})
-
-    def validate(self, n_envs: int) -> None:
-        super().validate(n_envs)
-        _check(self)
+class CARRLPPOParams(CARRLSettings, PPOParams):
+    """PPO settings plus CARRL's defender radius and bound."""

@@ -46,6 +46,16 @@ class DQNParams:
         schedule(self.learning_rate, self.lr_schedule)
 
 
+@dataclass
+class NaturalDQNParams(DQNParams):
+    """DQN settings with the natural variant the certified DQN baselines train on: dueling head,
+    double-DQN target, min(δ², |δ|) (RADIAL-DQN's and CAR-DQN's)."""
+
+    dueling: bool = field(default=True, metadata={"help": "dueling Q-network (the baseline's)"})
+    double_q: bool = field(default=True, metadata={"help": "double-DQN target (the baseline's)"})
+    td_loss: str = field(default="min-sq-abs", metadata={"help": "natural TD loss: min-sq-abs (the baseline's) | huber"})
+
+
 def dqn_kwargs(cfg, tensorboard_log: str | None, device: str) -> dict:
     """SB3 DQN constructor arguments (policy name first) for the resolved TrainConfig `cfg`."""
     hp: DQNParams = cfg.hp

@@ -36,7 +36,7 @@ from ..cacoe import training_victim
 from ..errors import AcoeError
 from ..schedules import check_ramp, ramp
 from .base import Part
-from .dqn import DQNParams
+from .dqn import NaturalDQNParams
 from .ppo import PPOParams
 from .registry import method
 
@@ -198,13 +198,10 @@ class RadialOverlap(_Scheduled):
         summary="κ·double-DQN loss + (1 − κ)·IBP overlap loss of the actions' Q bounds (RADIAL)",
         parts=lambda hp: (RadialOverlap,), preset="radial-dqn", cost=1.4, log_prefix="radial")
 @dataclass
-class RadialDQNParams(DQNParams):
+class RadialDQNParams(NaturalDQNParams):
     """DQN settings with RADIAL-DQN's natural variant (dueling, double-DQN, min(δ², |δ|)) and its
     robust loss (ε in `radial_eps_units`, policy-input by default: Atari's 1/255)."""
 
-    dueling: bool = field(default=True, metadata={"help": "dueling Q-network (RADIAL-DQN's)"})
-    double_q: bool = field(default=True, metadata={"help": "double-DQN target (RADIAL-DQN's)"})
-    td_loss: str = field(default="min-sq-abs", metadata={"help": "natural TD loss: min-sq-abs (RADIAL-DQN's) | huber"})
     kappa: float = field(default=0.8, metadata={"help": "κ: weight of the natural loss (1 − κ: the overlap loss)"})
     radial_eps: float = field(default=1 / 255, metadata={"help": "radius ε of the ball at the end of the ramp"})
     radial_eps_units: str = field(default="policy", metadata={"help": "units of radial_eps: policy | raw"})

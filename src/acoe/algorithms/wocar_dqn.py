@@ -26,7 +26,7 @@ from ..cacoe import training_victim
 from ..errors import AcoeError
 from ..schedules import check_ramp, ramp
 from .base import Part, td_error_loss
-from .dqn import DQNParams
+from .dqn import NaturalDQNParams
 from .radial import _policy_input, q_bounds_over
 from .registry import method
 from .wocar import undominated
@@ -112,11 +112,11 @@ def wocar_dqn_parts(hp) -> tuple:
         summary="DQN with a worst-attack Q-network (IBP attacker set) in its target and RADIAL's IBP loss",
         parts=wocar_dqn_parts, preset="wocar-dqn", cost=1.8, log_prefix="wocar")
 @dataclass
-class WocarDQNParams(DQNParams):
-    """DQN settings with WocaR-DQN's (ε in `wocar_eps_units`, policy-input by default: Atari's 1/255)."""
+class WocarDQNParams(NaturalDQNParams):
+    """DQN settings with WocaR-DQN's (double-DQN, min(δ², |δ|), no dueling head; ε in
+    `wocar_eps_units`, policy-input by default: Atari's 1/255)."""
 
-    double_q: bool = field(default=True, metadata={"help": "double-DQN target (WocaR-DQN's)"})
-    td_loss: str = field(default="min-sq-abs", metadata={"help": "natural TD loss: min-sq-abs (WocaR-DQN's) | huber"})
+    dueling: bool = field(default=False, metadata={"help": "dueling Q-network (WocaR-DQN's are not)"})
     wocar_eps: float = field(default=1 / 255, metadata={"help": "radius ε of RADIAL's loss at the end of the ramp"})
     wocar_eps_units: str = field(default="policy", metadata={"help": "units of wocar_eps and worst_eps: policy | raw"})
     wocar_start: float = field(default=0.0, metadata={"help": "fraction of the run at which ε and κ start ramping"})
