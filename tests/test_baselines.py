@@ -335,10 +335,12 @@ def test_baselines_resume_after_an_interrupt(tmp_path, algo, env, prefix):
     ("wocar-dqn", "kappa_end", "2", "kappa_end and worst_ratio"),
     ("wocar-dqn", "wocar_schedule", "cosine", "unknown wocar_schedule"),
 ])
-def test_bad_baseline_settings_are_refused_before_training(cli, algo, key, value, match):
-    code, _, err = cli("train", "--env", "CartPole-v1", "--algo", algo, "--steps", "64", "--set", f"{key}={value}")
-    assert code != 0 and match in err, err
+def test_bad_baseline_settings_are_refused_before_training(cli, tmp_path, algo, key, value, match):
+    code, _, err = cli("train", "--env", "CartPole-v1", "--algo", algo, "--steps", "64", "--set", f"{key}={value}",
+                       "--out", "r")
+    assert code == 2 and match in err, err
     assert len(err.strip().splitlines()) == 1, err
+    assert not (tmp_path / "r").exists()
 
 
 # -- CARRL ----------------------------------------------------------------------------------------
@@ -422,10 +424,11 @@ def test_carrl_trains_like_dqn(tmp_path):
     (["--algo", "carrl-ppo"], "wraps runs of ppo"),
     (["--algo", "carrl", "--env", "CartPole-v1"], "--from wraps a trained run"),
 ])
-def test_bad_from_is_refused_in_one_line(cli, dqn_run, args, match):
-    code, _, err = cli("train", "--from", str(dqn_run), *args)
-    assert code != 0 and match in err, err
+def test_bad_from_is_refused_in_one_line(cli, dqn_run, tmp_path, args, match):
+    code, _, err = cli("train", "--from", str(dqn_run), "--out", "w", *args)
+    assert code == 2 and match in err, err
     assert len(err.strip().splitlines()) == 1, err
+    assert not (tmp_path / "w").exists()
 
 
 # -- behaviour at equal budget (one seed) -----------------------------------------------------------
