@@ -177,6 +177,9 @@ def evaluate(
     stochastic: Annotated[bool, typer.Option(help="sample actions instead of the deterministic action (clean only)")] = False,
     device: Annotated[str, typer.Option(help="auto | cpu | cuda")] = "auto",
     show_episodes: Annotated[bool, typer.Option(help="print every episode")] = False,
+    rounds: Annotated[Optional[int], typer.Option(
+        help="a policy set's test-time adaptation (Protected): T rounds of EXP3, one episode each, against "
+             "each attack, then --episodes from the final weights (1: no adaptation)")] = None,
     progress: Annotated[bool, typer.Option(
         help="show the suite's episodes done of total: live on a terminal, else a line every 30 s")] = True,
     db: DbOption = None,
@@ -200,9 +203,21 @@ def evaluate(
     validate(specs, eps_values, eps_units)
     if stochastic and specs != ["none"]:
         raise AcoeError("--stochastic applies to clean evaluation only")
+
+    if rounds is not None and stochastic:
+        raise AcoeError("--rounds adapts the set's deterministic policies: not with --stochastic")
+    if rounds is not None and rounds < 1:
+        raise AcoeError(f"--rounds must be at least 1, got {rounds}")
     agent = load(run, device=device)
     _check_suite(agent, specs, eps_values, eps_preset, eps_units, seed)
-    if stochastic:
+    if rounds is not None:
+        from .adaptation import policy_set
+        from .evaluation_suite import adapted_suite
+
+        policy_set(agent)  # a run without a set is refused before any episode
+        entries = adapted_suite(agent, specs, eps_values, episodes, rounds, seed=seed, n_envs=n_envs,
+                                eps_preset=eps_preset, eps_units=eps_units, progress=progress)
+    elif stochastic:
         from .evaluation_suite import SuiteEntry
 
         entries = [SuiteEntry("none", {}, 0.0, agent.evaluate(episodes, seed, n_envs, deterministic=False,
@@ -239,6 +254,15 @@ def evaluate(
                       f"{e.result.mean:.2f} ± {e.result.std:.2f}", ratio,
                       f"{e.result.lengths.mean():.1f}", changed, pert, str(eid))
     console.print(table)
+    if rounds is not None:
+        from .adaptation import write_rounds
+
+        for e in (e for e in entries if "adaptation" in e.params):
+            a = e.params["adaptation"]
+            path = write_rounds(agent.run, e.attack, e.eps, seed, e.params)
+            console.print(f"{e.attack}: {a['rounds']} round(s) over {a['members']} policies; scored from weights "
+                          f"{', '.join(f'{p:.3f}' for p in a['final_probs'])}; per round: {path}",
+                          markup=False, highlight=False)
     console.print(f"stored {len(ids)} evaluation(s) in {where}")
 
 

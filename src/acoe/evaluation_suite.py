@@ -134,6 +134,50 @@ def run_suite(agent, specs: list[str], eps: list[float] | None, episodes: int, s
     return [done[k] for k in order]
 
 
+def adapted_suite(agent, specs: list[str], eps: list[float] | None, episodes: int, rounds: int, seed: int = 0,
+                  n_envs: int = 1, eps_preset: str = "paper", eps_units: str = "policy",
+                  progress: bool = False, lr: float | None = None,
+                  normalizer: float | None = None) -> list[SuiteEntry]:
+    """A policy set's test-time adaptation (`acoe.adaptation.adapt`) against every spec at every ε
+    (no ``worst``): `rounds` EXP3 rounds, then `episodes` scored episodes. EXP3's lr and return
+    normalizer default to the run's settings (`exp3_lr`, `exp3_normalizer`). Each entry's params
+    hold the attack's and an ``adaptation`` record (rounds, per-round arms, returns, final weights)."""
+    from .adaptation import adapt
+
+    validate(specs, eps, eps_units)
+    hp = agent.config.hp
+    lr = lr if lr is not None else float(getattr(hp, "exp3_lr", 5.0))
+    normalizer = normalizer if normalizer is not None else float(getattr(hp, "exp3_normalizer", 6000.0))
+    planned = plan(specs, eps, lambda n: default_eps(n, agent.env_id, eps_preset))
+    shown = CountProgress(len(planned) * rounds, "rounds", "adapt") if progress else None
+    done: dict[tuple[str, float], SuiteEntry] = {}
+    for i, (spec, e) in enumerate(planned):
+        name, _ = parse_spec(spec)
+        attack = None if name == "none" else make_attack(spec, agent.threat(e, eps_units), seed=seed)
+        if shown is not None:
+            shown.stage(f"{spec}{'' if name == 'none' else f' ε {e:g}'} ({i + 1} of {len(planned)})")
+        run = adapt(agent, attack, rounds, episodes=episodes, seed=seed, lr=lr, normalizer=normalizer,
+                    n_envs=n_envs, progress=(lambda t: shown.add(1)) if shown is not None else None)
+        params = {} if attack is None else attack.describe()
+        params["adaptation"] = {**run.describe(), "exp3_lr": lr, "exp3_normalizer": normalizer}
+        done[(spec, e)] = SuiteEntry(name, params, 0.0 if name == "none" else e, run.result,
+                                     "policy" if name == "none" else eps_units)
+    if shown is not None:
+        shown.close()
+    out = []
+    for spec in expand(specs):  # in the order asked; `worst` per episode over its members' adaptations
+        name, params = parse_spec(spec)
+        for e in ([0.0] if name == "none" else (eps or [default_eps(name, agent.env_id, eps_preset)])):
+            if name == "worst":
+                members = {m: done[(m, e)] for m in _members(params)}
+                out += [m for m in members.values() if m not in out]
+                out.append(SuiteEntry("worst", {"members": {m: r.params for m, r in members.items()}}, e,
+                                      worst_of({m: r.result for m, r in members.items()}), eps_units))
+            elif done[(spec, e)] not in out:
+                out.append(done[(spec, e)])
+    return out
+
+
 def plan(specs: list[str], eps: list[float] | None, default: Callable[[str], float]) -> list[tuple[str, float]]:
     """The distinct evaluations (spec, ε) `run_suite` runs for `specs`, in order; `default(name)`
     is an attack's preset ε where `eps` is not given."""

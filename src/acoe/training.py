@@ -236,6 +236,13 @@ def train(cfg: TrainConfig, out: str | Path | None = None, progress: bool = True
     configuration SB3 refuses leaves nothing behind."""
     if out is not None:
         check_new_run_dir(out)
+    driver = get_algo(cfg.algo).driver
+    if driver is not None:  # a method that trains several learners (a curriculum's phase runs)
+        import importlib
+
+        if venv is not None:
+            venv.close()
+        return importlib.import_module(driver).train(cfg, out, progress=progress, on_checkpoint=on_checkpoint)
     venv = venv if venv is not None else prepare(cfg)
     model = get_algo(cfg.algo).build(cfg, venv, cfg.device, None)
     if out is None:
@@ -263,6 +270,7 @@ def load_for_training(cfg, ckpt):
         venv.obs_rms, venv.ret_rms = saved.obs_rms, saved.ret_rms
     if ckpt.replay_buffer is not None and hasattr(model, "load_replay_buffer"):
         model.load_replay_buffer(ckpt.replay_buffer)
+    model.train_config = cfg
     return model
 
 
@@ -275,6 +283,12 @@ def resume(path: str | Path, progress: bool = True, device: str | None = None,
     (``wall_time`` 0). The run's package versions are refreshed when it trains on."""
     if device is not None:
         check_device(device, here=True)
+    driver = get_algo(RunDir.open(path).config.algo).driver
+    if driver is not None:
+        import importlib
+
+        return importlib.import_module(driver).resume(path, progress=progress, device=device,
+                                                      on_checkpoint=on_checkpoint)
     with RunDir.open(path).training_lock():  # before anything is read, removed or truncated
         run = RunDir.open(path)
         cfg = run.config

@@ -112,6 +112,11 @@ class RobustMixin:
     model, so a loaded model rebuilds the same parts.
     """
 
+    #: the resolved TrainConfig of the run being trained (set by `MethodSpec.build` and when a
+    #: checkpoint is loaded to train on; None for a model loaded to act): parts that build envs of
+    #: their own read the env's settings from it. Not saved.
+    train_config: Any = None
+
     def __init__(self, *args, parts: tuple[type[Part], ...] = (), hp: Any = None, **kwargs):
         self.part_classes = tuple(parts)
         self.hp = hp
@@ -166,7 +171,8 @@ class RobustMixin:
         return tuple(p.prefix for p in self.parts)
 
     def _excluded_save_params(self) -> list[str]:
-        return super()._excluded_save_params() + ["parts", "_part_modules", "part_seconds", *self._part_modules]
+        return super()._excluded_save_params() + ["parts", "_part_modules", "part_seconds", "train_config",
+                                                  *self._part_modules]
 
     def _get_torch_save_params(self):
         state_dicts, other = super()._get_torch_save_params()

@@ -58,7 +58,10 @@ class MethodSpec:
     keys name the run's stats.csv columns unprefixed; `victim` the ``module:Class`` of the
     `Victim` adapter attacks use on its policies (None: chosen by policy class); `wraps` the
     methods whose finished runs it can wrap without training (``acoe train --from RUN``: a
-    decision-time method around trained weights, CARRL around a DQN).
+    decision-time method around trained weights, CARRL around a DQN); `driver` the module of a
+    method whose run trains several learners (BCL's curriculum of phase runs): it provides
+    ``train(cfg, out, progress, on_checkpoint)`` and ``resume(path, progress, device,
+    on_checkpoint)``, which `acoe.training` calls instead of its own single-learner loop.
     """
 
     name: str
@@ -74,6 +77,7 @@ class MethodSpec:
     customize: Callable[[Any, dict], None] | None = None
     victim: str | None = None
     wraps: tuple[str, ...] = ()
+    driver: str | None = None
 
     def victim_adapter(self) -> type | None:
         """The `Victim` class attacks use on this method's policies (None: chosen by policy class)."""
@@ -88,7 +92,9 @@ class MethodSpec:
         kwargs = _resolve(BASES[self.base][1])(cfg, tensorboard_log, device)
         if self.customize is not None:
             self.customize(cfg, kwargs)
-        return self.sb3_class()(kwargs.pop("policy"), venv, parts=tuple(self.parts(cfg.hp)), hp=cfg.hp, **kwargs)
+        model = self.sb3_class()(kwargs.pop("policy"), venv, parts=tuple(self.parts(cfg.hp)), hp=cfg.hp, **kwargs)
+        model.train_config = cfg
+        return model
 
 
 @dataclass(frozen=True)
@@ -119,7 +125,7 @@ def register(spec: MethodSpec) -> MethodSpec:
 def method(name: str, *, base: str, label: str, summary: str, parts: Callable[[Any], tuple] = _no_parts,
            action_spaces: tuple[str, ...] | None = None, preset: str | None = None, cost: float = 1.0,
            log_prefix: str = "", customize: Callable[[Any, dict], None] | None = None,
-           victim: str | None = None, wraps: tuple[str, ...] = ()):
+           victim: str | None = None, wraps: tuple[str, ...] = (), driver: str | None = None):
     """Class decorator on a method's settings dataclass: registers the method `name`."""
     if base not in BASES:
         raise AcoeError(f"method {name}: unknown base '{base}' (use {', '.join(BASES)})")
@@ -128,7 +134,7 @@ def method(name: str, *, base: str, label: str, summary: str, parts: Callable[[A
         register(MethodSpec(name=name, params=params, base=base, label=label, summary=summary, parts=parts,
                             action_spaces=tuple(action_spaces or BASES[base][2]),
                             preset=preset or BASES[base][3], cost=cost, log_prefix=log_prefix,
-                            customize=customize, victim=victim, wraps=tuple(wraps)))
+                            customize=customize, victim=victim, wraps=tuple(wraps), driver=driver))
         return params
 
     return wrap

@@ -21,7 +21,7 @@ from typing import Any
 from ..errors import AcoeError, suggest
 from ..attacks.base import spec_version
 from ..locks import FileLock, holder
-from .spec import GridSpec
+from .spec import GridSpec, adapts
 
 
 #: settings that change how a run is executed, not what it computes (left out of cell keys)
@@ -72,7 +72,8 @@ def build_cells(spec: GridSpec, out_root: str | Path) -> list[dict[str, Any]]:
                     run_dir = root / f"{slug(env)}_{slug(m.name)}_s{seed}_{key[-6:]}"
                     tc = {"key": key, "kind": "train", "grid": spec.name, "method": m.name, **content,
                           "path": str(run_dir)}
-                train.append(tc)
+                if all(t["key"] != tc["key"] for t in train):  # rows that differ only in evaluation share it
+                    train.append(tc)
                 targets = []
                 for a in spec.adversaries:
                     ac_content = {"train": key, "adversary_kind": a.kind, "steps": a.steps, "eps": a.eps,
@@ -93,6 +94,8 @@ def build_cells(spec: GridSpec, out_root: str | Path) -> list[dict[str, Any]]:
                           "adversary": akey}
                     if units != "policy" and attack.split(":", 1)[0] != "none":  # the default stays out of the key
                         ec["eps_units"] = units
+                    if adapts(m.algo):  # a policy set: EXP3 rounds (None: the run's setting)
+                        ec["rounds"] = m.rounds
                     version = spec_version(attack)
                     if version is not None:  # only attacks changed since keys began: others keep theirs
                         ec["attack_version"] = version
@@ -202,12 +205,17 @@ def _train(cell: dict[str, Any], db) -> None:
         run = RunDir.open(path)
         run.check_not_training()  # another grid process may hold it: touch nothing
         if not run.finished:
-            try:
-                run.latest_checkpoint()
-            except AcoeError:  # killed before its first checkpoint: start it again
-                shutil.rmtree(path)
-            else:
+            from ..algorithms import get_algo
+
+            if get_algo(run.config.algo).driver is not None:  # a curriculum keeps its finished phase runs
                 resume(path, progress=False, on_checkpoint=hook)
+            else:
+                try:
+                    run.latest_checkpoint()
+                except AcoeError:  # killed before its first checkpoint: start it again
+                    shutil.rmtree(path)
+                else:
+                    resume(path, progress=False, on_checkpoint=hook)
     elif path.exists():
         shutil.rmtree(path)  # a directory without run.json holds nothing to keep
     if not (path / "run.json").is_file():
@@ -255,8 +263,16 @@ def _evaluate(cell: dict[str, Any], db) -> None:
         name, params = parse_spec(cell["attack"])
         params["path"] = adv["path"]
         spec, eps = name + ":" + ",".join(f"{k}={v}" for k, v in params.items()), [adv["eps"]]
-    entries = run_suite(agent, [spec], eps, cell["episodes"], seed=cell["seed"], n_envs=cell["n_envs"],
-                        eps_preset=cell["eps_preset"], eps_units=cell.get("eps_units", "policy"))
+    if "rounds" in cell:  # a policy set adapts to the attack first
+        from ..evaluation_suite import adapted_suite
+
+        rounds = cell["rounds"] or int(agent.config.hp.rounds)
+        entries = adapted_suite(agent, [spec], eps, cell["episodes"], rounds, seed=cell["seed"],
+                                n_envs=cell["n_envs"], eps_preset=cell["eps_preset"],
+                                eps_units=cell.get("eps_units", "policy"))
+    else:
+        entries = run_suite(agent, [spec], eps, cell["episodes"], seed=cell["seed"], n_envs=cell["n_envs"],
+                            eps_preset=cell["eps_preset"], eps_units=cell.get("eps_units", "policy"))
     db.upsert_run(agent.run.meta, agent.run.path, agent.config.to_dict())
     own = cell["attack"].split(":", 1)[0]  # a `worst` cell keeps its own rows; its episodes name the members'
     rows = [{"run_uid": agent.run.uid, "episodes": e.result.episodes, "seed": cell["seed"], "attack": e.attack,

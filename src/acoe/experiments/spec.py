@@ -47,7 +47,7 @@ SPEC_VERSION = 1
 TOP_KEYS = {"version", "name", "mirrors", "envs", "methods", "seeds", "steps", "set", "evaluation",
             "adversaries", "columns", "notes"}
 EVAL_KEYS = {"episodes", "seed", "n_envs", "attacks", "eps", "eps_preset", "eps_units", "certify", "certify_bound"}
-METHOD_KEYS = {"name", "algo", "set", "steps", "runs"}
+METHOD_KEYS = {"name", "algo", "set", "steps", "runs", "rounds"}
 ADVERSARY_KEYS = {"kind", "steps", "eps", "seed", "levels"}
 
 @dataclass
@@ -60,6 +60,9 @@ class Method:
     #: existing run directories (e.g. from `acoe import`) per env, one per seed in seed order;
     #: such a method trains nothing and its runs are evaluated like the grid's own
     runs: dict[str, list[str]] | None = None
+    #: a policy set's test-time EXP3 rounds (Protected; None: the run's own `rounds` setting). An
+    #: evaluation setting: rows differing only in it share their training cells.
+    rounds: int | None = None
 
 
 @dataclass
@@ -103,6 +106,14 @@ class GridSpec:
 
     def overrides_for(self, env: str, method: Method) -> dict[str, str]:
         return {**self.overrides, **_as_set(self.envs[env].get("set", {}), f"envs.{env}.set"), **method.overrides}
+
+
+def adapts(algo: str) -> bool:
+    """Whether `algo` trains a policy set evaluated by test-time adaptation (a `rounds` setting)."""
+    from ..algorithms import methods
+
+    spec = methods().get(algo)
+    return spec is not None and "rounds" in spec.params.__dataclass_fields__
 
 
 def preset_names() -> list[str]:
@@ -304,7 +315,11 @@ def parse_spec(data: dict[str, Any], where: str = "spec") -> GridSpec:
         method = Method(name=str(m.get("name") or default_name), algo=algo,
                         overrides=_as_set(m.get("set"), f"{path}.set"),
                         steps=_int(m["steps"], f"{path}.steps", 1) if "steps" in m else None,
-                        missing=algo not in implemented)
+                        missing=algo not in implemented,
+                        rounds=_int(m["rounds"], f"{path}.rounds", 1) if "rounds" in m else None)
+        if method.rounds is not None and algo in implemented and not adapts(algo):
+            raise AcoeError(f"{path}.rounds: only a method that trains a policy set adapts at test time "
+                            f"(protected-ppo), not {algo}")
         if any(method.name == o.name for o in methods):
             raise AcoeError(f"{path}.name: method name '{method.name}' is used twice")
         methods.append(method)

@@ -6,7 +6,9 @@ methods:
   - {name: PPO, algo: ppo}
   - {name: RADIAL, algo: radial-ppo}
   - {name: WocaR, algo: wocar-ppo}
-  - {name: Protected, algo: protected-ppo}
+  - {name: Protected, algo: protected-ppo}                  # test-time EXP3 for the run's 800 rounds (grey in the paper)
+  - {name: "Protected†", algo: protected-ppo, rounds: 1}     # the same sets, no adaptation
+  - {name: "Protected (T=10)", algo: protected-ppo, rounds: 10}
   - {name: RAD, algo: rad-ppo}
   - {name: A2B, algo: a2b-ppo}
   - {name: A3B, algo: a3b-ppo}
