@@ -11,6 +11,17 @@ import pytest
 os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
 
 
+def _register_example_planned() -> None:
+    """Every baseline is built, so no real method is planned any more: the tests of the planned-method
+    path (specs may name it, tables list it as missing, training refuses it) use this stand-in."""
+    from acoe.algorithms.registry import planned
+
+    planned("example-planned", "Example planned")
+
+
+_register_example_planned()
+
+
 @pytest.fixture(autouse=True)
 def _isolated(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)

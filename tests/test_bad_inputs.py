@@ -85,7 +85,7 @@ CASES = [
     ("sa-ppo solver", None, TRAIN + ["--algo", "sa-ppo", "--set", "solver=lp"], "unknown solver 'lp'"),
     ("sa-ppo kappa<0", None, TRAIN + ["--algo", "sa-ppo", "--set", "kappa=-1"], "must be non-negative"),
     ("sa-dqn bound", None, TRAIN + ["--algo", "sa-dqn", "--set", "bound=lp"], "unknown bound 'lp'"),
-    ("planned method", None, TRAIN + ["--algo", "protected-ppo"], "not implemented yet"),
+    ("planned method", None, TRAIN + ["--algo", "example-planned"], "not implemented yet"),
     ("train --vec-env", None, TRAIN + ["--vec-env", "threads"], "unknown vec_env 'threads'"),
     ("evaluate --vec-env", None, ["evaluate", "run", "--vec-env", "threads"], "unknown vec_env 'threads'"),
     ("certify eps<0", None, ["certify", "run", "--eps", "-0.1"], "ε"),

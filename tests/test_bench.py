@@ -18,7 +18,7 @@ from acoe.store import ResultsDB
 TINY = {
     "version": 1, "name": "tiny", "mirrors": "a test grid", "envs": ["CartPole-v1"],
     "methods": [{"name": "PPO", "algo": "ppo"}, {"name": "A2B", "algo": "a2b-ppo", "set": {"neighbours": 3}},
-                {"name": "Protected", "algo": "protected-ppo"}],
+                {"name": "Example", "algo": "example-planned"}],
     "seeds": 2, "steps": 512, "set": {"n_envs": 2, "n_steps": 128},
     "evaluation": {"episodes": 2, "seed": 0, "n_envs": 2, "attacks": ["none", "mad"]},
 }
@@ -34,7 +34,8 @@ def test_every_preset_loads_and_names_what_it_mirrors():
         assert spec.mirrors and spec.methods and spec.envs
     quick = load_spec("quick")
     assert [m.algo for m in quick.methods] == ["ppo", "a2b-ppo", "a3b-ppo"] and quick.steps == 300_000
-    assert [m.name for m in load_spec("paper-mujoco").methods if m.missing] == ["Protected"]
+    assert [m.name for m in load_spec("paper-mujoco").methods if m.missing] == []
+    assert [m.name for m in load_spec("paper-atari").methods if m.missing] == []
 
 
 @pytest.mark.parametrize("change, message", [
@@ -110,9 +111,9 @@ GOLDEN_MD = """| Method | CartPole-v1 · Unperturbed | CartPole-v1 · MAD |
 |:---|---:|---:|
 | PPO | **22.50 ± 7.50** | 6.50 ± 1.50 |
 | A2B | **22.50 ± 2.50** | **20.00 ± 1.00** |
-| Protected | — | — |
+| Example | — | — |
 
-— not implemented yet: Protected.
+— not implemented yet: Example.
 """
 
 GOLDEN_TEX = r"""\begin{tabular}{lrr}
@@ -123,10 +124,10 @@ Method & Unperturbed & MAD \\
 \midrule
 PPO & \textbf{22.50$\pm$7.50} & 6.50$\pm$1.50 \\
 A2B & \textbf{22.50$\pm$2.50} & \textbf{20.00$\pm$1.00} \\
-Protected & -- & -- \\
+Example & -- & -- \\
 \bottomrule
 \end{tabular}
-% — not implemented yet: Protected.
+% — not implemented yet: Example.
 """
 
 
@@ -191,7 +192,7 @@ def test_golden_markdown_latex_and_bold(fixture_db):
     lines = to_csv(res).splitlines()
     assert lines[0] == "env,method,column,attack,eps,seeds,mean,std,bold,status"
     assert "CartPole-v1,A2B,MAD,mad,0.15,2,20,1,1,ok" in lines
-    assert "CartPole-v1,Protected,MAD,mad,0.15,0,,,0,missing" in lines
+    assert "CartPole-v1,Example,MAD,mad,0.15,0,,,0,missing" in lines
 
 
 def test_cells_with_fewer_seeds_than_the_grid_say_how_many(fixture_db):
@@ -207,7 +208,7 @@ def test_report_and_plots_from_the_fixture_database(fixture_db, tmp_path):
     spec, db_path, out = fixture_db
     paths = write_report(collect(spec, db_path, out), tmp_path / "report")
     page = (tmp_path / "report" / "report.html").read_text()
-    assert "<b>20.00 ± 1.00</b>" in page and "not implemented yet: Protected" in page and "data:image/png;base64," in page
+    assert "<b>20.00 ± 1.00</b>" in page and "not implemented yet: Example" in page and "data:image/png;base64," in page
     assert {p.name for p in paths["plots"]} >= {"robustness-cartpole-v1.png", "robustness-cartpole-v1.pdf"}
     assert (tmp_path / "report" / "robust.md").read_text().count("CartPole-v1") == 4
     assert "![robustness-cartpole-v1](plots/robustness-cartpole-v1.png)" in (tmp_path / "report" / "report.md").read_text()
@@ -230,8 +231,8 @@ def test_probability_of_improvement_is_measured_against_the_chosen_baseline(fixt
     assert "CI and P need ≥ 3 runs per method on both sides" in robust_md and "here: n=2." in robust_md
     with pytest.raises(AcoeError, match=r"baseline 'A2C' is not an implemented method of grid tiny \(did you mean: A2B"):
         collect(spec, db_path, out, baseline="A2C")
-    with pytest.raises(AcoeError, match="baseline 'Protected' is not an implemented method"):
-        collect(spec, db_path, out, baseline="Protected")
+    with pytest.raises(AcoeError, match="baseline 'Example' is not an implemented method"):
+        collect(spec, db_path, out, baseline="Example")
 
 
 # -- running grids ----------------------------------------------------------------------------

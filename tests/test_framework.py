@@ -160,14 +160,14 @@ def test_registry_feeds_specs_cli_and_scheduler(toy_method, tmp_path):
     from acoe.experiments.spec import parse_spec
 
     assert get_algo(toy_method).label == "Toy-PPO"
-    spec = parse_spec({"name": "g", "envs": ["CartPole-v1"], "methods": ["ppo", toy_method, "protected-ppo"],
+    spec = parse_spec({"name": "g", "envs": ["CartPole-v1"], "methods": ["ppo", toy_method, "example-planned"],
                        "steps": 256, "evaluation": {"episodes": 1, "attacks": ["none"]}})
-    assert [(m.name, m.missing) for m in spec.methods] == [("ppo", False), (toy_method, False), ("Protected-PPO", True)]
+    assert [(m.name, m.missing) for m in spec.methods] == [("ppo", False), (toy_method, False), ("Example planned", True)]
     cell = {"kind": "train", "steps": 100}
     assert _priority({**cell, "algo": toy_method}) < _priority({**cell, "algo": "ppo"})  # cost 2 starts first
-    assert "protected-ppo" in planned_methods() and "protected-ppo" not in methods()
+    assert "example-planned" in planned_methods() and "example-planned" not in methods()
     with pytest.raises(AcoeError, match="not implemented yet"):
-        get_algo("protected-ppo")
+        get_algo("example-planned")
     with pytest.raises(AcoeError, match="unknown algorithm 'toy-ppp'.*toy-ppo"):
         get_algo("toy-ppp")
 

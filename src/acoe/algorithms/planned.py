@@ -3,5 +3,5 @@ lists them as missing instead of dropping them. Each entry disappears once its m
 
 from .registry import planned
 
-for _name, _label in [("protected-ppo", "Protected-PPO"), ("bcl", "BCL")]:
+for _name, _label in []:
     planned(_name, _label)

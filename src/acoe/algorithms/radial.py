@@ -77,8 +77,11 @@ class _Scheduled(Part):
         return algo.num_timesteps / max(algo._total_timesteps, 1)
 
     def eps(self, algo) -> float:
+        """ε from `radial_eps_start` (0 unless set: a curriculum's previous phase) to `radial_eps`."""
         h = self.hp
-        return h.radial_eps * ramp(self.progress(algo), h.radial_start, h.radial_length, h.radial_schedule)
+        start = float(getattr(h, "radial_eps_start", 0.0))
+        return start + (h.radial_eps - start) * ramp(self.progress(algo), h.radial_start, h.radial_length,
+                                                     h.radial_schedule)
 
 
 # -- RADIAL-PPO ---------------------------------------------------------------------------------
@@ -205,6 +208,8 @@ class RadialDQNParams(NaturalDQNParams):
     kappa: float = field(default=0.8, metadata={"help": "κ: weight of the natural loss (1 − κ: the overlap loss)"})
     radial_eps: float = field(default=1 / 255, metadata={"help": "radius ε of the ball at the end of the ramp"})
     radial_eps_units: str = field(default="policy", metadata={"help": "units of radial_eps: policy | raw"})
+    radial_eps_start: float = field(default=0.0, metadata={
+        "help": "ε at the start of the ramp (0; a curriculum phase starts from the previous phase's ε)"})
     radial_start: float = field(default=50_000 / 4_500_000, metadata={
         "help": "fraction of the run at which ε starts ramping (RADIAL: 50k of 4.5M frames)"})
     radial_length: float = field(default=3_950_000 / 4_500_000, metadata={
@@ -214,5 +219,7 @@ class RadialDQNParams(NaturalDQNParams):
     def validate(self, n_envs: int) -> None:
         super().validate(n_envs)
         check_ramp(self, "radial")
+        if not 0 <= self.radial_eps_start <= self.radial_eps:
+            raise AcoeError(f"radial_eps_start must be in [0, radial_eps], got {self.radial_eps_start}")
         if not 0 <= self.kappa <= 1:
             raise AcoeError(f"kappa must be in [0, 1], got {self.kappa}")

@@ -4,7 +4,7 @@
 # (this project's choice) over its own plain DQN, whose weights are the DQN row's.
 version: 1
 name: baselines-cartpole
-mirrors: "DQN, SA-DQN, RADIAL-DQN, WocaR-DQN, CAR-DQN, CARRL, RAD-DQN (ours) and A3B-DQN on CartPole-v1 × 3 seeds, under random, PGD and MAD, with the certified-action rate (RADIAL's ACR)"
+mirrors: "DQN, SA-DQN, RADIAL-DQN, WocaR-DQN, CAR-DQN, CARRL, RAD-DQN (ours), BCL and A3B-DQN on CartPole-v1 × 3 seeds, under random, PGD and MAD, with the certified-action rate (RADIAL's ACR)"
 envs: [CartPole-v1]
 methods:
   - {name: DQN, algo: dqn}
@@ -14,6 +14,7 @@ methods:
   - {name: CAR-DQN, algo: car-dqn}
   - {name: CARRL, algo: carrl}
   - {name: RAD-DQN (ours), algo: rad-dqn}
+  - {name: BCL, algo: bcl-dqn}          # one training cell: 3 phases × 2 RADIAL-DQN runs, each of the grid's steps
   - {name: A3B-DQN, algo: a3b-dqn}
 seeds: 3
 evaluation:

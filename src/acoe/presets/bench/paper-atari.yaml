@@ -11,6 +11,7 @@ methods:
   - {name: RAD, algo: rad-dqn}
   - {name: A2B, algo: a2b-dqn}
   - {name: A3B, algo: a3b-dqn}
+  - {name: BCL, algo: bcl-dqn}             # curriculum learning (Pong, Freeway, BankHeist, RoadRunner rows)
 seeds: 5
 evaluation: {episodes: 50, seed: 0, n_envs: 8, attacks: [none, mad, pgd]}
 columns: [none, mad, pgd]

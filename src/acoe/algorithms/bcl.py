@@ -1,0 +1,50 @@
+"""BCL (Wu & Vorobeychik, ICML 2022): RADIAL-DQN trained on a bootstrapped opportunistic curriculum
+over ε. The curriculum (phases, runs per phase, selection, skips, resume) is `acoe.curriculum`;
+the run's final model is the last phase's best RADIAL-DQN network, so its parts are RADIAL's."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from ..errors import AcoeError
+from .radial import RadialDQNParams, RadialOverlap
+from .registry import method
+
+SKIPS = ("opportunistic", "none")
+
+
+@method("bcl-dqn", base="dqn", label="BCL",
+        summary="RADIAL-DQN on BCL's bootstrapped curriculum over ε: phases of runs, each from the best of the last",
+        parts=lambda hp: (RadialOverlap,), preset="bcl-dqn", cost=8.0, log_prefix="radial",
+        driver="acoe.curriculum")
+@dataclass
+class BCLParams(RadialDQNParams):
+    """RADIAL-DQN's settings (its ε ramp runs inside every phase run) plus the curriculum's; the
+    run's `steps` are each phase run's."""
+
+    bcl_eps: float = field(default=1 / 255, metadata={"help": "ε of the last phase (policy units by default)"})
+    bcl_phases: int = field(default=3, metadata={"help": "phases: ε_i = bcl_eps·i/P"})
+    bcl_runs: int = field(default=3, metadata={"help": "runs per phase (the best one seeds the next phase)"})
+    bcl_skip: str = field(default="opportunistic", metadata={
+        "help": "opportunistic (jump to the largest ε the phase's best already holds) | none (every phase)"})
+    bcl_tolerance: float = field(default=0.9, metadata={
+        "help": "a later ε is held when its attacked return is ≥ this × the return at the phase's ε"})
+    bcl_attack: str = field(default="pgd", metadata={"help": "attack that scores the runs for selection"})
+    bcl_episodes: int = field(default=5, metadata={"help": "held-out episodes per selection score"})
+
+    def validate(self, n_envs: int) -> None:
+        super().validate(n_envs)
+        from ..attacks import parse_spec
+        from ..attacks.base import ATTACKS
+        from ..threat import check_eps
+
+        check_eps(self.bcl_eps)
+        if self.bcl_phases < 1 or self.bcl_runs < 1 or self.bcl_episodes < 1:
+            raise AcoeError("bcl_phases, bcl_runs and bcl_episodes must be at least 1")
+        if self.bcl_skip not in SKIPS:
+            raise AcoeError(f"unknown bcl_skip '{self.bcl_skip}' (use {', '.join(SKIPS)})")
+        if not 0 < self.bcl_tolerance <= 1:
+            raise AcoeError(f"bcl_tolerance must be in (0, 1], got {self.bcl_tolerance}")
+        name, _ = parse_spec(self.bcl_attack)
+        if name != "none" and name not in ATTACKS:
+            raise AcoeError(f"bcl_attack: unknown attack '{name}'")
