@@ -195,6 +195,22 @@ def test_golden_markdown_latex_and_bold(fixture_db):
     assert "CartPole-v1,Example,MAD,mad,0.15,0,,,0,missing" in lines
 
 
+def test_a_greyed_row_is_never_best_and_is_shown_greyed(tmp_path):
+    data = {**TINY, "methods": [{"name": "PPO", "algo": "ppo"}, {"name": "A2B", "algo": "a2b-ppo", "grey": True,
+                                 "set": {"neighbours": 3}}]}
+    spec = parse_spec(data, "tiny")
+    _fill(spec, tmp_path / "g.db", tmp_path / "bench", lambda c, e: RETURNS[(c["method"], c["run_seed"], c["attack"])])
+    res = collect(spec, tmp_path / "g.db", tmp_path / "bench")
+    cols, rows = results_table(res)
+    # A2B has the best MAD mean (20 > 6.5) but is greyed: PPO is marked best in both columns
+    assert [[c.bold for c in cells] for _, cells in rows] == [[True, True], [False, False]]
+    md = to_markdown(res)
+    assert "| *A2B* | *22.50 ± 2.50* | *20.00 ± 1.00* |" in md and "greyed (never marked best): A2B." in md
+    assert r"\textcolor{gray}{A2B}" in to_latex(res)
+    with pytest.raises(AcoeError, match=r"tiny.methods\[1\].grey: expected true or false"):
+        parse_spec({**data, "methods": [data["methods"][0], {**data["methods"][1], "grey": "yes"}]}, "tiny")
+
+
 def test_cells_with_fewer_seeds_than_the_grid_say_how_many(fixture_db):
     spec, db_path, out = fixture_db
     spec3 = parse_spec({**TINY, "seeds": 3}, "tiny")  # same cells plus a seed 2 that has no results yet

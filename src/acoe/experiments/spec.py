@@ -47,7 +47,7 @@ SPEC_VERSION = 1
 TOP_KEYS = {"version", "name", "mirrors", "envs", "methods", "seeds", "steps", "set", "evaluation",
             "adversaries", "columns", "notes"}
 EVAL_KEYS = {"episodes", "seed", "n_envs", "attacks", "eps", "eps_preset", "eps_units", "certify", "certify_bound"}
-METHOD_KEYS = {"name", "algo", "set", "steps", "runs", "rounds"}
+METHOD_KEYS = {"name", "algo", "set", "steps", "runs", "rounds", "grey"}
 ADVERSARY_KEYS = {"kind", "steps", "eps", "seed", "levels"}
 
 @dataclass
@@ -63,6 +63,8 @@ class Method:
     #: a policy set's test-time EXP3 rounds (Protected; None: the run's own `rounds` setting). An
     #: evaluation setting: rows differing only in it share their training cells.
     rounds: int | None = None
+    #: shown greyed and never marked best (the paper greys Protected: it adapts at test time)
+    grey: bool = False
 
 
 @dataclass
@@ -106,6 +108,13 @@ class GridSpec:
 
     def overrides_for(self, env: str, method: Method) -> dict[str, str]:
         return {**self.overrides, **_as_set(self.envs[env].get("set", {}), f"envs.{env}.set"), **method.overrides}
+
+
+def _grey(m: dict, path: str) -> bool:
+    value = m.get("grey", False)
+    if not isinstance(value, bool):
+        raise AcoeError(f"{path}.grey: expected true or false, got {value!r}")
+    return value
 
 
 def adapts(algo: str) -> bool:
@@ -316,7 +325,8 @@ def parse_spec(data: dict[str, Any], where: str = "spec") -> GridSpec:
                         overrides=_as_set(m.get("set"), f"{path}.set"),
                         steps=_int(m["steps"], f"{path}.steps", 1) if "steps" in m else None,
                         missing=algo not in implemented,
-                        rounds=_int(m["rounds"], f"{path}.rounds", 1) if "rounds" in m else None)
+                        rounds=_int(m["rounds"], f"{path}.rounds", 1) if "rounds" in m else None,
+                        grey=_grey(m, path))
         if method.rounds is not None and algo in implemented and not adapts(algo):
             raise AcoeError(f"{path}.rounds: only a method that trains a policy set adapts at test time "
                             f"(protected-ppo), not {algo}")

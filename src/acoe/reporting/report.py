@@ -52,10 +52,12 @@ def _html_table(res: Results) -> str:
         f'<th colspan="{sum(c.env == e for c in cols)}">{html.escape(e)}</th>' for e in envs) + "</tr>"
     head2 = "<tr><th>Method</th>" + "".join(f"<th>{html.escape(c.label)}</th>" for c in cols) + "</tr>"
     body = []
+    grey = {m.name for m in res.spec.methods if m.grey}
     for name, cells in rows:
         tds = "".join(f"<td>{'<b>' if c.bold else ''}{html.escape(c.text)}{'</b>' if c.bold else ''}</td>"
                       for c in cells)
-        body.append(f"<tr><th>{html.escape(name)}</th>{tds}</tr>")
+        style = ' style="color:#888"' if name in grey else ""
+        body.append(f"<tr{style}><th>{html.escape(name)}</th>{tds}</tr>")
     return f'<table class="results"><thead>{head1}{head2}</thead><tbody>{"".join(body)}</tbody></table>'
 
 

@@ -158,7 +158,8 @@ class TableCell:
 
 
 def results_table(res: Results) -> tuple[list[Column], list[tuple[str, list[TableCell]]]]:
-    """(columns, rows): rows are (method name, one cell per column); best mean per column bold."""
+    """(columns, rows): rows are (method name, one cell per column); best mean per column bold
+    (greyed rows, `Method.grey`, are never marked best)."""
     cols = with_certifications(res, res.columns())
     rows = []
     for m in res.spec.methods:
@@ -179,12 +180,13 @@ def results_table(res: Results) -> tuple[list[Column], list[tuple[str, list[Tabl
                 text += f" ({len(means)}/{len(res.spec.seeds)})"
             cells.append(TableCell(mu, sd, len(means), text=text))
         rows.append((m.name, cells))
+    grey = {m.name for m in res.spec.methods if m.grey}
     for j in range(len(cols)):
-        values = [r[1][j].mean for r in rows if r[1][j].mean is not None]
+        values = [r[1][j].mean for r in rows if r[1][j].mean is not None and r[0] not in grey]
         if values:
             best = min(values) if cols[j].better == "lower" else max(values)
             for r in rows:
-                if r[1][j].mean is not None and np.isclose(r[1][j].mean, best):
+                if r[1][j].mean is not None and r[0] not in grey and np.isclose(r[1][j].mean, best):
                     r[1][j].bold = True
     return cols, rows
 
@@ -393,15 +395,22 @@ CERT_FORMATS = {"acr": lambda x, like=None: f"{x:.2f}", "kl_bound": lambda x, li
 # -- renderers ----------------------------------------------------------------------------
 def _missing_note(res: Results) -> str:
     missing = [m.name for m in res.spec.methods if m.missing]
-    return f"— not implemented yet: {', '.join(missing)}." if missing else ""
+    grey = [m.name for m in res.spec.methods if m.grey]
+    notes = ([f"— not implemented yet: {', '.join(missing)}."] if missing else []) + \
+        ([f"— greyed (never marked best): {', '.join(grey)}."] if grey else [])
+    return " ".join(notes)
 
 
 def to_markdown(res: Results) -> str:
     cols, rows = results_table(res)
     head = ["Method"] + [f"{c.env} · {c.label}" for c in cols]
     lines = ["| " + " | ".join(head) + " |", "|" + "|".join([":---"] + ["---:"] * len(cols)) + "|"]
+    grey = {m.name for m in res.spec.methods if m.grey}
     for name, cells in rows:
-        lines.append("| " + " | ".join([name] + [f"**{c.text}**" if c.bold else c.text for c in cells]) + " |")
+        texts = [name] + [f"**{c.text}**" if c.bold else c.text for c in cells]
+        if name in grey:  # markdown has no colour: greyed rows are in italics
+            texts = [f"*{t}*" if t not in ("—", "n/a") else t for t in texts]
+        lines.append("| " + " | ".join(texts) + " |")
     note = _missing_note(res)
     return "\n".join(lines) + "\n" + (f"\n{note}\n" if note else "")
 
@@ -425,12 +434,16 @@ def to_latex(res: Results) -> str:
     lines.append("".join(rules))
     lines.append("Method & " + " & ".join(_tex_escape(c.label) for c in cols) + r" \\")
     lines.append(r"\midrule")
+    grey = {m.name for m in res.spec.methods if m.grey}
     for name, cells in rows:
         texts = []
         for c in cells:
             t = c.text.replace(" ± ", r"$\pm$").replace("—", "--")
             texts.append(rf"\textbf{{{t}}}" if c.bold else t)
-        lines.append(_tex_escape(name) + " & " + " & ".join(texts) + r" \\")
+        row = [_tex_escape(name)] + texts
+        if name in grey:  # needs \usepackage{xcolor}
+            row = [rf"\textcolor{{gray}}{{{t}}}" for t in row]
+        lines.append(" & ".join(row) + r" \\")
     lines += [r"\bottomrule", r"\end{tabular}"]
     note = _missing_note(res)
     return "\n".join(lines) + "\n" + (f"% {note}\n" if note else "")

@@ -18,7 +18,7 @@ methods:
   - {name: RAD-PPO, algo: rad-ppo}
   - {name: "Protected†", algo: protected-ppo, set: {policies: 3}, rounds: 1}
   - {name: "Protected (T=10)", algo: protected-ppo, set: {policies: 3}, rounds: 10}
-  - {name: "Protected (T=100)", algo: protected-ppo, set: {policies: 3}, rounds: 100}
+  - {name: "Protected (T=100)", algo: protected-ppo, set: {policies: 3}, rounds: 100, grey: true}
   - {name: A3B (official), algo: a3b-ppo, set: {profile: official}}
   - {name: A3B (reference), algo: a3b-ppo, set: {profile: reference}}
   - {name: "smoothness only (SA-PPO, κ 0.1)", algo: sa-ppo, set: {kappa: 0.1, sa_eps: 0.075, sa_warmup: 0.75}}

@@ -6,7 +6,7 @@ methods:
   - {name: PPO, algo: ppo}
   - {name: RADIAL, algo: radial-ppo}
   - {name: WocaR, algo: wocar-ppo}
-  - {name: Protected, algo: protected-ppo}                  # test-time EXP3 for the run's 800 rounds (grey in the paper)
+  - {name: Protected, algo: protected-ppo, grey: true}      # test-time EXP3 for the run's 800 rounds (grey in the paper)
   - {name: "Protected†", algo: protected-ppo, rounds: 1}     # the same sets, no adaptation
   - {name: "Protected (T=10)", algo: protected-ppo, rounds: 10}
   - {name: RAD, algo: rad-ppo}
