@@ -212,3 +212,10 @@ def test_grid_rows_differing_in_rounds_share_one_trained_set(cli, tmp_path):
     (tmp_path / "bad.yaml").write_text(yaml.safe_dump(bad))
     code, _, err = cli("bench", "bad.yaml", "--db", "b.db", "--dry-run")
     assert code != 0 and "only a method that trains a policy set" in err, err
+
+
+def test_pixel_inputs_are_refused_before_anything_is_written(cli, tmp_path):
+    code, _, err = cli("train", "--env", "ALE/Pong-v5", "--algo", "protected-ppo", "--steps", "64", "--out", "r",
+                       "--no-progress", "--set", "n_envs=1")
+    assert code != 0 and "not pixels" in err and len(err.strip().splitlines()) == 1, err
+    assert not (tmp_path / "r").exists()

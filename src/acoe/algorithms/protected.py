@@ -145,7 +145,7 @@ class DirectedInputs(VecEnvWrapper):
         self._logp = None
 
     def _perturb(self, obs: np.ndarray) -> np.ndarray:
-        x = torch.as_tensor(obs)
+        x = self.part.victim.to_input(obs)
         self._x = x
         x_adv, self._d, self._logp = self.part.perturb(x)
         return x_adv.cpu().numpy().astype(obs.dtype, copy=False)
@@ -180,6 +180,9 @@ class ProtectedAdversary(Part):
         h = self.hp
         self.algo = algo
         self.victim = training_victim(algo)  # rebuilt at each rollout (its raw-unit scale follows the statistics)
+        if self.victim.pixels:
+            raise AcoeError("protected-ppo perturbs vector observations (MuJoCo, classic control, highway), "
+                            "not pixels")
         obs_dim = int(np.prod(algo.observation_space.shape))
         self.dir_dim = director_shape(self.victim)[0]
         with algo.part_rng(self.seed_offset):
@@ -241,12 +244,11 @@ class ProtectedAdversary(Part):
         return d, dist.log_prob(d).sum(-1)
 
     def perturb(self, x: torch.Tensor, victim=None):
-        """(x̃, d, log p(d)) for clean policy inputs `x` ``[E, obs]``: the director's sampled
-        direction realized by PA-AD's actor on `victim` (default: the member in training)."""
+        """(x̃, d, log p(d)) for clean policy inputs `x` ``[E, obs]`` (float32): the director's
+        sampled direction realized by PA-AD's actor on `victim` (default: the member in training)."""
         from ..attacks.learned import paad_actor
 
         victim = victim if victim is not None else self.victim
-        x = victim.to_input(x)
         d, logp = self.directions(x)
         if self.hp.adv_eps <= 0:
             return x, d, logp
