@@ -124,6 +124,7 @@ def test_evaluate_rounds_through_the_cli_stores_the_adaptation(cli, protected_ru
     assert a["exp3_normalizer"] == 500.0
     rows = (protected_run / "adaptation" / "random-eps0.15-T3-seed0.csv").read_text().splitlines()
     assert rows[0] == "round,member,return,p0,p1,p2" and len(rows) == 4
+    assert (protected_run / "adaptation" / "random-eps0.15-T3-seed0.png").read_bytes()[:4] == b"\x89PNG"
 
 
 def test_killed_pre_training_resumes_and_keeps_the_finished_members(tmp_path):

@@ -61,8 +61,8 @@ class Adaptation:
 
 def write_rounds(run, attack: str, eps: float, seed: int, params: dict):
     """Write an adaptation's rounds as ``adaptation/{attack}-eps{ε}-T{T}-seed{seed}.csv`` in the run
-    directory (round, member, return, then p_i before the round: the convergence of the weights);
-    returns its path."""
+    directory (round, member, return, then p_i before the round: the convergence of the weights)
+    and its plot beside it (`.png`); returns the CSV's path."""
     import csv
     import io
 
@@ -77,7 +77,31 @@ def write_rounds(run, attack: str, eps: float, seed: int, params: dict):
     path = run.path / "adaptation" / f"{attack}-eps{eps:g}-T{a['rounds']}-seed{seed}.csv"
     path.parent.mkdir(exist_ok=True)
     atomic_write_text(path, buf.getvalue())
+    plot_rounds(np.asarray(a["round_probs"]), path.with_suffix(".png"), f"EXP3 weights, {attack} ε {eps:g}")
     return path
+
+
+def plot_rounds(probs: np.ndarray, path, title: str = "") -> None:
+    """The convergence of the weights: p_i before each round ``[T, K]`` against the round, a line
+    per member, as a PNG at `path`."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    rounds = np.arange(1, len(probs) + 1)
+    for i in range(probs.shape[1]):
+        ax.plot(rounds, probs[:, i], label=f"member {i}", drawstyle="steps-post")
+    ax.set_xlabel("round")
+    ax.set_ylabel("probability before the round")
+    ax.set_ylim(0, 1)
+    ax.set_title(title)
+    ax.legend(fontsize="small", ncol=2)
+    tmp = path.with_name(path.stem + ".tmp.png")
+    fig.savefig(tmp, dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    tmp.replace(path)
 
 
 def _play(agent, attack, episode_indices: list[int], seed: int, n_envs: int) -> list[Episode]:
