@@ -113,3 +113,25 @@ def test_bad_bcl_settings_are_refused_before_training(cli, tmp_path, key, value,
                        f"{key}={value}", "--out", "r", "--no-progress")
     assert code != 0 and match in err and len(err.strip().splitlines()) == 1, err
     assert not (tmp_path / "r").exists()
+
+
+def test_a_warm_started_phase_run_killed_before_its_first_checkpoint_starts_again_warm(bcl_run, tmp_path):
+    import shutil
+
+    run = tmp_path / "copy"
+    shutil.copytree(bcl_run, run)
+    state = json.loads((run / "curriculum.json").read_text())
+    del state["phases"]["2"]["runs"]["0"]
+    state["phases"]["2"]["best"] = None
+    state.update(phase=2, done=False)
+    (run / "curriculum.json").write_text(json.dumps(state))
+    sub = RunDir.open(run / "phases" / "p2-r0")
+    shutil.rmtree(sub.path / "checkpoints")
+    sub.save_meta(status="running", steps_done=0)
+    top = RunDir.open(run)
+    shutil.rmtree(top.path / "checkpoints")
+    top.save_meta(status="interrupted")
+    resume(run, progress=False)
+    again = RunDir.open(run / "phases" / "p2-r0")
+    assert again.finished and again.uid != sub.uid and again.meta["warm_start"] == state["phases"]["2"]["start_from"].split("/")[-1]
+    assert json.loads((run / "curriculum.json").read_text())["done"] and RunDir.open(run).finished

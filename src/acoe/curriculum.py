@@ -24,6 +24,7 @@ one resumes from its own last checkpoint.
 from __future__ import annotations
 
 import json
+import shutil
 import time
 from pathlib import Path
 from typing import Any
@@ -122,9 +123,13 @@ class Curriculum:
             return
         if path.is_dir() and (path / "run.json").is_file():
             sub = RunDir.open(path)
-            if not sub.finished:
+            if not sub.finished and sub.checkpoint_dirs():
                 training.resume(path, progress=progress)
-        else:
+            elif not sub.finished:  # killed before its first checkpoint: start it again (warm start included)
+                shutil.rmtree(path)
+        elif path.exists():
+            shutil.rmtree(path)  # a directory without run.json holds nothing to keep
+        if not (path / "run.json").is_file():
             seed = (self.cfg.seed + 7919 * (i * h.bcl_runs + j)) % (2**32 - 1)
             prev = self.eps[i - 2] if i > 1 else 0.0
             cfg = inner_config(self.cfg, prev, self.eps[i - 1], seed)
