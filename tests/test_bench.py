@@ -67,6 +67,7 @@ def test_bench_cli_refusals(cli, tmp_path):
     assert code == 2 and "no preset or spec file 'no-such-preset'" in err
     code, out, _ = cli("bench", "--list")
     assert code == 0 and "paper-mujoco" in out and "Table 3" in out
+    assert "missing (planned, not built): example-planned" in out   # only the tests' stand-in
     code, _, err = cli("report", "--preset", "quick", "--db", str(tmp_path / "none.db"))
     assert code == 2 and "does not exist" in err
     code, _, err = cli("report", "--preset", "quick", "--format", "docx", "--db", str(tmp_path / "none.db"))

@@ -64,9 +64,12 @@ def _print_methods() -> None:
     table = Table("method", "label", "base", "actions", "what")
     for spec in methods().values():
         table.add_row(spec.name, spec.label, spec.base, ", ".join(spec.action_spaces), spec.summary)
-    for p in planned_methods().values():
+    planned = planned_methods()
+    for p in planned.values():
         table.add_row(p.name, p.label, "", "", "[dim]planned: a grid may name it; reported as missing[/]")
     console.print(table)
+    console.print(f"{len(methods())} methods; missing (planned, not built): "
+                  f"{', '.join(planned) if planned else 'none'}", highlight=False)
 
 
 @app.command("methods")
