@@ -70,6 +70,9 @@ def test_the_set_is_trained_into_one_run(protected_run):
     rows = [dict(zip(header, r.split(","))) for r in (protected_run / "stats.csv").read_text().splitlines()[1:]]
     assert [float(r["member"]) for r in rows] == sorted(float(r["member"]) for r in rows)
     assert {float(r["member"]) for r in rows} == {0.0, 1.0, 2.0}
+    # SGLD's ε ramps within the first member only, then stays at its full value (the code's one scheduler)
+    assert float(rows[0]["sa/eps"]) < 0.075
+    assert all(float(r["sa/eps"]) == pytest.approx(0.075) for r in rows if float(r["member"]) > 0.0)
     # the best earlier member is chosen only once there is one
     assert all(float(r["best"]) == -1.0 for r in rows if float(r["member"]) == 0.0)
     assert all(float(r["best"]) >= 0.0 for r in rows if float(r["member"]) > 0.0)

@@ -27,7 +27,10 @@ The adversary reads raw env rewards (the victim's training env may normalize its
 the victim's γ and λ; time-limit truncations end its episodes without bootstrapping.
 
 The set is stored with the learner: members 0..K−2 in `protected_members`, the last member is
-the learner's own policy. SA's ε ramps over `sa_warmup` of each member's steps.
+the learner's own policy. SA's ε ramps over `sa_warmup` of the first member's steps and is then
+held (the code's one scheduler). Unlike the code, PPO's learning rate anneals once over the run,
+and the value network and optimizers carry over from member to member (the code anneals per
+member and starts each with a fresh value network).
 """
 
 from __future__ import annotations
@@ -387,19 +390,17 @@ def _member_victim(algo, policy):
 
 
 class MemberSmoothness(StateAdversarialKL):
-    """SA-PPO's SGLD term with its ε ramped over `sa_warmup` of each member's steps."""
+    """SA-PPO's SGLD term with its ε ramped over `sa_warmup` of the *first* member's steps, then
+    held: the released code builds its ε scheduler once, not per member."""
 
     def schedule(self, algo) -> float:
-        """Fraction of ε at this minibatch: linear over `warmup` of the member's steps, interpolated
-        across the update's minibatches (the member in training is the count of members done)."""
         if self.s.warmup <= 0:
             return 1.0
         per = max(algo._total_timesteps, 1) / self.hp.policies
         rollout = algo.n_steps * algo.n_envs
         per_update = max(algo.n_epochs * (rollout // algo.batch_size), 1)
         at = algo.num_timesteps - rollout + rollout * min(self.minibatch / per_update, 1.0)
-        start = int(algo.protected_state.members_done) * per
-        return min(1.0, max(at - start, 0.0) / (self.s.warmup * per))
+        return min(1.0, max(at, 0.0) / (self.s.warmup * per))
 
 
 def protected_parts(hp) -> tuple:

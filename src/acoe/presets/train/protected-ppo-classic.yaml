@@ -1,5 +1,5 @@
 # Protected (classic control: ours, for tests and small runs): the PPO preset with Protected's
-# Hopper settings (SGLD κ 0.3 with 2 steps over 0.75 of each member, adversary lr 1e-2 / value lr
+# Hopper settings (SGLD κ 0.3 with 2 steps, ε over 0.75 of the first member, adversary lr 1e-2 / value lr
 # 1e-3, clip 0.4, entropy 3e-4; umd-huang-lab/PROTECTED configs/config_hopper.json), 3 members, ε
 # 0.075 in policy-input units, one director minibatch per epoch (the rollouts are 256 steps), and
 # EXP3 returns divided by the env's best return (CartPole 500, Acrobot and MountainCar 200,
