@@ -4,8 +4,8 @@
 # ε (robust_ppo_eps; the adversary's adv_eps is "same"), the SGLD term κ 0.3 with 2 steps
 # (robust_ppo_reg, robust_ppo_pgd_steps), its ε ramped over 1831 of the first member's 2441
 # iterations (0.75; the code builds one scheduler for the run); the PA-AD adversary's lr / value
-# lr (adv_ppo_lr_adam / adv_val_lr), clip 0.4 (adv_clip_eps), entropy 3e-4 (adv_entropy_coeff); the best earlier member re-chosen every 10 adversary updates
-# (policy_gradients/agent.py). EXP3 at test time: lr 5.0, returns / 6000, as dynamic_attack.py; the
+# lr (adv_ppo_lr_adam / adv_val_lr), clip 0.4 (adv_clip_eps), entropy 3e-4 (adv_entropy_coeff);
+# the best earlier member re-chosen every 10 adversary updates (policy_gradients/agent.py). EXP3 at test time: lr 5.0, returns / 6000, as dynamic_attack.py; the
 # paper's 800 rounds. The released HalfCheetah config uses an LSTM history of 10: this project
 # trains MLP sets (history -1) everywhere.
 version: 1
