@@ -13,15 +13,13 @@ round T+1 would read it.
 
 from __future__ import annotations
 
-import copy
 from dataclasses import dataclass
 
 import numpy as np
 import torch
 
-from .envs import episode_seed, make_vec_env
 from .errors import AcoeError
-from .evaluation import AttackedPolicy, EvalResult, Episode, evaluate, split_episodes
+from .evaluation import AttackedPolicy, EvalResult, Episode, evaluate
 from .exp3 import EXP3
 
 #: episode index of round 1 (far from the scored episodes 0..N−1)
@@ -110,16 +108,7 @@ def _play(agent, attack, episode_indices: list[int], seed: int, n_envs: int) -> 
     if not episode_indices:
         return []
     n = min(n_envs, len(episode_indices))
-    seeds, start = [], 0
-    for count in split_episodes(len(episode_indices), n):
-        seeds.append([episode_seed(seed, k) for k in episode_indices[start:start + count]])
-        start += count
-    cfg = agent.config
-    venv = make_vec_env(cfg.env, n_envs=n, seed=seed, training=False, normalize_obs=cfg.normalize_obs,
-                        clip_obs=cfg.clip_obs, env_kwargs=cfg.env_kwargs, episode_seeds=seeds)
-    if cfg.normalize_obs:  # frozen statistics, as `Agent.make_env`
-        venv.obs_rms = copy.deepcopy(agent.obs_rms)
-        venv.epsilon = agent.norm_epsilon
+    venv = agent.make_env(n_envs=n, seed=seed, indices=list(episode_indices))
     try:
         if attack is not None:
             attack.bind(venv)

@@ -11,9 +11,9 @@ import numpy as np
 
 from .algorithms import get_algo
 from .config import TrainConfig
-from .envs import check_vec_env, make_vec_env, policy_input_bounds
+from .envs import check_vec_env, episode_seed, make_vec_env, policy_input_bounds
 from .errors import AcoeError
-from .evaluation import AttackedPolicy, EvalResult, episode_seeds, evaluate
+from .evaluation import AttackedPolicy, EvalResult, episode_seeds, evaluate, split_episodes
 from .inputs import PolicyInput
 from .recurrent import RecurrentVictim  # (importing it registers the LSTM policies' Victim adapter)
 from .rundir import RunDir
@@ -94,14 +94,20 @@ class Agent:
 
     def make_env(self, n_envs: int = 1, seed: int | None = 0, render_mode: str | None = None,
                  env_kwargs: dict[str, Any] | None = None, episodes: int | None = None,
-                 vec_env: str = "dummy"):
+                 vec_env: str = "dummy", indices: list[int] | None = None):
         """Evaluation env: frozen normalization, raw rewards, no reward clipping or life loss.
 
-        With `episodes`, episode k (env-major) is reset with `envs.episode_seed(seed, k)`.
+        With `episodes`, episode k (env-major) is reset with `envs.episode_seed(seed, k)`; with
+        `indices`, the envs play exactly those episode indices, in order (split env-major).
         `vec_env`: ``dummy`` (envs in this process) or ``subproc`` (one process per env).
         """
         cfg = self.config
         seeds = episode_seeds(seed, episodes, n_envs) if episodes is not None and seed is not None else None
+        if indices is not None:
+            seeds, start = [], 0
+            for count in split_episodes(len(indices), n_envs):
+                seeds.append([episode_seed(seed, k) for k in indices[start:start + count]])
+                start += count
         venv = make_vec_env(cfg.env, n_envs=n_envs, seed=seed, training=False,
                             normalize_obs=cfg.normalize_obs, clip_obs=cfg.clip_obs,
                             env_kwargs=env_kwargs if env_kwargs is not None else cfg.env_kwargs,
