@@ -8,7 +8,7 @@ import pytest
 
 from acoe.errors import AcoeError
 from acoe.experiments import load_spec, preset_names, run_grid
-from acoe.experiments.cells import build_cells
+from acoe.experiments.cells import build_cells, registered
 from acoe.experiments.spec import parse_spec
 from acoe.reporting.report import write_report
 from acoe.reporting.stats import iqm, probability_of_improvement, stratified_bootstrap_ci
@@ -310,6 +310,30 @@ def test_a_training_cell_another_process_runs_is_left_to_it(tmp_path, hold_lock)
         assert {r["status"] for r in db.cells("tiny")} == {"pending"}  # nothing marked failed
     outcome = run_grid(spec, tmp_path / "g.db", tmp_path / "bench", progress=False, log=lambda line: None)
     assert outcome.done == 3
+
+
+def test_a_grid_shares_the_cells_of_another_by_key_and_reads_them_where_they_are(local_grid, tmp_path):
+    import shutil
+
+    spec, root, _ = local_grid
+    shutil.copy(root / "g.db", tmp_path / "g.db")  # the fixture's runs are read where they are
+    other = parse_spec({**TINY, "name": "tiny-b", "methods": TINY["methods"][:1],
+                        "evaluation": {**TINY["evaluation"], "attacks": ["none", "random"]}}, "tiny-b")
+    cells = build_cells(other, (tmp_path / "bench").resolve())
+    with ResultsDB(tmp_path / "g.db") as db:
+        db.register_cells(other.name, [(c["key"], c["kind"], c) for c in cells])
+        rows = registered(db, cells)
+    trains = [c for c in cells if c["kind"] == "train"]
+    assert {rows[c["key"]]["grid"] for c in trains} == {"tiny"}  # registered first by the other grid
+    assert all(c["path"].startswith(str((root / "bench" / "tiny").resolve())) for c in trains)
+    outcome = run_grid(other, tmp_path / "g.db", tmp_path / "bench", progress=False, log=lambda line: None)
+    # the 2 PPO runs and their clean evaluations are the other grid's; only `random` runs here
+    assert (outcome.skipped, outcome.done, outcome.failed) == (4, 2, [])
+    assert not (tmp_path / "bench" / "tiny-b").exists() or not any(
+        p.name.startswith("cartpole") for p in (tmp_path / "bench" / "tiny-b").iterdir())
+    res = collect(other, tmp_path / "g.db", tmp_path / "bench")
+    assert sorted(res.run_paths[("CartPole-v1", "PPO")]) == sorted(c["path"] for c in trains)
+    assert {k[2] for k in res.scores} == {"none", "random"} and all(len(v) == 2 for v in res.scores.values())
 
 
 def test_killed_grid_resumes_with_one_row_per_cell(local_grid, tmp_path):

@@ -509,13 +509,13 @@ def bench(
     only = selection(spec, method, seed)
     db_path = check_db_path(db or default_db_path())
     if dry_run:
-        from .experiments.cells import build_cells, describe
+        from .experiments.cells import build_cells, describe, registered
 
         cells = [c for c in build_cells(spec, Path(out).resolve()) if only is None or only(c)]
         status = {}
         if Path(db_path).is_file() and Path(db_path).stat().st_size > 0:  # a dry run creates no database
             with _open_db(db_path) as store:
-                status = {r["key"]: r["status"] for r in store.cells(spec.name)}
+                status = {k: r["status"] for k, r in registered(store, cells).items()}
         for c in cells:
             console.print(f"{status.get(c['key'], 'new'):8s} {describe(c)}", markup=False, highlight=False)
         steps_total = sum(c["steps"] for c in cells if c["kind"] == "train" and status.get(c["key"]) != "done")

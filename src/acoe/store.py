@@ -393,6 +393,16 @@ class ResultsDB:
             return self.conn.execute("SELECT * FROM cells ORDER BY rowid").fetchall()
         return self.conn.execute("SELECT * FROM cells WHERE grid = ? ORDER BY rowid", (grid,)).fetchall()
 
+    def cells_by_key(self, keys: Sequence[str]) -> dict[str, sqlite3.Row]:
+        """The rows of the cells with these keys, whichever grid registered each (grids share a
+        cell through its content key)."""
+        keys, out = list(keys), {}
+        for i in range(0, len(keys), 500):
+            chunk = keys[i:i + 500]
+            q = ",".join("?" * len(chunk))
+            out.update((r["key"], r) for r in self.conn.execute(f"SELECT * FROM cells WHERE key IN ({q})", chunk))
+        return out
+
     def start_cell(self, key: str) -> None:
         self._write(lambda c: c.execute(
             "UPDATE cells SET status = 'running', attempts = attempts + 1, started_at = ?, error = NULL "

@@ -109,6 +109,18 @@ def build_cells(spec: GridSpec, out_root: str | Path) -> list[dict[str, Any]]:
     return train + adv + evals + certs
 
 
+def registered(db, cells: list[dict[str, Any]]) -> dict[str, Any]:
+    """The database rows of `cells` by key, and each cell that another grid registered first takes
+    that grid's directory: grids share a cell through its content key (a PPO run of one table is
+    the PPO run of the next), so a shared run trains, resumes and is read in one place."""
+    rows = db.cells_by_key([c["key"] for c in cells])
+    for c in cells:
+        row = rows.get(c["key"])
+        if row is not None and row["grid"] != c["grid"] and "path" in c:
+            c["path"] = json.loads(row["spec"]).get("path", c["path"])
+    return rows
+
+
 def selection(spec: GridSpec, methods: list[str] | None = None,
               seeds: list[int] | None = None) -> Callable[[dict[str, Any]], bool] | None:
     """A predicate keeping the cells of the named `methods` and training `seeds` (None: all), so

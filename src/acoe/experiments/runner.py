@@ -28,7 +28,7 @@ from typing import Any
 
 from ..errors import AcoeError
 from ..progress import FileReporter, Progress, Throttle, fmt_duration, fmt_rate, is_terminal, read_progress
-from .cells import build_cells, describe, execute, slug
+from .cells import build_cells, describe, execute, registered, slug
 from .spec import GridSpec
 
 PHASES = ("train", "adversary", "eval", "certify")
@@ -448,7 +448,7 @@ def run_grid(spec: GridSpec, db_path: str | Path, out_root: str | Path = "runs/b
     cells = build_cells(spec, Path(out_root).resolve())
     with ResultsDB(db_path) as db:
         db.register_cells(spec.name, [(c["key"], c["kind"], c) for c in cells])
-        status = {r["key"]: r["status"] for r in db.cells(spec.name)}
+        status = {k: r["status"] for k, r in registered(db, cells).items()}
     if only is not None:
         cells = [c for c in cells if only(c)]
     todo = sorted((c for c in cells if status.get(c["key"]) != "done"), key=_priority)

@@ -25,7 +25,7 @@ import numpy as np
 
 from ..attacks.base import attack_label
 from ..errors import AcoeError, suggest
-from ..experiments.cells import attack_specs, build_cells
+from ..experiments.cells import attack_specs, build_cells, registered
 from ..experiments.spec import GridSpec
 from .stats import MIN_RUNS, eval_noise_ci, iqm, probability_of_improvement, stratified_bootstrap_ci
 
@@ -117,7 +117,7 @@ def collect(spec: GridSpec, db_path: str | Path, out_root: str | Path = "runs/be
         res.status = {"pending": len(cells)}
         return res
     with ResultsDB(db_path) as db:
-        rows = {r["key"]: r for r in db.cells(spec.name)}
+        rows = registered(db, list(cells.values()))
         for key, c in cells.items():
             row = rows.get(key)
             st = row["status"] if row is not None else "pending"
