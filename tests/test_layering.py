@@ -22,6 +22,7 @@ UPPER = ("acoe.algorithms", "acoe.config", "acoe.attacks", "acoe.cacoe", "acoe.t
 
 LOW = {
     "acoe.ascent": (),
+    "acoe.mlp_backprop": (),
     "acoe.coercion": (),
     "acoe.distributions": (),
     "acoe.threat": (),

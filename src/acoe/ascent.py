@@ -46,7 +46,7 @@ DROP_FRACTION = 1 / 16
 
 def signed_ascent(f, x: torch.Tensor, threat, steps: int, step_size, generator: torch.Generator,
                   random_start: bool = True, noise: float = 0.0, rowwise: bool = False,
-                  start: str | None = None, keep_best: bool = True) -> torch.Tensor:
+                  start: str | None = None, keep_best: bool = True, value_and_grad=None) -> torch.Tensor:
     """Maximize f over the feasible set around `x` ``[B, *obs]``.
 
     Step i: x̃ ← Π(x̃ + α·sign(∇f + noise·√(2α)/(i+2)·ξ)), ξ ~ N(0, I) — stochastic-gradient
@@ -64,7 +64,12 @@ def signed_ascent(f, x: torch.Tensor, threat, steps: int, step_size, generator: 
     are `DROP_FRACTION` of the batch, or all of it — since every later step would repeat it:
     the same result for fewer evaluations, as long as a row's value does not depend on the
     batch it is in (exact on CPU; GPU kernels chosen by batch size may change the last bits).
+
+    `value_and_grad(x̃) → (f(x̃) [B], ∇f(x̃))`, where given, stands in for f and autograd (an
+    objective differentiated by hand, see `mlp_backprop`); not with `rowwise`.
     """
+    if value_and_grad is not None and rowwise:
+        raise AcoeError("signed_ascent: value_and_grad does not take rowwise objectives")
     start = start or ("ball" if random_start else "clean")
     alpha = torch.as_tensor(step_size, dtype=x.dtype, device=x.device)
     per_row = alpha.dim() == x.dim() and alpha.dim() > 0 and alpha.shape[0] == len(x) and len(x) > 1
@@ -83,15 +88,19 @@ def signed_ascent(f, x: torch.Tensor, threat, steps: int, step_size, generator: 
         for i in range(steps + 1):
             if i == steps and not keep_best:
                 break
-            xs = xa.detach().requires_grad_(True)
-            val = objective(xs, rows)
+            if value_and_grad is not None:
+                val, grad = value_and_grad(xa)
+            else:
+                xs = xa.detach().requires_grad_(True)
+                val = objective(xs, rows)
             if keep_best:
                 v = val.detach().double()
                 better = v > best_val
                 best, best_val = torch.where(better.view(keep), xa, best), torch.where(better, v, best_val)
             if i == steps:
                 break
-            (grad,) = torch.autograd.grad(val.sum(), xs)
+            if value_and_grad is None:
+                (grad,) = torch.autograd.grad(val.sum(), xs)
             new = torch.minimum(torch.maximum(xa + a * _noisy(grad, noise, a, i, generator), lo), hi)
             if drop:
                 moved = (new != xa).flatten(1).any(1)

@@ -143,6 +143,15 @@ class Victim:
             return ActionDist(mean=out, log_std=pol.log_std.expand_as(out))
         return ActionDist(logits=out)
 
+    def mlp_head(self):
+        """The actor's head as a hand-differentiable `MLPHead` (vector inputs, plain MLP actor), or
+        None; its input is the policy input itself."""
+        from .mlp_backprop import MLPHead
+
+        if self.pixels or self.kind == "q" or type(self) is not Victim:  # adapters (LSTM …) have their own
+            return None
+        return MLPHead.of(self.policy)
+
     def value(self, x: torch.Tensor) -> torch.Tensor:
         """State value ``[B]``: the critic V(x) for PPO, max_a Q(x, a) for DQN."""
         if self.kind == "q":

@@ -98,19 +98,45 @@ def paad_actor(victim, threat, x: torch.Tensor, direction: torch.Tensor, steps: 
     """
     with torch.no_grad():
         clean = victim.dist(x)
+    value_and_grad = None
     if clean.is_gaussian:
         scale = clean.log_std.exp().mean(-1, keepdim=True)
 
         def f(xa):
             delta = victim.dist(xa).mean - clean.mean
             return F.cosine_similarity(delta, direction, dim=-1, eps=1e-8) + (delta / scale).norm(dim=-1)
+
+        head = victim.mlp_head()
+        if head is not None:  # the same objective differentiated by hand: no autograd per step
+            value_and_grad = _paad_gaussian_value_and_grad(head, clean.mean, direction, scale)
     else:
         target = torch.softmax(direction * 5.0, -1)
 
         def f(xa):
             return (target * F.log_softmax(victim.dist(xa).logits, -1)).sum(-1)
     g = generator if generator is not None else torch.Generator().manual_seed(0)
-    return signed_ascent(f, x, threat, steps, threat.radius(x) / max(steps, 1) * 2, g, random_start=True)
+    return signed_ascent(f, x, threat, steps, threat.radius(x) / max(steps, 1) * 2, g, random_start=True,
+                         value_and_grad=value_and_grad)
+
+
+def _paad_gaussian_value_and_grad(head, clean_mean: torch.Tensor, direction: torch.Tensor, scale: torch.Tensor):
+    """x̃ → (f, ∇f) of PA-AD's Gaussian objective f = cos(Δ, d) + ‖Δ‖/σ̄, Δ = μ(x̃) − μ(x), through
+    the policy's `MLPHead` by hand (cos with autograd's ε 1e-8 on both norms)."""
+    d = direction.to(clean_mean.dtype)
+    d_norm = d.norm(dim=-1, keepdim=True).clamp_min(1e-8)
+
+    def value_and_grad(xa: torch.Tensor):
+        mean, kept = head.forward(xa)
+        delta = mean - clean_mean
+        n = delta.norm(dim=-1, keepdim=True)
+        n_safe = n.clamp_min(1e-8)
+        dot = (delta * d).sum(-1, keepdim=True)
+        value = dot / (n_safe * d_norm) + n / scale
+        grad_cos = d / (n_safe * d_norm) - torch.where(n > 1e-8, dot * delta / (n_safe ** 3 * d_norm), 0.0)
+        grad_mean = grad_cos + delta / (scale * n_safe) * (n > 0)
+        return value.squeeze(-1), head.input_grad(kept, grad_mean).view_as(xa).to(xa.dtype)
+
+    return value_and_grad
 
 
 def perturb(kind: str, victim, threat, x: torch.Tensor, a: torch.Tensor, actor_steps: int) -> torch.Tensor:
