@@ -188,6 +188,21 @@ def test_mujoco_preset_keeps_the_full_settings():
     assert (hp.rounds, hp.exp3_lr, hp.exp3_normalizer, hp.history) == (800, 5.0, 6000.0, -1)
 
 
+def test_highway_preset_and_a_tiny_highway_set_through_the_cli(cli, tmp_path):
+    hp = resolve_config("highway-fast-v0", "protected-ppo").hp
+    assert (hp.policies, hp.kappa, hp.adv_eps, hp.adv_minibatches, hp.exp3_normalizer) == (3, 0.3, 0.075, 8, 30.0)
+    assert resolve_config("merge-v0", "protected-ppo").hp.exp3_normalizer == 15.0
+    code, _, err = cli("train", "--env", "highway-fast-v0", "--algo", "protected-ppo", "--steps", "48", "--out", "h",
+                       "--no-progress", "--set", "n_steps=16", "--set", "n_minibatches=2", "--set", "n_epochs=1",
+                       "--set", "adv_epochs=1", "--set", "adv_minibatches=2", "--set", "adv_actor_steps=2",
+                       "--set", "sa_steps=1", "--set", "best_every=1")
+    assert code == 0, err
+    assert len(policy_set(acoe.load(tmp_path / "h"))) == 3  # discrete meta-actions: PA-AD's target distributions
+    code, out, err = cli("evaluate", "h", "--rounds", "2", "--attack", "random", "--episodes", "1", "--no-progress",
+                         "--db", "h.db")
+    assert code == 0 and "2 round(s) over 3 policies" in out, err
+
+
 GRID = {"version": 1, "name": "sets", "mirrors": "a test grid", "envs": ["CartPole-v1"],
         "methods": [{"name": "Protected†", "algo": "protected-ppo", "rounds": 1},
                     {"name": "Protected (T=3)", "algo": "protected-ppo", "rounds": 3}],

@@ -1,11 +1,13 @@
 # The PPO-family baselines on highway-fast-v0 (the paper's Table 1) at a CPU budget: 100k steps
 # per run (the paper trains longer; PPO here runs at about 50 env steps/s per core), under MAD
 # ε 0.15 and PGD ε 0.1 (the env family's ε presets). CARRL is this project's PPO variant (no source
-# says how the paper applied it to PPO); its training is the PPO row's, bit for bit. Add merge-v0
-# with --set or a copy of this file where the budget allows.
+# says how the paper applied it to PPO); its training is the PPO row's, bit for bit. The Protected
+# rows (not in the paper's Table 1) share one trained set of 3 members per seed, 100k steps in all,
+# and differ only in their test-time EXP3 rounds. Add merge-v0 with --set or a copy of this file
+# where the budget allows.
 version: 1
 name: baselines-highway
-mirrors: "Table 1's highway-fast-v0 column at 100k steps × 3 seeds: PPO, RADIAL-PPO, WocaR-PPO, CARRL (PPO, ours), RAD-PPO (discrete: ours), A2B, A3B under none, MAD ε 0.15 and PGD ε 0.1"
+mirrors: "Table 1's highway-fast-v0 column at 100k steps × 3 seeds: PPO, RADIAL-PPO, WocaR-PPO, CARRL (PPO, ours), RAD-PPO (discrete: ours), Protected (T = 1, 10, 100; discrete: ours), A2B, A3B under none, MAD ε 0.15 and PGD ε 0.1"
 envs: [highway-fast-v0]
 methods:
   - {name: PPO, algo: ppo}
@@ -13,6 +15,9 @@ methods:
   - {name: RADIAL, algo: radial-ppo}
   - {name: WocaR, algo: wocar-ppo}
   - {name: RAD, algo: rad-ppo}
+  - {name: "Protected†", algo: protected-ppo, rounds: 1}
+  - {name: "Protected (T=10)", algo: protected-ppo, rounds: 10}
+  - {name: "Protected (T=100)", algo: protected-ppo, rounds: 100, grey: true}
   - {name: A2B, algo: a2b-ppo}
   - {name: A3B, algo: a3b-ppo}
 seeds: 3

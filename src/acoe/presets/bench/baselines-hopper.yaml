@@ -3,12 +3,12 @@
 # sa-hopper and cacoe-hopper grids (same algo and --set, so the same keys): a run trained for one
 # is reused by the others. A3B (official) is the official code's whole recipe, WocaR's critic
 # included (profile=official); A3B (reference) is that recipe without its WocaR base. The three
-# Protected rows share one trained set per seed (3 members × 333k steps: the paper's 10 × 5M is out
-# of reach on a CPU) and differ only in their test-time EXP3 rounds (100 standing in for the
-# paper's 800).
+# Protected rows share one trained set per seed (3 members × 500k steps, 1.5M in all: the paper's
+# 10 × 5M is out of reach on a CPU) and differ only in their test-time EXP3 rounds (100 standing in
+# for the paper's 800).
 version: 1
 name: baselines-hopper
-mirrors: "PPO, SA-PPO, RADIAL-PPO, WocaR-PPO, RAD-PPO, Protected (T = 1, 10, 100), A3B (official and reference profiles) and the smoothness term alone on Hopper-v5, 1M steps × 3 seeds, under random, PGD, PGD-action and MAD in policy units and in raw units (cf. Table 3's Hopper column); compare with --baseline PPO and --baseline WocaR-PPO"
+mirrors: "PPO, SA-PPO, RADIAL-PPO, WocaR-PPO, RAD-PPO, Protected (T = 1, 10, 100), A3B (official and reference profiles) and the smoothness term alone on Hopper-v5, 1M steps × 3 seeds (Protected: a set of 3 × 500k), under random, PGD, PGD-action and MAD in policy units and in raw units (cf. Table 3's Hopper column); compare with --baseline PPO and --baseline WocaR-PPO"
 envs: [Hopper-v5]
 methods:
   - {name: PPO, algo: ppo}
@@ -16,9 +16,9 @@ methods:
   - {name: RADIAL-PPO, algo: radial-ppo}
   - {name: WocaR-PPO, algo: wocar-ppo}
   - {name: RAD-PPO, algo: rad-ppo}
-  - {name: "Protected†", algo: protected-ppo, set: {policies: 3}, rounds: 1}
-  - {name: "Protected (T=10)", algo: protected-ppo, set: {policies: 3}, rounds: 10}
-  - {name: "Protected (T=100)", algo: protected-ppo, set: {policies: 3}, rounds: 100, grey: true}
+  - {name: "Protected†", algo: protected-ppo, set: {policies: 3}, steps: 1500000, rounds: 1}
+  - {name: "Protected (T=10)", algo: protected-ppo, set: {policies: 3}, steps: 1500000, rounds: 10}
+  - {name: "Protected (T=100)", algo: protected-ppo, set: {policies: 3}, steps: 1500000, rounds: 100, grey: true}
   - {name: A3B (official), algo: a3b-ppo, set: {profile: official}}
   - {name: A3B (reference), algo: a3b-ppo, set: {profile: reference}}
   - {name: "smoothness only (SA-PPO, κ 0.1)", algo: sa-ppo, set: {kappa: 0.1, sa_eps: 0.075, sa_warmup: 0.75}}
