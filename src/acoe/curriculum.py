@@ -1,7 +1,8 @@
 """BCL's bootstrapped opportunistic curriculum over ε (Wu & Vorobeychik, ICML 2022): one run that
 owns its phase runs.
 
-Phase i (1..P) trains at ε_i = ε·i/P: `bcl_runs` runs of the inner method (RADIAL-DQN), each for
+Phase i (1..P) trains at ε_i = ε·i/P: `bcl_runs` runs of the inner method (`bcl_inner`: RADIAL-DQN,
+or BCL-AT's RI-FGSM adversarial training, `at-dqn`), each for
 the run's `steps`, with ε ramping from ε_{i−1} to ε_i on RADIAL's schedule. Phase 1 starts from a
 fresh network; phase i > 1 starts every run from the best run of the phase before
 (**bootstrapping**: warm-started weights, a fresh replay buffer and optimizer). The best run of a
@@ -33,7 +34,8 @@ from .errors import AcoeError
 from .rundir import RunDir, atomic_write_text, check_new_run_dir, default_run_name, package_versions
 
 STATE = "curriculum.json"
-INNER = "radial-dqn"
+#: the inner method of each `bcl_inner`: its phase runs are ordinary runs of it
+INNER = {"radial": "radial-dqn", "at": "at-dqn"}
 #: evaluation seed of phase i's selection episodes: 10,000 + i (never the test episodes' seed 0)
 SELECT_SEED = 10_000
 
@@ -62,13 +64,14 @@ def inner_config(cfg, eps_from: float, eps_to: float, seed: int):
     from .algorithms import get_algo
     from .config import build_config
 
-    spec = get_algo(INNER)
+    inner = INNER[cfg.hp.bcl_inner]
+    spec = get_algo(inner)
     own = set(spec.params.__dataclass_fields__)
     data = {k: v for k, v in cfg.to_dict().items() if k in own or k not in cfg.hp.__dataclass_fields__}
     data.pop("env")
     data.pop("algo")
     data.update(radial_eps=eps_to, radial_eps_start=eps_from, seed=seed)
-    return build_config(cfg.env, INNER, spec.params, data, "bcl phase")
+    return build_config(cfg.env, inner, spec.params, data, "bcl phase")
 
 
 def _score(path: Path, attack: str, eps: float, units: str, episodes: int, seed: int) -> float:

@@ -80,9 +80,14 @@ class Part:
         """Extra loss terms for one minibatch: ``{name: (weight, scalar tensor)}``; the learner adds
         ``weight·term`` to its loss and logs each term's mean as ``{prefix}/{name}``. `out` holds
         the minibatch's forward results (PPO: values, log_prob, entropy, actions, mask, the
-        normalized advantages, clip_range, policy_loss; DQN: q, target, td_loss). Return (and
-        `record`) the same names on every call: stats.csv's columns are fixed by the first update."""
+        normalized advantages, clip_range, policy_loss; DQN: q, target, td_loss, slots: see
+        `reads_slots`). Return (and `record`) the same names on every call: stats.csv's columns
+        are fixed by the first update."""
         return {}
+
+    #: DQN: this part's `loss` reads per-transition extras, so `out["slots"]` carries the replay
+    #: slots (positions, envs) ``[B]`` of the batch
+    reads_slots: ClassVar[bool] = False
 
     def base_weight(self, algo) -> float:
         """Weight of the learner's own objective on this minibatch — PPO's clipped surrogate, DQN's
@@ -424,6 +429,30 @@ class RobustDQN(RobustMixin, DQN):
         self._call_parts("after_update")
         self._record_part_logs(logs)
 
+    def _replay_sample(self, batch_size: int, slotted: bool):
+        """SB3's replay draw (the same global-numpy draws) and, with `slotted`, the slots it drew:
+        (positions, envs) ``[B]``, where the batch's i-th transition is ``[positions[i], envs[i]]``
+        (SB3 draws the env indices first thing in `_get_samples`: they are drawn once ahead from a
+        copy of the generator's state, which is then put back). Else (samples, None)."""
+        rb = self.replay_buffer
+        if not slotted:
+            return rb.sample(batch_size, env=self._vec_normalize_env), None
+        drawn = []
+        own = rb._get_samples
+
+        def recording(batch_inds, env=None):
+            state = np.random.get_state()
+            drawn.append((np.asarray(batch_inds), np.random.randint(0, high=rb.n_envs, size=(len(batch_inds),))))
+            np.random.set_state(state)
+            return own(batch_inds, env=env)
+
+        rb._get_samples = recording
+        try:
+            data = rb.sample(batch_size, env=self._vec_normalize_env)
+        finally:
+            del rb._get_samples  # the class's method again
+        return data, drawn[0]
+
     def _dqn_update(self, gradient_steps: int, batch_size: int, logs: dict[str, list[float]]) -> None:
         """SB3's DQN update (the same operations in the same order), plus the parts' terms."""
         self.policy.set_training_mode(True)
@@ -432,8 +461,9 @@ class RobustDQN(RobustMixin, DQN):
         double_q = bool(getattr(self.hp, "double_q", False))
         td_loss = getattr(self.hp, "td_loss", "huber")
         losses = []
+        slotted = any(p.reads_slots for p in self.parts)
         for _ in range(gradient_steps):
-            data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)
+            data, slots = self._replay_sample(batch_size, slotted)
             discounts = data.discounts if data.discounts is not None else self.gamma
             with torch.no_grad():
                 if double_q:  # the online network picks a', the target network values it
@@ -450,7 +480,7 @@ class RobustDQN(RobustMixin, DQN):
             losses.append(loss.item())
             out = None
             if extra:
-                out = {"q": q_all, "target": target_q_values, "td_loss": loss}
+                out = {"q": q_all, "target": target_q_values, "td_loss": loss, "slots": slots}
                 weight = self._base_weight()
                 if weight is not None and weight != 1.0:
                     loss = weight * loss

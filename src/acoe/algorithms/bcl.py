@@ -1,27 +1,36 @@
-"""BCL (Wu & Vorobeychik, ICML 2022): RADIAL-DQN trained on a bootstrapped opportunistic curriculum
-over ε. The curriculum (phases, runs per phase, selection, skips, resume) is `acoe.curriculum`;
-the run's final model is the last phase's best RADIAL-DQN network, so its parts are RADIAL's."""
+"""BCL (Wu & Vorobeychik, ICML 2022): RADIAL-DQN (BCL-RADIAL) or BCL-AT's RI-FGSM adversarial
+training (`at-dqn`, ``bcl_inner=at``) on a bootstrapped opportunistic curriculum over ε. The
+curriculum (phases, runs per phase, selection, skips, resume) is `acoe.curriculum`; the run's
+final model is the last phase's best network of the inner method, so its parts are that method's."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 
 from ..errors import AcoeError
-from .radial import RadialDQNParams, RadialOverlap
+from .at_dqn import ATDQNParams, RIFGSMWorstCase
+from .radial import RadialOverlap
 from .registry import method
 
 SKIPS = ("opportunistic", "none")
+INNERS = ("radial", "at")
+
+
+def bcl_parts(hp) -> tuple:
+    return (RadialOverlap,) if hp.bcl_inner == "radial" else (RIFGSMWorstCase,)
 
 
 @method("bcl-dqn", base="dqn", label="BCL",
-        summary="RADIAL-DQN on BCL's bootstrapped curriculum over ε: phases of runs, each from the best of the last",
-        parts=lambda hp: (RadialOverlap,), preset="bcl-dqn", cost=8.0, log_prefix="radial",
+        summary="RADIAL-DQN (or BCL-AT's RI-FGSM training) on BCL's bootstrapped curriculum over ε: phases of runs, each from the best of the last",
+        parts=bcl_parts, preset="bcl-dqn", cost=8.0, log_prefix="radial",
         driver="acoe.curriculum")
 @dataclass
-class BCLParams(RadialDQNParams):
-    """RADIAL-DQN's settings (its ε ramp runs inside every phase run) plus the curriculum's; the
-    run's `steps` are each phase run's."""
+class BCLParams(ATDQNParams):
+    """The inner method's settings (RADIAL-DQN's, with BCL-AT's `at_step`; the ε ramp runs inside
+    every phase run) plus the curriculum's; the run's `steps` are each phase run's."""
 
+    bcl_inner: str = field(default="radial", metadata={
+        "help": "inner loss of the phase runs: radial (BCL-RADIAL, radial-dqn) | at (BCL-AT, at-dqn)"})
     bcl_eps: float = field(default=1 / 255, metadata={"help": "ε of the last phase (policy units by default)"})
     bcl_phases: int = field(default=3, metadata={"help": "phases: ε_i = bcl_eps·i/P"})
     bcl_runs: int = field(default=3, metadata={"help": "runs per phase (the best one seeds the next phase)"})
@@ -41,6 +50,8 @@ class BCLParams(RadialDQNParams):
         check_eps(self.bcl_eps)
         if self.bcl_phases < 1 or self.bcl_runs < 1 or self.bcl_episodes < 1:
             raise AcoeError("bcl_phases, bcl_runs and bcl_episodes must be at least 1")
+        if self.bcl_inner not in INNERS:
+            raise AcoeError(f"unknown bcl_inner '{self.bcl_inner}' (use {', '.join(INNERS)})")
         if self.bcl_skip not in SKIPS:
             raise AcoeError(f"unknown bcl_skip '{self.bcl_skip}' (use {', '.join(SKIPS)})")
         if not 0 < self.bcl_tolerance <= 1:
