@@ -489,6 +489,20 @@ def test_learned_adversaries_are_cells_and_their_levels_columns(tmp_path):
         parse_spec({**data, "adversaries": [{"kind": "rs", "levels": [6]}]}, "tiny")
 
 
+def test_a_learned_adversary_can_attack_only_some_rows(tmp_path):
+    data = {**TINY, "seeds": 1, "methods": TINY["methods"][:2], "evaluation": {"episodes": 2, "attacks": ["none"]},
+            "adversaries": [{"kind": "rs", "steps": 256, "eps": 0.1, "methods": ["A2B"]}]}
+    cells = build_cells(parse_spec(data, "tiny"), tmp_path / "bench")
+    assert [(c["kind"], c["method"]) for c in cells if c["kind"] == "adversary"] == [("adversary", "A2B")]
+    assert sorted((c["method"], c["attack"]) for c in cells if c["kind"] == "eval") == \
+        [("A2B", "none"), ("A2B", "rs"), ("PPO", "none")]
+    every = build_cells(parse_spec({**data, "adversaries": [{"kind": "rs", "steps": 256, "eps": 0.1}]}, "tiny"),
+                        tmp_path / "bench")
+    assert {c["key"] for c in cells} < {c["key"] for c in every}  # the same keys as without `methods`
+    with pytest.raises(AcoeError, match=r"tiny.adversaries\[0\].methods\[0\]: the grid has no method 'A3B'"):
+        parse_spec({**data, "adversaries": [{"kind": "rs", "methods": ["A3B"]}]}, "tiny")
+
+
 def test_a_grid_evaluates_existing_runs_without_training_them(cartpole_run, tmp_path):
     """`runs:` (e.g. from `acoe import`) stand for the grid's seeds in order: their cells record the
     run as it is, their evaluations are the grid's, and nothing is trained or written beside them."""

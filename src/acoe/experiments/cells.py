@@ -75,7 +75,7 @@ def build_cells(spec: GridSpec, out_root: str | Path) -> list[dict[str, Any]]:
                 if all(t["key"] != tc["key"] for t in train):  # rows that differ only in evaluation share it
                     train.append(tc)
                 targets = []
-                for a in spec.adversaries:
+                for a in (a for a in spec.adversaries if a.attacks(m.name)):
                     ac_content = {"train": key, "adversary_kind": a.kind, "steps": a.steps, "eps": a.eps,
                                   "seed": a.seed}
                     akey = _key("adversary", ac_content)

@@ -23,7 +23,8 @@ A spec is YAML (a shipped preset, ``presets/bench/NAME.yaml``, or a file)::
     # certify: [0.01, 0.05]            # also certify every run at these ε (in eps_units; acoe
     # certify_bound: ibp               #   certify: ACR or KL-bound columns), ibp | crown-ibp
     adversaries: [{kind: paad, steps: 100000, eps: 0.15, levels: [1, 3, 5]}]   # learned attackers,
-                                       # one per victim; `levels`: evaluate saved checkpoint levels
+                                       # one per victim; `levels`: evaluate saved checkpoint levels;
+                                       # `methods: [PPO, …]`: only these rows' victims (default all)
     columns: [none, mad, pgd]          # the table's attack columns (default: every attack)
 
 Methods the project does not implement yet (the paper's baselines) are accepted and reported
@@ -48,7 +49,7 @@ TOP_KEYS = {"version", "name", "mirrors", "envs", "methods", "seeds", "steps", "
             "adversaries", "columns", "notes"}
 EVAL_KEYS = {"episodes", "seed", "n_envs", "attacks", "eps", "eps_preset", "eps_units", "certify", "certify_bound"}
 METHOD_KEYS = {"name", "algo", "set", "steps", "runs", "rounds", "grey"}
-ADVERSARY_KEYS = {"kind", "steps", "eps", "seed", "levels"}
+ADVERSARY_KEYS = {"kind", "steps", "eps", "seed", "levels", "methods"}
 
 @dataclass
 class Method:
@@ -74,6 +75,11 @@ class Adversary:
     eps: float | None
     seed: int = 0
     levels: list[int] | None = None
+    #: the method rows whose victims it attacks (None: every row)
+    methods: list[str] | None = None
+
+    def attacks(self, method: str) -> bool:
+        return self.methods is None or method in self.methods
 
 
 @dataclass
@@ -395,9 +401,18 @@ def parse_spec(data: dict[str, Any], where: str = "spec") -> GridSpec:
             levels = [_int(k, f"{path}.levels[{j}]", 1) for j, k in enumerate(levels)]
             if max(levels) > 5:
                 raise AcoeError(f"{path}.levels: attacker levels run from 1 to 5")
+        only = a.get("methods")
+        if only is not None:
+            names = [m.name for m in methods]
+            if not isinstance(only, list) or not only:
+                raise AcoeError(f"{path}.methods: expected a list of the grid's method names")
+            for j, name in enumerate(only):
+                if name not in names:
+                    raise AcoeError(f"{path}.methods[{j}]: the grid has no method '{name}'{suggest(str(name), names)}")
         adversaries.append(Adversary(str(a["kind"]), _int(a.get("steps", 100_000), f"{path}.steps", 1),
                                      _eps(a["eps"], f"{path}.eps") if a.get("eps") is not None else None,
-                                     _int(a.get("seed", 0), f"{path}.seed"), levels))
+                                     _int(a.get("seed", 0), f"{path}.seed"), levels,
+                                     [str(n) for n in only] if only is not None else None))
 
     names = [a.split(":", 1)[0] for a in attacks] + [a.kind for a in adversaries]
     columns = [str(c) for c in data.get("columns") or list(dict.fromkeys(names))]

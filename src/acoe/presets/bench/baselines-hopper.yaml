@@ -8,7 +8,7 @@
 # for the paper's 800).
 version: 1
 name: baselines-hopper
-mirrors: "PPO, SA-PPO, RADIAL-PPO, WocaR-PPO, RAD-PPO, Protected (T = 1, 10, 100), A3B (official and reference profiles) and the smoothness term alone on Hopper-v5, 1M steps × 3 seeds (Protected: a set of 3 × 500k), under random, PGD, PGD-action and MAD in policy units and in raw units (cf. Table 3's Hopper column); compare with --baseline PPO and --baseline WocaR-PPO"
+mirrors: "PPO, SA-PPO, RADIAL-PPO, WocaR-PPO, RAD-PPO, Protected (T = 1, 10, 100), A3B (official and reference profiles) and the smoothness term alone on Hopper-v5, 1M steps × 3 seeds (Protected: a set of 3 × 500k), under random, PGD, PGD-action and MAD in policy units and in raw units, and a PA-AD attacker per victim of PPO, WocaR, RAD, Protected† and A3B (cf. Table 3's Hopper column and the PA-AD table); compare with --baseline PPO and --baseline WocaR-PPO"
 envs: [Hopper-v5]
 methods:
   - {name: PPO, algo: ppo}
@@ -32,3 +32,8 @@ evaluation:
   eps: [0.075]          # Hopper's ε (SA-PPO, RADIAL, WocaR), in both units
   eps_units: [policy, raw]
   certify: [0.075]
+# the PA-AD column (#16): a PA-AD attacker per victim of these rows, 200k steps each (the paper
+# trains its long-horizon attackers for 500 episodes; a CPU budget here), at the table's ε. Protected†'s
+# attacker is trained against the set's last member and evaluated against the set (rounds 1).
+adversaries:
+  - {kind: paad, steps: 200000, eps: 0.075, methods: [PPO, WocaR-PPO, RAD-PPO, "Protected†", A3B (official), A3B (reference)]}
