@@ -44,9 +44,9 @@ def ri_fgsm(q_net, q_target, x: torch.Tensor, threat, step: float, sb3_obs, gene
     with torch.no_grad():
         target = q_target(sb3_obs(x))
     d = d0.clone().requires_grad_(True)
-    with torch.enable_grad():
-        (torch.softmax(q_net(sb3_obs(x + d)), -1) * target).sum().backward()
-    delta = torch.minimum(torch.maximum(d0 + step * d.grad.sign(), -r), r)
+    with torch.enable_grad():  # the gradient in δ only: the networks' .grad stay untouched
+        (g,) = torch.autograd.grad((torch.softmax(q_net(sb3_obs(x + d)), -1) * target).sum(), d)
+    delta = torch.minimum(torch.maximum(d0 + step * g.sign(), -r), r)
     return torch.minimum(torch.maximum(x - delta, lo), hi)
 
 
