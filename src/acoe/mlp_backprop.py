@@ -54,7 +54,7 @@ class MLPHead:
 
     def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, list[torch.Tensor]]:
         """(out ``[B, n_out]``, the activations kept for `input_grad`)."""
-        h = x.flatten(1).to(self.layers[0][0].dtype)
+        h = x.flatten(1).to(self.layers[0][0])  # the weights' device and dtype
         kept = []
         for w, b, act in self.layers:
             h = torch.addmm(b, h, w.t())

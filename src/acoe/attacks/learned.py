@@ -122,7 +122,7 @@ def paad_actor(victim, threat, x: torch.Tensor, direction: torch.Tensor, steps: 
 def _paad_gaussian_value_and_grad(head, clean_mean: torch.Tensor, direction: torch.Tensor, scale: torch.Tensor):
     """x̃ → (f, ∇f) of PA-AD's Gaussian objective f = cos(Δ, d) + ‖Δ‖/σ̄, Δ = μ(x̃) − μ(x), through
     the policy's `MLPHead` by hand (cos with autograd's ε 1e-8 on both norms)."""
-    d = direction.to(clean_mean.dtype)
+    d = direction.to(clean_mean)
     d_norm = d.norm(dim=-1, keepdim=True).clamp_min(1e-8)
 
     def value_and_grad(xa: torch.Tensor):
@@ -134,7 +134,7 @@ def _paad_gaussian_value_and_grad(head, clean_mean: torch.Tensor, direction: tor
         value = dot / (n_safe * d_norm) + n / scale
         grad_cos = d / (n_safe * d_norm) - torch.where(n > 1e-8, dot * delta / (n_safe ** 3 * d_norm), 0.0)
         grad_mean = grad_cos + delta / (scale * n_safe) * (n > 0)
-        return value.squeeze(-1), head.input_grad(kept, grad_mean).view_as(xa).to(xa.dtype)
+        return value.squeeze(-1).to(xa.device), head.input_grad(kept, grad_mean).view_as(xa).to(xa)
 
     return value_and_grad
 
