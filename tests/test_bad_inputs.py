@@ -85,6 +85,8 @@ CASES = [
     ("sa-ppo solver", None, TRAIN + ["--algo", "sa-ppo", "--set", "solver=lp"], "unknown solver 'lp'"),
     ("sa-ppo kappa<0", None, TRAIN + ["--algo", "sa-ppo", "--set", "kappa=-1"], "must be non-negative"),
     ("sa-dqn bound", None, TRAIN + ["--algo", "sa-dqn", "--set", "bound=lp"], "unknown bound 'lp'"),
+    ("bcl_inner", None, TRAIN + ["--algo", "bcl-dqn", "--set", "bcl_inner=fgsm"], "unknown bcl_inner 'fgsm'"),
+    ("at-dqn at_step", None, TRAIN + ["--algo", "at-dqn", "--set", "at_step=-1"], "at_step must be positive, got -1"),
     ("planned method", None, TRAIN + ["--algo", "example-planned"], "not implemented yet"),
     ("train --vec-env", None, TRAIN + ["--vec-env", "threads"], "unknown vec_env 'threads'"),
     ("evaluate --vec-env", None, ["evaluate", "run", "--vec-env", "threads"], "unknown vec_env 'threads'"),
