@@ -1,5 +1,6 @@
 """Benchmark grids: spec validation, local pool and Ray runs, resume, tables, statistics, report."""
 
+import os
 import sqlite3
 from dataclasses import dataclass, field
 
@@ -70,6 +71,8 @@ def test_bench_cli_refusals(cli, tmp_path):
     assert "missing (planned, not built): example-planned" in out   # only the tests' stand-in
     code, _, err = cli("report", "--preset", "quick", "--db", str(tmp_path / "none.db"))
     assert code == 2 and "does not exist" in err
+    code, _, err = cli("bench", "quick", "--threads", "0", "--db", str(tmp_path / "t.db"))
+    assert code == 2 and "--threads must be at least 1, got 0" in err and not (tmp_path / "t.db").exists()
     code, _, err = cli("report", "--preset", "quick", "--format", "docx", "--db", str(tmp_path / "none.db"))
     assert code == 2 and "unknown table format 'docx'" in err
 
@@ -530,3 +533,84 @@ def test_a_grid_evaluates_existing_runs_without_training_them(cartpole_run, tmp_
         parse_spec({**data, "methods": [{"name": "Mine", "runs": [str(mine)] * 3}]}, "tiny")
     with pytest.raises(AcoeError, match=r"methods\[0\]\.runs\.CartPole-v1\[0\]"):
         parse_spec({**data, "methods": [{"name": "Mine", "runs": [str(tmp_path / "nowhere")]}]}, "tiny")
+
+
+WRAP = {**TINY, "methods": [{"name": "PPO", "algo": "ppo"},
+                            {"name": "CARRL", "algo": "carrl-ppo", "from": "PPO", "set": {"carrl_eps": 0.02}}],
+        "seeds": 1, "evaluation": {**TINY["evaluation"], "attacks": ["none"]}}
+
+
+@pytest.mark.parametrize("method, message", [
+    ({"name": "C", "algo": "carrl-ppo", "from": "DQN"}, r"tiny.methods\[1\].from: no method 'DQN' listed before"),
+    ({"name": "C", "algo": "a2b-ppo", "from": "PPO"}, r"from: a2b-ppo trains its own networks"),
+    ({"name": "C", "algo": "carrl", "from": "PPO"}, r"from: carrl wraps runs of dqn, but 'PPO' is ppo"),
+    ({"name": "C", "algo": "carrl-ppo", "from": "PPO", "set": {"learning_rate": 0.1}},
+     r"tiny.methods\[1\].set: .* set only carrl-ppo's own keys \(carrl_bound, carrl_eps\), not learning_rate"),
+    ({"name": "C", "algo": "carrl-ppo", "from": "PPO", "steps": 100}, r"tiny.methods\[1\].steps: unknown key"),
+])
+def test_a_method_from_another_rows_runs_is_checked_before_any_work(method, message):
+    with pytest.raises(AcoeError, match=message):
+        parse_spec({**WRAP, "methods": [WRAP["methods"][0], method]}, "tiny")
+
+
+def test_a_method_from_another_rows_runs_wraps_them_and_trains_nothing(tmp_path):
+    """CARRL `from: PPO`: its training cell needs the PPO cell and wraps that run (same weights, no
+    steps of its own); the grid's `set` reaches it only in its own keys; `--method CARRL` brings
+    the PPO training cell (not PPO's evaluations) along."""
+    import torch
+
+    from acoe.agent import load
+    from acoe.experiments.cells import selection
+
+    spec = parse_spec(WRAP, "tiny")
+    cells = build_cells(spec, (tmp_path / "bench").resolve())
+    ppo, carrl = [c for c in cells if c["kind"] == "train"]
+    assert carrl["wrap"] == ppo["key"] and carrl["steps"] == 0 and carrl["set"] == {"carrl_eps": "0.02"}
+    keep = selection(spec, ["CARRL"])
+    assert [c["key"] for c in cells if keep(c)] == [ppo["key"], carrl["key"]] + [
+        c["key"] for c in cells if c["kind"] == "eval" and c["method"] == "CARRL"]
+    outcome = run_grid(spec, tmp_path / "g.db", tmp_path / "bench", progress=False, log=lambda line: None,
+                       only=keep)
+    assert outcome.done == 3 and not outcome.failed
+    a, b = load(ppo["path"]), load(carrl["path"])
+    assert b.run.meta["wrapped_uid"] == a.run.uid and b.config.hp.carrl_eps == 0.02
+    assert b.config.steps == a.config.steps and b.config.hp.n_steps == 128  # the PPO run's settings
+    pa, pb = a.model.policy.state_dict(), b.model.policy.state_dict()
+    assert pa.keys() == pb.keys() and all(torch.equal(pa[k], pb[k]) for k in pa)
+    res = collect(spec, tmp_path / "g.db", tmp_path / "bench")
+    assert [m for (_, m, *_) in res.scores] == ["CARRL"]
+    # a new key for a changed radius, the same PPO cell
+    other = parse_spec({**WRAP, "methods": [WRAP["methods"][0], {**WRAP["methods"][1], "set": {"carrl_eps": 0.05}}]},
+                       "tiny")
+    again = [c for c in build_cells(other, (tmp_path / "bench").resolve()) if c["kind"] == "train"]
+    assert again[0]["key"] == ppo["key"] and again[1]["key"] != carrl["key"]
+
+
+def test_threads_reach_every_worker(tmp_path, monkeypatch):
+    """`--threads N` sets each worker's torch threads (inline, spawned and Ray); by default spawned
+    workers split the cores, one inline worker keeps torch's own count, a Ray task takes 1."""
+    from acoe.experiments import runner
+
+    spec = parse_spec({**TINY, "seeds": 1, "methods": TINY["methods"][:1]}, "tiny")
+    seen = []
+    monkeypatch.setattr(runner, "execute", lambda cell, db, threads: (
+        seen.append(threads), {"key": cell["key"], "status": "done", "error": None, "wall": 0.0})[1])
+    run_grid(spec, tmp_path / "g.db", tmp_path / "bench", workers=1, threads=1, progress=False, log=lambda line: None)
+    assert seen == [1, 1, 1]
+    seen.clear()
+    run_grid(spec, tmp_path / "h.db", tmp_path / "bench2", workers=1, progress=False, log=lambda line: None)
+    assert seen == [None, None, None]
+
+    class Executor:  # stands in for the process pool: what each spawned cell is given
+        def submit(self, fn, cell, db_path, threads, progress_dir):
+            seen.append(threads)
+
+    for threads, expected in [(3, 3), (None, runner._threads_per_worker(2))]:
+        seen.clear()
+        pool = runner.LocalPool(2, threads)
+        pool.executor = Executor()
+        pool.submit({"key": "k"}, "db")
+        assert seen == [expected]
+    assert runner._threads_per_worker(2) == max(1, (os.cpu_count() or 1) // 2)
+    with pytest.raises(AcoeError, match="--threads must be at least 1, got 0"):
+        runner.LocalPool(2, 0)

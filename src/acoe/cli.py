@@ -474,6 +474,9 @@ def bench(
     grid: Annotated[Optional[str], typer.Argument(help="preset name (see --list) or a grid spec YAML file")] = None,
     list_: Annotated[bool, typer.Option("--list", help="name the presets and what each mirrors in the paper")] = False,
     workers: Annotated[int, typer.Option(help="local worker processes")] = 1,
+    threads: Annotated[Optional[int], typer.Option(
+        help="torch threads per worker (default: the cores split between the workers; 1 worker: torch's "
+             "default; Ray: 1)")] = None,
     ray: Annotated[bool, typer.Option("--ray", help="run the cells on a local Ray")] = False,
     ray_address: Annotated[Optional[str], typer.Option(help="run the cells on the Ray cluster at this address")] = None,
     seeds: Annotated[Optional[int], typer.Option(help="training seeds 0..N-1 (default: the spec's)")] = None,
@@ -505,6 +508,9 @@ def bench(
         return
     if grid is None:
         raise AcoeError("name a preset or a grid spec file (acoe bench --list shows the presets)")
+    from .experiments.runner import check_threads
+
+    check_threads(threads)
     spec = load_spec(grid, seeds=seeds, steps=steps, episodes=episodes)
     only = selection(spec, method, seed)
     db_path = check_db_path(db or default_db_path())
@@ -523,7 +529,7 @@ def bench(
                       f"{steps_total:,} training steps to go")
         return
     try:
-        outcome = run_grid(spec, db_path, out_root=out, workers=workers, ray=ray, ray_address=ray_address,
+        outcome = run_grid(spec, db_path, out_root=out, workers=workers, ray=ray, ray_address=ray_address, threads=threads,
                            progress=progress,
                            log=lambda line: err_console.print(line, markup=False, highlight=False), only=only)
     except KeyboardInterrupt:

@@ -382,6 +382,15 @@ def _learn(run: RunDir, model, progress: bool, on_checkpoint) -> TrainResult:
     return TrainResult(run=run, agent=agent, wall_time=time.time() - t0)
 
 
+def wrap_keys(algo: str, source_algo: str) -> set[str]:
+    """The config keys a run of `algo` wrapping a `source_algo` run sets itself (CARRL's radius and
+    bound): `algo`'s hyperparameters that `source_algo` lacks. Every other key is the source's."""
+    from .config import RUN_KEYS
+
+    theirs = set(get_algo(source_algo).params.__dataclass_fields__) | set(RUN_KEYS) | {"env", "algo"}
+    return set(get_algo(algo).params.__dataclass_fields__) - theirs
+
+
 def wrap(source: str | Path, algo: str, overrides: dict[str, Any] | None = None, out: str | Path | None = None,
          device: str | None = None, on_checkpoint=None) -> TrainResult:
     """A finished run of `algo` around the weights of the finished run `source`, trained by a
@@ -403,7 +412,7 @@ def wrap(source: str | Path, algo: str, overrides: dict[str, Any] | None = None,
     data = src.config.to_dict()
     env = data.pop("env")
     data.pop("algo")
-    own = set(spec.params.__dataclass_fields__) - set(data)
+    own = wrap_keys(algo, src.config.algo)
     bad = sorted(set(overrides or {}) - own)
     if bad:
         raise AcoeError(f"--from keeps the trained run's settings; --set only {algo}'s own keys "

@@ -51,13 +51,22 @@ def build_cells(spec: GridSpec, out_root: str | Path) -> list[dict[str, Any]]:
     and certifications (a grid without `certify` has none)."""
     root = Path(out_root) / slug(spec.name)
     train, adv, evals, certs = [], [], [], []
+    trained: dict[tuple[str, str, int], str] = {}  # (env, method, seed) → its training cell's key
     for env in spec.envs:
         for m in spec.methods:
             if m.missing:
                 continue
             existing = (m.runs or {}).get(env, []) if m.runs is not None else None
             for seed in spec.seeds[:len(existing)] if existing is not None else spec.seeds:
-                if existing is not None:  # an existing run stands for this seed: recorded, not trained
+                if m.source is not None:  # a decision-time wrap of another row's run: trains nothing
+                    source = trained[(env, m.source, seed)]
+                    content = {"env": env, "algo": m.algo, "seed": seed, "from": source,
+                               "set": spec.overrides_for(env, m)}
+                    key = _key("train", content)
+                    run_dir = root / f"{slug(env)}_{slug(m.name)}_s{seed}_{key[-6:]}"
+                    tc = {"key": key, "kind": "train", "grid": spec.name, "method": m.name, **content,
+                          "steps": 0, "wrap": source, "from_method": m.source, "path": str(run_dir)}
+                elif existing is not None:  # an existing run stands for this seed: recorded, not trained
                     run_dir = Path(existing[spec.seeds.index(seed)])
                     key = _key("train", {"env": env, "run": str(run_dir)})
                     tc = {"key": key, "kind": "train", "grid": spec.name, "method": m.name, "env": env,
@@ -74,6 +83,7 @@ def build_cells(spec: GridSpec, out_root: str | Path) -> list[dict[str, Any]]:
                           "path": str(run_dir)}
                 if all(t["key"] != tc["key"] for t in train):  # rows that differ only in evaluation share it
                     train.append(tc)
+                trained[(env, m.name, seed)] = key
                 targets = []
                 for a in (a for a in spec.adversaries if a.attacks(m.name)):
                     ac_content = {"train": key, "adversary_kind": a.kind, "steps": a.steps, "eps": a.eps,
@@ -137,14 +147,18 @@ def selection(spec: GridSpec, methods: list[str] | None = None,
     if not methods and not seeds:
         return None
     keep_m, keep_s = set(methods or names), set(seeds or spec.seeds)
-    return lambda c: c["method"] in keep_m and c.get("run_seed", c.get("seed")) in keep_s
+    # a kept row `from` another row's runs needs that row's training cells
+    sources = {m.source for m in spec.methods if m.name in keep_m and m.source is not None}
+    return lambda c: (c["method"] in keep_m or (c["kind"] == "train" and c["method"] in sources)) \
+        and c.get("run_seed", c.get("seed")) in keep_s
 
 
 def describe(cell: dict[str, Any]) -> str:
     """One line naming a cell for progress output."""
     seed = cell.get("seed") if cell["kind"] == "train" else cell.get("run_seed")
     if cell["kind"] == "train":
-        what = f"existing run {cell['path']}" if cell.get("existing") else f"{cell['steps']:,} steps"
+        what = f"existing run {cell['path']}" if cell.get("existing") else \
+            f"wraps {cell['from_method']}'s run" if cell.get("wrap") else f"{cell['steps']:,} steps"
     elif cell["kind"] == "adversary":
         what = f"{cell['adversary_kind']} adversary"
     elif cell["kind"] == "certify":
@@ -206,6 +220,20 @@ def _train(cell: dict[str, Any], db) -> None:
         db.upsert_run(run.meta, run.path, run.config.to_dict())
 
     path = Path(cell["path"])
+    if cell.get("wrap"):  # a decision-time method around another cell's finished run
+        from ..training import wrap
+
+        source = _dependency(db, cell["wrap"], "wrapped training")
+        if (path / "run.json").is_file() and not RunDir.open(path).finished:
+            shutil.rmtree(path)  # a wrap is written at once: an unfinished one is a killed write
+        elif path.exists() and not (path / "run.json").is_file():
+            shutil.rmtree(path)
+        if not (path / "run.json").is_file():
+            wrap(source["path"], cell["algo"], cell["set"], out=path, on_checkpoint=hook)
+        run = RunDir.open(path)
+        hook(run)
+        db.finish_cell(cell["key"], run_uid=run.uid, result={"path": str(path), "steps": run.meta["steps_done"]})
+        return
     if cell.get("existing"):  # a run made elsewhere (acoe import, another grid): record it as it is
         run = RunDir.open(path)
         if not run.finished:

@@ -66,7 +66,7 @@ def _suite_episodes(cell: dict) -> int | None:
 def _reporting(cell: dict, path: Path) -> Iterator[None]:
     """While a cell runs in this process, keep its progress file `path` current: a training cell's
     steps (`counting_steps`), an evaluation cell's episodes (`counting_episodes`)."""
-    if cell["kind"] == "train":
+    if cell["kind"] == "train" and not cell.get("wrap"):
         from ..training import counting_steps
 
         reporter = FileReporter(path, int(cell["steps"]), "steps", every=REPORT_EVERY)
@@ -339,13 +339,20 @@ class GridProgress:
                 self.live = None
 
 
-class LocalPool:
-    """`workers` processes (spawned, torch threads split between them); 1 worker runs in-process."""
+def check_threads(threads: int | None) -> int | None:
+    if threads is not None and threads < 1:
+        raise AcoeError(f"--threads must be at least 1, got {threads}")
+    return threads
 
-    def __init__(self, workers: int):
+
+class LocalPool:
+    """`workers` processes (spawned; torch threads `threads` each, default the cores split between
+    them); 1 worker runs in-process (default: torch's own thread count)."""
+
+    def __init__(self, workers: int, threads: int | None = None):
         if workers < 1:
             raise AcoeError(f"--workers must be at least 1, got {workers}")
-        self.workers = workers
+        self.workers, self.threads = workers, check_threads(threads)
         self.executor = None
         self.progress_dir: str | None = None
         self._inline: list[dict] = []
@@ -366,12 +373,13 @@ class LocalPool:
         if self.executor is None:
             self._inline.append(cell)
             return cell["key"]
-        return self.executor.submit(_execute, cell, db_path, _threads_per_worker(self.workers), self.progress_dir)
+        return self.executor.submit(_execute, cell, db_path, self.threads or _threads_per_worker(self.workers),
+                                    self.progress_dir)
 
     def wait_any(self, handles: list, db_path: str) -> tuple[Any, dict]:
         if self.executor is None:
             cell = self._inline.pop(0)
-            return cell["key"], _execute(cell, db_path, None, self.progress_dir)
+            return cell["key"], _execute(cell, db_path, self.threads, self.progress_dir)
         from concurrent.futures import FIRST_COMPLETED, wait
 
         done, _ = wait(handles, return_when=FIRST_COMPLETED)
@@ -380,15 +388,16 @@ class LocalPool:
 
 
 class RayPool:
-    """The same cells as Ray tasks: a local Ray (`address` None) or a cluster at `address`."""
+    """The same cells as Ray tasks: a local Ray (`address` None) or a cluster at `address`; each
+    task takes one CPU and `threads` torch threads (default 1)."""
 
-    def __init__(self, address: str | None, workers: int):
+    def __init__(self, address: str | None, workers: int, threads: int | None = None):
         try:
             import ray
         except ImportError:
             raise AcoeError("Ray is not installed: pip install 'acoe[ray]'") from None
         self.ray = ray
-        self.address, self.workers = address, workers
+        self.address, self.workers, self.threads = address, workers, check_threads(threads)
         self.progress_dir: str | None = None
 
     def __enter__(self):
@@ -410,7 +419,7 @@ class RayPool:
         self.ray.shutdown()
 
     def submit(self, cell: dict, db_path: str):
-        return self.remote.remote(cell, db_path, 1, self.progress_dir)
+        return self.remote.remote(cell, db_path, self.threads or 1, self.progress_dir)
 
     def wait_any(self, handles: list, db_path: str) -> tuple[Any, dict]:
         ready, _ = self.ray.wait(handles, num_returns=1)
@@ -429,20 +438,23 @@ def _priority(cell: dict) -> tuple:
 
 
 def _needs(cell: dict) -> tuple:
-    """The keys of the cells `cell` depends on (its training run, its adversary; None where none)."""
-    return cell.get("train"), cell.get("adversary")
+    """The keys of the cells `cell` depends on (its training run, its adversary, the run a wrap
+    wraps; None where none)."""
+    return cell.get("train"), cell.get("adversary"), cell.get("wrap")
 
 
 def run_grid(spec: GridSpec, db_path: str | Path, out_root: str | Path = "runs/bench", workers: int = 1,
              ray: bool = False, ray_address: str | None = None, progress: bool = True,
              log: Callable[[str], None] | None = None,
-             only: Callable[[dict], bool] | None = None) -> GridOutcome:
+             only: Callable[[dict], bool] | None = None, threads: int | None = None) -> GridOutcome:
     """Run every cell of `spec` not yet done (of those `only` keeps; see `cells.selection`), each
     as soon as the cells it needs are done (an evaluation needs its training run, a learned
     attack its adversary). With `progress`, show each running cell's progress and the ETA: live
-    when stderr is a terminal, else a line through `log` every `progress.PLAIN_EVERY` seconds."""
+    when stderr is a terminal, else a line through `log` every `progress.PLAIN_EVERY` seconds.
+    `threads`: torch threads per worker (default: see `LocalPool`, `RayPool`)."""
     from ..store import ResultsDB
 
+    check_threads(threads)
     db_path = str(Path(db_path).resolve())
     log = log or (lambda line: print(line, file=sys.stderr))
     cells = build_cells(spec, Path(out_root).resolve())
@@ -458,7 +470,7 @@ def run_grid(spec: GridSpec, db_path: str | Path, out_root: str | Path = "runs/b
         return outcome
     where = f"Ray ({ray_address or 'local'})" if ray or ray_address else f"{workers} local worker(s)"
     log(f"grid {spec.name}: {len(todo)} of {len(cells)} cells to run ({outcome.skipped} already done) on {where}")
-    pool = RayPool(ray_address, workers) if ray or ray_address else LocalPool(workers)
+    pool = RayPool(ray_address, workers, threads) if ray or ray_address else LocalPool(workers, threads)
     slots = 1 if isinstance(pool, LocalPool) and workers == 1 else max(workers, 1)
     shown = None
     if progress:
@@ -494,7 +506,8 @@ def run_grid(spec: GridSpec, db_path: str | Path, out_root: str | Path = "runs/b
                     bad = [d for d in _needs(c) if d in failed_keys]
                     if bad:
                         pending.remove(c)
-                        error = f"skipped: its {'training' if bad[0] == c.get('train') else 'adversary'} cell failed"
+                        what = "adversary" if bad[0] == c.get("adversary") else "training"
+                        error = f"skipped: its {what} cell failed"
                         with ResultsDB(db_path) as db:
                             db.fail_cell(c["key"], error)
                         failed_keys.add(c["key"])

@@ -11,6 +11,8 @@ A spec is YAML (a shipped preset, ``presets/bench/NAME.yaml``, or a file)::
       - {name: A3B, algo: a3b-ppo, set: {robust_lambda: 0.2}}
       - {name: Zoo PPO, runs: [runs/zoo-s0, runs/zoo-s1]}   # existing runs (acoe import), one
                                        # per seed in order: evaluated, never trained
+      - {name: CARRL, algo: carrl-ppo, from: PPO}   # a decision-time method around the runs of
+                                       # a row listed before it: nothing trained again
     seeds: 1                           # a count (seeds 0..n-1) or a list
     steps: 300000                      # training steps (per-env, then per-method `steps` win;
                                        # none given: each algorithm preset's budget)
@@ -48,7 +50,8 @@ SPEC_VERSION = 1
 TOP_KEYS = {"version", "name", "mirrors", "envs", "methods", "seeds", "steps", "set", "evaluation",
             "adversaries", "columns", "notes"}
 EVAL_KEYS = {"episodes", "seed", "n_envs", "attacks", "eps", "eps_preset", "eps_units", "certify", "certify_bound"}
-METHOD_KEYS = {"name", "algo", "set", "steps", "runs", "rounds", "grey"}
+METHOD_KEYS = {"name", "algo", "set", "steps", "runs", "rounds", "grey", "from"}
+WRAP_KEYS = {"name", "algo", "set", "grey", "from"}  # a method `from` another row's runs
 ADVERSARY_KEYS = {"kind", "steps", "eps", "seed", "levels", "methods"}
 
 @dataclass
@@ -66,6 +69,9 @@ class Method:
     rounds: int | None = None
     #: shown greyed and never marked best (the paper greys Protected: it adapts at test time)
     grey: bool = False
+    #: the row whose trained runs this decision-time method wraps (`from:`; CARRL around PPO or
+    #: DQN), one per seed: its training cells are wraps, nothing is trained again
+    source: str | None = None
 
 
 @dataclass
@@ -113,7 +119,18 @@ class GridSpec:
         return int(given) if given else self.preset_steps[(env, method.name)]
 
     def overrides_for(self, env: str, method: Method) -> dict[str, str]:
-        return {**self.overrides, **_as_set(self.envs[env].get("set", {}), f"envs.{env}.set"), **method.overrides}
+        """A training cell's --set: the grid's, the env's, then the method's own. A method `from`
+        another row's runs takes only its own keys of the first two (the rest trained that row)."""
+        given = {**self.overrides, **_as_set(self.envs[env].get("set", {}), f"envs.{env}.set"), **method.overrides}
+        if method.source is None:
+            return given
+        from ..training import wrap_keys
+
+        own = wrap_keys(method.algo, self.method(method.source).algo)
+        return {k: v for k, v in given.items() if k in own}
+
+    def method(self, name: str) -> Method:
+        return next(m for m in self.methods if m.name == name)
 
 
 def _grey(m: dict, path: str) -> bool:
@@ -277,6 +294,33 @@ def _existing_method(m: dict[str, Any], path: str, envs: list[str], before: list
     return method
 
 
+def _check_source(method: Method, before: list[Method], path: str) -> None:
+    """`from:` names an earlier row whose algorithm `method.algo` wraps; `set` only its own keys."""
+    from ..algorithms import get_algo
+    from ..training import wrap_keys
+
+    spec = get_algo(method.algo)
+    if not spec.wraps:
+        raise AcoeError(f"{path}.from: {method.algo} trains its own networks; only a decision-time method "
+                        f"wraps another row's runs (e.g. carrl, carrl-ppo)")
+    names = [o.name for o in before]
+    source = next((o for o in before if o.name == method.source), None)
+    if source is None:
+        raise AcoeError(f"{path}.from: no method '{method.source}' listed before this one"
+                        f"{suggest(method.source, names)}")
+    if source.runs is not None or source.missing:
+        raise AcoeError(f"{path}.from: '{source.name}' is not trained by this grid; wrap existing runs with "
+                        f"`acoe train --algo {method.algo} --from RUN` and list those under runs:")
+    if source.algo not in spec.wraps:
+        raise AcoeError(f"{path}.from: {method.algo} wraps runs of {', '.join(spec.wraps)}, but "
+                        f"'{source.name}' is {source.algo}")
+    own = wrap_keys(method.algo, source.algo)
+    bad = sorted(set(method.overrides) - own)
+    if bad:
+        raise AcoeError(f"{path}.set: a method from another row's runs keeps their settings; set only "
+                        f"{method.algo}'s own keys ({', '.join(sorted(own))}), not {', '.join(bad)}")
+
+
 def parse_spec(data: dict[str, Any], where: str = "spec") -> GridSpec:
     """Validate a spec mapping; every error names the path of the bad entry."""
     from ..algorithms import methods as registered, planned_methods
@@ -318,6 +362,8 @@ def parse_spec(data: dict[str, Any], where: str = "spec") -> GridSpec:
         if not isinstance(m, dict) or ("algo" not in m and "runs" not in m):
             raise AcoeError(f"{path}: expected a mapping with at least 'algo' (or 'runs')")
         _unknown(m, METHOD_KEYS, path)
+        if "from" in m:
+            _unknown(m, WRAP_KEYS, path)
         if "runs" in m:
             methods.append(_existing_method(m, path, list(envs), methods))
             continue
@@ -332,7 +378,9 @@ def parse_spec(data: dict[str, Any], where: str = "spec") -> GridSpec:
                         steps=_int(m["steps"], f"{path}.steps", 1) if "steps" in m else None,
                         missing=algo not in implemented,
                         rounds=_int(m["rounds"], f"{path}.rounds", 1) if "rounds" in m else None,
-                        grey=_grey(m, path))
+                        grey=_grey(m, path), source=str(m["from"]) if "from" in m else None)
+        if method.source is not None and not method.missing:
+            _check_source(method, methods, path)
         if method.rounds is not None and algo in implemented and not adapts(algo):
             raise AcoeError(f"{path}.rounds: only a method that trains a policy set adapts at test time "
                             f"(protected-ppo), not {algo}")
@@ -446,6 +494,12 @@ def _check_combinations(spec: GridSpec, where: str) -> None:
             if kind not in algo.action_spaces:
                 raise AcoeError(f"{where}.methods[{i}]: {m.algo} needs a {' or '.join(algo.action_spaces)} "
                                 f"action space, but {env} has {kind} actions")
+            if m.source is not None:  # trains nothing: only its own keys to check
+                try:
+                    resolve_config(env, m.algo, overrides=spec.overrides_for(env, m))
+                except AcoeError as exc:
+                    raise AcoeError(f"{where}.methods[{i}] on {env}: {exc}") from None
+                continue
             given = m.steps or spec.envs[env].get("steps") or spec.steps
             try:
                 cfg = resolve_config(env, m.algo, overrides=spec.overrides_for(env, m), extra={"steps": given})

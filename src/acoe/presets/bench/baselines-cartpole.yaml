@@ -1,7 +1,7 @@
 # The DQN-family baselines on CartPole-v1 (the DQN classic presets), attacked and certified in raw
 # observation units (CartPole is not normalized). DQN, SA-DQN and A3B-DQN share their training
 # cells with the sa-cartpole grid (same algo and --set). CARRL acts on its preset's ε_rob 0.05
-# (this project's choice) over its own plain DQN, whose weights are the DQN row's.
+# (this project's choice) around the DQN row's runs (`from: DQN`): nothing is trained again.
 version: 1
 name: baselines-cartpole
 mirrors: "DQN, SA-DQN, RADIAL-DQN, WocaR-DQN, CAR-DQN, CARRL, RAD-DQN (ours), BCL and A3B-DQN on CartPole-v1 × 3 seeds, under random, PGD and MAD, with the certified-action rate (RADIAL's ACR)"
@@ -12,7 +12,7 @@ methods:
   - {name: RADIAL-DQN, algo: radial-dqn}
   - {name: WocaR-DQN, algo: wocar-dqn}
   - {name: CAR-DQN, algo: car-dqn}
-  - {name: CARRL, algo: carrl}
+  - {name: CARRL, algo: carrl, from: DQN}   # the DQN row's runs, acting on certified bounds
   - {name: RAD-DQN (ours), algo: rad-dqn}
   - {name: BCL, algo: bcl-dqn}          # one training cell: 3 phases × 2 RADIAL-DQN runs, each of the grid's steps
   - {name: A3B-DQN, algo: a3b-dqn}

@@ -1,7 +1,7 @@
 # The PPO-family baselines on highway-fast-v0 (the paper's Table 1) at a CPU budget: 100k steps
 # per run (the paper trains longer; PPO here runs at about 50 env steps/s per core), under MAD
 # ε 0.15 and PGD ε 0.1 (the env family's ε presets). CARRL is this project's PPO variant (no source
-# says how the paper applied it to PPO); its training is the PPO row's, bit for bit. The Protected
+# says how the paper applied it to PPO); it wraps the PPO row's runs (`from: PPO`), so nothing is trained again. The Protected
 # rows (not in the paper's Table 1) share one trained set of 3 members per seed, 100k steps in all,
 # and differ only in their test-time EXP3 rounds. Add merge-v0 with --set or a copy of this file
 # where the budget allows.
@@ -11,7 +11,7 @@ mirrors: "Table 1's highway-fast-v0 column at 100k steps × 3 seeds: PPO, RADIAL
 envs: [highway-fast-v0]
 methods:
   - {name: PPO, algo: ppo}
-  - {name: "CARRL (PPO, ours)", algo: carrl-ppo}
+  - {name: "CARRL (PPO, ours)", algo: carrl-ppo, from: PPO}   # the PPO row's runs: nothing trained again
   - {name: RADIAL, algo: radial-ppo}
   - {name: WocaR, algo: wocar-ppo}
   - {name: RAD, algo: rad-ppo}

@@ -4,7 +4,7 @@ mirrors: "Table 2 (Pong, Freeway) and the appendix table's BankHeist / RoadRunne
 envs: [ALE/Pong-v5, ALE/Freeway-v5, ALE/BankHeist-v5, ALE/RoadRunner-v5]
 methods:
   - {name: DQN, algo: dqn}
-  - {name: CARRL, algo: carrl}
+  - {name: CARRL, algo: carrl, from: DQN}
   - {name: RADIAL, algo: radial-dqn}
   - {name: WocaR, algo: wocar-dqn}
   - {name: CAR-DQN, algo: car-dqn}

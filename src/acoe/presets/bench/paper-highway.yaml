@@ -4,7 +4,7 @@ mirrors: "Table 1 (highway-fast-v0, merge-v0) and the appendix table's roundabou
 envs: [highway-fast-v0, merge-v0, roundabout-v0, intersection-v0]
 methods:
   - {name: PPO, algo: ppo}
-  - {name: "CARRL (PPO, ours)", algo: carrl-ppo}
+  - {name: "CARRL (PPO, ours)", algo: carrl-ppo, from: PPO}
   - {name: RADIAL, algo: radial-ppo}
   - {name: WocaR, algo: wocar-ppo}
   - {name: RAD, algo: rad-ppo}
