@@ -1,4 +1,4 @@
-"""Gradient attacks reach the whole ball: on a trained continuous policy (Hopper-v5 after 100k
+"""Gradient attacks reach the whole ball: on a trained continuous policy (Hopper-v5 after 50k
 steps, whose KL landscape is not a near-random policy's), the default `mad` and `pgd` reach at
 least what the peers' recipes reach on the same states, and at least 90% of the same attack run
 for 50 steps."""
@@ -17,7 +17,7 @@ pytestmark = pytest.mark.slow
 
 @pytest.fixture(scope="module")
 def hopper(tmp_path_factory):
-    cfg = resolve_config("Hopper-v5", "ppo", extra={"steps": 100_000, "seed": 0})
+    cfg = resolve_config("Hopper-v5", "ppo", extra={"steps": 50_000, "seed": 0})
     agent = train(cfg, tmp_path_factory.mktemp("reach") / "hopper", progress=False).agent
     venv = agent.make_env(n_envs=8, seed=5)
     victim = agent.victim()

@@ -10,6 +10,18 @@ from acoe.training import prepare, train
 pytestmark = pytest.mark.slow
 
 
+@pytest.fixture(autouse=True)
+def two_torch_threads():
+    """A one-seed learning outcome depends on torch's thread count (its summation order): the
+    thresholds were measured with 2 threads, so every machine runs these checks with 2."""
+    import torch
+
+    before = torch.get_num_threads()
+    torch.set_num_threads(2)
+    yield
+    torch.set_num_threads(before)
+
+
 def test_ppo_learns_cartpole(tmp_path):
     cfg = resolve_config("CartPole-v1", "ppo", extra={"steps": 50_000, "seed": 0})
     result = train(cfg, tmp_path / "run", progress=False)
