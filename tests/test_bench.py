@@ -587,8 +587,8 @@ def test_a_method_from_another_rows_runs_wraps_them_and_trains_nothing(tmp_path)
 
 
 def test_threads_reach_every_worker(tmp_path, monkeypatch):
-    """`--threads N` sets each worker's torch threads (inline, spawned and Ray); by default spawned
-    workers split the cores, one inline worker keeps torch's own count, a Ray task takes 1."""
+    """`--threads N` sets each worker's torch threads (inline and spawned); by default spawned
+    workers split the cores and one inline worker keeps torch's own count."""
     from acoe.experiments import runner
 
     spec = parse_spec({**TINY, "seeds": 1, "methods": TINY["methods"][:1]}, "tiny")
