@@ -3,6 +3,7 @@
 import os
 import sqlite3
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -33,6 +34,7 @@ def test_every_preset_loads_and_names_what_it_mirrors():
     for n in names:
         spec = load_spec(n)
         assert spec.mirrors and spec.methods and spec.envs
+        assert spec.name == n  # its run directories and report go under OUT/<name>
     quick = load_spec("quick")
     assert [m.algo for m in quick.methods] == ["ppo", "a2b-ppo", "a3b-ppo"] and quick.steps == 300_000
     assert [m.name for m in load_spec("paper-mujoco").methods if m.missing] == []
@@ -495,7 +497,11 @@ def test_learned_adversaries_are_cells_and_their_levels_columns(tmp_path):
 def test_a_learned_adversary_can_attack_only_some_rows(tmp_path):
     data = {**TINY, "seeds": 1, "methods": TINY["methods"][:2], "evaluation": {"episodes": 2, "attacks": ["none"]},
             "adversaries": [{"kind": "rs", "steps": 256, "eps": 0.1, "methods": ["A2B"]}]}
-    cells = build_cells(parse_spec(data, "tiny"), tmp_path / "bench")
+    spec = parse_spec(data, "tiny")
+    assert spec.name == "tiny"  # the grid keeps its name (not the last method the adversary names)
+    cells = build_cells(spec, tmp_path / "bench")
+    assert {c["grid"] for c in cells} == {"tiny"}
+    assert all(Path(c["path"]).is_relative_to(tmp_path / "bench" / "tiny") for c in cells if "path" in c)
     assert [(c["kind"], c["method"]) for c in cells if c["kind"] == "adversary"] == [("adversary", "A2B")]
     assert sorted((c["method"], c["attack"]) for c in cells if c["kind"] == "eval") == \
         [("A2B", "none"), ("A2B", "rs"), ("PPO", "none")]

@@ -454,9 +454,10 @@ def parse_spec(data: dict[str, Any], where: str = "spec") -> GridSpec:
             names = [m.name for m in methods]
             if not isinstance(only, list) or not only:
                 raise AcoeError(f"{path}.methods: expected a list of the grid's method names")
-            for j, name in enumerate(only):
-                if name not in names:
-                    raise AcoeError(f"{path}.methods[{j}]: the grid has no method '{name}'{suggest(str(name), names)}")
+            for j, target in enumerate(only):
+                if target not in names:
+                    raise AcoeError(f"{path}.methods[{j}]: the grid has no method '{target}'"
+                                    f"{suggest(str(target), names)}")
         adversaries.append(Adversary(str(a["kind"]), _int(a.get("steps", 100_000), f"{path}.steps", 1),
                                      _eps(a["eps"], f"{path}.eps") if a.get("eps") is not None else None,
                                      _int(a.get("seed", 0), f"{path}.seed"), levels,
