@@ -571,6 +571,24 @@ def test_worst_case_critic_is_below_the_policy_critic_on_the_same_states(tmp_pat
 
 
 # -- WocaR-DQN ------------------------------------------------------------------------------------
+def test_bounded_td_loss_on_a_hand_computed_case():
+    """Row 0 (bounds over a ball): the taken action's far bound from the target (|1 − 3| = 2) and
+    the other's far bound from its own Q (|7 − 5| = 2), each min(d², d) = 2. Row 1 (bounds = Q, ε 0):
+    min(δ², |δ|) of the taken action, 0.2² = 0.04, and 0 for the other."""
+    from acoe.algorithms.radial import bounded_td_loss
+
+    q = torch.tensor([[2.0, 5.0], [0.0, 1.0]], requires_grad=True)
+    lower = torch.stack([torch.tensor([1.0, 4.5]), q[1].detach()])
+    upper = torch.stack([torch.tensor([2.5, 7.0]), q[1].detach()])
+    target = torch.tensor([[3.0], [0.8]], requires_grad=True)
+    loss = bounded_td_loss(q, lower, upper, torch.tensor([0, 1]), target)
+    assert torch.allclose(loss, torch.tensor([4.0, 0.04]))
+    loss.sum().backward()
+    # the other action's Q is its own target, with gradient (d = 7 − Q: slope −1); the taken one's
+    # Q enters only through the bounds, and the TD target takes no gradient
+    assert torch.allclose(q.grad, torch.tensor([[0.0, -1.0], [0.0, 0.0]])) and target.grad is None
+
+
 def test_wocar_dqn_worst_target_is_never_above_the_greedy_one(tmp_path):
     """min of Q̲(s') over the attacker-reachable actions (IBP at ε_w) ≤ Q̲(s', argmax Q(s')): the
     greedy action is always reachable, and a larger radius can only lower the minimum."""

@@ -64,6 +64,19 @@ def categorical_logp_bounds(actions: torch.Tensor, lo: torch.Tensor, hi: torch.T
     return lower, upper
 
 
+def bounded_td_loss(q: torch.Tensor, lower: torch.Tensor, upper: torch.Tensor, actions: torch.Tensor,
+                    target: torch.Tensor) -> torch.Tensor:
+    """RADIAL's "approach 1" ``[N]`` (the worse-bound form WocaR-DQN trains with): Σ_y min(d², d),
+    d_y = max(|u_y − t_y|, |l_y − t_y|) for Q bounds [lower, upper] ``[N, A]`` over the ball, t_y the
+    TD target ``[N, 1]`` (no gradient) for the taken action ``[N]`` and Q(s, y) ``[N, A]`` (with its
+    gradient, as the code) for the others. At ε 0 (bounds = Q) it is min(δ², |δ|) of the taken action.
+    Every term is at least the bound's half-width, so it pays for every action's spread over the ball."""
+    own = torch.zeros_like(q, dtype=torch.bool).scatter_(1, actions.long().view(-1, 1), True)
+    t = torch.where(own, target.detach().expand_as(q), q)
+    d = torch.maximum((upper - t).abs(), (lower - t).abs())
+    return torch.minimum(d ** 2, d).sum(1)
+
+
 def _policy_input(victim, observations: torch.Tensor) -> torch.Tensor:
     return victim.to_input(observations) if observations.dtype == torch.uint8 else observations
 

@@ -27,7 +27,7 @@ from ..errors import AcoeError
 from ..schedules import check_ramp, ramp
 from .base import Part, td_error_loss
 from .dqn import NaturalDQNParams
-from .radial import _policy_input, q_bounds_over
+from .radial import _policy_input, bounded_td_loss, q_bounds_over
 from .registry import method
 from .wocar import undominated
 
@@ -74,10 +74,7 @@ class WorstAttackQ(Part):
         terms = {"td": (kappa, td)}
         if eps > 0 and kappa < 1:
             lower, upper = q_bounds_over(algo, victim, _policy_input(victim, data.observations), eps, h.wocar_eps_units)
-            own = torch.zeros_like(q, dtype=torch.bool).scatter_(1, a, True)
-            t = torch.where(own, target.expand_as(q), q)
-            d = torch.maximum((upper - t).abs(), (lower - t).abs())
-            terms["radial"] = (1 - kappa, torch.minimum(d ** 2, d).sum(1).mean())
+            terms["radial"] = (1 - kappa, bounded_td_loss(q, lower, upper, a, target).mean())
         else:
             terms["radial"] = (0.0, torch.zeros((), device=q.device))
         self.calls += 1
