@@ -302,6 +302,7 @@ def test_baselines_train_end_to_end_through_the_cli(cli, tmp_path, algo, env, ex
     ("car-dqn", "CartPole-v1", "car", {}), ("wocar-ppo", "Pendulum-v1", "wocar", WOCAR_FAST),
     ("wocar-dqn", "CartPole-v1", "wocar", {}), ("a3b-ppo", "Pendulum-v1", "wocar", OFFICIAL_FAST),
     ("rad-ppo", "Pendulum-v1", "wocar", RAD_FAST), ("rad-dqn", "CartPole-v1", "cacoe", {}),
+    ("at-dqn", "CartPole-v1", "at", {}),
 ])
 def test_baselines_resume_after_an_interrupt(tmp_path, interrupted_then_resumed, algo, env, prefix, extra):
     """Killed at a checkpoint, resumed: the same parts, and the same evaluation as a fresh load."""
