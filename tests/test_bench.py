@@ -413,6 +413,24 @@ def test_ray_missing_names_the_extra(monkeypatch):
         RayPool(None, 2)
 
 
+def test_steps_to_go_count_every_phase_run_and_what_a_run_has_done(tmp_path):
+    import json
+
+    from acoe.experiments.cells import steps_to_go
+
+    data = {**TINY, "seeds": 1, "steps": 500,
+            "methods": [{"name": "DQN", "algo": "dqn"}, {"name": "CARRL", "algo": "carrl", "from": "DQN"},
+                        {"name": "BCL", "algo": "bcl-dqn", "set": {"bcl_phases": 3, "bcl_runs": 2}}],
+            "set": {}}
+    cells = {c["method"]: c for c in build_cells(parse_spec(data, "tiny"), tmp_path) if c["kind"] == "train"}
+    assert steps_to_go(cells["DQN"]) == 500 and steps_to_go(cells["CARRL"]) == 0  # a wrap trains nothing
+    assert steps_to_go(cells["BCL"]) == 3 * 2 * 500  # every phase's every run, at most
+    run = Path(cells["DQN"]["path"])
+    run.mkdir(parents=True)
+    (run / "run.json").write_text(json.dumps({"steps_done": 200}))
+    assert steps_to_go(cells["DQN"]) == 300  # a killed run resumes: only the rest is to go
+
+
 def test_bench_cli_end_to_end(cli, tmp_path):
     import yaml
 

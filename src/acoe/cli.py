@@ -515,7 +515,7 @@ def bench(
     only = selection(spec, method, seed)
     db_path = check_db_path(db or default_db_path())
     if dry_run:
-        from .experiments.cells import build_cells, describe, registered
+        from .experiments.cells import build_cells, describe, registered, steps_to_go
 
         cells = [c for c in build_cells(spec, Path(out).resolve()) if only is None or only(c)]
         status = {}
@@ -524,7 +524,7 @@ def bench(
                 status = {k: r["status"] for k, r in registered(store, cells).items()}
         for c in cells:
             console.print(f"{status.get(c['key'], 'new'):8s} {describe(c)}", markup=False, highlight=False)
-        steps_total = sum(c["steps"] for c in cells if c["kind"] == "train" and status.get(c["key"]) != "done")
+        steps_total = sum(steps_to_go(c) for c in cells if c["kind"] == "train" and status.get(c["key"]) != "done")
         console.print(f"{len(cells)} cells, {sum(status.get(c['key']) == 'done' for c in cells)} done; "
                       f"{steps_total:,} training steps to go")
         return

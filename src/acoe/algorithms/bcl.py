@@ -41,6 +41,11 @@ class BCLParams(ATDQNParams):
     bcl_attack: str = field(default="pgd", metadata={"help": "attack that scores the runs for selection"})
     bcl_episodes: int = field(default=5, metadata={"help": "held-out episodes per selection score"})
 
+    def env_steps(self, steps: int) -> int:
+        """The most env steps a BCL run of `steps` per phase run trains (every phase, every run;
+        opportunistic skips train fewer)."""
+        return steps * self.bcl_phases * self.bcl_runs
+
     def validate(self, n_envs: int) -> None:
         super().validate(n_envs)
         from ..attacks import parse_spec

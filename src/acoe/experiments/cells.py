@@ -46,6 +46,27 @@ def attack_specs(spec: GridSpec) -> list[str]:
     return list(dict.fromkeys(out))
 
 
+def steps_to_go(cell: dict[str, Any]) -> int:
+    """Env steps a training cell has still to train: at most its method's for the cell's steps
+    (a BCL cell: every phase run), less what its run directory has done (0 for a wrap or an
+    existing run)."""
+    from ..config import resolve_config
+    from ..rundir import RUN_FILE
+
+    if not cell["steps"]:
+        return 0
+    cfg = resolve_config(cell["env"], cell["algo"], overrides=cell["set"], extra={"steps": cell["steps"]})
+    total = getattr(cfg.hp, "env_steps", lambda steps: steps)(cfg.steps)
+    done = 0
+    meta = Path(cell["path"]) / RUN_FILE
+    if meta.is_file():
+        try:
+            done = int(json.loads(meta.read_text()).get("steps_done", 0))
+        except (ValueError, OSError):
+            done = 0  # an unreadable run file: its cell starts over
+    return max(total - done, 0)
+
+
 def build_cells(spec: GridSpec, out_root: str | Path) -> list[dict[str, Any]]:
     """Every cell of `spec`, in dependency order: training, then adversaries, then evaluations
     and certifications (a grid without `certify` has none)."""
