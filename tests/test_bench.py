@@ -413,6 +413,21 @@ def test_ray_missing_names_the_extra(monkeypatch):
         RayPool(None, 2)
 
 
+def test_ready_evaluations_start_before_training_and_training_longest_first(tmp_path):
+    from acoe.experiments.runner import _priority
+
+    data = {**TINY, "seeds": 1, "steps": 500, "set": {},
+            "methods": [{"name": "PPO", "algo": "ppo"}, {"name": "long PPO", "algo": "ppo", "steps": 900},
+                        {"name": "A2B", "algo": "a2b-ppo"}],  # registered cost 1.4: 700 weighted steps
+            "adversaries": [{"kind": "rs", "steps": 256, "eps": 0.1, "methods": ["PPO"]}],
+            "evaluation": {"episodes": 2, "attacks": ["none"], "certify": [0.1]}}
+    cells = build_cells(parse_spec(data, "tiny"), tmp_path)
+    order = [(c["kind"], c["method"]) for c in sorted(cells, key=_priority)]
+    assert order[:7] == [("eval", "PPO"), ("eval", "PPO"), ("eval", "long PPO"), ("eval", "A2B"),
+                         ("certify", "PPO"), ("certify", "long PPO"), ("certify", "A2B")]
+    assert order[7:] == [("train", "long PPO"), ("train", "A2B"), ("train", "PPO"), ("adversary", "PPO")]
+
+
 def test_steps_to_go_count_every_phase_run_and_what_a_run_has_done(tmp_path):
     import json
 

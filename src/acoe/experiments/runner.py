@@ -427,14 +427,18 @@ class RayPool:
 
 
 def _priority(cell: dict) -> tuple:
-    """Training first (longest first, each method's steps weighted by its registered cost), then
-    adversaries, then evaluations."""
+    """The order ready cells start in: evaluations and certifications first (seconds each: a
+    finished run's rows fill in before the next long cell starts, so a grid stopped part-way has
+    a table of what it trained), then training, longest first (each method's steps weighted by
+    its registered cost), then adversaries."""
+    if cell["kind"] in ("eval", "certify"):
+        return (0, PHASES.index(cell["kind"]), 0)
     if cell["kind"] == "train":
         from ..algorithms import methods
 
         spec = methods().get(cell["algo"])
-        return (0, -cell["steps"] * (spec.cost if spec is not None else 1.0))
-    return (PHASES.index(cell["kind"]), 0)
+        return (1, 0, -cell["steps"] * (spec.cost if spec is not None else 1.0))
+    return (2, PHASES.index(cell["kind"]), 0)
 
 
 def _needs(cell: dict) -> tuple:
