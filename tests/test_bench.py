@@ -436,8 +436,10 @@ def test_steps_to_go_count_every_phase_run_and_what_a_run_has_done(tmp_path):
     data = {**TINY, "seeds": 1, "steps": 500,
             "methods": [{"name": "DQN", "algo": "dqn"}, {"name": "CARRL", "algo": "carrl", "from": "DQN"},
                         {"name": "BCL", "algo": "bcl-dqn", "set": {"bcl_phases": 3, "bcl_runs": 2}}],
-            "set": {}}
-    cells = {c["method"]: c for c in build_cells(parse_spec(data, "tiny"), tmp_path) if c["kind"] == "train"}
+            "set": {}, "adversaries": [{"kind": "rs", "steps": 256, "eps": 0.1, "methods": ["DQN"]}]}
+    every = build_cells(parse_spec(data, "tiny"), tmp_path)
+    assert [steps_to_go(c) for c in every if c["kind"] == "adversary"] == [256]  # no checkpoints: all of it
+    cells = {c["method"]: c for c in every if c["kind"] == "train"}
     assert steps_to_go(cells["DQN"]) == 500 and steps_to_go(cells["CARRL"]) == 0  # a wrap trains nothing
     assert steps_to_go(cells["BCL"]) == 3 * 2 * 500  # every phase's every run, at most
     run = Path(cells["DQN"]["path"])

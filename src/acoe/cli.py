@@ -524,7 +524,8 @@ def bench(
                 status = {k: r["status"] for k, r in registered(store, cells).items()}
         for c in cells:
             console.print(f"{status.get(c['key'], 'new'):8s} {describe(c)}", markup=False, highlight=False)
-        steps_total = sum(steps_to_go(c) for c in cells if c["kind"] == "train" and status.get(c["key"]) != "done")
+        steps_total = sum(steps_to_go(c) for c in cells
+                          if c["kind"] in ("train", "adversary") and status.get(c["key"]) != "done")
         console.print(f"{len(cells)} cells, {sum(status.get(c['key']) == 'done' for c in cells)} done; "
                       f"{steps_total:,} training steps to go")
         return

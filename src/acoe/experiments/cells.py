@@ -47,14 +47,14 @@ def attack_specs(spec: GridSpec) -> list[str]:
 
 
 def steps_to_go(cell: dict[str, Any]) -> int:
-    """Env steps a training cell has still to train: at most its method's for the cell's steps
-    (a BCL cell: every phase run), less what its run directory has done (0 for a wrap or an
-    existing run)."""
+    """Env steps a training or adversary cell has still to train: at most its method's for the
+    cell's steps (a BCL cell: every phase run), less what its run directory has done (0 for a wrap
+    or an existing run; an adversary's training has no checkpoints: all of its steps)."""
     from ..config import resolve_config
     from ..rundir import RUN_FILE
 
-    if not cell["steps"]:
-        return 0
+    if cell["kind"] == "adversary" or not cell["steps"]:
+        return int(cell["steps"])
     cfg = resolve_config(cell["env"], cell["algo"], overrides=cell["set"], extra={"steps": cell["steps"]})
     total = getattr(cfg.hp, "env_steps", lambda steps: steps)(cfg.steps)
     done = 0
