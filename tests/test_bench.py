@@ -352,8 +352,8 @@ def test_killed_grid_resumes_with_one_row_per_cell(local_grid, tmp_path):
 
     with pytest.raises(KeyboardInterrupt):
         run_grid(spec, tmp_path / "g.db", tmp_path / "bench", workers=1, progress=False, log=kill_after_six)
-    (rows, _), _, status = _counts(tmp_path / "g.db")
-    assert status.get("done") == 6 and rows == 2  # 4 runs, then 2 evaluations
+    (rows, _), runs, status = _counts(tmp_path / "g.db")
+    assert status.get("done") == 6 and rows == 4 and runs == 2  # 2 runs, each evaluated as soon as it is done
     # a done evaluation forced back to `running` (as a kill mid-cell leaves it) runs again
     with ResultsDB(tmp_path / "g.db") as db:
         db.start_cell(next(r["key"] for r in db.cells() if r["kind"] == "eval" and r["status"] == "done"))
