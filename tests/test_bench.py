@@ -429,9 +429,9 @@ def test_ready_evaluations_start_before_training_and_training_longest_first(tmp_
 
 
 def test_steps_to_go_count_every_phase_run_and_what_a_run_has_done(tmp_path):
-    import json
-
+    from acoe.config import resolve_config
     from acoe.experiments.cells import steps_to_go
+    from acoe.rundir import RunDir
 
     data = {**TINY, "seeds": 1, "steps": 500,
             "methods": [{"name": "DQN", "algo": "dqn"}, {"name": "CARRL", "algo": "carrl", "from": "DQN"},
@@ -442,10 +442,12 @@ def test_steps_to_go_count_every_phase_run_and_what_a_run_has_done(tmp_path):
     cells = {c["method"]: c for c in every if c["kind"] == "train"}
     assert steps_to_go(cells["DQN"]) == 500 and steps_to_go(cells["CARRL"]) == 0  # a wrap trains nothing
     assert steps_to_go(cells["BCL"]) == 3 * 2 * 500  # every phase's every run, at most
-    run = Path(cells["DQN"]["path"])
-    run.mkdir(parents=True)
-    (run / "run.json").write_text(json.dumps({"steps_done": 200}))
-    assert steps_to_go(cells["DQN"]) == 300  # a killed run resumes: only the rest is to go
+    dqn = cells["DQN"]
+    run = RunDir.create(Path(dqn["path"]), resolve_config(dqn["env"], dqn["algo"], extra={"steps": 500}))
+    run.save_meta(steps_done=200)
+    assert steps_to_go(dqn) == 300  # a killed run resumes: only the rest is to go
+    (Path(dqn["path"]) / "run.json").write_text("{not json")
+    assert steps_to_go(dqn) == 500  # an unreadable run starts over
 
 
 def test_bench_cli_end_to_end(cli, tmp_path):

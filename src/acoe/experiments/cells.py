@@ -51,19 +51,16 @@ def steps_to_go(cell: dict[str, Any]) -> int:
     cell's steps (a BCL cell: every phase run), less what its run directory has done (0 for a wrap
     or an existing run; an adversary's training has no checkpoints: all of its steps)."""
     from ..config import resolve_config
-    from ..rundir import RUN_FILE
+    from ..rundir import RunDir
 
     if cell["kind"] == "adversary" or not cell["steps"]:
         return int(cell["steps"])
     cfg = resolve_config(cell["env"], cell["algo"], overrides=cell["set"], extra={"steps": cell["steps"]})
     total = getattr(cfg.hp, "env_steps", lambda steps: steps)(cfg.steps)
-    done = 0
-    meta = Path(cell["path"]) / RUN_FILE
-    if meta.is_file():
-        try:
-            done = int(json.loads(meta.read_text()).get("steps_done", 0))
-        except (ValueError, OSError):
-            done = 0  # an unreadable run file: its cell starts over
+    try:
+        done = RunDir.open(cell["path"]).meta["steps_done"]
+    except AcoeError:
+        done = 0  # not started, or unreadable: its cell starts over
     return max(total - done, 0)
 
 
