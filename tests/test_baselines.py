@@ -534,6 +534,46 @@ def test_worst_action_search_stays_in_a_sound_ibp_box(pendulum_wocar):
     torch.testing.assert_close(a_part, a)
 
 
+def _worst_action_reference(q, x, mu, lo, hi, steps):
+    """The search written plainly: step, then score the new iterate, keep each row's least."""
+    a = torch.minimum(torch.maximum(mu, lo), hi)
+    step = (hi - lo) / steps
+    with torch.no_grad():
+        best, best_q = a.clone(), q(x, a)
+    for _ in range(steps):
+        a = a.detach().requires_grad_(True)
+        (grad,) = torch.autograd.grad(q(x, a).sum(), a)
+        a = torch.minimum(torch.maximum(a - step * grad.sign(), lo), hi).detach()
+        with torch.no_grad():
+            value = q(x, a)
+        best = torch.where((value < best_q).unsqueeze(-1), a, best)
+        best_q = torch.minimum(value, best_q)
+    return best
+
+
+def test_worst_action_search_is_the_plain_search_bit_for_bit_and_exact_on_a_linear_critic():
+    from acoe.algorithms.worst_q import worst_gaussian_action
+    from acoe.cacoe import with_target
+
+    torch.manual_seed(0)
+    q, _ = with_target(5, 3, None, [16, 16])
+    x, mu = torch.randn(256, 5), torch.randn(256, 3) * 0.5
+    lo, hi = mu - 0.3 * torch.rand(256, 3), mu + 0.3 * torch.rand(256, 3)
+    for steps in (1, 7, 50):
+        reference = _worst_action_reference(q, x, mu, lo, hi, steps)
+        assert torch.equal(worst_gaussian_action(q, x, mu, lo, hi, steps), reference)
+        with torch.no_grad():  # as RAD's reward proxy calls it
+            assert torch.equal(worst_gaussian_action(q, x, mu, lo, hi, steps), reference)
+    # Q̲(x, a) = a₀ − 2·a₁: from μ = 0, four steps of (u − l)/4 = 0.5 reach a = (l₀, u₁) = (−1, 1)
+    linear = lambda x, a: a[:, 0] - 2 * a[:, 1]  # noqa: E731
+    lo, hi = torch.full((2, 2), -1.0), torch.full((2, 2), 1.0)
+    out = worst_gaussian_action(linear, torch.zeros(2, 1), torch.zeros(2, 2), lo, hi, 4)
+    assert torch.equal(out, torch.tensor([[-1.0, 1.0], [-1.0, 1.0]]))
+    # zero steps: the start, μ clipped to the box
+    assert torch.equal(worst_gaussian_action(linear, torch.zeros(1, 1), torch.tensor([[3.0, -0.5]]), lo[:1], hi[:1], 0),
+                       torch.tensor([[1.0, -0.5]]))
+
+
 def test_wocar_ppo_without_its_terms_is_ppo_bit_for_bit(tmp_path):
     plain = _train(tmp_path, "ppo", "Pendulum-v1", "ppo", 512, **PPO_FAST)
     wocar = _train(tmp_path, "wocar", "Pendulum-v1", "wocar-ppo", 512, q_weight=0.0, kappa=0.0, **PPO_FAST,

@@ -61,21 +61,27 @@ def worst_gaussian_action(q: torch.nn.Module, x: torch.Tensor, mu: torch.Tensor,
     """argmin_a Q̲(x, a) over the box ``[lo, hi]`` ``[N, A]`` by `steps` signed steps of size
     (hi − lo)/steps from `mu`, clipped to the box (no gradient to Q̲'s parameters). Per row the
     iterate with the least Q̲ is kept, the start included (the code returns the last one), so
-    Q̲(x, a⁻) ≤ Q̲(x, μ) always."""
+    Q̲(x, a⁻) ≤ Q̲(x, μ) always. One forward per iterate: the forward whose gradient takes the
+    step also scores the iterate (steps + 1 forwards, `steps` backwards)."""
     a = torch.minimum(torch.maximum(mu.detach(), lo), hi)
     step = (hi - lo) / max(steps, 1)
-    with torch.no_grad():
-        best, best_q = a.clone(), q(x, a)
-    for _ in range(steps):
-        a = a.detach().requires_grad_(True)
-        with torch.enable_grad():
-            (grad,) = torch.autograd.grad(q(x, a).sum(), a)
-        a = torch.minimum(torch.maximum(a - step * grad.sign(), lo), hi).detach()
-        with torch.no_grad():
+    best = best_q = None
+    for i in range(steps + 1):
+        last = i == steps
+        a = a.detach().requires_grad_(not last)
+        with torch.set_grad_enabled(not last):  # a search called inside no_grad still needs its gradient
             value = q(x, a)
-            better = value < best_q
-            best = torch.where(better.unsqueeze(-1), a, best)
-            best_q = torch.where(better, value, best_q)
+            grad = None if last else torch.autograd.grad(value.sum(), a)[0]
+        v = value.detach()
+        if best is None:
+            best, best_q = a.detach().clone(), v
+        else:
+            better = v < best_q
+            best = torch.where(better.unsqueeze(-1), a.detach(), best)
+            best_q = torch.where(better, v, best_q)
+        if last:
+            return best
+        a = torch.minimum(torch.maximum(a - step * grad.sign(), lo), hi)
     return best
 
 
