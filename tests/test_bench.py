@@ -418,7 +418,7 @@ def test_ready_evaluations_start_before_training_and_training_longest_first(tmp_
 
     data = {**TINY, "seeds": 1, "steps": 500, "set": {},
             "methods": [{"name": "PPO", "algo": "ppo"}, {"name": "long PPO", "algo": "ppo", "steps": 900},
-                        {"name": "A2B", "algo": "a2b-ppo"}],  # registered cost 1.4: 700 weighted steps
+                        {"name": "A2B", "algo": "a2b-ppo"}],  # registered cost 1.3: 650 weighted steps
             "adversaries": [{"kind": "rs", "steps": 256, "eps": 0.1, "methods": ["PPO"]}],
             "evaluation": {"episodes": 2, "attacks": ["none"], "certify": [0.1]}}
     cells = build_cells(parse_spec(data, "tiny"), tmp_path)
@@ -426,6 +426,25 @@ def test_ready_evaluations_start_before_training_and_training_longest_first(tmp_
     assert order[:7] == [("eval", "PPO"), ("eval", "PPO"), ("eval", "long PPO"), ("eval", "A2B"),
                          ("certify", "PPO"), ("certify", "long PPO"), ("certify", "A2B")]
     assert order[7:] == [("train", "long PPO"), ("train", "A2B"), ("train", "PPO"), ("adversary", "PPO")]
+
+
+def test_training_order_weighs_a_method_by_its_cost_for_the_cells_settings(tmp_path):
+    """A3B's cost follows its profile (official 4.5, reference 2.8, paper 1.4) and SA-PPO's its
+    solver (convex 3.9, SGLD 2.1): at equal steps the official recipe starts first."""
+    from acoe.algorithms import get_algo
+    from acoe.experiments.runner import _priority
+
+    data = {**TINY, "envs": ["Pendulum-v1"], "seeds": 1, "steps": 500, "set": {},
+            "methods": [{"name": "A3B", "algo": "a3b-ppo"}, {"name": "SGLD", "algo": "sa-ppo"},
+                        {"name": "reference", "algo": "a3b-ppo", "set": {"profile": "reference"}},
+                        {"name": "convex", "algo": "sa-ppo", "set": {"solver": "convex"}},
+                        {"name": "official", "algo": "a3b-ppo", "set": {"profile": "official"}},
+                        {"name": "PPO", "algo": "ppo"}],
+            "evaluation": {"episodes": 2, "attacks": ["none"]}}
+    cells = [c for c in build_cells(parse_spec(data, "tiny"), tmp_path) if c["kind"] == "train"]
+    assert [c["method"] for c in sorted(cells, key=_priority)] == ["official", "convex", "reference", "SGLD",
+                                                                   "A3B", "PPO"]
+    assert get_algo("a3b-ppo").cost_for() == 1.4 and get_algo("sa-ppo").cost_for() == 2.1  # their defaults
 
 
 def test_steps_to_go_count_every_phase_run_and_what_a_run_has_done(tmp_path):

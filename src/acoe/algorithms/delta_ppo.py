@@ -154,8 +154,16 @@ class A2BPPOParams(DeltaPPOParams):
     temperature: float = 1.0
 
 
+def a3b_cost(hp) -> float:
+    """Wall time per step relative to PPO's (scheduling only). Hopper-v5, 1M steps, two runs at a
+    time, one torch thread each: PPO 1,100–1,450 s, reference profile 3,585–3,640 s (2.8). The
+    official profile adds WocaR's critic to it (WocaR-PPO 3.8 less SA-PPO's SGLD 2.1: about 4.5,
+    estimated); the paper's profile is not measured at this budget."""
+    return {"reference": 2.8, "official": 4.5}.get(getattr(hp, "profile", "paper"), 1.4)
+
+
 @method("a3b-ppo", base="ppo", label="A3B-PPO", summary="δ-PPO with A3B beliefs (C-ACoE)", parts=cacoe_parts,
-        cost=1.4, log_prefix="cacoe")
+        cost=a3b_cost, log_prefix="cacoe")
 @dataclass
 class A3BPPOParams(DeltaPPOParams):
     belief: str = "a3b"

@@ -54,7 +54,8 @@ class MethodSpec:
     `customize(cfg, kwargs)` may edit the learner's constructor arguments in place;
     `preset` names the preset family file (``presets/train/{preset}-{env family}.yaml``);
     `action_spaces` the gymnasium space class names it accepts; `cost` its wall time relative to
-    its base at equal steps (scheduling only); `log_prefix` the prefix of the part whose logged
+    its base at equal steps (scheduling only; a float, or a function of the settings `hp` where
+    they change it, see `cost_for`); `log_prefix` the prefix of the part whose logged
     keys name the run's stats.csv columns unprefixed; `victim` the ``module:Class`` of the
     `Victim` adapter attacks use on its policies (None: chosen by policy class); `wraps` the
     methods whose finished runs it can wrap without training (``acoe train --from RUN``: a
@@ -72,12 +73,19 @@ class MethodSpec:
     parts: Callable[[Any], tuple] = _no_parts
     action_spaces: tuple[str, ...] = ()
     preset: str = ""
-    cost: float = 1.0
+    cost: float | Callable[[Any], float] = 1.0
     log_prefix: str = ""
     customize: Callable[[Any, dict], None] | None = None
     victim: str | None = None
     wraps: tuple[str, ...] = ()
     driver: str | None = None
+
+    def cost_for(self, hp: Any = None) -> float:
+        """Wall time per step relative to the base's, for the settings `hp` (default: the
+        method's own defaults)."""
+        if not callable(self.cost):
+            return float(self.cost)
+        return float(self.cost(self.params() if hp is None else hp))
 
     def victim_adapter(self) -> type | None:
         """The `Victim` class attacks use on this method's policies (None: chosen by policy class)."""
@@ -123,7 +131,7 @@ def register(spec: MethodSpec) -> MethodSpec:
 
 
 def method(name: str, *, base: str, label: str, summary: str, parts: Callable[[Any], tuple] = _no_parts,
-           action_spaces: tuple[str, ...] | None = None, preset: str | None = None, cost: float = 1.0,
+           action_spaces: tuple[str, ...] | None = None, preset: str | None = None, cost: float | Callable[[Any], float] = 1.0,
            log_prefix: str = "", customize: Callable[[Any, dict], None] | None = None,
            victim: str | None = None, wraps: tuple[str, ...] = (), driver: str | None = None):
     """Class decorator on a method's settings dataclass: registers the method `name`."""

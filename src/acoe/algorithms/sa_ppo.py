@@ -156,8 +156,14 @@ def sa_parts(hp) -> tuple:
     return (StateAdversarialKL,)
 
 
+def sa_cost(hp) -> float:
+    """Wall time per step relative to PPO's (scheduling only): Hopper-v5, 1M steps, two runs at a
+    time, one torch thread each — PPO 1,100–1,450 s, SGLD 2,630–2,710 s, convex (CROWN-IBP) 4,944 s."""
+    return 3.9 if hp.solver == "convex" else 2.1
+
+
 @method("sa-ppo", base="ppo", label="SA-PPO", summary="PPO + κ·max-KL state-adversarial regularizer (SGLD or convex)",
-        parts=sa_parts, cost=1.8, log_prefix="sa", preset="sa-ppo")
+        parts=sa_parts, cost=sa_cost, log_prefix="sa", preset="sa-ppo")
 @dataclass
 class SAPPOParams(PPOParams):
     """PPO settings plus SA-PPO's (ε in `sa_eps_units`, policy-input by default)."""

@@ -8,6 +8,7 @@ in one transaction, so a killed or retried cell never leaves duplicate rows.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import re
@@ -46,16 +47,27 @@ def attack_specs(spec: GridSpec) -> list[str]:
     return list(dict.fromkeys(out))
 
 
+@functools.lru_cache(maxsize=256)
+def _train_config(env: str, algo: str, overrides: str, steps: int):
+    from ..config import resolve_config
+
+    return resolve_config(env, algo, overrides=json.loads(overrides), extra={"steps": steps})
+
+
+def train_config(cell: dict[str, Any]):
+    """The resolved `TrainConfig` of a training cell (cached: a grid's seeds share it)."""
+    return _train_config(cell["env"], cell["algo"], json.dumps(cell["set"], sort_keys=True), int(cell["steps"]))
+
+
 def steps_to_go(cell: dict[str, Any]) -> int:
     """Env steps a training or adversary cell has still to train: at most its method's for the
     cell's steps (a BCL cell: every phase run), less what its run directory has done (0 for a wrap
     or an existing run; an adversary's training has no checkpoints: all of its steps)."""
-    from ..config import resolve_config
     from ..rundir import RunDir
 
     if cell["kind"] == "adversary" or not cell["steps"]:
         return int(cell["steps"])
-    cfg = resolve_config(cell["env"], cell["algo"], overrides=cell["set"], extra={"steps": cell["steps"]})
+    cfg = train_config(cell)
     total = getattr(cfg.hp, "env_steps", lambda steps: steps)(cfg.steps)
     try:
         done = RunDir.open(cell["path"]).meta["steps_done"]

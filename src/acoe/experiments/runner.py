@@ -429,15 +429,19 @@ class RayPool:
 def _priority(cell: dict) -> tuple:
     """The order ready cells start in: evaluations and certifications first (seconds each: a
     finished run's rows fill in before the next long cell starts, so a grid stopped part-way has
-    a table of what it trained), then training, longest first (each method's steps weighted by
-    its registered cost), then adversaries."""
+    a table of what it trained), then training, longest first (the steps still to go, a killed
+    run's rest included, weighted by its method's cost for the cell's settings,
+    `MethodSpec.cost_for`), then adversaries."""
     if cell["kind"] in ("eval", "certify"):
         return (0, PHASES.index(cell["kind"]), 0)
     if cell["kind"] == "train":
         from ..algorithms import methods
+        from .cells import steps_to_go, train_config
 
         spec = methods().get(cell["algo"])
-        return (1, 0, -cell["steps"] * (spec.cost if spec is not None else 1.0))
+        if spec is None or "env" not in cell or not cell["steps"]:
+            return (1, 0, -cell["steps"] * (spec.cost_for() if spec is not None else 1.0))
+        return (1, 0, -steps_to_go(cell) * spec.cost_for(train_config(cell).hp))
     return (2, PHASES.index(cell["kind"]), 0)
 
 
