@@ -1,7 +1,8 @@
-"""Gradient attacks reach the whole ball: on a trained continuous policy (Hopper-v5 after 50k
-steps, whose KL landscape is not a near-random policy's), the default `mad` and `pgd` reach at
-least what the peers' recipes reach on the same states, and at least 90% of the same attack run
-for 50 steps."""
+"""Gradient attacks reach the whole ball: on a trained continuous policy (Hopper-v5 after 40 PPO
+updates of 512-step rollouts, 20,480 steps, whose KL landscape is not a near-random policy's: MAD
+at ε 0.1 reaches a KL of about 0.14 on it, against 0.0006 after 5 updates of 2,048 steps), the
+default `mad` and `pgd` reach at least what the peers' recipes reach on the same states, and at
+least 90% of the same attack run for 50 steps."""
 
 import pytest
 import torch
@@ -17,7 +18,8 @@ pytestmark = pytest.mark.slow
 
 @pytest.fixture(scope="module")
 def hopper(tmp_path_factory):
-    cfg = resolve_config("Hopper-v5", "ppo", extra={"steps": 50_000, "seed": 0})
+    cfg = resolve_config("Hopper-v5", "ppo", overrides={"n_steps": "512", "n_minibatches": "8"},
+                         extra={"steps": 20_480, "seed": 0})
     agent = train(cfg, tmp_path_factory.mktemp("reach") / "hopper", progress=False).agent
     venv = agent.make_env(n_envs=8, seed=5)
     victim = agent.victim()
