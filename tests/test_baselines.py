@@ -534,21 +534,16 @@ def test_worst_action_search_stays_in_a_sound_ibp_box(pendulum_wocar):
     torch.testing.assert_close(a_part, a)
 
 
-def _worst_action_reference(q, x, mu, lo, hi, steps):
-    """The search written plainly: step, then score the new iterate, keep each row's least."""
-    a = torch.minimum(torch.maximum(mu, lo), hi)
-    step = (hi - lo) / steps
-    with torch.no_grad():
-        best, best_q = a.clone(), q(x, a)
-    for _ in range(steps):
-        a = a.detach().requires_grad_(True)
-        (grad,) = torch.autograd.grad(q(x, a).sum(), a)
-        a = torch.minimum(torch.maximum(a - step * grad.sign(), lo), hi).detach()
-        with torch.no_grad():
-            value = q(x, a)
-        best = torch.where((value < best_q).unsqueeze(-1), a, best)
-        best_q = torch.minimum(value, best_q)
-    return best
+def _worst_action_reference():
+    """The search written plainly (step, then score the new iterate), from its benchmark."""
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "worst_action_search.py"
+    spec = importlib.util.spec_from_file_location("worst_action_search", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module.two_forward_search
 
 
 def test_worst_action_search_is_the_plain_search_bit_for_bit_and_exact_on_a_linear_critic():
@@ -559,8 +554,9 @@ def test_worst_action_search_is_the_plain_search_bit_for_bit_and_exact_on_a_line
     q, _ = with_target(5, 3, None, [16, 16])
     x, mu = torch.randn(256, 5), torch.randn(256, 3) * 0.5
     lo, hi = mu - 0.3 * torch.rand(256, 3), mu + 0.3 * torch.rand(256, 3)
+    plain = _worst_action_reference()
     for steps in (1, 7, 50):
-        reference = _worst_action_reference(q, x, mu, lo, hi, steps)
+        reference = plain(q, x, mu, lo, hi, steps)
         assert torch.equal(worst_gaussian_action(q, x, mu, lo, hi, steps), reference)
         with torch.no_grad():  # as RAD's reward proxy calls it
             assert torch.equal(worst_gaussian_action(q, x, mu, lo, hi, steps), reference)
