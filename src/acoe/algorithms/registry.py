@@ -131,9 +131,10 @@ def register(spec: MethodSpec) -> MethodSpec:
 
 
 def method(name: str, *, base: str, label: str, summary: str, parts: Callable[[Any], tuple] = _no_parts,
-           action_spaces: tuple[str, ...] | None = None, preset: str | None = None, cost: float | Callable[[Any], float] = 1.0,
-           log_prefix: str = "", customize: Callable[[Any, dict], None] | None = None,
-           victim: str | None = None, wraps: tuple[str, ...] = (), driver: str | None = None):
+           action_spaces: tuple[str, ...] | None = None, preset: str | None = None,
+           cost: float | Callable[[Any], float] = 1.0, log_prefix: str = "",
+           customize: Callable[[Any, dict], None] | None = None, victim: str | None = None,
+           wraps: tuple[str, ...] = (), driver: str | None = None):
     """Class decorator on a method's settings dataclass: registers the method `name`."""
     if base not in BASES:
         raise AcoeError(f"method {name}: unknown base '{base}' (use {', '.join(BASES)})")

@@ -50,12 +50,12 @@ class WorstCaseCritic(WorstAttackCritic):
         return adv + w * self.q_taken
 
 
-#: cost 3.8: 4,835–4,924 s per 1M Hopper-v5 steps against PPO's 1,100–1,450 s (two runs at a time,
-#: one torch thread each)
 def wocar_parts(hp) -> tuple:
     return (WorstCaseCritic, StateAdversarialKL) if hp.kappa > 0 else (WorstCaseCritic,)
 
 
+# cost 3.8: 4,835–4,924 s per 1M Hopper-v5 steps against PPO's 1,100–1,450 s (two runs at a time,
+# one torch thread each)
 @method("wocar-ppo", base="ppo", label="WocaR-PPO",
         summary="PPO with a worst-attack critic Q̲ (IBP attacker set) in its advantage, plus SA-PPO's SGLD term",
         parts=wocar_parts, preset="wocar-ppo", cost=3.8, log_prefix="wocar")

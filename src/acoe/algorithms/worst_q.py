@@ -65,23 +65,18 @@ def worst_gaussian_action(q: torch.nn.Module, x: torch.Tensor, mu: torch.Tensor,
     step also scores the iterate (steps + 1 forwards, `steps` backwards)."""
     a = torch.minimum(torch.maximum(mu.detach(), lo), hi)
     step = (hi - lo) / max(steps, 1)
-    best = best_q = None
+    best, best_q = a.clone(), torch.full(a.shape[:1], float("inf"), device=a.device)
     for i in range(steps + 1):
         last = i == steps
         a = a.detach().requires_grad_(not last)
         with torch.set_grad_enabled(not last):  # a search called inside no_grad still needs its gradient
             value = q(x, a)
             grad = None if last else torch.autograd.grad(value.sum(), a)[0]
-        v = value.detach()
-        if best is None:
-            best, best_q = a.detach().clone(), v
-        else:
-            better = v < best_q
-            best = torch.where(better.unsqueeze(-1), a.detach(), best)
-            best_q = torch.where(better, v, best_q)
-        if last:
-            return best
-        a = torch.minimum(torch.maximum(a - step * grad.sign(), lo), hi)
+        better = value.detach() < best_q  # the start always (best_q begins at +inf)
+        best = torch.where(better.unsqueeze(-1), a.detach(), best)
+        best_q = torch.where(better, value.detach(), best_q)
+        if not last:
+            a = torch.minimum(torch.maximum(a - step * grad.sign(), lo), hi)
     return best
 
 
