@@ -15,7 +15,7 @@ import acoe
 from acoe import bounds
 from acoe.algorithms.base import Part, td_error_loss
 from acoe.algorithms.car_dqn import soft_worst
-from acoe.algorithms.radial import categorical_logp_bounds, gaussian_logp_bounds
+from acoe.algorithms.radial import categorical_logp_bounds, gaussian_logp_bounds, worst_clipped_surrogate
 from acoe.config import resolve_config
 from acoe.dueling import DuelingHead
 from acoe.errors import AcoeError
@@ -200,6 +200,32 @@ def test_categorical_logp_bounds_contain_every_logit_vector_in_the_box():
     torch.testing.assert_close(up0, low0)
 
 
+def test_radial_surrogate_is_the_least_of_six_clip_terms_with_its_bound_terms_own_advantages():
+    # ratios 1 (nominal), 2 (upper bound), 0.5 (lower bound); clip 0.2
+    d = dict(dtype=torch.float64)
+    lp, old = torch.zeros(2, **d), torch.zeros(2, **d)
+    up, low = torch.full((2,), math.log(2.0), **d), torch.full((2,), math.log(0.5), **d)
+    adv = torch.tensor([1.0, -1.0], **d)
+    # A = 1: {1, 1, 2, 1.2, 0.5, 0.8} → 0.5; A = −1: {−1, −1, −2, −1.2, −0.5, −0.8} → −2
+    torch.testing.assert_close(worst_clipped_surrogate(lp, up, low, old, adv, adv, 0.2),
+                               torch.tensor([0.5, -2.0], **d))
+    # the released code's raw advantages in the bound terms only, here 0.1 and 3:
+    # {1, 1, 0.2, 0.12, 0.05, 0.08} → 0.05; {−1, −1, 6, 3.6, 1.5, 2.4} → −1
+    raw = torch.tensor([0.1, 3.0], **d)
+    torch.testing.assert_close(worst_clipped_surrogate(lp, up, low, old, adv, raw, 0.2),
+                               torch.tensor([0.05, -1.0], **d))
+
+
+def test_radial_ppo_bound_advantages_setting_reaches_the_update(tmp_path):
+    # ε is 0 in the first update and 0.05 in the second (constant lr: the preset's linear one is 0 there)
+    kw = dict(radial_start=0, radial_length=0.01, radial_eps=0.05, lr_schedule="constant", **PPO_FAST)
+    paper = _train(tmp_path, "paper", "CartPole-v1", "radial-ppo", 512, **kw)
+    again = _train(tmp_path, "again", "CartPole-v1", "radial-ppo", 512, radial_bound_advantages="normalized", **kw)
+    code = _train(tmp_path, "code", "CartPole-v1", "radial-ppo", 512, radial_bound_advantages="raw", **kw)
+    assert torch.equal(_params(paper), _params(again))
+    assert not torch.equal(_params(paper), _params(code))
+
+
 # -- parity with the natural variants ---------------------------------------------------------------
 @pytest.mark.parametrize("env,over", [
     ("CartPole-v1", {"radial_weight": 0.0}),
@@ -326,6 +352,7 @@ def test_baselines_resume_after_an_interrupt(tmp_path, interrupted_then_resumed,
 @pytest.mark.parametrize("algo,key,value,match", [
     ("radial-ppo", "radial_weight", "1.5", "radial_weight must be in"),
     ("radial-ppo", "radial_schedule", "cosine", "unknown radial_schedule"),
+    ("radial-ppo", "radial_bound_advantages", "centered", "radial_bound_advantages must be normalized or raw"),
     ("radial-dqn", "kappa", "-0.1", "kappa must be in"),
     ("radial-dqn", "radial_start", "2", "fractions of the run"),
     ("car-dqn", "solver", "crown", "unknown solver"),

@@ -64,6 +64,20 @@ def categorical_logp_bounds(actions: torch.Tensor, lo: torch.Tensor, hi: torch.T
     return lower, upper
 
 
+def worst_clipped_surrogate(log_prob: torch.Tensor, upper_lp: torch.Tensor, lower_lp: torch.Tensor,
+                            old_log_prob: torch.Tensor, adv: torch.Tensor, bound_adv: torch.Tensor,
+                            clip: float) -> torch.Tensor:
+    """RADIAL-PPO's adversarial surrogate ``[N]``: the least of the six PPO-clip terms r·A and
+    clip(r, 1 ± clip)·A, r = exp(log π − log π_old) for the nominal log-likelihood (with advantages
+    `adv`) and for its upper and lower bounds over the ball (with `bound_adv`: the same advantages as
+    the paper's formula; the released code's are the unnormalized ones). All inputs ``[N]``."""
+    terms = []
+    for lp, a in ((log_prob, adv), (upper_lp, bound_adv), (lower_lp, bound_adv)):
+        ratio = torch.exp(lp - old_log_prob)
+        terms += [ratio * a, torch.clamp(ratio, 1 - clip, 1 + clip) * a]
+    return torch.stack(terms).min(0).values
+
+
 def bounded_td_loss(q: torch.Tensor, lower: torch.Tensor, upper: torch.Tensor, actions: torch.Tensor,
                     target: torch.Tensor) -> torch.Tensor:
     """RADIAL's "approach 1" ``[N]`` (the worse-bound form WocaR-DQN trains with): Σ_y min(d², d),
@@ -128,12 +142,10 @@ class RadialSurrogate(_Scheduled):
             low_lp, up_lp = gaussian_logp_bounds(actions, l, u, algo.policy.log_std)
         else:
             low_lp, up_lp = categorical_logp_bounds(actions, l, u)
-        adv, clip = out["advantages"], out["clip_range"]
-        terms = []
-        for log_prob in (out["log_prob"], up_lp, low_lp):
-            ratio = torch.exp(log_prob - batch.old_log_prob)
-            terms += [ratio * adv, torch.clamp(ratio, 1 - clip, 1 + clip) * adv]
-        worst = torch.stack(terms).min(0).values
+        adv = out["advantages"]
+        bound_adv = adv if self.hp.radial_bound_advantages == "normalized" else batch.advantages
+        worst = worst_clipped_surrogate(out["log_prob"], up_lp, low_lp, batch.old_log_prob, adv, bound_adv,
+                                        out["clip_range"])
         self.record(algo, "logp_gap", float((up_lp - low_lp).detach().mean()))
         return {"adv_surrogate": (self.hp.radial_weight, -worst.mean())}
 
@@ -151,12 +163,17 @@ class RadialPPOParams(PPOParams):
     radial_length: float = field(default=0.5, metadata={"help": "fraction of the run over which ε ramps to radial_eps"})
     radial_schedule: str = field(default="smoothed", metadata={"help": "ε ramp: smoothed | expo | linear"})
     radial_weight: float = field(default=0.5, metadata={"help": "w: share of the adversarial surrogate (1 − w clean)"})
+    radial_bound_advantages: str = field(default="normalized", metadata={
+        "help": "advantages of the four bound terms: normalized (the paper's formula, as the nominal terms) "
+                "| raw (the released code: unnormalized)"})
 
     def validate(self, n_envs: int) -> None:
         super().validate(n_envs)
         check_ramp(self, "radial")
         if not 0 <= self.radial_weight <= 1:
             raise AcoeError(f"radial_weight must be in [0, 1], got {self.radial_weight}")
+        if self.radial_bound_advantages not in ("normalized", "raw"):
+            raise AcoeError(f"radial_bound_advantages must be normalized or raw, got {self.radial_bound_advantages!r}")
 
 
 # -- RADIAL-DQN ---------------------------------------------------------------------------------
