@@ -1,9 +1,11 @@
-# DQN for highway-env with an MLP Q-network on normalized Kinematics observations.
+# DQN for highway-env with an MLP Q-network on normalized Kinematics observations. Checkpoints
+# every 10,000 steps: highway-env steps at well under 20 env steps/s per core here.
 version: 1
 defaults:
   steps: 20000
   n_envs: 1
   normalize_obs: true
+  checkpoint_every: 10000
   learning_rate: 5.0e-4
   buffer_size: 15000
   learning_starts: 200
