@@ -1,12 +1,12 @@
 # The PPO-family baselines on highway-fast-v0 (the paper's Table 1) at a CPU budget: 50k steps per
 # run. highway-env is pure Python: PPO steps highway-fast-v0 at about 14 env steps/s per core here
 # (the env alone: 17.6), so 50k steps is an hour of one core and the 21 trained runs of this grid
-# (7 rows × 3 seeds) about 10 hours of two; the paper states no highway budget. Under MAD ε 0.15 and PGD ε 0.1
-# (the env family's ε presets). CARRL is this project's PPO variant (no source says how the paper
-# applied it to PPO); it wraps the PPO row's runs (`from: PPO`), so nothing is trained again. The
-# Protected rows (not in the paper's Table 1) share one trained set of 3 members per seed, 50k steps
-# in all, and differ only in their test-time EXP3 rounds. Add merge-v0 with --set or a copy of this
-# file where the budget allows.
+# (7 rows × 3 seeds) about 10 hours of two; the paper states no highway budget. Under MAD ε 0.15
+# and PGD ε 0.1 (the env family's ε presets). CARRL is this project's PPO variant (no source says
+# how the paper applied it to PPO); it wraps the PPO row's runs (`from: PPO`), so nothing is trained
+# again. The Protected rows (not in the paper's Table 1) share one trained set of 3 members per
+# seed, 50k steps in all, and differ only in their test-time EXP3 rounds. Add merge-v0 with --set
+# or a copy of this file where the budget allows.
 version: 1
 name: baselines-highway
 mirrors: "Table 1's highway-fast-v0 column at 50k steps × 3 seeds: PPO, RADIAL-PPO, WocaR-PPO, CARRL (PPO, ours), RAD-PPO (discrete: ours), Protected (T = 1, 10, 100; discrete: ours), A2B, A3B under none, MAD ε 0.15 and PGD ε 0.1"
