@@ -12,6 +12,8 @@ Families and what the policy sees (the "policy input", the space attacks perturb
   termination and reward clipping in training only). The policy sees pixels scaled to [0, 1].
 * ``highway``  — highway-env (highway-fast-v0, merge-v0, roundabout-v0, intersection-v0) with
   Kinematics observations and discrete meta-actions, as in the paper; normalized like MuJoCo.
+  The Kinematics observation is computed by `acoe.highway_observation` (highway-env's array,
+  bit for bit, without its pandas frames: 1.2–1.6× more env steps/s).
 
 ``make_vec_env`` builds training and evaluation environments alike; ``policy_input_bounds``
 gives the box the policy input lives in (for attacks), ``eps_presets`` the paper's ε values.
@@ -197,6 +199,10 @@ class _EnvThunk:
             kwargs.setdefault("frameskip", 1)
             kwargs.setdefault("repeat_action_probability", 0.0)
         env = _make(info.id, kwargs, self.env_kwargs)
+        if info.family == "highway":  # the same observations, without pandas (see the module)
+            from .highway_observation import use_fast_kinematics
+
+            use_fast_kinematics(env)
         if self.seeds is not None:
             env = EpisodeSeeds(env, list(self.seeds))
         env = Monitor(env)  # inside the Atari wrapper: records true game returns
