@@ -364,6 +364,27 @@ def test_killed_grid_resumes_with_one_row_per_cell(local_grid, tmp_path):
     assert run_grid(spec, tmp_path / "g.db", tmp_path / "bench", progress=False, log=lambda line: None).skipped == 12
 
 
+def test_a_run_killed_before_its_first_checkpoint_restarts_without_a_stale_row(tmp_path):
+    from acoe.config import resolve_config
+    from acoe.experiments.cells import execute
+    from acoe.rundir import RunDir
+
+    spec = parse_spec({**TINY, "seeds": 1, "methods": TINY["methods"][:1]}, "tiny")
+    cell = next(c for c in build_cells(spec, (tmp_path / "bench").resolve()) if c["kind"] == "train")
+    with ResultsDB(tmp_path / "g.db") as db:
+        db.register_cells("tiny", [(cell["key"], cell["kind"], cell)])
+        cfg = resolve_config(cell["env"], cell["algo"], overrides=cell["set"],
+                             extra={"steps": cell["steps"], "seed": cell["seed"]})
+        killed = RunDir.create(Path(cell["path"]), cfg)  # what a kill before the first checkpoint leaves
+        db.upsert_run(killed.meta, killed.path, cfg.to_dict())
+    assert execute(cell, str(tmp_path / "g.db"))["status"] == "done"
+    with ResultsDB(tmp_path / "g.db") as db:
+        rows = [r for r in db.runs() if r["path"] == str(Path(cell["path"]).resolve())]
+        assert len(rows) == 1 and rows[0]["uid"] != killed.uid and rows[0]["status"] == "finished"
+        assert rows[0]["uid"] == db.cell(cell["key"])["run_uid"]
+        assert not db.forget_run(rows[0]["uid"])  # a cell refers to it: kept
+
+
 def test_same_table_on_a_local_ray(tmp_path):
     pytest.importorskip("ray")
     spec = parse_spec({**TINY, "seeds": 1, "methods": TINY["methods"][:1]}, "tiny")

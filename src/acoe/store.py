@@ -271,6 +271,20 @@ class ResultsDB:
                    status=excluded.status, config=excluded.config,
                    git_revision=excluded.git_revision, updated_at=excluded.updated_at""", row))
 
+    def forget_run(self, run_uid: str) -> bool:
+        """Delete the row of run `run_uid` if nothing recorded refers to it (no evaluation, no
+        certification, no cell): the row of a run whose directory was removed to start it again.
+        Returns whether a row was deleted."""
+        def write(c: sqlite3.Connection) -> bool:
+            cur = c.execute(
+                """DELETE FROM runs WHERE uid = ?
+                     AND NOT EXISTS (SELECT 1 FROM evaluations WHERE run_uid = runs.uid)
+                     AND NOT EXISTS (SELECT 1 FROM certifications WHERE run_uid = runs.uid)
+                     AND NOT EXISTS (SELECT 1 FROM cells WHERE run_uid = runs.uid)""", (run_uid,))
+            return cur.rowcount > 0
+
+        return self._write(write)
+
     def add_evaluation(self, run_uid: str, episodes: Sequence[Any], seed: int,
                        deterministic: bool = True, attack: str = "none",
                        attack_params: dict[str, Any] | None = None, eps: float = 0.0,

@@ -255,6 +255,7 @@ def _train(cell: dict[str, Any], db) -> None:
 
         source = _dependency(db, cell["wrap"], "wrapped training")
         if (path / "run.json").is_file() and not RunDir.open(path).finished:
+            db.forget_run(RunDir.open(path).uid)
             shutil.rmtree(path)  # a wrap is written at once: an unfinished one is a killed write
         elif path.exists() and not (path / "run.json").is_file():
             shutil.rmtree(path)
@@ -283,6 +284,7 @@ def _train(cell: dict[str, Any], db) -> None:
                 try:
                     run.latest_checkpoint()
                 except AcoeError:  # killed before its first checkpoint: start it again
+                    db.forget_run(run.uid)  # the new run gets a new uid: no stale row stays
                     shutil.rmtree(path)
                 else:
                     resume(path, progress=False, on_checkpoint=hook)
