@@ -6,16 +6,17 @@ import pytest
 
 from acoe.envs import PAPER_ENVS, env_info, make_vec_env
 
-pytestmark = pytest.mark.filterwarnings("ignore:.*is out of date")
+pytestmark = [pytest.mark.filterwarnings("ignore:.*is out of date"),
+              pytest.mark.filterwarnings("ignore:.*is not within the observation space")]
 
 
 def _highway():
     env_info("highway-fast-v0")  # registers the highway-env ids
     from highway_env.envs.common.observation import KinematicObservation
 
-    from acoe.highway_observation import fast_kinematics_class, use_fast_kinematics
+    from acoe.highway_observation import FastKinematicObservation, use_fast_kinematics
 
-    return KinematicObservation, fast_kinematics_class(), use_fast_kinematics
+    return KinematicObservation, FastKinematicObservation, use_fast_kinematics
 
 
 @pytest.mark.parametrize("env_id", PAPER_ENVS["highway"])
@@ -67,6 +68,8 @@ def _observations(env_id, **config):
                   "long_off", "lat_off", "ang_off"], "observe_intentions": True},
     {"features": ["x", "cos_h", "presence"], "features_range": {"x": [-50, 50]}},
     {"vehicles_count": 1},
+    {"features": ["presence", "x", "x"]},  # highway-env repeats the column: so does the fallback
+    {"features_range": {"x": [-50, 50, 0], "vx": [-20, 20]}},  # extra range entries are ignored
 ])
 def test_each_observation_setting_matches(config):
     fast, own, _ = _observations("highway-fast-v0", **config)
@@ -108,3 +111,26 @@ def test_make_vec_env_uses_it():
         assert type(venv.envs[0].unwrapped.observation_type) is fast_cls
     finally:
         venv.close()
+
+
+def test_copies_and_pickles_keep_their_own_fast_observation():
+    """A deep copy (as tree-search planners make) swaps its own observation types, reconfigured;
+    a pickled env comes back observing the same way."""
+    import copy
+    import pickle
+
+    _, fast_cls, use_fast = _highway()
+    env = use_fast(gym.make("highway-fast-v0")).unwrapped
+    env.reset(seed=2)
+    twin = copy.deepcopy(env)
+    twin.configure({"observation": {"type": "Kinematics", "vehicles_count": 9}})
+    obs, _ = twin.reset(seed=2)
+    assert obs.shape == (9, 5) and type(twin.observation_type) is fast_cls
+    assert env.observation_type.vehicles_count == 5  # the original is untouched
+    back = pickle.loads(pickle.dumps(env))
+    assert type(back.observation_type) is fast_cls
+    a, *_ = back.step(1)
+    b, *_ = env.step(1)
+    assert np.array_equal(a, b)
+    back.reset(seed=3)
+    assert type(back.observation_type) is fast_cls

@@ -7,16 +7,23 @@ recomputes the observer's own record, lane offsets included. On highway-fast-v0 
 quarter of an env step. `FastKinematicObservation.observe` computes only the requested
 features, with the same float64 arithmetic in the same order (so the same bits: the tests
 compare it with highway-env's own ``observe`` over whole episodes of every paper env), and falls
-back to highway-env's ``observe`` for any object whose record it does not know.
-`use_fast_kinematics(env)` installs it on an env, including the observation types its resets
-create. Output: ``float32 [vehicles_count, len(features)]``, as highway-env's.
+back to highway-env's ``observe`` for any object whose record it does not know (and for a
+feature listed twice). `use_fast_kinematics(env)` installs it on an env, including the
+observation types its resets create; copies and pickles of the env keep it. Importing this
+module imports highway-env. Output: ``float32 [vehicles_count, len(features)]``, as highway-env's.
 """
 
 from __future__ import annotations
 
+import warnings
 from typing import Any
 
 import numpy as np
+
+with warnings.catch_warnings():
+    warnings.simplefilter("ignore")
+    from highway_env import utils
+    from highway_env.envs.common.observation import KinematicObservation
 
 #: Features of a road object's record (``RoadObject.to_dict``); vehicles have all of FEATURES.
 _OBJECT_FEATURES = frozenset({"presence", "x", "y", "vx", "vy", "cos_h", "sin_h", "cos_d", "sin_d"})
@@ -82,78 +89,66 @@ def _row(obj, kind, origin, origin_kind, features: list[str], observe_intentions
     return row
 
 
-def _fast_class():
-    from highway_env import utils
-    from highway_env.envs.common.observation import KinematicObservation
+class FastKinematicObservation(KinematicObservation):
+    """`KinematicObservation` whose ``observe`` builds the array directly (see the module)."""
 
-    class FastKinematicObservation(KinematicObservation):
-        """`KinematicObservation` whose ``observe`` builds the array directly (see the module)."""
-
-        def observe(self) -> np.ndarray:
-            if not self.env.road:
-                return super().observe()
-            features = list(self.features)
-            ego = self.observer_vehicle
-            ego_kind = _record_kind(ego, features)
-            close = self.env.road.close_objects_to(
-                ego, self.env.PERCEPTION_DISTANCE, count=self.vehicles_count - 1,
-                see_behind=self.see_behind, sort=self.order == "sorted",
-                vehicles_only=not self.include_obstacles)
-            observed = close[-self.vehicles_count + 1:] if close else []
-            kinds = [_record_kind(v, features) for v in observed]
-            origin = ego if not self.absolute else None
-            origin_kind = _record_kind(ego, _RELATIVE) if origin is not None else None
-            if ego_kind is None or any(k is None for k in kinds) or (observed and origin is not None and origin_kind is None):
-                return KinematicObservation.observe(self)
-            rows = [_row(ego, ego_kind, None, None, features, True)]
-            rows += [_row(v, k, origin, origin_kind, features, self.observe_intentions)
-                     for v, k in zip(observed, kinds)]
-            obs = np.asarray(rows, dtype=np.float64)
-            if self.normalize:
-                if not self.features_range:
-                    KinematicObservation.normalize_obs(self, {})  # highway-env's default ranges
-                for feature, (low, high) in self.features_range.items():
-                    if feature in features:
-                        j = features.index(feature)
-                        column = utils.lmap(obs[:, j], [low, high], [-1, 1])
-                        obs[:, j] = np.clip(column, -1, 1) if self.clip else column
-            if obs.shape[0] < self.vehicles_count:
-                obs = np.concatenate([obs, np.zeros((self.vehicles_count - obs.shape[0], len(features)))])
-            if self.order == "shuffled":
-                self.env.np_random.shuffle(obs[1:])
-            return obs.astype(self.space().dtype)
-
-    return FastKinematicObservation
+    def observe(self) -> np.ndarray:
+        features = list(self.features)
+        if not self.env.road or len(set(features)) < len(features):  # pandas repeats columns
+            return super().observe()
+        ego = self.observer_vehicle
+        ego_kind = _record_kind(ego, features)
+        close = self.env.road.close_objects_to(
+            ego, self.env.PERCEPTION_DISTANCE, count=self.vehicles_count - 1,
+            see_behind=self.see_behind, sort=self.order == "sorted",
+            vehicles_only=not self.include_obstacles)
+        observed = close[-self.vehicles_count + 1:] if close else []
+        kinds = [_record_kind(v, features) for v in observed]
+        origin = ego if not self.absolute else None
+        origin_kind = _record_kind(ego, _RELATIVE) if origin is not None else None
+        if ego_kind is None or None in kinds or (observed and origin is not None and origin_kind is None):
+            return super().observe()
+        rows = [_row(ego, ego_kind, None, None, features, True)]
+        rows += [_row(v, k, origin, origin_kind, features, self.observe_intentions)
+                 for v, k in zip(observed, kinds)]
+        obs = np.asarray(rows, dtype=np.float64)
+        if self.normalize:
+            if not self.features_range:
+                KinematicObservation.normalize_obs(self, {})  # highway-env's default ranges
+            for feature, f_range in self.features_range.items():
+                if feature in features:
+                    j = features.index(feature)
+                    column = utils.lmap(obs[:, j], [f_range[0], f_range[1]], [-1, 1])
+                    obs[:, j] = np.clip(column, -1, 1) if self.clip else column
+        if obs.shape[0] < self.vehicles_count:
+            obs = np.concatenate([obs, np.zeros((self.vehicles_count - obs.shape[0], len(features)))])
+        if self.order == "shuffled":
+            self.env.np_random.shuffle(obs[1:])
+        return obs.astype(self.space().dtype)
 
 
-_FAST: Any = None
+class _DefineSpacesFast:
+    """An env's ``define_spaces`` followed by the swap of a plain `KinematicObservation` for
+    `FastKinematicObservation`: a plain object holding its env, so that the env still pickles and
+    a deep copy of it swaps its own observation types."""
+
+    def __init__(self, env):
+        self.env = env
+
+    def __call__(self) -> None:
+        type(self.env).define_spaces(self.env)
+        _swap(self.env)
 
 
-def fast_kinematics_class():
-    """The `FastKinematicObservation` class (built on first use: highway-env imports lazily)."""
-    global _FAST
-    if _FAST is None:
-        _FAST = _fast_class()
-    return _FAST
+def _swap(base) -> None:
+    if type(getattr(base, "observation_type", None)) is KinematicObservation:
+        base.observation_type.__class__ = FastKinematicObservation
 
 
-def use_fast_kinematics(env) -> Any:
+def use_fast_kinematics(env: Any) -> Any:
     """Make `env` (a highway-env env, possibly wrapped) observe through `FastKinematicObservation`,
     now and after every reset; other observation types are left as they are. Returns `env`."""
-    from highway_env.envs.common.observation import KinematicObservation
-
     base = env.unwrapped
-    fast = fast_kinematics_class()
-    define_spaces = base.define_spaces
-
-    def swap() -> None:
-        if type(getattr(base, "observation_type", None)) is KinematicObservation:
-            base.observation_type.__class__ = fast
-
-    def define_spaces_fast() -> None:
-        define_spaces()
-        swap()
-
-    base.define_spaces = define_spaces_fast
-    swap()
+    base.define_spaces = _DefineSpacesFast(base)
+    _swap(base)
     return env
