@@ -276,6 +276,12 @@ def test_learned_adversary_contract_and_levels(agents, adversaries, kind):
     assert torch.equal(make_attack(f"{kind}:path={path},level=1", threat_for(agent, 0.0))(victim, x), x)
     res = agent.evaluate(episodes=1, seed=0, attack=attack)
     assert res.episodes[0].length > 0
+    if kind != "rs":  # the victim's return per episode of the adversary's training
+        rows = (path / "curve.csv").read_text().splitlines()
+        assert rows[0] == "step,victim_return,length" and len(rows) > 1
+        steps, returns, lengths = zip(*((int(a), float(b), int(c)) for a, b, c in (r.split(",") for r in rows[1:])))
+        assert list(steps) == sorted(steps) and sum(lengths) <= steps[-1] and all(n > 0 for n in lengths)
+        assert steps[0] == lengths[0]  # the first episode ends at its own length
 
 
 def test_learned_adversary_refuses_another_victim(agents, adversaries):

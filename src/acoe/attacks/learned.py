@@ -15,7 +15,8 @@
 `train_adversary` writes an adversary directory: ``adversary.json`` (kind, victim uid and
 path, observation and action shapes, ε and its units, steps), ``model.zip`` (the final model)
 and ``levels/level-K/model.zip`` for K = 1..5, saved at 20%, 40%, ... of training (the paper's
-levels of attacker optimality). Loading one against another victim, against inputs of another
+levels of attacker optimality); ``optimal`` and ``paad`` also write ``curve.csv``, the victim's
+return in each episode of the adversary's training (rewritten at each level). Loading one against another victim, against inputs of another
 shape, or in other ε units than it was trained in, is refused with the reason.
 
 ε is in the adversary's units (``policy`` or ``raw``, see `acoe.threat`): the ball is the
@@ -43,6 +44,7 @@ from .base import ATTACKS, Attack, register
 
 LEVELS = 5
 META = "adversary.json"
+CURVE = "curve.csv"
 
 
 # -- the victim-in-the-loop environment ----------------------------------------------------
@@ -66,10 +68,12 @@ class AdversaryEnv(gym.Env):
         self.action_space = gym.spaces.Box(-1.0, 1.0, director_shape(self.victim) if kind == "paad" else shape,
                                            np.float32)
         self._x = None
+        self._return, self._length = 0.0, 0
 
     def reset(self, *, seed=None, options=None):
         super().reset(seed=seed)
         self._x = self.victim.to_input(self.venv.reset())
+        self._return, self._length = 0.0, 0
         return self._x[0].cpu().numpy(), {}
 
     def step(self, action):
@@ -77,8 +81,11 @@ class AdversaryEnv(gym.Env):
         x_adv = perturb(self.kind, self.victim, self.threat, self._x, a, self.actor_steps)
         obs, rew, done, infos = self.venv.step(self.victim.env_actions(self.victim.act(x_adv)))
         self._x = self.victim.to_input(obs)
+        self._return += float(rew[0])
+        self._length += 1
         truncated = bool(infos[0].get("TimeLimit.truncated", False))
-        return self._x[0].cpu().numpy(), -float(rew[0]), bool(done[0]) and not truncated, truncated, {}
+        info = {"victim_episode": (self._return, self._length)} if done[0] else {}
+        return self._x[0].cpu().numpy(), -float(rew[0]), bool(done[0]) and not truncated, truncated, info
 
     def close(self):
         self.venv.close()
@@ -260,26 +267,42 @@ def train_adversary(agent, kind: str, steps: int, out: Path, eps: float, seed: i
         env = DummyVecEnv([lambda: AdversaryEnv(agent, eps, kind, seed, units=units)])
 
         class Levels(BaseCallback):
+            """Saves the levels; records each victim episode's return for `CURVE`."""
+
             def __init__(self):
                 super().__init__()
                 self.level = 0
+                self.curve: list[tuple[int, float, int]] = []
 
             def _on_step(self):
+                for info in self.locals.get("infos", ()):
+                    if "victim_episode" in info:
+                        self.curve.append((self.num_timesteps, *info["victim_episode"]))
                 while self.level < LEVELS and self.num_timesteps >= steps * (self.level + 1) / LEVELS:
                     self.level += 1
                     (out / "levels" / f"level-{self.level}").mkdir(parents=True, exist_ok=True)
                     self.model.save(out / "levels" / f"level-{self.level}" / "model.zip")
+                    _write_curve(out, self.curve)
                 return True
 
         n_steps = int(min(2048, max(64, steps // 4)))
         model = PPO("MlpPolicy", env, n_steps=n_steps, batch_size=min(64, n_steps), learning_rate=3e-4,
                     gamma=0.99, ent_coef=0.0, seed=seed, device="cpu", verbose=0)
-        model.learn(steps, callback=Levels(), progress_bar=progress)
+        levels = Levels()
+        model.learn(steps, callback=levels, progress_bar=progress)
         model.save(out / "model.zip")
+        _write_curve(out, levels.curve)
         env.close()
     meta["train_seconds"] = round(time.time() - t0, 1)
     atomic_write_text(out / META, json.dumps(meta, indent=2) + "\n")
     return out
+
+
+def _write_curve(out: Path, rows: list[tuple[int, float, int]]) -> None:
+    """`CURVE`: one row per finished victim episode of adversary training (the step it ended at,
+    the victim's return under the adversary in env reward units, its length)."""
+    lines = ["step,victim_return,length"] + [f"{t},{r!r},{n}" for t, r, n in rows]
+    atomic_write_text(out / CURVE, "\n".join(lines) + "\n")
 
 
 def load_adversary_meta(path: str | Path, kind: str) -> dict:
