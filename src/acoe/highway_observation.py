@@ -24,6 +24,8 @@ with warnings.catch_warnings():
     warnings.simplefilter("ignore")
     from highway_env import utils
     from highway_env.envs.common.observation import KinematicObservation
+    from highway_env.vehicle.kinematics import Vehicle
+    from highway_env.vehicle.objects import RoadObject
 
 #: Features of a road object's record (``RoadObject.to_dict``); vehicles have all of FEATURES.
 _OBJECT_FEATURES = frozenset({"presence", "x", "y", "vx", "vy", "cos_h", "sin_h", "cos_d", "sin_d"})
@@ -67,9 +69,6 @@ def _object_value(obj, name: str, observe_intentions: bool):
 
 def _record_kind(obj, features: list[str]):
     """The function giving `obj`'s record entries, or None where only its own ``to_dict`` knows."""
-    from highway_env.vehicle.kinematics import Vehicle
-    from highway_env.vehicle.objects import RoadObject
-
     method = type(obj).to_dict
     if method is Vehicle.to_dict:
         return _vehicle_value

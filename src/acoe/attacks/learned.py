@@ -16,8 +16,9 @@
 path, observation and action shapes, ε and its units, steps), ``model.zip`` (the final model)
 and ``levels/level-K/model.zip`` for K = 1..5, saved at 20%, 40%, ... of training (the paper's
 levels of attacker optimality); ``optimal`` and ``paad`` also write ``curve.csv``, the victim's
-return in each episode of the adversary's training (rewritten at each level). Loading one against another victim, against inputs of another
-shape, or in other ε units than it was trained in, is refused with the reason.
+return in each episode of the adversary's training (rewritten at each level). Loading one
+against another victim, against inputs of another shape, or in other ε units than it was
+trained in, is refused with the reason.
 
 ε is in the adversary's units (``policy`` or ``raw``, see `acoe.threat`): the ball is the
 per-dimension box of `ThreatModel.radius_like`.

@@ -254,8 +254,8 @@ def _train(cell: dict[str, Any], db) -> None:
         from ..training import wrap
 
         source = _dependency(db, cell["wrap"], "wrapped training")
-        if (path / "run.json").is_file() and not RunDir.open(path).finished:
-            db.forget_run(RunDir.open(path).uid)
+        if (path / "run.json").is_file() and not (killed := RunDir.open(path)).finished:
+            db.forget_run(killed.uid)
             shutil.rmtree(path)  # a wrap is written at once: an unfinished one is a killed write
         elif path.exists() and not (path / "run.json").is_file():
             shutil.rmtree(path)
