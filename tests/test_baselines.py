@@ -605,6 +605,26 @@ def test_wocar_ppo_without_its_terms_is_ppo_bit_for_bit(tmp_path):
 
 
 @pytest.mark.slow
+def test_worst_case_critic_reads_highways_vehicle_arrays_and_refuses_pixels(cli, tmp_path):
+    """highway's Kinematics observation is a [vehicles, features] array, not an image: Q̲ reads it flat."""
+    code, _, err = cli("train", "--env", "highway-fast-v0", "--algo", "wocar-ppo", "--steps", "32", "--out", "h",
+                       "--no-progress", "--set", "n_steps=16", "--set", "n_minibatches=2", "--set", "n_epochs=1",
+                       *(f"--set={k}={v}" for k, v in WOCAR_FAST.items()))
+    assert code == 0, err
+    model = acoe.load(tmp_path / "h").model
+    critic = next(p for p in model.parts if p.prefix == "wocar")
+    assert model.observation_space.shape == (5, 5) and critic.obs_dim == 25
+    rows = (tmp_path / "h" / "stats.csv").read_text().splitlines()
+    last = dict(zip(rows[0].split(","), rows[-1].split(",")))
+    assert np.isfinite(float(last["q_loss"])) and np.isfinite(float(last["worst_q_mean"])), last
+    from acoe.cacoe import training_victim
+
+    a_minus = critic.worst_actions(model, training_victim(model), torch.zeros(3, 5, 5))
+    assert a_minus.shape == (3,) and bool(((0 <= a_minus) & (a_minus < 5)).all())
+    code, _, err = cli("train", "--env", "ALE/Pong-v5", "--algo", "wocar-ppo", "--steps", "64", "--out", "p")
+    assert code == 2 and "not pixels" in err and len(err.strip().splitlines()) == 1, err
+
+
 def test_worst_case_critic_is_below_the_policy_critic_on_the_same_states(tmp_path, pendulum_wocar):
     """The worst action's value Q̲(s', a⁻) is never above Q̲(s', μ(s')) on the network the search
     minimizes (the online Q̲, as the released code; its target then reads Q̲_target(s', a⁻)), since the

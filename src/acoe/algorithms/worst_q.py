@@ -103,7 +103,7 @@ class WorstAttackCritic(Part):
     def setup(self, algo) -> None:
         h = self.hp
         space = algo.action_space
-        if len(algo.observation_space.shape) != 1:
+        if training_victim(algo).pixels:  # vectors and highway's [vehicles, features] arrays (flattened)
             raise AcoeError(f"{type(self).__name__}: the worst-attack critic Q̲ reads [s, a] of vector "
                             "observations, not pixels (for Atari: wocar-dqn, a3b-dqn, rad-dqn)")
         self.n_actions = int(space.n) if isinstance(space, gym.spaces.Discrete) else None
