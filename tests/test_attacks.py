@@ -284,6 +284,27 @@ def test_learned_adversary_contract_and_levels(agents, adversaries, kind):
         assert steps[0] == lengths[0]  # the first episode ends at its own length
 
 
+@pytest.mark.parametrize("kind", ["optimal", "paad"])
+def test_learned_adversary_samples_its_policy_when_asked(agents, adversaries, kind):
+    """sample=true draws from the adversary's Gaussian with the attack's generator (mean + σ·z, z from
+    the attack's seed, clipped to [−1, 1]): reproducible per seed, and still inside the ball."""
+    agent = agents["gaussian"]
+    victim, x, threat = agent.victim(), visited_states(agent, 8), threat_for(agent, 0.2)
+    path = adversaries[kind]
+    mean_attack = make_attack(f"{kind}:path={path}", threat)
+    drawn = make_attack(f"{kind}:path={path},sample=true", threat, seed=1)
+    big = x.repeat(4, 1)
+    a, m = drawn.output(big), mean_attack.output(big)
+    dist = drawn.model.policy.get_distribution(drawn.model.policy.obs_to_tensor(big.numpy())[0]).distribution
+    noise = torch.randn(dist.mean.shape, generator=torch.Generator().manual_seed(1))
+    assert torch.allclose(a, (dist.mean + dist.stddev * noise).clamp(-1, 1), atol=1e-6)  # mean + σ·N(0, 1), clipped
+    assert torch.allclose(m, dist.mean.clamp(-1, 1), atol=1e-6) and bool((a.abs() <= 1).all())
+    assert not torch.equal(a, m)
+    assert torch.equal(make_attack(f"{kind}:path={path},sample=true", threat, seed=1).output(big), a)
+    out = make_attack(f"{kind}:path={path},sample=true", threat, seed=1)(victim, x)
+    assert torch.all((out - x).abs() <= 0.2 + 1e-6)
+
+
 def test_learned_adversary_refuses_another_victim(agents, adversaries):
     path = adversaries["optimal"]
     with pytest.raises(AcoeError, match="trained on inputs of shape"):

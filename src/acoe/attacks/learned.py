@@ -326,6 +326,7 @@ class LearnedParams:
     level: int = LEVELS         # attacker optimality level 1..5 (5 = final)
     transfer: bool = False      # allow use against a victim other than the one it was trained on
     steps: int = 10             # paad actor / rs PGD steps
+    sample: bool = False        # optimal/paad: draw the adversary's output from its policy (default: its mean)
 
     def validate(self) -> None:
         if not self.path:
@@ -384,9 +385,18 @@ class PolicyAdversary(LearnedAttack):
         self.model = PPO.load(self.file, device="cpu")
 
     def output(self, x: torch.Tensor) -> torch.Tensor:
-        """The adversary policy's deterministic output for inputs `x`."""
-        a, _ = self.model.predict(x.cpu().numpy(), deterministic=True)
-        return torch.as_tensor(a, device=x.device)
+        """The adversary policy's output ``[B, *action]`` in [−1, 1] for inputs `x`: its mean (the
+        lineage's test-time attack), or with ``sample=true`` a draw from its Gaussian (the policy
+        it was trained as), with this attack's generator."""
+        if not self.params.sample:
+            a, _ = self.model.predict(x.cpu().numpy(), deterministic=True)
+            return torch.as_tensor(a, device=x.device)
+        with torch.no_grad():
+            obs, _ = self.model.policy.obs_to_tensor(x.cpu().numpy())
+            dist = self.model.policy.get_distribution(obs).distribution
+            noise = torch.randn(dist.mean.shape, generator=self.generator)
+            a = (dist.mean + dist.stddev * noise).clamp(-1.0, 1.0)
+        return a.to(x.device)
 
 
 @register
