@@ -1,5 +1,8 @@
 """Attack contracts (ball, bounds, ε = 0, seeds, batching) and strength on trained test policies."""
 
+import json
+import re
+
 import numpy as np
 import pytest
 import torch
@@ -303,6 +306,41 @@ def test_learned_adversary_samples_its_policy_when_asked(agents, adversaries, ki
     assert torch.equal(make_attack(f"{kind}:path={path},sample=true", threat, seed=1).output(big), a)
     out = make_attack(f"{kind}:path={path},sample=true", threat, seed=1)(victim, x)
     assert torch.all((out - x).abs() <= 0.2 + 1e-6)
+
+
+def test_adversary_training_defaults_are_sb3_ppos_and_settings_reach_the_model(agents, tmp_path):
+    from stable_baselines3 import PPO
+
+    from acoe.attacks.learned import AdversaryTraining, train_adversary
+
+    # the defaults: SB3 PPO's, the rollout capped at a quarter of the training (the cap at least 64)
+    assert AdversaryTraining().ppo_kwargs(256) == {"n_steps": 64, "batch_size": 64, "learning_rate": 3e-4,
+                                                   "n_epochs": 10, "clip_range": 0.2, "ent_coef": 0.0,
+                                                   "gamma": 0.99, "gae_lambda": 0.95}
+    assert AdversaryTraining().ppo_kwargs(1_000_000)["n_steps"] == 2048
+    assert AdversaryTraining(n_steps=512).ppo_kwargs(100)["n_steps"] == 64
+    out = train_adversary(agents["gaussian"], "paad", 128, tmp_path / "a", eps=0.2, progress=False,
+                          training={"lr": "1e-3", "lr_schedule": "linear", "n_steps": "32", "batch_size": "16",
+                                    "clip_range": "0.4", "ent_coef": "3e-4", "normalize_reward": "true"})
+    model = PPO.load(out / "model.zip", device="cpu")
+    assert (model.n_steps, model.batch_size, model.ent_coef) == (32, 16, 3e-4)
+    assert model.clip_range(1.0) == 0.4 and model.lr_schedule(0.5) == pytest.approx(5e-4)
+    meta = json.loads((out / "adversary.json").read_text())
+    assert meta["training"]["lr"] == 1e-3 and meta["training"]["normalize_reward"] is True
+    rows = (out / "curve.csv").read_text().splitlines()[1:]  # Hopper's raw returns (alive bonus: > 0), not −r
+    assert rows and all(float(r.split(",")[1]) > 0 for r in rows)
+
+
+@pytest.mark.parametrize("args,match", [
+    (["--kind", "paad", "--set", "lr=-1"], "lr must be positive"),
+    (["--kind", "optimal", "--set", "lr_schedul=linear"], "unknown parameter 'lr_schedul'.*did you mean"),
+    (["--kind", "rs", "--set", "lr=1e-3"], "rs adversaries take no training settings"),
+    (["--kind", "paad", "--set", "lr"], "--set expects key=value"),
+])
+def test_bad_adversary_settings_are_refused_before_the_victim_is_loaded(cli, tmp_path, args, match):
+    code, _, err = cli("attack", "train", "--victim", "no-such-run", "--out", "adv", "--no-progress", *args)
+    assert code == 2 and re.search(match, err) and len(err.strip().splitlines()) == 1, err
+    assert not (tmp_path / "adv").exists()
 
 
 def test_learned_adversary_refuses_another_victim(agents, adversaries):

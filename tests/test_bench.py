@@ -589,6 +589,28 @@ def test_a_learned_adversary_can_attack_only_some_rows(tmp_path):
         parse_spec({**data, "adversaries": [{"kind": "rs", "methods": ["A3B"]}]}, "tiny")
 
 
+def test_an_adversarys_training_settings_are_part_of_its_cell(tmp_path):
+    """`set:` reaches the adversary cell and its key; without it the key is the one grids made
+    before settings existed (hand-computed from the old content), so done cells stay done."""
+    import hashlib
+    import json
+
+    data = {**TINY, "seeds": 1, "methods": [{"name": "PPO", "algo": "ppo"}], "evaluation": {"episodes": 2, "attacks": ["none"]},
+            "adversaries": [{"kind": "paad", "steps": 256, "eps": 0.1}]}
+    plain = next(c for c in build_cells(parse_spec(data, "tiny"), tmp_path / "b") if c["kind"] == "adversary")
+    old = {"train": plain["train"], "adversary_kind": "paad", "steps": 256, "eps": 0.1, "seed": 0}
+    assert plain["key"] == "adversary-" + hashlib.sha256(json.dumps(old, sort_keys=True).encode()).hexdigest()[:16]
+    assert "training" not in plain
+    tuned = {**data, "adversaries": [{"kind": "paad", "steps": 256, "eps": 0.1,
+                                      "set": {"lr": 1e-3, "normalize_reward": True}}]}
+    cell = next(c for c in build_cells(parse_spec(tuned, "tiny"), tmp_path / "b") if c["kind"] == "adversary")
+    assert cell["training"] == {"lr": "0.001", "normalize_reward": "true"} and cell["key"] != plain["key"]
+    with pytest.raises(AcoeError, match=r"tiny.adversaries\[0\].set: unknown parameter 'learning_rate'.*did you mean"):
+        parse_spec({**data, "adversaries": [{"kind": "paad", "set": {"learning_rate": 1e-3}}]}, "tiny")
+    with pytest.raises(AcoeError, match=r"tiny.adversaries\[0\].set: rs adversaries take no training settings"):
+        parse_spec({**data, "adversaries": [{"kind": "rs", "set": {"lr": 1e-3}}]}, "tiny")
+
+
 def test_a_grid_evaluates_existing_runs_without_training_them(cartpole_run, tmp_path):
     """`runs:` (e.g. from `acoe import`) stand for the grid's seeds in order: their cells record the
     run as it is, their evaluations are the grid's, and nothing is trained or written beside them."""

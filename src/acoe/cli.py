@@ -338,10 +338,14 @@ def attack_train(
     seed: Annotated[int, typer.Option(help="random seed")] = 0,
     out: Annotated[Optional[Path], typer.Option(help="adversary directory (default: runs/adversaries/RUN-KIND-epsE-sS)")] = None,
     progress: Annotated[bool, typer.Option(help="show a progress bar")] = True,
+    set_: Annotated[Optional[list[str]], typer.Option("--set", help=(
+        "the adversary's PPO (optimal, paad): lr, lr_schedule, n_steps, batch_size, n_epochs, clip_range, "
+        "ent_coef, gamma, gae_lambda, normalize_reward; e.g. --set lr=1e-3 (repeatable)"))] = None,
 ) -> None:
     """Train a learned adversary tied to its victim; saves 5 levels of attacker optimality."""
     from .agent import load
-    from .attacks.learned import KINDS, train_adversary
+    from .attacks.learned import KINDS, adversary_training, train_adversary
+    from .config import parse_set
     from .evaluation_suite import default_eps
     from .errors import suggest
 
@@ -356,11 +360,14 @@ def attack_train(
     check_units(eps_units)
     if eps_units == "raw" and eps is None:
         raise AcoeError("the env ε presets are in policy-input units: give --eps with --eps-units raw")
+    training = parse_set(set_)
+    adversary_training(kind, training)  # bad settings are refused before the victim is loaded
     agent = load(victim, device="cpu")
     e = eps if eps is not None else default_eps("pgd", agent.env_id)
     raw = "-raw" if eps_units == "raw" else ""
     target = out if out is not None else Path("runs") / "adversaries" / f"{agent.run.path.name}-{kind}-eps{e:g}{raw}-s{seed}"
-    path = train_adversary(agent, kind, steps, target, e, seed=seed, progress=progress, units=eps_units)
+    path = train_adversary(agent, kind, steps, target, e, seed=seed, progress=progress, units=eps_units,
+                           training=training)
     console.print(f"trained {kind} adversary (ε {e:g} {eps_units} units, {steps} steps) against {agent.run.path} → {path}\n"
                   f"use it with: acoe evaluate {agent.run.path} --attack {kind}:path={path} --eps {e:g}"
                   + (" --eps-units raw" if eps_units == "raw" else ""))

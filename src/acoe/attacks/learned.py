@@ -26,6 +26,7 @@ per-dimension box of `ThreatModel.radius_like`.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import time
 from dataclasses import dataclass
@@ -230,12 +231,60 @@ def train_sarsa(agent, eps: float, steps: int, seed: int, gamma: float | None = 
 
 
 # -- training and saving -------------------------------------------------------------------
+@dataclass
+class AdversaryTraining:
+    """How an ``optimal`` or ``paad`` adversary's PPO is trained (`acoe attack train --set`). The
+    defaults are SB3's PPO defaults; the SA-PPO/ATLA lineage tunes these per victim (its attacker
+    scans: lr 1e-3…1e-2, clip 0.2/0.4, entropy 0…1e-3, rewards normalized by their return)."""
+
+    lr: float = 3e-4                # Adam learning rate of the adversary's policy and value
+    lr_schedule: str = "constant"   # constant | linear (annealed to 0 over training)
+    n_steps: int = 2048             # rollout length (capped at max(64, steps/4))
+    batch_size: int = 64            # minibatch size (at most the rollout)
+    n_epochs: int = 10              # PPO epochs per rollout
+    clip_range: float = 0.2         # PPO clip
+    ent_coef: float = 0.0           # entropy bonus
+    gamma: float = 0.99             # the adversary's discount
+    gae_lambda: float = 0.95        # GAE λ
+    normalize_reward: bool = False  # scale −r by a running std of the discounted return (clip ±10)
+
+    def validate(self) -> None:
+        if self.lr_schedule not in ("constant", "linear"):
+            raise AcoeError(f"lr_schedule must be constant or linear, got '{self.lr_schedule}'")
+        if not self.lr > 0 or self.n_steps < 1 or self.batch_size < 1 or self.n_epochs < 1:
+            raise AcoeError("lr must be positive and n_steps, batch_size, n_epochs at least 1")
+        if not 0 < self.clip_range or not 0 <= self.gamma <= 1 or not 0 <= self.gae_lambda <= 1 \
+                or not self.ent_coef >= 0:
+            raise AcoeError("clip_range must be positive, gamma and gae_lambda in [0, 1], ent_coef ≥ 0")
+
+    def ppo_kwargs(self, steps: int) -> dict:
+        """SB3 PPO's arguments for a `steps`-step training."""
+        n_steps = int(min(self.n_steps, max(64, steps // 4)))
+        lr = self.lr if self.lr_schedule == "constant" else (lambda left, lr=self.lr: lr * left)
+        return {"n_steps": n_steps, "batch_size": min(self.batch_size, n_steps), "learning_rate": lr,
+                "n_epochs": self.n_epochs, "clip_range": self.clip_range, "ent_coef": self.ent_coef,
+                "gamma": self.gamma, "gae_lambda": self.gae_lambda}
+
+
+def adversary_training(kind: str, given: dict | None) -> AdversaryTraining:
+    """The settings for a `kind` adversary from ``--set`` strings `given` (refused for ``rs``, whose
+    Q is fit by TD, not by PPO)."""
+    from .base import build_params
+
+    if kind == "rs" and given:
+        raise AcoeError("rs adversaries take no training settings (--set is for optimal and paad)")
+    return build_params(AdversaryTraining, dict(given or {}), f"{kind} training")
+
+
 def train_adversary(agent, kind: str, steps: int, out: Path, eps: float, seed: int = 0,
-                    progress: bool = True, units: str = "policy") -> Path:
+                    progress: bool = True, units: str = "policy",
+                    training: dict | None = None) -> Path:
     """Train a `kind` adversary against `agent` for `steps` victim steps into directory `out`,
-    at radius `eps` in `units` (``policy`` | ``raw``; recorded, and required wherever it is used)."""
+    at radius `eps` in `units` (``policy`` | ``raw``; recorded, and required wherever it is used),
+    its PPO set by `training` (``AdversaryTraining`` fields as strings or values)."""
     if kind not in KINDS:
         raise AcoeError(f"unknown adversary kind '{kind}' (use {', '.join(KINDS)})")
+    settings = adversary_training(kind, training)
     if steps <= 0:
         raise AcoeError(f"steps must be positive, got {steps}")
     check_units(units)
@@ -249,6 +298,8 @@ def train_adversary(agent, kind: str, steps: int, out: Path, eps: float, seed: i
             "victim_env": agent.env_id, "obs_shape": list(agent.model.observation_space.shape),
             "action_shape": list(director_shape(victim)), "eps": eps, "eps_units": units, "steps": steps, "seed": seed,
             "created_at": time.time()}
+    if kind != "rs":
+        meta["training"] = dataclasses.asdict(settings)
     (out / "levels").mkdir(parents=True, exist_ok=True)
     t0 = time.time()
     if kind == "rs":
@@ -263,9 +314,11 @@ def train_adversary(agent, kind: str, steps: int, out: Path, eps: float, seed: i
     else:
         from stable_baselines3 import PPO
         from stable_baselines3.common.callbacks import BaseCallback
-        from stable_baselines3.common.vec_env import DummyVecEnv
+        from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
         env = DummyVecEnv([lambda: AdversaryEnv(agent, eps, kind, seed, units=units)])
+        if settings.normalize_reward:
+            env = VecNormalize(env, norm_obs=False, norm_reward=True, clip_reward=10.0, gamma=settings.gamma)
 
         class Levels(BaseCallback):
             """Saves the levels; records each victim episode's return for `CURVE`."""
@@ -286,9 +339,7 @@ def train_adversary(agent, kind: str, steps: int, out: Path, eps: float, seed: i
                     _write_curve(out, self.curve)
                 return True
 
-        n_steps = int(min(2048, max(64, steps // 4)))
-        model = PPO("MlpPolicy", env, n_steps=n_steps, batch_size=min(64, n_steps), learning_rate=3e-4,
-                    gamma=0.99, ent_coef=0.0, seed=seed, device="cpu", verbose=0)
+        model = PPO("MlpPolicy", env, seed=seed, device="cpu", verbose=0, **settings.ppo_kwargs(steps))
         levels = Levels()
         model.learn(steps, callback=levels, progress_bar=progress)
         model.save(out / "model.zip")

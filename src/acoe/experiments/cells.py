@@ -118,6 +118,8 @@ def build_cells(spec: GridSpec, out_root: str | Path) -> list[dict[str, Any]]:
                 for a in (a for a in spec.adversaries if a.attacks(m.name)):
                     ac_content = {"train": key, "adversary_kind": a.kind, "steps": a.steps, "eps": a.eps,
                                   "seed": a.seed}
+                    if a.training:  # only when given: the keys of default-trained adversaries stay as they were
+                        ac_content["training"] = dict(sorted(a.training.items()))
                     akey = _key("adversary", ac_content)
                     adv.append({"key": akey, "kind": "adversary", "grid": spec.name, "method": m.name, "env": env,
                                 "run_seed": seed, **ac_content,
@@ -317,7 +319,8 @@ def _adversary(cell: dict[str, Any], db) -> None:
     out = Path(cell["path"])
     if out.exists():
         shutil.rmtree(out)  # adversary training has no checkpoints to resume from
-    train_adversary(agent, cell["adversary_kind"], cell["steps"], out, eps=eps, seed=cell["seed"], progress=False)
+    train_adversary(agent, cell["adversary_kind"], cell["steps"], out, eps=eps, seed=cell["seed"], progress=False,
+                    training=cell.get("training"))
     db.finish_cell(cell["key"], run_uid=agent.run.uid, result={"path": str(out), "eps": eps})
 
 

@@ -27,6 +27,8 @@ A spec is YAML (a shipped preset, ``presets/bench/NAME.yaml``, or a file)::
     adversaries: [{kind: paad, steps: 100000, eps: 0.15, levels: [1, 3, 5]}]   # learned attackers,
                                        # one per victim; `levels`: evaluate saved checkpoint levels;
                                        # `methods: [PPO, …]`: only these rows' victims (default all)
+                                       # `set: {lr: 1e-3, normalize_reward: true}`: its PPO's
+                                       #   settings (acoe attack train --set)
     columns: [none, mad, pgd]          # the table's attack columns (default: every attack)
 
 Methods the project does not implement yet (the paper's baselines) are accepted and reported
@@ -52,7 +54,7 @@ TOP_KEYS = {"version", "name", "mirrors", "envs", "methods", "seeds", "steps", "
 EVAL_KEYS = {"episodes", "seed", "n_envs", "attacks", "eps", "eps_preset", "eps_units", "certify", "certify_bound"}
 METHOD_KEYS = {"name", "algo", "set", "steps", "runs", "rounds", "grey", "from"}
 WRAP_KEYS = {"name", "algo", "set", "grey", "from"}  # a method `from` another row's runs
-ADVERSARY_KEYS = {"kind", "steps", "eps", "seed", "levels", "methods"}
+ADVERSARY_KEYS = {"kind", "steps", "eps", "seed", "levels", "methods", "set"}
 
 @dataclass
 class Method:
@@ -83,6 +85,8 @@ class Adversary:
     levels: list[int] | None = None
     #: the method rows whose victims it attacks (None: every row)
     methods: list[str] | None = None
+    #: its PPO's settings (`attacks.learned.AdversaryTraining`, as --set strings; empty: defaults)
+    training: dict[str, str] = field(default_factory=dict)
 
     def attacks(self, method: str) -> bool:
         return self.methods is None or method in self.methods
@@ -458,10 +462,17 @@ def parse_spec(data: dict[str, Any], where: str = "spec") -> GridSpec:
                 if target not in names:
                     raise AcoeError(f"{path}.methods[{j}]: the grid has no method '{target}'"
                                     f"{suggest(str(target), names)}")
+        training = _as_set(a.get("set", {}), f"{path}.set")
+        from ..attacks.learned import adversary_training
+
+        try:
+            adversary_training(str(a["kind"]), training)
+        except AcoeError as e:
+            raise AcoeError(f"{path}.set: {e}") from None
         adversaries.append(Adversary(str(a["kind"]), _int(a.get("steps", 100_000), f"{path}.steps", 1),
                                      _eps(a["eps"], f"{path}.eps") if a.get("eps") is not None else None,
                                      _int(a.get("seed", 0), f"{path}.seed"), levels,
-                                     [str(n) for n in only] if only is not None else None))
+                                     [str(n) for n in only] if only is not None else None, training))
 
     names = [a.split(":", 1)[0] for a in attacks] + [a.kind for a in adversaries]
     columns = [str(c) for c in data.get("columns") or list(dict.fromkeys(names))]
