@@ -32,8 +32,12 @@ evaluation:
   eps: [0.075]          # Hopper's ε (SA-PPO, RADIAL, WocaR), in both units
   eps_units: [policy, raw]
   certify: [0.075]
-# the PA-AD column (#16): a PA-AD attacker per victim of these rows, 200k steps each (the paper
-# trains its long-horizon attackers for 500 episodes; a CPU budget here), at the table's ε. Protected†'s
-# attacker is trained against the set's last member and evaluated against the set (rounds 1).
+# the PA-AD column: a PA-AD attacker per victim of these rows, 200k steps each (the paper trains
+# its long-horizon attackers for 500 episodes; a CPU budget here), at the table's ε. Protected†'s
+# attacker is trained against the set's last member and evaluated against the set (rounds 1). The
+# director's PPO takes the lineage's adversary settings (Protected's Hopper config: clip 0.4,
+# entropy 3e-4, annealed lr, rewards normalized by their return; lr 3e-3, inside ATLA's attacker
+# scan, for SB3's one optimizer): at SB3's defaults the attackers did not learn against A3B.
 adversaries:
-  - {kind: paad, steps: 200000, eps: 0.075, methods: [PPO, WocaR-PPO, RAD-PPO, "Protected†", A3B (official), A3B (reference)]}
+  - {kind: paad, steps: 200000, eps: 0.075, methods: [PPO, WocaR-PPO, RAD-PPO, "Protected†", A3B (official), A3B (reference)],
+     set: {lr: 3e-3, lr_schedule: linear, clip_range: 0.4, ent_coef: 3e-4, normalize_reward: true}}
