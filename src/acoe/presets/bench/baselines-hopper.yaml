@@ -37,7 +37,9 @@ evaluation:
 # attacker is trained against the set's last member and evaluated against the set (rounds 1). The
 # director's PPO takes the lineage's adversary settings (Protected's Hopper config: clip 0.4,
 # entropy 3e-4, annealed lr, rewards normalized by their return; lr 3e-3, inside ATLA's attacker
-# scan, for SB3's one optimizer): at SB3's defaults the attackers did not learn against A3B.
+# scan, for SB3's one optimizer) and γ 0.999 instead of the lineage's 0.99: at γ 0.99 a director
+# sees about 100 steps ahead, lowers the hopper's reward per step and so makes it fall less (see
+# docs/results.md, the PA-AD bullet of the Hopper baselines).
 adversaries:
   - {kind: paad, steps: 200000, eps: 0.075, methods: [PPO, WocaR-PPO, RAD-PPO, "Protected†", A3B (official), A3B (reference)],
-     set: {lr: 3e-3, lr_schedule: linear, clip_range: 0.4, ent_coef: 3e-4, normalize_reward: true}}
+     set: {lr: 3e-3, lr_schedule: linear, clip_range: 0.4, ent_coef: 3e-4, normalize_reward: true, gamma: 0.999}}
