@@ -604,7 +604,6 @@ def test_wocar_ppo_without_its_terms_is_ppo_bit_for_bit(tmp_path):
     assert torch.equal(_params(plain), _params(wocar))
 
 
-@pytest.mark.slow
 def test_worst_case_critic_reads_highways_vehicle_arrays_and_refuses_pixels(cli, tmp_path):
     """highway's Kinematics observation is a [vehicles, features] array, not an image: Q̲ reads it flat."""
     code, _, err = cli("train", "--env", "highway-fast-v0", "--algo", "wocar-ppo", "--steps", "32", "--out", "h",
@@ -625,6 +624,7 @@ def test_worst_case_critic_reads_highways_vehicle_arrays_and_refuses_pixels(cli,
     assert code == 2 and "not pixels" in err and len(err.strip().splitlines()) == 1, err
 
 
+@pytest.mark.slow
 def test_worst_case_critic_is_below_the_policy_critic_on_the_same_states(tmp_path, pendulum_wocar):
     """The worst action's value Q̲(s', a⁻) is never above Q̲(s', μ(s')) on the network the search
     minimizes (the online Q̲, as the released code; its target then reads Q̲_target(s', a⁻)), since the

@@ -438,6 +438,8 @@ def parse_spec(data: dict[str, Any], where: str = "spec") -> GridSpec:
     if eps_preset not in ("paper", "peers"):
         raise AcoeError(f"{where}.evaluation.eps_preset: use paper or peers, got '{eps_preset}'")
 
+    from ..attacks.learned import adversary_training
+
     adversaries = []
     for i, a in enumerate(data.get("adversaries") or []):
         path = f"{where}.adversaries[{i}]"
@@ -463,8 +465,6 @@ def parse_spec(data: dict[str, Any], where: str = "spec") -> GridSpec:
                     raise AcoeError(f"{path}.methods[{j}]: the grid has no method '{target}'"
                                     f"{suggest(str(target), names)}")
         training = _as_set(a.get("set", {}), f"{path}.set")
-        from ..attacks.learned import adversary_training
-
         try:
             adversary_training(str(a["kind"]), training)
         except AcoeError as e:
