@@ -1,6 +1,6 @@
 # The PPO-family baselines on highway-fast-v0 (the paper's Table 1) at a CPU budget: 50k steps per
 # run. highway-env is pure Python: with two runs on a 2-core machine, one torch thread each, a
-# 50k-step run took 1,394–1,462 s (A2B, RADIAL), 1,552–2,590 s (WocaR) and 1,781–2,287 s (A3B),
+# 50k-step run took 1,394–1,534 s (A2B, RADIAL), 1,552–1,622 s (WocaR) and 1,781–2,287 s (A3B),
 # about 35 env steps/s per core at best, so the 21 trained runs of this grid (7 rows × 3 seeds) are
 # about 5 hours of two cores; the paper states no highway budget. Under MAD ε 0.15
 # and PGD ε 0.1 (the env family's ε presets). CARRL is this project's PPO variant (no source says
