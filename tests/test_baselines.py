@@ -873,6 +873,9 @@ def test_worst_reward_reads_the_critic_at_the_regret_minimizing_actions():
     # Q̲(s, a⁻) = 3 − 1 = 2, Q̲(s', a'⁻) = 4.5 − 0.5 = 4
     torch.testing.assert_close(low, torch.tensor([-2.0]))
     assert seen == [part.regret_net, part.regret_net]
+    # rad_attack_reward=bellman: Q̲(s, a⁻) − γ(1 − d)·Q̲(s', a'⁻), per transition
+    two = part.worst_reward(algo, None, x.repeat(2, 1), x_next.repeat(2, 1), torch.tensor([0.5, 0.0]))
+    torch.testing.assert_close(two, torch.tensor([2.0 - 0.5 * 4.0, 2.0]))
 
 
 def test_rad_advantage_subtracts_the_weighted_regret():
@@ -898,6 +901,17 @@ def test_rad_ppo_at_weight_zero_without_smoothing_is_ppo_bit_for_bit(tmp_path):
     assert torch.equal(_params(plain), _params(rad))
 
 
+def test_rad_attack_reward_setting_reaches_the_regret_update(tmp_path):
+    """bellman's R̲ discounts Q̲(s', a'⁻): the regret network learns another target (same seed)."""
+    regret = lambda m: torch.cat([p.detach().flatten() for p in m.parts[1].regret_net.parameters()])  # noqa: E731
+    code = _train(tmp_path, "code", "CartPole-v1", "rad-ppo", 256, **PPO_FAST, **RAD_FAST)
+    again = _train(tmp_path, "again", "CartPole-v1", "rad-ppo", 256, **PPO_FAST, **RAD_FAST)
+    bellman = _train(tmp_path, "bellman", "CartPole-v1", "rad-ppo", 256, rad_attack_reward="bellman",
+                     **PPO_FAST, **RAD_FAST)
+    assert torch.equal(regret(code), regret(again))
+    assert not torch.allclose(regret(code), regret(bellman))
+
+
 @pytest.mark.parametrize("env", ["CartPole-v1", "Pendulum-v1"])
 def test_rad_ppo_trains_end_to_end_through_the_cli(cli, tmp_path, env):
     over = [f"--set={k}={v}" for k, v in {**PPO_FAST, **RAD_FAST}.items()]
@@ -921,6 +935,7 @@ def test_rad_ppo_trains_end_to_end_through_the_cli(cli, tmp_path, env):
     ("rad_schedule", "stage", "unknown rad_schedule"),
     ("rad_tau", "0", "rad_tau must be in"),
     ("rad_weight", "-1", "rad_weight must be non-negative"),
+    ("rad_attack_reward", "model", "unknown rad_attack_reward"),
     ("worst_eps", "-1", "must be non-negative"),
 ])
 def test_bad_rad_settings_are_refused_before_training(cli, tmp_path, key, value, match):

@@ -86,9 +86,14 @@ def test_dqn_resume_restores_replay_buffer(tmp_path):
     assert result.agent.model.replay_buffer.size() == 1200
 
 
+def _default_sigint():
+    # a runner started in the background (`make test &`) ignores SIGINT, and children inherit that
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _acoe(*args, **kw):
     return subprocess.Popen([sys.executable, "-m", "acoe.cli", *map(str, args)], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, **kw)
+                            stderr=subprocess.PIPE, text=True, preexec_fn=_default_sigint, **kw)
 
 
 def _wait_for_checkpoint(run, proc, timeout=120):

@@ -50,6 +50,9 @@ from .sa_ppo import SAPPOParams, StateAdversarialKL
 from .worst_q import WorstAttackCritic, WorstQParams
 
 
+RAD_ATTACK_REWARDS = ("code", "bellman")
+
+
 class RegretCritic(Part):
     """RAD's regret network δ(s, a) and the regret-corrected advantage (see the module docstring)."""
 
@@ -84,12 +87,15 @@ class RegretCritic(Part):
         self.recorder.clear()
 
     @torch.no_grad()
-    def worst_reward(self, algo, victim, x: torch.Tensor, x_next: torch.Tensor) -> torch.Tensor:
-        """Q̲(s, a⁻) − Q̲(s', a'⁻) ``[N]``: the code's reward under the attack that minimizes δ at s and s'."""
+    def worst_reward(self, algo, victim, x: torch.Tensor, x_next: torch.Tensor,
+                     discount: torch.Tensor | float = 1.0) -> torch.Tensor:
+        """Q̲(s, a⁻) − discount·Q̲(s', a'⁻) ``[N]``: the reward under the attack that minimizes δ at s
+        and s'. The code's estimate has `discount` 1; `rad_attack_reward=bellman` passes
+        γ·(1 − terminal) ``[N]``, the Bellman identity's reward."""
         critic = self.critic(algo)
         a_minus = critic.worst_actions(algo, victim, x, q=self.regret_net)
         a_next = critic.worst_actions(algo, victim, x_next, q=self.regret_net)
-        return critic.worst_q(x, a_minus) - critic.worst_q(x_next, a_next)
+        return critic.worst_q(x, a_minus) - discount * critic.worst_q(x_next, a_next)
 
     def after_collect(self, algo) -> None:
         h = self.hp
@@ -99,9 +105,10 @@ class RegretCritic(Part):
             nd = victim.dist(t.x_next)
         mu = nd.mean.float() if nd.is_gaussian else None
         probs = None if nd.is_gaussian else torch.softmax(nd.logits, -1)
+        discount = algo.gamma * t.not_terminal if h.rad_attack_reward == "bellman" else 1.0
         losses, regret_reward = [], []
         for _ in range(h.rad_epochs):
-            low = self.worst_reward(algo, victim, t.x, t.x_next)
+            low = self.worst_reward(algo, victim, t.x, t.x_next, discount)
             regret_reward.append(float((t.rewards - low).mean()))
             for idx in minibatches(t.n, h.rad_minibatches, self.gen, algo.device):
                 y = td_targets(self.regret_target, t.rewards[idx] - low[idx], t.x_next[idx],
@@ -148,10 +155,16 @@ class RADPPOParams(WorstQParams, SAPPOParams):
     rad_tau: float = field(default=0.001, metadata={"help": "soft update rate of the regret's target network"})
     rad_layers: list[int] = field(default_factory=lambda: [64, 64], metadata={"help": "hidden sizes of δ (tanh)"})
     normalize_terms: bool = field(default=True, metadata={"help": "normalize Â and δ over the rollout before mixing"})
+    rad_attack_reward: str = field(default="code", metadata={
+        "help": "the reward under attack R̲: code: Q̲(s, a⁻) − Q̲(s', a'⁻) (released code) | "
+                "bellman: Q̲(s, a⁻) − γ(1 − terminal)·Q̲(s', a'⁻) (ours)"})
 
     def validate(self, n_envs: int) -> None:
         super().validate(n_envs)
         self.validate_worst_q()
+        if self.rad_attack_reward not in RAD_ATTACK_REWARDS:
+            raise AcoeError(f"unknown rad_attack_reward '{self.rad_attack_reward}' "
+                            f"(use {', '.join(RAD_ATTACK_REWARDS)})")
         if self.rad_schedule not in PROGRESS_WEIGHTS:
             raise AcoeError(f"unknown rad_schedule '{self.rad_schedule}' (use {', '.join(PROGRESS_WEIGHTS)})")
         if self.rad_weight < 0:
