@@ -692,30 +692,31 @@ def test_a_method_from_another_rows_runs_wraps_them_and_trains_nothing(tmp_path)
 
 
 def test_threads_reach_every_worker(tmp_path, monkeypatch):
-    """`--threads N` sets each worker's torch threads (inline and spawned); by default spawned
-    workers split the cores and one inline worker keeps torch's own count."""
+    """`--threads N` sets each worker's torch threads (inline and spawned); by default every
+    worker, inline or spawned, runs `DEFAULT_THREADS` (1) threads, whatever the core count."""
     from acoe.experiments import runner
+    from acoe.threads import DEFAULT_THREADS
 
+    assert DEFAULT_THREADS == 1
     spec = parse_spec({**TINY, "seeds": 1, "methods": TINY["methods"][:1]}, "tiny")
     seen = []
     monkeypatch.setattr(runner, "execute", lambda cell, db, threads: (
         seen.append(threads), {"key": cell["key"], "status": "done", "error": None, "wall": 0.0})[1])
-    run_grid(spec, tmp_path / "g.db", tmp_path / "bench", workers=1, threads=1, progress=False, log=lambda line: None)
-    assert seen == [1, 1, 1]
+    run_grid(spec, tmp_path / "g.db", tmp_path / "bench", workers=1, threads=2, progress=False, log=lambda line: None)
+    assert seen == [2, 2, 2]
     seen.clear()
     run_grid(spec, tmp_path / "h.db", tmp_path / "bench2", workers=1, progress=False, log=lambda line: None)
-    assert seen == [None, None, None]
+    assert seen == [1, 1, 1]
 
     class Executor:  # stands in for the process pool: what each spawned cell is given
         def submit(self, fn, cell, db_path, threads, progress_dir):
             seen.append(threads)
 
-    for threads, expected in [(3, 3), (None, runner._threads_per_worker(2))]:
+    for threads, expected in [(3, 3), (None, 1)]:
         seen.clear()
         pool = runner.LocalPool(2, threads)
         pool.executor = Executor()
         pool.submit({"key": "k"}, "db")
         assert seen == [expected]
-    assert runner._threads_per_worker(2) == max(1, (os.cpu_count() or 1) // 2)
     with pytest.raises(AcoeError, match="--threads must be at least 1, got 0"):
         runner.LocalPool(2, 0)

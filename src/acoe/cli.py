@@ -23,6 +23,9 @@ app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_
 console = Console() if sys.stdout.isatty() else Console(width=160)
 err_console = Console(stderr=True)
 
+ThreadsOption = Annotated[Optional[int], typer.Option(
+    "--threads", help="torch CPU threads (default 1: as fast as one per core for MLP policies on an idle machine, "
+                      "several times faster on a loaded one; raise it for CNNs on an idle machine)")]
 DbOption = Annotated[Optional[Path], typer.Option(
     "--db", help="results database (default: $ACOE_DB or runs/acoe.db)")]
 EpsUnitsOption = Annotated[str, typer.Option(
@@ -93,8 +96,12 @@ def train(
     from_: Annotated[Optional[Path], typer.Option("--from", help="wrap this finished run without training (a decision-time method: --algo carrl around a dqn run, carrl-ppo around a ppo run)")] = None,
     progress: Annotated[bool, typer.Option(help="show a progress bar")] = True,
     db: DbOption = None,
+    threads: ThreadsOption = None,
 ) -> None:
     """Train an agent; writes a run directory and records it in the results database."""
+    from .threads import use_threads
+
+    use_threads(threads)
     from .config import parse_set, resolve_config
     from .store import check_db_path
     from .training import resume as resume_run, train as train_run
@@ -186,8 +193,12 @@ def evaluate(
     progress: Annotated[bool, typer.Option(
         help="show the suite's episodes done of total: live on a terminal, else a line every 30 s")] = True,
     db: DbOption = None,
+    threads: ThreadsOption = None,
 ) -> None:
     """Evaluate a trained run, clean or under attack; stores every episode in the database."""
+    from .threads import use_threads
+
+    use_threads(threads)
     from .agent import load
     from .config import check_device
     from .envs import check_vec_env
@@ -281,10 +292,14 @@ def certify(
     device: Annotated[str, typer.Option(help="auto | cpu | cuda")] = "auto",
     progress: Annotated[bool, typer.Option(help="show a progress bar of the episodes")] = True,
     db: DbOption = None,
+    threads: ThreadsOption = None,
 ) -> None:
     """Certified robustness over the ε-ball at every state of the clean evaluation episodes:
     the certified rate of the greedy action (ACR; discrete actions) or the certified width of the
     mean action and a bound on KL(π(s) ‖ π(ŝ)) (Gaussian policies); stored in the database."""
+    from .threads import use_threads
+
+    use_threads(threads)
     from .agent import load
     from .certify import certify as certify_run, certifier_for, check_eps_list, check_method, record
     from .config import check_device
@@ -341,8 +356,12 @@ def attack_train(
     set_: Annotated[Optional[list[str]], typer.Option("--set", help=(
         "the adversary's PPO (optimal, paad): lr, lr_schedule, n_steps, batch_size, n_epochs, clip_range, "
         "ent_coef, gamma, gae_lambda, normalize_reward; e.g. --set lr=1e-3 (repeatable)"))] = None,
+    threads: ThreadsOption = None,
 ) -> None:
     """Train a learned adversary tied to its victim; saves 5 levels of attacker optimality."""
+    from .threads import use_threads
+
+    use_threads(threads)
     from .agent import load
     from .attacks.learned import KINDS, adversary_training, train_adversary
     from .config import parse_set
@@ -384,8 +403,12 @@ def import_(
         help="ppo, a2c, dqn, sac, td3, ddpg, trpo, ppo_lstm (default: read from the zip)")] = None,
     zoo: Annotated[Optional[Path], typer.Option(help="an RL Zoo run folder (finds the zip and vecnormalize.pkl)")] = None,
     out: Annotated[Optional[Path], typer.Option(help="new run directory (default: runs/ENV_sb3-ALGO_imported_TIME)")] = None,
+    threads: ThreadsOption = None,
 ) -> None:
     """Make a run directory from your own SB3 policy, for evaluate, attack train and render."""
+    from .threads import use_threads
+
+    use_threads(threads)
     from .importing import import_policy
 
     done = import_policy(env, model=model, vecnormalize=vecnormalize, algo=algo, out=out, zoo=zoo)
@@ -433,8 +456,12 @@ def render(
     fps: Annotated[int, typer.Option(help="frames per second of the video")] = 30,
     every: Annotated[int, typer.Option(help="keep every N-th frame")] = 1,
     device: Annotated[str, typer.Option(help="auto | cpu | cuda")] = "auto",
+    threads: ThreadsOption = None,
 ) -> None:
     """Write a GIF/MP4 of one evaluation episode, clean or under an attack."""
+    from .threads import use_threads
+
+    use_threads(threads)
     from .agent import load
     from .attacks.base import make_attack, parse_spec
     from .evaluation_suite import default_eps, validate
@@ -482,8 +509,7 @@ def bench(
     list_: Annotated[bool, typer.Option("--list", help="name the presets and what each mirrors in the paper")] = False,
     workers: Annotated[int, typer.Option(help="local worker processes")] = 1,
     threads: Annotated[Optional[int], typer.Option(
-        help="torch threads per worker (default: the cores split between the workers; 1 worker: torch's "
-             "default; Ray: 1)")] = None,
+        help="torch CPU threads per worker (default 1: see acoe train --help)")] = None,
     ray: Annotated[bool, typer.Option("--ray", help="run the cells on a local Ray")] = False,
     ray_address: Annotated[Optional[str], typer.Option(help="run the cells on the Ray cluster at this address")] = None,
     seeds: Annotated[Optional[int], typer.Option(help="training seeds 0..N-1 (default: the spec's)")] = None,
@@ -515,9 +541,9 @@ def bench(
         return
     if grid is None:
         raise AcoeError("name a preset or a grid spec file (acoe bench --list shows the presets)")
-    from .experiments.runner import check_threads
+    from .threads import use_threads
 
-    check_threads(threads)
+    use_threads(threads)
     spec = load_spec(grid, seeds=seeds, steps=steps, episodes=episodes)
     only = selection(spec, method, seed)
     db_path = check_db_path(db or default_db_path())
@@ -598,8 +624,25 @@ def report(
         console.print(f"export: {p}")
 
 
+def _show_warnings() -> None:
+    """Print the library's own warnings as one line ``warning: ...`` (others as Python does)."""
+    import warnings
+
+    from .errors import AcoeWarning
+
+    default = warnings.showwarning
+
+    def show(message, category, filename, lineno, file=None, line=None):
+        if issubclass(category, AcoeWarning):
+            err_console.print(f"warning: {message}", highlight=False, markup=False, soft_wrap=True)
+        else:
+            default(message, category, filename, lineno, file, line)
+    warnings.showwarning = show
+
+
 def main() -> None:
     os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
+    _show_warnings()
     try:
         app(standalone_mode=False)
     except AcoeError as exc:

@@ -12,6 +12,11 @@ class AcoeError(Exception):
     """A user-facing error: bad input, missing or corrupt run, impossible combination."""
 
 
+class AcoeWarning(UserWarning):
+    """A user-facing warning: the work goes on, but its numbers may not be what the user expects
+    (the CLI prints it as one line ``warning: ...``)."""
+
+
 def suggest(name: str, choices: Iterable[str], n: int = 3) -> str:
     """' (did you mean: a, b?)' for the closest of `choices`, or '' when none is close."""
     choices = list(choices)

@@ -47,6 +47,7 @@ from .config import TrainConfig, config_from_dict
 from .envs import env_info
 from .errors import AcoeError, check_creatable
 from .locks import FileLock, holder
+from .threads import provenance
 
 RUN_FILE = "run.json"
 CONFIG_FILE = "config.yaml"
@@ -246,6 +247,7 @@ class RunDir:
             "package_version": __version__,
             "git_revision": git_revision(),
             "versions": package_versions(),
+            "provenance": provenance(),
             "created_at": now,
             "updated_at": now,
         }

@@ -427,6 +427,16 @@ class ResultsDB:
             "UPDATE cells SET status = 'failed', error = ?, finished_at = ? WHERE key = ?",
             (error, time.time(), key)))
 
+    def note_cell(self, key: str, **fields: Any) -> None:
+        """Merge `fields` into a cell's ``result`` JSON (e.g. the provenance of a finished cell)."""
+        def write(c: sqlite3.Connection) -> None:
+            row = c.execute("SELECT result FROM cells WHERE key = ?", (key,)).fetchone()
+            if row is None:
+                return
+            result = {**json.loads(row["result"] or "{}"), **fields}
+            c.execute("UPDATE cells SET result = ? WHERE key = ?", (json.dumps(result, sort_keys=True), key))
+        self._write(write)
+
     def finish_cell(self, key: str, run_uid: str | None = None, result: dict[str, Any] | None = None,
                     evaluations: Sequence[dict[str, Any]] = (),
                     certifications: Sequence[dict[str, Any]] = ()) -> list[int]:

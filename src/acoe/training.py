@@ -12,6 +12,7 @@ import csv
 import io
 import sys
 import time
+import warnings
 from collections import deque
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -27,8 +28,9 @@ from .agent import Agent, load, load_normalizer_stats
 from .algorithms import get_algo
 from .config import MAX_SEED, TrainConfig, check_device
 from .envs import make_vec_env
-from .errors import AcoeError
+from .errors import AcoeError, AcoeWarning
 from .rundir import RunDir, atomic_write_text, check_new_run_dir, default_run_name, package_versions
+from .threads import NUMERIC_PROVENANCE, provenance
 
 CURVE_HEADER = ["step", "episode", "return", "length", "wall_time"]
 
@@ -341,11 +343,28 @@ def _mark_finished(run: RunDir, ckpt, on_checkpoint) -> TrainResult:
     return TrainResult(run=run, agent=load(run.path, device=run.config.device), wall_time=0.0, marked_finished=True)
 
 
+def _provenance_update(run: RunDir, done: int) -> dict[str, Any]:
+    """run.json's ``provenance`` for the segment about to train; a resume on another CPU, BLAS or
+    thread count warns (the float sums change, so the run is no longer one machine's numbers) and
+    keeps the earlier segments' provenance in ``provenance_earlier``."""
+    now = provenance()
+    before = run.meta.get("provenance")
+    changed = [k for k in NUMERIC_PROVENANCE if before and before.get(k) != now[k]]
+    if done == 0 or not changed:
+        return {"provenance": now}
+    changed = ", ".join(f"{k} {before.get(k)} → {now[k]}" for k in changed)
+    warnings.warn(f"{run.path} resumes at step {done} with {changed}: its numbers from here on are not "
+                  "those of one machine and thread count (pass --threads to match)", AcoeWarning, stacklevel=2)
+    earlier = list(run.meta.get("provenance_earlier") or [])
+    return {"provenance": now, "provenance_earlier": earlier + [{"from_step": done, **before}]}
+
+
 def _learn(run: RunDir, model, progress: bool, on_checkpoint) -> TrainResult:
     cfg = run.config
     done = int(model.num_timesteps)
     callback = RunCallback(run, cfg, progress, on_checkpoint)
-    run.save_meta(status="running", steps_done=done, versions=package_versions())
+    run.save_meta(status="running", steps_done=done, versions=package_versions(),
+                  **_provenance_update(run, done))
     if on_checkpoint is not None:
         on_checkpoint(run)
     t0 = time.time()

@@ -22,6 +22,7 @@ from typing import Any
 from ..errors import AcoeError, suggest
 from ..attacks.base import spec_version
 from ..locks import FileLock, holder
+from ..threads import provenance
 from .spec import GridSpec, adapts
 
 
@@ -229,6 +230,7 @@ def execute(cell: dict[str, Any], db_path: str, threads: int | None = None) -> d
             try:
                 {"train": _train, "adversary": _adversary, "eval": _evaluate,
                  "certify": _certify}[cell["kind"]](cell, db)
+                db.note_cell(cell["key"], provenance=provenance())
             except KeyboardInterrupt:
                 db.fail_cell(cell["key"], "interrupted")
                 raise

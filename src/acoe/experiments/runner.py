@@ -16,6 +16,7 @@ and rate, and the grid's ETA (`grid_eta`).
 
 from __future__ import annotations
 
+import json
 import os
 import sys
 import threading
@@ -28,6 +29,7 @@ from typing import Any
 
 from ..errors import AcoeError
 from ..progress import FileReporter, Progress, Throttle, fmt_duration, fmt_rate, is_terminal, read_progress
+from ..threads import DEFAULT_THREADS, check_threads
 from .cells import build_cells, describe, execute, registered, slug
 from .spec import GridSpec
 
@@ -43,10 +45,6 @@ class GridOutcome:
     failed: list[tuple[str, str]] = field(default_factory=list)  # (description, error)
     busy: int = 0  # training cells another process was running, with the cells that need them
     wall: float = 0.0
-
-
-def _threads_per_worker(workers: int) -> int:
-    return max(1, (os.cpu_count() or 1) // max(workers, 1))
 
 
 # -- progress ---------------------------------------------------------------------------------
@@ -339,15 +337,9 @@ class GridProgress:
                 self.live = None
 
 
-def check_threads(threads: int | None) -> int | None:
-    if threads is not None and threads < 1:
-        raise AcoeError(f"--threads must be at least 1, got {threads}")
-    return threads
-
-
 class LocalPool:
-    """`workers` processes (spawned; torch threads `threads` each, default the cores split between
-    them); 1 worker runs in-process (default: torch's own thread count)."""
+    """`workers` processes (spawned; torch threads `threads` each, default `DEFAULT_THREADS`);
+    1 worker runs in-process, with the same default."""
 
     def __init__(self, workers: int, threads: int | None = None):
         if workers < 1:
@@ -373,13 +365,12 @@ class LocalPool:
         if self.executor is None:
             self._inline.append(cell)
             return cell["key"]
-        return self.executor.submit(_execute, cell, db_path, self.threads or _threads_per_worker(self.workers),
-                                    self.progress_dir)
+        return self.executor.submit(_execute, cell, db_path, self.threads or DEFAULT_THREADS, self.progress_dir)
 
     def wait_any(self, handles: list, db_path: str) -> tuple[Any, dict]:
         if self.executor is None:
             cell = self._inline.pop(0)
-            return cell["key"], _execute(cell, db_path, self.threads, self.progress_dir)
+            return cell["key"], _execute(cell, db_path, self.threads or DEFAULT_THREADS, self.progress_dir)
         from concurrent.futures import FIRST_COMPLETED, wait
 
         done, _ = wait(handles, return_when=FIRST_COMPLETED)
@@ -389,7 +380,7 @@ class LocalPool:
 
 class RayPool:
     """The same cells as Ray tasks: a local Ray (`address` None) or a cluster at `address`; each
-    task takes one CPU and `threads` torch threads (default 1)."""
+    task takes one CPU and `threads` torch threads (default `DEFAULT_THREADS`)."""
 
     def __init__(self, address: str | None, workers: int, threads: int | None = None):
         try:
@@ -419,7 +410,7 @@ class RayPool:
         self.ray.shutdown()
 
     def submit(self, cell: dict, db_path: str):
-        return self.remote.remote(cell, db_path, self.threads or 1, self.progress_dir)
+        return self.remote.remote(cell, db_path, self.threads or DEFAULT_THREADS, self.progress_dir)
 
     def wait_any(self, handles: list, db_path: str) -> tuple[Any, dict]:
         ready, _ = self.ray.wait(handles, num_returns=1)
@@ -451,6 +442,31 @@ def _needs(cell: dict) -> tuple:
     return cell.get("train"), cell.get("adversary"), cell.get("wrap")
 
 
+def _provenance_mismatch(db, cells: list[dict], threads: int) -> str:
+    """A sentence naming how the grid's finished cells were computed differently from the cells
+    this run will compute (torch threads, CPU, BLAS: each changes float sums, so the grid's
+    numbers would no longer be one machine's); '' when they agree or nothing was recorded."""
+    from ..threads import NUMERIC_PROVENANCE, provenance
+
+    here = {**provenance(), "torch_threads": threads}
+    seen: dict[str, dict[Any, int]] = {}
+    for row in registered(db, cells).values():
+        if row["status"] != "done" or not row["result"]:
+            continue
+        earlier = json.loads(row["result"]).get("provenance") or {}
+        for key in NUMERIC_PROVENANCE:
+            if key in earlier and earlier[key] != here[key]:
+                seen.setdefault(key, {}).setdefault(earlier[key], 0)
+                seen[key][earlier[key]] += 1
+    if not seen:
+        return ""
+    parts = [f"{n} finished cell(s) ran with {key} {value}" for key, values in seen.items()
+             for value, n in values.items()]
+    now = ", ".join(f"{key} {here[key]}" for key in seen)
+    return (f"{'; '.join(parts)}, this run uses {now}: its new cells' numbers are not bit for bit what the "
+            f"finished cells' setting gives (pass --threads to match)")
+
+
 def run_grid(spec: GridSpec, db_path: str | Path, out_root: str | Path = "runs/bench", workers: int = 1,
              ray: bool = False, ray_address: str | None = None, progress: bool = True,
              log: Callable[[str], None] | None = None,
@@ -469,6 +485,9 @@ def run_grid(spec: GridSpec, db_path: str | Path, out_root: str | Path = "runs/b
     with ResultsDB(db_path) as db:
         db.register_cells(spec.name, [(c["key"], c["kind"], c) for c in cells])
         status = {k: r["status"] for k, r in registered(db, cells).items()}
+        mismatch = _provenance_mismatch(db, cells, threads or DEFAULT_THREADS)
+    if mismatch:
+        log(f"warning: grid {spec.name}: {mismatch}")
     if only is not None:
         cells = [c for c in cells if only(c)]
     todo = sorted((c for c in cells if status.get(c["key"]) != "done"), key=_priority)
