@@ -25,7 +25,7 @@ demo: install
 	$(BIN)/acoe bench quick --workers $(DEMO_WORKERS) $(DEMO_ARGS)
 
 test: install
-	$(BIN)/python -m pytest -q $(PYTEST_ARGS)
+	$(BIN)/python -m pytest -v -o console_output_style=count $(PYTEST_ARGS)
 
 bench: install
 	$(BIN)/python benchmarks/train_overhead.py

@@ -96,7 +96,8 @@ def test_grid_line_from_a_fake_running_cell(tmp_path):
     clock, lines = Clock(100.0), []
     shown = GridProgress("g", 3, 2, tmp_path, terminal=False, write=lines.append, every=30.0, clock=clock)
     cell = _train()
-    shown.pending = [_eval("eval-b"), _eval("eval-c")]
+    shown.pending = [{"key": f"adv-{k}", "kind": "adversary", "train": "train-a", "env": "CartPole-v1",
+                      "method": "PPO", "run_seed": 0, "adversary_kind": "optimal"} for k in "bc"]  # no estimate
     shown.start(cell)
     write_progress(tmp_path / "train-a.json", 1500, 3000, "steps", since_done=500, since=100.0, now=110.0)
     clock.t = 129.0
@@ -131,13 +132,18 @@ def test_grid_eta_hand_case():
     running = [(a, 10.0, Progress(100, 300, "steps", 10.0)),      # 20 s left at its own rate
                (_eval("eval-b", train="train-d"), 2.0, None)]     # evals take 5 s: 3 s left
     pending = [_train("train-c", steps=300),                       # ppo at (10 + 6)/2 = 8 steps/s: 37.5 s
-               _train("train-e", steps=200, algo="a2b-ppo"),       # no a2b rate yet: all cells' 8 → 25 s
+               _train("train-e", steps=200, algo="a2b-ppo"),       # no a2b rate yet: PPO's 8 / cost 1.3 → 32.5 s
                _eval("eval-f"), _eval("eval-g"),                   # 5 s each
                {"key": "adv-h", "kind": "adversary", "train": "train-c"}]  # no estimate
     finished = [(d, 50.0, None), (_eval("eval-x", train="train-d"), 4.0, None),
                 (_eval("eval-y", train="train-d"), 6.0, None)]     # train-d: 300 steps in 50 s = 6/s
+    # each mad eval's prior: 2 episodes × 500 steps × 0.73 / 8 PPO steps/s = 91.25 s; the two
+    # finished took 5 s on average, so every prior is scaled by 5 / 91.25
+    from acoe.algorithms import methods
+
+    assert methods()["a2b-ppo"].cost_for() == 1.3
     eta, unknown, basis = grid_eta(running, pending, finished, slots=2)
-    assert eta == pytest.approx((20 + 3 + 37.5 + 25 + 5 + 5) / 2)
+    assert eta == pytest.approx((20 + 3 + 37.5 + 32.5 + 5 + 5) / 2)
     assert unknown == 1
     assert basis == "from 1 running cell's rate and 3 finished cells' wall times"
 
@@ -149,6 +155,19 @@ def test_grid_eta_waits_for_the_training_its_evaluations_need():
     eta, unknown, _ = grid_eta(running, pending, finished, slots=2)
     assert eta == 20 + 4 * 5 / 2 and unknown == 0   # not (20 + 20) / 2 = 20: they cannot start earlier
     assert grid_eta([], [_eval("eval-0")], [], slots=2)[:2] == (None, 1)
+
+
+def test_grid_eta_estimates_untimed_evaluations_from_the_attack_cost_table():
+    """From the first minute: evaluations nothing has timed yet get their episodes × the env's step
+    limit × the attack's cost per step, over the env's PPO-equivalent training rate."""
+    from acoe.experiments.runner import ATTACK_STEP_COST
+
+    running = [(_train("train-a", steps=300), 10.0, Progress(100, 300, "steps", 10.0))]   # 20 s left
+    pending = [_eval("eval-m", attack="mad"), _eval("eval-n", attack="none")]
+    mad, none = (2 * 500 * ATTACK_STEP_COST[a] / 10.0 for a in ("mad", "none"))     # 73 s and 26 s
+    assert (mad, none) == pytest.approx((73.0, 26.0))
+    eta, unknown, _ = grid_eta(running, pending, [], slots=2)
+    assert unknown == 0 and eta == pytest.approx(20 + (mad + none) / 2)
 
 
 def test_a_training_worker_reports_its_steps(tmp_path, monkeypatch):

@@ -565,7 +565,7 @@ def bench(
     try:
         outcome = run_grid(spec, db_path, out_root=out, workers=workers, ray=ray, ray_address=ray_address, threads=threads,
                            progress=progress,
-                           log=lambda line: err_console.print(line, markup=False, highlight=False), only=only)
+                           log=lambda line: err_console.print(line, markup=False, highlight=False, soft_wrap=True), only=only)
     except KeyboardInterrupt:
         err_console.print("interrupted; finished cells are kept — rerun the same command to resume", highlight=False)
         sys.exit(130)

@@ -16,6 +16,7 @@ and rate, and the grid's ETA (`grid_eta`).
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 import sys
@@ -109,6 +110,63 @@ def _mean(values: list[float]) -> float | None:
     return sum(values) / len(values) if values else None
 
 
+#: An evaluation's wall time per env step under each attack, in training steps of PPO on the same
+#: env (measured from the Hopper-v5 grid's cells: PPO trained at 780 steps/s; clean evaluation
+#: cells played 3,023 env steps/s, random 2,486, pgd 1,371, pgd-action 1,127, mad 1,069, paad
+#: 5,154). Unlisted attacks count 1. The ETA's prior for an evaluation nothing has timed yet.
+ATTACK_STEP_COST = {"none": 0.26, "random": 0.31, "fgsm": 0.35, "pgd": 0.57, "pgd-action": 0.69, "mad": 0.73,
+                    "optimal": 0.15, "paad": 0.15}
+
+
+@functools.lru_cache(maxsize=None)
+def _time_limit(env_id: str) -> int:
+    """The env's episode step limit (1,000 where it registers none or cannot be looked up)."""
+    try:
+        import gymnasium as gym
+
+        from ..envs import env_info
+
+        return int(gym.spec(env_info(env_id).id).max_episode_steps or 1000)
+    except Exception:  # an unknown env: its cells report that themselves
+        return 1000
+
+
+def _train_cost(cell: dict) -> float:
+    """The training cell's method cost relative to its base at equal steps (`MethodSpec.cost_for`)."""
+    key = cell.get("key")
+    if key in _COSTS:
+        return _COSTS[key]
+    from ..algorithms import methods
+
+    spec = methods().get(cell.get("algo", ""))
+    try:
+        from .cells import train_config
+
+        cost = spec.cost_for(train_config(cell).hp) if spec is not None and "env" in cell else 1.0
+    except Exception:  # a cell that cannot build its config reports it itself
+        cost = spec.cost_for() if spec is not None else 1.0
+    _COSTS[key] = cost = float(cost) if cost and cost > 0 else 1.0
+    return cost
+
+
+_COSTS: dict[Any, float] = {}
+
+
+def _eval_units(cell: dict) -> float | None:
+    """An evaluation cell's work in PPO-training-step equivalents: its episodes (`worst` members
+    included) × the env's step limit × each attack's `ATTACK_STEP_COST`; None if unknown."""
+    from ..attacks.base import parse_spec
+    from ..evaluation_suite import default_eps, plan
+
+    try:
+        evaluations = plan([cell["attack"]], cell.get("eps"),
+                           lambda name: default_eps(name, cell["env"], cell.get("eps_preset", "paper")))
+    except Exception:
+        return None
+    per_episode = _time_limit(cell["env"]) * int(cell["episodes"])
+    return sum(per_episode * ATTACK_STEP_COST.get(parse_spec(spec)[0], 1.0) for spec, _ in evaluations)
+
+
 def grid_eta(running: list[tuple[dict, float, Progress | None]], pending: list[dict],
              finished: list[tuple[dict, float, float | None]], slots: int) -> tuple[float | None, int, str]:
     """(seconds left, cells without an estimate, what the estimate is based on).
@@ -116,39 +174,63 @@ def grid_eta(running: list[tuple[dict, float, Progress | None]], pending: list[d
     `running`: (cell, seconds since it started, its progress or None); `finished`: (cell, wall
     seconds, its last steps/s or None) of the cells done in this grid run. A cell's time left:
     a running cell's units left over its own rate; a training cell otherwise its steps over the
-    mean steps/s of this algorithm's cells (of all training cells where it has none yet);
-    another cell the mean wall time of its kind (finished cells, and running ones' projections)
-    less its time so far (none once it has run longer than that). The ETA is the largest of:
-    the longest running cell's time left, the total time left over the `slots` workers, and each
-    training cell's time left plus that of the cells that need it over the workers (they cannot
-    start before it ends).
+    mean steps/s of this algorithm's cells on its env, or, where it has none yet, over the
+    cost-weighted rate of the env's other training cells (each rate × its method's registered
+    cost, over this method's cost: the registry's cost table); an evaluation cell nothing has
+    timed yet its `_eval_units` over that env's cost-weighted rate, scaled by how long the
+    finished evaluations took against the same prior; another cell the mean wall time of its
+    kind (finished cells, and running ones' projections) less its time so far (none once it has
+    run longer than that). The ETA is the largest of: the longest running cell's time left, the
+    total time left over the `slots` workers, and each training cell's time left plus that of
+    the cells that need it over the workers (they cannot start before it ends).
     """
-    rates: dict[str, list[float]] = {}
+    rates: dict[tuple[str, str], list[float]] = {}
+    weighted: dict[str, list[float]] = {}  # env -> rate × cost: PPO/DQN-equivalent steps/s
     walls: dict[str, list[float]] = {}
     n_rates = 0
+
+    def add_rate(cell: dict, rate: float) -> None:
+        rates.setdefault((cell["env"], cell["algo"]), []).append(rate)
+        weighted.setdefault(cell["env"], []).append(rate * _train_cost(cell))
+
     for cell, wall, rate in finished:
         if cell["kind"] == "train":
             rate = rate if rate else (cell["steps"] / wall if wall > 0 else None)
             if rate:
-                rates.setdefault(cell["algo"], []).append(rate)
+                add_rate(cell, rate)
         else:
             walls.setdefault(cell["kind"], []).append(wall)
     for cell, elapsed, prog in running:
         if prog is not None and prog.rate:
             n_rates += 1
             if cell["kind"] == "train":
-                rates.setdefault(cell["algo"], []).append(prog.rate)
+                add_rate(cell, prog.rate)
             elif prog.remaining_s is not None:
                 walls.setdefault(cell["kind"], []).append(elapsed + prog.remaining_s)
-    every_rate = [r for rs in rates.values() for r in rs]
+    every_weighted = [r for rs in weighted.values() for r in rs]
+
+    def reference(env: str) -> float | None:
+        return _mean(weighted.get(env, [])) or _mean(every_weighted)
+
+    def eval_prior(cell: dict) -> float | None:
+        units, ref = _eval_units(cell), reference(cell["env"])
+        return None if units is None or ref is None else units / ref
+
+    scales = [wall / prior for cell, wall, _ in finished if cell["kind"] == "eval" and wall > 0
+              and (prior := eval_prior(cell))]
+    scale = _mean(scales) or 1.0
 
     def needed(cell: dict, elapsed: float, prog: Progress | None) -> float | None:
         if prog is not None and prog.remaining_s is not None:
             return prog.remaining_s
         if cell["kind"] == "train":
-            rate = _mean(rates.get(cell["algo"], [])) or _mean(every_rate)
+            rate = _mean(rates.get((cell["env"], cell["algo"]), []))
+            if rate is None and (ref := reference(cell["env"])) is not None:
+                rate = ref / _train_cost(cell)
             done = prog.done if prog is not None else 0
             return None if rate is None else max(cell["steps"] - done, 0) / rate
+        if cell["kind"] == "eval" and (prior := eval_prior(cell)) is not None:
+            return max(prior * scale - elapsed, 0.0)
         wall = _mean(walls.get(cell["kind"], []))
         return None if wall is None or wall <= elapsed else wall - elapsed  # overdue: no estimate
 
