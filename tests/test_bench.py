@@ -1,5 +1,6 @@
 """Benchmark grids: spec validation, local pool and Ray runs, resume, tables, statistics, report."""
 
+import json
 import os
 import sqlite3
 from dataclasses import dataclass, field
@@ -720,3 +721,35 @@ def test_threads_reach_every_worker(tmp_path, monkeypatch):
         assert seen == [expected]
     with pytest.raises(AcoeError, match="--threads must be at least 1, got 0"):
         runner.LocalPool(2, 0)
+
+
+def test_a_worst_cell_reuses_its_members_finished_cells(tmp_path, monkeypatch):
+    """A grid's `worst` cell takes the episodes its members' own cells stored (same run, attack
+    parameters, ε, seed and episode count) and plays only the others; its rows are bit for bit
+    those of playing every member."""
+    from acoe.agent import Agent, load
+    from acoe.evaluation_suite import run_suite
+    from acoe.store import ResultsDB
+
+    played = []
+    original = Agent.evaluate
+
+    def spy(self, *args, attack=None, **kwargs):
+        played.append(None if attack is None else type(attack).__name__)
+        return original(self, *args, attack=attack, **kwargs)
+
+    monkeypatch.setattr(Agent, "evaluate", spy)
+    data = {**TINY, "seeds": 1, "methods": TINY["methods"][:1],
+            "evaluation": {"episodes": 2, "seed": 0, "n_envs": 1,
+                           "attacks": ["none", "random", "mad", "worst:members=random+mad+fgsm"]}}
+    spec = parse_spec(data, "tiny")
+    run_grid(spec, tmp_path / "g.db", tmp_path / "bench", progress=False, log=lambda line: None)
+    assert played == [None, "Random", "MAD", "FGSM"]  # the worst cell played fgsm alone
+    with ResultsDB(tmp_path / "g.db") as db:
+        (row,) = [e for e in db.evaluations() if e["attack"] == "worst"]
+        stored = [(r["return"], r["length"], json.loads(r["extras"])) for r in db.episodes(row["id"])]
+        run_path = db.runs()[0]["path"]
+    monkeypatch.setattr(Agent, "evaluate", original)
+    (fresh,) = [e for e in run_suite(load(run_path), ["worst:members=random+mad+fgsm"], None, 2, seed=0)
+                if e.attack == "worst"]
+    assert stored == [(e.ret, e.length, e.extras) for e in fresh.result.episodes]

@@ -168,6 +168,11 @@ def test_grid_eta_estimates_untimed_evaluations_from_the_attack_cost_table():
     assert (mad, none) == pytest.approx((73.0, 26.0))
     eta, unknown, _ = grid_eta(running, pending, [], slots=2)
     assert unknown == 0 and eta == pytest.approx(20 + (mad + none) / 2)
+    # a worst cell reuses the episodes of members that have cells of their own: only fgsm is new
+    worst = _eval("eval-w", attack="worst:members=mad+fgsm")
+    fgsm = 2 * 500 * ATTACK_STEP_COST["fgsm"] / 10.0
+    eta, unknown, _ = grid_eta(running, pending + [worst], [], slots=2)
+    assert unknown == 0 and eta == pytest.approx(20 + (mad + none + fgsm) / 2)
 
 
 def test_a_training_worker_reports_its_steps(tmp_path, monkeypatch):

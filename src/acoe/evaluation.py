@@ -80,6 +80,12 @@ def counting_episodes(hook: Callable[[int], None]) -> Iterator[None]:
         _EPISODE_HOOKS.remove(hook)
 
 
+def count_episodes(n: int) -> None:
+    """Tell the `counting_episodes` hooks of `n` episodes taken from storage instead of played."""
+    for hook in list(_EPISODE_HOOKS):
+        hook(n)
+
+
 def evaluate(policy: Callable[[np.ndarray], np.ndarray], venv, episodes: int,
              progress: bool | Callable[[int], None] = False,
              observe: Callable[[np.ndarray, np.ndarray], None] | None = None) -> EvalResult:

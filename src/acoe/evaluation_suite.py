@@ -19,7 +19,7 @@ from .attacks import ATTACKS, make_attack, parse_spec
 from .attacks.base import eps_group, standard_suite
 from .envs import eps_presets
 from .errors import AcoeError
-from .evaluation import EvalResult, worst_of
+from .evaluation import EvalResult, count_episodes, worst_of
 from .progress import CountProgress
 from .threat import check_eps, check_units, make_threat
 
@@ -85,9 +85,14 @@ def validate(specs: list[str], eps: list[float] | None, eps_units: str = "policy
 
 def run_suite(agent, specs: list[str], eps: list[float] | None, episodes: int, seed: int = 0,
               n_envs: int = 1, eps_preset: str = "paper", progress: bool = False,
-              eps_units: str = "policy", vec_env: str = "dummy") -> list[SuiteEntry]:
+              eps_units: str = "policy", vec_env: str = "dummy",
+              reuse: Callable[[str, dict[str, Any], float, str], EvalResult | None] | None = None
+              ) -> list[SuiteEntry]:
     """Evaluate `agent` under every spec at every ε (in `eps_units`: ``policy`` or ``raw``, see
-    `Agent.threat`); members of `worst` are reported too."""
+    `Agent.threat`); members of `worst` are reported too. `reuse(name, params, ε, units)` may
+    return the stored episodes of an evaluation with exactly these settings (and this `seed` and
+    `episodes`), which are then taken instead of playing them again: a grid's `worst` cell reads
+    its members' finished cells."""
     validate(specs, eps, eps_units)
     victim = agent.victim()
     done: dict[tuple[str, float], SuiteEntry] = {}
@@ -105,14 +110,20 @@ def run_suite(agent, specs: list[str], eps: list[float] | None, episodes: int, s
             tick = shown.add if shown is not None else False
             if name == "none":
                 # ε 0 is the same point in any units: clean rows are stored in policy units
-                entry = SuiteEntry("none", {}, 0.0, agent.evaluate(episodes, seed, n_envs, progress=tick,
-                                                                vec_env=vec_env))
+                stored = reuse("none", {}, 0.0, "policy") if reuse is not None else None
+                entry = SuiteEntry("none", {}, 0.0, stored or agent.evaluate(episodes, seed, n_envs, progress=tick,
+                                                                          vec_env=vec_env))
             else:
                 attack = make_attack(spec, agent.threat(e, eps_units), seed=seed)
                 attack.check(victim)
-                entry = SuiteEntry(name, attack.describe(), e,
-                                   agent.evaluate(episodes, seed, n_envs, progress=tick, attack=attack,
-                                                  vec_env=vec_env), eps_units)
+                params = attack.describe()
+                stored = reuse(name, params, e, eps_units) if reuse is not None else None
+                entry = SuiteEntry(name, params, e, stored or agent.evaluate(
+                    episodes, seed, n_envs, progress=tick, attack=attack, vec_env=vec_env), eps_units)
+            if stored is not None:  # counted as done, as if played
+                count_episodes(episodes)
+                if shown is not None:
+                    shown.add(episodes)
             done[key] = entry
             order.append(key)
         return done[key]

@@ -478,6 +478,18 @@ class ResultsDB:
         return self.conn.execute("SELECT * FROM certifications WHERE run_uid = ? ORDER BY id",
                                  (run_uid,)).fetchall()
 
+    def finished_evaluation(self, run_uid: str, attack: str, attack_params: dict[str, Any], eps: float,
+                            eps_units: str, seed: int, episodes: int) -> int | None:
+        """The id of the newest evaluation of a finished grid cell with exactly these settings
+        (deterministic actions), or None."""
+        row = self.conn.execute(
+            "SELECT e.id FROM evaluations e JOIN cells c ON c.key = e.cell_key WHERE c.status = 'done' "
+            "AND e.run_uid = ? AND e.attack = ? AND e.attack_params = ? AND e.eps = ? AND e.eps_units = ? "
+            "AND e.seed = ? AND e.episodes = ? AND e.deterministic = 1 ORDER BY e.id DESC LIMIT 1",
+            (run_uid, attack, json.dumps(attack_params or {}, sort_keys=True), float(eps), eps_units,
+             int(seed), int(episodes))).fetchone()
+        return None if row is None else int(row["id"])
+
     def episodes(self, evaluation_id: int) -> list[sqlite3.Row]:
         return self.conn.execute("SELECT * FROM episodes WHERE evaluation_id = ? ORDER BY idx",
                                  (evaluation_id,)).fetchall()

@@ -326,6 +326,21 @@ def _adversary(cell: dict[str, Any], db) -> None:
     db.finish_cell(cell["key"], run_uid=agent.run.uid, result={"path": str(out), "eps": eps})
 
 
+def _stored(db, run_uid: str, cell: dict[str, Any]):
+    """`run_suite`'s `reuse` for a `worst` cell: the episodes its members' finished cells stored
+    for the same run, settings, seed and episode count (the same episodes the cell would play:
+    evaluation is deterministic), so the grid plays each member once."""
+    from ..evaluation import EvalResult, Episode
+
+    def reuse(name: str, params: dict[str, Any], eps: float, units: str) -> EvalResult | None:
+        found = db.finished_evaluation(run_uid, name, params, eps, units, cell["seed"], cell["episodes"])
+        if found is None:
+            return None
+        return EvalResult([Episode(float(r["return"]), int(r["length"]), json.loads(r["extras"] or "{}"))
+                           for r in db.episodes(found)])
+    return reuse
+
+
 def _evaluate(cell: dict[str, Any], db) -> None:
     from ..agent import load
     from ..evaluation_suite import run_suite
@@ -349,7 +364,8 @@ def _evaluate(cell: dict[str, Any], db) -> None:
                                 eps_units=cell.get("eps_units", "policy"))
     else:
         entries = run_suite(agent, [spec], eps, cell["episodes"], seed=cell["seed"], n_envs=cell["n_envs"],
-                            eps_preset=cell["eps_preset"], eps_units=cell.get("eps_units", "policy"))
+                            eps_preset=cell["eps_preset"], eps_units=cell.get("eps_units", "policy"),
+                            reuse=_stored(db, agent.run.uid, cell) if spec.split(":", 1)[0] == "worst" else None)
     db.upsert_run(agent.run.meta, agent.run.path, agent.config.to_dict())
     own = cell["attack"].split(":", 1)[0]  # a `worst` cell keeps its own rows; its episodes name the members'
     rows = [{"run_uid": agent.run.uid, "episodes": e.result.episodes, "seed": cell["seed"], "attack": e.attack,

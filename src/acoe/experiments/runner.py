@@ -152,19 +152,31 @@ def _train_cost(cell: dict) -> float:
 _COSTS: dict[Any, float] = {}
 
 
-def _eval_units(cell: dict) -> float | None:
-    """An evaluation cell's work in PPO-training-step equivalents: its episodes (`worst` members
-    included) × the env's step limit × each attack's `ATTACK_STEP_COST`; None if unknown."""
-    from ..attacks.base import parse_spec
+def _evaluations(cell: dict) -> list[tuple[str, float]] | None:
+    """The (spec, ε) evaluations an evaluation cell plays (`worst` members included), None if unknown."""
     from ..evaluation_suite import default_eps, plan
 
     try:
-        evaluations = plan([cell["attack"]], cell.get("eps"),
-                           lambda name: default_eps(name, cell["env"], cell.get("eps_preset", "paper")))
-    except Exception:
+        return plan([cell["attack"]], cell.get("eps"),
+                    lambda name: default_eps(name, cell["env"], cell.get("eps_preset", "paper")))
+    except Exception:  # the cell itself reports a bad spec
         return None
+
+
+def _eval_units(cell: dict, elsewhere: frozenset = frozenset()) -> float | None:
+    """An evaluation cell's work in PPO-training-step equivalents: its episodes × the env's step
+    limit × each attack's `ATTACK_STEP_COST`, over the evaluations it plays (a `worst` cell's
+    members, less those in `elsewhere`: (training key, spec, ε) that cells of their own play,
+    whose episodes it reuses); None if unknown."""
+    from ..attacks.base import parse_spec
+
+    evaluations = _evaluations(cell)
+    if evaluations is None:
+        return None
+    own = parse_spec(cell["attack"])[0] != "worst"
     per_episode = _time_limit(cell["env"]) * int(cell["episodes"])
-    return sum(per_episode * ATTACK_STEP_COST.get(parse_spec(spec)[0], 1.0) for spec, _ in evaluations)
+    return sum(per_episode * ATTACK_STEP_COST.get(parse_spec(spec)[0], 1.0) for spec, e in evaluations
+               if own or (cell.get("train"), spec, e) not in elsewhere)
 
 
 def grid_eta(running: list[tuple[dict, float, Progress | None]], pending: list[dict],
@@ -212,8 +224,12 @@ def grid_eta(running: list[tuple[dict, float, Progress | None]], pending: list[d
     def reference(env: str) -> float | None:
         return _mean(weighted.get(env, [])) or _mean(every_weighted)
 
+    every = [c for c, _, _ in finished] + [c for c, _, _ in running] + list(pending)
+    elsewhere = frozenset((c.get("train"), spec, e) for c in every if c["kind"] == "eval"
+                          and not c["attack"].startswith("worst") for spec, e in (_evaluations(c) or []))
+
     def eval_prior(cell: dict) -> float | None:
-        units, ref = _eval_units(cell), reference(cell["env"])
+        units, ref = _eval_units(cell, elsewhere), reference(cell["env"])
         return None if units is None or ref is None else units / ref
 
     scales = [wall / prior for cell, wall, _ in finished if cell["kind"] == "eval" and wall > 0
@@ -505,8 +521,8 @@ def _priority(cell: dict) -> tuple:
     a table of what it trained), then training, longest first (the steps still to go, a killed
     run's rest included, weighted by its method's cost for the cell's settings,
     `MethodSpec.cost_for`), then adversaries."""
-    if cell["kind"] in ("eval", "certify"):
-        return (0, PHASES.index(cell["kind"]), 0)
+    if cell["kind"] in ("eval", "certify"):  # a `worst` cell last: it reuses its members' episodes
+        return (0, PHASES.index(cell["kind"]), int(cell["kind"] == "eval" and cell["attack"].startswith("worst")))
     if cell["kind"] == "train":
         from ..algorithms import methods
         from .cells import steps_to_go, train_config
