@@ -1,0 +1,527 @@
+"""highway-env's simulator with its hot loops batched: the same trajectories, bit for bit, faster.
+
+An env step of highway-env spends most of its time in Python loops over lanes and vehicles that
+call one small numpy function per element. This module replaces the hottest of them with
+batched versions that compute the same float64 operations in the same order on arrays (so the
+same bits; `tests/test_highway_fast.py` compares every step of whole episodes of each paper env
+with stock highway-env):
+
+* ``RoadNetwork.get_closest_lane_index`` (every vehicle, every simulation frame): the heading
+  -weighted distance to every lane of the network at once, per lane geometry (straight, sine,
+  circular; any other lane type through its own method).
+* ``Road.neighbour_vehicles`` (IDM and MOBIL, several per vehicle and frame): the lane
+  coordinates of every road object on the searched lane at once, then the nearest one ahead and
+  behind, ties resolved as highway-env resolves them.
+* ``Road.step``'s collision loop: the spherical pre-check of every pair at once; only pairs that
+  pass it (or whose vehicles check collisions their own way) reach ``handle_collisions``.
+* ``RegulatedRoad.enforce_road_rules`` (intersection): each vehicle's constant-speed trajectory
+  is predicted once per call instead of once per pair, and the pairs' spherical pre-check is
+  batched; the rectangle test runs only where it is reached.
+* ``np.clip`` of one number (a dozen per vehicle and frame in the IDM and lane-keeping
+  controllers): plain comparisons returning the same numpy scalar, through vehicle classes
+  whose methods are highway-env's own code run with that ``clip``.
+
+Each replacement falls back to highway-env's own code wherever its inputs are not the ones it
+was written for (another lane class, a vehicle class overriding the methods involved, the
+connected-lanes neighbour search). `use_fast_highway(env)` installs it on one env: its road,
+road network and vehicles are switched to subclasses of highway-env's classes defined here, now
+and after every reset (vehicles spawned during an episode at the next simulation frame);
+copies and pickles keep them; other envs in the process are untouched. The fast path is pinned
+to the highway-env version it was checked against (`TESTED_VERSION`): with any other version
+installed `use_fast_highway` warns once and leaves the env as it is.
+"""
+
+from __future__ import annotations
+
+import types
+import warnings
+from typing import Any
+
+import numpy as np
+
+with warnings.catch_warnings():
+    warnings.simplefilter("ignore")
+    import highway_env
+    from highway_env import utils
+    from highway_env.road import lane as _lane
+    from highway_env.road.lane import CircularLane, SineLane, StraightLane
+    from highway_env.road.regulation import RegulatedRoad
+    from highway_env.road.road import Road, RoadNetwork
+    from highway_env.vehicle import behavior, controller, kinematics
+    from highway_env.vehicle.behavior import IDMVehicle, LinearVehicle
+    from highway_env.vehicle.controller import ControlledVehicle, MDPVehicle
+    from highway_env.vehicle.kinematics import Vehicle
+    from highway_env.vehicle.objects import Landmark, RoadObject
+
+#: The highway-env version whose trajectories the fast path reproduces (checked by the tests).
+TESTED_VERSION = "1.12.2"
+
+
+def installed_version() -> str:
+    """The installed highway-env's version string."""
+    from importlib.metadata import version
+
+    return version("highway-env")
+
+
+# ----------------------------------------------------------------------------------------------
+# Lane geometry, batched: the arithmetic of highway-env's lane methods on arrays of lanes or of
+# positions. np.vecdot on float64 rows runs the same dot kernel as np.dot on one row (the tests
+# pin this), and the transcendental functions run the same loop on one element as on many.
+# ----------------------------------------------------------------------------------------------
+
+
+def _wrap_to_pi(x):
+    """``utils.wrap_to_pi`` on an array."""
+    return ((x + np.pi) % (2 * np.pi)) - np.pi
+
+
+class _LaneTable:
+    """A network's lanes in ``graph`` order, their geometry as arrays by lane type.
+
+    ``lanes``: the lane objects (identity is what `matches` checks); ``indexes``: their
+    ``(from, to, id)``. Straight and sine lanes ``[k, 2]`` starts and directions, circular lanes
+    ``[c, 2]`` centers and ``[c]`` radii/phases; lanes of any other type are kept as objects.
+    """
+
+    def __init__(self, graph):
+        self.lanes, self.indexes = [], []
+        for _from, to_dict in graph.items():
+            for _to, lanes in to_dict.items():
+                for _id, lane in enumerate(lanes):
+                    self.lanes.append(lane)
+                    self.indexes.append((_from, _to, _id))
+        kinds = [type(lane) for lane in self.lanes]
+        self.straight = np.array([k in (StraightLane, SineLane) for k in kinds], dtype=bool)
+        self.circular = np.array([k is CircularLane for k in kinds], dtype=bool)
+        self.other = [i for i, k in enumerate(kinds) if k not in (StraightLane, SineLane, CircularLane)]
+        st = [lane for lane, m in zip(self.lanes, self.straight) if m]
+        self.s_start = np.array([lane.start for lane in st], dtype=np.float64).reshape(-1, 2)
+        self.s_dir = np.array([lane.direction for lane in st], dtype=np.float64).reshape(-1, 2)
+        self.s_lat = np.array([lane.direction_lateral for lane in st], dtype=np.float64).reshape(-1, 2)
+        self.s_len = np.array([lane.length for lane in st], dtype=np.float64)
+        self.s_heading = np.array([lane.heading for lane in st], dtype=np.float64)
+        sine = [type(lane) is SineLane for lane in st]
+        self.sine = np.array(sine, dtype=bool)
+        self.any_sine = any(sine)
+        self.amplitude = np.array([lane.amplitude if s else 0.0 for lane, s in zip(st, sine)], dtype=np.float64)
+        self.pulsation = np.array([lane.pulsation if s else 0.0 for lane, s in zip(st, sine)], dtype=np.float64)
+        self.phase = np.array([lane.phase if s else 0.0 for lane, s in zip(st, sine)], dtype=np.float64)
+        ci = [lane for lane, m in zip(self.lanes, self.circular) if m]
+        self.c_center = np.array([lane.center for lane in ci], dtype=np.float64).reshape(-1, 2)
+        self.c_radius = np.array([lane.radius for lane in ci], dtype=np.float64)
+        self.c_start = np.array([lane.start_phase for lane in ci], dtype=np.float64)
+        self.c_dir = np.array([lane.direction for lane in ci], dtype=np.float64)
+        self.c_len = np.array([lane.length for lane in ci], dtype=np.float64)
+        self.n_straight, self.n_circular = len(st), len(ci)
+
+    def matches(self, graph) -> bool:
+        """Whether `graph` still holds exactly these lane objects, in this order."""
+        return self.lanes == [lane for to in graph.values() for ids in to.values() for lane in ids]
+
+    def distances(self, position: np.ndarray, heading) -> np.ndarray:
+        """``[lane.distance_with_heading(position, heading) for lane in lanes]`` as ``[n]`` float64."""
+        out = np.empty(len(self.lanes), dtype=np.float64)
+        if self.n_straight:
+            delta = position - self.s_start
+            s = np.vecdot(delta, self.s_dir)
+            r = np.vecdot(delta, self.s_lat)
+            heading_at = self.s_heading
+            if self.any_sine:
+                arg = self.pulsation * s + self.phase
+                r = np.where(self.sine, r - self.amplitude * np.sin(arg), r)
+                heading_at = np.where(
+                    self.sine, heading_at + np.arctan(self.amplitude * self.pulsation * np.cos(arg)),
+                    heading_at)
+            out[self.straight] = _distance(s, r, self.s_len, heading, heading_at)
+        if self.n_circular:
+            delta = position - self.c_center
+            phi = np.arctan2(delta[:, 1], delta[:, 0])
+            phi = self.c_start + _wrap_to_pi(phi - self.c_start)
+            radial = np.sqrt(np.vecdot(delta, delta))
+            s = self.c_dir * (phi - self.c_start) * self.c_radius
+            r = self.c_dir * (self.c_radius - radial)
+            heading_at = None
+            if heading is not None:
+                heading_at = (self.c_dir * s / self.c_radius + self.c_start) + np.pi / 2 * self.c_dir
+            out[self.circular] = _distance(s, r, self.c_len, heading, heading_at)
+        for i in self.other:
+            out[i] = self.lanes[i].distance_with_heading(position, heading)
+        return out
+
+
+def _distance(s, r, length, heading, heading_at):
+    """``AbstractLane.distance_with_heading`` (``distance`` when `heading` is None), batched."""
+    d = np.abs(r) + np.maximum(s - length, 0.0) + np.maximum(0.0 - s, 0.0)
+    if heading is None:
+        return d
+    return d + 1.0 * np.abs(_wrap_to_pi(heading - heading_at))
+
+
+def _lane_coordinates(lane, positions: np.ndarray):
+    """``lane.local_coordinates`` of each row of `positions` ``[m, 2]``: ``(s [m], r [m])``, or
+    None for a lane type not batched here."""
+    kind = type(lane)
+    if kind is StraightLane or kind is SineLane:
+        delta = positions - lane.start
+        s = np.vecdot(delta, lane.direction)
+        r = np.vecdot(delta, lane.direction_lateral)
+        if kind is SineLane:
+            r = r - lane.amplitude * np.sin(lane.pulsation * s + lane.phase)
+        return s, r
+    if kind is CircularLane:
+        delta = positions - lane.center
+        phi = np.arctan2(delta[:, 1], delta[:, 0])
+        phi = lane.start_phase + _wrap_to_pi(phi - lane.start_phase)
+        radial = np.sqrt(np.vecdot(delta, delta))
+        return lane.direction * (phi - lane.start_phase) * lane.radius, lane.direction * (lane.radius - radial)
+    return None
+
+
+def _on_lane(lane, s, r, margin: float):
+    """``lane.on_lane(position, s, r, margin)`` for arrays `s`, `r` (lanes of constant width)."""
+    return (np.abs(r) <= lane.width / 2 + margin) & (-lane.VEHICLE_LENGTH <= s) & (
+        s < lane.length + lane.VEHICLE_LENGTH)
+
+
+_OWN_ON_LANE = _lane.AbstractLane.on_lane
+_OWN_WIDTH_AT = {StraightLane: StraightLane.width_at, SineLane: StraightLane.width_at,
+                 CircularLane: CircularLane.width_at}
+
+
+def _batchable(lane) -> bool:
+    """Whether `lane` is of a type `_lane_coordinates`/`_on_lane` reproduce exactly."""
+    kind = type(lane)
+    return (kind in _OWN_WIDTH_AT and kind.on_lane is _OWN_ON_LANE
+            and kind.width_at is _OWN_WIDTH_AT[kind])
+
+
+def _positions(objects) -> np.ndarray | None:
+    """The ``[m, 2]`` float64 stack of the objects' positions, or None if they are not all such."""
+    if not objects:
+        return None
+    try:
+        positions = np.array([o.position for o in objects])
+    except (ValueError, TypeError):
+        return None
+    if positions.dtype != np.float64 or positions.shape != (len(objects), 2):
+        return None
+    return positions
+
+
+# ----------------------------------------------------------------------------------------------
+# Road network and roads.
+# ----------------------------------------------------------------------------------------------
+
+
+class FastRoadNetwork(RoadNetwork):
+    """`RoadNetwork` whose ``get_closest_lane_index`` measures all lanes at once."""
+
+    def _table(self) -> _LaneTable:
+        table = self.__dict__.get("_acoe_lanes")
+        if table is None or not table.matches(self.graph):
+            table = _LaneTable(self.graph)
+            self.__dict__["_acoe_lanes"] = table
+        return table
+
+    def get_closest_lane_index(self, position, heading=None):
+        if type(position) is not np.ndarray or position.shape != (2,) or position.dtype != np.float64:
+            return RoadNetwork.get_closest_lane_index(self, position, heading)
+        table = self._table()
+        if not table.lanes:
+            return RoadNetwork.get_closest_lane_index(self, position, heading)
+        return table.indexes[int(np.argmin(table.distances(position, heading)))]
+
+    def __getstate__(self):
+        state = dict(self.__dict__)
+        state.pop("_acoe_lanes", None)
+        return state
+
+
+class _FastRoadMixin:
+    """``neighbour_vehicles`` and the collision loop of ``step``, batched (see the module)."""
+
+    def act(self) -> None:
+        """``Road.act``, the vehicles first switched to the fast classes, and the road objects'
+        positions stacked once for all neighbour searches of the phase (no vehicle of the
+        classes allowed here moves while deciding)."""
+        for v in self.vehicles:
+            fast = _VEHICLES.get(type(v))
+            if fast is not None:
+                v.__class__ = fast
+        if all(type(v).act in _STILL_ACTS for v in self.vehicles):
+            self.__dict__["_acoe_act"] = _ActPhase(self)
+        try:
+            for vehicle in self.vehicles:
+                vehicle.act()
+        finally:
+            self.__dict__.pop("_acoe_act", None)
+
+    def neighbour_vehicles(self, vehicle, lane_index=None):
+        lane_index = lane_index or vehicle.lane_index
+        if not lane_index or self.neighbour_vehicles_connected_lanes:
+            return Road.neighbour_vehicles(self, vehicle, lane_index)
+        lane = self.network.get_lane(lane_index)
+        if not _batchable(lane):
+            return Road.neighbour_vehicles(self, vehicle, lane_index)
+        phase = self.__dict__.get("_acoe_act")
+        if phase is not None and phase.positions is not None:
+            s_v, on = phase.on_lane(lane)
+            others = phase.objects
+            mine = phase.index.get(id(vehicle))
+            if mine is not None:
+                s = s_v[mine]
+                on = on.copy()
+                on[mine] = False
+            else:
+                s = lane.local_coordinates(vehicle.position)[0]
+        else:
+            others = [v for v in self.vehicles + self.objects
+                      if v is not vehicle and not isinstance(v, Landmark)]
+            if not others:
+                return None, None
+            positions = _positions(others)
+            if positions is None:
+                return Road.neighbour_vehicles(self, vehicle, lane_index)
+            s = lane.local_coordinates(vehicle.position)[0]
+            s_v, r_v = _lane_coordinates(lane, positions)
+            on = _on_lane(lane, s_v, r_v, 1)
+        v_front = v_rear = None
+        ahead = on & (s <= s_v)
+        if ahead.any():
+            # the last of the nearest ahead (highway-env keeps replacing on ties)
+            nearest = ahead & (s_v == s_v[ahead].min())
+            v_front = others[len(nearest) - 1 - int(np.argmax(nearest[::-1]))]
+        behind = on & (s_v < s)
+        if behind.any():
+            v_rear = others[int(np.argmax(behind & (s_v == s_v[behind].max())))]  # the first
+        return v_front, v_rear
+
+    def step(self, dt: float) -> None:
+        for vehicle in self.vehicles:
+            vehicle.step(dt)
+        self._handle_collisions(dt)
+
+    def _handle_collisions(self, dt: float) -> None:
+        """``Road.step``'s collision loop, calling ``handle_collisions`` only for the pairs that
+        pass its spherical pre-check (for the others it changes nothing)."""
+        vehicles, objects = self.vehicles, self.objects
+        everything = vehicles + objects
+        positions = _positions(everything)
+        own = all(type(o).handle_collisions is RoadObject.handle_collisions
+                  and type(o)._is_colliding is RoadObject._is_colliding for o in everything)
+        if positions is None or not own:
+            for i, vehicle in enumerate(vehicles):
+                for other in vehicles[i + 1:]:
+                    vehicle.handle_collisions(other, dt)
+                for other in objects:
+                    vehicle.handle_collisions(other, dt)
+            return
+        n = len(vehicles)
+        diagonal = np.array([o.diagonal for o in everything], dtype=np.float64)
+        speed = np.array([v.speed for v in vehicles], dtype=np.float64)
+        delta = positions[None, :, :] - positions[:n, None, :]  # other - self
+        distance = np.sqrt(np.vecdot(delta, delta))
+        reach = (diagonal[:n, None] + diagonal[None, :]) / 2 + speed[:, None] * dt
+        close = ~(distance > reach)
+        close[np.tril_indices(n, 0, len(everything))] = False  # only later vehicles, and objects
+        for i, j in zip(*np.nonzero(close)):
+            vehicles[i].handle_collisions(everything[j], dt)
+
+
+class _ActPhase:
+    """What stays fixed while the vehicles of a road decide (``Road.act``): the road objects a
+    neighbour search looks at (Landmarks excluded), their ``[m, 2]`` positions, and per lane
+    their longitudinal coordinates ``[m]`` and whether they are on it ``[m]``."""
+
+    def __init__(self, road):
+        self.objects = [v for v in road.vehicles + road.objects if not isinstance(v, Landmark)]
+        self.positions = _positions(self.objects)
+        self.index = {id(v): i for i, v in enumerate(self.objects)}
+        self.lanes = {}
+
+    def on_lane(self, lane):
+        found = self.lanes.get(id(lane))
+        if found is None:
+            s, r = _lane_coordinates(lane, self.positions)
+            found = self.lanes[id(lane)] = (s, _on_lane(lane, s, r, 1), lane)
+        return found[0], found[1]
+
+
+class FastRoad(_FastRoadMixin, Road):
+    """`Road` with batched neighbour search and collision pre-check."""
+
+
+class FastRegulatedRoad(_FastRoadMixin, RegulatedRoad):
+    """`RegulatedRoad` (intersection) with the batched road methods and conflict search."""
+
+    def step(self, dt: float) -> None:
+        self.steps += 1
+        if self.steps % int(1 / dt / self.REGULATION_FREQUENCY) == 0:
+            self.enforce_road_rules()
+        _FastRoadMixin.step(self, dt)
+
+    def enforce_road_rules(self) -> None:
+        self.__dict__["_acoe_trajectories"] = {}
+        try:
+            RegulatedRoad.enforce_road_rules(self)
+        finally:
+            self.__dict__.pop("_acoe_trajectories", None)
+
+    def _trajectory(self, v, times):
+        """``v.predict_trajectory_constant_speed(times)`` as ``([k, 2] positions, headings)``,
+        memoized during one ``enforce_road_rules`` (which changes no vehicle's route, lane,
+        position or speed) for vehicles predicting the way `ControlledVehicle` does."""
+        cache = self.__dict__.get("_acoe_trajectories")
+        pure = type(v).predict_trajectory_constant_speed is ControlledVehicle.predict_trajectory_constant_speed
+        key = id(v)
+        if cache is not None and pure and key in cache:
+            return cache[key][1]
+        positions, headings = v.predict_trajectory_constant_speed(times)
+        out = (positions, headings, np.array(positions, dtype=np.float64))
+        if cache is not None and pure:
+            cache[key] = (v, out)  # v kept alive so that its id stays its own
+        return out
+
+    def is_conflict_possible(self, v1, v2, horizon: int = 3, step: float = 0.25):
+        if (horizon, step) != (3, 0.25):
+            return RegulatedRoad.is_conflict_possible(v1, v2, horizon, step)
+        times = np.arange(step, horizon, step)
+        positions_1, headings_1, p1 = self._trajectory(v1, times)
+        positions_2, headings_2, p2 = self._trajectory(v2, times)
+        k = min(len(positions_1), len(positions_2))
+        if k == 0:
+            return None
+        if p1.shape != (len(positions_1), 2) or p2.shape != (len(positions_2), 2):
+            return RegulatedRoad.is_conflict_possible(v1, v2, horizon, step)
+        delta = p2[:k] - p1[:k]
+        far = np.sqrt(np.vecdot(delta, delta)) > v1.LENGTH
+        for t in np.nonzero(~far)[0]:
+            if utils.rotated_rectangles_intersect(
+                    (positions_1[t], 1.5 * v1.LENGTH, 0.9 * v1.WIDTH, headings_1[t]),
+                    (positions_2[t], 1.5 * v2.LENGTH, 0.9 * v2.WIDTH, headings_2[t])):
+                return True
+        return None
+
+
+# ----------------------------------------------------------------------------------------------
+# Vehicles: highway-env's own methods, run with a numpy whose ``clip`` of one number is plain
+# comparisons.
+# ----------------------------------------------------------------------------------------------
+
+_NUMBER = (int, float, np.float64)
+_LARGE = 2 ** 62
+
+
+def scalar_clip(a, a_min, a_max, *args, **kwargs):
+    """``np.clip``, computed without an array where `a` and the bounds are plain numbers: the same
+    value and type (``np.float64``, ``np.int64`` for ints), NaN propagated as numpy does."""
+    ta, tl, th = type(a), type(a_min), type(a_max)
+    if not args and not kwargs and tl in _NUMBER and th in _NUMBER and a_min == a_min and a_max == a_max:
+        if ta is float or ta is np.float64:
+            if a != a:
+                return np.float64(a)
+            x = a if a >= a_min else a_min
+            return np.float64(x if x <= a_max else a_max)
+        if ta is int and tl is int and th is int and -_LARGE < a < _LARGE and -_LARGE < a_min < _LARGE \
+                and -_LARGE < a_max < _LARGE:
+            x = a if a >= a_min else a_min
+            return np.int64(x if x <= a_max else a_max)
+    return np.clip(a, a_min, a_max, *args, **kwargs)
+
+
+#: numpy as highway-env's vehicle methods see it here: numpy's own names, `scalar_clip` as clip.
+_numpy = types.ModuleType("numpy")
+_numpy.__dict__.update(np.__dict__)
+_numpy.clip = scalar_clip
+
+
+def _with_scalar_clip(function):
+    """`function` (highway-env's own code) run with `_numpy` as its ``np``."""
+    namespace = dict(function.__globals__)
+    namespace["np"] = _numpy
+    out = types.FunctionType(function.__code__, namespace, function.__name__, function.__defaults__,
+                             function.__closure__)
+    out.__kwdefaults__ = function.__kwdefaults__
+    out.__qualname__, out.__doc__, out.__module__ = function.__qualname__, function.__doc__, __name__
+    return out
+
+
+class FastIDMVehicle(IDMVehicle):
+    """`IDMVehicle` whose IDM and steering controllers clip numbers without arrays."""
+
+    act = _with_scalar_clip(IDMVehicle.act)
+    acceleration = _with_scalar_clip(IDMVehicle.acceleration)
+    steering_control = _with_scalar_clip(ControlledVehicle.steering_control)
+
+
+class FastMDPVehicle(MDPVehicle):
+    """`MDPVehicle` (the agent's car) whose steering controller clips numbers without arrays."""
+
+    act = _with_scalar_clip(MDPVehicle.act)
+    steering_control = _with_scalar_clip(ControlledVehicle.steering_control)
+
+
+#: Exact highway-env classes switched to the fast ones (subclasses may override what these run).
+_VEHICLES = {IDMVehicle: FastIDMVehicle, MDPVehicle: FastMDPVehicle}
+#: ``act`` methods that move no vehicle (the positions stacked for a decision phase stay valid).
+_STILL_ACTS = frozenset({Vehicle.act, ControlledVehicle.act, MDPVehicle.act, IDMVehicle.act,
+                         FastIDMVehicle.act, FastMDPVehicle.act})
+
+_ROADS = {Road: FastRoad, RegulatedRoad: FastRegulatedRoad}
+_NETWORKS = {RoadNetwork: FastRoadNetwork}
+
+
+def _swap_road(base) -> None:
+    """Switch `base`'s road and road network to the fast classes (exact stock classes only)."""
+    road = getattr(base, "road", None)
+    if road is None:
+        return
+    fast = _ROADS.get(type(road))
+    if fast is not None:
+        road.__class__ = fast
+    network = getattr(road, "network", None)
+    fast = _NETWORKS.get(type(network))
+    if fast is not None:
+        network.__class__ = fast
+
+
+class _DefineSpacesHighway:
+    """An env's ``define_spaces`` (its own or the one already installed on it) followed by the
+    switch to the fast road classes: ``reset`` calls it once the new scene exists. A plain
+    object holding its env, so that the env still pickles and deep copies switch their own."""
+
+    def __init__(self, env, inner=None):
+        self.env = env
+        self.inner = inner
+
+    def __call__(self) -> None:
+        if self.inner is not None:
+            self.inner()
+        else:
+            type(self.env).define_spaces(self.env)
+        _swap_road(self.env)
+
+
+_warned = False
+
+
+def use_fast_highway(env: Any) -> Any:
+    """Make `env` (a highway-env env, possibly wrapped) simulate through the batched classes of
+    this module, now and after every reset. Returns `env`. With a highway-env other than
+    `TESTED_VERSION` installed, warns once and leaves `env` as it is."""
+    global _warned
+    version = installed_version()
+    if version != TESTED_VERSION:
+        if not _warned:
+            warnings.warn(f"acoe's fast highway simulation is checked against highway-env "
+                          f"{TESTED_VERSION}, not the installed {version}: running highway-env's own",
+                          RuntimeWarning, stacklevel=2)
+            _warned = True
+        return env
+    base = env.unwrapped
+    inner = base.__dict__.get("define_spaces")
+    if not isinstance(inner, _DefineSpacesHighway):
+        base.define_spaces = _DefineSpacesHighway(base, inner)
+    _swap_road(base)
+    return env
