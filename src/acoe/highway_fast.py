@@ -33,7 +33,9 @@ installed `use_fast_highway` warns once and leaves the env as it is.
 
 from __future__ import annotations
 
+import functools
 import types
+from bisect import bisect_left, bisect_right
 import warnings
 from typing import Any
 
@@ -119,11 +121,14 @@ class _LaneTable:
         """Whether `graph` still holds exactly these lane objects, in this order."""
         return self.lanes == [lane for to in graph.values() for ids in to.values() for lane in ids]
 
-    def distances(self, position: np.ndarray, heading) -> np.ndarray:
-        """``[lane.distance_with_heading(position, heading) for lane in lanes]`` as ``[n]`` float64."""
-        out = np.empty(len(self.lanes), dtype=np.float64)
+    def distances(self, positions: np.ndarray, headings) -> np.ndarray:
+        """``lane.distance_with_heading(position, heading)`` for each row of `positions` ``[v, 2]``
+        [m] and of `headings` ``[v]`` [rad] (None: ``lane.distance``) and each lane:
+        ``[v, n]`` float64."""
+        out = np.empty((len(positions), len(self.lanes)), dtype=np.float64)
+        heading = None if headings is None else headings[:, None]
         if self.n_straight:
-            delta = position - self.s_start
+            delta = positions[:, None, :] - self.s_start
             s = np.vecdot(delta, self.s_dir)
             r = np.vecdot(delta, self.s_lat)
             heading_at = self.s_heading
@@ -133,10 +138,10 @@ class _LaneTable:
                 heading_at = np.where(
                     self.sine, heading_at + np.arctan(self.amplitude * self.pulsation * np.cos(arg)),
                     heading_at)
-            out[self.straight] = _distance(s, r, self.s_len, heading, heading_at)
+            out[:, self.straight] = _distance(s, r, self.s_len, heading, heading_at)
         if self.n_circular:
-            delta = position - self.c_center
-            phi = np.arctan2(delta[:, 1], delta[:, 0])
+            delta = positions[:, None, :] - self.c_center
+            phi = np.arctan2(delta[..., 1], delta[..., 0])
             phi = self.c_start + _wrap_to_pi(phi - self.c_start)
             radial = np.sqrt(np.vecdot(delta, delta))
             s = self.c_dir * (phi - self.c_start) * self.c_radius
@@ -144,9 +149,11 @@ class _LaneTable:
             heading_at = None
             if heading is not None:
                 heading_at = (self.c_dir * s / self.c_radius + self.c_start) + np.pi / 2 * self.c_dir
-            out[self.circular] = _distance(s, r, self.c_len, heading, heading_at)
+            out[:, self.circular] = _distance(s, r, self.c_len, heading, heading_at)
         for i in self.other:
-            out[i] = self.lanes[i].distance_with_heading(position, heading)
+            for k, position in enumerate(positions):
+                out[k, i] = self.lanes[i].distance_with_heading(
+                    position, None if headings is None else headings[k])
         return out
 
 
@@ -230,16 +237,26 @@ class FastRoadNetwork(RoadNetwork):
         table = self._table()
         if not table.lanes:
             return RoadNetwork.get_closest_lane_index(self, position, heading)
-        return table.indexes[int(np.argmin(table.distances(position, heading)))]
+        headings = None if heading is None else np.array([heading], dtype=np.float64)
+        return table.indexes[int(np.argmin(table.distances(position[None], headings)[0]))]
+
+    def closest_lane_indexes(self, positions: np.ndarray, headings: np.ndarray) -> list:
+        """``get_closest_lane_index`` of each row of `positions` ``[v, 2]`` and `headings` ``[v]``."""
+        table = self._table()
+        indexes = table.indexes
+        return [indexes[i] for i in np.argmin(table.distances(positions, headings), axis=1).tolist()]
 
     def __getstate__(self):
-        state = dict(self.__dict__)
-        state.pop("_acoe_lanes", None)
-        return state
+        return {k: v for k, v in self.__dict__.items() if not k.startswith("_acoe_")}
 
 
 class _FastRoadMixin:
     """``neighbour_vehicles`` and the collision loop of ``step``, batched (see the module)."""
+
+    def __getstate__(self):
+        # what is stacked for one decision or move phase stays with this road (a copy made
+        # during one falls back to highway-env's own code)
+        return {k: v for k, v in self.__dict__.items() if not k.startswith("_acoe_")}
 
     def act(self) -> None:
         """``Road.act``, the vehicles first switched to the fast classes, and the road objects'
@@ -266,26 +283,17 @@ class _FastRoadMixin:
             return Road.neighbour_vehicles(self, vehicle, lane_index)
         phase = self.__dict__.get("_acoe_act")
         if phase is not None and phase.positions is not None:
-            s_v, on = phase.on_lane(lane)
-            others = phase.objects
-            mine = phase.index.get(id(vehicle))
-            if mine is not None:
-                s = s_v[mine]
-                on = on.copy()
-                on[mine] = False
-            else:
-                s = lane.local_coordinates(vehicle.position)[0]
-        else:
-            others = [v for v in self.vehicles + self.objects
-                      if v is not vehicle and not isinstance(v, Landmark)]
-            if not others:
-                return None, None
-            positions = _positions(others)
-            if positions is None:
-                return Road.neighbour_vehicles(self, vehicle, lane_index)
-            s = lane.local_coordinates(vehicle.position)[0]
-            s_v, r_v = _lane_coordinates(lane, positions)
-            on = _on_lane(lane, s_v, r_v, 1)
+            return phase.neighbours(lane, vehicle)
+        others = [v for v in self.vehicles + self.objects
+                  if v is not vehicle and not isinstance(v, Landmark)]
+        if not others:
+            return None, None
+        positions = _positions(others)
+        if positions is None:
+            return Road.neighbour_vehicles(self, vehicle, lane_index)
+        s = lane.local_coordinates(vehicle.position)[0]
+        s_v, r_v = _lane_coordinates(lane, positions)
+        on = _on_lane(lane, s_v, r_v, 1)
         v_front = v_rear = None
         ahead = on & (s <= s_v)
         if ahead.any():
@@ -298,9 +306,31 @@ class _FastRoadMixin:
         return v_front, v_rear
 
     def step(self, dt: float) -> None:
-        for vehicle in self.vehicles:
-            vehicle.step(dt)
+        """``Road.step``: the vehicles' lane updates after their moves are made together (a
+        vehicle's move does not read another's lane), then the collisions."""
+        pending = [] if isinstance(self.network, FastRoadNetwork) and not self.record_history else None
+        self.__dict__["_acoe_moved"] = pending
+        try:
+            for vehicle in self.vehicles:
+                vehicle.step(dt)
+        finally:
+            self.__dict__.pop("_acoe_moved", None)
+        if pending:
+            self._update_lanes(pending)
         self._handle_collisions(dt)
+
+    def _update_lanes(self, moved: list) -> None:
+        """``Vehicle.on_state_update`` of the `moved` vehicles, all lanes measured at once."""
+        positions = _positions(moved)
+        if positions is None:
+            for vehicle in moved:
+                Vehicle.on_state_update(vehicle)
+            return
+        headings = np.array([v.heading for v in moved], dtype=np.float64)
+        network = self.network
+        for vehicle, index in zip(moved, network.closest_lane_indexes(positions, headings)):
+            vehicle.lane_index = index
+            vehicle.lane = network.get_lane(index)
 
     def _handle_collisions(self, dt: float) -> None:
         """``Road.step``'s collision loop, calling ``handle_collisions`` only for the pairs that
@@ -323,16 +353,23 @@ class _FastRoadMixin:
         delta = positions[None, :, :] - positions[:n, None, :]  # other - self
         distance = np.sqrt(np.vecdot(delta, delta))
         reach = (diagonal[:n, None] + diagonal[None, :]) / 2 + speed[:, None] * dt
-        close = ~(distance > reach)
-        close[np.tril_indices(n, 0, len(everything))] = False  # only later vehicles, and objects
+        close = ~(distance > reach) & _later(n, len(everything))
         for i, j in zip(*np.nonzero(close)):
             vehicles[i].handle_collisions(everything[j], dt)
 
 
+@functools.lru_cache(maxsize=64)
+def _later(n: int, m: int) -> np.ndarray:
+    """``[n, m]`` bool: object j comes after vehicle i in ``Road.step``'s collision loop."""
+    mask = np.triu(np.ones((n, m), dtype=bool), 1)
+    mask.flags.writeable = False
+    return mask
+
+
 class _ActPhase:
     """What stays fixed while the vehicles of a road decide (``Road.act``): the road objects a
-    neighbour search looks at (Landmarks excluded), their ``[m, 2]`` positions, and per lane
-    their longitudinal coordinates ``[m]`` and whether they are on it ``[m]``."""
+    neighbour search looks at (Landmarks excluded), their ``[m, 2]`` positions and, per lane
+    searched, their longitudinal coordinates ``[m]`` and the objects on it sorted by them."""
 
     def __init__(self, road):
         self.objects = [v for v in road.vehicles + road.objects if not isinstance(v, Landmark)]
@@ -340,12 +377,55 @@ class _ActPhase:
         self.index = {id(v): i for i, v in enumerate(self.objects)}
         self.lanes = {}
 
-    def on_lane(self, lane):
+    def lane(self, lane):
+        """``(s [m] float64, sorted (s, index) of the objects on it, their s)`` for `lane`."""
         found = self.lanes.get(id(lane))
         if found is None:
             s, r = _lane_coordinates(lane, self.positions)
-            found = self.lanes[id(lane)] = (s, _on_lane(lane, s, r, 1), lane)
-        return found[0], found[1]
+            on = np.nonzero(_on_lane(lane, s, r, 1))[0]
+            entries = sorted(zip(s[on].tolist(), on.tolist()))  # ties in index order
+            found = self.lanes[id(lane)] = (s, entries, [e[0] for e in entries], lane)
+        return found[:3]
+
+    def neighbours(self, lane, vehicle):
+        """``Road.neighbour_vehicles(vehicle, <lane's index>)``: the nearest object on `lane` at
+        or ahead of `vehicle` (the last of equals, as highway-env keeps replacing on ties) and
+        the nearest behind (the first of equals)."""
+        s_all, entries, values = self.lane(lane)
+        mine = self.index.get(id(vehicle), -1)
+        s = float(s_all[mine]) if mine >= 0 else float(lane.local_coordinates(vehicle.position)[0])
+        if s != s or not entries:
+            return None, None
+        n, split = len(entries), bisect_left(values, s)
+        v_front = v_rear = None
+        i = split
+        while i < n and entries[i][1] == mine:
+            i += 1
+        if i < n:
+            j = bisect_right(values, values[i]) - 1
+            while entries[j][1] == mine:
+                j -= 1
+            v_front = self.objects[entries[j][1]]
+        k = split - 1
+        while k >= 0 and entries[k][1] == mine:
+            k -= 1
+        if k >= 0:
+            j = bisect_left(values, values[k])
+            while entries[j][1] == mine:
+                j += 1
+            v_rear = self.objects[entries[j][1]]
+        return v_front, v_rear
+
+    def lane_distance(self, vehicle, other, lane):
+        """``vehicle.lane_distance_to(other, lane)`` from the stacked coordinates, or None when
+        either is not among the stacked objects."""
+        i, j = self.index.get(id(vehicle)), self.index.get(id(other))
+        if i is None or j is None or not _batchable(lane):
+            return None
+        s = self.lane(lane)[0]
+        if type(lane) is CircularLane:
+            return s[j] - s[i]
+        return float(s[j]) - float(s[i])
 
 
 class FastRoad(_FastRoadMixin, Road):
@@ -447,9 +527,39 @@ def _with_scalar_clip(function):
     return out
 
 
+def _on_state_update(self) -> None:
+    """``Vehicle.on_state_update``, left to the road when it updates its moved vehicles together
+    (see ``_FastRoadMixin.step``)."""
+    road = self.road
+    moved = road.__dict__.get("_acoe_moved") if road is not None else None
+    if moved is not None:
+        moved.append(self)
+    else:
+        Vehicle.on_state_update(self)
+
+
+def _lane_distance_to(self, other, lane=None):
+    """``RoadObject.lane_distance_to``, read from the road's decision-phase coordinates when
+    there are some (see `_ActPhase`)."""
+    if not other:
+        return np.nan
+    if not lane:
+        assert self.lane is not None
+        lane = self.lane
+    road = self.road
+    phase = road.__dict__.get("_acoe_act") if road is not None else None
+    if phase is not None and phase.positions is not None:
+        d = phase.lane_distance(self, other, lane)
+        if d is not None:
+            return d
+    return RoadObject.lane_distance_to(self, other, lane)
+
+
 class FastIDMVehicle(IDMVehicle):
     """`IDMVehicle` whose IDM and steering controllers clip numbers without arrays."""
 
+    lane_distance_to = _lane_distance_to
+    on_state_update = _on_state_update
     act = _with_scalar_clip(IDMVehicle.act)
     acceleration = _with_scalar_clip(IDMVehicle.acceleration)
     steering_control = _with_scalar_clip(ControlledVehicle.steering_control)
@@ -458,6 +568,8 @@ class FastIDMVehicle(IDMVehicle):
 class FastMDPVehicle(MDPVehicle):
     """`MDPVehicle` (the agent's car) whose steering controller clips numbers without arrays."""
 
+    lane_distance_to = _lane_distance_to
+    on_state_update = _on_state_update
     act = _with_scalar_clip(MDPVehicle.act)
     steering_control = _with_scalar_clip(ControlledVehicle.steering_control)
 
