@@ -199,10 +199,11 @@ class _EnvThunk:
             kwargs.setdefault("frameskip", 1)
             kwargs.setdefault("repeat_action_probability", 0.0)
         env = _make(info.id, kwargs, self.env_kwargs)
-        if info.family == "highway":  # the same observations, without pandas (see the module)
+        if info.family == "highway":  # the same trajectories, faster (see the modules)
+            from .highway_fast import use_fast_highway
             from .highway_observation import use_fast_kinematics
 
-            use_fast_kinematics(env)
+            use_fast_highway(use_fast_kinematics(env))
         if self.seeds is not None:
             env = EpisodeSeeds(env, list(self.seeds))
         env = Monitor(env)  # inside the Atari wrapper: records true game returns

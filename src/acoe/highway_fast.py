@@ -61,9 +61,7 @@ TESTED_VERSION = "1.12.2"
 
 def installed_version() -> str:
     """The installed highway-env's version string."""
-    from importlib.metadata import version
-
-    return version("highway-env")
+    return str(getattr(highway_env, "__version__", ""))
 
 
 # ----------------------------------------------------------------------------------------------
