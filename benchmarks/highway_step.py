@@ -1,0 +1,95 @@
+"""Env steps/s of acoe's highway envs against stock highway-env, one process, random actions.
+
+For each id two envs are made: stock highway-env (``gymnasium.make``) and acoe's (the same env
+with `acoe.highway_observation.use_fast_kinematics` and `acoe.highway_fast.use_fast_highway`, as
+`acoe.envs` makes it). They are stepped with the same seeds and the same pre-drawn random actions
+in alternating short rounds (A B, then B A, ...), so that other load on the machine falls on both
+alike; every step's observation, reward and ends are checked equal on the way. Prints the load
+average, then per env the steps timed, the steps/s of each, the ratio acoe/stock of the totals and
+the median of the per-round ratios. Default: a few minutes on a loaded 2-core machine.
+
+    python benchmarks/highway_step.py
+    python benchmarks/highway_step.py --envs highway-fast-v0 --steps 100 --rounds 4
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import time
+import warnings
+
+import numpy as np
+
+
+def _run(env, actions, seed: int) -> tuple[float, list]:
+    """Seconds spent in ``env.step`` over `actions` (resets untimed) and what the steps returned."""
+    seconds, out = 0.0, []
+    for a in actions:
+        t0 = time.perf_counter()
+        obs, reward, terminated, truncated, _ = env.step(a)
+        seconds += time.perf_counter() - t0
+        out.append((obs, reward, terminated, truncated))
+        if terminated or truncated:
+            seed += 1
+            env.reset(seed=seed)
+    return seconds, out
+
+
+def make_pair(env_id: str) -> dict:
+    """``{"acoe": env as acoe simulates it, "stock": highway-env's own}``."""
+    import gymnasium as gym
+
+    from acoe.envs import env_info
+    from acoe.highway_fast import use_fast_highway
+    from acoe.highway_observation import use_fast_kinematics
+
+    env_info(env_id)  # registers highway-env's ids
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return {"acoe": use_fast_highway(use_fast_kinematics(gym.make(env_id))), "stock": gym.make(env_id)}
+
+
+def measure(env_id: str, steps: int, rounds: int, seed: int) -> dict:
+    """Steps/s of acoe's and stock `env_id`, per-round ratios, results checked equal."""
+    envs = make_pair(env_id)
+    rng = np.random.default_rng(seed)
+    n_actions = envs["stock"].action_space.n
+    seconds = dict.fromkeys(envs, 0.0)
+    ratios = []
+    for r in range(rounds):
+        actions = [int(a) for a in rng.integers(n_actions, size=steps)]
+        outs, took = {}, {}
+        for k in (("acoe", "stock") if r % 2 == 0 else ("stock", "acoe")):
+            envs[k].reset(seed=seed + 1000 * r)
+            took[k], outs[k] = _run(envs[k], actions, seed + 1000 * r)
+            seconds[k] += took[k]
+        ratios.append(took["stock"] / took["acoe"])
+        for (a, ra, ta, ua), (b, rb, tb, ub) in zip(outs["acoe"], outs["stock"]):
+            if not (np.array_equal(a, b) and ra == rb and ta == tb and ua == ub):
+                raise SystemExit(f"{env_id}: acoe's env differs from highway-env's")
+    return {"acoe": steps * rounds / seconds["acoe"], "stock": steps * rounds / seconds["stock"],
+            "median_ratio": statistics.median(ratios)}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--envs", nargs="+", default=["highway-fast-v0", "merge-v0", "roundabout-v0",
+                                                       "intersection-v0"])
+    parser.add_argument("--steps", type=int, default=40, help="env steps per round")
+    parser.add_argument("--rounds", type=int, default=6)
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args()
+    print("load average (1, 5, 15 min): " + ", ".join(f"{x:.2f}" for x in os.getloadavg()))
+    print(f"{'env':<18} {'steps':>6} {'stock steps/s':>14} {'acoe steps/s':>13} {'acoe/stock':>11} "
+          f"{'median/round':>13}")
+    for env_id in args.envs:
+        r = measure(env_id, args.steps, args.rounds, args.seed)
+        print(f"{env_id:<18} {args.steps * args.rounds:>6} {r['stock']:>14.1f} {r['acoe']:>13.1f} "
+              f"{r['acoe'] / r['stock']:>11.2f} {r['median_ratio']:>13.2f}", flush=True)
+    print("load average (1, 5, 15 min): " + ", ".join(f"{x:.2f}" for x in os.getloadavg()))
+
+
+if __name__ == "__main__":
+    main()
