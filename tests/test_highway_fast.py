@@ -236,3 +236,27 @@ def test_make_vec_env_uses_it():
         assert type(venv.envs[0].unwrapped.road) is fast.FastRoad
     finally:
         venv.close()
+
+
+def test_intersection_conflicts_match():
+    """Every pair of vehicles at several intersection states, trajectories memoized as during
+    ``enforce_road_rules``: highway-env's answer (True or None), both answers occurring."""
+    from highway_env.road.regulation import RegulatedRoad
+
+    fast = _fast()
+    a, _ = _pair("intersection-v0")
+    answers = []
+    for seed in range(3):
+        a.reset(seed=seed)
+        for _ in range(4):
+            a.step(1)
+            road = a.unwrapped.road
+            pairs = list(itertools.combinations(road.vehicles, 2))
+            own = [RegulatedRoad.is_conflict_possible(v, w) for v, w in pairs]
+            road.__dict__["_acoe_trajectories"] = {}
+            try:
+                assert [fast.FastRegulatedRoad.is_conflict_possible(v, w) for v, w in pairs] == own
+            finally:
+                road.__dict__.pop("_acoe_trajectories")
+            answers += own
+    assert True in answers and None in answers

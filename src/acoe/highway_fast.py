@@ -446,11 +446,13 @@ class FastRegulatedRoad(_FastRoadMixin, RegulatedRoad):
         finally:
             self.__dict__.pop("_acoe_trajectories", None)
 
-    def _trajectory(self, v, times):
-        """``v.predict_trajectory_constant_speed(times)`` as ``([k, 2] positions, headings)``,
-        memoized during one ``enforce_road_rules`` (which changes no vehicle's route, lane,
-        position or speed) for vehicles predicting the way `ControlledVehicle` does."""
-        cache = self.__dict__.get("_acoe_trajectories")
+    @staticmethod
+    def _trajectory(v, times):
+        """``v.predict_trajectory_constant_speed(times)`` as ``(positions, headings, [k, 2]
+        positions)``, memoized on `v`'s road during one ``enforce_road_rules`` (which changes no
+        vehicle's route, lane, position or speed) for vehicles predicting as `ControlledVehicle`."""
+        road = getattr(v, "road", None)
+        cache = road.__dict__.get("_acoe_trajectories") if road is not None else None
         pure = type(v).predict_trajectory_constant_speed is ControlledVehicle.predict_trajectory_constant_speed
         key = id(v)
         if cache is not None and pure and key in cache:
@@ -461,12 +463,14 @@ class FastRegulatedRoad(_FastRoadMixin, RegulatedRoad):
             cache[key] = (v, out)  # v kept alive so that its id stays its own
         return out
 
-    def is_conflict_possible(self, v1, v2, horizon: int = 3, step: float = 0.25):
+    @staticmethod
+    def is_conflict_possible(v1, v2, horizon: int = 3, step: float = 0.25):
+        """``RegulatedRoad.is_conflict_possible``: trajectories memoized, distances batched."""
         if (horizon, step) != (3, 0.25):
             return RegulatedRoad.is_conflict_possible(v1, v2, horizon, step)
         times = np.arange(step, horizon, step)
-        positions_1, headings_1, p1 = self._trajectory(v1, times)
-        positions_2, headings_2, p2 = self._trajectory(v2, times)
+        positions_1, headings_1, p1 = FastRegulatedRoad._trajectory(v1, times)
+        positions_2, headings_2, p2 = FastRegulatedRoad._trajectory(v2, times)
         k = min(len(positions_1), len(positions_2))
         if k == 0:
             return None
@@ -613,6 +617,23 @@ class _DefineSpacesHighway:
         _swap_road(self.env)
 
 
+class _MakeRoadFast:
+    """An env's own road-making method (``_make_road``/``_create_road``) followed by the switch
+    to the fast road classes, so that what ``_reset`` simulates before its first observation
+    (intersection's warm-up frames) runs fast too. A plain object, as `_DefineSpacesHighway`."""
+
+    def __init__(self, env, name: str):
+        self.env, self.name = env, name
+
+    def __call__(self, *args, **kwargs):
+        out = getattr(type(self.env), self.name)(self.env, *args, **kwargs)
+        _swap_road(self.env)
+        return out
+
+
+#: The road-making methods of highway-env's envs (the four paper envs use one of these).
+_MAKE_ROAD = ("_make_road", "_create_road")
+
 _warned = False
 
 
@@ -633,5 +654,8 @@ def use_fast_highway(env: Any) -> Any:
     inner = base.__dict__.get("define_spaces")
     if not isinstance(inner, _DefineSpacesHighway):
         base.define_spaces = _DefineSpacesHighway(base, inner)
+    for name in _MAKE_ROAD:
+        if callable(getattr(type(base), name, None)) and name not in base.__dict__:
+            setattr(base, name, _MakeRoadFast(base, name))
     _swap_road(base)
     return env
