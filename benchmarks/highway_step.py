@@ -1,12 +1,14 @@
 """Env steps/s of acoe's highway envs against stock highway-env, one process, random actions.
 
-For each id two envs are made: stock highway-env (``gymnasium.make``) and acoe's (the same env
-with `acoe.highway_observation.use_fast_kinematics` and `acoe.highway_fast.use_fast_highway`, as
-`acoe.envs` makes it). They are stepped with the same seeds and the same pre-drawn random actions
-in alternating short rounds (A B, then B A, ...), so that other load on the machine falls on both
-alike; every step's observation, reward and ends are checked equal on the way. Prints the load
-average, then per env the steps timed, the steps/s of each, the ratio acoe/stock of the totals and
-the median of the per-round ratios. Default: a few minutes on a loaded 2-core machine.
+For each id three envs are made: stock highway-env (``gymnasium.make``), the same with only
+acoe's Kinematics observation (`acoe.highway_observation.use_fast_kinematics`), and acoe's (that
+plus `acoe.highway_fast.use_fast_highway`, as `acoe.envs` makes it). They are stepped with the
+same seeds and the same pre-drawn random actions in short rounds whose order rotates (so that
+other load on the machine falls on all alike); every step's observation, reward and ends are
+checked equal on the way. Prints the load average, then per env the steps timed, the steps/s of
+each, the ratio acoe/stock of the totals with the median of the per-round ratios, and acoe/obs
+(what the simulation path adds on top of the observation). Default: a few minutes on a loaded
+2-core machine.
 
     python benchmarks/highway_step.py
     python benchmarks/highway_step.py --envs highway-fast-v0 --steps 100 --rounds 4
@@ -37,8 +39,8 @@ def _run(env, actions, seed: int) -> tuple[float, list]:
     return seconds, out
 
 
-def make_pair(env_id: str) -> dict:
-    """``{"acoe": env as acoe simulates it, "stock": highway-env's own}``."""
+def make_envs(env_id: str) -> dict:
+    """``{"stock": highway-env's own, "obs": with acoe's observation, "acoe": as acoe makes it}``."""
     import gymnasium as gym
 
     from acoe.envs import env_info
@@ -48,12 +50,14 @@ def make_pair(env_id: str) -> dict:
     env_info(env_id)  # registers highway-env's ids
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        return {"acoe": use_fast_highway(use_fast_kinematics(gym.make(env_id))), "stock": gym.make(env_id)}
+        return {"stock": gym.make(env_id), "obs": use_fast_kinematics(gym.make(env_id)),
+                "acoe": use_fast_highway(use_fast_kinematics(gym.make(env_id)))}
 
 
 def measure(env_id: str, steps: int, rounds: int, seed: int) -> dict:
     """Steps/s of acoe's and stock `env_id`, per-round ratios, results checked equal."""
-    envs = make_pair(env_id)
+    envs = make_envs(env_id)
+    names = list(envs)
     rng = np.random.default_rng(seed)
     n_actions = envs["stock"].action_space.n
     seconds = dict.fromkeys(envs, 0.0)
@@ -61,16 +65,18 @@ def measure(env_id: str, steps: int, rounds: int, seed: int) -> dict:
     for r in range(rounds):
         actions = [int(a) for a in rng.integers(n_actions, size=steps)]
         outs, took = {}, {}
-        for k in (("acoe", "stock") if r % 2 == 0 else ("stock", "acoe")):
+        for k in names[r % 3:] + names[:r % 3]:
             envs[k].reset(seed=seed + 1000 * r)
             took[k], outs[k] = _run(envs[k], actions, seed + 1000 * r)
             seconds[k] += took[k]
         ratios.append(took["stock"] / took["acoe"])
-        for (a, ra, ta, ua), (b, rb, tb, ub) in zip(outs["acoe"], outs["stock"]):
-            if not (np.array_equal(a, b) and ra == rb and ta == tb and ua == ub):
-                raise SystemExit(f"{env_id}: acoe's env differs from highway-env's")
-    return {"acoe": steps * rounds / seconds["acoe"], "stock": steps * rounds / seconds["stock"],
-            "median_ratio": statistics.median(ratios)}
+        for other in ("obs", "acoe"):
+            for (a, ra, ta, ua), (b, rb, tb, ub) in zip(outs[other], outs["stock"]):
+                if not (np.array_equal(a, b) and ra == rb and ta == tb and ua == ub):
+                    raise SystemExit(f"{env_id}: the {other} env differs from highway-env's")
+    out = {k: steps * rounds / seconds[k] for k in names}
+    out["median_ratio"] = statistics.median(ratios)
+    return out
 
 
 def main() -> None:
@@ -82,12 +88,13 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
     print("load average (1, 5, 15 min): " + ", ".join(f"{x:.2f}" for x in os.getloadavg()))
-    print(f"{'env':<18} {'steps':>6} {'stock steps/s':>14} {'acoe steps/s':>13} {'acoe/stock':>11} "
-          f"{'median/round':>13}")
+    print(f"{'env':<18} {'steps':>6} {'stock steps/s':>14} {'obs steps/s':>12} {'acoe steps/s':>13} "
+          f"{'acoe/stock':>11} {'median/round':>13} {'acoe/obs':>9}")
     for env_id in args.envs:
         r = measure(env_id, args.steps, args.rounds, args.seed)
-        print(f"{env_id:<18} {args.steps * args.rounds:>6} {r['stock']:>14.1f} {r['acoe']:>13.1f} "
-              f"{r['acoe'] / r['stock']:>11.2f} {r['median_ratio']:>13.2f}", flush=True)
+        print(f"{env_id:<18} {args.steps * args.rounds:>6} {r['stock']:>14.1f} {r['obs']:>12.1f} "
+              f"{r['acoe']:>13.1f} {r['acoe'] / r['stock']:>11.2f} {r['median_ratio']:>13.2f} "
+              f"{r['acoe'] / r['obs']:>9.2f}", flush=True)
     print("load average (1, 5, 15 min): " + ", ".join(f"{x:.2f}" for x in os.getloadavg()))
 
 

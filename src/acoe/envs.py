@@ -12,8 +12,9 @@ Families and what the policy sees (the "policy input", the space attacks perturb
   termination and reward clipping in training only). The policy sees pixels scaled to [0, 1].
 * ``highway``  — highway-env (highway-fast-v0, merge-v0, roundabout-v0, intersection-v0) with
   Kinematics observations and discrete meta-actions, as in the paper; normalized like MuJoCo.
-  The Kinematics observation is computed by `acoe.highway_observation` (highway-env's array,
-  bit for bit, without its pandas frames: 1.2–1.6× more env steps/s).
+  The Kinematics observation is computed by `acoe.highway_observation` (highway-env's array
+  without its pandas frames) and the simulation's hot loops by `acoe.highway_fast`: highway-env's
+  trajectories bit for bit, 2.6–4× more env steps/s.
 
 ``make_vec_env`` builds training and evaluation environments alike; ``policy_input_bounds``
 gives the box the policy input lives in (for attacks), ``eps_presets`` the paper's ε values.

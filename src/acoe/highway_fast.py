@@ -3,32 +3,42 @@
 An env step of highway-env spends most of its time in Python loops over lanes and vehicles that
 call one small numpy function per element. This module replaces the hottest of them with
 batched versions that compute the same float64 operations in the same order on arrays (so the
-same bits; `tests/test_highway_fast.py` compares every step of whole episodes of each paper env
+same bits; `tests/test_highway_fast.py` compares every step of seeded episodes of each paper env
 with stock highway-env):
 
-* ``RoadNetwork.get_closest_lane_index`` (every vehicle, every simulation frame): the heading
-  -weighted distance to every lane of the network at once, per lane geometry (straight, sine,
-  circular; any other lane type through its own method).
-* ``Road.neighbour_vehicles`` (IDM and MOBIL, several per vehicle and frame): the lane
-  coordinates of every road object on the searched lane at once, then the nearest one ahead and
-  behind, ties resolved as highway-env resolves them.
+* ``RoadNetwork.get_closest_lane_index`` (each vehicle, each simulation frame): the
+  heading-weighted distance to every lane at once per lane geometry (straight, sine, circular;
+  any other lane type through its own method), and for all the vehicles moved in a frame
+  together (a vehicle's move does not read another's lane).
+* ``Road.neighbour_vehicles`` (IDM and MOBIL, several per vehicle and frame): while the vehicles
+  decide (``Road.act``, in which none of the vehicle classes allowed moves) the road objects'
+  coordinates on each searched lane are computed once and sorted, and each search bisects them,
+  ties resolved as highway-env's loop resolves them; ``lane_distance_to`` reads the same
+  coordinates. Outside that phase one search is one batch over the road objects.
 * ``Road.step``'s collision loop: the spherical pre-check of every pair at once; only pairs that
-  pass it (or whose vehicles check collisions their own way) reach ``handle_collisions``.
+  pass it reach ``handle_collisions`` (for the others it changes nothing).
 * ``RegulatedRoad.enforce_road_rules`` (intersection): each vehicle's constant-speed trajectory
-  is predicted once per call instead of once per pair, and the pairs' spherical pre-check is
-  batched; the rectangle test runs only where it is reached.
-* ``np.clip`` of one number (a dozen per vehicle and frame in the IDM and lane-keeping
-  controllers): plain comparisons returning the same numpy scalar, through vehicle classes
-  whose methods are highway-env's own code run with that ``clip``.
+  is predicted once per call instead of once per pair, and the pairs' distances are batched; the
+  rectangle test runs only where highway-env's loop reaches it.
+* ``np.clip`` of one number (a dozen per vehicle and frame in the IDM and steering controllers):
+  plain comparisons returning the same numpy scalar, through vehicle classes whose methods are
+  highway-env's own code run with that ``clip``.
 
-Each replacement falls back to highway-env's own code wherever its inputs are not the ones it
-was written for (another lane class, a vehicle class overriding the methods involved, the
-connected-lanes neighbour search). `use_fast_highway(env)` installs it on one env: its road,
-road network and vehicles are switched to subclasses of highway-env's classes defined here, now
-and after every reset (vehicles spawned during an episode at the next simulation frame);
-copies and pickles keep them; other envs in the process are untouched. The fast path is pinned
-to the highway-env version it was checked against (`TESTED_VERSION`): with any other version
-installed `use_fast_highway` warns once and leaves the env as it is.
+The batched dots are ``np.vecdot``, which runs the same float64 dot kernel as ``np.dot`` on one
+pair of rows (highway-env's form), and numpy's transcendental functions give the same bits on one
+element as on many; the tests hold both to it. Each replacement falls back to highway-env's own
+code wherever its inputs are not the ones it was written for (another lane class, a vehicle
+class overriding the methods involved, the connected-lanes neighbour search).
+
+`use_fast_highway(env)` installs it on one env: its road and road network are switched to the
+subclasses of highway-env's classes defined here as soon as the env makes them (each reset), its
+IDM and MDP vehicles at each simulation frame (so vehicles spawned during an episode too);
+copies and pickles keep them; other envs in the process are untouched. It is pinned to the
+highway-env version it was checked against (`TESTED_VERSION`): with any other version installed
+it warns once and leaves the env as it is. Measured (``benchmarks/highway_step.py``, random
+actions, with the pandas-free observation of `acoe.highway_observation`): 3.5× the env steps/s of
+stock highway-env on highway-fast-v0, 2.6× on merge-v0, 4.1× on roundabout-v0 and 4.0× on
+intersection-v0.
 """
 
 from __future__ import annotations
