@@ -46,11 +46,12 @@ def _vehicles(env):
              v.crashed) for v in env.unwrapped.road.vehicles]
 
 
-def _play(env_id, episodes, seed=0):
-    """Play `episodes` seeded episodes of `env_id` with the same pre-drawn actions in both envs,
-    comparing everything at every step. Returns the number of steps compared."""
+def _play(env_id, episodes, seed=0, fast_vehicles=True, **config):
+    """Play `episodes` seeded episodes of `env_id` (configured with `config`) with the same
+    pre-drawn actions in both envs, comparing everything at every step. Returns the number of
+    steps compared."""
     fast_module = _fast()
-    a, b = _pair(env_id)
+    a, b = _pair(env_id, **config)
     actions = np.random.default_rng(seed).integers(a.action_space.n, size=(episodes, 64))
     steps = 0
     for episode in range(episodes):
@@ -70,7 +71,8 @@ def _play(env_id, episodes, seed=0):
                 break
         # the fast classes were in use, not just installed
         kinds = {type(v) for v in a.unwrapped.road.vehicles}
-        assert kinds & {fast_module.FastIDMVehicle, fast_module.FastMDPVehicle}
+        assert fast_module.FastMDPVehicle in kinds
+        assert (fast_module.FastIDMVehicle in kinds) == fast_vehicles
     return steps
 
 
@@ -83,6 +85,18 @@ def test_trajectories_equal_stock_highway_env(env_id):
 @pytest.mark.parametrize("env_id", PAPER_ENVS["highway"])
 def test_trajectories_equal_stock_highway_env_many(env_id):
     assert _play(env_id, 20, seed=100) >= 20 * 2
+
+
+@pytest.mark.parametrize("env_id, config", [
+    ("highway-fast-v0", {"other_vehicles_type": "highway_env.vehicle.behavior.AggressiveVehicle"}),
+    ("merge-v0", {"neighbour_vehicles_connected_lanes": True}),
+    ("roundabout-v0", {"show_trajectories": True}),  # the road records vehicle histories
+])
+def test_settings_the_fast_path_leaves_to_highway_env(env_id, config):
+    """Other vehicle classes (not switched), the connected-lanes neighbour search and recorded
+    histories: still highway-env's trajectories."""
+    other = "other_vehicles_type" in config
+    assert _play(env_id, 2, seed=7, fast_vehicles=not other, **config) >= 2
 
 
 def _mid_episode(env_id, steps=3, seed=4):

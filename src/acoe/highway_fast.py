@@ -59,8 +59,7 @@ with warnings.catch_warnings():
     from highway_env.road.lane import CircularLane, SineLane, StraightLane
     from highway_env.road.regulation import RegulatedRoad
     from highway_env.road.road import Road, RoadNetwork
-    from highway_env.vehicle import behavior, controller, kinematics
-    from highway_env.vehicle.behavior import IDMVehicle, LinearVehicle
+    from highway_env.vehicle.behavior import IDMVehicle
     from highway_env.vehicle.controller import ControlledVehicle, MDPVehicle
     from highway_env.vehicle.kinematics import Vehicle
     from highway_env.vehicle.objects import Landmark, RoadObject
