@@ -26,12 +26,13 @@ def _fast():
     return highway_fast
 
 
-def _pair(env_id, **config):
-    """(env simulated by acoe's fast path, stock highway-env env), both of `env_id`."""
+def _pair(env_id, full=False, **config):
+    """(env simulated by acoe's fast path, stock highway-env env), both of `env_id`, episodes
+    capped at `DURATION` unless `full`."""
     fast = _fast()
     from acoe.highway_observation import use_fast_kinematics
 
-    config = {"duration": DURATION[env_id], **config}
+    config = config if full else {"duration": DURATION[env_id], **config}
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         a = fast.use_fast_highway(use_fast_kinematics(gym.make(env_id, config=config)))
@@ -46,13 +47,15 @@ def _vehicles(env):
              v.crashed) for v in env.unwrapped.road.vehicles]
 
 
-def _play(env_id, episodes, seed=0, fast_vehicles=True, **config):
+def _play(env_id, episodes, seed=0, fast_vehicles=True, idle=0.0, full=False, **config):
     """Play `episodes` seeded episodes of `env_id` (configured with `config`) with the same
-    pre-drawn actions in both envs, comparing everything at every step. Returns the number of
-    steps compared."""
+    pre-drawn actions in both envs (IDLE with probability `idle`, else uniform), comparing
+    everything at every step. Returns the number of steps compared."""
     fast_module = _fast()
-    a, b = _pair(env_id, **config)
-    actions = np.random.default_rng(seed).integers(a.action_space.n, size=(episodes, 64))
+    a, b = _pair(env_id, full=full, **config)
+    rng = np.random.default_rng(seed)
+    actions = rng.integers(a.action_space.n, size=(episodes, 100))
+    actions[rng.random(actions.shape) < idle] = 1  # IDLE in every paper env's action set
     steps = 0
     for episode in range(episodes):
         oa, _ = a.reset(seed=seed + episode)
@@ -84,7 +87,8 @@ def test_trajectories_equal_stock_highway_env(env_id):
 @pytest.mark.slow
 @pytest.mark.parametrize("env_id", PAPER_ENVS["highway"])
 def test_trajectories_equal_stock_highway_env_many(env_id):
-    assert _play(env_id, 20, seed=100) >= 20 * 2
+    """20 episodes at the envs' own durations, mostly IDLE so that many run to their end."""
+    assert _play(env_id, 20, seed=100, idle=0.7, full=True) >= 20 * 4
 
 
 @pytest.mark.parametrize("env_id, config", [
