@@ -6,8 +6,9 @@ plus `acoe.highway_fast.use_fast_highway`, as `acoe.envs` makes it). They are st
 same seeds and the same pre-drawn random actions in short rounds whose order rotates (so that
 other load on the machine falls on all alike); every step's observation, reward and ends are
 checked equal on the way. Prints the load average, then per env the steps timed, the steps/s of
-each, the ratio acoe/stock of the totals with the median of the per-round ratios, and acoe/obs
-(what the simulation path adds on top of the observation). Default: a few minutes on a loaded
+each (resets timed apart), the ratio acoe/stock of the totals with the median of the per-round
+ratios, acoe/obs (what the simulation path adds on top of the observation) and the mean reset
+time of stock and acoe. Default: a few minutes on a loaded
 2-core machine.
 
     python benchmarks/highway_step.py
@@ -25,8 +26,12 @@ import warnings
 import numpy as np
 
 
-def _run(env, actions, seed: int) -> tuple[float, list]:
-    """Seconds spent in ``env.step`` over `actions` (resets untimed) and what the steps returned."""
+def _run(env, actions, seed: int) -> tuple[float, list, float, int]:
+    """Seconds spent in ``env.step`` over `actions`, what the steps returned, and the seconds
+    and number of the resets (the first one included), timed apart."""
+    t0 = time.perf_counter()
+    env.reset(seed=seed)
+    reset_seconds, resets = time.perf_counter() - t0, 1
     seconds, out = 0.0, []
     for a in actions:
         t0 = time.perf_counter()
@@ -35,8 +40,11 @@ def _run(env, actions, seed: int) -> tuple[float, list]:
         out.append((obs, reward, terminated, truncated))
         if terminated or truncated:
             seed += 1
+            t0 = time.perf_counter()
             env.reset(seed=seed)
-    return seconds, out
+            reset_seconds += time.perf_counter() - t0
+            resets += 1
+    return seconds, out, reset_seconds, resets
 
 
 def make_envs(env_id: str) -> dict:
@@ -60,15 +68,16 @@ def measure(env_id: str, steps: int, rounds: int, seed: int) -> dict:
     names = list(envs)
     rng = np.random.default_rng(seed)
     n_actions = envs["stock"].action_space.n
-    seconds = dict.fromkeys(envs, 0.0)
-    ratios = []
+    seconds, reset_seconds = dict.fromkeys(envs, 0.0), dict.fromkeys(envs, 0.0)
+    ratios, resets = [], 0
     for r in range(rounds):
         actions = [int(a) for a in rng.integers(n_actions, size=steps)]
         outs, took = {}, {}
         for k in names[r % 3:] + names[:r % 3]:
-            envs[k].reset(seed=seed + 1000 * r)
-            took[k], outs[k] = _run(envs[k], actions, seed + 1000 * r)
+            took[k], outs[k], reset_took, resets_k = _run(envs[k], actions, seed + 1000 * r)
             seconds[k] += took[k]
+            reset_seconds[k] += reset_took
+        resets += resets_k
         ratios.append(took["stock"] / took["acoe"])
         for other in ("obs", "acoe"):
             for (a, ra, ta, ua), (b, rb, tb, ub) in zip(outs[other], outs["stock"]):
@@ -76,6 +85,7 @@ def measure(env_id: str, steps: int, rounds: int, seed: int) -> dict:
                     raise SystemExit(f"{env_id}: the {other} env differs from highway-env's")
     out = {k: steps * rounds / seconds[k] for k in names}
     out["median_ratio"] = statistics.median(ratios)
+    out["reset_ms"] = {k: 1000 * reset_seconds[k] / resets for k in names}
     return out
 
 
@@ -89,12 +99,13 @@ def main() -> None:
     args = parser.parse_args()
     print("load average (1, 5, 15 min): " + ", ".join(f"{x:.2f}" for x in os.getloadavg()))
     print(f"{'env':<18} {'steps':>6} {'stock steps/s':>14} {'obs steps/s':>12} {'acoe steps/s':>13} "
-          f"{'acoe/stock':>11} {'median/round':>13} {'acoe/obs':>9}")
+          f"{'acoe/stock':>11} {'median/round':>13} {'acoe/obs':>9} {'reset ms stock/acoe':>20}")
     for env_id in args.envs:
         r = measure(env_id, args.steps, args.rounds, args.seed)
         print(f"{env_id:<18} {args.steps * args.rounds:>6} {r['stock']:>14.1f} {r['obs']:>12.1f} "
               f"{r['acoe']:>13.1f} {r['acoe'] / r['stock']:>11.2f} {r['median_ratio']:>13.2f} "
-              f"{r['acoe'] / r['obs']:>9.2f}", flush=True)
+              f"{r['acoe'] / r['obs']:>9.2f} {r['reset_ms']['stock']:>12.1f} /{r['reset_ms']['acoe']:>6.1f}",
+              flush=True)
     print("load average (1, 5, 15 min): " + ", ".join(f"{x:.2f}" for x in os.getloadavg()))
 
 

@@ -14,7 +14,7 @@ Families and what the policy sees (the "policy input", the space attacks perturb
   Kinematics observations and discrete meta-actions, as in the paper; normalized like MuJoCo.
   The Kinematics observation is computed by `acoe.highway_observation` (highway-env's array
   without its pandas frames) and the simulation's hot loops by `acoe.highway_fast`: highway-env's
-  trajectories bit for bit, 2.6–4× more env steps/s.
+  trajectories bit for bit, 2.5–4× more env steps/s.
 
 ``make_vec_env`` builds training and evaluation environments alike; ``policy_input_bounds``
 gives the box the policy input lives in (for attacks), ``eps_presets`` the paper's ε values.

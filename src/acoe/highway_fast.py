@@ -36,9 +36,9 @@ IDM and MDP vehicles at each simulation frame (so vehicles spawned during an epi
 copies and pickles keep them; other envs in the process are untouched. It is pinned to the
 highway-env version it was checked against (`TESTED_VERSION`): with any other version installed
 it warns once and leaves the env as it is. Measured (``benchmarks/highway_step.py``, random
-actions, with the pandas-free observation of `acoe.highway_observation`): 3.5× the env steps/s of
-stock highway-env on highway-fast-v0, 2.6× on merge-v0, 4.1× on roundabout-v0 and 4.0× on
-intersection-v0.
+actions, with the pandas-free observation of `acoe.highway_observation`; ±10% between runs on a
+loaded 2-core machine): 3.8× the env steps/s of stock highway-env on highway-fast-v0, 2.5× on
+merge-v0, 3.9× on roundabout-v0 and 3.5× on intersection-v0.
 """
 
 from __future__ import annotations
