@@ -278,3 +278,16 @@ def test_intersection_conflicts_match():
                 road.__dict__.pop("_acoe_trajectories")
             answers += own
     assert True in answers and None in answers
+
+
+def test_closest_lane_follows_lanes_added_later():
+    """A lane added to the network after its first search is searched too."""
+    from highway_env.road.lane import StraightLane
+    from highway_env.road.road import RoadNetwork
+
+    network = _mid_episode("highway-fast-v0", steps=1).road.network
+    position = np.array([50.0, 40.0])
+    assert network.get_closest_lane_index(position, 0.0) != ("x", "y", 0)
+    network.add_lane("x", "y", StraightLane([0.0, 40.0], [100.0, 40.0]))
+    assert network.get_closest_lane_index(position, 0.0) == ("x", "y", 0) == \
+        RoadNetwork.get_closest_lane_index(network, position, 0.0)
