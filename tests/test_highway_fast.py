@@ -14,9 +14,9 @@ from acoe.envs import PAPER_ENVS, env_info, make_vec_env
 pytestmark = [pytest.mark.filterwarnings("ignore:.*is out of date"),
               pytest.mark.filterwarnings("ignore:.*is not within the observation space")]
 
-#: Episode length per env in the trajectory tests (env steps; the paper envs' own durations are
-#: 30/40/11/13, and random actions mostly crash before).
-DURATION = {"highway-fast-v0": 15, "merge-v0": 15, "roundabout-v0": 11, "intersection-v0": 13}
+#: Episode length cap in the default trajectory tests (env steps; the envs' own durations are
+#: 30/11/13, merge-v0 ends where its road does; random actions mostly crash before).
+DURATION = {"highway-fast-v0": 15, "roundabout-v0": 11, "intersection-v0": 13}
 
 
 def _fast():
@@ -32,7 +32,8 @@ def _pair(env_id, full=False, **config):
     fast = _fast()
     from acoe.highway_observation import use_fast_kinematics
 
-    config = config if full else {"duration": DURATION[env_id], **config}
+    if not full and env_id in DURATION:
+        config = {"duration": DURATION[env_id], **config}
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         a = fast.use_fast_highway(use_fast_kinematics(gym.make(env_id, config=config)))
@@ -40,9 +41,14 @@ def _pair(env_id, full=False, **config):
     return a, b
 
 
+def _stock_class(vehicle) -> str:
+    """The highway-env class a vehicle is (or was switched from)."""
+    return next(c for c in type(vehicle).__mro__ if c.__module__.startswith("highway_env")).__name__
+
+
 def _vehicles(env):
-    """Every vehicle's exact state: position and heading/speed bits, lanes, crash flag."""
-    return [(type(v).__mro__[-3].__name__, v.position.tobytes(), np.float64(v.heading).tobytes(),
+    """Every vehicle's exact state: class, position and heading/speed bits, lanes, crash flag."""
+    return [(_stock_class(v), v.position.tobytes(), np.float64(v.heading).tobytes(),
              np.float64(v.speed).tobytes(), v.lane_index, getattr(v, "target_lane_index", None),
              v.crashed) for v in env.unwrapped.road.vehicles]
 
