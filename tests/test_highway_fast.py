@@ -252,6 +252,18 @@ def test_other_highway_env_versions_run_stock(monkeypatch):
     assert isinstance(env.unwrapped.road, fast._FastRoadMixin)
 
 
+def test_numpy_without_vecdot_runs_stock(monkeypatch):
+    fast = _fast()
+    env = gym.make("highway-fast-v0")
+    monkeypatch.setattr(fast, "_warned", False)
+    monkeypatch.delattr(np, "vecdot")
+    with pytest.warns(RuntimeWarning, match="not numpy < 2"):
+        fast.use_fast_highway(env)
+    monkeypatch.undo()
+    env.reset(seed=0)
+    assert not isinstance(env.unwrapped.road, fast._FastRoadMixin)
+
+
 def test_make_vec_env_uses_it():
     fast = _fast()
     venv = make_vec_env("roundabout-v0", n_envs=1, seed=0, training=False)

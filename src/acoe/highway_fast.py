@@ -35,9 +35,10 @@ subclasses of highway-env's classes defined here as soon as the env makes them (
 IDM and MDP vehicles at each simulation frame (so vehicles spawned during an episode too);
 copies and pickles keep them; other envs in the process are untouched. It is pinned to the
 highway-env version it was checked against (`TESTED_VERSION`): with any other version installed
-it warns once and leaves the env as it is. Measured (``benchmarks/highway_step.py``, random
-actions, with the pandas-free observation of `acoe.highway_observation`; ±10% between runs on a
-loaded 2-core machine): 3.8× the env steps/s of stock highway-env on highway-fast-v0, 2.5× on
+(or numpy < 2, which lacks ``np.vecdot``) it warns once and leaves the env as it is.
+
+Measured (``benchmarks/highway_step.py``, random actions, with the pandas-free observation of
+`acoe.highway_observation`; ±10% between runs on a loaded 2-core machine): 3.8× the env steps/s of stock highway-env on highway-fast-v0, 2.5× on
 merge-v0, 3.9× on roundabout-v0 and 3.5× on intersection-v0.
 """
 
@@ -652,10 +653,11 @@ def use_fast_highway(env: Any) -> Any:
     `TESTED_VERSION` installed, warns once and leaves `env` as it is."""
     global _warned
     version = installed_version()
-    if version != TESTED_VERSION:
+    if version != TESTED_VERSION or not hasattr(np, "vecdot"):
         if not _warned:
+            found = f"the installed {version}" if version != TESTED_VERSION else "numpy < 2"
             warnings.warn(f"acoe's fast highway simulation is checked against highway-env "
-                          f"{TESTED_VERSION}, not the installed {version}: running highway-env's own",
+                          f"{TESTED_VERSION} and numpy 2, not {found}: running highway-env's own",
                           RuntimeWarning, stacklevel=2)
             _warned = True
         return env
