@@ -38,8 +38,9 @@ highway-env version it was checked against (`TESTED_VERSION`): with any other ve
 (or numpy < 2, which lacks ``np.vecdot``) it warns once and leaves the env as it is.
 
 Measured (``benchmarks/highway_step.py``, random actions, with the pandas-free observation of
-`acoe.highway_observation`; ±10% between runs on a loaded 2-core machine): 3.8× the env steps/s of stock highway-env on highway-fast-v0, 2.5× on
-merge-v0, 3.9× on roundabout-v0 and 3.5× on intersection-v0.
+`acoe.highway_observation`; ±10% between runs on a loaded 2-core machine): 3.8× the env steps/s
+of stock highway-env on highway-fast-v0, 2.5× on merge-v0, 3.9× on roundabout-v0 and 3.5× on
+intersection-v0.
 """
 
 from __future__ import annotations
