@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from acoe.errors import AcoeError
+from acoe.errors import AcoeError, AcoeWarning
 from acoe.experiments import load_spec, preset_names, run_grid
 from acoe.experiments.cells import build_cells, registered
 from acoe.experiments.spec import parse_spec
@@ -321,7 +321,8 @@ def test_a_grid_shares_the_cells_of_another_by_key_and_reads_them_where_they_are
     import shutil
 
     spec, root, _ = local_grid
-    shutil.copy(root / "g.db", tmp_path / "g.db")  # the fixture's runs are read where they are
+    shutil.copytree(root, tmp_path / "r")  # a copy of the fixture's results folder: database and runs
+    root, tmp_path = tmp_path / "r", tmp_path / "r"
     other = parse_spec({**TINY, "name": "tiny-b", "methods": TINY["methods"][:1],
                         "evaluation": {**TINY["evaluation"], "attacks": ["none", "random"]}}, "tiny-b")
     cells = build_cells(other, (tmp_path / "bench").resolve())
@@ -339,6 +340,61 @@ def test_a_grid_shares_the_cells_of_another_by_key_and_reads_them_where_they_are
     res = collect(other, tmp_path / "g.db", tmp_path / "bench")
     assert sorted(res.run_paths[("CartPole-v1", "PPO")]) == sorted(c["path"] for c in trains)
     assert {k[2] for k in res.scores} == {"none", "random"} and all(len(v) == 2 for v in res.scores.values())
+
+
+def _same_scores(a, b) -> bool:
+    return a.keys() == b.keys() and all(
+        a[k].keys() == b[k].keys() and all(np.array_equal(a[k][s], b[k][s]) for s in a[k]) for k in a)
+
+
+def test_a_results_folder_copied_elsewhere_reports_the_same_numbers(local_grid, tmp_path, cli):
+    import shutil
+    import warnings
+
+    import yaml
+
+    spec, root, _ = local_grid
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # every run directory is found, inside the results folder
+        before = collect(spec, root / "g.db", root / "bench")
+    first, second = tmp_path / "first", tmp_path / "elsewhere" / "second"
+    shutil.copytree(root, first)
+    shutil.copytree(first, second)
+    shutil.rmtree(first)  # the folder the copy was made from is gone
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        after = collect(spec, second / "g.db", second / "bench")
+    assert after.status == before.status == {"done": 12} and len(after.scores) == 4
+    assert _same_scores(after.scores, before.scores) and to_markdown(after) == to_markdown(before)
+    here = str(second.resolve())
+    assert all(p.startswith(here) for v in after.run_paths.values() for p in v)
+    assert {k: sorted(v) for k, v in after.run_paths.items()} == {
+        k: sorted(p.replace(str(root.resolve()), here) for p in v) for k, v in before.run_paths.items()}
+    (tmp_path / "tiny.yaml").write_text(yaml.safe_dump(TINY))
+    code, out, err = cli("report", "--preset", str(tmp_path / "tiny.yaml"), "--db", str(second / "g.db"),
+                         "--out", str(second / "bench"), "--format", "md")
+    assert code == 0 and "warning" not in err, err
+    report = second / "bench" / "tiny" / "report"
+    assert (report / "results.md").read_text() == to_markdown(before)
+    assert "training-cartpole-v1.png" in {p.name for p in (report / "plots").iterdir()}  # every run's curve.csv
+
+
+def test_a_report_names_the_runs_whose_directory_is_missing(local_grid, tmp_path):
+    import shutil
+
+    from acoe.errors import AcoeWarning
+
+    spec, root, _ = local_grid
+    shutil.copytree(root, tmp_path / "r")
+    before = collect(spec, tmp_path / "r" / "g.db", tmp_path / "r" / "bench")
+    gone = before.run_paths[("CartPole-v1", "PPO")][0]
+    shutil.rmtree(gone)
+    with pytest.warns(AcoeWarning, match="1 run directory not found") as caught:
+        res = collect(spec, tmp_path / "r" / "g.db", tmp_path / "r" / "bench")
+    assert res.missing_runs == [gone] and gone in str(caught[0].message) and not res.outside_runs
+    assert _same_scores(res.scores, before.scores)  # its evaluations stay in the tables
+    write_report(res, tmp_path / "report")
+    assert gone in (tmp_path / "report" / "report.md").read_text()
 
 
 def test_killed_grid_resumes_with_one_row_per_cell(local_grid, tmp_path):
@@ -625,13 +681,19 @@ def test_a_grid_evaluates_existing_runs_without_training_them(cartpole_run, tmp_
     cells = build_cells(spec, tmp_path / "bench")
     assert [c["kind"] for c in cells] == ["train", "eval"]  # one run for two seeds: seed 0 only
     assert cells[0]["existing"] and cells[0]["path"] == str(mine.resolve())
-    outcome = run_grid(spec, tmp_path / "g.db", tmp_path / "bench", progress=False, log=lambda line: None)
+    db = tmp_path / "res" / "g.db"  # its results folder does not hold the run: the report says so
+    outcome = run_grid(spec, db, tmp_path / "bench", progress=False, log=lambda line: None)
     assert outcome.done == 2 and not outcome.failed
-    res = collect(spec, tmp_path / "g.db", tmp_path / "bench")
+    with pytest.warns(AcoeWarning, match=f"1 run directory is read from outside the results folder "
+                                         f"{tmp_path.resolve() / 'res'}: {mine.resolve()}"):
+        res = collect(spec, db, tmp_path / "bench")
+    assert res.outside_runs == [str(mine.resolve())] and not res.missing_runs
+    with ResultsDB(db) as store:
+        assert [r["path"] for r in store.runs()] == [str(mine.resolve())]  # outside: stored absolute
     (scores,) = res.scores.values()
     assert list(scores) == [0] and len(scores[0]) == 2
     assert not (mine / "checkpoints" / "step-000000004096").exists()  # not trained further
-    assert not (set(p.name for p in tmp_path.iterdir()) - set(before) - {"bench", "g.db", "g.db-wal", "g.db-shm"})
+    assert not (set(p.name for p in tmp_path.iterdir()) - set(before) - {"bench", "res"})
     with pytest.raises(AcoeError, match="runs of one method|is a CartPole-v1 run|not one of the grid's envs"):
         parse_spec({**data, "methods": [{"name": "Mine", "runs": {"Acrobot-v1": [str(mine)]}}]}, "tiny")
     with pytest.raises(AcoeError, match="3 runs for 2 seeds"):
@@ -679,6 +741,8 @@ def test_a_method_from_another_rows_runs_wraps_them_and_trains_nothing(tmp_path)
     assert outcome.done == 3 and not outcome.failed
     a, b = load(ppo["path"]), load(carrl["path"])
     assert b.run.meta["wrapped_uid"] == a.run.uid and b.config.hp.carrl_eps == 0.02
+    # run.json names the wrapped run relative to its own directory
+    assert b.run.meta["wrapped_from"] == f"../{Path(ppo['path']).name}" and b.run.wrapped_from == Path(ppo["path"])
     assert b.config.steps == a.config.steps and b.config.hp.n_steps == 128  # the PPO run's settings
     pa, pb = a.model.policy.state_dict(), b.model.policy.state_dict()
     assert pa.keys() == pb.keys() and all(torch.equal(pa[k], pb[k]) for k in pa)
@@ -720,3 +784,25 @@ def test_threads_reach_every_worker(tmp_path, monkeypatch):
         assert seen == [expected]
     with pytest.raises(AcoeError, match="--threads must be at least 1, got 0"):
         runner.LocalPool(2, 0)
+
+
+def test_an_adversary_names_its_victim_relative_to_itself(cartpole_run, tmp_path):
+    """adversary.json's victim_path is relative to the adversary's directory; an absolute one
+    from older files that no longer exists is found where the same layout is, near the adversary."""
+    import json
+    import shutil
+
+    import acoe
+    from acoe.attacks.learned import load_adversary_meta, train_adversary
+
+    results = tmp_path / "results"
+    shutil.copytree(cartpole_run, results / "bench" / "run")
+    adv = train_adversary(acoe.load(results / "bench" / "run"), "rs", 64, results / "bench" / "adversaries" / "a",
+                          eps=0.1, progress=False)
+    assert json.loads((adv / "adversary.json").read_text())["victim_path"] == "../../run"
+    results.rename(tmp_path / "moved")
+    adv = tmp_path / "moved" / "bench" / "adversaries" / "a"
+    assert load_adversary_meta(adv, "rs")["victim_path"] == str(tmp_path / "moved" / "bench" / "run")
+    meta = json.loads((adv / "adversary.json").read_text())
+    (adv / "adversary.json").write_text(json.dumps({**meta, "victim_path": "/gone/results/bench/run"}))
+    assert load_adversary_meta(adv, "rs")["victim_path"] == str(tmp_path / "moved" / "bench" / "run")

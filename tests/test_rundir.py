@@ -212,3 +212,31 @@ def test_run_json_fields_of_the_wrong_type_are_refused(cartpole_run, tmp_path, k
     (run / "run.json").write_text(json.dumps(meta))
     with pytest.raises(AcoeError, match=rf"run.json is corrupt: '{key}'"):
         RunDir.open(run)
+
+
+def test_only_the_newest_checkpoint_is_left_to_version_control(tmp_path):
+    """checkpoints/.gitignore names the newest checkpoint after each save: git sees it (model,
+    optimizer state and all) and not the older ones, which stay on disk."""
+    import subprocess
+
+    from acoe.config import resolve_config
+
+    class Model:
+        def save(self, path):
+            with open(path, "wb") as fh:
+                fh.write(b"weights")
+
+    subprocess.run(["git", "init", "-q", str(tmp_path)], check=True)
+    run = RunDir.create(tmp_path / "r", resolve_config("CartPole-v1", "ppo"))
+    for steps in (64, 128, 192):
+        run.save_checkpoint(Model(), steps, keep=3)
+    assert [p.name for p in run.checkpoint_dirs()] == ["step-000000000064", "step-000000000128", "step-000000000192"]
+    assert (run.path / "checkpoints" / ".gitignore").read_text().splitlines()[1:] == [
+        "/*", "!/.gitignore", "!/step-000000000192/"]
+    seen = subprocess.run(["git", "-C", str(tmp_path), "status", "--porcelain", "--untracked-files=all"],
+                          capture_output=True, text=True, check=True).stdout.split()
+    assert sorted(p for p in seen if p != "??") == ["r/checkpoints/.gitignore",
+                                                    "r/checkpoints/step-000000000192/manifest.json",
+                                                    "r/checkpoints/step-000000000192/model.zip",
+                                                    "r/config.yaml", "r/run.json"]
+    assert run.latest_checkpoint().steps == 192

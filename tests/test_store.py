@@ -1,5 +1,6 @@
 import multiprocessing as mp
 import sqlite3
+from pathlib import Path
 
 import pytest
 
@@ -128,7 +129,7 @@ def test_a_version_1_database_is_migrated_keeping_its_rows(tmp_path):
     conn.commit()
     conn.close()
     with ResultsDB(path) as db:
-        assert db.schema_version == SCHEMA_VERSION == 4
+        assert db.schema_version == SCHEMA_VERSION == 5
         (ev,) = db.evaluations()
         assert ev["mean_return"] == 5.0 and ev["cell_key"] is None and ev["eps_units"] == "policy"
         db.register_cells("g", [("eval-1", "eval", {"attack": "none"})])
@@ -157,3 +158,106 @@ def test_an_interrupt_after_commit_stays_an_interrupt(tmp_path):
         with pytest.raises(KeyboardInterrupt):
             db._write(commit_then_interrupt)
         assert not db.conn.in_transaction
+
+
+# -- stored paths (schema 5) ------------------------------------------------------------------
+def _v4_database(path):
+    """An empty database at schema version 4, as acoe wrote before paths were relative."""
+    from acoe.store import MIGRATIONS
+
+    conn = sqlite3.connect(path)
+    for v in range(1, 5):
+        conn.executescript(MIGRATIONS[v])
+    conn.execute("PRAGMA user_version = 4")
+    conn.commit()
+    return conn
+
+
+def test_a_version_4_database_gets_relative_paths_that_still_resolve(tmp_path):
+    import json
+
+    results = tmp_path / "results"
+    run_a, adv_a = results / "bench" / "g" / "run-a", results / "bench" / "g" / "adversaries" / "adv-a"
+    run_b = results / "bench" / "g" / "run-b"     # recorded at an old place that is gone
+    run_c = tmp_path / "elsewhere" / "run-c"      # outside the results folder: stays absolute
+    for d in (run_a, adv_a, run_b, run_c):
+        d.mkdir(parents=True)
+    gone = tmp_path / "gone" / "results" / "bench" / "g" / "run-b"
+    conn = _v4_database(results / "r.db")
+    for uid, path in (("a", run_a), ("b", gone), ("c", run_c), ("d", "/nowhere/run-d")):
+        conn.execute("INSERT INTO runs (uid, name, path, env, algo, seed, steps, status, created_at, updated_at) "
+                     "VALUES (?, ?, ?, 'Hopper-v5', 'ppo', 0, 100, 'finished', 0, 0)", (uid, uid, str(path)))
+    conn.execute("INSERT INTO cells (key, grid, kind, spec, status, result) VALUES ('train-a', 'g', 'train', ?, "
+                 "'done', ?)", (json.dumps({"path": str(run_a), "seed": 0}), json.dumps({"path": str(run_a)})))
+    conn.execute("INSERT INTO cells (key, grid, kind, spec, status, result) VALUES ('adversary-a', 'g', "
+                 "'adversary', ?, 'done', ?)", (json.dumps({"path": str(adv_a)}),
+                                                json.dumps({"path": str(adv_a), "eps": 0.075})))
+    conn.execute("INSERT INTO cells (key, grid, kind, spec) VALUES ('eval-a', 'g', 'eval', ?)",
+                 (json.dumps({"attack": "paad", "train": "train-a"}),))
+    params = {"level": 5, "path": str(adv_a), "adversary": {"kind": "paad", "victim_path": str(gone)}}
+    conn.execute("INSERT INTO evaluations (run_uid, attack, attack_params, seed, episodes, deterministic, "
+                 "mean_return, std_return, mean_length, created_at, cell_key) VALUES ('a', 'paad', ?, 0, 1, 1, "
+                 "5.0, 0.0, 10, 0, 'eval-a')", (json.dumps(params),))
+    conn.commit()
+    conn.close()
+
+    with ResultsDB(results / "r.db") as db:
+        assert db.schema_version == SCHEMA_VERSION == 5
+        raw = {r["uid"]: r["path"] for r in db.runs()}
+        assert raw == {"a": "bench/g/run-a", "b": "bench/g/run-b", "c": str(run_c), "d": "/nowhere/run-d"}
+        assert {r["uid"]: db.run_path(r) for r in db.runs()} == {
+            "a": run_a, "b": run_b, "c": run_c, "d": Path("/nowhere/run-d")}
+        train, adv, ev = db.cell("train-a"), db.cell("adversary-a"), db.evaluations()[0]
+        assert json.loads(train["spec"]) == {"path": "bench/g/run-a", "seed": 0}
+        assert json.loads(adv["result"]) == {"path": "bench/g/adversaries/adv-a", "eps": 0.075}
+        assert json.loads(db.cell("eval-a")["spec"]) == {"attack": "paad", "train": "train-a"}  # no path: as it was
+        assert json.loads(ev["attack_params"]) == {"level": 5, "path": "bench/g/adversaries/adv-a",
+                                                   "adversary": {"kind": "paad", "victim_path": "bench/g/run-b"}}
+        assert db.cell_spec(train)["path"] == db.cell_result(train)["path"] == str(run_a)
+        assert db.cell_result(adv) == {"path": str(adv_a), "eps": 0.075}
+        assert db.attack_params(ev) == {"level": 5, "path": str(adv_a),
+                                        "adversary": {"kind": "paad", "victim_path": str(run_b)}}
+
+
+def test_paths_are_written_relative_to_the_results_folder(tmp_path):
+    import json
+
+    results = tmp_path / "results"
+    inside, outside = results / "bench" / "run", tmp_path / "other" / "run"
+    with ResultsDB(results / "r.db") as db:
+        db.upsert_run(META, inside, {})
+        db.upsert_run({**META, "uid": "run-b"}, outside, {})
+        db.register_cells("g", [("train-1", "train", {"path": str(inside)})])
+        db.finish_cell("train-1", run_uid="run-a", result={"path": str(inside), "steps": 5}, evaluations=[
+            {"run_uid": "run-a", "seed": 0, "episodes": [Episode(1.0, 1)], "attack": "paad",
+             "attack_params": {"path": str(results / "adv"), "adversary": {"victim_path": str(inside)}}}])
+        assert {r["uid"]: r["path"] for r in db.runs()} == {"run-a": "bench/run", "run-b": str(outside)}
+        row = db.cell("train-1")
+        assert json.loads(row["spec"])["path"] == json.loads(row["result"])["path"] == "bench/run"
+        (ev,) = db.evaluations()
+        assert json.loads(ev["attack_params"]) == {"path": "adv", "adversary": {"victim_path": "bench/run"}}
+    moved = tmp_path / "moved"  # the whole results folder elsewhere: its paths come along
+    results.rename(moved)
+    with ResultsDB(moved / "r.db") as db:
+        assert db.cell_result(db.cell("train-1"))["path"] == str(moved / "bench" / "run")
+        assert db.attack_params(db.evaluations()[0])["adversary"]["victim_path"] == str(moved / "bench" / "run")
+
+
+def test_resolving_a_stored_path_hand_cases(tmp_path):
+    from acoe.paths import resolve, stored
+
+    base = tmp_path / "results"
+    (base / "bench" / "g" / "run").mkdir(parents=True)
+    (tmp_path / "elsewhere").mkdir()
+    assert stored(base / "bench" / "g" / "run", base) == "bench/g/run"
+    assert stored(tmp_path / "elsewhere", base) == str(tmp_path / "elsewhere")
+    assert stored(tmp_path / "elsewhere", base / "bench", inside_only=False) == "../../elsewhere"
+    assert resolve("bench/g/run", base) == base / "bench" / "g" / "run"
+    assert resolve("../elsewhere", base) == tmp_path / "elsewhere"
+    assert resolve(str(tmp_path / "elsewhere"), base) == tmp_path / "elsewhere"  # exists: as it is
+    assert resolve("/old/results/bench/g/run", base) == base / "bench" / "g" / "run"  # the longest tail found
+    assert resolve("/old/results/bench/g/missing", base) == Path("/old/results/bench/g/missing")
+    # a run directory's own paths: also under the ancestors of its directory
+    adv = base / "bench" / "g" / "adversaries" / "adv"
+    assert resolve("/old/results/bench/g/run", adv, search_up=True) == base / "bench" / "g" / "run"
+    assert resolve("/old/results/bench/g/run", adv) == Path("/old/results/bench/g/run")  # only under `base`

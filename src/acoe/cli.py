@@ -119,7 +119,7 @@ def train(
             raise AcoeError("--from wraps a trained run with its saved config; pass only --from RUN --algo NAME "
                             "(and optionally --set of the method's own keys, --out, --device)")
         result = wrap(from_, algo, parse_set(set_), out, device=device, on_checkpoint=hook)
-        console.print(f"wrapped {result.run.meta['wrapped_from']} ({result.run.meta['steps_done']} steps) as "
+        console.print(f"wrapped {result.run.wrapped_from} ({result.run.meta['steps_done']} steps) as "
                       f"{algo} → {result.run.path}")
         return
     if resume is not None:

@@ -5,12 +5,14 @@ Layout of one run::
     RUN/
       run.json                  identity: uid, env, family, algo, seed, target steps, status,
                                 steps done, package version, git revision, the versions of
-                                the packages that decide the numbers (refreshed on resume), times
+                                the packages that decide the numbers (refreshed on resume), times;
+                                a wrap's `wrapped_from`, relative to this directory (`acoe.paths`)
       config.yaml               the fully resolved configuration (flat keys)
       curve.csv                 training curve: one row per finished training episode
       tb/                       TensorBoard logs
       train.lock                flock-ed by the process training it (names its host and pid)
       checkpoints/
+        .gitignore              leaves all but the newest checkpoint out of version control
         step-000000050000/      one complete checkpoint, renamed into place atomically
           model.zip             SB3 weights and optimizer state
           vecnormalize.pkl      observation/reward normalization statistics (if used)
@@ -47,6 +49,7 @@ from .config import TrainConfig, config_from_dict
 from .envs import env_info
 from .errors import AcoeError, check_creatable
 from .locks import FileLock, holder
+from .paths import resolve
 from .threads import provenance
 
 RUN_FILE = "run.json"
@@ -312,6 +315,16 @@ class RunDir:
         self.meta["updated_at"] = time.time()
         atomic_write_text(self.path / RUN_FILE, json.dumps(self.meta, indent=2) + "\n")
 
+    def resolve(self, value: str | Path) -> Path:
+        """A path run.json names (stored relative to this run's directory; see `acoe.paths`)."""
+        return resolve(value, self.path, search_up=True)
+
+    @property
+    def wrapped_from(self) -> Path | None:
+        """The directory of the run this decision-time run wraps (None if it wraps none)."""
+        value = self.meta.get("wrapped_from")
+        return self.resolve(value) if value else None
+
     @property
     def tensorboard_dir(self) -> Path:
         return self.path / "tb"
@@ -357,6 +370,7 @@ class RunDir:
             raise
         for old in self.checkpoint_dirs()[:-keep]:
             shutil.rmtree(old, ignore_errors=True)
+        write_checkpoint_ignore(root, self.checkpoint_dirs()[-1].name)
         return Checkpoint(final, steps)
 
     def latest_checkpoint(self) -> Checkpoint:
@@ -390,6 +404,20 @@ class RunDir:
         root = self.path / CHECKPOINTS
         for p in root.glob(".tmp-*"):
             shutil.rmtree(p, ignore_errors=True)
+
+
+CHECKPOINT_IGNORE = ".gitignore"
+
+
+def write_checkpoint_ignore(root: Path, newest: str) -> None:
+    """Write `root`/.gitignore (`root` a run's checkpoints folder) so that git tracks only the
+    checkpoint `newest` (and this file): a run committed with its results carries its last
+    checkpoint, optimizer state included, while the older ones stay on this disk, untracked."""
+    text = ("# only the newest checkpoint is version-controlled; older ones stay local\n"
+            f"/*\n!/{CHECKPOINT_IGNORE}\n!/{newest}/\n")
+    f = root / CHECKPOINT_IGNORE
+    if not f.is_file() or f.read_text() != text:
+        atomic_write_text(f, text)
 
 
 def verify_checkpoint(path: Path) -> Checkpoint:

@@ -37,6 +37,16 @@ episodes, seed), written by upsert (recording the same certification again repla
 
 (`cells.kind` gains ``certify``.) `acr` (discrete actions) is the fraction of states whose greedy
 action is certified; widths (continuous) are in action units, KL bounds in nats.
+
+Version 5 changes no table: it stores every path relative to the results folder, the folder
+holding the database file (`acoe.paths`), so the folder can be copied or cloned elsewhere and
+still read. The paths are ``runs.path``, the ``path`` of a cell's spec and result JSON, and an
+evaluation's ``attack_params`` ``path`` (a learned adversary's directory) and
+``adversary.victim_path``. A path outside the results folder stays absolute. The migration
+rewrites the absolute paths of older rows that lie in the results folder, or whose layout exists
+there (``/old/results/bench/g/run`` → ``bench/g/run`` where that exists); on read, a relative
+path is joined to the results folder and an absolute one that no longer exists is looked for
+there the same way.
 """
 
 from __future__ import annotations
@@ -52,11 +62,47 @@ from typing import Any
 
 from . import __version__
 from .errors import AcoeError, check_creatable
+from .paths import relocated, resolve, stored
 
 DEFAULT_DB = Path("runs") / "acoe.db"
-SCHEMA_VERSION = 4
+SCHEMA_VERSION = 5
 
-MIGRATIONS: dict[int, str] = {
+
+def _param_paths(params: dict[str, Any], fn) -> dict[str, Any]:
+    """`params` (an evaluation's attack parameters) with `fn` applied to the paths they name: a
+    learned adversary's ``path`` and its ``adversary.victim_path``."""
+    out = dict(params)
+    if isinstance(out.get("path"), str) and out["path"]:
+        out["path"] = fn(out["path"])
+    adv = out.get("adversary")
+    if isinstance(adv, dict) and isinstance(adv.get("victim_path"), str) and adv["victim_path"]:
+        out["adversary"] = {**adv, "victim_path": fn(adv["victim_path"])}
+    return out
+
+
+def _with_path(data: dict[str, Any], fn) -> dict[str, Any]:
+    """A cell's spec or result dict with `fn` applied to its ``path`` (if it has one)."""
+    return {**data, "path": fn(data["path"])} if isinstance(data.get("path"), str) and data["path"] else data
+
+
+def _relative_paths(conn: sqlite3.Connection, root: Path) -> None:
+    """Migration 5: rewrite the stored paths relative to the results folder `root` where they
+    lie in it or their layout exists there (`paths.relocated`); others stay as they are."""
+    fix = lambda value: relocated(value, root)  # noqa: E731
+    for uid, path in conn.execute("SELECT uid, path FROM runs").fetchall():
+        conn.execute("UPDATE runs SET path = ? WHERE uid = ?", (fix(path), uid))
+    for key, spec, result in conn.execute("SELECT key, spec, result FROM cells").fetchall():
+        spec2 = json.dumps(_with_path(json.loads(spec), fix), sort_keys=True)
+        result2 = None if result is None else json.dumps(_with_path(json.loads(result), fix), sort_keys=True)
+        if spec2 != spec or result2 != result:
+            conn.execute("UPDATE cells SET spec = ?, result = ? WHERE key = ?", (spec2, result2, key))
+    for eid, params in conn.execute("SELECT id, attack_params FROM evaluations").fetchall():
+        params2 = json.dumps(_param_paths(json.loads(params), fix), sort_keys=True)
+        if params2 != params:
+            conn.execute("UPDATE evaluations SET attack_params = ? WHERE id = ?", (params2, eid))
+
+
+MIGRATIONS: dict[int, Any] = {
     1: """
     CREATE TABLE runs (
         uid TEXT PRIMARY KEY,
@@ -147,6 +193,7 @@ MIGRATIONS: dict[int, str] = {
     CREATE INDEX certifications_run ON certifications(run_uid);
     CREATE INDEX certifications_cell ON certifications(cell_key);
     """,
+    5: _relative_paths,
 }
 CERT_KINDS = ("discrete", "continuous")
 #: what a certification row stores per kind (the others stay NULL)
@@ -234,10 +281,43 @@ class ResultsDB:
             raise AcoeError(f"results database {self.path} has schema version {version}, "
                             f"newer than this acoe ({SCHEMA_VERSION}); upgrade acoe")
         for v in range(version + 1, SCHEMA_VERSION + 1):
-            for statement in MIGRATIONS[v].split(";"):
-                if statement.strip():
-                    conn.execute(statement)
+            if callable(MIGRATIONS[v]):  # a migration of the rows, not of the schema
+                MIGRATIONS[v](conn, self.root)
+            else:
+                for statement in MIGRATIONS[v].split(";"):
+                    if statement.strip():
+                        conn.execute(statement)
             conn.execute(f"PRAGMA user_version = {v}")
+
+    # -- paths --------------------------------------------------------------------------
+    @property
+    def root(self) -> Path:
+        """The results folder: the folder holding the database, which its paths are relative to."""
+        return self.path.resolve().parent
+
+    def stored_path(self, path: str | Path) -> str:
+        """`path` as the database stores it: relative to `root` if it lies there, else absolute."""
+        return stored(path, self.root)
+
+    def resolve(self, value: str | Path) -> Path:
+        """The path a stored `value` names (see `acoe.paths.resolve`)."""
+        return resolve(value, self.root)
+
+    def cell_spec(self, row: sqlite3.Row) -> dict[str, Any]:
+        """A cell row's spec, its ``path`` resolved."""
+        return _with_path(json.loads(row["spec"]), lambda v: str(self.resolve(v)))
+
+    def cell_result(self, row: sqlite3.Row) -> dict[str, Any]:
+        """A cell row's result (``{}`` if none), its ``path`` resolved."""
+        return _with_path(json.loads(row["result"] or "{}"), lambda v: str(self.resolve(v)))
+
+    def run_path(self, row: sqlite3.Row) -> Path:
+        """A run row's directory, resolved."""
+        return self.resolve(row["path"])
+
+    def attack_params(self, row: sqlite3.Row) -> dict[str, Any]:
+        """An evaluation row's attack parameters, the paths they name resolved."""
+        return _param_paths(json.loads(row["attack_params"]), lambda v: str(self.resolve(v)))
 
     def _write(self, fn):
         """Run `fn(conn)` in one immediate transaction; returns its result."""
@@ -256,7 +336,7 @@ class ResultsDB:
     # -- writes -------------------------------------------------------------------------
     def upsert_run(self, meta: dict[str, Any], path: str | Path, config: dict[str, Any]) -> None:
         """Insert or update a run from its run.json `meta` and resolved `config`."""
-        row = (meta["uid"], meta.get("name", Path(path).name), str(Path(path).resolve()),
+        row = (meta["uid"], meta.get("name", Path(path).name), self.stored_path(path),
                meta["env"], meta.get("family"), meta["algo"], int(meta["seed"]),
                int(meta["steps"]), int(meta["steps_done"]), meta["status"],
                json.dumps(config, sort_keys=True), meta.get("package_version"),
@@ -316,7 +396,8 @@ class ResultsDB:
             """INSERT INTO evaluations (run_uid, attack, attack_params, eps, seed, episodes,
                    deterministic, mean_return, std_return, mean_length, package_version,
                    created_at, cell_key, eps_units) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)""",
-            (run_uid, attack, json.dumps(attack_params or {}, sort_keys=True), float(eps),
+            (run_uid, attack, json.dumps(_param_paths(attack_params or {}, self.stored_path), sort_keys=True),
+             float(eps),
              int(seed), len(episodes), int(bool(deterministic)), mean, std, mean_len,
              __version__, time.time(), cell_key, eps_units))
         eval_id = int(cur.lastrowid)
@@ -397,7 +478,8 @@ class ResultsDB:
         """Add (key, kind, spec) cells of `grid` that are not there yet (existing ones keep their status)."""
         self._write(lambda c: c.executemany(
             "INSERT OR IGNORE INTO cells (key, grid, kind, spec) VALUES (?, ?, ?, ?)",
-            [(k, grid, kind, json.dumps(spec, sort_keys=True)) for k, kind, spec in cells]))
+            [(k, grid, kind, json.dumps(_with_path(spec, self.stored_path), sort_keys=True))
+             for k, kind, spec in cells]))
 
     def cell(self, key: str) -> sqlite3.Row | None:
         return self.conn.execute("SELECT * FROM cells WHERE key = ?", (key,)).fetchone()
@@ -456,7 +538,8 @@ class ResultsDB:
                    for e in evaluations]
             ids += [self._upsert_certification(c, {**r, "cell_key": key}) for r in certifications]
             c.execute("UPDATE cells SET status = 'done', run_uid = ?, result = ?, finished_at = ?, error = NULL "
-                      "WHERE key = ?", (run_uid, json.dumps(result or {}, sort_keys=True), time.time(), key))
+                      "WHERE key = ?", (run_uid, json.dumps(_with_path(result or {}, self.stored_path), sort_keys=True),
+                                        time.time(), key))
             return ids
 
         return self._write(write)

@@ -29,6 +29,7 @@ from .algorithms import get_algo
 from .config import MAX_SEED, TrainConfig, check_device
 from .envs import make_vec_env
 from .errors import AcoeError, AcoeWarning
+from .paths import stored
 from .rundir import RunDir, atomic_write_text, check_new_run_dir, default_run_name, package_versions
 from .threads import NUMERIC_PROVENANCE, provenance
 
@@ -458,7 +459,7 @@ def wrap(source: str | Path, algo: str, overrides: dict[str, Any] | None = None,
         run.save_checkpoint(model, steps, normalizer=model.get_vec_normalize_env(), keep=cfg.keep_checkpoints)
         if src.curve_path.exists():
             atomic_write_text(run.curve_path, src.curve_path.read_text())
-        run.save_meta(status="finished", steps_done=steps, wrapped_from=str(Path(source).resolve()),
+        run.save_meta(status="finished", steps_done=steps, wrapped_from=stored(source, run.path, inside_only=False),
                       wrapped_uid=src.uid, versions=package_versions())
     venv.close()
     if on_checkpoint is not None:

@@ -13,7 +13,7 @@
   Q(s, π(s̃)) by PGD.
 
 `train_adversary` writes an adversary directory: ``adversary.json`` (kind, victim uid and
-path, observation and action shapes, ε and its units, steps), ``model.zip`` (the final model)
+path — relative to the adversary's directory, see `acoe.paths` —, observation and action shapes, ε and its units, steps), ``model.zip`` (the final model)
 and ``levels/level-K/model.zip`` for K = 1..5, saved at 20%, 40%, ... of training (the paper's
 levels of attacker optimality); ``optimal`` and ``paad`` also write ``curve.csv``, the victim's
 return in each episode of the adversary's training (rewritten at each level). Loading one
@@ -40,6 +40,7 @@ import torch.nn.functional as F
 
 from ..ascent import signed_ascent
 from ..errors import AcoeError
+from ..paths import resolve, stored
 from ..rundir import atomic_write_text
 from ..threat import check_eps, check_units
 from .base import ATTACKS, Attack, register
@@ -294,7 +295,7 @@ def train_adversary(agent, kind: str, steps: int, out: Path, eps: float, seed: i
         raise AcoeError(f"output directory {out} exists and is not empty")
     victim = agent.victim()
     meta = {"kind": kind, "victim_uid": agent.run.uid if agent.run else None,
-            "victim_path": str(agent.run.path.resolve()) if agent.run else None,
+            "victim_path": stored(agent.run.path, out, inside_only=False) if agent.run else None,
             "victim_env": agent.env_id, "obs_shape": list(agent.model.observation_space.shape),
             "action_shape": list(director_shape(victim)), "eps": eps, "eps_units": units, "steps": steps, "seed": seed,
             "created_at": time.time()}
@@ -368,6 +369,8 @@ def load_adversary_meta(path: str | Path, kind: str) -> dict:
         raise AcoeError(f"{p / META} is corrupt (not valid JSON)") from None
     if meta.get("kind") != kind:
         raise AcoeError(f"{p} holds a '{meta.get('kind')}' adversary, not '{kind}'")
+    if meta.get("victim_path"):  # stored relative to the adversary's directory: resolved here
+        meta["victim_path"] = str(resolve(meta["victim_path"], p, search_up=True))
     return meta
 
 

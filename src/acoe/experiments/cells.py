@@ -160,7 +160,7 @@ def registered(db, cells: list[dict[str, Any]]) -> dict[str, Any]:
     for c in cells:
         row = rows.get(c["key"])
         if row is not None and row["grid"] != c["grid"] and "path" in c:
-            c["path"] = json.loads(row["spec"]).get("path", c["path"])
+            c["path"] = db.cell_spec(row).get("path", c["path"])
     return rows
 
 
@@ -304,10 +304,11 @@ def _train(cell: dict[str, Any], db) -> None:
 
 
 def _dependency(db, key: str, what: str) -> dict[str, Any]:
+    """The result of the done cell `key`, its ``path`` resolved against the results folder."""
     row = db.cell(key)
     if row is None or row["status"] != "done":
         raise AcoeError(f"its {what} cell {key} is not done ({row['status'] if row else 'missing'})")
-    return json.loads(row["result"] or "{}")
+    return db.cell_result(row)
 
 
 def _adversary(cell: dict[str, Any], db) -> None:

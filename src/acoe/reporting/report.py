@@ -28,6 +28,14 @@ FORMATS = ("md", "tex", "csv")
 EXPORTS = ("rliable",)
 
 
+def missing_note(res: Results) -> str:
+    """A sentence naming the runs whose directory was not found ('' if none)."""
+    if not res.missing_runs:
+        return ""
+    return (f"Training curves leave out {len(res.missing_runs)} run(s) whose directory was not found: "
+            + ", ".join(res.missing_runs) + ".")
+
+
 def write_tables(res: Results, out: Path, formats: tuple[str, ...] = FORMATS) -> list[Path]:
     """results.{md,tex,csv} and robust.{md,tex,csv} in `out`."""
     out.mkdir(parents=True, exist_ok=True)
@@ -111,6 +119,7 @@ mean ± std over seeds of the per-seed mean return ({res.spec.episodes} episodes
 <p class="note">rliable's statistics with the training run as the unit: IQM of run scores, a 95% CI from resampling runs, probability of improvement over {html.escape(res.baseline_name())}.</p>
 {_html_robust(res)}
 <h2>Plots</h2>{imgs or '<p class="note">no data to plot yet</p>'}
+{f'<p class="note">{html.escape(missing_note(res))}</p>' if missing_note(res) else ''}
 {f'<h2>Failed cells</h2><ul>{errors}</ul>' if errors else ''}
 <h2>Grid spec</h2><p class="note">{html.escape(res.spec.source)}</p><pre>{html.escape(spec_json(res))}</pre>
 </body></html>
@@ -123,6 +132,7 @@ mean ± std over seeds of the per-seed mean return ({res.spec.episodes} episodes
           robust_to_markdown(robust_table(res), res.baseline_name()),
           "## Plots", ""]
     md += [f"![{p.stem}](plots/{p.name})" for p in pngs]
+    md += ["", missing_note(res)] if missing_note(res) else []
     md += ["", "## Grid spec", "", "```json", spec_json(res), "```", ""]
     atomic_write_text(out / "report.md", "\n".join(md))
     return {"tables": tables, "plots": figs, "pages": [out / "report.html", out / "report.md"]}

@@ -51,6 +51,8 @@ class Results:
     status: dict[str, int] = field(default_factory=dict)      # cell status → count
     errors: list[tuple[str, str]] = field(default_factory=list)
     run_paths: dict[tuple[str, str], list[str]] = field(default_factory=dict)  # (env, method) → run dirs
+    missing_runs: list[str] = field(default_factory=list)  # done runs whose directory is not found
+    outside_runs: list[str] = field(default_factory=list)  # run directories outside the results folder
     baseline: str | None = None  # the method P(improvement) is measured against; None: the first one
     run_uids: dict[tuple[str, str, int], str] = field(default_factory=dict)  # (env, method, run seed) → run uid
     #: certification results (`acoe.certify`) by (env, method, metric, bound, ε, ε units) → {seed: value}
@@ -124,8 +126,9 @@ def collect(spec: GridSpec, db_path: str | Path, out_root: str | Path = "runs/be
             res.status[st] = res.status.get(st, 0) + 1
             if st == "failed":
                 res.errors.append((c["kind"] + " " + c["env"] + " " + c["method"], (row["error"] or "").splitlines()[0]))
-            if c["kind"] == "train" and st == "done":
-                res.run_paths.setdefault((c["env"], c["method"]), []).append(c["path"])
+            if c["kind"] == "train" and st == "done":  # where the run is: its result's path, resolved
+                path = db.cell_result(row).get("path") or c["path"]
+                res.run_paths.setdefault((c["env"], c["method"]), []).append(path)
         keys = [k for k, c in cells.items() if c["kind"] == "eval"]
         for i in range(0, len(keys), 500):
             chunk = keys[i:i + 500]
@@ -139,7 +142,31 @@ def collect(spec: GridSpec, db_path: str | Path, out_root: str | Path = "runs/be
                 res.scores.setdefault(skey, {})[c["run_seed"]] = returns
                 res.run_uids[(c["env"], c["method"], c["run_seed"])] = ev["run_uid"]
         _collect_certifications(res, db, cells, rows)
+        _check_run_paths(res, db.root)
     return res
+
+
+def _check_run_paths(res: Results, root: Path) -> None:
+    """Fill `res.missing_runs` (run directories not found: their training curves are left out)
+    and `res.outside_runs` (read from outside the results folder `root`), warning of each."""
+    import warnings
+
+    from ..errors import AcoeWarning
+
+    for (env, method), paths in res.run_paths.items():
+        for p in paths:
+            if not Path(p, "run.json").is_file():
+                res.missing_runs.append(p)
+            elif not Path(p).resolve().is_relative_to(root):
+                res.outside_runs.append(p)
+    if res.missing_runs:
+        warnings.warn(f"grid {res.spec.name}: {len(res.missing_runs)} run director"
+                      f"{'y' if len(res.missing_runs) == 1 else 'ies'} not found (left out of the training "
+                      f"curves): {', '.join(res.missing_runs)}", AcoeWarning, stacklevel=3)
+    if res.outside_runs:
+        warnings.warn(f"grid {res.spec.name}: {len(res.outside_runs)} run director"
+                      f"{'y is' if len(res.outside_runs) == 1 else 'ies are'} read from outside the results "
+                      f"folder {root}: {', '.join(res.outside_runs)}", AcoeWarning, stacklevel=3)
 
 
 def _fmt(x: float, like: float | None = None) -> str:
