@@ -194,6 +194,9 @@ def test_a_version_4_database_gets_relative_paths_that_still_resolve(tmp_path):
                                                 json.dumps({"path": str(adv_a), "eps": 0.075})))
     conn.execute("INSERT INTO cells (key, grid, kind, spec) VALUES ('eval-a', 'g', 'eval', ?)",
                  (json.dumps({"attack": "paad", "train": "train-a"}),))
+    # a pending cell's run, made nowhere yet, in the folder run-b's old place shows the rows came from
+    conn.execute("INSERT INTO cells (key, grid, kind, spec) VALUES ('train-e', 'g', 'train', ?)",
+                 (json.dumps({"path": str(gone.with_name("run-e"))}),))
     params = {"level": 5, "path": str(adv_a), "adversary": {"kind": "paad", "victim_path": str(gone)}}
     conn.execute("INSERT INTO evaluations (run_uid, attack, attack_params, seed, episodes, deterministic, "
                  "mean_return, std_return, mean_length, created_at, cell_key) VALUES ('a', 'paad', ?, 0, 1, 1, "
@@ -211,6 +214,8 @@ def test_a_version_4_database_gets_relative_paths_that_still_resolve(tmp_path):
         assert json.loads(train["spec"]) == {"path": "bench/g/run-a", "seed": 0}
         assert json.loads(adv["result"]) == {"path": "bench/g/adversaries/adv-a", "eps": 0.075}
         assert json.loads(db.cell("eval-a")["spec"]) == {"attack": "paad", "train": "train-a"}  # no path: as it was
+        assert json.loads(db.cell("train-e")["spec"]) == {"path": "bench/g/run-e"}
+        assert db.cell_spec(db.cell("train-e"))["path"] == str(results / "bench" / "g" / "run-e")
         assert json.loads(ev["attack_params"]) == {"level": 5, "path": "bench/g/adversaries/adv-a",
                                                    "adversary": {"kind": "paad", "victim_path": "bench/g/run-b"}}
         assert db.cell_spec(train)["path"] == db.cell_result(train)["path"] == str(run_a)

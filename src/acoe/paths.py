@@ -63,3 +63,21 @@ def relocated(value: str, base: str | Path) -> str:
         return stored(p, base)
     found = moved(p, [base])
     return stored(found, base) if found is not None else value
+
+
+def relocate_all(values: list[str], base: str | Path) -> dict[str, str]:
+    """`relocated` of each of `values`, and then also the absolute values not found under `base`
+    that lie under a folder the found ones came from (the results folder they were written in,
+    e.g. a cell's run directory not made yet): {value: stored value}."""
+    base = Path(base).resolve()
+    out = {v: relocated(v, base) for v in set(values)}
+    old_roots = set()
+    for v, new in out.items():
+        if Path(v).is_absolute() and not Path(new).is_absolute() and not Path(v).is_relative_to(base):
+            old_roots.add(Path(v).parents[len(Path(new).parts) - 1])
+    for v, new in out.items():
+        if Path(new).is_absolute():
+            root = next((r for r in sorted(old_roots, key=lambda r: -len(r.parts)) if Path(v).is_relative_to(r)), None)
+            if root is not None:
+                out[v] = PurePosixPath(Path(v).relative_to(root)).as_posix()
+    return out

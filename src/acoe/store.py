@@ -44,7 +44,8 @@ still read. The paths are ``runs.path``, the ``path`` of a cell's spec and resul
 evaluation's ``attack_params`` ``path`` (a learned adversary's directory) and
 ``adversary.victim_path``. A path outside the results folder stays absolute. The migration
 rewrites the absolute paths of older rows that lie in the results folder, or whose layout exists
-there (``/old/results/bench/g/run`` → ``bench/g/run`` where that exists); on read, a relative
+there (``/old/results/bench/g/run`` → ``bench/g/run`` where that exists), or that lie in a folder
+the found ones were written in (``/old/results/bench/g/not-run-yet``); on read, a relative
 path is joined to the results folder and an absolute one that no longer exists is looked for
 there the same way.
 """
@@ -62,7 +63,7 @@ from typing import Any
 
 from . import __version__
 from .errors import AcoeError, check_creatable
-from .paths import relocated, resolve, stored
+from .paths import relocate_all, resolve, stored
 
 DEFAULT_DB = Path("runs") / "acoe.db"
 SCHEMA_VERSION = 5
@@ -87,19 +88,34 @@ def _with_path(data: dict[str, Any], fn) -> dict[str, Any]:
 
 def _relative_paths(conn: sqlite3.Connection, root: Path) -> None:
     """Migration 5: rewrite the stored paths relative to the results folder `root` where they
-    lie in it or their layout exists there (`paths.relocated`); others stay as they are."""
-    fix = lambda value: relocated(value, root)  # noqa: E731
-    for uid, path in conn.execute("SELECT uid, path FROM runs").fetchall():
-        conn.execute("UPDATE runs SET path = ? WHERE uid = ?", (fix(path), uid))
-    for key, spec, result in conn.execute("SELECT key, spec, result FROM cells").fetchall():
-        spec2 = json.dumps(_with_path(json.loads(spec), fix), sort_keys=True)
-        result2 = None if result is None else json.dumps(_with_path(json.loads(result), fix), sort_keys=True)
+    lie in it or their layout exists there, or they lie in the folder the found ones were
+    written in (`paths.relocate_all`); others stay as they are."""
+    runs = conn.execute("SELECT uid, path FROM runs").fetchall()
+    cells = [(k, json.loads(s), None if r is None else json.loads(r))
+             for k, s, r in conn.execute("SELECT key, spec, result FROM cells").fetchall()]
+    evals = [(i, json.loads(p)) for i, p in conn.execute("SELECT id, attack_params FROM evaluations").fetchall()]
+    values: list[str] = [p for _, p in runs]
+    collect = lambda v: values.append(v) or v  # noqa: E731
+    for _, spec, result in cells:
+        _with_path(spec, collect)
+        _with_path(result or {}, collect)
+    for _, params in evals:
+        _param_paths(params, collect)
+    new = relocate_all(values, root)
+    fix = new.__getitem__
+    for uid, path in runs:
+        if new[path] != path:
+            conn.execute("UPDATE runs SET path = ? WHERE uid = ?", (new[path], uid))
+    for key, spec, result in cells:
+        spec2, result2 = _with_path(spec, fix), None if result is None else _with_path(result, fix)
         if spec2 != spec or result2 != result:
-            conn.execute("UPDATE cells SET spec = ?, result = ? WHERE key = ?", (spec2, result2, key))
-    for eid, params in conn.execute("SELECT id, attack_params FROM evaluations").fetchall():
-        params2 = json.dumps(_param_paths(json.loads(params), fix), sort_keys=True)
+            conn.execute("UPDATE cells SET spec = ?, result = ? WHERE key = ?",
+                         (json.dumps(spec2, sort_keys=True), None if result2 is None else json.dumps(result2, sort_keys=True),
+                          key))
+    for eid, params in evals:
+        params2 = _param_paths(params, fix)
         if params2 != params:
-            conn.execute("UPDATE evaluations SET attack_params = ? WHERE id = ?", (params2, eid))
+            conn.execute("UPDATE evaluations SET attack_params = ? WHERE id = ?", (json.dumps(params2, sort_keys=True), eid))
 
 
 MIGRATIONS: dict[int, Any] = {
