@@ -435,7 +435,7 @@ def test_a_run_killed_before_its_first_checkpoint_restarts_without_a_stale_row(t
         db.upsert_run(killed.meta, killed.path, cfg.to_dict())
     assert execute(cell, str(tmp_path / "g.db"))["status"] == "done"
     with ResultsDB(tmp_path / "g.db") as db:
-        rows = [r for r in db.runs() if r["path"] == str(Path(cell["path"]).resolve())]
+        rows = [r for r in db.runs() if db.run_path(r) == Path(cell["path"]).resolve()]
         assert len(rows) == 1 and rows[0]["uid"] != killed.uid and rows[0]["status"] == "finished"
         assert rows[0]["uid"] == db.cell(cell["key"])["run_uid"]
         assert not db.forget_run(rows[0]["uid"])  # a cell refers to it: kept
