@@ -308,8 +308,9 @@ class ResultsDB:
     # -- paths --------------------------------------------------------------------------
     @property
     def root(self) -> Path:
-        """The results folder: the folder holding the database, which its paths are relative to."""
-        return self.path.resolve().parent
+        """The results folder: the folder holding the database (a link to the file stays where it
+        is), which its paths are relative to."""
+        return self.path.absolute().parent.resolve()
 
     def stored_path(self, path: str | Path) -> str:
         """`path` as the database stores it: relative to `root` if it lies there, else absolute."""
