@@ -54,6 +54,7 @@ from __future__ import annotations
 
 import json
 import math
+import random
 import os
 import sqlite3
 import time
@@ -267,11 +268,26 @@ class ResultsDB:
             self.conn = sqlite3.connect(self.path, timeout=timeout, isolation_level=None)
             self.conn.row_factory = sqlite3.Row
             self.conn.execute(f"PRAGMA busy_timeout = {int(timeout * 1000)}")
-            self.conn.execute("PRAGMA journal_mode = WAL")
+            self._wal(timeout)
             self.conn.execute("PRAGMA foreign_keys = ON")
             self._migrate()
         except sqlite3.DatabaseError as exc:
             raise AcoeError(f"results database {self.path} cannot be opened: {exc}") from None
+
+    def _wal(self, timeout: float) -> None:
+        """Switch to WAL journaling. The switch needs the file to itself and SQLite can answer
+        'database is locked' at once, without its busy handler, while other processes open a
+        fresh database too: retry until `timeout`."""
+        deadline = time.monotonic() + timeout
+        while True:
+            try:  # WAL is a property of the file: once set, nothing to switch and no lock taken
+                if str(self.conn.execute("PRAGMA journal_mode").fetchone()[0]).lower() != "wal":
+                    self.conn.execute("PRAGMA journal_mode = WAL")
+                return
+            except sqlite3.OperationalError as exc:
+                if "locked" not in str(exc) or time.monotonic() > deadline:
+                    raise
+                time.sleep(0.02 + 0.03 * random.random())
 
     def close(self) -> None:
         self.conn.close()
