@@ -138,6 +138,8 @@ CASES = [
     ("evaluate --device foo", None, EVAL + ["--device", "foo"], "unknown device 'foo'"),
     ("render --device foo", None, ["render", "run", "--device", "foo"], "unknown device 'foo'"),
     ("episodes 1.5", None, ["evaluate", "run", "--episodes", "1.5"], "--episodes must be an integer"),
+    ("rounds abc", None, EVAL + ["--rounds", "abc"], "--rounds must be an integer"),
+    ("rounds 2.5", None, EVAL + ["--rounds", "2.5"], "--rounds must be an integer"),
     ("adversary at another ε", None, EVAL + ["--attack", "none", "--attack", "rs:path=adv", "--eps", "0.3"],
      "was trained at ε 0.1, not 0.3"),
     # report

@@ -188,7 +188,7 @@ def evaluate(
     device: Annotated[str, typer.Option(help="auto | cpu | cuda")] = "auto",
     show_episodes: Annotated[bool, typer.Option(help="print every episode")] = False,
     rounds: Annotated[Optional[int], typer.Option(
-        help="a policy set's test-time adaptation (Protected): T rounds of EXP3, one episode each, against "
+        parser=_count("--rounds"), help="a policy set's test-time adaptation (Protected): T rounds of EXP3, one episode each, against "
              "each attack, then --episodes from the final weights (1: no adaptation)")] = None,
     progress: Annotated[bool, typer.Option(
         help="show the suite's episodes done of total: live on a terminal, else a line every 30 s")] = True,
