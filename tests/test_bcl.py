@@ -103,7 +103,9 @@ def test_a_killed_curriculum_resumes_without_redoing_a_phase_run(tmp_path):
 
 @pytest.mark.parametrize("key,value,match", [
     ("bcl_skip", "always", "unknown bcl_skip"),
-    ("bcl_runs", "0", "must be at least 1"),
+    ("bcl_phases", "0", "bcl_phases must be at least 1, got 0"),
+    ("bcl_runs", "0", "bcl_runs must be at least 1, got 0"),
+    ("bcl_episodes", "-2", "bcl_episodes must be at least 1, got -2"),
     ("bcl_tolerance", "1.5", "bcl_tolerance must be in"),
     ("bcl_attack", "pgdd", "unknown attack"),
     ("bcl_eps", "-1", "ε"),
@@ -111,7 +113,7 @@ def test_a_killed_curriculum_resumes_without_redoing_a_phase_run(tmp_path):
 def test_bad_bcl_settings_are_refused_before_training(cli, tmp_path, key, value, match):
     code, _, err = cli("train", "--env", "CartPole-v1", "--algo", "bcl-dqn", "--steps", "64", "--set",
                        f"{key}={value}", "--out", "r", "--no-progress")
-    assert code != 0 and match in err and len(err.strip().splitlines()) == 1, err
+    assert code == 2 and match in err and len(err.strip().splitlines()) == 1, err
     assert not (tmp_path / "r").exists()
 
 

@@ -53,8 +53,9 @@ class BCLParams(ATDQNParams):
         from ..threat import check_eps
 
         check_eps(self.bcl_eps)
-        if self.bcl_phases < 1 or self.bcl_runs < 1 or self.bcl_episodes < 1:
-            raise AcoeError("bcl_phases, bcl_runs and bcl_episodes must be at least 1")
+        for key in ("bcl_phases", "bcl_runs", "bcl_episodes"):
+            if getattr(self, key) < 1:
+                raise AcoeError(f"{key} must be at least 1, got {getattr(self, key)}")
         if self.bcl_inner not in INNERS:
             raise AcoeError(f"unknown bcl_inner '{self.bcl_inner}' (use {', '.join(INNERS)})")
         if self.bcl_skip not in SKIPS:
