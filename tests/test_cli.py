@@ -1,6 +1,8 @@
 """The `acoe` command end to end: train → evaluate → runs, and every bad input's one-line error."""
 
 import json
+import os
+import shutil
 
 import pytest
 
@@ -78,9 +80,18 @@ def test_train_into_existing_run_is_refused(cli, cartpole_run):
     assert code == 2 and "exists and is an acoe run" in err and "--resume" in err
 
 
-def test_resume_of_finished_run_is_refused(cli, cartpole_run):
-    code, _, err = cli("train", "--resume", cartpole_run)
+def test_resume_of_finished_run_is_refused_and_touches_nothing(cli, cartpole_run, tmp_path):
+    run = tmp_path / "run"
+    shutil.copytree(cartpole_run, run)
+    lock = run / "train.lock"
+    lock.write_text("left by an earlier process")  # release() empties it: any rewrite would show
+    os.utime(lock, ns=(1_000_000_000, 1_000_000_000))
+    before = {p: (p.stat().st_mtime_ns, p.read_bytes() if p.is_file() else None) for p in sorted(run.rglob("*"))}
+    code, _, err = cli("train", "--resume", run)
     assert code == 2 and "already finished" in err
+    assert len(err.strip().splitlines()) == 1 and err.startswith("error: ")
+    assert {p: (p.stat().st_mtime_ns, p.read_bytes() if p.is_file() else None)
+            for p in sorted(run.rglob("*"))} == before
 
 
 def test_attacked_evaluation_stores_full_parameters(cli, cartpole_run, tmp_path):

@@ -285,18 +285,18 @@ def resume(path: str | Path, progress: bool = True, device: str | None = None,
     (``wall_time`` 0). The run's package versions are refreshed when it trains on."""
     if device is not None:
         check_device(device, here=True)
-    driver = get_algo(RunDir.open(path).config.algo).driver
+    opened = RunDir.open(path)
+    driver = get_algo(opened.config.algo).driver
     if driver is not None:
         import importlib
 
         return importlib.import_module(driver).resume(path, progress=progress, device=device,
                                                       on_checkpoint=on_checkpoint)
-    with RunDir.open(path).training_lock():  # before anything is read, removed or truncated
+    _refuse_finished(opened)  # before the lock: refusing a finished run touches nothing, train.lock included
+    with opened.training_lock():  # before anything is read, removed or truncated
         run = RunDir.open(path)
         cfg = run.config
-        if run.finished:
-            raise AcoeError(f"run {run.path} is already finished ({run.meta['steps_done']}/"
-                            f"{cfg.steps} steps); nothing to resume")
+        _refuse_finished(run)  # finished meanwhile by another process
         if device is not None:
             cfg.device = device
         if vec_env is not None:  # how the envs are stepped, never what they return
@@ -316,6 +316,12 @@ def resume(path: str | Path, progress: bool = True, device: str | None = None,
         _truncate_curve(run.curve_path, ckpt.steps)
         _truncate_curve(run.stats_path, ckpt.steps)
         return _learn(run, model, progress, on_checkpoint)
+
+
+def _refuse_finished(run: RunDir) -> None:
+    if run.finished:
+        raise AcoeError(f"run {run.path} is already finished ({run.meta['steps_done']}/"
+                        f"{run.config.steps} steps); nothing to resume")
 
 
 def _restart(run: RunDir, progress: bool, on_checkpoint) -> TrainResult:
