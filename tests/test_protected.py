@@ -169,6 +169,24 @@ def test_bad_protected_settings_are_refused_before_training(cli, tmp_path, key, 
     assert not (tmp_path / "r").exists()
 
 
+def test_a_set_whose_members_get_less_than_one_rollout_each_is_refused(cli, tmp_path, monkeypatch):
+    import acoe.training
+
+    monkeypatch.setattr(acoe.training, "_learn", lambda *a, **k: pytest.fail("training started"))
+    code, out, err = cli("train", "--env", "CartPole-v1", "--algo", "protected-ppo", "--set", "policies=100",
+                         "--steps", "256", "--out", "r", "--no-progress")
+    lines = err.strip().splitlines()
+    assert code == 2 and len(lines) == 1 and lines[0].startswith("error: "), err
+    # CartPole's preset: n_steps 32 × n_envs 8 = 256 env steps a rollout; 256 / 100 members = 2 steps each
+    assert ("steps 256 split over policies=100 give each member 2 env steps, less than one rollout "
+            "(n_steps·n_envs = 32·8 = 256); use at least 25600 steps or at most policies=1") in lines[0]
+    assert sorted(p.name for p in tmp_path.iterdir()) == []
+    # the boundary, FAST's rollout being 64 × 2 = 128 env steps: one rollout per member is enough
+    assert _cfg(steps=3 * 128).hp.policies == 3
+    with pytest.raises(AcoeError, match="give each member 127 env steps"):
+        _cfg(steps=3 * 128 - 1)
+
+
 def test_rounds_on_a_run_without_a_set_is_refused(cli, tmp_path):
     code, _, err = cli("train", "--env", "CartPole-v1", "--algo", "ppo", "--steps", "64", "--out", "p",
                        "--no-progress", "--set", "n_envs=2", "--set", "n_steps=32")
@@ -234,7 +252,7 @@ def test_grid_rows_differing_in_rounds_share_one_trained_set(cli, tmp_path):
 
 
 def test_pixel_inputs_are_refused_before_anything_is_written(cli, tmp_path):
-    code, _, err = cli("train", "--env", "ALE/Pong-v5", "--algo", "protected-ppo", "--steps", "64", "--out", "r",
+    code, _, err = cli("train", "--env", "ALE/Pong-v5", "--algo", "protected-ppo", "--steps", "20480", "--out", "r",
                        "--no-progress", "--set", "n_envs=1")
     assert code != 0 and "not pixels" in err and len(err.strip().splitlines()) == 1, err
     assert not (tmp_path / "r").exists()

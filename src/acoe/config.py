@@ -265,6 +265,8 @@ def resolve_config(env: str, algo: str, config_file: str | Path | None = None,
     if hasattr(cfg.hp, "apply_profile"):  # a profile fills what the user did not set
         cfg.hp.apply_profile({k for where, values in layers[1:] for k in values})
     validate(cfg)
+    if hasattr(cfg.hp, "check_steps"):  # new runs only: a saved run still loads to be evaluated
+        cfg.hp.check_steps(cfg.steps, cfg.n_envs)
     return cfg
 
 

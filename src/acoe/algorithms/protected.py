@@ -437,6 +437,17 @@ class ProtectedParams(SAPPOParams):
     exp3_lr: float = field(default=5.0, metadata={"help": "EXP3 lr: η = lr·√(ln K/(K·T)) (dynamic_attack.py's 5.0)"})
     exp3_normalizer: float = field(default=6000.0, metadata={"help": "returns are divided by this before EXP3 (6000: MuJoCo)"})
 
+    def check_steps(self, steps: int, n_envs: int) -> None:
+        """Refuse a split of `steps` that gives a member less than one rollout (n_steps × n_envs
+        env steps): the members it skips over would be identical copies of the one before."""
+        rollout = self.n_steps * n_envs
+        if steps < self.policies * rollout:
+            fewer = f" or at most policies={steps // rollout}" if steps >= rollout else ""
+            raise AcoeError(f"protected-ppo: steps {steps} split over policies={self.policies} give each member "
+                            f"{steps // self.policies} env steps, less than one rollout (n_steps·n_envs = "
+                            f"{self.n_steps}·{n_envs} = {rollout}); use at least {self.policies * rollout} "
+                            f"steps{fewer}")
+
     def validate(self, n_envs: int) -> None:
         super().validate(n_envs)
         from ..threat import check_eps, check_units
