@@ -28,6 +28,25 @@ def test_train_evaluate_runs(cli, tmp_path):
     assert code == 0 and "r1" in out and "none 0:" in out
 
 
+def test_runs_shows_certifications_like_evaluations(cli, cartpole_run, tmp_path, monkeypatch):
+    import acoe.cli
+
+    monkeypatch.setattr(acoe.cli.console, "width", 400)  # one line per run: no wrapped cells
+    code, _, err = cli("certify", cartpole_run, "--eps", "0.01", "--episodes", "1", "--no-progress")
+    assert code == 0, err
+    with ResultsDB(tmp_path / "acoe.db") as db:
+        (run,) = db.runs()
+        (cert,) = db.certifications()
+        db.add_certification(run["uid"], eps=0.5, eps_units="raw", bound="crown-ibp", episodes=3, seed=0,
+                             kind="continuous", states=7, wall_time=0.1, width_mean=0.01234, width_max=0.5,
+                             kl_mean=2.5, kl_max=3.0)
+    code, out, err = cli("runs")
+    assert code == 0, err
+    (line,) = [ln for ln in out.splitlines() if "cartpole-ppo" in ln]
+    assert "certifications (bound ε: ACR or mean width, KL bound, episodes)" in out
+    assert f"ibp 0.01: ACR {cert['acr']:.3f} (1); crown-ibp 0.5 (raw): width 0.0123, KL 2.5 (3)" in line
+
+
 def test_run_outside_runs_dir_records_into_default_db(cli, tmp_path, monkeypatch):
     monkeypatch.delenv("ACOE_DB")
     (tmp_path / "work").mkdir()

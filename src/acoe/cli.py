@@ -420,12 +420,21 @@ def import_(
                   "--attack pgd", markup=False, highlight=False)
 
 
+def _certification_text(c) -> str:
+    """One certification row as `acoe runs` shows it: ``BOUND ε: ACR a`` (discrete actions) or
+    ``BOUND ε: width w, KL k`` (means over the states), then its episodes."""
+    stats = (f"ACR {c['acr']:.3f}" if c["kind"] == "discrete"
+             else f"width {c['width_mean']:.3g}, KL {c['kl_mean']:.3g}")
+    return f"{c['bound']} {c['eps']:g}{' (raw)' if c['eps_units'] == 'raw' else ''}: {stats} ({c['episodes']})"
+
+
 @app.command()
 def runs(db: DbOption = None) -> None:
-    """List the runs in the results database and their evaluations."""
+    """List the runs in the results database, their evaluations and certifications."""
     with _open_db(db) as store:
         rows = store.runs()
         evals = store.evaluations()
+        certs = store.certifications()
         where = store.path
     if not rows:
         console.print(f"no runs in {where}")
@@ -433,14 +442,19 @@ def runs(db: DbOption = None) -> None:
     by_run: dict[str, list] = {}
     for e in evals:
         by_run.setdefault(e["run_uid"], []).append(e)
+    certs_of: dict[str, list] = {}
+    for c in certs:
+        certs_of.setdefault(c["run_uid"], []).append(c)
     table = Table(title=f"runs in {where}")
-    for col in ("run", "env", "algo", "seed", "steps", "status", "evaluations (attack ε: mean ± std, episodes)"):
+    for col in ("run", "env", "algo", "seed", "steps", "status", "evaluations (attack ε: mean ± std, episodes)",
+                "certifications (bound ε: ACR or mean width, KL bound, episodes)"):
         table.add_column(col)
     for r in rows:
         ev = "; ".join(f"{e['attack']} {e['eps']:g}{' (raw)' if e['eps_units'] == 'raw' else ''}: {e['mean_return']:.1f} ± {e['std_return']:.1f} ({e['episodes']})"
                        for e in by_run.get(r["uid"], [])) or "-"
+        cert = "; ".join(_certification_text(c) for c in certs_of.get(r["uid"], [])) or "-"
         table.add_row(r["name"], r["env"], r["algo"], str(r["seed"]),
-                      f"{r['steps_done']}/{r['steps']}", r["status"], ev)
+                      f"{r['steps_done']}/{r['steps']}", r["status"], ev, cert)
     console.print(table)
 
 
