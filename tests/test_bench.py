@@ -72,6 +72,14 @@ def test_bench_cli_refusals(cli, tmp_path):
     code, out, _ = cli("bench", "--list")
     assert code == 0 and "paper-mujoco" in out and "Table 3" in out
     assert "missing (planned, not built): example-planned" in out   # only the tests' stand-in
+    # each table once: one header each, one row per preset and per method
+    from acoe.algorithms import methods
+
+    first = [line.split("│")[1].strip() for line in out.splitlines() if line.startswith("│")]
+    assert [line.split("┃")[1].strip() for line in out.splitlines() if line.startswith("┃")] == ["preset", "method"]
+    names = [n for n in first if n]
+    assert names == preset_names() + list(methods()) + ["example-planned"]
+    assert out.count("methods; missing (planned, not built)") == 1
     code, _, err = cli("report", "--preset", "quick", "--db", str(tmp_path / "none.db"))
     assert code == 2 and "does not exist" in err
     code, _, err = cli("bench", "quick", "--threads", "0", "--db", str(tmp_path / "t.db"))

@@ -520,7 +520,7 @@ def _print_table(res) -> None:
 @app.command()
 def bench(
     grid: Annotated[Optional[str], typer.Argument(help="preset name (see --list) or a grid spec YAML file")] = None,
-    list_: Annotated[bool, typer.Option("--list", help="name the presets and what each mirrors in the paper")] = False,
+    list_: Annotated[bool, typer.Option("--list", help="name the presets (what each mirrors in the paper) and the methods")] = False,
     workers: Annotated[int, typer.Option(help="local worker processes")] = 1,
     threads: Annotated[Optional[int], typer.Option(
         help="torch CPU threads per worker (default 1: see acoe train --help)")] = None,
