@@ -245,6 +245,40 @@ def test_report_and_plots_from_the_fixture_database(fixture_db, tmp_path):
     assert "![robustness-cartpole-v1](plots/robustness-cartpole-v1.png)" in (tmp_path / "report" / "report.md").read_text()
 
 
+def test_steps_labels_are_engineering_notation():
+    from acoe.reporting.plots import steps_label
+
+    assert [steps_label(x) for x in (0, 500, 2_000, 250_000, 1_000_000, 1_500_000, 2.5e7, 3e9)] == \
+        ["0", "500", "2k", "250k", "1M", "1.5M", "25M", "3B"]
+
+
+@pytest.mark.parametrize("end", [512, 300_000, 997_376, 5_000_000])
+def test_training_plot_step_labels_do_not_touch(fixture_db, tmp_path, monkeypatch, end):
+    from acoe.reporting import plots
+
+    spec, db_path, out = fixture_db
+    res = collect(spec, db_path, out)
+    for paths in res.run_paths.values():
+        for p in paths:
+            Path(p).mkdir(parents=True, exist_ok=True)
+            rows = [f"{int(end * i / 49)},{i + 1},{i % 7}.0,10,0.1" for i in range(50)]
+            (Path(p) / "curve.csv").write_text("step,episode,return,length,wall_time\n" + "\n".join(rows) + "\n")
+    figures = []
+    monkeypatch.setattr(plots, "_save", lambda fig, where, stem: figures.append(fig) or [])
+    plots.training_curves(res, tmp_path / "plots")
+    (fig,) = figures
+    ax = fig.axes[0]
+    fig.canvas.draw()
+    lo, hi = ax.get_xlim()
+    ticks = [(x, t) for x, t in zip(ax.get_xticks(), ax.get_xticklabels()) if lo <= x <= hi]
+    assert 4 <= len(ticks) <= 7 and ticks[0][1].get_text() == "0"
+    assert [t.get_text() for _, t in ticks] == [plots.steps_label(x) for x, _ in ticks]
+    shown = [(t.get_text(), t.get_window_extent()) for _, t in ticks]
+    gaps = [b.x0 - a.x1 for (_, a), (_, b) in zip(shown, shown[1:])]
+    assert min(gaps) >= 2 * fig.dpi / 10  # at least 0.2 inch of white between neighbouring labels
+    assert ax.xaxis.get_offset_text().get_text() == ""  # no "1e6" multiplier in the corner
+
+
 def test_probability_of_improvement_is_measured_against_the_chosen_baseline(fixture_db, tmp_path):
     spec, db_path, out = fixture_db
     # the training run is the unit: 2 runs per method → IQM of run scores only, no CI, no P

@@ -130,6 +130,23 @@ def attacker_strength(res: Results, out: Path) -> list[Path]:
     return paths
 
 
+def steps_label(x: float, _pos=None) -> str:
+    """An env-step count in engineering notation: 0, 250k, 1.5M, 2B."""
+    for scale, suffix in ((1e9, "B"), (1e6, "M"), (1e3, "k")):
+        if abs(x) >= scale:
+            return f"{x / scale:g}{suffix}"
+    return f"{x:g}"
+
+
+def _steps_axis(axis) -> None:
+    """At most 7 round ticks (1, 2, 2.5 or 5 × 10^k apart) labelled by `steps_label`: full
+    numbers of six digits or more run into each other on a plot 4.8 inches wide."""
+    from matplotlib.ticker import FuncFormatter, MaxNLocator
+
+    axis.set_major_locator(MaxNLocator(nbins=6, steps=[1, 2, 2.5, 5, 10], integer=True))
+    axis.set_major_formatter(FuncFormatter(steps_label))
+
+
 def _curve(path: Path) -> tuple[np.ndarray, np.ndarray] | None:
     f = Path(path) / "curve.csv"
     if not f.is_file():
@@ -165,6 +182,7 @@ def training_curves(res: Results, out: Path, points: int = 100, window: int = 20
             drew = True
         if drew:
             ax.set_xlabel("environment steps")
+            _steps_axis(ax.xaxis)
             ax.set_ylabel(f"episode return ({window}-episode mean)")
             ax.set_title(f"{env}: training")
             ax.legend(fontsize=8)
