@@ -108,15 +108,15 @@ def _sha(path: Path) -> str:
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
-@pytest.mark.parametrize("which, env_id, algo, normalized", [
-    ("ppo_cartpole", "CartPole-v1", "sb3-ppo", False),
-    ("ppo_pendulum_vn", "Pendulum-v1", "sb3-ppo", True),
-    ("a2c_cartpole", "CartPole-v1", "sb3-a2c", False),
-    ("dqn_cartpole", "CartPole-v1", "sb3-dqn", False),
-    ("sac_pendulum", "Pendulum-v1", "sb3-sac", False),
-    ("td3_pendulum", "Pendulum-v1", "sb3-td3", False),
+@pytest.mark.parametrize("which, env_id, algo, normalized, policy_class", [
+    ("ppo_cartpole", "CartPole-v1", "sb3-ppo", False, "stable_baselines3.common.policies.ActorCriticPolicy"),
+    ("ppo_pendulum_vn", "Pendulum-v1", "sb3-ppo", True, "stable_baselines3.common.policies.ActorCriticPolicy"),
+    ("a2c_cartpole", "CartPole-v1", "sb3-a2c", False, "stable_baselines3.common.policies.ActorCriticPolicy"),
+    ("dqn_cartpole", "CartPole-v1", "sb3-dqn", False, "stable_baselines3.dqn.policies.DQNPolicy"),
+    ("sac_pendulum", "Pendulum-v1", "sb3-sac", False, "stable_baselines3.sac.policies.SACPolicy"),
+    ("td3_pendulum", "Pendulum-v1", "sb3-td3", False, "stable_baselines3.td3.policies.TD3Policy"),
 ])
-def test_imported_run_acts_as_sb3_predicts(request, tmp_path, which, env_id, algo, normalized):
+def test_imported_run_acts_as_sb3_predicts(request, tmp_path, which, env_id, algo, normalized, policy_class):
     model, zip_path, norm = request.getfixturevalue(which)
     done = import_policy(env_id, model=zip_path, vecnormalize=norm, out=tmp_path / "run")  # --algo from the zip
     assert done.algo == algo and done.normalized is normalized
@@ -126,6 +126,7 @@ def test_imported_run_acts_as_sb3_predicts(request, tmp_path, which, env_id, alg
     src = run.meta["imported_from"]
     assert src["model_sha256"] == _sha(zip_path) and src["model"] == str(zip_path.resolve())
     assert src["vecnormalize_sha256"] == (_sha(norm) if norm else None)
+    assert src["policy_class"] == policy_class  # the class, not only its module ("MlpPolicy" is an alias)
     assert run.config.normalize_obs is normalized
     ckpt = run.latest_checkpoint()  # verified against its manifest
     assert ckpt.steps == model.num_timesteps and _sha(ckpt.model) == _sha(zip_path)

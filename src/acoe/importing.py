@@ -390,7 +390,8 @@ def import_policy(env: str, model: str | Path | None = None, vecnormalize: str |
                       normalize_obs=normalized, normalize_reward=False, clip_obs=clip_obs,
                       checkpoint_every=steps, keep_checkpoints=1, save_replay_buffer=False, hp=hp)
     validate(cfg)
-    run = _write_run(target, cfg, source, steps, data)
+    policy = type(sb3_model.policy)
+    run = _write_run(target, cfg, source, steps, f"{policy.__module__}.{policy.__qualname__}")
     return Imported(run, recorded, steps, normalized, source)
 
 
@@ -400,8 +401,9 @@ def _umask() -> int:
     return mask
 
 
-def _write_run(target: Path, cfg, source: Source, steps: int, data: dict[str, Any]):
-    """Assemble the run under a temporary name beside `target`, check it opens, rename it."""
+def _write_run(target: Path, cfg, source: Source, steps: int, policy_class: str):
+    """Assemble the run under a temporary name beside `target`, check it opens, rename it;
+    `policy_class` is the model's policy class, ``module.QualifiedName``."""
     from . import rundir as rd
     from .agent import Agent
 
@@ -428,8 +430,7 @@ def _write_run(target: Path, cfg, source: Source, steps: int, data: dict[str, An
             "zoo_folder": str(source.zoo.resolve()) if source.zoo is not None else None,
             "sb3_class": cfg.hp.sb3_class,
             "sb3_version": _zip_version(source.model),
-            "policy_class": (data.get("policy_class") or {}).get("__module__") if isinstance(
-                data.get("policy_class"), dict) else None,
+            "policy_class": policy_class,
             "imported_at": time.time(),
         }
         run.save_meta(name=target.name, status="finished", steps_done=steps, imported_from=provenance)
