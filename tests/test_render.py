@@ -1,5 +1,9 @@
 """`acoe render`: a GIF of evaluation episode 0, clean or attacked."""
 
+import os
+import subprocess
+import sys
+
 import numpy as np
 from PIL import Image
 
@@ -30,6 +34,19 @@ def test_render_writes_the_episode_evaluate_plays_first(cli, cartpole_run, tmp_p
     assert code == 0, err
     assert "under mad ε 0.3" in out
     assert np.asarray(Image.open(tmp_path / "mad.gif").convert("L")).std() > 0
+
+
+def test_render_prints_nothing_on_stderr_without_xdg_runtime_dir(cartpole_run, tmp_path):
+    """SDL's video start-up (pygame) would print "error: XDG_RUNTIME_DIR is invalid or not set" to
+    the process's own stderr (not Python's): a real process shows it, in-process capture does not."""
+    env = {k: v for k, v in os.environ.items() if k != "XDG_RUNTIME_DIR"}
+    (tmp_path / "tmp").mkdir()
+    env["TMPDIR"] = str(tmp_path / "tmp")  # the private runtime directory goes here, and is removed
+    done = subprocess.run([sys.executable, "-m", "acoe.cli", "render", str(cartpole_run), "--max-steps", "3",
+                           "--out", str(tmp_path / "v.gif")], env=env, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    assert done.stderr == "" and "4 frames, 3 steps" in done.stdout
+    assert list((tmp_path / "tmp").iterdir()) == []
 
 
 def test_render_refusals(cli, cartpole_run, tmp_path):

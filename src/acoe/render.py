@@ -5,6 +5,9 @@ and Atari from their own frames."""
 from __future__ import annotations
 
 import os
+import shutil
+import tempfile
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -43,6 +46,29 @@ def _write(frames: list[np.ndarray], path: Path, fps: int) -> None:
     os.replace(tmp, path)
 
 
+@contextmanager
+def _runtime_dir():
+    """A private, empty XDG_RUNTIME_DIR while rendering when none is set. SDL's video start-up
+    (pygame) probes Wayland, whose client library prints ``error: XDG_RUNTIME_DIR is invalid or
+    not set in the environment.`` to the process's stderr when the variable is missing; in an
+    empty directory it finds no display without a word and SDL goes on as before. A value that
+    is set, valid or not, is left alone."""
+    if os.environ.get("XDG_RUNTIME_DIR"):
+        yield
+        return
+    before = os.environ.get("XDG_RUNTIME_DIR")
+    path = tempfile.mkdtemp(prefix="acoe-runtime-")  # mode 0700, as the XDG spec asks
+    os.environ["XDG_RUNTIME_DIR"] = path
+    try:
+        yield
+    finally:
+        if before is None:
+            os.environ.pop("XDG_RUNTIME_DIR", None)
+        else:
+            os.environ["XDG_RUNTIME_DIR"] = before
+        shutil.rmtree(path, ignore_errors=True)
+
+
 def render_episode(agent, out: str | Path, attack=None, seed: int = 0, max_steps: int = 1000,
                    fps: int = 30, every: int = 1) -> Rendered:
     """Play evaluation episode 0 of `seed` (the same episode `acoe evaluate --seed` plays first)
@@ -61,6 +87,16 @@ def render_episode(agent, out: str | Path, attack=None, seed: int = 0, max_steps
         victim = agent.victim()
         attack.check(victim)
         policy = AttackedPolicy(victim, attack)
+    with _runtime_dir():
+        frames, total, length = _play(agent, policy, attack, seed, max_steps, every)
+    if any(f is None for f in frames):
+        raise AcoeError(f"{agent.config.env} returned no frames (is an offscreen renderer available?)")
+    _write(frames, out, fps)
+    return Rendered(out, len(frames), total, length)
+
+
+def _play(agent, policy, attack, seed: int, max_steps: int, every: int) -> tuple[list, float, int]:
+    """(frames [H, W, 3] uint8, return, length) of evaluation episode 0 of `seed`."""
     try:
         venv = agent.make_env(n_envs=1, seed=seed, render_mode="rgb_array", episodes=1)
     except Exception as exc:  # renderer back-ends fail in many ways
@@ -84,7 +120,4 @@ def render_episode(agent, out: str | Path, attack=None, seed: int = 0, max_steps
                 frames.append(venv.get_images()[0])
     finally:
         venv.close()
-    if any(f is None for f in frames):
-        raise AcoeError(f"{agent.config.env} returned no frames (is an offscreen renderer available?)")
-    _write(frames, out, fps)
-    return Rendered(out, len(frames), total, length)
+    return frames, total, length
