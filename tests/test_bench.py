@@ -66,6 +66,14 @@ def test_dqn_on_a_continuous_env_is_refused_before_any_work():
         parse_spec(data, "tiny")
 
 
+def test_benchmarks_doc_names_every_method_of_baselines_cartpole():
+    row = next(line for line in (Path(__file__).resolve().parents[1] / "docs" / "benchmarks.md").read_text()
+               .splitlines() if line.startswith("| `baselines-cartpole` |"))
+    spec = load_spec("baselines-cartpole")
+    assert [m.name for m in spec.methods if m.name not in row] == []
+    assert f"× {len(spec.seeds)} seeds" in row
+
+
 def test_bench_cli_refusals(cli, tmp_path):
     code, _, err = cli("bench", "no-such-preset")
     assert code == 2 and "no preset or spec file 'no-such-preset'" in err

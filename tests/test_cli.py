@@ -3,6 +3,7 @@
 import json
 import os
 import shutil
+from pathlib import Path
 
 import pytest
 
@@ -69,6 +70,28 @@ def test_default_run_directory_is_under_runs(cli, tmp_path):
     assert "for 256 steps" in out
     (run,) = [p for p in (tmp_path / "runs").iterdir() if p.is_dir()]
     assert run.name.startswith("CartPole-v1_ppo_s5_") and len(run.name.rsplit("_", 1)[1]) == 6
+
+
+DOCS = Path(__file__).resolve().parents[1] / "docs"
+
+
+def test_cli_docs_list_the_commands_and_the_run_name_format_of_the_code():
+    import re
+
+    import typer
+
+    from acoe.cli import app
+    from acoe.config import resolve_config
+    from acoe.rundir import default_run_name
+
+    text = (DOCS / "cli.md").read_text()
+    listed = text.split("`acoe --help` lists the commands:", 1)[1].split(".\n", 1)[0]
+    assert re.findall(r"`([a-z]+)`", listed) == list(typer.main.get_command(app).commands)
+    name = re.compile(r"[A-Za-z0-9.-]+_[a-z0-9-]+_s\d+_\d{8}-\d{6}_[0-9a-f]{6}")
+    pong = default_run_name(resolve_config("ALE/Pong-v5", "dqn"))
+    assert name.fullmatch(pong) and pong.startswith("ALE-Pong-v5_dqn_s0_")
+    examples = re.findall(r"runs/([^\s\"`;)]*_s\d+_\d{8}[^\s\"`;)]*)", text)
+    assert len(examples) >= 4 and all(name.fullmatch(e) for e in examples), examples
 
 
 @pytest.mark.parametrize("args, message", [
