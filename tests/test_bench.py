@@ -66,12 +66,28 @@ def test_dqn_on_a_continuous_env_is_refused_before_any_work():
         parse_spec(data, "tiny")
 
 
+def test_benchmarks_doc_names_every_method_of_baselines_cartpole():
+    row = next(line for line in (Path(__file__).resolve().parents[1] / "docs" / "benchmarks.md").read_text()
+               .splitlines() if line.startswith("| `baselines-cartpole` |"))
+    spec = load_spec("baselines-cartpole")
+    assert [m.name for m in spec.methods if m.name not in row] == []
+    assert f"× {len(spec.seeds)} seeds" in row
+
+
 def test_bench_cli_refusals(cli, tmp_path):
     code, _, err = cli("bench", "no-such-preset")
     assert code == 2 and "no preset or spec file 'no-such-preset'" in err
     code, out, _ = cli("bench", "--list")
     assert code == 0 and "paper-mujoco" in out and "Table 3" in out
     assert "missing (planned, not built): example-planned" in out   # only the tests' stand-in
+    # each table once: one header each, one row per preset and per method
+    from acoe.algorithms import methods
+
+    first = [line.split("│")[1].strip() for line in out.splitlines() if line.startswith("│")]
+    assert [line.split("┃")[1].strip() for line in out.splitlines() if line.startswith("┃")] == ["preset", "method"]
+    names = [n for n in first if n]
+    assert names == preset_names() + list(methods()) + ["example-planned"]
+    assert out.count("methods; missing (planned, not built)") == 1
     code, _, err = cli("report", "--preset", "quick", "--db", str(tmp_path / "none.db"))
     assert code == 2 and "does not exist" in err
     code, _, err = cli("bench", "quick", "--threads", "0", "--db", str(tmp_path / "t.db"))
@@ -235,6 +251,40 @@ def test_report_and_plots_from_the_fixture_database(fixture_db, tmp_path):
     assert {p.name for p in paths["plots"]} >= {"robustness-cartpole-v1.png", "robustness-cartpole-v1.pdf"}
     assert (tmp_path / "report" / "robust.md").read_text().count("CartPole-v1") == 4
     assert "![robustness-cartpole-v1](plots/robustness-cartpole-v1.png)" in (tmp_path / "report" / "report.md").read_text()
+
+
+def test_steps_labels_are_engineering_notation():
+    from acoe.reporting.plots import steps_label
+
+    assert [steps_label(x) for x in (0, 500, 2_000, 250_000, 1_000_000, 1_500_000, 2.5e7, 3e9)] == \
+        ["0", "500", "2k", "250k", "1M", "1.5M", "25M", "3B"]
+
+
+@pytest.mark.parametrize("end", [512, 300_000, 997_376, 5_000_000])
+def test_training_plot_step_labels_do_not_touch(fixture_db, tmp_path, monkeypatch, end):
+    from acoe.reporting import plots
+
+    spec, db_path, out = fixture_db
+    res = collect(spec, db_path, out)
+    for paths in res.run_paths.values():
+        for p in paths:
+            Path(p).mkdir(parents=True, exist_ok=True)
+            rows = [f"{int(end * i / 49)},{i + 1},{i % 7}.0,10,0.1" for i in range(50)]
+            (Path(p) / "curve.csv").write_text("step,episode,return,length,wall_time\n" + "\n".join(rows) + "\n")
+    figures = []
+    monkeypatch.setattr(plots, "_save", lambda fig, where, stem: figures.append(fig) or [])
+    plots.training_curves(res, tmp_path / "plots")
+    (fig,) = figures
+    ax = fig.axes[0]
+    fig.canvas.draw()
+    lo, hi = ax.get_xlim()
+    ticks = [(x, t) for x, t in zip(ax.get_xticks(), ax.get_xticklabels()) if lo <= x <= hi]
+    assert 4 <= len(ticks) <= 7 and ticks[0][1].get_text() == "0"
+    assert [t.get_text() for _, t in ticks] == [plots.steps_label(x) for x, _ in ticks]
+    shown = [(t.get_text(), t.get_window_extent()) for _, t in ticks]
+    gaps = [b.x0 - a.x1 for (_, a), (_, b) in zip(shown, shown[1:])]
+    assert min(gaps) >= 2 * fig.dpi / 10  # at least 0.2 inch of white between neighbouring labels
+    assert ax.xaxis.get_offset_text().get_text() == ""  # no "1e6" multiplier in the corner
 
 
 def test_probability_of_improvement_is_measured_against_the_chosen_baseline(fixture_db, tmp_path):

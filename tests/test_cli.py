@@ -1,6 +1,9 @@
 """The `acoe` command end to end: train → evaluate → runs, and every bad input's one-line error."""
 
 import json
+import os
+import shutil
+from pathlib import Path
 
 import pytest
 
@@ -26,6 +29,25 @@ def test_train_evaluate_runs(cli, tmp_path):
     assert code == 0 and "r1" in out and "none 0:" in out
 
 
+def test_runs_shows_certifications_like_evaluations(cli, cartpole_run, tmp_path, monkeypatch):
+    import acoe.cli
+
+    monkeypatch.setattr(acoe.cli.console, "width", 400)  # one line per run: no wrapped cells
+    code, _, err = cli("certify", cartpole_run, "--eps", "0.01", "--episodes", "1", "--no-progress")
+    assert code == 0, err
+    with ResultsDB(tmp_path / "acoe.db") as db:
+        (run,) = db.runs()
+        (cert,) = db.certifications()
+        db.add_certification(run["uid"], eps=0.5, eps_units="raw", bound="crown-ibp", episodes=3, seed=0,
+                             kind="continuous", states=7, wall_time=0.1, width_mean=0.01234, width_max=0.5,
+                             kl_mean=2.5, kl_max=3.0)
+    code, out, err = cli("runs")
+    assert code == 0, err
+    (line,) = [ln for ln in out.splitlines() if "cartpole-ppo" in ln]
+    assert "certifications (bound ε: ACR or mean width, KL bound, episodes)" in out
+    assert f"ibp 0.01: ACR {cert['acr']:.3f} (1); crown-ibp 0.5 (raw): width 0.0123, KL 2.5 (3)" in line
+
+
 def test_run_outside_runs_dir_records_into_default_db(cli, tmp_path, monkeypatch):
     monkeypatch.delenv("ACOE_DB")
     (tmp_path / "work").mkdir()
@@ -48,6 +70,28 @@ def test_default_run_directory_is_under_runs(cli, tmp_path):
     assert "for 256 steps" in out
     (run,) = [p for p in (tmp_path / "runs").iterdir() if p.is_dir()]
     assert run.name.startswith("CartPole-v1_ppo_s5_") and len(run.name.rsplit("_", 1)[1]) == 6
+
+
+DOCS = Path(__file__).resolve().parents[1] / "docs"
+
+
+def test_cli_docs_list_the_commands_and_the_run_name_format_of_the_code():
+    import re
+
+    import typer
+
+    from acoe.cli import app
+    from acoe.config import resolve_config
+    from acoe.rundir import default_run_name
+
+    text = (DOCS / "cli.md").read_text()
+    listed = text.split("`acoe --help` lists the commands:", 1)[1].split(".\n", 1)[0]
+    assert re.findall(r"`([a-z]+)`", listed) == list(typer.main.get_command(app).commands)
+    name = re.compile(r"[A-Za-z0-9.-]+_[a-z0-9-]+_s\d+_\d{8}-\d{6}_[0-9a-f]{6}")
+    pong = default_run_name(resolve_config("ALE/Pong-v5", "dqn"))
+    assert name.fullmatch(pong) and pong.startswith("ALE-Pong-v5_dqn_s0_")
+    examples = re.findall(r"runs/([^\s\"`;)]*_s\d+_\d{8}[^\s\"`;)]*)", text)
+    assert len(examples) >= 4 and all(name.fullmatch(e) for e in examples), examples
 
 
 @pytest.mark.parametrize("args, message", [
@@ -78,9 +122,18 @@ def test_train_into_existing_run_is_refused(cli, cartpole_run):
     assert code == 2 and "exists and is an acoe run" in err and "--resume" in err
 
 
-def test_resume_of_finished_run_is_refused(cli, cartpole_run):
-    code, _, err = cli("train", "--resume", cartpole_run)
+def test_resume_of_finished_run_is_refused_and_touches_nothing(cli, cartpole_run, tmp_path):
+    run = tmp_path / "run"
+    shutil.copytree(cartpole_run, run)
+    lock = run / "train.lock"
+    lock.write_text("left by an earlier process")  # release() empties it: any rewrite would show
+    os.utime(lock, ns=(1_000_000_000, 1_000_000_000))
+    before = {p: (p.stat().st_mtime_ns, p.read_bytes() if p.is_file() else None) for p in sorted(run.rglob("*"))}
+    code, _, err = cli("train", "--resume", run)
     assert code == 2 and "already finished" in err
+    assert len(err.strip().splitlines()) == 1 and err.startswith("error: ")
+    assert {p: (p.stat().st_mtime_ns, p.read_bytes() if p.is_file() else None)
+            for p in sorted(run.rglob("*"))} == before
 
 
 def test_attacked_evaluation_stores_full_parameters(cli, cartpole_run, tmp_path):
