@@ -140,6 +140,19 @@ CASES = [
     ("episodes 1.5", None, ["evaluate", "run", "--episodes", "1.5"], "--episodes must be an integer"),
     ("rounds abc", None, EVAL + ["--rounds", "abc"], "--rounds must be an integer"),
     ("rounds 2.5", None, EVAL + ["--rounds", "2.5"], "--rounds must be an integer"),
+    # every integer option: one line, not click's usage block
+    ("train --seed abc", None, TRAIN + ["--seed", "abc"], "--seed must be an integer"),
+    ("train --threads abc", None, TRAIN + ["--threads", "abc"], "--threads must be an integer"),
+    ("train --threads 0", None, TRAIN + ["--threads", "0"], "--threads must be at least 1, got 0"),
+    ("evaluate --seed abc", None, EVAL + ["--seed", "abc"], "--seed must be an integer"),
+    ("evaluate --n-envs abc", None, EVAL + ["--n-envs", "abc"], "--n-envs must be an integer"),
+    ("certify --n-envs abc", None, ["certify", "run", "--eps", "0.1", "--n-envs", "abc"], "--n-envs must be an integer"),
+    ("render --fps abc", None, ["render", "run", "--fps", "abc"], "--fps must be an integer"),
+    ("render --max-steps abc", None, ["render", "run", "--max-steps", "abc"], "--max-steps must be an integer"),
+    ("render --every 1.5", None, ["render", "run", "--every", "1.5"], "--every must be an integer"),
+    ("bench --workers abc", None, ["bench", "quick", "--workers", "abc"], "--workers must be an integer"),
+    ("bench --seeds abc", None, ["bench", "quick", "--seeds", "abc"], "--seeds must be an integer"),
+    ("bench --seed abc", None, ["bench", "quick", "--seed", "abc"], "--seed must be an integer"),
     ("adversary at another ε", None, EVAL + ["--attack", "none", "--attack", "rs:path=adv", "--eps", "0.3"],
      "was trained at ε 0.1, not 0.3"),
     # report
@@ -286,7 +299,7 @@ def test_resume_restarts_a_run_killed_before_its_first_checkpoint(cli, tmp_path,
         meta = json.loads((tmp_path / name / "run.json").read_text())
         assert (meta["status"], meta["steps_done"]) == ("finished", 128)
         assert meta["versions"]["acoe"] and meta["versions"]["torch"]
-        assert [p.name for p in (tmp_path / name / "checkpoints").iterdir()] == ["step-000000000128"]
+        assert [p.name for p in (tmp_path / name / "checkpoints").iterdir() if p.name != ".gitignore"] == ["step-000000000128"]
     rows = (tmp_path / "r2" / "curve.csv").read_text().splitlines()
     assert "-1.0" not in "".join(rows) and rows[1].split(",")[1] == "1"
     assert not (tmp_path / "r2" / "tb" / "train_1" / "events.out.tfevents.stale").exists()

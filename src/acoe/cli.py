@@ -24,7 +24,7 @@ console = Console() if sys.stdout.isatty() else Console(width=160)
 err_console = Console(stderr=True)
 
 ThreadsOption = Annotated[Optional[int], typer.Option(
-    "--threads", help="torch CPU threads (default 1: as fast as one per core for MLP policies on an idle machine, "
+    "--threads", parser=lambda value: _count("--threads")(value), help="torch CPU threads (default 1: as fast as one per core for MLP policies on an idle machine, "
                       "several times faster on a loaded one; raise it for CNNs on an idle machine)")]
 DbOption = Annotated[Optional[Path], typer.Option(
     "--db", help="results database (default: $ACOE_DB or runs/acoe.db)")]
@@ -85,7 +85,7 @@ def methods_cmd() -> None:
 def train(
     env: Annotated[Optional[str], typer.Option(help="environment id, e.g. CartPole-v1, Hopper-v5, ALE/Pong-v5, highway-fast-v0")] = None,
     algo: Annotated[str, typer.Option(help="method: a registered name, e.g. ppo, dqn, a3b-ppo, a3b-dqn, sa-ppo, sa-dqn (`acoe methods` lists them all)")] = "ppo",
-    seed: Annotated[Optional[int], typer.Option(help="random seed")] = None,
+    seed: Annotated[Optional[int], typer.Option(parser=_count("--seed"), help="random seed")] = None,
     steps: Annotated[Optional[int], typer.Option(parser=_count("--steps"), help="total environment steps, e.g. 1e6 (default: the preset's)")] = None,
     out: Annotated[Optional[Path], typer.Option(help="run directory (default: runs/ENV_ALGO_sSEED_TIME_HASH)")] = None,
     config: Annotated[Optional[Path], typer.Option(help="YAML file of config keys")] = None,
@@ -174,7 +174,7 @@ def _check_suite(agent, specs: list[str], eps: list[float] | None, eps_preset: s
 def evaluate(
     run: Annotated[Path, typer.Argument(help="run directory")],
     episodes: Annotated[int, typer.Option(parser=_count("--episodes"), help="test episodes per (attack, ε)")] = 50,
-    seed: Annotated[int, typer.Option(help="seed of the evaluation episodes (and of the attacks)")] = 0,
+    seed: Annotated[int, typer.Option(parser=_count("--seed"), help="seed of the evaluation episodes (and of the attacks)")] = 0,
     attack: Annotated[Optional[list[str]], typer.Option(
         help="attack spec NAME[:key=value,...] (repeatable): none, random, fgsm, pgd, pgd-action, mad, "
              "worst[:members=a+b], or all")] = None,
@@ -182,7 +182,7 @@ def evaluate(
         help="comma-separated ε in --eps-units (default: the env's preset per attack, policy units)")] = None,
     eps_units: EpsUnitsOption = "policy",
     eps_preset: Annotated[str, typer.Option(help="paper | peers (MuJoCo per-env ε)")] = "paper",
-    n_envs: Annotated[int, typer.Option(help="parallel evaluation envs")] = 1,
+    n_envs: Annotated[int, typer.Option(parser=_count("--n-envs"), help="parallel evaluation envs")] = 1,
     vec_env: Annotated[str, typer.Option(help="dummy | subproc: evaluation envs stepped in turn in this process, or one process each; the same episodes either way")] = "dummy",
     stochastic: Annotated[bool, typer.Option(help="sample actions instead of the deterministic action (clean only)")] = False,
     device: Annotated[str, typer.Option(help="auto | cpu | cuda")] = "auto",
@@ -285,10 +285,10 @@ def certify(
     run: Annotated[Path, typer.Argument(help="run directory")],
     eps: Annotated[str, typer.Option(help="comma-separated ε in --eps-units, e.g. 0.01 or 0.01,0.05")],
     episodes: Annotated[int, typer.Option(parser=_count("--episodes"), help="clean evaluation episodes whose states are certified (those acoe evaluate plays)")] = 50,
-    seed: Annotated[int, typer.Option(help="seed of the evaluation episodes")] = 0,
+    seed: Annotated[int, typer.Option(parser=_count("--seed"), help="seed of the evaluation episodes")] = 0,
     bound: Annotated[str, typer.Option(help="bound method: ibp | crown-ibp")] = "ibp",
     eps_units: EpsUnitsOption = "policy",
-    n_envs: Annotated[int, typer.Option(help="parallel evaluation envs (the same states either way)")] = 1,
+    n_envs: Annotated[int, typer.Option(parser=_count("--n-envs"), help="parallel evaluation envs (the same states either way)")] = 1,
     device: Annotated[str, typer.Option(help="auto | cpu | cuda")] = "auto",
     progress: Annotated[bool, typer.Option(help="show a progress bar of the episodes")] = True,
     db: DbOption = None,
@@ -350,7 +350,7 @@ def attack_train(
     steps: Annotated[int, typer.Option(parser=_count("--steps"), help="victim environment steps to train on")] = 100_000,
     eps: Annotated[Optional[float], typer.Option(help="ε in --eps-units (default: the env's PGD preset, policy units)")] = None,
     eps_units: EpsUnitsOption = "policy",
-    seed: Annotated[int, typer.Option(help="random seed")] = 0,
+    seed: Annotated[int, typer.Option(parser=_count("--seed"), help="random seed")] = 0,
     out: Annotated[Optional[Path], typer.Option(help="adversary directory (default: runs/adversaries/RUN-KIND-epsE-sS)")] = None,
     progress: Annotated[bool, typer.Option(help="show a progress bar")] = True,
     set_: Annotated[Optional[list[str]], typer.Option("--set", help=(
@@ -465,10 +465,10 @@ def render(
     attack: Annotated[str, typer.Option(help="attack spec NAME[:key=value,...] or none")] = "none",
     eps: Annotated[Optional[float], typer.Option(help="ε in --eps-units (default: the env's preset for the attack, policy units)")] = None,
     eps_units: EpsUnitsOption = "policy",
-    seed: Annotated[int, typer.Option(help="evaluation seed: renders that seed's first evaluation episode")] = 0,
-    max_steps: Annotated[int, typer.Option(help="stop after this many steps")] = 1000,
-    fps: Annotated[int, typer.Option(help="frames per second of the video")] = 30,
-    every: Annotated[int, typer.Option(help="keep every N-th frame")] = 1,
+    seed: Annotated[int, typer.Option(parser=_count("--seed"), help="evaluation seed: renders that seed's first evaluation episode")] = 0,
+    max_steps: Annotated[int, typer.Option(parser=_count("--max-steps"), help="stop after this many steps")] = 1000,
+    fps: Annotated[int, typer.Option(parser=_count("--fps"), help="frames per second of the video")] = 30,
+    every: Annotated[int, typer.Option(parser=_count("--every"), help="keep every N-th frame")] = 1,
     device: Annotated[str, typer.Option(help="auto | cpu | cuda")] = "auto",
     threads: ThreadsOption = None,
 ) -> None:
@@ -521,17 +521,17 @@ def _print_table(res) -> None:
 def bench(
     grid: Annotated[Optional[str], typer.Argument(help="preset name (see --list) or a grid spec YAML file")] = None,
     list_: Annotated[bool, typer.Option("--list", help="name the presets (what each mirrors in the paper) and the methods")] = False,
-    workers: Annotated[int, typer.Option(help="local worker processes")] = 1,
+    workers: Annotated[int, typer.Option(parser=_count("--workers"), help="local worker processes")] = 1,
     threads: Annotated[Optional[int], typer.Option(
         help="torch CPU threads per worker (default 1: see acoe train --help)")] = None,
     ray: Annotated[bool, typer.Option("--ray", help="run the cells on a local Ray")] = False,
     ray_address: Annotated[Optional[str], typer.Option(help="run the cells on the Ray cluster at this address")] = None,
-    seeds: Annotated[Optional[int], typer.Option(help="training seeds 0..N-1 (default: the spec's)")] = None,
+    seeds: Annotated[Optional[int], typer.Option(parser=_count("--seeds"), help="training seeds 0..N-1 (default: the spec's)")] = None,
     steps: Annotated[Optional[int], typer.Option(parser=_count("--steps"), help="training steps of every run, e.g. 1e6 (default: the spec's)")] = None,
     episodes: Annotated[Optional[int], typer.Option(parser=_count("--episodes"), help="evaluation episodes (default: the spec's)")] = None,
     method: Annotated[Optional[list[str]], typer.Option(
         help="run only this method of the grid (repeatable); the report still covers the whole grid")] = None,
-    seed: Annotated[Optional[list[int]], typer.Option(help="run only this training seed (repeatable)")] = None,
+    seed: Annotated[Optional[list[int]], typer.Option(parser=_count("--seed"), help="run only this training seed (repeatable)")] = None,
     out: Annotated[Path, typer.Option(help="where the grid's run directories go")] = Path("runs/bench"),
     report_dir: Annotated[Optional[Path], typer.Option("--report", help="report directory (default: OUT/GRID/report)")] = None,
     progress: Annotated[bool, typer.Option(
@@ -600,7 +600,7 @@ def report(
     format_: Annotated[str, typer.Option("--format", help="comma-separated table formats: md, tex, csv")] = "md,tex,csv",
     out: Annotated[Path, typer.Option(help="the grid's run directory root (as given to acoe bench --out)")] = Path("runs/bench"),
     report_dir: Annotated[Optional[Path], typer.Option("--report", help="report directory (default: OUT/GRID/report)")] = None,
-    seeds: Annotated[Optional[int], typer.Option(help="as given to acoe bench")] = None,
+    seeds: Annotated[Optional[int], typer.Option(parser=_count("--seeds"), help="as given to acoe bench")] = None,
     steps: Annotated[Optional[int], typer.Option(parser=_count("--steps"), help="as given to acoe bench")] = None,
     episodes: Annotated[Optional[int], typer.Option(parser=_count("--episodes"), help="as given to acoe bench")] = None,
     baseline: Annotated[Optional[str], typer.Option(
