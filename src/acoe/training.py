@@ -143,13 +143,13 @@ class RunCallback(BaseCallback):
     def record_stats(self) -> None:
         """Append the latest values the learner's parts logged (``{prefix}/{key}``, after its update)
         to stats.csv, one column per key: the keys of the method's `log_prefix` part (the first
-        part's where it names none) without their prefix, the other parts' as ``prefix/key``."""
+        part's where it names none) without their prefix, the other parts' as ``prefix/key``, and
+        the learner's wall-time totals as ``time/…`` (every learner: a plain PPO run has those only)."""
         steps = int(self.model.num_timesteps)
-        prefixes = tuple(f"{p}/" for p in getattr(self.model, "log_prefixes", ()))
-        if not prefixes:
-            return
-        primary = f"{self.log_prefix}/" if self.log_prefix else prefixes[0]
-        values = {(k.split("/", 1)[1] if k.startswith(primary) else k): v
+        parts = tuple(f"{p}/" for p in getattr(self.model, "log_prefixes", ()))
+        prefixes = parts + ("time/",)  # the learner's wall-time totals (`algorithms.base`)
+        primary = f"{self.log_prefix}/" if self.log_prefix else (parts[0] if parts else None)
+        values = {(k.split("/", 1)[1] if primary and k.startswith(primary) else k): v
                   for k, v in self.model.logger.name_to_value.items() if k.startswith(prefixes)}
         if not values or steps - self.last_stats < self.stats_every:
             return

@@ -20,7 +20,16 @@ A part's auxiliary networks and optimizers (`Part.modules`) become attributes of
 and are saved, loaded and checkpointed with it (state dicts in the SB3 zip). Its settings are
 the method's hyperparameter dataclass (`hp`, pickled with the model); each part logs under its
 own `prefix` (``{prefix}/{key}``, collected into the run's stats.csv), and the framework logs
-the wall time of its hooks as ``{prefix}/seconds``.
+the wall time of its hooks as ``{prefix}/seconds`` (since the previous update).
+
+Where the time goes: every learner (with parts or none) also logs running totals, in seconds
+since this process began training it, after each update — ``time/rollout_seconds`` (collecting
+transitions: env steps, policy forward, callbacks; part hooks excluded), ``time/update_seconds``
+(the learner's own update: PPO epochs / DQN gradient steps, part hooks and loss terms excluded;
+the backward pass of the parts' terms is shared with the learner's and counted here),
+``time/{prefix}_seconds`` (each part's hooks, whenever they run) and ``time/wall_seconds``
+(everything since training began). The difference of two stats.csv rows is the split of the
+steps between them; timing never changes what is trained.
 """
 
 from __future__ import annotations
@@ -143,6 +152,8 @@ class RobustMixin:
             raise AcoeError(f"two parts share a log prefix: {prefixes}")
         self._part_modules: list[str] = []
         self.part_seconds = {p.prefix: 0.0 for p in self.parts}
+        self.time_totals = {"rollout": 0.0, "update": 0.0, **{p.prefix: 0.0 for p in self.parts}}
+        self._time_origin: float | None = None
         for p in self.parts:
             p.setup(self)
             for name, module in p.modules().items():
@@ -176,19 +187,39 @@ class RobustMixin:
         return tuple(p.prefix for p in self.parts)
 
     def _excluded_save_params(self) -> list[str]:
-        return super()._excluded_save_params() + ["parts", "_part_modules", "part_seconds", "train_config",
-                                                  *self._part_modules]
+        return super()._excluded_save_params() + ["parts", "_part_modules", "part_seconds", "time_totals",
+                                                  "_time_origin", "train_config", *self._part_modules]
 
     def _get_torch_save_params(self):
         state_dicts, other = super()._get_torch_save_params()
         return state_dicts + list(self._part_modules), other
+
+    def _part_time(self, prefix: str, seconds: float) -> None:
+        """Charge `seconds` of wall time to the part `prefix` (its per-update and running totals)."""
+        self.part_seconds[prefix] += seconds
+        self.time_totals[prefix] += seconds
+
+    def _parts_total(self) -> float:
+        """Seconds spent in all parts' hooks so far (see `time_totals`)."""
+        return sum(v for k, v in self.time_totals.items() if k not in ("rollout", "update"))
+
+    @contextmanager
+    def _timed(self, phase: str):
+        """Adds the block's wall time, less the part time spent inside it, to `time_totals[phase]`."""
+        if self._time_origin is None:
+            self._time_origin = time.perf_counter()
+        t0, parts0 = time.perf_counter(), self._parts_total()
+        try:
+            yield
+        finally:
+            self.time_totals[phase] += time.perf_counter() - t0 - (self._parts_total() - parts0)
 
     def _call_parts(self, hook: str, *args) -> None:
         for p in self.parts:
             if _overrides(p, hook):
                 t0 = time.perf_counter()
                 getattr(p, hook)(self, *args)
-                self.part_seconds[p.prefix] += time.perf_counter() - t0
+                self._part_time(p.prefix, time.perf_counter() - t0)
 
     def _base_weight(self) -> float | None:
         """Product of the parts' `base_weight` (None where no part sets one: nothing to multiply)."""
@@ -208,7 +239,7 @@ class RobustMixin:
             for name, (weight, term) in p.loss(self, batch, out).items():
                 logs.setdefault(f"{p.prefix}/{name}", []).append(float(term.detach()))
                 total = weight * term if total is None else total + weight * term
-            self.part_seconds[p.prefix] += time.perf_counter() - t0
+            self._part_time(p.prefix, time.perf_counter() - t0)
         return total
 
     def _optimize(self, loss: torch.Tensor, batch, out: dict[str, Any] | None, logs: dict[str, list[float]]) -> None:
@@ -229,6 +260,10 @@ class RobustMixin:
         for prefix, seconds in self.part_seconds.items():
             self.logger.record(f"{prefix}/seconds", seconds)
             self.part_seconds[prefix] = 0.0
+        for key, seconds in self.time_totals.items():
+            self.logger.record(f"time/{key}_seconds", seconds)
+        if self._time_origin is not None:
+            self.logger.record("time/wall_seconds", time.perf_counter() - self._time_origin)
 
 
 # -- PPO ----------------------------------------------------------------------------------------
@@ -242,8 +277,9 @@ class RobustOnPolicyMixin(RobustMixin):
         self._setup_parts()
 
     def collect_rollouts(self, env, callback, rollout_buffer, n_rollout_steps: int) -> bool:
-        self._call_parts("rollout_start")
-        return super().collect_rollouts(env, callback, rollout_buffer, n_rollout_steps)
+        with self._timed("rollout"):
+            self._call_parts("rollout_start")
+            return super().collect_rollouts(env, callback, rollout_buffer, n_rollout_steps)
 
     # minibatch evaluation (feed-forward; the recurrent twin overrides these)
     def _evaluate(self, batch, actions):
@@ -253,18 +289,19 @@ class RobustOnPolicyMixin(RobustMixin):
         return None
 
     def train(self) -> None:
-        self._call_parts("after_collect")
-        if any(_overrides(p, "advantages") for p in self.parts):
-            t0 = time.perf_counter()
-            buf = self.rollout_buffer
-            adv = torch.as_tensor(buf.advantages, dtype=torch.float64)
-            for p in self.parts:
-                adv = p.advantages(self, adv)
-            buf.advantages = adv.numpy().astype(np.float32)
-            self.part_seconds[self.parts[0].prefix] += time.perf_counter() - t0
-        logs: dict[str, list[float]] = {}
-        self._ppo_update(logs)
-        self._call_parts("after_update")
+        with self._timed("update"):
+            self._call_parts("after_collect")
+            if any(_overrides(p, "advantages") for p in self.parts):
+                t0 = time.perf_counter()
+                buf = self.rollout_buffer
+                adv = torch.as_tensor(buf.advantages, dtype=torch.float64)
+                for p in self.parts:
+                    adv = p.advantages(self, adv)
+                buf.advantages = adv.numpy().astype(np.float32)
+                self._part_time(self.parts[0].prefix, time.perf_counter() - t0)
+            logs: dict[str, list[float]] = {}
+            self._ppo_update(logs)
+            self._call_parts("after_update")
         self._record_part_logs(logs)
 
     def _ppo_update(self, logs: dict[str, list[float]]) -> None:
@@ -419,14 +456,21 @@ class RobustDQN(RobustMixin, DQN):
         for p in self.parts:
             step = getattr(p, "on_step", None)
             if step is not None:
+                t0 = time.perf_counter()
                 step(self)
+                self._part_time(p.prefix, time.perf_counter() - t0)
+
+    def collect_rollouts(self, *args, **kwargs):
+        with self._timed("rollout"):
+            return super().collect_rollouts(*args, **kwargs)
 
     def train(self, gradient_steps: int, batch_size: int = 100) -> None:
         self.last_gradient_steps = gradient_steps
-        self._call_parts("after_collect")
-        logs: dict[str, list[float]] = {}
-        self._dqn_update(gradient_steps, batch_size, logs)
-        self._call_parts("after_update")
+        with self._timed("update"):
+            self._call_parts("after_collect")
+            logs: dict[str, list[float]] = {}
+            self._dqn_update(gradient_steps, batch_size, logs)
+            self._call_parts("after_update")
         self._record_part_logs(logs)
 
     def _replay_sample(self, batch_size: int, slotted: bool):
