@@ -27,8 +27,9 @@ since this process began training it, after each update — ``time/rollout_secon
 transitions: env steps, policy forward, callbacks; part hooks excluded), ``time/update_seconds``
 (the learner's own update: PPO epochs / DQN gradient steps, part hooks and loss terms excluded;
 the backward pass of the parts' terms is shared with the learner's and counted here),
-``time/{prefix}_seconds`` (each part's hooks, whenever they run) and ``time/wall_seconds``
-(everything since training began). The difference of two stats.csv rows is the split of the
+``time/{prefix}_seconds`` (each part's hooks, whenever they run), ``time/wall_seconds``
+(everything since training began) and ``time/cpu_seconds`` (the process's CPU time over the same
+span: what the steps cost when other work shares the cores). The difference of two stats.csv rows is the split of the
 steps between them; timing never changes what is trained.
 """
 
@@ -153,7 +154,7 @@ class RobustMixin:
         self._part_modules: list[str] = []
         self.part_seconds = {p.prefix: 0.0 for p in self.parts}
         self.time_totals = {"rollout": 0.0, "update": 0.0, **{p.prefix: 0.0 for p in self.parts}}
-        self._time_origin: float | None = None
+        self._time_origin: tuple[float, float] | None = None  # (perf_counter, process_time) at the start
         for p in self.parts:
             p.setup(self)
             for name, module in p.modules().items():
@@ -207,7 +208,7 @@ class RobustMixin:
     def _timed(self, phase: str):
         """Adds the block's wall time, less the part time spent inside it, to `time_totals[phase]`."""
         if self._time_origin is None:
-            self._time_origin = time.perf_counter()
+            self._time_origin = (time.perf_counter(), time.process_time())
         t0, parts0 = time.perf_counter(), self._parts_total()
         try:
             yield
@@ -263,7 +264,8 @@ class RobustMixin:
         for key, seconds in self.time_totals.items():
             self.logger.record(f"time/{key}_seconds", seconds)
         if self._time_origin is not None:
-            self.logger.record("time/wall_seconds", time.perf_counter() - self._time_origin)
+            self.logger.record("time/wall_seconds", time.perf_counter() - self._time_origin[0])
+            self.logger.record("time/cpu_seconds", time.process_time() - self._time_origin[1])
 
 
 # -- PPO ----------------------------------------------------------------------------------------
