@@ -65,8 +65,10 @@ FULL_STRENGTH = {
 #: DQN runs: final exploration from the start, learning from the first train_freq (256) steps
 DQN_STEADY = {"learning_starts": 256, "exploration_initial_eps": 0.04, "exploration_final_eps": 0.04}
 DQN_SKIP = 1024  # the window starts after 3 train calls
-#: variants timed by default besides each method's own settings (settings the registry's cost depends on)
-VARIANTS = ("sa-ppo:solver=convex", "a3b-ppo:profile=reference", "a3b-ppo:profile=official")
+#: variants timed with --variants (settings the registry's cost depends on). The convex solver's
+#: costly state is the ramp itself: its CROWN-IBP pass runs while the IBP share β < 1, i.e. while ε
+#: ramps (0.75 of the run by default), so it is timed with the ramp over the whole run.
+VARIANTS = ("sa-ppo:solver=convex:sa_warmup=1", "a3b-ppo:profile=reference", "a3b-ppo:profile=official")
 NOT_TIMED = {
     "bcl-dqn": "a curriculum driver: trains bcl_phases × bcl_runs RADIAL-DQN (or AT-DQN) runs and scores each "
                "by attacked episodes, so its cost is set by the curriculum's shape, not a per-step overhead; "
@@ -327,7 +329,9 @@ def main() -> None:
     print(f"\nload average at the end: {os.getloadavg()}\n")
     print_table(results, args.markdown)
     shown = {n.split(":")[0] for n in names}
-    skipped = {k: v for k, v in NOT_TIMED.items() if args.methods is None or k.split()[0] in shown}
+    family = {"bcl-dqn": "dqn", "carrl --from RUN": "dqn", "carrl-ppo --from RUN": "ppo"}
+    skipped = {k: v for k, v in NOT_TIMED.items()
+               if (k.split()[0] in shown if args.methods else args.family in ("all", family[k]))}
     if skipped:
         print("\nnot timed:")
         for name, why in skipped.items():
