@@ -450,8 +450,8 @@ def test_ready_evaluations_start_before_training_and_training_longest_first(tmp_
 
 
 def test_training_order_weighs_a_method_by_its_cost_for_the_cells_settings(tmp_path):
-    """A3B's cost follows its profile (official 4.5, reference 2.8, paper 1.4) and SA-PPO's its
-    solver (convex 3.9, SGLD 2.1): at equal steps the official recipe starts first."""
+    """A3B's cost follows its profile (official 3.5, reference 2.7, paper 1.5) and SA-PPO's its
+    solver (convex 2.0, SGLD 1.9): at equal steps the official recipe starts first."""
     from acoe.algorithms import get_algo
     from acoe.experiments.runner import _priority
 
@@ -463,9 +463,9 @@ def test_training_order_weighs_a_method_by_its_cost_for_the_cells_settings(tmp_p
                         {"name": "PPO", "algo": "ppo"}],
             "evaluation": {"episodes": 2, "attacks": ["none"]}}
     cells = [c for c in build_cells(parse_spec(data, "tiny"), tmp_path) if c["kind"] == "train"]
-    assert [c["method"] for c in sorted(cells, key=_priority)] == ["official", "convex", "reference", "SGLD",
+    assert [c["method"] for c in sorted(cells, key=_priority)] == ["official", "reference", "convex", "SGLD",
                                                                    "A3B", "PPO"]
-    assert get_algo("a3b-ppo").cost_for() == 1.4 and get_algo("sa-ppo").cost_for() == 2.1  # their defaults
+    assert get_algo("a3b-ppo").cost_for() == 1.5 and get_algo("sa-ppo").cost_for() == 1.9  # their defaults
 
 
 def test_steps_to_go_count_every_phase_run_and_what_a_run_has_done(tmp_path):

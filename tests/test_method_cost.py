@@ -68,7 +68,7 @@ def test_method_variants_parse_and_get_their_env_window_and_cost():
         mc.parse_method("sa-ppo:convex")
     convex = mc.make_case("sa-ppo:solver=convex", None)
     assert (convex.env, convex.base, convex.cost, convex.method_sets) == \
-        ("Hopper-v5", "ppo", 3.9, {"sa_warmup": 0, "solver": "convex"})
+        ("Hopper-v5", "ppo", 2.0, {"sa_warmup": 0, "solver": "convex"})
     prot = mc.make_case("protected-ppo", 8192)
     assert prot.skip == 4096 and prot.method_sets["policies"] == 2  # timed over the second member only
     assert mc.make_case("carrl-ppo", None).env == "highway-fast-v0"  # discrete actions only

@@ -109,7 +109,7 @@ class RIFGSMWorstCase(_Scheduled):
 
 @method("at-dqn", base="dqn", label="AT-DQN (BCL)",
         summary="κ·double-DQN loss + (1 − κ)·worst-case loss on RI-FGSM inputs stored at acting time (BCL-AT's inner loss)",
-        parts=lambda hp: (RIFGSMWorstCase,), preset="at-dqn", cost=1.4, log_prefix="at")
+        parts=lambda hp: (RIFGSMWorstCase,), preset="at-dqn", cost=2.7, log_prefix="at")
 @dataclass
 class ATDQNParams(RadialDQNParams):
     """RADIAL-DQN's settings (natural variant, κ 0.8, the ε ramp) with BCL-AT's RI-FGSM step."""

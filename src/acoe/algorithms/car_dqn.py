@@ -103,7 +103,7 @@ def car_parts(hp) -> tuple:
 
 @method("car-dqn", base="dqn", label="CAR-DQN",
         summary="DQN on a softmax-weighted worst-case (IBP or PGD) TD error: the Bellman ∞-error surrogate",
-        parts=car_parts, preset="car-dqn", cost=1.4, log_prefix="car")
+        parts=car_parts, preset="car-dqn", cost=5.2, log_prefix="car")
 @dataclass
 class CARDQNParams(NaturalDQNParams):
     """DQN settings with CAR-DQN's natural variant (dueling, double-DQN, h = min(δ², |δ|) for its

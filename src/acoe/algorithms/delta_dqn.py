@@ -232,7 +232,7 @@ def delta_dqn_policy(cfg, kwargs: dict) -> None:
 
 
 @method("a2b-dqn", base="dqn", label="A2B-DQN", summary="δ-DQN with A2B beliefs (C-ACoE)", parts=delta_dqn_parts,
-        preset="delta-dqn", cost=1.5, log_prefix="cacoe", customize=delta_dqn_policy)
+        preset="delta-dqn", cost=2.0, log_prefix="cacoe", customize=delta_dqn_policy)
 @dataclass
 class A2BDQNParams(DeltaDQNParams):
     belief: str = "a2b"
@@ -240,7 +240,7 @@ class A2BDQNParams(DeltaDQNParams):
 
 
 @method("a3b-dqn", base="dqn", label="A3B-DQN", summary="δ-DQN with A3B beliefs (C-ACoE)", parts=delta_dqn_parts,
-        preset="delta-dqn", cost=2.5, log_prefix="cacoe", customize=delta_dqn_policy)
+        preset="delta-dqn", cost=3.6, log_prefix="cacoe", customize=delta_dqn_policy)
 @dataclass
 class A3BDQNParams(DeltaDQNParams):
     belief: str = "a3b"

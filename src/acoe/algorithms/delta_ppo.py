@@ -155,11 +155,10 @@ class A2BPPOParams(DeltaPPOParams):
 
 
 def a3b_cost(hp) -> float:
-    """Wall time per step relative to PPO's (scheduling only). Hopper-v5, 1M steps, two runs at a
-    time, one torch thread each: PPO 1,100–1,450 s, reference profile 3,585–3,640 s (2.8). The
-    official profile adds WocaR's critic to it (WocaR-PPO 3.8 less SA-PPO's SGLD 2.1: about 4.5,
-    estimated); the paper's profile is not measured at this budget."""
-    return {"reference": 2.8, "official": 4.5}.get(getattr(hp, "profile", "paper"), 1.4)
+    """Wall time per step relative to PPO's (scheduling only), from benchmarks/method_cost.py
+    (Hopper-v5, one thread, at full strength): paper 1.5, reference 2.7, official 3.5. (The grid's
+    1M-step runs, two at a time: reference 3,585–3,640 s against PPO's 1,100–1,450 s.)"""
+    return {"reference": 2.7, "official": 3.5}.get(getattr(hp, "profile", "paper"), 1.5)
 
 
 @method("a3b-ppo", base="ppo", label="A3B-PPO", summary="δ-PPO with A3B beliefs (C-ACoE)", parts=cacoe_parts,

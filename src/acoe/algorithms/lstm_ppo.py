@@ -65,7 +65,7 @@ def history_parts(hp) -> tuple:
     return (HistoryCACoE,)
 
 
-@method("a2b-lstm-ppo", base="ppo-lstm", label="A2B-LSTM-PPO", parts=history_parts, cost=1.3, log_prefix="cacoe",
+@method("a2b-lstm-ppo", base="ppo-lstm", label="A2B-LSTM-PPO", parts=history_parts, cost=1.1, log_prefix="cacoe",
         victim=RECURRENT_VICTIM,
         summary="δ-PPO on an LSTM policy, two-step A2B beliefs")
 @dataclass
@@ -73,7 +73,7 @@ class A2BLSTMPPOParams(HistoryFields, A2BPPOParams):
     pass
 
 
-@method("a3b-lstm-ppo", base="ppo-lstm", label="A3B-LSTM-PPO", parts=history_parts, cost=1.4, log_prefix="cacoe",
+@method("a3b-lstm-ppo", base="ppo-lstm", label="A3B-LSTM-PPO", parts=history_parts, cost=3.5, log_prefix="cacoe",
         victim=RECURRENT_VICTIM,
         summary="δ-PPO on an LSTM policy, two-step A3B beliefs")
 @dataclass

@@ -140,7 +140,7 @@ def rad_parts(hp) -> tuple:
 
 @method("rad-ppo", base="ppo", label="RAD-PPO",
         summary="PPO on Â − w·δ, δ RAD's regret (CCER) learned by TD against WocaR's worst-attack critic, plus SGLD",
-        parts=rad_parts, preset="rad-ppo", cost=4.0, log_prefix="rad")
+        parts=rad_parts, preset="rad-ppo", cost=3.9, log_prefix="rad")
 @dataclass
 class RADPPOParams(WorstQParams, SAPPOParams):
     """PPO + SA-PPO's SGLD term (κ, sa_eps, …) + WocaR's Q̲ (`WorstQParams`, ε_w in `sa_eps_units`)
@@ -180,7 +180,7 @@ class RADPPOParams(WorstQParams, SAPPOParams):
 
 @method("rad-dqn", base="dqn", label="RAD-DQN",
         summary="DQN acting on Q − w·δ, δ RAD's regret over a uniform ε-neighbourhood (ours: no released DQN code)",
-        parts=delta_dqn_parts, preset="rad-dqn", cost=1.5, log_prefix="cacoe", customize=delta_dqn_policy)
+        parts=delta_dqn_parts, preset="rad-dqn", cost=2.1, log_prefix="cacoe", customize=delta_dqn_policy)
 @dataclass
 class RADDQNParams(DeltaDQNParams):
     """δ-DQN's settings with RAD's choices: uniform weights over N(s) (the regret's expectation),

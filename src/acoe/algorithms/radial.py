@@ -152,7 +152,7 @@ class RadialSurrogate(_Scheduled):
 
 @method("radial-ppo", base="ppo", label="RADIAL-PPO",
         summary="PPO + worst-case clipped surrogate on IBP log-likelihood bounds (RADIAL)",
-        parts=lambda hp: (RadialSurrogate,), preset="radial-ppo", cost=1.3, log_prefix="radial")
+        parts=lambda hp: (RadialSurrogate,), preset="radial-ppo", cost=1.4, log_prefix="radial")
 @dataclass
 class RadialPPOParams(PPOParams):
     """PPO settings plus RADIAL-PPO's (ε in `radial_eps_units`, policy-input by default)."""
@@ -229,7 +229,7 @@ class RadialOverlap(_Scheduled):
 
 @method("radial-dqn", base="dqn", label="RADIAL-DQN",
         summary="κ·double-DQN loss + (1 − κ)·IBP overlap loss of the actions' Q bounds (RADIAL)",
-        parts=lambda hp: (RadialOverlap,), preset="radial-dqn", cost=1.4, log_prefix="radial")
+        parts=lambda hp: (RadialOverlap,), preset="radial-dqn", cost=3.3, log_prefix="radial")
 @dataclass
 class RadialDQNParams(NaturalDQNParams):
     """DQN settings with RADIAL-DQN's natural variant (dueling, double-DQN, min(δ², |δ|)) and its

@@ -3,7 +3,8 @@
 A method is a name, a base learner (``ppo``, ``ppo-lstm`` or ``dqn``), its parts (`base.Part`
 classes chosen from its settings), its hyperparameter dataclass with the default settings, a
 display label, its preset family, its cost relative to its base at equal steps (the grid
-scheduler starts costly cells first) and, where needed, how it adjusts its learner's
+scheduler starts costly cells first; the numbers are `benchmarks/method_cost.py`'s, one thread,
+steady state: Hopper-v5 for PPO methods, CartPole-v1's preset for DQN methods) and, where needed, how it adjusts its learner's
 constructor (e.g. a policy class with its own action rule)::
 
     @method("a3b-ppo", base="ppo", label="A3B-PPO", summary="δ-PPO with A3B beliefs",

@@ -94,7 +94,7 @@ def sa_dqn_parts(hp) -> tuple:
 
 
 @method("sa-dqn", base="dqn", label="SA-DQN", summary="DQN + κ·hinge on the certified (IBP) or PGD margin of the greedy action",
-        parts=sa_dqn_parts, preset="sa-dqn", cost=1.5, log_prefix="sa")
+        parts=sa_dqn_parts, preset="sa-dqn", cost=4.4, log_prefix="sa")
 @dataclass
 class SADQNParams(DQNParams):
     """DQN settings plus SA-DQN's (ε in `sa_eps_units`, policy-input by default)."""

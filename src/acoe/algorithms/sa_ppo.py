@@ -157,9 +157,11 @@ def sa_parts(hp) -> tuple:
 
 
 def sa_cost(hp) -> float:
-    """Wall time per step relative to PPO's (scheduling only): Hopper-v5, 1M steps, two runs at a
-    time, one torch thread each — PPO 1,100–1,450 s, SGLD 2,630–2,710 s, convex (CROWN-IBP) 4,944 s."""
-    return 3.9 if hp.solver == "convex" else 2.1
+    """Wall time per step relative to PPO's (scheduling only), from benchmarks/method_cost.py
+    (Hopper-v5, one thread): SGLD 1.9; convex 2.3 while ε ramps (its CROWN-IBP pass) and 1.2 after
+    (IBP alone), 2.0 over SA-PPO's ramp of 0.75 of the run. (The grid's 1M-step runs, two at a
+    time: PPO 1,100–1,450 s, SGLD 2,630–2,710 s, convex 4,944 s.)"""
+    return 2.0 if hp.solver == "convex" else 1.9
 
 
 @method("sa-ppo", base="ppo", label="SA-PPO", summary="PPO + κ·max-KL state-adversarial regularizer (SGLD or convex)",

@@ -54,11 +54,11 @@ def wocar_parts(hp) -> tuple:
     return (WorstCaseCritic, StateAdversarialKL) if hp.kappa > 0 else (WorstCaseCritic,)
 
 
-# cost 3.8: 4,835–4,924 s per 1M Hopper-v5 steps against PPO's 1,100–1,450 s (two runs at a time,
-# one torch thread each)
+# cost 2.7: benchmarks/method_cost.py (the grid's 1M-step Hopper-v5 runs, two at a time: 4,835–4,924 s
+# against PPO's 1,100–1,450 s)
 @method("wocar-ppo", base="ppo", label="WocaR-PPO",
         summary="PPO with a worst-attack critic Q̲ (IBP attacker set) in its advantage, plus SA-PPO's SGLD term",
-        parts=wocar_parts, preset="wocar-ppo", cost=3.8, log_prefix="wocar")
+        parts=wocar_parts, preset="wocar-ppo", cost=2.7, log_prefix="wocar")
 @dataclass
 class WocarPPOParams(WorstQParams, SAPPOParams):
     """PPO + SA-PPO's SGLD term (κ, sa_eps, …) + WocaR's worst-attack critic (ε_w in `sa_eps_units`)."""

@@ -107,7 +107,7 @@ def wocar_dqn_parts(hp) -> tuple:
 
 @method("wocar-dqn", base="dqn", label="WocaR-DQN",
         summary="DQN with a worst-attack Q-network (IBP attacker set) in its target and RADIAL's IBP loss",
-        parts=wocar_dqn_parts, preset="wocar-dqn", cost=1.8, log_prefix="wocar")
+        parts=wocar_dqn_parts, preset="wocar-dqn", cost=2.5, log_prefix="wocar")
 @dataclass
 class WocarDQNParams(NaturalDQNParams):
     """DQN settings with WocaR-DQN's (double-DQN, min(δ², |δ|), no dueling head; ε in
