@@ -16,6 +16,7 @@ runs cannot skew.
 
     python benchmarks/train_overhead.py --steps 40960 --repeats 3
     python benchmarks/train_overhead.py --against a3b-ppo --steps 20480 --repeats 2
+    python benchmarks/train_overhead.py --against a3b-ppo --method-set profile=official --steps 8192 --repeats 3
     python benchmarks/train_overhead.py --env CartPole-v1 --base dqn --against a3b-dqn --steps 20000 --repeats 2
     python benchmarks/train_overhead.py --env ALE/Pong-v5 --base dqn --against a3b-dqn --steps 3000 --repeats 1 \
         --set learning_starts=1000
@@ -25,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import os
 import statistics
 import subprocess
 import sys
@@ -66,6 +68,8 @@ def main() -> None:
     ap.add_argument("--base", default="ppo", help="the method --against is compared with (ppo or dqn)")
     ap.add_argument("--env", default="Hopper-v5")
     ap.add_argument("--set", action="append", default=[], help="config override for both methods, e.g. learning_starts=500")
+    ap.add_argument("--method-set", action="append", default=[],
+                    help="config override for the --against method only, e.g. profile=official")
     args = ap.parse_args()
     if not args.against and (args.env != "Hopper-v5" or args.base != "ppo"):
         ap.error("the plain-SB3 comparison is PPO on Hopper-v5; use --against for other envs and bases")
@@ -86,6 +90,8 @@ def main() -> None:
                                       "--steps", str(args.steps), "--out", str(out), "--device", "cpu",
                                       "--db", str(Path(tmp) / "bench.db"), "--no-progress"]
                     cmd += [f"--set={kv}" for kv in args.set]
+                    if which != "acoe":
+                        cmd += [f"--set={kv}" for kv in args.method_set]
                 else:
                     out.mkdir()
                     cmd = [sys.executable, "-c", PLAIN_SB3, str(args.steps), str(args.seed), str(out)]
@@ -101,7 +107,9 @@ def main() -> None:
                     belief_shares.append(beliefs / t)
                     iterations.append(len(rows))
                     extra = f", of which its parts {added:.2f} s (beliefs {beliefs:.2f} s)"
-                print(f"repeat {r} {which:>8}: {t:7.2f} s  ({args.steps / t:,.0f} steps/s{extra})", flush=True)
+                load = "/".join(f"{v:.2f}" for v in os.getloadavg())
+                print(f"repeat {r} {which:>8}: {t:7.2f} s  ({args.steps / t:,.0f} steps/s{extra}; load {load})",
+                      flush=True)
     a, b = statistics.median(times["acoe"]), statistics.median(times[other])
     if args.against:
         print(f"\n{args.env}, {args.steps} steps, median of {args.repeats}: acoe {args.base} {a:.2f} s, "

@@ -158,3 +158,62 @@ def test_sa_dqn_certifies_more_actions_than_dqn(tmp_path):
             rate[algo] = float(bounds.certified(agent.model.policy.q_net, lo, hi, greedy).float().mean())
     print("certified-action rate at ε 0.05 (IBP):", rate)
     assert rate["sa-dqn"] > rate["dqn"] + 0.2, rate
+
+
+# -- the SGLD solver's graph-free gradient: bit for bit the autograd path it replaced ----------------
+def _sgld_autograd(self, victim, x, threat):
+    """The SGLD solver as it was: autograd through the actor at every step, π(s) recomputed for D."""
+    import math
+
+    from acoe.ascent import signed_ascent
+
+    with torch.no_grad():
+        clean = victim.dist(x)
+    alpha = threat.radius_like(x) / max(self.s.steps, 1)
+    x_hat = signed_ascent(lambda v: self.divergence(clean, victim.dist(v)), x, threat, self.s.steps, alpha,
+                          self.gen, start="one-step", noise=math.sqrt(self.s.beta), keep_best=False)
+    return self.divergence(victim.dist(x), victim.dist(x_hat.detach())).mean()
+
+
+def _trained_params(tmp_path, name, env, algo, overrides, steps=512):
+    cfg = resolve_config(env, algo, overrides=overrides, extra={"steps": steps, "seed": 3})
+    model = train(cfg, tmp_path / name, progress=False).agent.model
+    return {k: v.clone() for k, v in model.policy.state_dict().items()}
+
+
+@pytest.mark.parametrize("env,algo,extra", [
+    ("Hopper-v5", "sa-ppo", {"sa_warmup": "0"}),
+    ("Hopper-v5", "wocar-ppo", {"sa_warmup": "0", "worst_steps": "3", "q_epochs": "1"}),
+    ("Pendulum-v1", "sa-ppo", {"sa_warmup": "0.5", "sa_steps": "4"}),
+])
+def test_sgld_by_hand_trains_the_autograd_solvers_parameters_bit_for_bit(tmp_path, monkeypatch, env, algo, extra):
+    over = {**PPO_FAST, **extra}
+    fast = _trained_params(tmp_path, "fast", env, algo, over)
+    monkeypatch.setattr(StateAdversarialKL, "sgld", _sgld_autograd)
+    ref = _trained_params(tmp_path, "ref", env, algo, over)
+    assert fast.keys() == ref.keys()
+    for k in fast:
+        assert torch.equal(fast[k], ref[k]), k
+
+
+def test_sgld_gradient_by_hand_is_autograds_bit_for_bit():
+    from acoe.algorithms.sa_ppo import gaussian_divergence_grad
+    from acoe.inputs import PolicyInput
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.env_util import make_vec_env
+
+    model = PPO("MlpPolicy", make_vec_env("Hopper-v5", n_envs=1, seed=0), seed=0, n_steps=64, batch_size=64,
+                device="cpu", policy_kwargs={"net_arch": [64, 64], "activation_fn": torch.nn.Tanh})
+    victim = Victim(model, PolicyInput.from_model(model))
+    g = torch.Generator().manual_seed(0)
+    x = torch.randn(64, 11, generator=g, dtype=torch.float64)  # Hopper's observations; a float32 network
+    with torch.no_grad():
+        clean = victim.dist(x)
+    vg = gaussian_divergence_grad(victim.mlp_head(), clean)
+    for _ in range(5):
+        xa = x + 0.1 * torch.randn(x.shape, generator=g, dtype=x.dtype)
+        xs = xa.clone().requires_grad_(True)
+        val = StateAdversarialKL.divergence(clean, victim.dist(xs))
+        (grad,) = torch.autograd.grad(val.sum(), xs)
+        v, gr = vg(xa)
+        assert gr.dtype == torch.float64 and torch.equal(v, val.detach()) and torch.equal(gr, grad)

@@ -4,7 +4,8 @@ The attacks inside a training rollout (Protected's PA-AD actor: ten signed-gradi
 env step, on a batch of one env) spend most of their time in autograd's per-call overhead, not
 in arithmetic. `MLPHead` holds the head's weights and computes its output and the gradient of an
 objective of that output with respect to the input with a few matrix products, no graph:
-the same numbers as autograd up to float rounding.
+the same numbers as autograd up to float rounding (`input_grad`), or bit for bit the numbers
+autograd gives (`autograd_input_grad`: the very backward kernels autograd runs, in its order).
 
 Only plain vector policies qualify (`MLPHead.of` returns None otherwise): an SB3 actor-critic
 whose actor is a flatten extractor, a `Sequential` of Linear/Tanh/ReLU layers and a Linear head.
@@ -74,4 +75,17 @@ class MLPHead:
             elif act == "relu":
                 g = g * (h > 0)
             g = g @ w
+        return g
+
+    def autograd_input_grad(self, kept: list[torch.Tensor], grad_out: torch.Tensor) -> torch.Tensor:
+        """`input_grad` as autograd computes it, bit for bit: `torch.autograd.grad` of the same
+        forward (Linear = addmm, then Tanh/ReLU) runs ``tanh_backward`` / ``threshold_backward``
+        on each activation's output and ``grad.mm(W)`` for each Linear's input, as here."""
+        g = grad_out
+        for (w, _, act), h in zip(reversed(self.layers), reversed(kept)):
+            if act == "tanh":
+                g = torch.ops.aten.tanh_backward(g, h)
+            elif act == "relu":
+                g = torch.ops.aten.threshold_backward(g, h, 0)
+            g = g.mm(w)
         return g
