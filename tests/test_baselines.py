@@ -597,6 +597,42 @@ def test_worst_action_search_is_the_plain_search_bit_for_bit_and_exact_on_a_line
                        torch.tensor([[1.0, -0.5]]))
 
 
+@pytest.mark.parametrize("activation,n,hidden", [(torch.nn.Tanh, 2048, [64, 64]), (torch.nn.ReLU, 300, [32, 16, 8])])
+def test_graph_free_worst_action_search_is_autograds_bit_for_bit(activation, n, hidden):
+    from acoe.algorithms.worst_q import _worst_gaussian_action_autograd, critic_value_and_action_grad, \
+        worst_gaussian_action
+    from acoe.cacoe import RewardModel, mlp
+
+    torch.manual_seed(1)
+    q = RewardModel(11, 3, None, hidden)
+    q.net = mlp(14, 1, hidden, activation)
+    x, mu = torch.randn(n, 11), torch.randn(n, 3) * 0.5
+    lo, hi = mu - 0.3 * torch.rand(n, 3), mu + 0.3 * torch.rand(n, 3)
+    vg = critic_value_and_action_grad(q, x)
+    a = (lo + hi) / 2
+    value, grad = vg(a, True)
+    a_ = a.clone().requires_grad_(True)
+    ref = q(x, a_)
+    (ref_grad,) = torch.autograd.grad(ref.sum(), a_)
+    assert torch.equal(value, ref.detach()) and torch.equal(grad, ref_grad)
+    assert torch.equal(worst_gaussian_action(q, x, mu, lo, hi, 20), _worst_gaussian_action_autograd(q, x, mu, lo, hi, 20))
+    assert critic_value_and_action_grad(RewardModel(11, 4, 4), x) is None  # discrete actions: autograd
+
+
+@pytest.mark.parametrize("algo,over", [("wocar-ppo", {"q_epochs": 2, "q_minibatches": 4, "worst_steps": 8}),
+                                       ("rad-ppo", RAD_FAST)])
+def test_graph_free_worst_action_search_trains_the_autograd_searchs_networks(tmp_path, monkeypatch, algo, over):
+    import acoe.algorithms.worst_q as wq
+
+    def nets(model):
+        return torch.cat([p.detach().flatten() for name in ("policy", "worst_q", "regret_net")
+                          if hasattr(model, name) for p in getattr(model, name).parameters()])
+
+    fast = nets(_train(tmp_path, "fast", "Hopper-v5", algo, 512, **PPO_FAST, **over))
+    monkeypatch.setattr(wq, "critic_value_and_action_grad", lambda q, x: None)  # autograd's search
+    assert torch.equal(nets(_train(tmp_path, "ref", "Hopper-v5", algo, 512, **PPO_FAST, **over)), fast)
+
+
 def test_wocar_ppo_without_its_terms_is_ppo_bit_for_bit(tmp_path):
     plain = _train(tmp_path, "ppo", "Pendulum-v1", "ppo", 512, **PPO_FAST)
     wocar = _train(tmp_path, "wocar", "Pendulum-v1", "wocar-ppo", 512, q_weight=0.0, kappa=0.0, **PPO_FAST,

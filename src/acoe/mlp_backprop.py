@@ -40,18 +40,16 @@ class MLPHead:
         if not (isinstance(extractor, FlattenExtractor) and isinstance(mlp, nn.Sequential)
                 and isinstance(head, nn.Linear)):
             return None
-        layers: list[tuple[torch.Tensor, torch.Tensor, str | None]] = []
-        for m in mlp:
-            if isinstance(m, nn.Linear):
-                layers.append((m.weight.detach(), m.bias.detach(), None))
-            elif type(m) in ACTIVATIONS and layers and layers[-1][2] is None:
-                layers[-1] = (*layers[-1][:2], ACTIVATIONS[type(m)])
-            else:
-                return None
-        if any(b is None for _, b, _ in layers) or head.bias is None:
+        layers = _stack(list(mlp) + [head])
+        return None if layers is None else cls(layers)
+
+    @classmethod
+    def of_stack(cls, stack: nn.Module) -> "MLPHead | None":
+        """A `Sequential` of Linear/Tanh/ReLU layers ending in a Linear (e.g. a critic's net), or None."""
+        if type(stack) is not nn.Sequential or not len(stack) or not isinstance(stack[-1], nn.Linear):
             return None
-        # detached views of the parameters: no graph, and the optimizer's in-place updates show
-        return cls(layers + [(head.weight.detach(), head.bias.detach(), None)])
+        layers = _stack(list(stack))
+        return None if layers is None else cls(layers)
 
     def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, list[torch.Tensor]]:
         """(out ``[B, n_out]``, the activations kept for `input_grad`)."""
@@ -89,3 +87,20 @@ class MLPHead:
                 g = torch.ops.aten.threshold_backward(g, h, 0)
             g = g.mm(w)
         return g
+
+
+def _stack(modules: list[nn.Module]) -> list[tuple[torch.Tensor, torch.Tensor, str | None]] | None:
+    """(weight, bias, activation after it) per Linear of `modules` (Linear layers with biases, each
+    followed by at most one Tanh/ReLU), as detached views of the parameters — no graph, and the
+    optimizer's in-place updates show; None for anything else."""
+    layers: list[tuple[torch.Tensor, torch.Tensor, str | None]] = []
+    for m in modules:
+        if isinstance(m, nn.Linear):
+            if m.bias is None:
+                return None
+            layers.append((m.weight.detach(), m.bias.detach(), None))
+        elif type(m) in ACTIVATIONS and layers and layers[-1][2] is None:
+            layers[-1] = (*layers[-1][:2], ACTIVATIONS[type(m)])
+        else:
+            return None
+    return layers

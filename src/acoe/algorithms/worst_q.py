@@ -62,7 +62,51 @@ def worst_gaussian_action(q: torch.nn.Module, x: torch.Tensor, mu: torch.Tensor,
     (hi − lo)/steps from `mu`, clipped to the box (no gradient to Q̲'s parameters). Per row the
     iterate with the least Q̲ is kept, the start included (the code returns the last one), so
     Q̲(x, a⁻) ≤ Q̲(x, μ) always. One forward per iterate: the forward whose gradient takes the
-    step also scores the iterate (steps + 1 forwards, `steps` backwards)."""
+    step also scores the iterate (steps + 1 forwards, `steps` backwards). A `RewardModel` over
+    continuous actions with a Linear/Tanh/ReLU stack is run forward and back without a graph
+    (`critic_value_and_action_grad`: autograd's numbers bit for bit); any other `q` with autograd."""
+    value_and_grad = critic_value_and_action_grad(q, x)
+    if value_and_grad is None:
+        return _worst_gaussian_action_autograd(q, x, mu, lo, hi, steps)
+    a = torch.minimum(torch.maximum(mu.detach(), lo), hi)
+    step = (hi - lo) / max(steps, 1)
+    best, best_q = a.clone(), torch.full(a.shape[:1], float("inf"), device=a.device)
+    for i in range(steps + 1):
+        last = i == steps
+        value, grad = value_and_grad(a, not last)
+        better = value < best_q  # the start always (best_q begins at +inf)
+        best = torch.where(better.unsqueeze(-1), a, best)
+        best_q = torch.where(better, value, best_q)
+        if not last:
+            a = torch.minimum(torch.maximum(a - step * grad.sign(), lo), hi)
+    return best
+
+
+def critic_value_and_action_grad(q: torch.nn.Module, x: torch.Tensor):
+    """``(a, with_grad) → (Q(x, a) [N], ∂ΣQ/∂a [N, A] or None)`` for a `RewardModel` `q` over
+    continuous actions whose net is Linear/Tanh/ReLU layers ending in a Linear(·, 1), through its
+    `MLPHead` (forward, then `autograd_input_grad` of ones, of which the action columns), so the
+    values and gradients are autograd's bit for bit; None for any other `q`."""
+    from ..cacoe import RewardModel
+    from ..mlp_backprop import MLPHead
+
+    head = MLPHead.of_stack(q.net) if type(q) is RewardModel and q.n_actions is None else None
+    if head is None or head.layers[-1][0].shape[0] != 1:
+        return None
+    xf = x.flatten(1).float()
+    ones = torch.ones(len(x), 1, dtype=xf.dtype, device=xf.device)
+
+    def value_and_grad(a: torch.Tensor, with_grad: bool):
+        out, kept = head.forward(torch.cat([xf, a.float().view(len(a), -1)], -1))
+        grad = head.autograd_input_grad(kept, ones)[:, xf.shape[1]:] if with_grad else None
+        return out.squeeze(-1), grad
+
+    return value_and_grad
+
+
+def _worst_gaussian_action_autograd(q: torch.nn.Module, x: torch.Tensor, mu: torch.Tensor, lo: torch.Tensor,
+                                    hi: torch.Tensor, steps: int) -> torch.Tensor:
+    """`worst_gaussian_action` through autograd (any differentiable `q`)."""
     a = torch.minimum(torch.maximum(mu.detach(), lo), hi)
     step = (hi - lo) / max(steps, 1)
     best, best_q = a.clone(), torch.full(a.shape[:1], float("inf"), device=a.device)
