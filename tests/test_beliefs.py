@@ -271,3 +271,42 @@ def test_each_belief_keeps_its_own_temperature():
     assert resolve_config("Hopper-v5", "a3b-lstm-ppo", overrides={"belief": "a2b"}).hp.temperature == 1.0
     mine = resolve_config("Hopper-v5", "a2b-ppo", overrides={"profile": "reference", "temperature": "0.05"}).hp
     assert mine.temperature == 0.05
+
+
+# -- the surrogate's graph-free gradient: bit for bit the autograd path ------------------------------
+def _hopper_victim():
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.env_util import make_vec_env
+
+    from acoe.inputs import PolicyInput
+    from acoe.victim import Victim
+
+    model = PPO("MlpPolicy", make_vec_env("Hopper-v5", n_envs=1, seed=0), seed=0, n_steps=64, batch_size=64,
+                device="cpu", policy_kwargs={"net_arch": [64, 64], "activation_fn": torch.nn.Tanh})
+    with torch.no_grad():
+        model.policy.log_std.copy_(torch.tensor([-0.5, 0.0, 0.3]))
+    return Victim(model, PolicyInput.from_model(model))
+
+
+def test_surrogate_kl_by_hand_is_autograds_bit_for_bit(monkeypatch):
+    from acoe.beliefs import _RowsKL
+
+    victim = _hopper_victim()
+    g = torch.Generator().manual_seed(0)
+    pts = torch.randn(256, 6, 11, generator=g)
+    threat = ThreatModel(0.1, low=-10.0, high=10.0)
+    flat = pts.flatten(0, 1)
+    with torch.no_grad():
+        clean = victim.dist(flat)
+    objective = _RowsKL(victim, clean)
+    vg = objective.value_and_grad()
+    rows = torch.arange(0, len(flat), 3)
+    v = flat[rows] + 0.05 * torch.randn(flat[rows].shape, generator=g)
+    vs = v.clone().requires_grad_(True)
+    ref = objective(vs, rows)
+    (ref_grad,) = torch.autograd.grad(ref.sum(), vs)
+    value, grad = vg(v, rows)
+    assert torch.equal(value, ref.detach()) and torch.equal(grad, ref_grad)
+    fast = surrogate(victim, pts, threat, 30, 0.05, torch.Generator().manual_seed(1))
+    monkeypatch.setattr(_RowsKL, "value_and_grad", lambda self: None)  # autograd's path
+    assert torch.equal(surrogate(victim, pts, threat, 30, 0.05, torch.Generator().manual_seed(1)), fast)

@@ -266,3 +266,29 @@ def test_delta_dqn_acts_on_q_minus_lambda_delta_and_round_trips(cli, tmp_path, t
     assert code == 0, err
     code, _, err = cli("train", "--env", "Pendulum-v1", "--algo", "a3b-dqn", "--out", "x")
     assert code == 2 and "a3b-dqn needs a Discrete action space" in err
+
+
+@pytest.mark.parametrize("profile", ["paper", "reference", "official"])
+def test_graph_free_gradients_train_a3b_ppo_as_autograd_bit_for_bit(tmp_path, monkeypatch, profile):
+    """The surrogate's, the smoothness term's and the worst-action search's hand gradients give the
+    networks autograd's paths train, bit for bit (Hopper: float64 inputs, float32 networks)."""
+    import acoe.algorithms.worst_q as wq
+    from acoe.algorithms import sa_ppo
+    from acoe.beliefs import _RowsKL
+
+    over = {"n_envs": "2", "n_steps": "128", "n_minibatches": "4", "n_epochs": "2", "neighbours": "3",
+            "pgd_steps": "6", "smoothness_steps": "3", "worst_steps": "4", "q_epochs": "2", "q_minibatches": "4",
+            "delta_epochs": "2", "delta_minibatches": "4", "smoothness_warmup": "0", "lambda_warmup": "0",
+            "profile": profile}
+
+    def nets(name):
+        cfg = resolve_config("Hopper-v5", "a3b-ppo", overrides=over, extra={"steps": 512, "seed": 3})
+        model = train(cfg, tmp_path / name, progress=False).agent.model
+        return torch.cat([p.detach().flatten() for n in ("policy", "worst_q", "delta_net", "reward_model")
+                          if hasattr(model, n) for p in getattr(model, n).parameters()])
+
+    fast = nets("fast")
+    monkeypatch.setattr(_RowsKL, "value_and_grad", lambda self: None)
+    monkeypatch.setattr(wq, "critic_value_and_action_grad", lambda q, x: None)
+    monkeypatch.setattr(sa_ppo, "gaussian_divergence_grad", lambda head, clean: None)
+    assert torch.equal(nets("ref"), fast)

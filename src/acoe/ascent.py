@@ -66,10 +66,9 @@ def signed_ascent(f, x: torch.Tensor, threat, steps: int, step_size, generator: 
     batch it is in (exact on CPU; GPU kernels chosen by batch size may change the last bits).
 
     `value_and_grad(x̃) → (f(x̃) [B], ∇f(x̃))`, where given, stands in for f and autograd (an
-    objective differentiated by hand, see `mlp_backprop`); not with `rowwise`.
+    objective differentiated by hand, see `mlp_backprop`); with `rowwise` it is called as
+    value_and_grad(x̃_rows, rows), as f is.
     """
-    if value_and_grad is not None and rowwise:
-        raise AcoeError("signed_ascent: value_and_grad does not take rowwise objectives")
     start = start or ("ball" if random_start else "clean")
     alpha = torch.as_tensor(step_size, dtype=x.dtype, device=x.device)
     per_row = alpha.dim() == x.dim() and alpha.dim() > 0 and alpha.shape[0] == len(x) and len(x) > 1
@@ -89,7 +88,7 @@ def signed_ascent(f, x: torch.Tensor, threat, steps: int, step_size, generator: 
             if i == steps and not keep_best:
                 break
             if value_and_grad is not None:
-                val, grad = value_and_grad(xa)
+                val, grad = value_and_grad(xa, rows) if rowwise else value_and_grad(xa)
             else:
                 xs = xa.detach().requires_grad_(True)
                 val = objective(xs, rows)

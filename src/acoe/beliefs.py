@@ -142,8 +142,9 @@ def surrogate(victim, points: torch.Tensor, threat: ThreatModel, steps: int = 50
     if getattr(victim, "stateful", False):  # rows matched to LSTM states by position: whole batch
         nu = signed_ascent(lambda v: kl(victim.dist(v), clean), flat, threat, steps, step * threat.radius(flat), g)
     else:  # rows that reach a fixed point of the PGD step drop out
-        nu = signed_ascent(_RowsKL(victim, clean), flat, threat, steps, step * threat.radius(flat), g,
-                           rowwise=True)
+        objective = _RowsKL(victim, clean)
+        nu = signed_ascent(objective, flat, threat, steps, step * threat.radius(flat), g, rowwise=True,
+                           value_and_grad=objective.value_and_grad())
     return nu.view_as(points)
 
 
@@ -154,10 +155,34 @@ class _RowsKL:
     def __init__(self, victim, clean: ActionDist):
         self.victim, self.clean, self.rows, self.picked = victim, clean, None, clean
 
-    def __call__(self, v: torch.Tensor, rows: torch.Tensor) -> torch.Tensor:
+    def pick(self, rows: torch.Tensor) -> ActionDist:
         if rows is not self.rows:
             self.rows, self.picked = rows, self.clean.rows(rows)
-        return kl(self.victim.dist(v), self.picked)
+        return self.picked
+
+    def __call__(self, v: torch.Tensor, rows: torch.Tensor) -> torch.Tensor:
+        return kl(self.victim.dist(v), self.pick(rows))
+
+    def value_and_grad(self):
+        """``(v, rows) → (KL [R], ∇_v KL)`` without a graph for a Gaussian policy whose actor is an
+        `MLPHead` (σ state-independent: the gradient reaches v through μ(v) only), with the ops
+        autograd runs on `kl` — ∂(½z²)/∂z = ½·(2z), then ÷σ_s, then the head's
+        `autograd_input_grad` — so both are autograd's bit for bit; None otherwise."""
+        head_of = getattr(self.victim, "mlp_head", None)  # a hand-written victim may have none
+        head = head_of() if head_of is not None and self.clean.is_gaussian else None
+        if head is None:
+            return None
+        log_std = self.victim.policy.log_std.detach()
+
+        def value_and_grad(v: torch.Tensor, rows: torch.Tensor):
+            q = self.pick(rows)
+            mean, kept = head.forward(v)
+            sigma = q.log_std.exp()
+            value = kl(ActionDist(mean=mean, log_std=log_std.expand_as(mean)), q)
+            g = torch.full_like(mean, 0.5) * (2.0 * ((mean - q.mean) / sigma)) / sigma
+            return value, head.autograd_input_grad(kept, g).view_as(v).to(v)
+
+        return value_and_grad
 
 
 def denominator_floor(den: torch.Tensor, min_denominator: float = 1e-8) -> torch.Tensor:
