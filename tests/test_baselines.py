@@ -633,6 +633,16 @@ def test_graph_free_worst_action_search_trains_the_autograd_searchs_networks(tmp
     assert torch.equal(nets(_train(tmp_path, "ref", "Hopper-v5", algo, 512, **PPO_FAST, **over)), fast)
 
 
+def test_radial_ppo_with_its_victim_built_per_epoch_trains_as_per_minibatch(tmp_path, monkeypatch):
+    from acoe.algorithms.base import Part
+    from acoe.cacoe import training_victim
+
+    over = {**PPO_FAST, "radial_start": 0, "radial_length": 0}
+    fast = _params(_train(tmp_path, "fast", "Hopper-v5", "radial-ppo", 512, **over))
+    monkeypatch.setattr(Part, "update_victim", lambda self, algo: training_victim(algo))
+    assert torch.equal(_params(_train(tmp_path, "ref", "Hopper-v5", "radial-ppo", 512, **over)), fast)
+
+
 def test_wocar_ppo_without_its_terms_is_ppo_bit_for_bit(tmp_path):
     plain = _train(tmp_path, "ppo", "Pendulum-v1", "ppo", 512, **PPO_FAST)
     wocar = _train(tmp_path, "wocar", "Pendulum-v1", "wocar-ppo", 512, q_weight=0.0, kappa=0.0, **PPO_FAST,

@@ -196,6 +196,19 @@ def test_sgld_by_hand_trains_the_autograd_solvers_parameters_bit_for_bit(tmp_pat
         assert torch.equal(fast[k], ref[k]), k
 
 
+def test_victim_built_once_per_epoch_trains_as_one_built_per_minibatch(tmp_path, monkeypatch):
+    from acoe.algorithms.base import Part
+    from acoe.cacoe import training_victim
+
+    over = {**PPO_FAST, "sa_warmup": "0", "sa_steps": "3"}
+    fast = _trained_params(tmp_path, "fast", "Hopper-v5", "sa-ppo", over)
+    built = []
+    monkeypatch.setattr(Part, "update_victim", lambda self, algo: built.append(1) or training_victim(algo))
+    ref = _trained_params(tmp_path, "ref", "Hopper-v5", "sa-ppo", over)
+    assert len(built) == 512 // 256 * 2 * 4  # one per minibatch: 2 updates × 2 epochs × 4 minibatches
+    assert all(torch.equal(fast[k], ref[k]) for k in fast)
+
+
 def test_sgld_gradient_by_hand_is_autograds_bit_for_bit():
     from acoe.algorithms.sa_ppo import gaussian_divergence_grad
     from acoe.inputs import PolicyInput

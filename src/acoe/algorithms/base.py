@@ -105,6 +105,18 @@ class Part:
     def record(self, algo, key: str, value: float) -> None:
         algo.logger.record(f"{self.prefix}/{key}", value)
 
+    def update_victim(self, algo):
+        """`cacoe.training_victim(algo)`, built once per epoch of an update: nothing it reads (the
+        normalization statistics, the policy object and its mode) changes between minibatches,
+        and building it walks the policy's modules. Keyed on the policy, the step count and the
+        update count, so a new rollout or a new `learn` call builds it afresh."""
+        key = (id(algo.policy), algo.num_timesteps, algo._n_updates)
+        if getattr(self, "_victim_key", None) != key:
+            from ..cacoe import training_victim
+
+            self._victim, self._victim_key = training_victim(algo), key
+        return self._victim
+
 
 def _overrides(part: Part, hook: str) -> bool:
     return getattr(type(part), hook) is not getattr(Part, hook)

@@ -130,7 +130,7 @@ class RadialSurrogate(_Scheduled):
         if eps <= 0:  # PPO's objective (the same columns on every update: stats.csv's are fixed)
             self.record(algo, "logp_gap", 0.0)
             return {"adv_surrogate": (0.0, out["policy_loss"].detach())}
-        victim = training_victim(algo)
+        victim = self.update_victim(algo)
         x = _policy_input(victim, batch.observations)
         dtype = next(algo.policy.parameters()).dtype
         lo, hi = victim.network_box(x, victim.threat(eps, self.hp.radial_eps_units), dtype)

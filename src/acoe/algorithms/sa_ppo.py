@@ -31,7 +31,6 @@ from dataclasses import dataclass, field
 import gymnasium as gym
 import torch
 
-from ..cacoe import training_victim
 from ..errors import AcoeError
 from .base import Part
 from .ppo import PPOParams
@@ -88,7 +87,7 @@ class StateAdversarialKL(Part):
     def loss(self, algo, batch, out) -> dict:
         frac = self.schedule(algo)
         self.minibatch += 1
-        victim = training_victim(algo)
+        victim = self.update_victim(algo)
         x = victim.to_input(batch.observations) if batch.observations.dtype == torch.uint8 else batch.observations
         self.record(algo, "eps", self.s.eps * frac)
         if self.s.eps * frac <= 0:
