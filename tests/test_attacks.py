@@ -459,3 +459,34 @@ def test_rowwise_ascent_drops_fixed_points_and_keeps_the_result():
     assert seen[0] == 3 and seen[1] == 2  # the zero-gradient row stops after its first step
     assert len(seen) <= 6  # corners reached within 2ε/α = 4 steps, then done (21 calls without dropping)
     assert seen == sorted(seen, reverse=True)  # a dropped row never comes back
+
+
+def _noisy_per_step(grad, noise, alpha, i, generator, langevin=None):
+    """The Langevin step as first written: noise·√(2α) recomputed at every step."""
+    import math
+
+    if noise > 0:
+        xi = torch.randn(grad.shape, generator=generator, dtype=grad.dtype).to(grad.device)
+        scale = math.sqrt(2 * float(alpha)) if alpha.dim() == 0 else torch.sqrt(2 * alpha)
+        grad = grad + noise * scale / (i + 2) * xi
+    return grad.sign()
+
+
+@pytest.mark.parametrize("alpha", [0.013, torch.tensor([[0.01, 0.02, 0.005]])])
+def test_langevin_scale_computed_once_gives_the_per_step_ascent_bit_for_bit(monkeypatch, alpha):
+    import acoe.ascent as ascent
+
+    w = torch.randn(3, 3, generator=torch.Generator().manual_seed(0), dtype=torch.float64)
+    x = torch.randn(64, 3, generator=torch.Generator().manual_seed(1), dtype=torch.float64)
+    threat = ThreatModel(0.1)
+
+    def run():
+        return ascent.signed_ascent(lambda v: torch.tanh(v @ w).pow(2).sum(-1), x, threat, 10, alpha,
+                                    torch.Generator().manual_seed(2), start="one-step", noise=0.3, keep_best=False)
+
+    once = run()
+    monkeypatch.setattr(ascent, "_noisy", _noisy_per_step)
+    assert torch.equal(run(), once)
+    assert not torch.equal(run(), ascent.signed_ascent(lambda v: torch.tanh(v @ w).pow(2).sum(-1), x, threat, 10,
+                                                       alpha, torch.Generator().manual_seed(2), start="one-step",
+                                                       keep_best=False))  # the noise matters here

@@ -290,5 +290,5 @@ def test_graph_free_gradients_train_a3b_ppo_as_autograd_bit_for_bit(tmp_path, mo
     fast = nets("fast")
     monkeypatch.setattr(_RowsKL, "value_and_grad", lambda self: None)
     monkeypatch.setattr(wq, "critic_value_and_action_grad", lambda q, x: None)
-    monkeypatch.setattr(sa_ppo, "gaussian_divergence_grad", lambda head, clean: None)
+    monkeypatch.setattr(sa_ppo, "gaussian_divergence_grad", lambda head, clean, with_value=True: None)
     assert torch.equal(nets("ref"), fast)

@@ -67,7 +67,8 @@ def signed_ascent(f, x: torch.Tensor, threat, steps: int, step_size, generator: 
 
     `value_and_grad(x̃) → (f(x̃) [B], ∇f(x̃))`, where given, stands in for f and autograd (an
     objective differentiated by hand, see `mlp_backprop`); with `rowwise` it is called as
-    value_and_grad(x̃_rows, rows), as f is.
+    value_and_grad(x̃_rows, rows), as f is. Without `keep_best` its value is never read (it may be
+    None).
     """
     start = start or ("ball" if random_start else "clean")
     alpha = torch.as_tensor(step_size, dtype=x.dtype, device=x.device)
@@ -83,6 +84,7 @@ def signed_ascent(f, x: torch.Tensor, threat, steps: int, step_size, generator: 
     best, best_val = xa, torch.full(x.shape[:1], -math.inf, dtype=torch.float64, device=x.device)
     out = None
     keep = (-1,) + (1,) * (x.dim() - 1)  # a row mask's shape against an iterate's
+    langevin = _langevin_scale(noise, alpha)  # the step never changes with noise (no rows drop)
     with torch.enable_grad():  # an attack called inside no_grad still needs its gradients
         for i in range(steps + 1):
             if i == steps and not keep_best:
@@ -100,7 +102,7 @@ def signed_ascent(f, x: torch.Tensor, threat, steps: int, step_size, generator: 
                 break
             if value_and_grad is None:
                 (grad,) = torch.autograd.grad(val.sum(), xs)
-            new = torch.minimum(torch.maximum(xa + a * _noisy(grad, noise, a, i, generator), lo), hi)
+            new = torch.minimum(torch.maximum(xa + a * _noisy(grad, noise, a, i, generator, langevin), lo), hi)
             if drop:
                 moved = (new != xa).flatten(1).any(1)
                 running = int(moved.sum())
@@ -123,10 +125,19 @@ def signed_ascent(f, x: torch.Tensor, threat, steps: int, step_size, generator: 
     return out
 
 
-def _noisy(grad: torch.Tensor, noise: float, alpha: torch.Tensor, i: int, generator: torch.Generator) -> torch.Tensor:
-    """sign(∇f + Langevin noise of step i); `alpha` the step size (scalar or per coordinate)."""
+def _langevin_scale(noise: float, alpha: torch.Tensor):
+    """noise·√(2α): the Langevin noise's scale before its 1/(i+2) decay (None without noise)."""
+    if not noise > 0:
+        return None
+    return noise * (math.sqrt(2 * float(alpha)) if alpha.dim() == 0 else torch.sqrt(2 * alpha))
+
+
+def _noisy(grad: torch.Tensor, noise: float, alpha: torch.Tensor, i: int, generator: torch.Generator,
+           langevin=None) -> torch.Tensor:
+    """sign(∇f + Langevin noise of step i); `alpha` the step size (scalar or per coordinate);
+    `langevin` its `_langevin_scale`, where the caller computed it once for every step."""
     if noise > 0:
         xi = torch.randn(grad.shape, generator=generator, dtype=grad.dtype).to(grad.device)
-        scale = math.sqrt(2 * float(alpha)) if alpha.dim() == 0 else torch.sqrt(2 * alpha)
-        grad = grad + noise * scale / (i + 2) * xi
+        scale = _langevin_scale(noise, alpha) if langevin is None else langevin
+        grad = grad + scale / (i + 2) * xi
     return grad.sign()

@@ -117,7 +117,7 @@ class StateAdversarialKL(Part):
         steps = max(self.s.steps, 1)
         alpha = threat.radius_like(x) / steps
         head = victim.mlp_head() if clean.is_gaussian else None
-        value_and_grad = None if head is None else gaussian_divergence_grad(head, clean)
+        value_and_grad = None if head is None else gaussian_divergence_grad(head, clean, with_value=False)
         x_hat = signed_ascent(lambda v: self.divergence(clean, victim.dist(v)), x, threat, self.s.steps, alpha,
                               self.gen, start="one-step", noise=math.sqrt(self.s.beta), keep_best=False,
                               value_and_grad=value_and_grad)
@@ -142,18 +142,20 @@ class StateAdversarialKL(Part):
         return ((gap / sigma) ** 2).sum(-1).mean()
 
 
-def gaussian_divergence_grad(head, clean):
+def gaussian_divergence_grad(head, clean, with_value: bool = True):
     """x̃ → (D(π(x), π(x̃)) ``[B]``, ∇_x̃ D) of the Gaussian D = Σ((μ(x̃) − μ)/σ)² through the actor's
     `MLPHead`, with no graph: the ops autograd runs on `divergence` (∂(z²)/∂z = 2z, then ÷σ, then
     `MLPHead.autograd_input_grad`, cast to the inputs' dtype), so the gradient is autograd's bit for
-    bit."""
+    bit. Without `with_value` the value is None (an ascent that keeps its last iterate reads only
+    the gradient)."""
     mu, sigma = clean.mean.detach(), clean.log_std.detach().exp()
 
     def value_and_grad(xa: torch.Tensor):
         mean, kept = head.forward(xa)
         z = (mean - mu) / sigma
         grad = head.autograd_input_grad(kept, (2.0 * z) / sigma)
-        return (z ** 2).sum(-1), grad.view_as(xa).to(xa)  # float64 inputs: the cast autograd's backward makes
+        value = (z ** 2).sum(-1) if with_value else None
+        return value, grad.view_as(xa).to(xa)  # float64 inputs: the cast autograd's backward makes
 
     return value_and_grad
 
