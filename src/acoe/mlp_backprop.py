@@ -4,7 +4,8 @@ The attacks inside a training rollout (Protected's PA-AD actor: ten signed-gradi
 env step, on a batch of one env) spend most of their time in autograd's per-call overhead, not
 in arithmetic. `MLPHead` holds the head's weights and computes its output and the gradient of an
 objective of that output with respect to the input with a few matrix products, no graph:
-the same numbers as autograd up to float rounding.
+the same numbers as autograd up to float rounding (`input_grad`), or bit for bit the numbers
+autograd gives (`autograd_input_grad`: the very backward kernels autograd runs, in its order).
 
 Only plain vector policies qualify (`MLPHead.of` returns None otherwise): an SB3 actor-critic
 whose actor is a flatten extractor, a `Sequential` of Linear/Tanh/ReLU layers and a Linear head.
@@ -39,18 +40,16 @@ class MLPHead:
         if not (isinstance(extractor, FlattenExtractor) and isinstance(mlp, nn.Sequential)
                 and isinstance(head, nn.Linear)):
             return None
-        layers: list[tuple[torch.Tensor, torch.Tensor, str | None]] = []
-        for m in mlp:
-            if isinstance(m, nn.Linear):
-                layers.append((m.weight.detach(), m.bias.detach(), None))
-            elif type(m) in ACTIVATIONS and layers and layers[-1][2] is None:
-                layers[-1] = (*layers[-1][:2], ACTIVATIONS[type(m)])
-            else:
-                return None
-        if any(b is None for _, b, _ in layers) or head.bias is None:
+        layers = _stack(list(mlp) + [head])
+        return None if layers is None else cls(layers)
+
+    @classmethod
+    def of_stack(cls, stack: nn.Module) -> "MLPHead | None":
+        """A `Sequential` of Linear/Tanh/ReLU layers ending in a Linear (e.g. a critic's net), or None."""
+        if type(stack) is not nn.Sequential or not len(stack) or not isinstance(stack[-1], nn.Linear):
             return None
-        # detached views of the parameters: no graph, and the optimizer's in-place updates show
-        return cls(layers + [(head.weight.detach(), head.bias.detach(), None)])
+        layers = _stack(list(stack))
+        return None if layers is None else cls(layers)
 
     def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, list[torch.Tensor]]:
         """(out ``[B, n_out]``, the activations kept for `input_grad`)."""
@@ -75,3 +74,33 @@ class MLPHead:
                 g = g * (h > 0)
             g = g @ w
         return g
+
+    def autograd_input_grad(self, kept: list[torch.Tensor], grad_out: torch.Tensor) -> torch.Tensor:
+        """`input_grad` as autograd computes it, bit for bit: `torch.autograd.grad` of the same
+        forward (Linear = addmm, then Tanh/ReLU) runs ``tanh_backward`` / ``threshold_backward``
+        on each activation's output and ``grad.mm(W)`` for each Linear's input, as here."""
+        g = grad_out
+        for (w, _, act), h in zip(reversed(self.layers), reversed(kept)):
+            if act == "tanh":
+                g = torch.ops.aten.tanh_backward(g, h)
+            elif act == "relu":
+                g = torch.ops.aten.threshold_backward(g, h, 0)
+            g = g.mm(w)
+        return g
+
+
+def _stack(modules: list[nn.Module]) -> list[tuple[torch.Tensor, torch.Tensor, str | None]] | None:
+    """(weight, bias, activation after it) per Linear of `modules` (Linear layers with biases, each
+    followed by at most one Tanh/ReLU), as detached views of the parameters — no graph, and the
+    optimizer's in-place updates show; None for anything else."""
+    layers: list[tuple[torch.Tensor, torch.Tensor, str | None]] = []
+    for m in modules:
+        if isinstance(m, nn.Linear):
+            if m.bias is None:
+                return None
+            layers.append((m.weight.detach(), m.bias.detach(), None))
+        elif type(m) in ACTIVATIONS and layers and layers[-1][2] is None:
+            layers[-1] = (*layers[-1][:2], ACTIVATIONS[type(m)])
+        else:
+            return None
+    return layers
