@@ -63,7 +63,10 @@ def signed_ascent(f, x: torch.Tensor, threat, steps: int, step_size, generator: 
     box it is pushed against, or with zero gradient) is dropped — as soon as the stopped rows
     are `DROP_FRACTION` of the batch, or all of it — since every later step would repeat it:
     the same result for fewer evaluations, as long as a row's value does not depend on the
-    batch it is in (exact on CPU; GPU kernels chosen by batch size may change the last bits).
+    batch it is in. That holds only up to the last bits: on an AVX-512 CPU with MKL a matrix
+    product's rows can differ in their last bits when the row count is not a multiple of 4,
+    and GPU kernels chosen by batch size may differ too; a run stays deterministic (the same
+    rows drop at the same steps every time), but it is not bit for bit the undropped search.
 
     `value_and_grad(x̃) → (f(x̃) [B], ∇f(x̃))`, where given, stands in for f and autograd (an
     objective differentiated by hand, see `mlp_backprop`); with `rowwise` it is called as
