@@ -22,12 +22,11 @@ from dataclasses import dataclass, field
 
 import torch
 
-from ..cacoe import training_victim
 from ..errors import AcoeError
 from ..schedules import check_ramp, ramp
 from .base import Part, td_error_loss
 from .dqn import NaturalDQNParams
-from .radial import _policy_input, q_bounds_over
+from .radial import _policy_input, collection_victim, q_bounds_over
 from .registry import method
 
 SOLVERS = ("ibp", "pgd")
@@ -68,7 +67,7 @@ class BellmanInfError(Part):
         if eps <= 0:
             err = q.gather(1, a).squeeze(1) - y
         elif h.solver == "ibp":
-            victim = training_victim(algo, decision=False)
+            victim = collection_victim(self, algo)
             lower, upper = q_bounds_over(algo, victim, _policy_input(victim, data.observations), eps,
                                          h.car_eps_units)
             err = torch.maximum((upper.gather(1, a).squeeze(1) - y).abs(), (lower.gather(1, a).squeeze(1) - y).abs())
@@ -83,7 +82,7 @@ class BellmanInfError(Part):
         from ..ascent import signed_ascent
 
         h = self.hp
-        victim = training_victim(algo, decision=False)
+        victim = collection_victim(self, algo)
         q_net = algo.policy.q_net
         x = _policy_input(victim, data.observations)
         threat = victim.threat(eps, h.car_eps_units)

@@ -177,6 +177,16 @@ class RadialPPOParams(PPOParams):
 
 
 # -- RADIAL-DQN ---------------------------------------------------------------------------------
+def collection_victim(part, algo):
+    """`training_victim(algo, decision=False)`, built once per collection: its input bounds and
+    raw-unit scale come from the normalization statistics, which move only while the env steps,
+    so every gradient step of one `train` call (one `num_timesteps`) shares one victim."""
+    cached = getattr(part, "_victim", None)
+    if cached is None or cached[0] != algo.num_timesteps:
+        cached = part._victim = (algo.num_timesteps, training_victim(algo, decision=False))
+    return cached[1]
+
+
 def q_bounds_over(algo, victim, x: torch.Tensor, eps: float, units: str, nominal_value: bool = False):
     """IBP bounds (lower, upper) ``[N, A]`` of the online Q over the ball around policy inputs `x`.
     With `nominal_value`, a dueling network's V is taken at s, unbounded, plus
@@ -216,7 +226,7 @@ class RadialOverlap(_Scheduled):
         if eps <= 0:  # the bounds are Q itself: L_adv is the (constant) 1e-4
             self.record(algo, "overlap_rate", 0.0)
             return {"overlap": (1 - h.kappa, torch.full((), 1e-4, dtype=q.dtype, device=q.device))}
-        victim = training_victim(algo, decision=False)
+        victim = collection_victim(self, algo)
         x = _policy_input(victim, data.observations)
         lower, upper = q_bounds_over(algo, victim, x, eps, h.radial_eps_units, nominal_value=True)
         a = data.actions.long().view(-1, 1)
