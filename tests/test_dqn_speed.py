@@ -41,3 +41,26 @@ def test_victim_built_once_per_collection_trains_bit_for_bit(tmp_path, monkeypat
         m.setattr(car_dqn, "collection_victim", _victim_per_step)
         old = _train(tmp_path, "old", algo, **over)
     assert torch.equal(_params(new), _params(old))
+
+
+def test_car_streams_head_gives_the_folded_bounds_up_to_rounding(tmp_path):
+    from acoe.algorithms.radial import q_bounds_over
+
+    model = _train(tmp_path, "car", "car-dqn")
+    victim = training_victim(model, decision=False)
+    x = model.replay_buffer.sample(64).observations
+    with torch.no_grad():
+        folded = q_bounds_over(model, victim, x, 0.05, "policy")
+        streams = q_bounds_over(model, victim, x, 0.05, "policy", head="streams")
+        q = model.q_net(x)
+    for a, b in zip(folded, streams):
+        assert torch.allclose(a, b, rtol=0, atol=1e-5)
+    lower, upper = streams
+    assert bool((lower <= q + 1e-5).all() and (q <= upper + 1e-5).all() and (upper - lower > 0).all())
+
+
+def test_car_ibp_head_is_checked():
+    from acoe.errors import AcoeError
+
+    with pytest.raises(AcoeError, match="unknown car_ibp_head"):
+        resolve_config("CartPole-v1", "car-dqn", overrides={"car_ibp_head": "split"})

@@ -30,6 +30,7 @@ from .radial import _policy_input, collection_victim, q_bounds_over
 from .registry import method
 
 SOLVERS = ("ibp", "pgd")
+HEADS = ("folded", "streams")
 
 
 def soft_worst(losses: torch.Tensor, lam: float) -> torch.Tensor:
@@ -69,7 +70,7 @@ class BellmanInfError(Part):
         elif h.solver == "ibp":
             victim = collection_victim(self, algo)
             lower, upper = q_bounds_over(algo, victim, _policy_input(victim, data.observations), eps,
-                                         h.car_eps_units)
+                                         h.car_eps_units, head=h.car_ibp_head)
             err = torch.maximum((upper.gather(1, a).squeeze(1) - y).abs(), (lower.gather(1, a).squeeze(1) - y).abs())
         else:
             err = self.pgd_error(algo, data, a, y, eps)
@@ -115,6 +116,9 @@ class CARDQNParams(NaturalDQNParams):
     car_lambda: float = field(default=1.0, metadata={"help": "λ, softmax temperature of the batch weights"})
     td_weight: float = field(default=0.0, metadata={"help": "κ of κ·TD + (1 − κ)·L (CAR-DQN: 0, L alone)"})
     car_pgd_steps: int = field(default=5, metadata={"help": "PGD steps of solver=pgd"})
+    car_ibp_head: str = field(default="folded", metadata={
+        "help": "IBP through a dueling head: folded (one MLP, block-diagonal hidden layers) | streams (each "
+                "stream apart: the same bounds up to float32 rounding, about half the cost)"})
     car_start: float = field(default=50_000 / 4_500_000, metadata={
         "help": "fraction of the run at which ε starts ramping (CAR-DQN IBP: 50k of 4.5M frames)"})
     car_length: float = field(default=3_950_000 / 4_500_000, metadata={
@@ -126,6 +130,8 @@ class CARDQNParams(NaturalDQNParams):
         check_ramp(self, "car")
         if self.solver not in SOLVERS:
             raise AcoeError(f"unknown solver '{self.solver}' (use {', '.join(SOLVERS)})")
+        if self.car_ibp_head not in HEADS:
+            raise AcoeError(f"unknown car_ibp_head '{self.car_ibp_head}' (use {', '.join(HEADS)})")
         if self.car_pgd_steps < 0:
             raise AcoeError("car_pgd_steps must be non-negative")
         if not self.car_lambda > 0:

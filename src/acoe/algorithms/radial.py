@@ -187,17 +187,23 @@ def collection_victim(part, algo):
     return cached[1]
 
 
-def q_bounds_over(algo, victim, x: torch.Tensor, eps: float, units: str, nominal_value: bool = False):
+def q_bounds_over(algo, victim, x: torch.Tensor, eps: float, units: str, nominal_value: bool = False,
+                  head: str = "folded"):
     """IBP bounds (lower, upper) ``[N, A]`` of the online Q over the ball around policy inputs `x`.
     With `nominal_value`, a dueling network's V is taken at s, unbounded, plus
     bounds of A − mean(A): not bounds of Q, but exact in every difference of two actions' bounds
-    (V cancels), as RADIAL-DQN's code; otherwise a dueling head is bounded whole (V and A folded)."""
+    (V cancels), as RADIAL-DQN's code; otherwise a dueling head is bounded whole (V and A folded):
+    `head` ``folded`` through its equivalent MLP (block-diagonal hidden layers), ``streams`` each
+    stream apart into the folded last layer (`bounds.dueling_q_bounds`: the same bounds up to
+    float32 rounding, about half the multiply-adds)."""
     from .. import bounds
 
     q_net = algo.policy.q_net
     dtype = next(q_net.parameters()).dtype
     lo, hi = victim.network_box(x, victim.threat(eps, units), dtype)
     streams = bounds.dueling_streams(q_net)
+    if streams is not None and not nominal_value and head == "streams":
+        return bounds.dueling_q_bounds(*streams, lo, hi)
     if streams is None or not nominal_value:
         return bounds.q_bounds(q_net, lo, hi, method="ibp")
     trunk, value, advantage = streams
