@@ -180,11 +180,11 @@ class RadialPPOParams(PPOParams):
 def collection_victim(part, algo):
     """`training_victim(algo, decision=False)`, built once per collection: its input bounds and
     raw-unit scale come from the normalization statistics, which move only while the env steps,
-    so every gradient step of one `train` call (one `num_timesteps`) shares one victim."""
+    so every gradient step of one `train` call (one `num_timesteps` of one learner) shares one victim."""
     cached = getattr(part, "_victim", None)
-    if cached is None or cached[0] != algo.num_timesteps:
-        cached = part._victim = (algo.num_timesteps, training_victim(algo, decision=False))
-    return cached[1]
+    if cached is None or cached[0] is not algo or cached[1] != algo.num_timesteps:
+        cached = part._victim = (algo, algo.num_timesteps, training_victim(algo, decision=False))
+    return cached[2]
 
 
 def q_bounds_over(algo, victim, x: torch.Tensor, eps: float, units: str, nominal_value: bool = False,
