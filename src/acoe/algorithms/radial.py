@@ -177,17 +177,33 @@ class RadialPPOParams(PPOParams):
 
 
 # -- RADIAL-DQN ---------------------------------------------------------------------------------
-def q_bounds_over(algo, victim, x: torch.Tensor, eps: float, units: str, nominal_value: bool = False):
+def collection_victim(part, algo):
+    """`training_victim(algo, decision=False)`, built once per collection: its input bounds and
+    raw-unit scale come from the normalization statistics, which move only while the env steps,
+    so every gradient step of one `train` call (one `num_timesteps` of one learner) shares one victim."""
+    cached = getattr(part, "_victim", None)
+    if cached is None or cached[0] is not algo or cached[1] != algo.num_timesteps:
+        cached = part._victim = (algo, algo.num_timesteps, training_victim(algo, decision=False))
+    return cached[2]
+
+
+def q_bounds_over(algo, victim, x: torch.Tensor, eps: float, units: str, nominal_value: bool = False,
+                  head: str = "folded"):
     """IBP bounds (lower, upper) ``[N, A]`` of the online Q over the ball around policy inputs `x`.
     With `nominal_value`, a dueling network's V is taken at s, unbounded, plus
     bounds of A − mean(A): not bounds of Q, but exact in every difference of two actions' bounds
-    (V cancels), as RADIAL-DQN's code; otherwise a dueling head is bounded whole (V and A folded)."""
+    (V cancels), as RADIAL-DQN's code; otherwise a dueling head is bounded whole (V and A folded):
+    `head` ``folded`` through its equivalent MLP (block-diagonal hidden layers), ``streams`` each
+    stream apart into the folded last layer (`bounds.dueling_q_bounds`: the same bounds up to
+    float32 rounding, about half the multiply-adds)."""
     from .. import bounds
 
     q_net = algo.policy.q_net
     dtype = next(q_net.parameters()).dtype
     lo, hi = victim.network_box(x, victim.threat(eps, units), dtype)
     streams = bounds.dueling_streams(q_net)
+    if streams is not None and not nominal_value and head == "streams":
+        return bounds.dueling_q_bounds(*streams, lo, hi)
     if streams is None or not nominal_value:
         return bounds.q_bounds(q_net, lo, hi, method="ibp")
     trunk, value, advantage = streams
@@ -216,7 +232,7 @@ class RadialOverlap(_Scheduled):
         if eps <= 0:  # the bounds are Q itself: L_adv is the (constant) 1e-4
             self.record(algo, "overlap_rate", 0.0)
             return {"overlap": (1 - h.kappa, torch.full((), 1e-4, dtype=q.dtype, device=q.device))}
-        victim = training_victim(algo, decision=False)
+        victim = collection_victim(self, algo)
         x = _policy_input(victim, data.observations)
         lower, upper = q_bounds_over(algo, victim, x, eps, h.radial_eps_units, nominal_value=True)
         a = data.actions.long().view(-1, 1)
