@@ -204,7 +204,9 @@ class _EnvThunk:
             from .highway_fast import use_fast_highway
             from .highway_observation import use_fast_kinematics
 
-            use_fast_highway(use_fast_kinematics(env))
+            from .highway_isolation import VehicleParameters
+
+            env = VehicleParameters(use_fast_highway(use_fast_kinematics(env)))
         if self.seeds is not None:
             env = EpisodeSeeds(env, list(self.seeds))
         env = Monitor(env)  # inside the Atari wrapper: records true game returns
