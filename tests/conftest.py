@@ -22,6 +22,17 @@ def _register_example_planned() -> None:
 _register_example_planned()
 
 
+def _one_thread() -> None:
+    """Tests run torch as the CLI does, on `DEFAULT_THREADS` (1): with torch's default of a thread
+    per core, one 50k-step CartPole PPO test took 414 s beside one other job on 2 cores."""
+    from acoe.threads import use_threads
+
+    use_threads()
+
+
+_one_thread()
+
+
 @pytest.fixture(autouse=True)
 def _isolated(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
