@@ -17,15 +17,13 @@ from rich.table import Table
 from rich.text import Text
 
 from .errors import AcoeError
+from .threads import use_threads
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
                   help="Adversarially robust RL: train, attack, evaluate and compare agents.")
 console = Console() if sys.stdout.isatty() else Console(width=160)
 err_console = Console(stderr=True)
 
-ThreadsOption = Annotated[Optional[int], typer.Option(
-    "--threads", parser=lambda value: _count("--threads")(value), help="torch CPU threads (default 1: as fast as one per core for MLP policies on an idle machine, "
-                      "several times faster on a loaded one; raise it for CNNs on an idle machine)")]
 DbOption = Annotated[Optional[Path], typer.Option(
     "--db", help="results database (default: $ACOE_DB or runs/acoe.db)")]
 EpsUnitsOption = Annotated[str, typer.Option(
@@ -42,6 +40,11 @@ def _count(name: str):
 
         return parse_int(value, name)
     return parse
+
+
+ThreadsOption = Annotated[Optional[int], typer.Option(
+    "--threads", parser=_count("--threads"), help="torch CPU threads (default 1: as fast as one per core for MLP policies on an idle machine, "
+                      "several times faster on a loaded one; raise it for CNNs on an idle machine)")]
 
 
 def _open_db(db: Path | None):
@@ -99,8 +102,6 @@ def train(
     threads: ThreadsOption = None,
 ) -> None:
     """Train an agent; writes a run directory and records it in the results database."""
-    from .threads import use_threads
-
     use_threads(threads)
     from .config import parse_set, resolve_config
     from .store import check_db_path
@@ -196,8 +197,6 @@ def evaluate(
     threads: ThreadsOption = None,
 ) -> None:
     """Evaluate a trained run, clean or under attack; stores every episode in the database."""
-    from .threads import use_threads
-
     use_threads(threads)
     from .agent import load
     from .config import check_device
@@ -297,8 +296,6 @@ def certify(
     """Certified robustness over the ε-ball at every state of the clean evaluation episodes:
     the certified rate of the greedy action (ACR; discrete actions) or the certified width of the
     mean action and a bound on KL(π(s) ‖ π(ŝ)) (Gaussian policies); stored in the database."""
-    from .threads import use_threads
-
     use_threads(threads)
     from .agent import load
     from .certify import certify as certify_run, certifier_for, check_eps_list, check_method, record
@@ -359,8 +356,6 @@ def attack_train(
     threads: ThreadsOption = None,
 ) -> None:
     """Train a learned adversary tied to its victim; saves 5 levels of attacker optimality."""
-    from .threads import use_threads
-
     use_threads(threads)
     from .agent import load
     from .attacks.learned import KINDS, adversary_training, train_adversary
@@ -406,8 +401,6 @@ def import_(
     threads: ThreadsOption = None,
 ) -> None:
     """Make a run directory from your own SB3 policy, for evaluate, attack train and render."""
-    from .threads import use_threads
-
     use_threads(threads)
     from .importing import import_policy
 
@@ -473,8 +466,6 @@ def render(
     threads: ThreadsOption = None,
 ) -> None:
     """Write a GIF/MP4 of one evaluation episode, clean or under an attack."""
-    from .threads import use_threads
-
     use_threads(threads)
     from .agent import load
     from .attacks.base import make_attack, parse_spec
@@ -555,8 +546,6 @@ def bench(
         return
     if grid is None:
         raise AcoeError("name a preset or a grid spec file (acoe bench --list shows the presets)")
-    from .threads import use_threads
-
     use_threads(threads)
     spec = load_spec(grid, seeds=seeds, steps=steps, episodes=episodes)
     only = selection(spec, method, seed)

@@ -51,14 +51,8 @@ class GridOutcome:
 # -- progress ---------------------------------------------------------------------------------
 def _suite_episodes(cell: dict) -> int | None:
     """Episodes an evaluation cell plays in all (its `worst` members included), None if unknown."""
-    from ..evaluation_suite import default_eps, plan
-
-    try:
-        evaluations = plan([cell["attack"]], cell.get("eps"),
-                           lambda name: default_eps(name, cell["env"], cell.get("eps_preset", "paper")))
-    except Exception:  # the cell itself reports a bad spec
-        return None
-    return len(evaluations) * int(cell["episodes"])
+    evaluations = _evaluations(cell)
+    return None if evaluations is None else len(evaluations) * int(cell["episodes"])
 
 
 @contextmanager
