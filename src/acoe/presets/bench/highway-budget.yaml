@@ -1,0 +1,19 @@
+# The highway budget search: PPO alone, 3 seeds, 400k steps on highway-fast-v0 and merge-v0, a
+# checkpoint every 25,600 steps (50 rollouts of the preset's 512 steps, so each checkpoint is a
+# rollout boundary) and all 16 kept, so that `acoe curve` can evaluate each one (50 deterministic
+# episodes) and name the first budget at which the mean clean return over seeds reaches 95% of
+# the paper's (highway-fast 24.8, merge 14.94). The paper states no highway budget. PPO keeps the
+# highway preset's hyperparameters (ppo-highway.yaml) untuned. Measured here: PPO trains at about
+# 145 env steps/s (highway-fast-v0) and 150 (merge-v0) on an idle core with acoe's fast highway
+# path, so a 400k-step run is about 46 minutes of one core and the grid about 4.6 core-hours.
+version: 1
+name: highway-budget
+mirrors: "no table: the budget at which PPO reaches 95% of the paper's clean return in Table 1 (highway-fast-v0, merge-v0), from PPO's learning curves"
+envs: [highway-fast-v0, merge-v0]
+methods:
+  - {name: PPO, algo: ppo}
+seeds: 3
+steps: 400000
+set: {checkpoint_every: 25600, keep_checkpoints: 16}
+evaluation: {episodes: 50, seed: 0, n_envs: 10, attacks: [none]}
+columns: [none]
