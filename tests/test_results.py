@@ -29,7 +29,7 @@ def test_the_committed_databases_name_only_paths_inside_results():
 
     assert DATABASES, "no results database committed"
     for db in DATABASES:
-        assert _read(db, "PRAGMA user_version")[0][0] == 5
+        assert _read(db, "PRAGMA user_version")[0][0] >= 5  # paths relative from version 5 on
         for row in _read(db, "SELECT name, path FROM runs"):
             assert not Path(row["path"]).is_absolute(), (db.name, row["path"])
             run = RunDir.open(resolve(row["path"], db.parent))

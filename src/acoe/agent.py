@@ -48,10 +48,11 @@ class Agent:
         self.steps = steps if steps is not None else int(getattr(model, "num_timesteps", 0))
 
     @classmethod
-    def from_run(cls, path: str | Path, device: str = "auto") -> Agent:
-        """Load the latest verified checkpoint of a run directory."""
+    def from_run(cls, path: str | Path, device: str = "auto", checkpoint: int | None = None) -> Agent:
+        """Load the latest verified checkpoint of a run directory, or the one written at
+        `checkpoint` env steps."""
         run = RunDir.open(path)
-        ckpt = run.latest_checkpoint()
+        ckpt = run.latest_checkpoint() if checkpoint is None else run.checkpoint_at(checkpoint)
         from .importing import is_imported, load_model
 
         if is_imported(run.config.algo):  # an imported SB3 policy (`acoe import`)
@@ -233,6 +234,7 @@ class _Actor:
         return self.agent.end_episode(i)
 
 
-def load(path: str | Path, device: str = "auto") -> Agent:
-    """Load a trained run: ``agent = acoe.load("runs/CartPole-v1_ppo_s0_...")``."""
-    return Agent.from_run(path, device=device)
+def load(path: str | Path, device: str = "auto", checkpoint: int | None = None) -> Agent:
+    """Load a trained run: ``agent = acoe.load("runs/CartPole-v1_ppo_s0_...")``; `checkpoint`: the
+    env step of a kept checkpoint to load instead of the newest."""
+    return Agent.from_run(path, device=device, checkpoint=checkpoint)

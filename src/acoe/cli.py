@@ -171,6 +171,21 @@ def _check_suite(agent, specs: list[str], eps: list[float] | None, eps_preset: s
             make_attack(spec, agent.threat(e, eps_units), seed=seed).check(victim)
 
 
+def _check_playing(db: Path | None, device: str, vec_env: str, episodes: int, n_envs: int) -> None:
+    """The options every command that plays evaluation episodes shares, refused in one line."""
+    from .config import check_device
+    from .envs import check_vec_env
+    from .store import check_db_path
+
+    check_db_path(db)
+    check_device(device, here=True)
+    check_vec_env(vec_env)
+    if episodes < 1:
+        raise AcoeError(f"--episodes must be positive, got {episodes}")
+    if n_envs < 1:
+        raise AcoeError(f"--n-envs must be positive, got {n_envs}")
+
+
 @app.command()
 def evaluate(
     run: Annotated[Path, typer.Argument(help="run directory")],
@@ -199,18 +214,9 @@ def evaluate(
     """Evaluate a trained run, clean or under attack; stores every episode in the database."""
     use_threads(threads)
     from .agent import load
-    from .config import check_device
-    from .envs import check_vec_env
     from .evaluation_suite import run_suite, validate
-    from .store import check_db_path
 
-    check_db_path(db)
-    check_device(device, here=True)
-    check_vec_env(vec_env)
-    if episodes < 1:
-        raise AcoeError(f"--episodes must be positive, got {episodes}")
-    if n_envs < 1:
-        raise AcoeError(f"--n-envs must be positive, got {n_envs}")
+    _check_playing(db, device, vec_env, episodes, n_envs)
     specs = attack or ["none"]
     eps_values = _parse_eps(eps)
     validate(specs, eps_values, eps_units)
@@ -334,6 +340,76 @@ def certify(
                       f"{r.wall_time:.1f}", str(rid))
     console.print(table)
     console.print(f"stored {len(ids)} certification(s) in {where}")
+
+
+@app.command()
+def curve(
+    run: Annotated[list[Path], typer.Argument(help="run directories (for a budget: one method's seeds on one env)")],
+    episodes: Annotated[int, typer.Option(parser=_count("--episodes"), help="clean test episodes per checkpoint")] = 50,
+    seed: Annotated[int, typer.Option(parser=_count("--seed"), help="seed of the evaluation episodes")] = 0,
+    n_envs: Annotated[int, typer.Option(parser=_count("--n-envs"), help="parallel evaluation envs (the same episodes either way)")] = 1,
+    vec_env: Annotated[str, typer.Option(help="dummy | subproc (the same episodes either way)")] = "dummy",
+    target: Annotated[Optional[float], typer.Option(
+        help="a clean return to reach (e.g. the paper's): names the first checkpoint step at which the mean over "
+             "the runs reaches --fraction of it")] = None,
+    fraction: Annotated[float, typer.Option(help="share of --target that counts as reached")] = 0.95,
+    device: Annotated[str, typer.Option(help="auto | cpu | cuda")] = "auto",
+    progress: Annotated[bool, typer.Option(help="show each checkpoint's episodes")] = True,
+    db: DbOption = None,
+    threads: ThreadsOption = None,
+) -> None:
+    """A learning curve: every kept checkpoint of each run evaluated clean (deterministic actions),
+    each point stored in the database as it finishes; points already stored are not played again."""
+    use_threads(threads)
+    from .learning_curve import budget, evaluate_checkpoints
+    from .rundir import RunDir
+
+    _check_playing(db, device, vec_env, episodes, n_envs)
+    if not 0 < fraction <= 1:
+        raise AcoeError(f"--fraction must be in (0, 1], got {fraction:g}")
+    if target is not None and not target > 0:
+        raise AcoeError(f"--target must be a positive return, got {target:g}")
+    opened = []
+    for path in run:
+        r = RunDir.open(path)
+        if not r.checkpoint_steps():
+            raise AcoeError(f"run {r.path} has no checkpoint yet")
+        opened.append(r)
+    if len({r.path.resolve() for r in opened}) < len(opened):
+        raise AcoeError("a run directory is named twice")
+    curves: dict[str, dict[int, float]] = {}
+    with _open_db(db) as store:
+        for r in opened:
+            def show(point, before, name=r.path.name):
+                console.print(f"{name} step {point.step:,}: {point.mean:.2f} ± {point.std:.2f}"
+                              + (" (stored)" if before else ""), highlight=False)
+
+            points = evaluate_checkpoints(r.path, episodes, seed, n_envs, db=store, device=device, vec_env=vec_env,
+                                          progress=progress and sys.stderr.isatty(), on_point=show)
+            curves[r.path.name] = {p.step: p.mean for p in points}
+        where = store.path
+    steps = sorted(set().union(*(set(c) for c in curves.values())))
+    table = Table(title=f"clean return per checkpoint, {episodes} deterministic episodes, seed {seed}")
+    table.add_column("step", justify="right")
+    for name in curves:
+        table.add_column(name, justify="right")
+    if len(curves) > 1:
+        table.add_column("mean over runs", justify="right")
+    for s in steps:
+        vals = [c.get(s) for c in curves.values()]
+        row = [f"{s:,}"] + ["-" if v is None else f"{v:.2f}" for v in vals]
+        if len(curves) > 1:
+            row.append(f"{sum(vals) / len(vals):.2f}" if None not in vals else "-")
+        table.add_row(*row)
+    console.print(table)
+    if target is not None:
+        found = budget({i: c for i, c in enumerate(curves.values())}, target, fraction)
+        runs_text = f"the mean over {len(curves)} runs" if len(curves) > 1 else "the run (one seed)"
+        console.print(f"budget: {runs_text} first reaches {fraction:.0%} of {target:g} ({fraction * target:.2f}) at step "
+                      f"{found:,}" if found is not None else
+                      f"budget: {runs_text} never reaches {fraction:.0%} of {target:g} ({fraction * target:.2f}) "
+                      f"in {steps[-1]:,} steps", highlight=False)
+    console.print(f"stored the curve points in {where}", highlight=False)
 
 
 attack_app = typer.Typer(no_args_is_help=True, help="Learned adversaries: train them against a victim run.")
@@ -506,6 +582,10 @@ def _print_table(res) -> None:
     for name, cells in rows:  # the terminal's bold (a style, not markup: cell text is printed as is)
         table.add_row(Text(name), *[Text(c.text, style="bold" if c.bold else "") for c in cells])
     console.print(table)
+    from .reporting.curves import budget_lines
+
+    for line in budget_lines(res):
+        console.print(f"budget: {line}", markup=False, highlight=False)
 
 
 @app.command()

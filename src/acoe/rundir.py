@@ -381,6 +381,26 @@ class RunDir:
         path = dirs[-1]
         return verify_checkpoint(path)
 
+    def checkpoint_steps(self) -> list[int]:
+        """The env steps of the checkpoints this run keeps, oldest first (unverified)."""
+        out = []
+        for d in self.checkpoint_dirs():
+            try:
+                out.append(int(d.name.removeprefix("step-")))
+            except ValueError:
+                continue
+        return out
+
+    def checkpoint_at(self, steps: int) -> Checkpoint:
+        """The checkpoint written at `steps` env steps, verified; one-line error naming the kept
+        steps where there is none."""
+        path = self.path / CHECKPOINTS / f"step-{int(steps):012d}"
+        if not path.is_dir():
+            kept = self.checkpoint_steps()
+            raise AcoeError(f"run {self.path} has no checkpoint at step {steps} (it keeps "
+                            + (", ".join(f"{k:,}" for k in kept) if kept else "none") + ")")
+        return verify_checkpoint(path)
+
     def check_not_training(self) -> None:
         """Refuse (one line) while another process trains this run (holds `train.lock`)."""
         who = holder(self.path / LOCK_FILE)

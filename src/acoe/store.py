@@ -48,6 +48,16 @@ there (``/old/results/bench/g/run`` → ``bench/g/run`` where that exists), or t
 the found ones were written in (``/old/results/bench/g/not-run-yet``); on read, a relative
 path is joined to the results folder and an absolute one that no longer exists is looked for
 there the same way.
+
+Version 6 adds learning curves (`acoe curve`): each kept checkpoint of a run evaluated clean, one
+row per (run, checkpoint step, seed, episodes, deterministic), written by upsert::
+
+    curve_points(run_uid → runs, step, seed, episodes, deterministic, mean_return, std_return,
+                 mean_length, returns JSON, lengths JSON, cell_key → cells, package_version,
+                 created_at; PK (run_uid, step, seed, episodes, deterministic))
+
+(`cells.kind` gains ``curve``.) They are apart from `evaluations`, whose rows are of a run's final
+checkpoint: no table or comparison reads a curve point as the run's result.
 """
 
 from __future__ import annotations
@@ -67,7 +77,7 @@ from .errors import AcoeError, check_creatable
 from .paths import relocate_all, resolve, stored
 
 DEFAULT_DB = Path("runs") / "acoe.db"
-SCHEMA_VERSION = 5
+SCHEMA_VERSION = 6
 
 
 def _param_paths(params: dict[str, Any], fn) -> dict[str, Any]:
@@ -211,6 +221,24 @@ MIGRATIONS: dict[int, Any] = {
     CREATE INDEX certifications_cell ON certifications(cell_key);
     """,
     5: _relative_paths,
+    6: """
+    CREATE TABLE curve_points (
+        run_uid TEXT NOT NULL REFERENCES runs(uid),
+        step INTEGER NOT NULL,
+        seed INTEGER NOT NULL,
+        episodes INTEGER NOT NULL,
+        deterministic INTEGER NOT NULL,
+        mean_return REAL NOT NULL,
+        std_return REAL NOT NULL,
+        mean_length REAL NOT NULL,
+        returns TEXT NOT NULL,
+        lengths TEXT NOT NULL,
+        cell_key TEXT REFERENCES cells(key),
+        package_version TEXT,
+        created_at REAL NOT NULL,
+        PRIMARY KEY (run_uid, step, seed, episodes, deterministic)
+    );
+    """,
 }
 CERT_KINDS = ("discrete", "continuous")
 #: what a certification row stores per kind (the others stay NULL)
@@ -393,6 +421,7 @@ class ResultsDB:
                 """DELETE FROM runs WHERE uid = ?
                      AND NOT EXISTS (SELECT 1 FROM evaluations WHERE run_uid = runs.uid)
                      AND NOT EXISTS (SELECT 1 FROM certifications WHERE run_uid = runs.uid)
+                     AND NOT EXISTS (SELECT 1 FROM curve_points WHERE run_uid = runs.uid)
                      AND NOT EXISTS (SELECT 1 FROM cells WHERE run_uid = runs.uid)""", (run_uid,))
             return cur.rowcount > 0
 
@@ -439,6 +468,41 @@ class ResultsDB:
             [(eval_id, i, float(e.ret), int(e.length), json.dumps(e.extras or {}, sort_keys=True))
              for i, e in enumerate(episodes)])
         return eval_id
+
+    def add_curve_point(self, run_uid: str, step: int, episodes: Sequence[Any], seed: int,
+                        deterministic: bool = True, cell_key: str | None = None) -> None:
+        """Record (or replace) the clean evaluation of run `run_uid`'s checkpoint at `step` env
+        steps: `episodes` as for `add_evaluation`, their returns and lengths kept in order."""
+        if not episodes:
+            raise AcoeError("a curve point needs at least one episode")
+        rets = [float(e.ret) for e in episodes]
+        lens = [int(e.length) for e in episodes]
+        mean = sum(rets) / len(rets)
+        std = math.sqrt(sum((r - mean) ** 2 for r in rets) / len(rets))
+
+        def write(c: sqlite3.Connection) -> None:
+            if c.execute("SELECT 1 FROM runs WHERE uid = ?", (run_uid,)).fetchone() is None:
+                raise AcoeError(f"run {run_uid} is not in the results database {self.path}")
+            c.execute(
+                """INSERT OR REPLACE INTO curve_points (run_uid, step, seed, episodes, deterministic,
+                       mean_return, std_return, mean_length, returns, lengths, cell_key, package_version,
+                       created_at) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)""",
+                (run_uid, int(step), int(seed), len(rets), int(bool(deterministic)), mean, std,
+                 sum(lens) / len(lens), json.dumps(rets), json.dumps(lens), cell_key, __version__, time.time()))
+
+        self._write(write)
+
+    def curve_points(self, run_uid: str | None = None, seed: int | None = None, episodes: int | None = None,
+                     deterministic: bool = True) -> list[sqlite3.Row]:
+        """Curve points (of one run, or all; of one evaluation seed and episode count, or all), by
+        run and step."""
+        where, args = ["deterministic = ?"], [int(bool(deterministic))]
+        for col, value in (("run_uid", run_uid), ("seed", seed), ("episodes", episodes)):
+            if value is not None:
+                where.append(f"{col} = ?")
+                args.append(value)
+        return self.conn.execute(f"SELECT * FROM curve_points WHERE {' AND '.join(where)} ORDER BY run_uid, step",
+                                 args).fetchall()
 
     def add_certification(self, run_uid: str, *, eps: float, bound: str, episodes: int, seed: int, kind: str,
                           states: int, wall_time: float, eps_units: str = "policy", acr: float | None = None,

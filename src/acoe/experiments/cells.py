@@ -81,7 +81,7 @@ def build_cells(spec: GridSpec, out_root: str | Path) -> list[dict[str, Any]]:
     """Every cell of `spec`, in dependency order: training, then adversaries, then evaluations
     and certifications (a grid without `certify` has none)."""
     root = Path(out_root) / slug(spec.name)
-    train, adv, evals, certs = [], [], [], []
+    train, adv, evals, certs, curves = [], [], [], [], []
     trained: dict[tuple[str, str, int], str] = {}  # (env, method, seed) → its training cell's key
     for env in spec.envs:
         for m in spec.methods:
@@ -149,7 +149,21 @@ def build_cells(spec: GridSpec, out_root: str | Path) -> list[dict[str, Any]]:
                           "episodes": spec.episodes, "seed": spec.eval_seed}
                     certs.append({"key": _key("certify", cc), "kind": "certify", "grid": spec.name, "method": m.name,
                                   "env": env, "run_seed": seed, "n_envs": spec.n_envs, **cc})
-    return train + adv + evals + certs
+                if spec.curve and m.source is None and all(c["train"] != key for c in curves):
+                    vc = {"train": key, "episodes": spec.episodes, "seed": spec.eval_seed}
+                    curves.append({"key": _key("curve", vc), "kind": "curve", "grid": spec.name, "method": m.name,
+                                   "env": env, "run_seed": seed, "n_envs": spec.n_envs,
+                                   "points": _curve_points(tc), **vc})
+    return train + adv + evals + certs + curves
+
+
+def _curve_points(train_cell: dict[str, Any]) -> int:
+    """How many checkpoints a finished run of `train_cell` keeps (an existing run: 1), the points
+    of its curve cell's progress."""
+    if not train_cell["steps"]:
+        return 1
+    cfg = train_config(train_cell)
+    return max(1, min(cfg.keep_checkpoints, -(-cfg.steps // cfg.checkpoint_every)))
 
 
 def registered(db, cells: list[dict[str, Any]]) -> dict[str, Any]:
@@ -194,6 +208,8 @@ def describe(cell: dict[str, Any]) -> str:
             f"wraps {cell['from_method']}'s run" if cell.get("wrap") else f"{cell['steps']:,} steps"
     elif cell["kind"] == "adversary":
         what = f"{cell['adversary_kind']} adversary"
+    elif cell["kind"] == "curve":
+        what = f"clean curve, {cell['episodes']} episodes per checkpoint"
     elif cell["kind"] == "certify":
         what = f"{cell['bound']} ε {','.join(f'{e:g}' for e in cell['eps'])}" + (
             " (raw)" if cell["eps_units"] == "raw" else "")
@@ -229,7 +245,7 @@ def execute(cell: dict[str, Any], db_path: str, threads: int | None = None) -> d
             db.start_cell(cell["key"])
             try:
                 {"train": _train, "adversary": _adversary, "eval": _evaluate,
-                 "certify": _certify}[cell["kind"]](cell, db)
+                 "certify": _certify, "curve": _curve}[cell["kind"]](cell, db)
                 db.note_cell(cell["key"], provenance=provenance())
             except KeyboardInterrupt:
                 db.fail_cell(cell["key"], "interrupted")
@@ -388,3 +404,17 @@ def _certify(cell: dict[str, Any], db) -> None:
     db.finish_cell(cell["key"], run_uid=agent.run.uid, certifications=rows,
                    result={"kind": results[0].kind, "states": results[0].states,
                            **{f"{r.eps:g}": r.acr if r.kind == "discrete" else r.kl_mean for r in results}})
+
+
+def _curve(cell: dict[str, Any], db) -> None:
+    """Every kept checkpoint of the cell's run evaluated clean; each point is stored as it
+    finishes, so a stopped cell resumes at the next checkpoint."""
+    from ..learning_curve import evaluate_checkpoints
+
+    victim = _dependency(db, cell["train"], "training")
+    points = evaluate_checkpoints(victim["path"], cell["episodes"], cell["seed"], cell.get("n_envs", 1), db=db,
+                                  cell_key=cell["key"])
+    from ..rundir import RunDir
+
+    db.finish_cell(cell["key"], run_uid=RunDir.open(victim["path"]).uid,
+                   result={"points": {str(p.step): p.mean for p in points}})

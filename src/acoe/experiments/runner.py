@@ -34,7 +34,7 @@ from ..threads import DEFAULT_THREADS, check_threads
 from .cells import build_cells, describe, execute, registered, slug
 from .spec import GridSpec
 
-PHASES = ("train", "adversary", "eval", "certify")
+PHASES = ("train", "adversary", "eval", "certify", "curve")
 REPORT_EVERY = 1.0  # seconds between a worker's progress-file updates
 
 
@@ -78,10 +78,11 @@ def _reporting(cell: dict, path: Path) -> Iterator[None]:
                 yield
         finally:
             reporter.remove()
-    elif cell["kind"] in ("eval", "certify"):
+    elif cell["kind"] in ("eval", "certify", "curve"):
         from ..evaluation import counting_episodes
 
-        total = _suite_episodes(cell) if cell["kind"] == "eval" else int(cell["episodes"])
+        total = (_suite_episodes(cell) if cell["kind"] == "eval" else
+                 int(cell["episodes"]) * int(cell["points"]) if cell["kind"] == "curve" else int(cell["episodes"]))
         reporter = FileReporter(path, total, "episodes", every=REPORT_EVERY)
         try:
             with counting_episodes(reporter.add):
@@ -271,7 +272,8 @@ def _short(cell: dict) -> str:
     if cell["kind"] == "train":
         return f"train {cell['env']} {cell['method']} s{cell['seed']}"
     what = (cell["attack"] if cell["kind"] == "eval" else f"{cell['bound']} certification"
-            if cell["kind"] == "certify" else cell["adversary_kind"] + " adversary")
+            if cell["kind"] == "certify" else "clean curve" if cell["kind"] == "curve"
+            else cell["adversary_kind"] + " adversary")
     return f"{cell['kind']} {cell['env']} {cell['method']} s{cell.get('run_seed')} {what}"
 
 
@@ -515,7 +517,7 @@ def _priority(cell: dict) -> tuple:
     a table of what it trained), then training, longest first (the steps still to go, a killed
     run's rest included, weighted by its method's cost for the cell's settings,
     `MethodSpec.cost_for`), then adversaries."""
-    if cell["kind"] in ("eval", "certify"):  # a `worst` cell last: it reuses its members' episodes
+    if cell["kind"] in ("eval", "certify", "curve"):  # a `worst` cell last: it reuses its members' episodes
         return (0, PHASES.index(cell["kind"]), int(cell["kind"] == "eval" and cell["attack"].startswith("worst")))
     if cell["kind"] == "train":
         from ..algorithms import methods

@@ -24,6 +24,12 @@ A spec is YAML (a shipped preset, ``presets/bench/NAME.yaml``, or a file)::
                                        # observation units; needs explicit eps), or a list of both
     # certify: [0.01, 0.05]            # also certify every run at these ε (in eps_units; acoe
     # certify_bound: ibp               #   certify: ACR or KL-bound columns), ibp | crown-ibp
+    # curve: true                      # also evaluate every kept checkpoint of every run clean
+                                       #   (a learning curve, `acoe curve`; keep them with
+                                       #   set: {checkpoint_every: N, keep_checkpoints: K})
+    # budget: {targets: {highway-fast-v0: 24.8}, fraction: 0.95}   # the report names the first
+                                       #   checkpoint step where the mean curve over seeds
+                                       #   reaches fraction × target (needs curve: true)
     adversaries: [{kind: paad, steps: 100000, eps: 0.15, levels: [1, 3, 5]}]   # learned attackers,
                                        # one per victim; `levels`: evaluate saved checkpoint levels;
                                        # `methods: [PPO, …]`: only these rows' victims (default all)
@@ -50,8 +56,10 @@ from ..errors import AcoeError, suggest
 
 SPEC_VERSION = 1
 TOP_KEYS = {"version", "name", "mirrors", "envs", "methods", "seeds", "steps", "set", "evaluation",
-            "adversaries", "columns", "notes"}
-EVAL_KEYS = {"episodes", "seed", "n_envs", "attacks", "eps", "eps_preset", "eps_units", "certify", "certify_bound"}
+            "adversaries", "columns", "notes", "budget"}
+EVAL_KEYS = {"episodes", "seed", "n_envs", "attacks", "eps", "eps_preset", "eps_units", "certify", "certify_bound",
+             "curve"}
+BUDGET_KEYS = {"targets", "fraction"}
 METHOD_KEYS = {"name", "algo", "set", "steps", "runs", "rounds", "grey", "from"}
 WRAP_KEYS = {"name", "algo", "set", "grey", "from"}  # a method `from` another row's runs
 ADVERSARY_KEYS = {"kind", "steps", "eps", "seed", "levels", "methods", "set"}
@@ -117,6 +125,9 @@ class GridSpec:
     eps_units: list[str] = field(default_factory=lambda: ["policy"])  # evaluation cells per units
     certify: list[float] = field(default_factory=list)  # ε of the certification cells (none: no cells)
     certify_bound: str = "ibp"  # their bound method (acoe.certify)
+    curve: bool = False  # a learning-curve cell per run: every kept checkpoint evaluated clean
+    budget: dict[str, float] = field(default_factory=dict)  # env → the clean return its curves should reach
+    budget_fraction: float = 0.95  # the share of that return that counts as reached
 
     def steps_for(self, env: str, method: Method) -> int:
         given = method.steps or self.envs[env].get("steps") or self.steps
@@ -434,6 +445,10 @@ def parse_spec(data: dict[str, Any], where: str = "spec") -> GridSpec:
     certify_bound = str(ev.get("certify_bound", "ibp"))
     if certify_bound not in ("ibp", "crown-ibp"):
         raise AcoeError(f"{where}.evaluation.certify_bound: use ibp or crown-ibp, got '{certify_bound}'")
+    curve = ev.get("curve", False)
+    if not isinstance(curve, bool):
+        raise AcoeError(f"{where}.evaluation.curve: expected true or false, got {curve!r}")
+    budget, fraction = _budget(data.get("budget"), list(envs), curve, where)
     eps_preset = str(ev.get("eps_preset", "paper"))
     if eps_preset not in ("paper", "peers"):
         raise AcoeError(f"{where}.evaluation.eps_preset: use paper or peers, got '{eps_preset}'")
@@ -485,9 +500,33 @@ def parse_spec(data: dict[str, Any], where: str = "spec") -> GridSpec:
                     eval_seed=_int(ev.get("seed", 0), f"{where}.evaluation.seed"),
                     n_envs=_int(ev.get("n_envs", 1), f"{where}.evaluation.n_envs", 1),
                     attacks=attacks, eps=eps, eps_preset=eps_preset, adversaries=adversaries, columns=columns,
-                    raw=data, eps_units=eps_units, certify=certify, certify_bound=certify_bound)
+                    raw=data, eps_units=eps_units, certify=certify, certify_bound=certify_bound,
+                    curve=curve, budget=budget, budget_fraction=fraction)
     _check_combinations(spec, where)
     return spec
+
+
+def _budget(raw: Any, envs: list[str], curve: bool, where: str) -> tuple[dict[str, float], float]:
+    """The `budget` entry: ({env: target return}, fraction); ({}, 0.95) when absent."""
+    if raw is None:
+        return {}, 0.95
+    if isinstance(raw, dict):
+        _unknown(raw, BUDGET_KEYS, f"{where}.budget")
+    if not isinstance(raw, dict) or not isinstance(raw.get("targets"), dict) or not raw["targets"]:
+        raise AcoeError(f"{where}.budget: expected {{targets: {{ENV: clean return, ...}}, fraction: 0.95}}")
+    if not curve:
+        raise AcoeError(f"{where}.budget: a budget is read from learning curves: set evaluation.curve: true")
+    targets = {}
+    for env, value in raw["targets"].items():
+        if env not in envs:
+            raise AcoeError(f"{where}.budget.targets.{env}: not one of the grid's envs ({', '.join(envs)})")
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
+            raise AcoeError(f"{where}.budget.targets.{env}: expected a positive return, got {value!r}")
+        targets[str(env)] = float(value)
+    fraction = raw.get("fraction", 0.95)
+    if isinstance(fraction, bool) or not isinstance(fraction, (int, float)) or not 0 < fraction <= 1:
+        raise AcoeError(f"{where}.budget.fraction: expected a number in (0, 1], got {fraction!r}")
+    return targets, float(fraction)
 
 
 def _check_combinations(spec: GridSpec, where: str) -> None:

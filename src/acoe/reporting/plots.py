@@ -7,6 +7,9 @@
 * `attacker_strength`: return against a long-horizon attack's strength parameter (budget, search
   depth, learned attacker level);
 * `training_curves`: per env, episode return against steps, mean over seeds with a ±std band.
+* `checkpoint_curves`: per env with learning curves (`evaluation: {curve: true}`), the clean
+  return of each checkpoint (deterministic evaluation episodes) against steps, mean over runs
+  ± std, and the budget's threshold as a dashed line.
 """
 
 from __future__ import annotations
@@ -158,6 +161,13 @@ def _curve(path: Path) -> tuple[np.ndarray, np.ndarray] | None:
     return np.array([float(r["step"]) for r in rows]), np.array([float(r["return"]) for r in rows])
 
 
+def _band(ax, xs, ys: np.ndarray, name: str, **line) -> None:
+    """The mean over runs of `ys` ``[runs, len(xs)]`` as a line, ± their std as a band."""
+    mu, sd = ys.mean(0), ys.std(0)
+    ax.plot(xs, mu, label=f"{name} ({len(ys)} seed{'s' if len(ys) > 1 else ''})", **line)
+    ax.fill_between(xs, mu - sd, mu + sd, alpha=0.2)
+
+
 def training_curves(res: Results, out: Path, points: int = 100, window: int = 20) -> list[Path]:
     plt = _plt()
     paths = []
@@ -175,10 +185,7 @@ def training_curves(res: Results, out: Path, points: int = 100, window: int = 20
             for steps, rets in curves:
                 smooth = np.convolve(rets, np.ones(window) / window, mode="valid") if len(rets) >= window else rets
                 ys.append(np.interp(grid, steps[len(steps) - len(smooth):], smooth))
-            ys = np.array(ys)
-            mu, sd = ys.mean(0), ys.std(0)
-            ax.plot(grid, mu, label=f"{m.name} ({len(curves)} seed{'s' if len(curves) > 1 else ''})")
-            ax.fill_between(grid, mu - sd, mu + sd, alpha=0.2)
+            _band(ax, grid, np.array(ys), m.name)
             drew = True
         if drew:
             ax.set_xlabel("environment steps")
@@ -190,5 +197,34 @@ def training_curves(res: Results, out: Path, points: int = 100, window: int = 20
     return paths
 
 
+def checkpoint_curves(res: Results, out: Path) -> list[Path]:
+    from ..learning_curve import mean_curve
+
+    plt = _plt()
+    paths = []
+    for env in res.spec.envs:
+        series = [(m.name, res.curves[(env, m.name)]) for m in res.spec.methods if (env, m.name) in res.curves]
+        if not series:
+            continue
+        fig, ax = plt.subplots(figsize=(4.8, 3.2))
+        for name, curves in series:
+            steps = list(mean_curve(curves))
+            if not steps:
+                continue
+            _band(ax, steps, np.array([[c[s] for s in steps] for c in curves.values()]), name, marker=".")
+        if env in res.spec.budget:
+            threshold = res.spec.budget_fraction * res.spec.budget[env]
+            ax.axhline(threshold, ls="--", color="grey", lw=1,
+                       label=f"{res.spec.budget_fraction:.0%} of {res.spec.budget[env]:g}")
+        ax.set_xlabel("environment steps")
+        _steps_axis(ax.xaxis)
+        ax.set_ylabel(f"clean return ({res.spec.episodes} episodes)")
+        ax.set_title(f"{env}: checkpoints")
+        ax.legend(fontsize=8)
+        paths += _save(fig, out, f"checkpoints-{slug(env)}")
+    return paths
+
+
 def all_plots(res: Results, out: Path) -> list[Path]:
-    return robustness_bars(res, out) + return_vs_eps(res, out) + attacker_strength(res, out) + training_curves(res, out)
+    return (robustness_bars(res, out) + return_vs_eps(res, out) + attacker_strength(res, out)
+            + training_curves(res, out) + checkpoint_curves(res, out))

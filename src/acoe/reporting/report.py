@@ -20,6 +20,7 @@ from .. import __version__
 from ..errors import AcoeError
 from ..rundir import atomic_write_text
 from . import plots
+from .curves import budget_lines, curves_csv, curves_markdown
 from .tables import (EXPORT_FIELDS, Results, certification_note, export_rows, results_table, robust_legend,
                      robust_table, robust_to_csv, robust_to_latex, robust_to_markdown, score_matrices, spec_json,
                      status_line, to_csv, to_latex, to_markdown)
@@ -50,7 +51,20 @@ def write_tables(res: Results, out: Path, formats: tuple[str, ...] = FORMATS) ->
             p = out / f"{stem}.{f}"
             atomic_write_text(p, text)
             paths.append(p)
+    if res.curves:  # learning curves: Markdown (with the budgets) and CSV
+        for f, text in (("md", _curves_page(res)), ("csv", curves_csv(res))):
+            if f in formats:
+                atomic_write_text(out / f"curves.{f}", text)
+                paths.append(out / f"curves.{f}")
     return paths
+
+
+def _curves_page(res: Results) -> str:
+    """The learning curves' tables, then the budget each reaches (when the spec names targets)."""
+    budget = budget_lines(res)
+    return (f"Clean return of each kept checkpoint ({res.spec.episodes} deterministic episodes, evaluation seed "
+            f"{res.spec.eval_seed}): mean ± std over runs.\n\n" + curves_markdown(res)
+            + ("\n**Budget**\n\n" + "\n".join(f"- {b}" for b in budget) + "\n" if budget else ""))
 
 
 def _html_table(res: Results) -> str:
@@ -118,6 +132,7 @@ mean ± std over seeds of the per-seed mean return ({res.spec.episodes} episodes
 <h2>Robust statistics</h2>
 <p class="note">rliable's statistics with the training run as the unit: IQM of run scores, a 95% CI from resampling runs, probability of improvement over {html.escape(res.baseline_name())}.</p>
 {_html_robust(res)}
+{f'<h2>Learning curves</h2><ul>{"".join(f"<li>{html.escape(b)}</li>" for b in budget_lines(res))}</ul>' if res.curves else ''}
 <h2>Plots</h2>{imgs or '<p class="note">no data to plot yet</p>'}
 {f'<p class="note">{html.escape(missing_note(res))}</p>' if missing_note(res) else ''}
 {f'<h2>Failed cells</h2><ul>{errors}</ul>' if errors else ''}
@@ -130,6 +145,7 @@ mean ± std over seeds of the per-seed mean return ({res.spec.episodes} episodes
           *([certification_note(res), ""] if certification_note(res) else []),
           "## Robust statistics", "",
           robust_to_markdown(robust_table(res), res.baseline_name()),
+          *(["## Learning curves", "", _curves_page(res)] if res.curves else []),
           "## Plots", ""]
     md += [f"![{p.stem}](plots/{p.name})" for p in pngs]
     md += ["", missing_note(res)] if missing_note(res) else []

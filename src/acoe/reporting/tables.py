@@ -57,6 +57,8 @@ class Results:
     run_uids: dict[tuple[str, str, int], str] = field(default_factory=dict)  # (env, method, run seed) → run uid
     #: certification results (`acoe.certify`) by (env, method, metric, bound, ε, ε units) → {seed: value}
     certs: dict[tuple[str, str, str, str, float, str], dict[int, float]] = field(default_factory=dict)
+    #: learning curves (`acoe curve`) by (env, method) → {seed: {checkpoint step: mean clean return}}
+    curves: dict[tuple[str, str], dict[int, dict[int, float]]] = field(default_factory=dict)
 
     def baseline_name(self) -> str:
         """The method the robust statistics compare against: `baseline`, else the spec's first
@@ -142,6 +144,7 @@ def collect(spec: GridSpec, db_path: str | Path, out_root: str | Path = "runs/be
                 res.scores.setdefault(skey, {})[c["run_seed"]] = returns
                 res.run_uids[(c["env"], c["method"], c["run_seed"])] = ev["run_uid"]
         _collect_certifications(res, db, cells, rows)
+        _collect_curves(res, db, cells, rows)
         _check_run_paths(res, db.root)
     return res
 
@@ -368,6 +371,19 @@ def _collect_certifications(res: Results, db, cells: dict, rows: dict) -> None:
         if value is not None:
             key = (env, method, metric, r["bound"], float(r["eps"]), r["eps_units"])
             res.certs.setdefault(key, {})[seed] = float(value)
+
+
+def _collect_curves(res: Results, db, cells: dict, rows: dict) -> None:
+    """Fill `res.curves` from the curve points of the grid's finished runs stored with the grid's
+    evaluation seed and episodes (a curve cell's, or `acoe curve` run by hand with those)."""
+    for key, c in cells.items():
+        row = rows.get(key)
+        if c["kind"] != "train" or row is None or row["status"] != "done" or not row["run_uid"]:
+            continue
+        points = db.curve_points(row["run_uid"], seed=res.spec.eval_seed, episodes=res.spec.episodes)
+        if points:
+            res.curves.setdefault((c["env"], c["method"]), {})[c["seed"]] = {
+                int(p["step"]): float(p["mean_return"]) for p in points}
 
 
 def certification_columns(res: Results) -> list[Column]:

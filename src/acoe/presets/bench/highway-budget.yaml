@@ -1,6 +1,6 @@
 # The highway budget search: PPO alone, 3 seeds, 400k steps on highway-fast-v0 and merge-v0, a
 # checkpoint every 25,600 steps (50 rollouts of the preset's 512 steps, so each checkpoint is a
-# rollout boundary) and all 16 kept, so that `acoe curve` can evaluate each one (50 deterministic
+# rollout boundary) and all 16 kept, so that the grid's curve cells (`acoe curve`) evaluate each one (50 deterministic
 # episodes) and name the first budget at which the mean clean return over seeds reaches 95% of
 # the paper's (highway-fast 24.8, merge 14.94). The paper states no highway budget. PPO keeps the
 # highway preset's hyperparameters (ppo-highway.yaml) untuned. Measured here: PPO trains at about
@@ -15,5 +15,6 @@ methods:
 seeds: 3
 steps: 400000
 set: {checkpoint_every: 25600, keep_checkpoints: 16}
-evaluation: {episodes: 50, seed: 0, n_envs: 10, attacks: [none]}
+evaluation: {episodes: 50, seed: 0, n_envs: 10, attacks: [none], curve: true}
+budget: {targets: {highway-fast-v0: 24.8, merge-v0: 14.94}, fraction: 0.95}
 columns: [none]
