@@ -347,7 +347,8 @@ def curve(
     run: Annotated[list[Path], typer.Argument(help="run directories (for a budget: one method's seeds on one env)")],
     episodes: Annotated[int, typer.Option(parser=_count("--episodes"), help="clean test episodes per checkpoint")] = 50,
     seed: Annotated[int, typer.Option(parser=_count("--seed"), help="seed of the evaluation episodes")] = 0,
-    n_envs: Annotated[int, typer.Option(parser=_count("--n-envs"), help="parallel evaluation envs (the same episodes either way)")] = 1,
+    n_envs: Annotated[int, typer.Option(parser=_count("--n-envs"), help="parallel evaluation envs (the same episode seeds; "
+                                                                            "the policy's batch size can change the last bits)")] = 1,
     vec_env: Annotated[str, typer.Option(help="dummy | subproc (the same episodes either way)")] = "dummy",
     target: Annotated[Optional[float], typer.Option(
         help="a clean return to reach (e.g. the paper's): names the first checkpoint step at which the mean over "
