@@ -29,9 +29,9 @@ import time
 
 import torch
 
-from acoe.beliefs import a3b, neighbourhood
-from acoe.threat import ThreatModel
-from acoe.victim import ActionDist
+from acoe.algorithms.cacoe.beliefs import a3b, neighbourhood
+from acoe.policy.threat import ThreatModel
+from acoe.policy.victim import ActionDist
 
 
 class Float64Actor:
@@ -51,10 +51,10 @@ class Float64Actor:
 
 def victim_and_states(run: str | None, states: int, seed: int):
     import acoe
-    from acoe.agent import Agent
+    from acoe.runs.agent import Agent
     from acoe.algorithms import get_algo
-    from acoe.config import resolve_config
-    from acoe.training import prepare
+    from acoe.runs.config import resolve_config
+    from acoe.runs.training import prepare
 
     if run:
         agent = acoe.load(run, device="cpu")

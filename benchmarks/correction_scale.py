@@ -16,8 +16,8 @@ import argparse
 
 import torch
 
-from acoe.rundir import RunDir
-from acoe.training import load_for_training
+from acoe.runs.rundir import RunDir
+from acoe.runs.training import load_for_training
 
 KEYS = ("lambda", "delta_r_abs", "delta_hat_std", "advantage_std", "correction_scale", "belief_ess")
 

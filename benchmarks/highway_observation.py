@@ -1,6 +1,6 @@
 """highway-env steps/s with acoe's pandas-free Kinematics observation against highway-env's own.
 
-Two envs of each id are made, one with `acoe.highway_observation.use_fast_kinematics`, and
+Two envs of each id are made, one with `acoe.envs.highway_observation.use_fast_kinematics`, and
 stepped with the same seeds and the same pre-drawn random actions in alternating short rounds
 (so other load on the machine falls on both alike); each step's observation, reward and ends
 are checked equal on the way. Prints the steps timed, the steps/s of each and the ratio
@@ -37,8 +37,8 @@ def measure(env_id: str, steps: int, rounds: int, seed: int) -> dict[str, float]
     """Steps/s of the fast and the own observation on `env_id`, results checked equal."""
     import gymnasium as gym
 
-    from acoe.envs import env_info
-    from acoe.highway_observation import use_fast_kinematics
+    from acoe.envs.factory import env_info
+    from acoe.envs.highway_observation import use_fast_kinematics
 
     env_info(env_id)  # registers highway-env's ids
     with warnings.catch_warnings():

@@ -1,8 +1,8 @@
 """Env steps/s of acoe's highway envs against stock highway-env, one process, random actions.
 
 For each id three envs are made: stock highway-env (``gymnasium.make``), the same with only
-acoe's Kinematics observation (`acoe.highway_observation.use_fast_kinematics`), and acoe's (that
-plus `acoe.highway_fast.use_fast_highway`, as `acoe.envs` makes it). They are stepped with the
+acoe's Kinematics observation (`acoe.envs.highway_observation.use_fast_kinematics`), and acoe's (that
+plus `acoe.envs.highway_fast.use_fast_highway`, as `acoe.envs.factory` makes it). They are stepped with the
 same seeds and the same pre-drawn random actions in short rounds whose order rotates (so that
 other load on the machine falls on all alike); every step's observation, reward and ends are
 checked equal on the way. Prints the load average, then per env the steps timed, the steps/s of
@@ -51,9 +51,9 @@ def make_envs(env_id: str) -> dict:
     """``{"stock": highway-env's own, "obs": with acoe's observation, "acoe": as acoe makes it}``."""
     import gymnasium as gym
 
-    from acoe.envs import env_info
-    from acoe.highway_fast import use_fast_highway
-    from acoe.highway_observation import use_fast_kinematics
+    from acoe.envs.factory import env_info
+    from acoe.envs.highway_fast import use_fast_highway
+    from acoe.envs.highway_observation import use_fast_kinematics
 
     env_info(env_id)  # registers highway-env's ids
     with warnings.catch_warnings():

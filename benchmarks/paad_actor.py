@@ -18,14 +18,14 @@ import time
 import torch
 
 from acoe.attacks.learned import paad_actor
-from acoe.victim import Victim
+from acoe.policy.victim import Victim
 
 
 def fresh_victim():
-    from acoe.agent import Agent
+    from acoe.runs.agent import Agent
     from acoe.algorithms import get_algo
-    from acoe.config import resolve_config
-    from acoe.training import prepare
+    from acoe.runs.config import resolve_config
+    from acoe.runs.training import prepare
 
     cfg = resolve_config("Hopper-v5", "ppo")
     venv = prepare(cfg)

@@ -18,7 +18,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from acoe.agent import Agent
+from acoe.runs.agent import Agent
 
 
 def random_states(env_id: str, episodes: int, seed: int, max_len: int = 200) -> torch.Tensor:

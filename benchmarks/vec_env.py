@@ -1,7 +1,7 @@
 """Env steps per second of ``vec_env: subproc`` against ``vec_env: dummy``.
 
 For each env and number of parallel envs, both vectorized envs are built as training builds
-them (``acoe.envs.make_vec_env``, with the family's observation normalization), warmed up
+them (``acoe.envs.factory.make_vec_env``, with the family's observation normalization), warmed up
 (reset and a few steps, not timed), then stepped with the same pre-drawn random actions,
 alternating dummy and subproc in short rounds so that other load on the machine falls on both
 alike. Episode resets inside the timed steps count, as they do in training. Prints the env
@@ -39,7 +39,7 @@ def _time_steps(venv, actions: list[np.ndarray]) -> float:
 
 def measure(env_id: str, n_envs: int, steps: int, rounds: int, warmup: int, seed: int) -> dict[str, float]:
     """Env steps/s of each vec_env (``dummy``, ``subproc``) over `rounds` alternating rounds."""
-    from acoe.envs import env_info, make_vec_env
+    from acoe.envs.factory import env_info, make_vec_env
 
     normalize = env_info(env_id).family in ("mujoco", "highway")
     venvs = {k: make_vec_env(env_id, n_envs=n_envs, seed=seed, training=True, normalize_obs=normalize,

@@ -14,7 +14,7 @@ import time
 import torch
 
 from acoe.algorithms.worst_q import worst_gaussian_action
-from acoe.cacoe import with_target
+from acoe.algorithms.cacoe.blocks import with_target
 
 
 def two_forward_search(q, x, mu, lo, hi, steps):

@@ -25,7 +25,7 @@ _register_example_planned()
 def _one_thread() -> None:
     """Tests run torch as the CLI does, on `DEFAULT_THREADS` (1): with torch's default of a thread
     per core, one 50k-step CartPole PPO test took 414 s beside one other job on 2 cores."""
-    from acoe.threads import use_threads
+    from acoe.core.threads import use_threads
 
     use_threads()
 
@@ -61,8 +61,8 @@ def cli(capsys, monkeypatch):
 @pytest.fixture(scope="session")
 def cartpole_run(tmp_path_factory):
     """A briefly trained PPO CartPole run directory (shared, read-only for tests)."""
-    from acoe.config import resolve_config
-    from acoe.training import train
+    from acoe.runs.config import resolve_config
+    from acoe.runs.training import train
 
     out = tmp_path_factory.mktemp("shared") / "cartpole-ppo"
     cfg = resolve_config("CartPole-v1", "ppo", extra={"steps": 2048, "seed": 0})
@@ -70,7 +70,7 @@ def cartpole_run(tmp_path_factory):
     return Path(out)
 
 
-_HOLD_LOCK = ("import sys, time; from acoe.locks import FileLock; FileLock(sys.argv[1]).acquire(); "
+_HOLD_LOCK = ("import sys, time; from acoe.core.locks import FileLock; FileLock(sys.argv[1]).acquire(); "
               "print('held', flush=True); time.sleep(120)")
 
 
@@ -100,8 +100,8 @@ def interrupted_then_resumed():
     """`run = interrupted_then_resumed(cfg, path)`: train `cfg` into `path`, kill it at its first
     checkpoint at or past half its steps (KeyboardInterrupt, as Ctrl-C), resume it, and return the
     resumed `TrainResult` (checks that the kill was reported as an interruption)."""
-    from acoe.errors import AcoeError
-    from acoe.training import resume, train
+    from acoe.core.errors import AcoeError
+    from acoe.runs.training import resume, train
 
     def run(cfg, path):
         half = cfg.steps // 2

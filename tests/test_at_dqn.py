@@ -7,9 +7,9 @@ import torch
 
 import acoe
 from acoe.algorithms.at_dqn import ri_fgsm, worst_case_loss
-from acoe.config import resolve_config
-from acoe.threat import ThreatModel
-from acoe.training import train
+from acoe.runs.config import resolve_config
+from acoe.policy.threat import ThreatModel
+from acoe.runs.training import train
 
 FAST = {"learning_starts": "100", "train_freq": "4", "gradient_steps": "1", "target_update_interval": "100",
         "batch_size": "16", "net_arch": "[32, 32]", "buffer_size": "2000"}

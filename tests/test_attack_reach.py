@@ -9,9 +9,9 @@ import torch
 
 from acoe.attacks import make_attack
 from acoe.attacks.gradient import objective, signed_ascent
-from acoe.config import resolve_config
-from acoe.threat import ThreatModel
-from acoe.training import train
+from acoe.runs.config import resolve_config
+from acoe.policy.threat import ThreatModel
+from acoe.runs.training import train
 
 pytestmark = pytest.mark.slow
 

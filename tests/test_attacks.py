@@ -7,15 +7,15 @@ import numpy as np
 import pytest
 import torch
 
-from acoe.agent import Agent
+from acoe.runs.agent import Agent
 from acoe.algorithms import get_algo
 from acoe.attacks import ATTACKS, Attack, make_attack
 from acoe.attacks.gradient import objective
-from acoe.config import resolve_config
-from acoe.errors import AcoeError
-from acoe.evaluation import worst_of
-from acoe.threat import ThreatModel
-from acoe.training import prepare, train
+from acoe.runs.config import resolve_config
+from acoe.core.errors import AcoeError
+from acoe.envs.episodes import worst_of
+from acoe.policy.threat import ThreatModel
+from acoe.runs.training import prepare, train
 
 LEARNED = ("optimal", "paad", "rs")
 BOUND = ("critical",)  # need the evaluation envs (simulator clones): tested through evaluate
@@ -474,7 +474,7 @@ def _noisy_per_step(grad, noise, alpha, i, generator, langevin=None):
 
 @pytest.mark.parametrize("alpha", [0.013, torch.tensor([[0.01, 0.02, 0.005]])])
 def test_langevin_scale_computed_once_gives_the_per_step_ascent_bit_for_bit(monkeypatch, alpha):
-    import acoe.ascent as ascent
+    import acoe.policy.ascent as ascent
 
     w = torch.randn(3, 3, generator=torch.Generator().manual_seed(0), dtype=torch.float64)
     x = torch.randn(64, 3, generator=torch.Generator().manual_seed(1), dtype=torch.float64)

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from acoe.store import ResultsDB
+from acoe.runs.store import ResultsDB
 
 TINY_GRID = """\
 envs: [CartPole-v1]
@@ -193,8 +193,8 @@ def adversary(cartpole_run, tmp_path_factory):
 @pytest.mark.parametrize("setup, args, message", [c[1:] for c in CASES], ids=[c[0] for c in CASES])
 def test_bad_input_is_refused_in_one_line_before_any_work(cli, tmp_path, monkeypatch, cartpole_run, adversary,
                                                           setup, args, message):
-    import acoe.agent
-    import acoe.training
+    import acoe.runs.agent
+    import acoe.runs.training
 
     shutil.copytree(cartpole_run, tmp_path / "run")
     shutil.copytree(adversary, tmp_path / "adv")
@@ -206,8 +206,8 @@ def test_bad_input_is_refused_in_one_line_before_any_work(cli, tmp_path, monkeyp
     def work(*a, **k):
         raise AssertionError("work started before the bad input was refused")
 
-    monkeypatch.setattr(acoe.training, "_learn", work)
-    monkeypatch.setattr(acoe.agent.Agent, "evaluate", work)
+    monkeypatch.setattr(acoe.runs.training, "_learn", work)
+    monkeypatch.setattr(acoe.runs.agent.Agent, "evaluate", work)
     before = _snapshot(tmp_path)
     code, out, err = cli(*args)
     lines = [line for line in err.splitlines() if line.strip()]
@@ -225,7 +225,7 @@ def test_the_same_adversary_is_accepted_at_its_own_eps_or_as_a_transfer_attack(c
 
 
 def _tiny_config(**extra):
-    from acoe.config import parse_set, resolve_config
+    from acoe.runs.config import parse_set, resolve_config
 
     return resolve_config("CartPole-v1", "ppo", overrides=parse_set(["n_envs=1", "n_steps=64", "n_minibatches=2"]),
                           extra={"steps": 128, **extra})
@@ -266,9 +266,9 @@ def test_a_grid_cell_on_a_run_killed_after_its_final_checkpoint_succeeds(cli, tm
 def test_resume_restarts_a_run_killed_before_its_first_checkpoint(cli, tmp_path, monkeypatch):
     """Interrupted before its first checkpoint, `train` says to resume it; `--resume` trains it
     from step 0 and drops what the first attempt logged; so does a run killed (no message) then."""
-    from acoe.errors import AcoeError
-    from acoe.rundir import RunDir
-    from acoe.training import RunCallback, train
+    from acoe.core.errors import AcoeError
+    from acoe.runs.rundir import RunDir
+    from acoe.runs.training import RunCallback, train
 
     on_step = RunCallback._on_step
 

@@ -16,11 +16,11 @@ from acoe import bounds
 from acoe.algorithms.base import Part, td_error_loss
 from acoe.algorithms.car_dqn import soft_worst
 from acoe.algorithms.radial import categorical_logp_bounds, gaussian_logp_bounds, worst_clipped_surrogate
-from acoe.config import resolve_config
-from acoe.dueling import DuelingHead
-from acoe.errors import AcoeError
-from acoe.schedules import progress_weight, ramp
-from acoe.training import train
+from acoe.runs.config import resolve_config
+from acoe.policy.dueling import DuelingHead
+from acoe.core.errors import AcoeError
+from acoe.algorithms.schedules import progress_weight, ramp
+from acoe.runs.training import train
 
 PPO_FAST = {"n_envs": "2", "n_steps": "128", "n_minibatches": "4", "n_epochs": "2"}
 WOCAR_FAST = {"q_epochs": "2", "q_minibatches": "4", "sa_warmup": "0.3"}
@@ -277,7 +277,7 @@ def test_car_dqn_weighted_loss_is_at_least_the_mean_td_loss(tmp_path):
     assert table and all(float(r["inf_loss"]) >= float(r["mean_loss"]) - 1e-6 for r in table)
     # and the certified per-state loss is at least the nominal one, state by state
     from acoe.algorithms.radial import q_bounds_over
-    from acoe.cacoe import training_victim
+    from acoe.algorithms.cacoe.blocks import training_victim
 
     data = model.replay_buffer.sample(64)
     with torch.no_grad():
@@ -418,7 +418,7 @@ def test_carrl_never_acts_on_an_action_whose_certified_lower_bound_is_beaten(cli
 
 
 def test_carrl_certificates_hold_on_sampled_perturbations(cli, dqn_run, tmp_path):
-    from acoe.certify import Certifier
+    from acoe.evaluation.certify import Certifier
 
     code, _, err = cli("train", "--from", str(dqn_run), "--algo", "carrl", "--out", "w", "--set", "carrl_eps=0.02")
     assert code == 0, err
@@ -465,7 +465,7 @@ def test_bad_from_is_refused_in_one_line(cli, dqn_run, tmp_path, args, match):
 
 # -- behaviour at equal budget (one seed) -----------------------------------------------------------
 def _visited(agent, n_episodes: int = 3) -> torch.Tensor:
-    from acoe.victim import Victim
+    from acoe.policy.victim import Victim
 
     venv = agent.make_env(n_envs=1, seed=0)
     obs, xs, episodes = venv.reset(), [], 0
@@ -535,7 +535,7 @@ def pendulum_wocar(tmp_path_factory):
 
 def test_worst_action_search_stays_in_a_sound_ibp_box(pendulum_wocar):
     from acoe.algorithms.wocar import WorstCaseCritic, worst_gaussian_action
-    from acoe.cacoe import training_victim
+    from acoe.algorithms.cacoe.blocks import training_victim
 
     model = pendulum_wocar
     part = next(p for p in model.parts if isinstance(p, WorstCaseCritic))
@@ -575,7 +575,7 @@ def _worst_action_reference():
 
 def test_worst_action_search_is_the_plain_search_bit_for_bit_and_exact_on_a_linear_critic():
     from acoe.algorithms.worst_q import worst_gaussian_action
-    from acoe.cacoe import with_target
+    from acoe.algorithms.cacoe.blocks import with_target
 
     torch.manual_seed(0)
     q, _ = with_target(5, 3, None, [16, 16])
@@ -601,7 +601,7 @@ def test_worst_action_search_is_the_plain_search_bit_for_bit_and_exact_on_a_line
 def test_graph_free_worst_action_search_is_autograds_bit_for_bit(activation, n, hidden):
     from acoe.algorithms.worst_q import _worst_gaussian_action_autograd, critic_value_and_action_grad, \
         worst_gaussian_action
-    from acoe.cacoe import RewardModel, mlp
+    from acoe.algorithms.cacoe.blocks import RewardModel, mlp
 
     torch.manual_seed(1)
     q = RewardModel(11, 3, None, hidden)
@@ -635,7 +635,7 @@ def test_graph_free_worst_action_search_trains_the_autograd_searchs_networks(tmp
 
 def test_radial_ppo_with_its_victim_built_per_epoch_trains_as_per_minibatch(tmp_path, monkeypatch):
     from acoe.algorithms.base import Part
-    from acoe.cacoe import training_victim
+    from acoe.algorithms.cacoe.blocks import training_victim
 
     over = {**PPO_FAST, "radial_start": 0, "radial_length": 0}
     fast = _params(_train(tmp_path, "fast", "Hopper-v5", "radial-ppo", 512, **over))
@@ -662,7 +662,7 @@ def test_worst_case_critic_reads_highways_vehicle_arrays_and_refuses_pixels(cli,
     rows = (tmp_path / "h" / "stats.csv").read_text().splitlines()
     last = dict(zip(rows[0].split(","), rows[-1].split(",")))
     assert np.isfinite(float(last["q_loss"])) and np.isfinite(float(last["worst_q_mean"])), last
-    from acoe.cacoe import training_victim
+    from acoe.algorithms.cacoe.blocks import training_victim
 
     a_minus = critic.worst_actions(model, training_victim(model), torch.zeros(3, 5, 5))
     assert a_minus.shape == (3,) and bool(((0 <= a_minus) & (a_minus < 5)).all())
@@ -678,7 +678,7 @@ def test_worst_case_critic_is_below_the_policy_critic_on_the_same_states(tmp_pat
     rollouts (the policy as plain PPO: q_weight 0, κ 0) from the same initial critic, Q̲ with an
     attacker set of radius 0.2 lies below the critic of the unattacked mean action (radius 0)."""
     from acoe.algorithms.wocar import WorstCaseCritic
-    from acoe.cacoe import training_victim
+    from acoe.algorithms.cacoe.blocks import training_victim
 
     model = pendulum_wocar
     part = next(p for p in model.parts if isinstance(p, WorstCaseCritic))
@@ -725,7 +725,7 @@ def test_wocar_dqn_worst_target_is_never_above_the_greedy_one(tmp_path):
     from acoe.algorithms.radial import q_bounds_over
     from acoe.algorithms.wocar import undominated
     from acoe.algorithms.wocar_dqn import WorstAttackQ
-    from acoe.cacoe import training_victim
+    from acoe.algorithms.cacoe.blocks import training_victim
 
     model = _train(tmp_path, "w", "CartPole-v1", "wocar-dqn", 600, **DQN_FAST, wocar_length=0.5)
     part = next(p for p in model.parts if isinstance(p, WorstAttackQ))
@@ -749,7 +749,7 @@ def test_wocar_dqn_worst_target_is_never_above_the_greedy_one(tmp_path):
 
 
 def test_official_profile_fills_what_the_user_did_not_set():
-    from acoe.algorithms.delta_ppo import CACoE, cacoe_parts
+    from acoe.algorithms.cacoe.delta_ppo import CACoE, cacoe_parts
     from acoe.algorithms.sa_ppo import Smoothness
     from acoe.algorithms.worst_q import WorstAttackCritic
 
@@ -771,14 +771,14 @@ class _LinearGaussian:
     """A victim stub: π(·|x) = N(2·x, 1) on 1-d inputs."""
 
     def dist(self, x):
-        from acoe.distributions import ActionDist
+        from acoe.policy.distributions import ActionDist
 
         return ActionDist(mean=2 * x[:, :1], log_std=torch.zeros_like(x[:, :1]))
 
 
 def test_worst_action_denominator_hand_computed():
     """z_k = KL(π(s_o) ‖ π(s_k)) / max_j KL(N(a⁻_j, 1) ‖ π(s_j)), KL of unit Gaussians = Δμ²/2."""
-    from acoe.beliefs import a3b_worst_action
+    from acoe.algorithms.cacoe.beliefs import a3b_worst_action
 
     x = torch.tensor([[0.0], [1.0]], dtype=torch.float64)
     pts = torch.tensor([[[0.05], [0.15]], [[1.0], [1.0]]], dtype=torch.float64)  # μ = 0.1, 0.3 | 2, 2
@@ -794,7 +794,7 @@ def test_worst_action_denominator_hand_computed():
 
 def test_official_reward_proxy_hand_computed():
     """δ_R = r − Σ_k b_k (Q̲(s_k, a) − Q̲(s', μ(s'))) with Q̲(x, a) = x + a and μ(s') = 2·s'."""
-    from acoe.algorithms.delta_ppo import CACoE
+    from acoe.algorithms.cacoe.delta_ppo import CACoE
     from acoe.algorithms.worst_q import WorstAttackCritic
 
     class Sum(torch.nn.Module):
@@ -817,8 +817,8 @@ def test_official_delta_td_step_hand_computed():
     μ(s') = 2s', γ 0.9, the loss of the step is ((2.5 − 10.45)² + (2.5 + 1)²) / 2."""
     from types import SimpleNamespace
 
-    from acoe.algorithms.delta_ppo import CACoE
-    from acoe.cacoe import with_target
+    from acoe.algorithms.cacoe.delta_ppo import CACoE
+    from acoe.algorithms.cacoe.blocks import with_target
 
     part = CACoE.__new__(CACoE)
     part.hp = SimpleNamespace(delta_epochs=1, delta_minibatches=1, delta_tau=0.5)

@@ -8,11 +8,11 @@ import pytest
 import torch
 
 import acoe
-from acoe.config import resolve_config
-from acoe.curriculum import next_phase, phase_eps
-from acoe.errors import AcoeError
-from acoe.rundir import RunDir
-from acoe.training import resume, train
+from acoe.runs.config import resolve_config
+from acoe.runs.curriculum import next_phase, phase_eps
+from acoe.core.errors import AcoeError
+from acoe.runs.rundir import RunDir
+from acoe.runs.training import resume, train
 
 FAST = {"learning_starts": "100", "train_freq": "4", "gradient_steps": "1", "target_update_interval": "100",
         "buffer_size": "2000", "bcl_phases": "2", "bcl_runs": "2", "bcl_episodes": "1", "bcl_attack": "random"}

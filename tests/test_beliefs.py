@@ -5,10 +5,10 @@ import math
 import pytest
 import torch
 
-from acoe.beliefs import a2b, a3b, a3b_scores, neighbourhood, surrogate, uniform
-from acoe.errors import AcoeError
-from acoe.threat import ThreatModel
-from acoe.victim import ActionDist
+from acoe.algorithms.cacoe.beliefs import a2b, a3b, a3b_scores, neighbourhood, surrogate, uniform
+from acoe.core.errors import AcoeError
+from acoe.policy.threat import ThreatModel
+from acoe.policy.victim import ActionDist
 
 D = torch.float64
 
@@ -261,7 +261,7 @@ def test_a3b_is_invariant_to_a_tiny_eps():
 
 
 def test_each_belief_keeps_its_own_temperature():
-    from acoe.config import resolve_config
+    from acoe.runs.config import resolve_config
 
     assert resolve_config("Hopper-v5", "a3b-ppo").hp.temperature == 0.01
     assert resolve_config("Hopper-v5", "a2b-ppo", overrides={"profile": "reference"}).hp.temperature == 1.0
@@ -278,8 +278,8 @@ def _hopper_victim():
     from stable_baselines3 import PPO
     from stable_baselines3.common.env_util import make_vec_env
 
-    from acoe.inputs import PolicyInput
-    from acoe.victim import Victim
+    from acoe.policy.inputs import PolicyInput
+    from acoe.policy.victim import Victim
 
     model = PPO("MlpPolicy", make_vec_env("Hopper-v5", n_envs=1, seed=0), seed=0, n_steps=64, batch_size=64,
                 device="cpu", policy_kwargs={"net_arch": [64, 64], "activation_fn": torch.nn.Tanh})
@@ -289,7 +289,7 @@ def _hopper_victim():
 
 
 def test_surrogate_kl_by_hand_is_autograds_bit_for_bit(monkeypatch):
-    from acoe.beliefs import _RowsKL
+    from acoe.algorithms.cacoe.beliefs import _RowsKL
 
     victim = _hopper_victim()
     g = torch.Generator().manual_seed(0)

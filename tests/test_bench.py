@@ -9,14 +9,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from acoe.errors import AcoeError, AcoeWarning
+from acoe.core.errors import AcoeError, AcoeWarning
 from acoe.experiments import load_spec, preset_names, run_grid
 from acoe.experiments.cells import build_cells, registered
 from acoe.experiments.spec import parse_spec
 from acoe.reporting.report import write_report
 from acoe.reporting.stats import iqm, probability_of_improvement, stratified_bootstrap_ci
 from acoe.reporting.tables import collect, results_table, robust_table, to_csv, to_latex, to_markdown
-from acoe.store import ResultsDB
+from acoe.runs.store import ResultsDB
 
 TINY = {
     "version": 1, "name": "tiny", "mirrors": "a test grid", "envs": ["CartPole-v1"],
@@ -433,7 +433,7 @@ def test_a_results_folder_copied_elsewhere_reports_the_same_numbers(local_grid, 
 def test_a_report_names_the_runs_whose_directory_is_missing(local_grid, tmp_path):
     import shutil
 
-    from acoe.errors import AcoeWarning
+    from acoe.core.errors import AcoeWarning
 
     spec, root, _ = local_grid
     shutil.copytree(root, tmp_path / "r")
@@ -472,9 +472,9 @@ def test_killed_grid_resumes_with_one_row_per_cell(local_grid, tmp_path):
 
 
 def test_a_run_killed_before_its_first_checkpoint_restarts_without_a_stale_row(tmp_path):
-    from acoe.config import resolve_config
+    from acoe.runs.config import resolve_config
     from acoe.experiments.cells import execute
-    from acoe.rundir import RunDir
+    from acoe.runs.rundir import RunDir
 
     spec = parse_spec({**TINY, "seeds": 1, "methods": TINY["methods"][:1]}, "tiny")
     cell = next(c for c in build_cells(spec, (tmp_path / "bench").resolve()) if c["kind"] == "train")
@@ -576,9 +576,9 @@ def test_training_order_weighs_a_method_by_its_cost_for_the_cells_settings(tmp_p
 
 
 def test_steps_to_go_count_every_phase_run_and_what_a_run_has_done(tmp_path):
-    from acoe.config import resolve_config
+    from acoe.runs.config import resolve_config
     from acoe.experiments.cells import steps_to_go
-    from acoe.rundir import RunDir
+    from acoe.runs.rundir import RunDir
 
     data = {**TINY, "seeds": 1, "steps": 500,
             "methods": [{"name": "DQN", "algo": "dqn"}, {"name": "CARRL", "algo": "carrl", "from": "DQN"},
@@ -777,7 +777,7 @@ def test_a_method_from_another_rows_runs_wraps_them_and_trains_nothing(tmp_path)
     the PPO training cell (not PPO's evaluations) along."""
     import torch
 
-    from acoe.agent import load
+    from acoe.runs.agent import load
     from acoe.experiments.cells import selection
 
     spec = parse_spec(WRAP, "tiny")
@@ -810,7 +810,7 @@ def test_threads_reach_every_worker(tmp_path, monkeypatch):
     """`--threads N` sets each worker's torch threads (inline and spawned); by default every
     worker, inline or spawned, runs `DEFAULT_THREADS` (1) threads, whatever the core count."""
     from acoe.experiments import runner
-    from acoe.threads import DEFAULT_THREADS
+    from acoe.core.threads import DEFAULT_THREADS
 
     assert DEFAULT_THREADS == 1
     spec = parse_spec({**TINY, "seeds": 1, "methods": TINY["methods"][:1]}, "tiny")
@@ -841,9 +841,9 @@ def test_a_worst_cell_reuses_its_members_finished_cells(tmp_path, monkeypatch):
     """A grid's `worst` cell takes the episodes its members' own cells stored (same run, attack
     parameters, ε, seed and episode count) and plays only the others; its rows are bit for bit
     those of playing every member."""
-    from acoe.agent import Agent, load
-    from acoe.evaluation_suite import run_suite
-    from acoe.store import ResultsDB
+    from acoe.runs.agent import Agent, load
+    from acoe.evaluation.suite import run_suite
+    from acoe.runs.store import ResultsDB
 
     played = []
     original = Agent.evaluate

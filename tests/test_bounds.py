@@ -10,8 +10,8 @@ from torch import nn
 
 from acoe import bounds as B
 from acoe.bounds.crown import crown_ibp_layers
-from acoe.errors import AcoeError
-from acoe.threat import ThreatModel
+from acoe.core.errors import AcoeError
+from acoe.policy.threat import ThreatModel
 
 TOL = 1e-5
 LR = lambda _: 1e-3  # noqa: E731

@@ -5,9 +5,9 @@ import pytest
 import torch
 
 import acoe
-from acoe.cacoe import RewardModel, delta_r, delta_to_go, regress, td_targets
-from acoe.config import resolve_config
-from acoe.training import resume, train
+from acoe.algorithms.cacoe.blocks import RewardModel, delta_r, delta_to_go, regress, td_targets
+from acoe.runs.config import resolve_config
+from acoe.runs.training import resume, train
 
 
 def test_delta_to_go_with_termination_and_truncation():
@@ -162,7 +162,7 @@ def test_a3b_ppo_continuous_trains_logs_saves_resumes(tmp_path):
         if run.meta["steps_done"] >= 1024 and run.meta["status"] == "running":
             raise KeyboardInterrupt
 
-    with pytest.raises(acoe.errors.AcoeError, match="interrupted"):
+    with pytest.raises(acoe.core.errors.AcoeError, match="interrupted"):
         train(cfg, tmp_path / "run", progress=False, on_checkpoint=stop)
     result = resume(tmp_path / "run", progress=False)
     assert result.agent.model.num_timesteps == 1536
@@ -199,14 +199,14 @@ def test_reference_profile_fills_what_the_user_did_not_set():
     paper = resolve_config("Hopper-v5", "a3b-ppo").hp
     assert (paper.neighbourhood, paper.normalize_terms, paper.smoothness_coef) == ("uniform", False, 0.0)
     assert resolve_config("Hopper-v5", "a2b-ppo").hp.temperature == 1.0
-    with pytest.raises(acoe.errors.AcoeError, match="unknown profile"):
+    with pytest.raises(acoe.core.errors.AcoeError, match="unknown profile"):
         resolve_config("Hopper-v5", "a3b-ppo", overrides={"profile": "nonsense"})
 
 
 def test_smoothness_term_trains_and_makes_the_policy_smoother(tmp_path):
     from acoe.attacks import make_attack
     from acoe.attacks.gradient import objective
-    from acoe.threat import ThreatModel
+    from acoe.policy.threat import ThreatModel
 
     common = {"steps": 2048, "seed": 0}
     over = {"n_steps": "1024", "n_minibatches": "8", "pgd_steps": "3", "robust_lambda": "0", "smoothness_warmup": "0",
@@ -274,7 +274,7 @@ def test_graph_free_gradients_train_a3b_ppo_as_autograd_bit_for_bit(tmp_path, mo
     networks autograd's paths train, bit for bit (Hopper: float64 inputs, float32 networks)."""
     import acoe.algorithms.worst_q as wq
     from acoe.algorithms import sa_ppo
-    from acoe.beliefs import _RowsKL
+    from acoe.algorithms.cacoe.beliefs import _RowsKL
 
     over = {"n_envs": "2", "n_steps": "128", "n_minibatches": "4", "n_epochs": "2", "neighbours": "3",
             "pgd_steps": "6", "smoothness_steps": "3", "worst_steps": "4", "q_epochs": "2", "q_minibatches": "4",

@@ -1,4 +1,4 @@
-"""Certified robustness (`acoe.certify`, `acoe certify`): hand-computed certificates of linear
+"""Certified robustness (`acoe.evaluation.certify`, `acoe certify`): hand-computed certificates of linear
 policies, soundness against attacks, monotonicity in ε, the results database's certifications
 table, the CLI and the grid's `certify:` cells."""
 
@@ -14,10 +14,10 @@ import pytest
 import torch
 from gymnasium import spaces
 
-from acoe.certify import Certifier, certify_inputs
-from acoe.errors import AcoeError
-from acoe.inputs import PolicyInput
-from acoe.victim import Victim
+from acoe.evaluation.certify import Certifier, certify_inputs
+from acoe.core.errors import AcoeError
+from acoe.policy.inputs import PolicyInput
+from acoe.policy.victim import Victim
 
 
 class _BoxEnv(gym.Env):
@@ -109,14 +109,14 @@ def test_pixel_policies_get_boxes_in_sb3_units():
                         policy=SimpleNamespace(), action_space=spaces.Discrete(2), device="cpu")
     cert = Certifier.__new__(Certifier)
     cert.victim = v
-    from acoe.threat import ThreatModel
+    from acoe.policy.threat import ThreatModel
 
     lo, hi = cert.sb3_box(torch.full((1, 3), 0.5), ThreatModel(0.1, low=0.0, high=1.0))
     assert torch.allclose(lo, torch.full((1, 3), 0.4 * 255)) and torch.allclose(hi, torch.full((1, 3), 0.6 * 255))
 
 
 def test_delta_dqn_certifies_its_acting_rule_soundly_with_the_documented_looseness():
-    from acoe.algorithms.delta_dqn import DeltaDQNPolicy
+    from acoe.algorithms.cacoe.delta_dqn import DeltaDQNPolicy
 
     obs, act = spaces.Box(-np.inf, np.inf, (2,), np.float32), spaces.Discrete(3)
     lam = 0.5
@@ -170,7 +170,7 @@ def test_at_eps_zero_every_state_with_a_unique_argmax_is_certified():
 def test_certified_sets_shrink_as_eps_grows(delta):
     model = _random_mlp_dqn(seed=4)
     if delta:
-        from acoe.algorithms.delta_dqn import DeltaDQNPolicy
+        from acoe.algorithms.cacoe.delta_dqn import DeltaDQNPolicy
 
         obs, act = model.observation_space, model.action_space
         policy = DeltaDQNPolicy(obs, act, lambda _: 1e-3, net_arch=[16, 16], robust_lambda=0.3, delta_layers=[8])
@@ -222,7 +222,7 @@ def test_a_linear_gaussian_mean_has_the_hand_computed_width_and_kl_bound():
 
 def test_the_kl_bound_is_above_the_kl_an_attack_reaches():
     from acoe.attacks import make_attack
-    from acoe.distributions import kl
+    from acoe.policy.distributions import kl
 
     model = _ppo(3, spaces.Box(-2.0, 2.0, (1,), np.float32), pi=(16, 16))
     torch.manual_seed(9)
@@ -250,8 +250,8 @@ def test_unsupported_policies_are_one_line_errors():
     from sb3_contrib import RecurrentPPO
     from stable_baselines3 import SAC
 
-    from acoe.recurrent import RecurrentVictim
-    from acoe.victim import ActorQVictim
+    from acoe.policy.recurrent import RecurrentVictim
+    from acoe.policy.victim import ActorQVictim
 
     env = _BoxEnv(3, spaces.Box(-1.0, 1.0, (1,), np.float32))
     lstm = RecurrentVictim(RecurrentPPO("MlpLstmPolicy", env, n_steps=8, batch_size=8, device="cpu"),
@@ -273,8 +273,8 @@ ROW = dict(eps=0.01, bound="ibp", episodes=5, seed=0, kind="discrete", states=10
 
 
 def test_a_version_3_database_gains_certifications_keeping_its_rows(tmp_path):
-    from acoe.evaluation import Episode
-    from acoe.store import MIGRATIONS, SCHEMA_VERSION, ResultsDB
+    from acoe.envs.episodes import Episode
+    from acoe.runs.store import MIGRATIONS, SCHEMA_VERSION, ResultsDB
 
     path = tmp_path / "v3.db"
     conn = sqlite3.connect(path)
@@ -298,7 +298,7 @@ def test_a_version_3_database_gains_certifications_keeping_its_rows(tmp_path):
 
 
 def test_certifications_are_upserted_on_their_key(tmp_path):
-    from acoe.store import ResultsDB
+    from acoe.runs.store import ResultsDB
 
     with ResultsDB(tmp_path / "r.db") as db:
         db.upsert_run(META, tmp_path, {})
@@ -328,7 +328,7 @@ def test_certifications_are_upserted_on_their_key(tmp_path):
     ({"states": 0}, "at least one episode and one state"),
 ])
 def test_bad_certifications_write_nothing(tmp_path, bad, message):
-    from acoe.store import ResultsDB
+    from acoe.runs.store import ResultsDB
 
     with ResultsDB(tmp_path / "r.db") as db:
         db.upsert_run(META, tmp_path, {})
@@ -340,7 +340,7 @@ def test_bad_certifications_write_nothing(tmp_path, bad, message):
 
 
 def test_a_retried_certify_cell_replaces_its_rows(tmp_path):
-    from acoe.store import ResultsDB
+    from acoe.runs.store import ResultsDB
 
     with ResultsDB(tmp_path / "r.db") as db:
         db.upsert_run(META, tmp_path, {})
@@ -354,8 +354,8 @@ def test_a_retried_certify_cell_replaces_its_rows(tmp_path):
 
 # -- end to end ---------------------------------------------------------------------------------
 def test_certify_cli_on_a_tiny_cartpole_dqn(cli, tmp_path):
-    from acoe.agent import load
-    from acoe.store import ResultsDB
+    from acoe.runs.agent import load
+    from acoe.runs.store import ResultsDB
 
     code, _, err = cli("train", "--env", "CartPole-v1", "--algo", "dqn", "--steps", "300", "--seed", "0", "--out",
                        "dqn", "--set", "learning_starts=100", "--set", "train_freq=50", "--set", "gradient_steps=5",
@@ -389,7 +389,7 @@ def test_certify_cli_on_a_tiny_cartpole_dqn(cli, tmp_path):
 
 
 def test_certify_cli_on_a_tiny_pendulum_ppo(cli, tmp_path):
-    from acoe.store import ResultsDB
+    from acoe.runs.store import ResultsDB
 
     code, _, err = cli("train", "--env", "Pendulum-v1", "--algo", "ppo", "--steps", "300", "--seed", "0", "--out",
                        "ppo", "--set", "n_steps=64", "--set", "n_envs=2", "--set", "n_minibatches=2", "--set",
@@ -428,7 +428,7 @@ def test_certify_cli_refuses_bad_input_before_any_work(cli, tmp_path):
 
 
 def _no_certifications(path) -> bool:
-    from acoe.store import ResultsDB
+    from acoe.runs.store import ResultsDB
 
     with ResultsDB(path) as db:
         return db.certifications() == []
@@ -451,7 +451,7 @@ def test_a_grid_certifies_its_runs_and_reports_acr_columns(tmp_path):
     from acoe.experiments.cells import build_cells
     from acoe.reporting.report import write_report
     from acoe.reporting.tables import collect, results_table
-    from acoe.store import ResultsDB
+    from acoe.runs.store import ResultsDB
 
     (tmp_path / "tiny.yaml").write_text(TINY)
     spec = load_spec(tmp_path / "tiny.yaml")

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from acoe.store import ResultsDB
+from acoe.runs.store import ResultsDB
 
 
 def test_train_evaluate_runs(cli, tmp_path):
@@ -81,8 +81,8 @@ def test_cli_docs_list_the_commands_and_the_run_name_format_of_the_code():
     import typer
 
     from acoe.cli import app
-    from acoe.config import resolve_config
-    from acoe.rundir import default_run_name
+    from acoe.runs.config import resolve_config
+    from acoe.runs.rundir import default_run_name
 
     text = (DOCS / "cli.md").read_text()
     listed = text.split("`acoe --help` lists the commands:", 1)[1].split(".\n", 1)[0]

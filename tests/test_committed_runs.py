@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from acoe.paths import resolve
+from acoe.core.paths import resolve
 
 RESULTS = Path(__file__).resolve().parents[1] / "results"
 DATABASES = sorted(RESULTS.glob("*.db"))
@@ -55,13 +55,13 @@ def test_every_ppo_family_method_has_a_committed_run():
 
 @pytest.mark.parametrize("algo", PPO_FAMILY)
 def test_a_committed_run_reproduces_its_first_two_clean_episodes(algo):
-    from acoe.agent import load
+    from acoe.runs.agent import load
 
     path, spec, stored = CLEAN[algo]
     agent = load(path, device="cpu")
     assert agent.config.algo == algo
     if "rounds" in spec:  # a policy set: its EXP3 round first, then the scored episodes
-        from acoe.evaluation_suite import adapted_suite
+        from acoe.evaluation.suite import adapted_suite
 
         (entry,) = adapted_suite(agent, ["none"], None, 2, spec["rounds"] or int(agent.config.hp.rounds),
                                  seed=spec["seed"], n_envs=spec["n_envs"])
@@ -109,8 +109,8 @@ EXPECTED = json.loads((FIXTURES / "expected.json").read_text())
 def test_a_fixture_run_reproduces_its_first_two_episodes(algo):
     """The methods no committed grid holds (the DQN family, the LSTM variants, CARRL): tiny
     CartPole-v1 runs made by tests/fixtures/make_runs.py before the package moves."""
-    from acoe.agent import load
-    from acoe.evaluation_suite import run_suite
+    from acoe.runs.agent import load
+    from acoe.evaluation.suite import run_suite
 
     agent = load(FIXTURES / algo, device="cpu")
     assert agent.config.algo == algo

@@ -1,8 +1,8 @@
 import pytest
 import yaml
 
-from acoe.config import parse_set, resolve_config
-from acoe.errors import AcoeError
+from acoe.runs.config import parse_set, resolve_config
+from acoe.core.errors import AcoeError
 
 
 def test_mujoco_preset_matches_the_literature():
@@ -81,14 +81,14 @@ def test_parse_set_requires_key_value():
     ("1e6", 1_000_000), ("2.5e5", 250_000), ("256", 256), ("1_000", 1000), (3.0, 3), (7, 7), ("-2", -2),
 ])
 def test_integers_take_scientific_notation(value, expected):
-    from acoe.config import parse_int
+    from acoe.runs.config import parse_int
 
     assert parse_int(value, "--steps") == expected and isinstance(parse_int(value, "--steps"), int)
 
 
 @pytest.mark.parametrize("value", ["1.5", "abc", "1e400", "nan", True, 2.5, ""])
 def test_non_integers_are_refused(value):
-    from acoe.config import parse_int
+    from acoe.runs.config import parse_int
 
     with pytest.raises(AcoeError, match="--steps must be an integer"):
         parse_int(value, "--steps")
@@ -140,7 +140,7 @@ def test_dqn_gradient_steps_may_be_minus_one():
 @pytest.mark.parametrize("env", ["CartPole-v1", "Pendulum-v1", "Hopper-v5", "ALE/Pong-v5", "highway-fast-v0"])
 def test_every_shipped_preset_is_within_the_ranges(env):
     from acoe.algorithms import ALGORITHMS
-    from acoe.config import RANGES, validate
+    from acoe.runs.config import RANGES, validate
 
     for algo in ALGORITHMS:
         if env.startswith("ALE/") and "lstm" in algo:

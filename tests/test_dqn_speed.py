@@ -6,9 +6,9 @@ import pytest
 import torch
 
 from acoe.algorithms import car_dqn, radial
-from acoe.cacoe import training_victim
-from acoe.config import resolve_config
-from acoe.training import train
+from acoe.algorithms.cacoe.blocks import training_victim
+from acoe.runs.config import resolve_config
+from acoe.runs.training import train
 
 #: gradient steps over three collections, ε at full strength from the start
 FAST = {"learning_starts": "64", "train_freq": "64", "gradient_steps": "4", "target_update_interval": "10",
@@ -60,7 +60,7 @@ def test_car_streams_head_gives_the_folded_bounds_up_to_rounding(tmp_path):
 
 
 def test_car_ibp_head_is_checked():
-    from acoe.errors import AcoeError
+    from acoe.core.errors import AcoeError
 
     with pytest.raises(AcoeError, match="unknown car_ibp_head"):
         resolve_config("CartPole-v1", "car-dqn", overrides={"car_ibp_head": "split"})

@@ -4,7 +4,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from acoe.envs import env_info, eps_presets, make_vec_env, policy_input_bounds
+from acoe.envs.factory import env_info, eps_presets, make_vec_env, policy_input_bounds
 
 
 def test_aliases_and_families():

@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 import torch
 
-from acoe.errors import AcoeError
-from acoe.threat import ThreatModel, make_threat, raw_scale
+from acoe.core.errors import AcoeError
+from acoe.policy.threat import ThreatModel, make_threat, raw_scale
 
 EPS = 0.1
 VAR = np.array([4.0, 0.25, 1.0, 1.0])  # hand-picked CartPole variances: raw radii ε/2, 2ε, ε, ε
@@ -22,8 +22,8 @@ VAR = np.array([4.0, 0.25, 1.0, 1.0])  # hand-picked CartPole variances: raw rad
 @pytest.fixture(scope="module")
 def normalized_run(tmp_path_factory):
     """A tiny PPO CartPole run with observation normalization (shared, read-only)."""
-    from acoe.config import resolve_config
-    from acoe.training import train
+    from acoe.runs.config import resolve_config
+    from acoe.runs.training import train
 
     out = tmp_path_factory.mktemp("eps-units") / "cartpole-norm"
     cfg = resolve_config("CartPole-v1", "ppo", overrides={"normalize_obs": "true", "n_envs": "2", "n_steps": "64"},
@@ -35,7 +35,7 @@ def normalized_run(tmp_path_factory):
 @pytest.fixture
 def agent(normalized_run):
     """The normalized run with known frozen statistics: mean 0, variance `VAR`."""
-    from acoe.agent import load
+    from acoe.runs.agent import load
 
     a = load(normalized_run, device="cpu")
     a.obs_rms.mean = np.zeros(4)
@@ -91,7 +91,7 @@ def test_radius_like_broadcasts_over_batches_and_neighbourhoods():
 def test_atari_raw_units_are_0_255_intensities():
     assert raw_scale(pixels=True) == pytest.approx(1 / 255)
     fake = SimpleNamespace(config=SimpleNamespace(normalize_obs=False), obs_rms=None, norm_epsilon=1e-8, pixels=True)
-    from acoe.agent import Agent
+    from acoe.runs.agent import Agent
 
     t = make_threat(2.0, "raw", low=0.0, high=1.0, scale=Agent.raw_scale(fake))
     x = torch.full((2, 4, 84, 84), 0.5)
@@ -104,7 +104,7 @@ def test_atari_raw_units_are_0_255_intensities():
 
 
 def test_unnormalized_env_units_coincide(cartpole_run):
-    from acoe.agent import load
+    from acoe.runs.agent import load
     from acoe.attacks import make_attack
 
     a = load(cartpole_run, device="cpu")
@@ -140,7 +140,7 @@ def test_raw_unit_attacks_stay_in_the_box_and_the_bounds(agent, spec):
 
 
 def test_worst_in_raw_units_runs_every_member_in_the_box(agent):
-    from acoe.attacks.suite import run_suite
+    from acoe.evaluation.suite import run_suite
 
     entries = run_suite(agent, ["worst:members=random+pgd"], [EPS], episodes=2, n_envs=2, eps_units="raw")
     assert {e.attack for e in entries} == {"random", "pgd", "worst"}
@@ -153,7 +153,7 @@ def test_worst_in_raw_units_runs_every_member_in_the_box(agent):
 
 
 def test_raw_units_need_an_explicit_eps(agent):
-    from acoe.attacks.suite import run_suite
+    from acoe.evaluation.suite import run_suite
 
     with pytest.raises(AcoeError, match="give ε explicitly"):
         run_suite(agent, ["pgd"], None, episodes=1, eps_units="raw")
@@ -161,7 +161,7 @@ def test_raw_units_need_an_explicit_eps(agent):
 
 # -- evaluation rows and the database ------------------------------------------------------------
 def test_evaluation_rows_store_their_units(normalized_run, cli, tmp_path):
-    from acoe.store import ResultsDB
+    from acoe.runs.store import ResultsDB
 
     db = tmp_path / "u.db"
     code, out, err = cli("evaluate", normalized_run, "--attack", "random", "--eps", "0.1", "--episodes", "2",
@@ -176,8 +176,8 @@ def test_evaluation_rows_store_their_units(normalized_run, cli, tmp_path):
 
 
 def test_a_version_2_database_gains_eps_units_keeping_its_rows(tmp_path):
-    from acoe.evaluation import Episode
-    from acoe.store import MIGRATIONS, SCHEMA_VERSION, ResultsDB
+    from acoe.envs.episodes import Episode
+    from acoe.runs.store import MIGRATIONS, SCHEMA_VERSION, ResultsDB
 
     path = tmp_path / "v2.db"
     conn = sqlite3.connect(path)
@@ -306,10 +306,10 @@ def test_a_learned_adversary_is_refused_in_other_units(agent, normalized_run, tm
 # -- beliefs while training --------------------------------------------------------------------------
 def test_belief_neighbourhoods_use_the_rollouts_statistics():
     from acoe.algorithms import get_algo
-    from acoe.beliefs import surrogate
-    from acoe.cacoe import belief_over_neighbourhood, training_victim
-    from acoe.config import resolve_config
-    from acoe.training import prepare
+    from acoe.algorithms.cacoe.beliefs import surrogate
+    from acoe.algorithms.cacoe.blocks import belief_over_neighbourhood, training_victim
+    from acoe.runs.config import resolve_config
+    from acoe.runs.training import prepare
 
     cfg = resolve_config("CartPole-v1", "a3b-ppo", overrides={
         "normalize_obs": "true", "belief_eps_units": "raw", "neighbours": "5", "n_envs": "1", "n_steps": "64",
@@ -344,7 +344,7 @@ def test_bad_units_are_refused_with_one_line(cartpole_run, cli):
         code, out, err = cli(*args)
         assert code == 2 and err.startswith("error: ") and err.count("\n") == 1, (args, err)
         assert "Traceback" not in err
-    from acoe.config import resolve_config
+    from acoe.runs.config import resolve_config
     from acoe.experiments.spec import parse_spec
 
     with pytest.raises(AcoeError, match="belief_eps_units: unknown ε units 'furlongs'"):
@@ -362,7 +362,7 @@ def test_bad_units_are_refused_with_one_line(cartpole_run, cli):
 def test_render_attacks_in_raw_units(normalized_run, cli, tmp_path, monkeypatch):
     """`acoe render --eps-units raw` plays the same first episode as `acoe evaluate` with the
     same attack and units."""
-    from acoe.store import ResultsDB
+    from acoe.runs.store import ResultsDB
 
     code, out, err = cli("render", normalized_run, "--attack", "random", "--eps", "0.5", "--eps-units", "raw",
                          "--max-steps", "500")

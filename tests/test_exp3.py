@@ -8,8 +8,8 @@ import math
 import numpy as np
 import pytest
 
-from acoe.errors import AcoeError
-from acoe.exp3 import EXP3
+from acoe.core.errors import AcoeError
+from acoe.evaluation.exp3 import EXP3
 
 
 def test_first_update_hand_computed():

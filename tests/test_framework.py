@@ -17,9 +17,9 @@ from acoe.algorithms import get_algo, methods, planned_methods
 from acoe.algorithms.base import Part, RobustDQN, RobustPPO, RobustRecurrentPPO, TransitionExtras
 from acoe.algorithms.ppo import PPOParams
 from acoe.algorithms.registry import method, unregister
-from acoe.config import resolve_config
-from acoe.errors import AcoeError
-from acoe.training import train
+from acoe.runs.config import resolve_config
+from acoe.core.errors import AcoeError
+from acoe.runs.training import train
 
 
 def _params(model) -> torch.Tensor:

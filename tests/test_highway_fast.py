@@ -9,7 +9,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from acoe.envs import PAPER_ENVS, env_info, make_vec_env
+from acoe.envs.factory import PAPER_ENVS, env_info, make_vec_env
 
 pytestmark = [pytest.mark.filterwarnings("ignore:.*is out of date"),
               pytest.mark.filterwarnings("ignore:.*is not within the observation space")]
@@ -21,7 +21,7 @@ DURATION = {"highway-fast-v0": 15, "roundabout-v0": 11, "intersection-v0": 13}
 
 def _fast():
     env_info("highway-fast-v0")  # registers the highway-env ids
-    from acoe import highway_fast
+    from acoe.envs import highway_fast
 
     return highway_fast
 
@@ -30,7 +30,7 @@ def _pair(env_id, full=False, **config):
     """(env simulated by acoe's fast path, stock highway-env env), both of `env_id`, episodes
     capped at `DURATION` unless `full`."""
     fast = _fast()
-    from acoe.highway_observation import use_fast_kinematics
+    from acoe.envs.highway_observation import use_fast_kinematics
 
     if not full and env_id in DURATION:
         config = {"duration": DURATION[env_id], **config}

@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from acoe.envs import make_vec_env
+from acoe.envs.factory import make_vec_env
 
 
 def _play(env_id: str, steps: int, venv=None) -> list[bytes]:
@@ -19,7 +19,7 @@ def _play(env_id: str, steps: int, venv=None) -> list[bytes]:
 def test_an_intersection_env_does_not_leak_into_highway_fast():
     from highway_env.vehicle.behavior import IDMVehicle
 
-    from acoe.highway_isolation import _DEFAULTS
+    from acoe.envs.highway_isolation import _DEFAULTS
 
     defaults = _DEFAULTS[IDMVehicle]
     assert defaults == {"DISTANCE_WANTED": 5.0 + IDMVehicle.LENGTH, "COMFORT_ACC_MAX": 3.0, "COMFORT_ACC_MIN": -5.0}

@@ -4,7 +4,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from acoe.envs import PAPER_ENVS, env_info, make_vec_env
+from acoe.envs.factory import PAPER_ENVS, env_info, make_vec_env
 
 pytestmark = [pytest.mark.filterwarnings("ignore:.*is out of date"),
               pytest.mark.filterwarnings("ignore:.*is not within the observation space")]
@@ -14,7 +14,7 @@ def _highway():
     env_info("highway-fast-v0")  # registers the highway-env ids
     from highway_env.envs.common.observation import KinematicObservation
 
-    from acoe.highway_observation import FastKinematicObservation, use_fast_kinematics
+    from acoe.envs.highway_observation import FastKinematicObservation, use_fast_kinematics
 
     return KinematicObservation, FastKinematicObservation, use_fast_kinematics
 

@@ -1,36 +1,86 @@
 """The layering of the package, and the single places that know attack metadata and policy inputs.
 
-Low-level modules (gradient ascent, coercion, action distributions, the threat model, policy
-inputs, victims, beliefs) must import none of the layers above them: each is imported in a fresh
-interpreter and ``sys.modules`` is inspected, so an import cycle cannot silently come back.
+The packages are layers (`LAYERS`, lowest first): a module may import its own layer and those
+below it, never one above, at module level or inside a function; the only upward import is the
+package face (`acoe/__init__.py`). Every module of the package is scanned (relative imports
+resolved), and the algorithms the registry loads dynamically are imported in a fresh interpreter
+to see what they pull in. Old module paths (pickled in committed checkpoints) still import.
 """
 
 import ast
-import importlib.util
+import importlib
 import json
+import pkgutil
 import subprocess
 import sys
+from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
 import pytest
 import torch
 
-#: Layers above the low-level modules: none of them may be imported by one.
-UPPER = ("acoe.algorithms", "acoe.config", "acoe.attacks", "acoe.cacoe", "acoe.training", "acoe.agent",
-         "acoe.rundir", "acoe.experiments", "acoe.evaluation_suite", "acoe.reporting", "acoe.cli")
+import acoe
 
-LOW = {
-    "acoe.ascent": (),
-    "acoe.mlp_backprop": (),
-    "acoe.coercion": (),
-    "acoe.distributions": (),
-    "acoe.threat": (),
-    "acoe.inputs": (),
-    "acoe.victim": ("acoe.recurrent",),  # recurrent builds on victim, never the other way round
-    "acoe.recurrent": (),
-    "acoe.beliefs": (),
-}
+#: The layers, lowest first; each imports only from itself and the ones before it.
+LAYERS = ("acoe.core", "acoe.policy", "acoe.envs", "acoe.bounds", "acoe.attacks", "acoe.algorithms", "acoe.runs",
+          "acoe.evaluation", "acoe.experiments", "acoe.reporting", "acoe.cli")
+SRC = Path(acoe.__file__).parent
+
+
+def _layer(module: str) -> int | None:
+    return next((i for i, p in enumerate(LAYERS) if module == p or module.startswith(p + ".")), None)
+
+
+def _modules() -> list[tuple[str, Path]]:
+    out = []
+    for f in sorted(SRC.rglob("*.py")):
+        parts = list(f.relative_to(SRC.parent).with_suffix("").parts)
+        out.append((".".join(parts[:-1] if parts[-1] == "__init__" else parts), f))
+    return out
+
+
+def _imports_in(source: str, module: str, package: bool = False) -> set[str]:
+    """Every acoe module the `source` of module `module` imports, at module level or inside
+    functions (relative imports resolved; ``from a import b`` counts a and a.b)."""
+    base_parts = module.split(".") if package else module.rsplit(".", 1)[0].split(".")
+    out = set()
+    for node in ast.walk(ast.parse(source)):
+        if isinstance(node, ast.ImportFrom):
+            base = base_parts[:len(base_parts) - node.level + 1] if node.level else []
+            name = ".".join(base + ([node.module] if node.module else []))
+            out |= {name} | {f"{name}.{a.name}" for a in node.names}
+        elif isinstance(node, ast.Import):
+            out |= {a.name for a in node.names}
+    return {n for n in out if n == "acoe" or n.startswith("acoe.")}
+
+
+def _upward(module: str, path: Path) -> list[str]:
+    mine = _layer(module)
+    if mine is None:  # the package face
+        return []
+    found = _imports_in(path.read_text(), module, package=path.name == "__init__.py")
+    return sorted(n for n in found if (_layer(n) or 0) > mine)
+
+
+def test_every_module_sits_in_a_layer():
+    assert [m for m, _ in _modules() if _layer(m) is None] == ["acoe"]
+
+
+@pytest.mark.parametrize("module, path", _modules(), ids=lambda v: v if isinstance(v, str) else "")
+def test_no_module_imports_a_layer_above_its_own(module, path):
+    assert _upward(module, path) == []
+
+
+def test_the_source_scan_sees_function_level_and_relative_imports():
+    src = "import torch\nfrom ..core.errors import AcoeError\n\n\ndef f():\n    from ..attacks.gradient import signed_ascent\n"
+    assert _imports_in(src, "acoe.policy.probe") == {"acoe.core.errors", "acoe.core.errors.AcoeError",
+                                                     "acoe.attacks.gradient", "acoe.attacks.gradient.signed_ascent"}
+    nested = "def g():\n    import acoe.algorithms.cacoe.blocks\n    from ..runs.config import _coerce\n"
+    assert _imports_in(nested, "acoe.attacks.probe") == {"acoe.algorithms.cacoe.blocks", "acoe.runs.config",
+                                                         "acoe.runs.config._coerce"}
+    assert _imports_in("from . import beliefs as B\n", "acoe.algorithms.cacoe", package=True) == {
+        "acoe.algorithms.cacoe", "acoe.algorithms.cacoe.beliefs"}
 
 
 def _imported(module: str) -> set[str]:
@@ -42,84 +92,61 @@ def _imported(module: str) -> set[str]:
     return set(json.loads(out.stdout.strip().splitlines()[-1]))
 
 
-def _under(names: set[str], prefixes) -> list[str]:
-    return sorted(n for n in names if any(n == p or n.startswith(p + ".") for p in prefixes))
-
-
-@pytest.mark.parametrize("module", sorted(LOW))
-def test_low_level_modules_import_no_upper_layer(module):
-    names = _imported(module)
-    assert module in names
-    assert _under(names, UPPER + LOW[module]) == []
-
-
-def _imports_in(source: str, module: str) -> set[str]:
-    """Every acoe module the `source` of plain module `module` imports, at module level or inside
-    functions (relative imports resolved; ``from a import b`` counts a and a.b)."""
-    package = module.rsplit(".", 1)[0].split(".")
-    out = set()
-    for node in ast.walk(ast.parse(source)):
-        if isinstance(node, ast.ImportFrom):
-            base = package[:len(package) - node.level + 1] if node.level else []
-            name = ".".join(base + ([node.module] if node.module else []))
-            out |= {name} | {f"{name}.{a.name}" for a in node.names}
-        elif isinstance(node, ast.Import):
-            out |= {a.name for a in node.names}
-    return {n for n in out if n == "acoe" or n.startswith("acoe.")}
-
-
-@pytest.mark.parametrize("module", sorted(LOW))
-def test_low_level_modules_hide_no_upper_import_in_a_function(module):
-    # a function-level import of an upper layer is the cycle of the test above, only deferred
-    source = open(importlib.util.find_spec(module).origin).read()
-    assert _under(_imports_in(source, module), UPPER + LOW[module]) == []
-
-
-def test_the_source_scan_sees_function_level_and_relative_imports():
-    src = "import torch\nfrom .errors import AcoeError\n\n\ndef f():\n    from .attacks.gradient import signed_ascent\n"
-    assert _imports_in(src, "acoe.probe") == {"acoe.errors", "acoe.errors.AcoeError", "acoe.attacks.gradient",
-                                              "acoe.attacks.gradient.signed_ascent"}
-    assert _under(_imports_in(src, "acoe.probe"), UPPER) == ["acoe.attacks.gradient", "acoe.attacks.gradient.signed_ascent"]
-    nested = "def g():\n    import acoe.cacoe\n    from ..config import _coerce\n"
-    assert _imports_in(nested, "acoe.attacks.probe") == {"acoe.cacoe", "acoe.config", "acoe.config._coerce"}
-
-
-def test_the_config_layer_does_not_import_the_attacks():
-    # the attacks reach the config (learned adversaries write run-style files): the reverse is a cycle
-    assert _under(_imported("acoe.config"), ("acoe.attacks", "acoe.beliefs", "acoe.victim")) == []
+def test_what_the_registry_loads_dynamically_stays_below_the_runs():
+    # every registered method (imported by name) pulls in no layer above the algorithms
+    code = ("import json, sys; from acoe.algorithms import methods; methods(); "
+            "print(json.dumps(sorted(m for m in sys.modules if m.startswith('acoe.'))))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    names = json.loads(out.stdout.strip().splitlines()[-1])
+    assert "acoe.algorithms.cacoe.delta_ppo" in names and "acoe.algorithms.protected" in names
+    assert [n for n in names if (_layer(n) or 0) > LAYERS.index("acoe.algorithms")] == []
 
 
 def test_the_attacks_do_not_import_the_evaluation_suite():
     names = _imported("acoe.attacks")
     assert {"acoe.attacks.critical", "acoe.attacks.gradient", "acoe.attacks.learned", "acoe.attacks.timed"} <= names
-    assert _under(names, ("acoe.evaluation_suite", "acoe.attacks.suite")) == []
+    assert [n for n in names if (_layer(n) or 0) > LAYERS.index("acoe.attacks")] == []
 
 
-def test_old_import_paths_name_the_moved_objects():
-    import acoe.ascent
+def test_old_module_paths_import_the_moved_modules():
+    """Checkpoints pickle classes by module path: each old path answers with the module now at
+    the new one (the same object), and the moved objects keep their identities."""
+    from acoe.core.aliases import MOVED
+
+    for old, new in MOVED.items():
+        if old in ("acoe.envs", "acoe.evaluation"):  # packages now, under their old names
+            continue
+        assert importlib.import_module(old) is importlib.import_module(new), old
+    import acoe.algorithms.delta_ppo
+    from acoe.algorithms.cacoe.delta_ppo import DeltaPPOParams
+
+    assert acoe.algorithms.delta_ppo.DeltaPPOParams is DeltaPPOParams
     import acoe.attacks.gradient
-    import acoe.attacks.suite
-    import acoe.coercion
-    import acoe.config
-    import acoe.distributions
-    import acoe.evaluation_suite
-    import acoe.victim
+    import acoe.core.coercion
+    import acoe.policy.ascent
+    import acoe.policy.distributions
+    import acoe.policy.victim
+    import acoe.runs.config
 
-    assert acoe.attacks.gradient.signed_ascent is acoe.ascent.signed_ascent
-    assert acoe.attacks.gradient.start_point is acoe.ascent.start_point
-    assert acoe.victim.kl is acoe.distributions.kl and acoe.victim.ActionDist is acoe.distributions.ActionDist
-    assert acoe.config._coerce is acoe.coercion.coerce and acoe.config._field_types is acoe.coercion.field_types
-    for name in acoe.attacks.suite.__all__:
-        assert getattr(acoe.attacks.suite, name) is getattr(acoe.evaluation_suite, name)
+    assert acoe.attacks.gradient.signed_ascent is acoe.policy.ascent.signed_ascent
+    assert acoe.attacks.gradient.start_point is acoe.policy.ascent.start_point
+    assert acoe.policy.victim.kl is acoe.policy.distributions.kl
+    assert acoe.runs.config._coerce is acoe.core.coercion.coerce
 
 
-# -- victim adapters: the LSTM one registers from acoe.recurrent --------------------------------
+def test_the_package_tree_lists_every_layer():
+    packages = {info.name for info in pkgutil.iter_modules(acoe.__path__)}
+    assert packages == {p.split(".")[1] for p in LAYERS}  # (presets/ holds YAML, no module)
+
+
+# -- victim adapters: the LSTM one registers from acoe.policy.recurrent --------------------------------
 def test_lstm_policies_get_the_recurrent_victim_once_agents_can_load():
-    import acoe.agent
-    from acoe.recurrent import RecurrentVictim
-    from acoe.victim import ActorQVictim, Victim, adapter_for
+    import acoe.runs.agent
+    from acoe.policy.recurrent import RecurrentVictim
+    from acoe.policy.victim import ActorQVictim, Victim, adapter_for
 
-    assert acoe.agent.RecurrentVictim is RecurrentVictim  # loading agents imports the adapter's module
+    assert acoe.runs.agent.RecurrentVictim is RecurrentVictim  # loading agents imports the adapter's module
     assert issubclass(RecurrentVictim, Victim) and RecurrentVictim.recurrent and not Victim.recurrent
     assert adapter_for(SimpleNamespace(lstm_actor=object())) is RecurrentVictim
     assert adapter_for(SimpleNamespace(q_net=object())) is Victim
@@ -129,7 +156,7 @@ def test_lstm_policies_get_the_recurrent_victim_once_agents_can_load():
 # -- attack metadata: on the classes, read through the registry ----------------------------------
 def test_attack_metadata_gives_the_suite_and_the_tables_their_values():
     from acoe.attacks.base import ATTACKS, CATALOG, attack_label, eps_group, standard_suite
-    from acoe.evaluation_suite import STANDARD, default_eps, expand, known_attacks
+    from acoe.evaluation.suite import STANDARD, default_eps, expand, known_attacks
 
     assert standard_suite() == STANDARD == ("random", "fgsm", "pgd", "pgd-action", "mad")
     assert expand(["all"]) == ["none", "random", "fgsm", "pgd", "pgd-action", "mad", "worst"]
@@ -185,8 +212,8 @@ def test_registering_an_attack_without_a_known_kind_is_refused():
 @pytest.mark.parametrize("attack", ["timed", "critical"])
 def test_inner_attacks_must_be_myopic(attack):
     from acoe.attacks import make_attack
-    from acoe.errors import AcoeError
-    from acoe.threat import ThreatModel
+    from acoe.core.errors import AcoeError
+    from acoe.policy.threat import ThreatModel
 
     for inner in ("timed", "critical", "worst", "timed:budget=3"):
         with pytest.raises(AcoeError, match="inner attack must be myopic"):
@@ -205,7 +232,7 @@ def _model(shape, normalizer=None):
 
 
 def test_policy_input_of_a_model_in_training():
-    from acoe.inputs import PolicyInput
+    from acoe.policy.inputs import PolicyInput
 
     var = np.array([4.0, 0.25], dtype=np.float64)
     norm = _Normalizer(norm_obs=True, clip_obs=5.0, obs_rms=SimpleNamespace(var=var), epsilon=0.0)
@@ -226,7 +253,7 @@ def test_policy_input_of_a_model_in_training():
 
 
 def test_policy_input_flat_is_the_lstm_view():
-    from acoe.inputs import PolicyInput
+    from acoe.policy.inputs import PolicyInput
 
     low = -np.arange(6, dtype=np.float32).reshape(2, 3)
     inp = PolicyInput((2, 3), low=low, high=np.float32(1.0), raw_scale=np.array([1.0, 2.0, 3.0], np.float32))
@@ -254,7 +281,7 @@ def test_victims_and_agents_build_their_threat_from_their_input(cartpole_run):
         assert (a.eps, a.units, v.eps, v.units) == (0.2, units, 0.2, units)
         torch.testing.assert_close(a.box(x), v.box(x))
     # the keywords of callers not yet on PolicyInput still build one
-    from acoe.victim import Victim
+    from acoe.policy.victim import Victim
 
     old = Victim(agent.model, pixels=False, low=-1.0, high=1.0)
     old.raw_scale = np.full(4, 2.0, np.float32)

@@ -2,10 +2,10 @@
 
 import pytest
 
-from acoe.agent import Agent
+from acoe.runs.agent import Agent
 from acoe.algorithms import get_algo
-from acoe.config import resolve_config
-from acoe.training import prepare, train
+from acoe.runs.config import resolve_config
+from acoe.runs.training import prepare, train
 
 pytestmark = pytest.mark.slow
 
@@ -52,7 +52,7 @@ def test_briefly_trained_optimal_adversary_beats_random(tmp_path):
     """CartPole at ε 0.5 (raw observation units): measured 17.6 (optimal, 16k steps) vs 126.6 (random)."""
     from acoe.attacks import make_attack
     from acoe.attacks.learned import train_adversary
-    from acoe.threat import ThreatModel
+    from acoe.policy.threat import ThreatModel
 
     cfg = resolve_config("CartPole-v1", "ppo", extra={"steps": 20_000, "seed": 0})
     agent = train(cfg, tmp_path / "victim", progress=False).agent

@@ -8,17 +8,17 @@ from pathlib import Path
 
 import pytest
 
-from acoe.errors import AcoeError
-from acoe.evaluation import Episode
-from acoe.learning_curve import budget, mean_curve
-from acoe.store import MIGRATIONS, SCHEMA_VERSION, ResultsDB
+from acoe.core.errors import AcoeError
+from acoe.envs.episodes import Episode
+from acoe.evaluation.learning_curve import budget, mean_curve
+from acoe.runs.store import MIGRATIONS, SCHEMA_VERSION, ResultsDB
 
 
 @pytest.fixture(scope="module")
 def curve_run(tmp_path_factory):
     """PPO on CartPole-v1, 2,048 steps with a checkpoint every 512 (all four kept)."""
-    from acoe.config import resolve_config
-    from acoe.training import train
+    from acoe.runs.config import resolve_config
+    from acoe.runs.training import train
 
     out = tmp_path_factory.mktemp("curve") / "cartpole-ppo"
     cfg = resolve_config("CartPole-v1", "ppo", extra={"steps": 2048, "seed": 0, "checkpoint_every": 512,
@@ -73,8 +73,8 @@ def test_a_version_5_database_gains_curve_points(tmp_path):
 
 
 def test_load_a_kept_checkpoint_by_step(curve_run):
-    from acoe.agent import load
-    from acoe.rundir import RunDir
+    from acoe.runs.agent import load
+    from acoe.runs.rundir import RunDir
 
     assert RunDir.open(curve_run).checkpoint_steps() == [512, 1024, 1536, 2048]
     assert load(curve_run, checkpoint=1024).steps == 1024

@@ -7,11 +7,11 @@ import pytest
 import torch
 
 import acoe
-from acoe.beliefs import a2b, history
-from acoe.config import resolve_config
-from acoe.threat import ThreatModel
-from acoe.training import train
-from acoe.victim import ActionDist
+from acoe.algorithms.cacoe.beliefs import a2b, history
+from acoe.runs.config import resolve_config
+from acoe.policy.threat import ThreatModel
+from acoe.runs.training import train
+from acoe.policy.victim import ActionDist
 
 D = torch.float64
 
@@ -140,7 +140,7 @@ def test_a2b_lstm_ppo_on_a_continuous_env(tmp_path):
     loaded = acoe.load(tmp_path / "pend")
     np.testing.assert_array_equal(result.agent.evaluate(episodes=2, seed=0).returns,
                                   loaded.evaluate(episodes=2, seed=0).returns)
-    from acoe.attacks.suite import run_suite
+    from acoe.evaluation.suite import run_suite
 
     (entry,) = run_suite(loaded, ["mad"], [0.1], episodes=2)
     assert np.isfinite(entry.result.mean)

@@ -12,10 +12,10 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.env_util import make_vec_env
 
 from acoe.attacks.learned import paad_actor
-from acoe.inputs import PolicyInput
-from acoe.mlp_backprop import MLPHead
-from acoe.threat import ThreatModel
-from acoe.victim import Victim
+from acoe.policy.inputs import PolicyInput
+from acoe.policy.mlp_backprop import MLPHead
+from acoe.policy.threat import ThreatModel
+from acoe.policy.victim import Victim
 
 
 def _ppo(env_id: str, activation=nn.Tanh, arch=(64, 64), seed=0):

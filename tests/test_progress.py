@@ -4,9 +4,9 @@ import json
 
 import pytest
 
-import acoe.progress as P
+import acoe.core.progress as P
 from acoe.experiments.runner import GridProgress, _reporting, _suite_episodes, grid_eta
-from acoe.progress import CountProgress, FileReporter, Progress, Throttle, read_progress, write_progress
+from acoe.core.progress import CountProgress, FileReporter, Progress, Throttle, read_progress, write_progress
 
 
 class Clock:
@@ -177,8 +177,8 @@ def test_grid_eta_estimates_untimed_evaluations_from_the_attack_cost_table():
 
 def test_a_training_worker_reports_its_steps(tmp_path, monkeypatch):
     import acoe.experiments.runner as runner
-    from acoe.config import resolve_config
-    from acoe.training import RunCallback, train
+    from acoe.runs.config import resolve_config
+    from acoe.runs.training import RunCallback, train
 
     cfg = resolve_config("CartPole-v1", "ppo", overrides={"n_steps": "64", "n_envs": "1", "checkpoint_every": "128",
                                                           "n_epochs": "1"}, extra={"steps": 384, "seed": 0})
@@ -187,17 +187,17 @@ def test_a_training_worker_reports_its_steps(tmp_path, monkeypatch):
     monkeypatch.setattr(runner, "REPORT_EVERY", 0.0)  # a write at every step
     with _reporting(_train(steps=384), path):
         train(cfg, tmp_path / "run", progress=False, on_checkpoint=lambda run: seen.append(read_progress(path)))
-    import acoe.training
+    import acoe.runs.training
 
-    assert acoe.training.RunCallback is RunCallback and not path.exists()  # restored, removed
+    assert acoe.runs.training.RunCallback is RunCallback and not path.exists()  # restored, removed
     mid = [p for p in seen if p is not None and 0 < p.done < 384]
     assert mid and all(p.total == 384 and p.unit == "steps" for p in mid)
     assert [p.done for p in mid] == sorted(p.done for p in mid)
 
 
 def test_an_evaluation_worker_reports_the_episodes_of_its_whole_suite(cartpole_run, tmp_path):
-    from acoe.agent import load
-    from acoe.attacks.suite import run_suite
+    from acoe.runs.agent import load
+    from acoe.evaluation.suite import run_suite
 
     cell = {**_eval("eval-w", attack="worst:members=random+mad"), "eps": [0.1]}
     assert _suite_episodes(cell) == 2 * 2  # two members, 2 episodes each

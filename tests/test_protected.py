@@ -10,11 +10,11 @@ import pytest
 import torch
 
 import acoe
-from acoe.adaptation import adapt, policy_set
+from acoe.evaluation.adaptation import adapt, policy_set
 from acoe.algorithms.protected import gae, merged_rewards
-from acoe.config import resolve_config
-from acoe.errors import AcoeError
-from acoe.training import train
+from acoe.runs.config import resolve_config
+from acoe.core.errors import AcoeError
+from acoe.runs.training import train
 
 FAST = {"n_envs": "2", "n_steps": "64", "n_minibatches": "2", "n_epochs": "2", "adv_actor_steps": "2",
         "adv_epochs": "2", "sa_steps": "1", "policies": "3", "best_every": "2"}
@@ -143,7 +143,7 @@ def test_killed_pre_training_resumes_and_keeps_the_finished_members(tmp_path):
     done = int(killed.model.protected_state.members_done)
     assert killed.steps == 512 and done >= 1        # at least member 0 was finished before the kill
     kept = [{k: v.clone() for k, v in killed.model.protected_members[j].state_dict().items()} for j in range(done)]
-    from acoe.training import resume
+    from acoe.runs.training import resume
 
     resumed = resume(tmp_path / "run", progress=False).agent.model
     assert int(resumed.protected_state.members_done) == 2 and resumed.num_timesteps >= 768
@@ -170,9 +170,9 @@ def test_bad_protected_settings_are_refused_before_training(cli, tmp_path, key, 
 
 
 def test_a_set_whose_members_get_less_than_one_rollout_each_is_refused(cli, tmp_path, monkeypatch):
-    import acoe.training
+    import acoe.runs.training
 
-    monkeypatch.setattr(acoe.training, "_learn", lambda *a, **k: pytest.fail("training started"))
+    monkeypatch.setattr(acoe.runs.training, "_learn", lambda *a, **k: pytest.fail("training started"))
     code, out, err = cli("train", "--env", "CartPole-v1", "--algo", "protected-ppo", "--set", "policies=100",
                          "--steps", "256", "--out", "r", "--no-progress")
     lines = err.strip().splitlines()

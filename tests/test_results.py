@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 import torch
 
-from acoe.paths import resolve
+from acoe.core.paths import resolve
 
 RESULTS = Path(__file__).resolve().parents[1] / "results"
 DATABASES = sorted(RESULTS.glob("*.db")) + sorted(RESULTS.glob("bench/**/*.db"))
@@ -25,7 +25,7 @@ def _read(db: Path, query: str, args=()) -> list[sqlite3.Row]:
 
 
 def test_the_committed_databases_name_only_paths_inside_results():
-    from acoe.rundir import RunDir
+    from acoe.runs.rundir import RunDir
 
     assert DATABASES, "no results database committed"
     for db in DATABASES:
@@ -54,7 +54,7 @@ REPLAYED = [("hopper.db", "hopper-v5_ppo_s0_c633ae"), ("highway.db", "highway-fa
 @pytest.mark.parametrize("db_name, run_name", REPLAYED)
 def test_a_committed_run_loads_and_replays_its_first_clean_episodes(db_name, run_name):
     import acoe
-    from acoe.evaluation_suite import run_suite
+    from acoe.evaluation.suite import run_suite
 
     db = RESULTS / db_name
     (run,) = _read(db, "SELECT uid, path FROM runs WHERE name = ?", (run_name,))

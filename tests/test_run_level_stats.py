@@ -12,7 +12,7 @@ from acoe.experiments.cells import build_cells
 from acoe.experiments.spec import parse_spec
 from acoe.reporting.stats import eval_noise_ci, iqm, probability_of_improvement, stratified_bootstrap_ci
 from acoe.reporting.tables import collect, robust_table, robust_to_csv, robust_to_latex, robust_to_markdown
-from acoe.store import ResultsDB
+from acoe.runs.store import ResultsDB
 
 GRID = {
     "version": 1, "name": "runs", "mirrors": "a test grid", "envs": ["CartPole-v1"],

@@ -5,8 +5,8 @@ import pytest
 import yaml
 
 import acoe
-from acoe.errors import AcoeError
-from acoe.rundir import RunDir, atomic_write_text
+from acoe.core.errors import AcoeError
+from acoe.runs.rundir import RunDir, atomic_write_text
 
 
 def _copy(src, tmp_path):
@@ -95,10 +95,10 @@ def test_a_run_being_trained_is_not_trained_twice(tmp_path, hold_lock):
     is gone (killed: the kernel drops its lock) the run resumes; the lock is free after training."""
     import socket
 
-    from acoe.config import resolve_config
-    from acoe.locks import holder
-    from acoe.rundir import LOCK_FILE
-    from acoe.training import resume, train
+    from acoe.runs.config import resolve_config
+    from acoe.core.locks import holder
+    from acoe.runs.rundir import LOCK_FILE
+    from acoe.runs.training import resume, train
 
     cfg = resolve_config("CartPole-v1", "ppo", overrides={"n_steps": "64", "n_envs": "1", "checkpoint_every": "64"},
                          extra={"steps": 256})
@@ -126,7 +126,7 @@ def test_run_json_records_the_versions_that_decide_the_numbers(cartpole_run, tmp
     import importlib.metadata
     import platform
 
-    from acoe.rundir import VERSIONED_PACKAGES
+    from acoe.runs.rundir import VERSIONED_PACKAGES
 
     versions = json.loads((cartpole_run / "run.json").read_text())["versions"]
     assert set(versions) == {"acoe", "python", *VERSIONED_PACKAGES}
@@ -147,7 +147,7 @@ def test_run_files_follow_the_umask(tmp_path, mask, file_mode, dir_mode):
     import os
     import stat
 
-    from acoe.config import resolve_config
+    from acoe.runs.config import resolve_config
 
     class Model:  # stands in for an SB3 model: save() writes a file
         def save(self, path):
@@ -172,10 +172,10 @@ def test_run_files_follow_the_umask(tmp_path, mask, file_mode, dir_mode):
 
 
 def test_default_run_names_differ_by_config_and_never_collide(tmp_path, monkeypatch):
-    from acoe.config import parse_set, resolve_config
-    from acoe.rundir import default_run_name
+    from acoe.runs.config import parse_set, resolve_config
+    from acoe.runs.rundir import default_run_name
 
-    monkeypatch.setattr("acoe.rundir.time.strftime", lambda fmt: "20260101-120000")
+    monkeypatch.setattr("acoe.runs.rundir.time.strftime", lambda fmt: "20260101-120000")
     a = resolve_config("CartPole-v1", "ppo", overrides=parse_set(["learning_rate=1e-3"]))
     b = resolve_config("CartPole-v1", "ppo", overrides=parse_set(["learning_rate=2e-3"]))
     assert default_run_name(a) != default_run_name(b)
@@ -219,7 +219,7 @@ def test_only_the_newest_checkpoint_is_left_to_version_control(tmp_path):
     optimizer state and all) and not the older ones, which stay on disk."""
     import subprocess
 
-    from acoe.config import resolve_config
+    from acoe.runs.config import resolve_config
 
     class Model:
         def save(self, path):

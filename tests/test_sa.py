@@ -12,11 +12,11 @@ from acoe import bounds
 from acoe.algorithms.sa_dqn import _others_min
 from acoe.algorithms.sa_ppo import StateAdversarialKL
 from acoe.attacks.base import make_attack
-from acoe.config import resolve_config
-from acoe.distributions import ActionDist, kl
-from acoe.errors import AcoeError
-from acoe.training import train
-from acoe.victim import Victim
+from acoe.runs.config import resolve_config
+from acoe.policy.distributions import ActionDist, kl
+from acoe.core.errors import AcoeError
+from acoe.runs.training import train
+from acoe.policy.victim import Victim
 
 PPO_FAST = {"n_envs": "2", "n_steps": "128", "n_minibatches": "4", "n_epochs": "2"}
 DQN_FAST = {"learning_starts": "200", "train_freq": "4", "gradient_steps": "1", "target_update_interval": "100",
@@ -165,7 +165,7 @@ def _sgld_autograd(self, victim, x, threat):
     """The SGLD solver as it was: autograd through the actor at every step, π(s) recomputed for D."""
     import math
 
-    from acoe.ascent import signed_ascent
+    from acoe.policy.ascent import signed_ascent
 
     with torch.no_grad():
         clean = victim.dist(x)
@@ -198,7 +198,7 @@ def test_sgld_by_hand_trains_the_autograd_solvers_parameters_bit_for_bit(tmp_pat
 
 def test_victim_built_once_per_epoch_trains_as_one_built_per_minibatch(tmp_path, monkeypatch):
     from acoe.algorithms.base import Part
-    from acoe.cacoe import training_victim
+    from acoe.algorithms.cacoe.blocks import training_victim
 
     over = {**PPO_FAST, "sa_warmup": "0", "sa_steps": "3"}
     fast = _trained_params(tmp_path, "fast", "Hopper-v5", "sa-ppo", over)
@@ -211,7 +211,7 @@ def test_victim_built_once_per_epoch_trains_as_one_built_per_minibatch(tmp_path,
 
 def test_sgld_gradient_by_hand_is_autograds_bit_for_bit():
     from acoe.algorithms.sa_ppo import gaussian_divergence_grad
-    from acoe.inputs import PolicyInput
+    from acoe.policy.inputs import PolicyInput
     from stable_baselines3 import PPO
     from stable_baselines3.common.env_util import make_vec_env
 

@@ -4,9 +4,9 @@ from pathlib import Path
 
 import pytest
 
-from acoe.errors import AcoeError
-from acoe.evaluation import Episode
-from acoe.store import SCHEMA_VERSION, ResultsDB, default_db_path
+from acoe.core.errors import AcoeError
+from acoe.envs.episodes import Episode
+from acoe.runs.store import SCHEMA_VERSION, ResultsDB, default_db_path
 
 META = {"uid": "run-a", "name": "a", "env": "CartPole-v1", "family": "classic", "algo": "ppo",
         "seed": 0, "steps": 100, "steps_done": 100, "status": "finished"}
@@ -116,7 +116,7 @@ def test_not_a_database_is_a_clear_error(tmp_path):
 
 
 def test_a_version_1_database_is_migrated_keeping_its_rows(tmp_path):
-    from acoe.store import MIGRATIONS
+    from acoe.runs.store import MIGRATIONS
 
     path = tmp_path / "v1.db"
     conn = sqlite3.connect(path)
@@ -148,7 +148,7 @@ def test_an_interrupt_after_commit_stays_an_interrupt(tmp_path):
     """A KeyboardInterrupt that lands once the transaction has ended must reach the caller as
     itself: a failing ROLLBACK used to replace it with an OperationalError, and a training run
     then shrugged the Ctrl-C off as a database warning."""
-    from acoe.store import ResultsDB
+    from acoe.runs.store import ResultsDB
 
     def commit_then_interrupt(conn):
         conn.execute("COMMIT")
@@ -163,7 +163,7 @@ def test_an_interrupt_after_commit_stays_an_interrupt(tmp_path):
 # -- stored paths (schema 5) ------------------------------------------------------------------
 def _v4_database(path):
     """An empty database at schema version 4, as acoe wrote before paths were relative."""
-    from acoe.store import MIGRATIONS
+    from acoe.runs.store import MIGRATIONS
 
     conn = sqlite3.connect(path)
     for v in range(1, 5):
@@ -249,7 +249,7 @@ def test_paths_are_written_relative_to_the_results_folder(tmp_path):
 
 
 def test_resolving_a_stored_path_hand_cases(tmp_path):
-    from acoe.paths import resolve, stored
+    from acoe.core.paths import resolve, stored
 
     base = tmp_path / "results"
     (base / "bench" / "g" / "run").mkdir(parents=True)

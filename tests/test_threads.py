@@ -7,10 +7,10 @@ import re
 import pytest
 import torch
 
-from acoe.config import resolve_config
-from acoe.errors import AcoeError, AcoeWarning
-from acoe.threads import DEFAULT_THREADS, NUMERIC_PROVENANCE, provenance, use_threads
-from acoe.training import resume, train
+from acoe.runs.config import resolve_config
+from acoe.core.errors import AcoeError, AcoeWarning
+from acoe.core.threads import DEFAULT_THREADS, NUMERIC_PROVENANCE, provenance, use_threads
+from acoe.runs.training import resume, train
 
 TORCH_COMMANDS = (("train",), ("evaluate",), ("certify",), ("attack", "train"), ("import",), ("render",), ("bench",))
 
@@ -83,7 +83,7 @@ def test_resume_under_the_same_threads_is_silent(tmp_path, recwarn):
 def test_grid_resumed_with_other_threads_warns(tmp_path):
     from acoe.experiments import run_grid
     from acoe.experiments.spec import parse_spec
-    from acoe.store import ResultsDB
+    from acoe.runs.store import ResultsDB
 
     spec = parse_spec({"version": 1, "name": "tiny", "mirrors": "a test", "envs": ["CartPole-v1"],
                        "methods": [{"name": "PPO", "algo": "ppo"}], "seeds": 1, "steps": 256, "set": {"n_steps": 128},

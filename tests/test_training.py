@@ -9,9 +9,9 @@ import pytest
 import torch
 
 import acoe
-from acoe.config import resolve_config
-from acoe.errors import AcoeError
-from acoe.training import resume, train
+from acoe.runs.config import resolve_config
+from acoe.core.errors import AcoeError
+from acoe.runs.training import resume, train
 
 
 def _params(model):

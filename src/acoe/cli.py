@@ -16,8 +16,8 @@ from rich.console import Console
 from rich.table import Table
 from rich.text import Text
 
-from .errors import AcoeError
-from .threads import use_threads
+from .core.errors import AcoeError
+from .core.threads import use_threads
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
                   help="Adversarially robust RL: train, attack, evaluate and compare agents.")
@@ -36,7 +36,7 @@ EpsUnitsOption = Annotated[str, typer.Option(
 def _count(name: str):
     """A parser for an integer option that also takes scientific notation (1e6, 2.5e5; not 1.5)."""
     def parse(value):
-        from .config import parse_int
+        from .runs.config import parse_int
 
         return parse_int(value, name)
     return parse
@@ -48,7 +48,7 @@ ThreadsOption = Annotated[Optional[int], typer.Option(
 
 
 def _open_db(db: Path | None):
-    from .store import ResultsDB
+    from .runs.store import ResultsDB
 
     return ResultsDB(db)
 
@@ -103,18 +103,18 @@ def train(
 ) -> None:
     """Train an agent; writes a run directory and records it in the results database."""
     use_threads(threads)
-    from .config import parse_set, resolve_config
-    from .store import check_db_path
-    from .training import resume as resume_run, train as train_run
+    from .runs.config import parse_set, resolve_config
+    from .runs.store import check_db_path
+    from .runs.training import resume as resume_run, train as train_run
 
-    from .envs import check_vec_env
+    from .envs.factory import check_vec_env
 
     check_db_path(db)
     if vec_env is not None:
         check_vec_env(vec_env)
     hook = _record_run(db)
     if from_ is not None:
-        from .training import wrap
+        from .runs.training import wrap
 
         if any(v is not None for v in (env, seed, steps, config, resume)):
             raise AcoeError("--from wraps a trained run with its saved config; pass only --from RUN --algo NAME "
@@ -159,8 +159,8 @@ def _check_suite(agent, specs: list[str], eps: list[float] | None, eps_preset: s
                  seed: int) -> None:
     """Build every attack of the suite once and check it fits the victim, before any episode."""
     from .attacks.base import make_attack, parse_spec
-    from .evaluation_suite import default_eps, plan
-    from .envs import eps_presets
+    from .evaluation.suite import default_eps, plan
+    from .envs.factory import eps_presets
 
     presets = eps_presets(agent.env_id)
     if eps_preset not in presets:
@@ -173,9 +173,9 @@ def _check_suite(agent, specs: list[str], eps: list[float] | None, eps_preset: s
 
 def _check_playing(db: Path | None, device: str, vec_env: str, episodes: int, n_envs: int) -> None:
     """The options every command that plays evaluation episodes shares, refused in one line."""
-    from .config import check_device
-    from .envs import check_vec_env
-    from .store import check_db_path
+    from .runs.config import check_device
+    from .envs.factory import check_vec_env
+    from .runs.store import check_db_path
 
     check_db_path(db)
     check_device(device, here=True)
@@ -213,8 +213,8 @@ def evaluate(
 ) -> None:
     """Evaluate a trained run, clean or under attack; stores every episode in the database."""
     use_threads(threads)
-    from .agent import load
-    from .evaluation_suite import run_suite, validate
+    from .runs.agent import load
+    from .evaluation.suite import run_suite, validate
 
     _check_playing(db, device, vec_env, episodes, n_envs)
     specs = attack or ["none"]
@@ -230,14 +230,14 @@ def evaluate(
     agent = load(run, device=device)
     _check_suite(agent, specs, eps_values, eps_preset, eps_units, seed)
     if rounds is not None:
-        from .adaptation import policy_set
-        from .evaluation_suite import adapted_suite
+        from .evaluation.adaptation import policy_set
+        from .evaluation.suite import adapted_suite
 
         policy_set(agent)  # a run without a set is refused before any episode
         entries = adapted_suite(agent, specs, eps_values, episodes, rounds, seed=seed, n_envs=n_envs,
                                 eps_preset=eps_preset, eps_units=eps_units, progress=progress)
     elif stochastic:
-        from .evaluation_suite import SuiteEntry
+        from .evaluation.suite import SuiteEntry
 
         entries = [SuiteEntry("none", {}, 0.0, agent.evaluate(episodes, seed, n_envs, deterministic=False,
                                                                progress=progress and sys.stderr.isatty(),
@@ -274,7 +274,7 @@ def evaluate(
                       f"{e.result.lengths.mean():.1f}", changed, pert, str(eid))
     console.print(table)
     if rounds is not None:
-        from .adaptation import write_rounds
+        from .evaluation.adaptation import write_rounds
 
         for e in (e for e in entries if "adaptation" in e.params):
             a = e.params["adaptation"]
@@ -303,11 +303,11 @@ def certify(
     the certified rate of the greedy action (ACR; discrete actions) or the certified width of the
     mean action and a bound on KL(π(s) ‖ π(ŝ)) (Gaussian policies); stored in the database."""
     use_threads(threads)
-    from .agent import load
-    from .certify import certify as certify_run, certifier_for, check_eps_list, check_method, record
-    from .config import check_device
-    from .store import check_db_path
-    from .threat import check_units
+    from .runs.agent import load
+    from .evaluation.certify import certify as certify_run, certifier_for, check_eps_list, check_method, record
+    from .runs.config import check_device
+    from .runs.store import check_db_path
+    from .policy.threat import check_units
 
     check_db_path(db)
     check_device(device, here=True)
@@ -362,8 +362,8 @@ def curve(
     """A learning curve: every kept checkpoint of each run evaluated clean (deterministic actions),
     each point stored in the database as it finishes; points already stored are not played again."""
     use_threads(threads)
-    from .learning_curve import budget, evaluate_checkpoints
-    from .rundir import RunDir
+    from .evaluation.learning_curve import budget, evaluate_checkpoints
+    from .runs.rundir import RunDir
 
     _check_playing(db, device, vec_env, episodes, n_envs)
     if not 0 < fraction <= 1:
@@ -434,11 +434,11 @@ def attack_train(
 ) -> None:
     """Train a learned adversary tied to its victim; saves 5 levels of attacker optimality."""
     use_threads(threads)
-    from .agent import load
+    from .runs.agent import load
     from .attacks.learned import KINDS, adversary_training, train_adversary
-    from .config import parse_set
-    from .evaluation_suite import default_eps
-    from .errors import suggest
+    from .runs.config import parse_set
+    from .evaluation.suite import default_eps
+    from .core.errors import suggest
 
     if kind not in KINDS:
         raise AcoeError(f"unknown adversary kind '{kind}'{suggest(kind, KINDS)}; use {', '.join(KINDS)}")
@@ -446,7 +446,7 @@ def attack_train(
         raise AcoeError(f"--steps must be positive, got {steps}")
     if eps is not None and not eps >= 0:
         raise AcoeError(f"ε must be non-negative, got {eps}")
-    from .threat import check_units
+    from .policy.threat import check_units
 
     check_units(eps_units)
     if eps_units == "raw" and eps is None:
@@ -479,7 +479,7 @@ def import_(
 ) -> None:
     """Make a run directory from your own SB3 policy, for evaluate, attack train and render."""
     use_threads(threads)
-    from .importing import import_policy
+    from .runs.importing import import_policy
 
     done = import_policy(env, model=model, vecnormalize=vecnormalize, algo=algo, out=out, zoo=zoo)
     src = done.source
@@ -544,12 +544,12 @@ def render(
 ) -> None:
     """Write a GIF/MP4 of one evaluation episode, clean or under an attack."""
     use_threads(threads)
-    from .agent import load
+    from .runs.agent import load
     from .attacks.base import make_attack, parse_spec
-    from .evaluation_suite import default_eps, validate
-    from .render import render_episode
+    from .evaluation.suite import default_eps, validate
+    from .evaluation.render import render_episode
 
-    from .config import check_device
+    from .runs.config import check_device
 
     check_device(device, here=True)
     validate([attack], [eps] if eps is not None else None, eps_units)
@@ -616,7 +616,7 @@ def bench(
     from .experiments.cells import selection
     from .reporting.report import write_report
     from .reporting.tables import collect
-    from .store import check_db_path, default_db_path
+    from .runs.store import check_db_path, default_db_path
 
     if list_:
         table = Table("preset", "mirrors")
@@ -684,7 +684,7 @@ def report(
     from .experiments import load_spec
     from .reporting.report import EXPORTS, FORMATS, write_export, write_report
     from .reporting.tables import collect
-    from .store import check_db_has_data, default_db_path
+    from .runs.store import check_db_has_data, default_db_path
 
     formats = tuple(f.strip() for f in format_.split(",") if f.strip())
     bad = [f for f in formats if f not in FORMATS]
@@ -712,7 +712,7 @@ def _show_warnings() -> None:
     """Print the library's own warnings as one line ``warning: ...`` (others as Python does)."""
     import warnings
 
-    from .errors import AcoeWarning
+    from .core.errors import AcoeWarning
 
     default = warnings.showwarning
 
@@ -730,7 +730,7 @@ def main() -> None:
     try:
         app(standalone_mode=False)
     except AcoeError as exc:
-        from .training import TrainingInterrupted
+        from .runs.training import TrainingInterrupted
 
         err_console.print(f"error: {exc}", highlight=False, markup=False, soft_wrap=True)
         sys.exit(130 if isinstance(exc, TrainingInterrupted) else 2)

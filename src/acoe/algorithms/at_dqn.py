@@ -28,8 +28,8 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
-from ..cacoe import training_victim
-from ..errors import AcoeError
+from .cacoe.blocks import training_victim
+from ..core.errors import AcoeError
 from .base import TransitionExtras
 from .radial import RadialDQNParams, _policy_input, _Scheduled
 from .registry import method

@@ -48,7 +48,7 @@ from sb3_contrib import RecurrentPPO
 from stable_baselines3 import DQN, PPO
 from stable_baselines3.common.utils import explained_variance
 
-from ..errors import AcoeError
+from ..core.errors import AcoeError
 
 
 class Part:
@@ -122,7 +122,7 @@ class Part:
         update count, so a new rollout or a new `learn` call builds it afresh."""
         key = (id(algo.policy), algo.num_timesteps, algo._n_updates)
         if getattr(self, "_victim_key", None) != key:
-            from ..cacoe import training_victim
+            from .cacoe.blocks import training_victim
 
             self._victim, self._victim_key = training_victim(algo), key
         return self._victim

@@ -1,13 +1,13 @@
 """BCL (Wu & Vorobeychik, ICML 2022): RADIAL-DQN (BCL-RADIAL) or BCL-AT's RI-FGSM adversarial
 training (`at-dqn`, ``bcl_inner=at``) on a bootstrapped opportunistic curriculum over ε. The
-curriculum (phases, runs per phase, selection, skips, resume) is `acoe.curriculum`; the run's
+curriculum (phases, runs per phase, selection, skips, resume) is `acoe.runs.curriculum`; the run's
 final model is the last phase's best network of the inner method, so its parts are that method's."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from ..errors import AcoeError
+from ..core.errors import AcoeError
 from .at_dqn import ATDQNParams, RIFGSMWorstCase
 from .radial import RadialOverlap
 from .registry import method
@@ -23,7 +23,7 @@ def bcl_parts(hp) -> tuple:
 @method("bcl-dqn", base="dqn", label="BCL",
         summary="RADIAL-DQN (or BCL-AT's RI-FGSM training) on BCL's bootstrapped curriculum over ε: phases of runs, each from the best of the last",
         parts=bcl_parts, preset="bcl-dqn", cost=8.0, log_prefix="radial",
-        driver="acoe.curriculum")
+        driver="acoe.runs.curriculum")
 @dataclass
 class BCLParams(ATDQNParams):
     """The inner method's settings (RADIAL-DQN's, with BCL-AT's `at_step`; the ε ramp runs inside
@@ -50,7 +50,7 @@ class BCLParams(ATDQNParams):
         super().validate(n_envs)
         from ..attacks import parse_spec
         from ..attacks.base import ATTACKS
-        from ..threat import check_eps
+        from ..policy.threat import check_eps
 
         check_eps(self.bcl_eps)
         for key in ("bcl_phases", "bcl_runs", "bcl_episodes"):

@@ -13,7 +13,7 @@ On a replay batch with double-DQN targets y_i and the natural TD loss h (the met
 The sup over the batch is softened: p = softmax(ℓ / λ) (no gradient), L = Σ_i p_i·ℓ_i, λ =
 `car_lambda` (1). CAR-DQN trains on L alone (``td_weight`` 0); `td_weight` κ mixes in the natural
 loss as κ·TD + (1 − κ)·L (its ``trades`` option); κ 1 is the natural variant alone. ε follows
-`acoe.schedules.ramp` over fractions of the run (IBP: smoothed, 50k → 4M of 4.5M frames).
+`acoe.algorithms.schedules.ramp` over fractions of the run (IBP: smoothed, 50k → 4M of 4.5M frames).
 """
 
 from __future__ import annotations
@@ -22,8 +22,8 @@ from dataclasses import dataclass, field
 
 import torch
 
-from ..errors import AcoeError
-from ..schedules import check_ramp, ramp
+from ..core.errors import AcoeError
+from .schedules import check_ramp, ramp
 from .base import Part, td_error_loss
 from .dqn import NaturalDQNParams
 from .radial import _policy_input, collection_victim, q_bounds_over
@@ -80,7 +80,7 @@ class BellmanInfError(Part):
         return {"inf_loss": (1 - h.td_weight, loss)}
 
     def pgd_error(self, algo, data, a, y, eps: float) -> torch.Tensor:
-        from ..ascent import signed_ascent
+        from ..policy.ascent import signed_ascent
 
         h = self.hp
         victim = collection_victim(self, algo)

@@ -25,7 +25,7 @@ from stable_baselines3.common.preprocessing import is_image_space
 from stable_baselines3.common.torch_layers import NatureCNN
 from stable_baselines3.dqn.policies import DQNPolicy
 
-from ..errors import AcoeError
+from ..core.errors import AcoeError
 from .dqn import DQNParams
 from .ppo import PPOParams
 from .registry import method

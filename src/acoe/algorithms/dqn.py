@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from ..errors import AcoeError
+from ..core.errors import AcoeError
 from .ppo import schedule
 from .registry import method
 
@@ -61,7 +61,7 @@ def dqn_kwargs(cfg, tensorboard_log: str | None, device: str) -> dict:
     hp: DQNParams = cfg.hp
     policy: object = "CnnPolicy" if hp.policy == "cnn" else "MlpPolicy"
     if hp.dueling:
-        from ..dueling import DuelingCnnPolicy, DuelingDQNPolicy
+        from ..policy.dueling import DuelingCnnPolicy, DuelingDQNPolicy
 
         policy = DuelingCnnPolicy if hp.policy == "cnn" else DuelingDQNPolicy
     return dict(

@@ -43,7 +43,7 @@ import torch
 import torch.nn as nn
 from stable_baselines3.common.vec_env import VecEnvWrapper, VecNormalize
 
-from ..errors import AcoeError
+from ..core.errors import AcoeError
 from .base import Part
 from .sa_ppo import SAPPOParams, StateAdversarialKL
 from .registry import method
@@ -177,7 +177,7 @@ class ProtectedAdversary(Part):
     seed_offset = 7_412_009
 
     def setup(self, algo) -> None:
-        from ..cacoe import training_victim
+        from .cacoe.blocks import training_victim
         from ..attacks.learned import director_shape
 
         h = self.hp
@@ -217,7 +217,7 @@ class ProtectedAdversary(Part):
         return min(int(algo.num_timesteps // self.member_steps(algo)), self.hp.policies - 1)
 
     def rollout_start(self, algo) -> None:
-        from ..cacoe import training_victim
+        from .cacoe.blocks import training_victim
 
         self.victim = training_victim(algo)
         k = self.member_index(algo)
@@ -265,7 +265,7 @@ class ProtectedAdversary(Part):
         if cfg is None:
             raise AcoeError("protected: the adversary's rollouts need the run's config (train through acoe)")
         if self._adv_env is None:
-            from ..envs import make_vec_env
+            from ..envs.factory import make_vec_env
 
             self._adv_env = make_vec_env(cfg.env, n_envs=cfg.n_envs, seed=cfg.seed + 104_729, training=False,
                                          normalize_obs=cfg.normalize_obs, clip_obs=cfg.clip_obs,
@@ -278,7 +278,7 @@ class ProtectedAdversary(Part):
 
     def collect(self, algo, policy, steps: int) -> Trajectories:
         """`steps` steps per env of `policy` (an SB3 policy of the set) under the director."""
-        from ..cacoe import training_victim
+        from .cacoe.blocks import training_victim
 
         env = self.adversary_env(algo)
         victim = training_victim(algo) if policy is algo.policy else _member_victim(algo, policy)
@@ -381,8 +381,8 @@ def _member_victim(algo, policy):
     """A `Victim` over an earlier member (an SB3 policy of the learner's class), on the learner's input."""
     from types import SimpleNamespace
 
-    from ..inputs import PolicyInput
-    from ..victim import Victim
+    from ..policy.inputs import PolicyInput
+    from ..policy.victim import Victim
 
     view = SimpleNamespace(policy=policy, device=algo.device, action_space=algo.action_space,
                            observation_space=algo.observation_space)
@@ -450,7 +450,7 @@ class ProtectedParams(SAPPOParams):
 
     def validate(self, n_envs: int) -> None:
         super().validate(n_envs)
-        from ..threat import check_eps, check_units
+        from ..policy.threat import check_eps, check_units
 
         if self.policies < 1:
             raise AcoeError(f"policies must be at least 1, got {self.policies}")

@@ -39,11 +39,11 @@ from dataclasses import dataclass, field
 
 import torch
 
-from ..cacoe import minibatches, soft_td_step, td_targets, training_victim, with_target
-from ..errors import AcoeError
-from ..schedules import PROGRESS_WEIGHTS, progress_weight
+from .cacoe.blocks import minibatches, soft_td_step, td_targets, training_victim, with_target
+from ..core.errors import AcoeError
+from .schedules import PROGRESS_WEIGHTS, progress_weight
 from .base import Part
-from .delta_dqn import DeltaDQNParams, delta_dqn_parts, delta_dqn_policy
+from .cacoe.delta_dqn import DeltaDQNParams, delta_dqn_parts, delta_dqn_policy
 from .recording import StepRecorder, rollout_tensors
 from .registry import method
 from .sa_ppo import SAPPOParams, StateAdversarialKL

@@ -19,7 +19,7 @@ L_adv = mean_s Σ_y Q_diff(s, y)·max(0, Q_u(s, y) − Q_l(s, a) + Q_diff(s, y)/
 code). For a dueling network V is added to both bounds unbounded (it cancels in the overlap, as
 in the code) and A − mean(A) is bounded with the mean folded into the advantage layer.
 
-ε (policy-input units by default) follows `acoe.schedules.ramp` over fractions of the run
+ε (policy-input units by default) follows `acoe.algorithms.schedules.ramp` over fractions of the run
 (RADIAL-PPO: iterations 500 → 1,500 of 2,000, i.e. start 0.25, length 0.5, "smooth" on Hopper;
 RADIAL-DQN: frames 50k → 4M of 4.5M, smoothed).
 """
@@ -32,9 +32,9 @@ from dataclasses import dataclass, field
 import gymnasium as gym
 import torch
 
-from ..cacoe import training_victim
-from ..errors import AcoeError
-from ..schedules import check_ramp, ramp
+from .cacoe.blocks import training_victim
+from ..core.errors import AcoeError
+from .schedules import check_ramp, ramp
 from .base import Part
 from .dqn import NaturalDQNParams
 from .ppo import PPOParams
@@ -96,7 +96,7 @@ def _policy_input(victim, observations: torch.Tensor) -> torch.Tensor:
 
 
 class _Scheduled(Part):
-    """ε on `acoe.schedules.ramp` over the run's steps (settings `radial_*`)."""
+    """ε on `acoe.algorithms.schedules.ramp` over the run's steps (settings `radial_*`)."""
 
     prefix = "radial"
 

@@ -79,7 +79,7 @@ def rollout_tensors(algo, recorder: StepRecorder) -> RolloutTensors:
     """The rollout of `algo`'s buffer with `recorder`'s rewards and episode ends (`RolloutTensors`)."""
     from gymnasium import spaces
 
-    from ..cacoe import training_victim
+    from .cacoe.blocks import training_victim
 
     buf = algo.rollout_buffer
     T, E = buf.buffer_size, buf.n_envs

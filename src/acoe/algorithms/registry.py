@@ -27,12 +27,12 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
-from ..errors import AcoeError, suggest
+from ..core.errors import AcoeError, suggest
 
 BASES = {
     # base: (learner class, constructor-kwargs builder, default action spaces, default preset family)
     "ppo": ("acoe.algorithms.base:RobustPPO", "acoe.algorithms.ppo:build_ppo_kwargs", ("Box", "Discrete"), "ppo"),
-    "ppo-lstm": ("acoe.algorithms.base:RobustRecurrentPPO", "acoe.algorithms.lstm_ppo:lstm_kwargs",
+    "ppo-lstm": ("acoe.algorithms.base:RobustRecurrentPPO", "acoe.algorithms.cacoe.lstm_ppo:lstm_kwargs",
                  ("Box", "Discrete"), "ppo"),
     "dqn": ("acoe.algorithms.base:RobustDQN", "acoe.algorithms.dqn:dqn_kwargs", ("Discrete",), "dqn"),
 }
@@ -63,7 +63,7 @@ class MethodSpec:
     decision-time method around trained weights, CARRL around a DQN); `driver` the module of a
     method whose run trains several learners (BCL's curriculum of phase runs): it provides
     ``train(cfg, out, progress, on_checkpoint)`` and ``resume(path, progress, device,
-    on_checkpoint)``, which `acoe.training` calls instead of its own single-learner loop.
+    on_checkpoint)``, which `acoe.runs.training` calls instead of its own single-learner loop.
     """
 
     name: str
@@ -164,10 +164,14 @@ def _discover() -> None:
     if _state["discovered"]:
         return
     _state["discovered"] = True
-    package = importlib.import_module("acoe.algorithms")
-    names = sorted(info.name for info in pkgutil.iter_modules(package.__path__))
+    modules = {}  # leaf name → module: the baselines here, the paper's method in cacoe/
+    for prefix in ("acoe.algorithms", "acoe.algorithms.cacoe"):
+        package = importlib.import_module(prefix)
+        modules.update({info.name: f"{prefix}.{info.name}" for info in pkgutil.iter_modules(package.__path__)
+                        if not info.ispkg})
+    names = sorted(modules)  # by leaf name, the order methods have always been listed in
     for name in ["ppo", "dqn"] + [n for n in names if n not in ("ppo", "dqn")]:  # the bases listed first
-        importlib.import_module(f"acoe.algorithms.{name}")
+        importlib.import_module(modules[name])
 
 
 def methods() -> dict[str, MethodSpec]:

@@ -13,7 +13,7 @@ With a* = argmax_a Q(s, a) (the current greedy action, no gradient) and hinge co
 
 ε (policy-input units: [0, 1] pixels, so Atari's 1/255) ramps from 0 to `sa_eps` between
 `sa_start` and `sa_start + sa_length` (fractions of the run's steps; SA-DQN starts at 1.5M of 6M
-frames and ramps over 4M) on SA-DQN's "smoothed" curve (`sa_schedule`, `acoe.schedules.ramp`).
+frames and ramps over 4M) on SA-DQN's "smoothed" curve (`sa_schedule`, `acoe.algorithms.schedules.ramp`).
 """
 
 from __future__ import annotations
@@ -22,8 +22,8 @@ from dataclasses import dataclass, field
 
 import torch
 
-from ..cacoe import training_victim
-from ..errors import AcoeError
+from .cacoe.blocks import training_victim
+from ..core.errors import AcoeError
 from .base import Part
 from .dqn import DQNParams
 from .registry import method
@@ -46,7 +46,7 @@ class CertifiedMargin(Part):
         self.gen = self.generator(algo)
 
     def eps_fraction(self, algo) -> float:
-        from ..schedules import ramp
+        from .schedules import ramp
 
         h = self.hp
         return ramp(algo.num_timesteps / max(algo._total_timesteps, 1), h.sa_start, h.sa_length, h.sa_schedule)
@@ -77,7 +77,7 @@ class CertifiedMargin(Part):
             reg = -torch.clamp(worst, max=h.hinge_c)
             self.record(algo, "certified", float((worst.detach() > 0).float().mean()))
         else:
-            from ..ascent import signed_ascent
+            from ..policy.ascent import signed_ascent
 
             def margin(v):  # max_{y≠a*} Q(v, y) − Q(v, a*), to be maximized
                 q = q_net(victim._sb3_obs(v))
@@ -119,6 +119,6 @@ class SADQNParams(DQNParams):
             raise AcoeError(f"unknown bound '{self.bound}' (use ibp or crown-ibp)")
         if self.kappa < 0 or not self.sa_eps >= 0 or self.hinge_c < 0 or self.sa_pgd_steps < 0:
             raise AcoeError("kappa, sa_eps, hinge_c and sa_pgd_steps must be non-negative")
-        from ..schedules import check_ramp
+        from .schedules import check_ramp
 
         check_ramp(self, "sa")

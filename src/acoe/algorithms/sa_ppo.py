@@ -31,7 +31,7 @@ from dataclasses import dataclass, field
 import gymnasium as gym
 import torch
 
-from ..errors import AcoeError
+from ..core.errors import AcoeError
 from .base import Part
 from .ppo import PPOParams
 from .registry import method
@@ -103,14 +103,14 @@ class StateAdversarialKL(Part):
     @staticmethod
     def divergence(clean, adv) -> torch.Tensor:
         """SA-PPO's D per row ``[B]``: Σ((μ̂ − μ)/σ)² (Gaussian, σ detached) or KL (categorical)."""
-        from ..distributions import kl
+        from ..policy.distributions import kl
 
         if clean.is_gaussian:
             return (((adv.mean - clean.mean.detach()) / clean.log_std.detach().exp()) ** 2).sum(-1)
         return kl(clean.detach(), adv)
 
     def sgld(self, victim, x: torch.Tensor, threat) -> torch.Tensor:
-        from ..ascent import signed_ascent
+        from ..policy.ascent import signed_ascent
 
         with torch.no_grad():
             clean = victim.dist(x)
@@ -204,7 +204,7 @@ class SAPPOParams(PPOParams):
 
     def validate(self, n_envs: int) -> None:
         super().validate(n_envs)
-        from ..threat import check_units
+        from ..policy.threat import check_units
 
         if self.solver not in SOLVERS:
             raise AcoeError(f"unknown solver '{self.solver}' (use {', '.join(SOLVERS)})")

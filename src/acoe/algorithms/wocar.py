@@ -24,8 +24,8 @@ from dataclasses import dataclass, field
 
 import torch
 
-from ..errors import AcoeError
-from ..schedules import PROGRESS_WEIGHTS, progress_weight
+from ..core.errors import AcoeError
+from .schedules import PROGRESS_WEIGHTS, progress_weight
 from .registry import method
 from .sa_ppo import SAPPOParams, StateAdversarialKL
 from .worst_q import WorstAttackCritic, WorstQParams, undominated, worst_gaussian_action  # noqa: F401 (re-exported)

@@ -22,9 +22,9 @@ from dataclasses import dataclass, field
 
 import torch
 
-from ..cacoe import training_victim
-from ..errors import AcoeError
-from ..schedules import check_ramp, ramp
+from .cacoe.blocks import training_victim
+from ..core.errors import AcoeError
+from .schedules import check_ramp, ramp
 from .base import Part, td_error_loss
 from .dqn import NaturalDQNParams
 from .radial import _policy_input, bounded_td_loss, q_bounds_over

@@ -25,9 +25,9 @@ from typing import Any, ClassVar
 
 import torch
 
-from ..coercion import coerce
-from ..errors import AcoeError, suggest
-from ..threat import ThreatModel
+from ..core.coercion import coerce
+from ..core.errors import AcoeError, suggest
+from ..policy.threat import ThreatModel
 
 #: Attack families (`Attack.kind`).
 ATTACK_KINDS = ("none", "random", "gradient", "learned", "timed", "critical-state", "ensemble")

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from ..errors import AcoeError
+from ..core.errors import AcoeError
 from .base import Attack, is_myopic, make_attack, register
 
 

@@ -13,14 +13,14 @@
   Q(s, π(s̃)) by PGD.
 
 `train_adversary` writes an adversary directory: ``adversary.json`` (kind, victim uid and
-path — relative to the adversary's directory, see `acoe.paths` —, observation and action shapes, ε and its units, steps), ``model.zip`` (the final model)
+path — relative to the adversary's directory, see `acoe.core.paths` —, observation and action shapes, ε and its units, steps), ``model.zip`` (the final model)
 and ``levels/level-K/model.zip`` for K = 1..5, saved at 20%, 40%, ... of training (the paper's
 levels of attacker optimality); ``optimal`` and ``paad`` also write ``curve.csv``, the victim's
 return in each episode of the adversary's training (rewritten at each level). Loading one
 against another victim, against inputs of another shape, or in other ε units than it was
 trained in, is refused with the reason.
 
-ε is in the adversary's units (``policy`` or ``raw``, see `acoe.threat`): the ball is the
+ε is in the adversary's units (``policy`` or ``raw``, see `acoe.policy.threat`): the ball is the
 per-dimension box of `ThreatModel.radius_like`.
 """
 
@@ -38,11 +38,11 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from ..ascent import signed_ascent
-from ..errors import AcoeError
-from ..paths import resolve, stored
-from ..rundir import atomic_write_text
-from ..threat import check_eps, check_units
+from ..policy.ascent import signed_ascent
+from ..core.errors import AcoeError
+from ..core.paths import resolve, stored
+from ..core.files import atomic_write_text
+from ..policy.threat import check_eps, check_units
 from .base import ATTACKS, Attack, register
 
 LEVELS = 5

@@ -13,7 +13,7 @@ backward pass for the output over the network's last Linear/ReLU/Tanh/Sigmoid la
 differentiable w.r.t. the network parameters, so training losses can use the bounds.
 
 Units. `box` builds the box in the units of its `x`: with a `ThreatModel`, policy-input units
-(the ε-ball of `acoe.threat`). The policy entry points (`policy_output_bounds`, `value_bounds`,
+(the ε-ball of `acoe.policy.threat`). The policy entry points (`policy_output_bounds`, `value_bounds`,
 `q_bounds`, `q_margin_lower`, `certified`) take boxes of **SB3 network inputs**, what the SB3
 network itself receives and then preprocesses with `preprocess_obs`: for vector observations
 that is the policy input unchanged; for uint8 image spaces (when the policy normalizes images)
@@ -27,11 +27,8 @@ naming its type.
 """
 
 from .crown import crown_ibp_layers, relaxation
-from .ibp import (PixelScale, attained_extremes, box, check_box, ibp_layer, ibp_layers, interval, layers_of, linear_box,
-                  margin_linear_lower, split_last_linear)
-from .policies import (METHODS, actor_layers, bound, certified, critic_layers, dueling_advantage_bounds,
-                       dueling_margin_lower, dueling_q_bounds, dueling_streams, margin_spec, policy_output_bounds,
-                       q_bounds, q_layers, q_margin_lower, value_bounds)
+from .ibp import PixelScale, attained_extremes, box, check_box, ibp_layer, ibp_layers, interval, layers_of, linear_box, margin_linear_lower, split_last_linear
+from .policies import METHODS, actor_layers, bound, certified, critic_layers, dueling_advantage_bounds, dueling_margin_lower, dueling_q_bounds, dueling_streams, margin_spec, policy_output_bounds, q_bounds, q_layers, q_margin_lower, value_bounds
 
 __all__ = [
     "METHODS", "PixelScale", "actor_layers", "attained_extremes", "bound", "box", "certified", "check_box", "critic_layers",

@@ -25,7 +25,7 @@ from typing import Sequence
 import torch
 from torch import nn
 
-from ..errors import AcoeError
+from ..core.errors import AcoeError
 from .ibp import Box, PixelScale, _center_radius, ibp_layer, ibp_layers, spec_box, spec_linear_box
 
 _BACKWARD = (nn.Linear, nn.ReLU, nn.Tanh, nn.Sigmoid, nn.Identity, nn.Flatten, PixelScale)

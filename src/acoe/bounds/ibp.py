@@ -15,8 +15,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from ..errors import AcoeError
-from ..threat import ThreatModel
+from ..core.errors import AcoeError
+from ..policy.threat import ThreatModel
 
 Box = tuple[torch.Tensor, torch.Tensor]
 
@@ -98,7 +98,7 @@ def layers_of(module: nn.Module) -> list[nn.Module]:
         raise AcoeError("an MlpExtractor has two outputs: bound both branches with interval(), or use policy_output_bounds")
     if _own_forward(module, QNetwork):
         return preprocess_layers(module) + layers_of(module.features_extractor) + layers_of(module.q_net)
-    from ..dueling import DuelingHead
+    from ..policy.dueling import DuelingHead
 
     if isinstance(module, DuelingHead):
         return layers_of(module.as_sequential())

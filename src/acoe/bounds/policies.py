@@ -11,10 +11,9 @@ from typing import Any
 import torch
 from torch import nn
 
-from ..errors import AcoeError, suggest
+from ..core.errors import AcoeError, suggest
 from .crown import crown_ibp_layers
-from .ibp import (Box, _own_forward, _sb3, check_box, ibp_layers, layers_of, linear_box, margin_linear_lower,
-                  preprocess_layers, split_last_linear)
+from .ibp import Box, _own_forward, _sb3, check_box, ibp_layers, layers_of, linear_box, margin_linear_lower, preprocess_layers, split_last_linear
 
 METHODS = ("ibp", "crown-ibp")
 
@@ -108,10 +107,10 @@ def q_layers(q_policy: Any) -> list[nn.Module]:
 
 def dueling_streams(q_policy: Any):
     """(trunk layers, value stream, advantage stream) of a dueling SB3 Q-network (a DQNPolicy or
-    QNetwork whose head is `acoe.dueling.DuelingHead`), else None."""
+    QNetwork whose head is `acoe.policy.dueling.DuelingHead`), else None."""
     from stable_baselines3.dqn.policies import DQNPolicy
 
-    from ..dueling import DuelingHead
+    from ..policy.dueling import DuelingHead
 
     net = q_policy.q_net if isinstance(q_policy, DQNPolicy) else q_policy
     head = getattr(net, "q_net", None)

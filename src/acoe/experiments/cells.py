@@ -19,10 +19,10 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from ..errors import AcoeError, suggest
+from ..core.errors import AcoeError, suggest
 from ..attacks.base import spec_version
-from ..locks import FileLock, holder
-from ..threads import provenance
+from ..core.locks import FileLock, holder
+from ..core.threads import provenance
 from .spec import GridSpec, adapts
 
 
@@ -50,7 +50,7 @@ def attack_specs(spec: GridSpec) -> list[str]:
 
 @functools.lru_cache(maxsize=256)
 def _train_config(env: str, algo: str, overrides: str, steps: int):
-    from ..config import resolve_config
+    from ..runs.config import resolve_config
 
     return resolve_config(env, algo, overrides=json.loads(overrides), extra={"steps": steps})
 
@@ -64,7 +64,7 @@ def steps_to_go(cell: dict[str, Any]) -> int:
     """Env steps a training or adversary cell has still to train: at most its method's for the
     cell's steps (a BCL cell: every phase run), less what its run directory has done (0 for a wrap
     or an existing run; an adversary's training has no checkpoints: all of its steps)."""
-    from ..rundir import RunDir
+    from ..runs.rundir import RunDir
 
     if cell["kind"] == "adversary" or not cell["steps"]:
         return int(cell["steps"])
@@ -225,7 +225,7 @@ def execute(cell: dict[str, Any], db_path: str, threads: int | None = None) -> d
     training cell another process is running comes back ``busy``, with nothing recorded."""
     import torch
 
-    from ..store import ResultsDB
+    from ..runs.store import ResultsDB
 
     if threads:
         torch.set_num_threads(threads)
@@ -262,16 +262,16 @@ def execute(cell: dict[str, Any], db_path: str, threads: int | None = None) -> d
 
 
 def _train(cell: dict[str, Any], db) -> None:
-    from ..config import resolve_config
-    from ..rundir import RunDir
-    from ..training import resume, train
+    from ..runs.config import resolve_config
+    from ..runs.rundir import RunDir
+    from ..runs.training import resume, train
 
     def hook(run) -> None:
         db.upsert_run(run.meta, run.path, run.config.to_dict())
 
     path = Path(cell["path"])
     if cell.get("wrap"):  # a decision-time method around another cell's finished run
-        from ..training import wrap
+        from ..runs.training import wrap
 
         source = _dependency(db, cell["wrap"], "wrapped training")
         if (path / "run.json").is_file() and not (killed := RunDir.open(path)).finished:
@@ -328,9 +328,9 @@ def _dependency(db, key: str, what: str) -> dict[str, Any]:
 
 
 def _adversary(cell: dict[str, Any], db) -> None:
-    from ..agent import load
+    from ..runs.agent import load
     from ..attacks.learned import train_adversary
-    from ..evaluation_suite import default_eps
+    from ..evaluation.suite import default_eps
 
     victim = _dependency(db, cell["train"], "training")
     agent = load(victim["path"])
@@ -347,7 +347,7 @@ def _stored(db, run_uid: str, cell: dict[str, Any]):
     """`run_suite`'s `reuse` for a `worst` cell: the episodes its members' finished cells stored
     for the same run, settings, seed and episode count (the same episodes the cell would play:
     evaluation is deterministic), so the grid plays each member once."""
-    from ..evaluation import EvalResult, Episode
+    from ..envs.episodes import EvalResult, Episode
 
     def reuse(name: str, params: dict[str, Any], eps: float, units: str) -> EvalResult | None:
         found = db.finished_evaluation(run_uid, name, params, eps, units, cell["seed"], cell["episodes"])
@@ -359,8 +359,8 @@ def _stored(db, run_uid: str, cell: dict[str, Any]):
 
 
 def _evaluate(cell: dict[str, Any], db) -> None:
-    from ..agent import load
-    from ..evaluation_suite import run_suite
+    from ..runs.agent import load
+    from ..evaluation.suite import run_suite
 
     victim = _dependency(db, cell["train"], "training")
     agent = load(victim["path"])
@@ -373,7 +373,7 @@ def _evaluate(cell: dict[str, Any], db) -> None:
         params["path"] = adv["path"]
         spec, eps = name + ":" + ",".join(f"{k}={v}" for k, v in params.items()), [adv["eps"]]
     if "rounds" in cell:  # a policy set adapts to the attack first
-        from ..evaluation_suite import adapted_suite
+        from ..evaluation.suite import adapted_suite
 
         rounds = cell["rounds"] or int(agent.config.hp.rounds)
         entries = adapted_suite(agent, [spec], eps, cell["episodes"], rounds, seed=cell["seed"],
@@ -392,8 +392,8 @@ def _evaluate(cell: dict[str, Any], db) -> None:
 
 
 def _certify(cell: dict[str, Any], db) -> None:
-    from ..agent import load
-    from ..certify import certify
+    from ..runs.agent import load
+    from ..evaluation.certify import certify
 
     victim = _dependency(db, cell["train"], "training")
     agent = load(victim["path"])
@@ -409,12 +409,12 @@ def _certify(cell: dict[str, Any], db) -> None:
 def _curve(cell: dict[str, Any], db) -> None:
     """Every kept checkpoint of the cell's run evaluated clean; each point is stored as it
     finishes, so a stopped cell resumes at the next checkpoint."""
-    from ..learning_curve import evaluate_checkpoints
+    from ..evaluation.learning_curve import evaluate_checkpoints
 
     victim = _dependency(db, cell["train"], "training")
     points = evaluate_checkpoints(victim["path"], cell["episodes"], cell["seed"], cell.get("n_envs", 1), db=db,
                                   cell_key=cell["key"])
-    from ..rundir import RunDir
+    from ..runs.rundir import RunDir
 
     db.finish_cell(cell["key"], run_uid=RunDir.open(victim["path"]).uid,
                    result={"points": {str(p.step): p.mean for p in points}})

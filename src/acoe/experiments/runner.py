@@ -8,7 +8,7 @@ themselves (SQLite WAL, immediate transactions); on Ray the database path and th
 directories must be on storage every node sees.
 
 Progress: each worker writes its cell's progress (training steps, or evaluation episodes of the
-cell's whole suite) to a small file under ``OUT/GRID/.progress/`` (`acoe.progress`), replaced
+cell's whole suite) to a small file under ``OUT/GRID/.progress/`` (`acoe.core.progress`), replaced
 atomically about once a second; the grid polls those files and shows, live on a terminal or as
 one plain line every 30 s otherwise, the cells done, each running cell's units done of total
 and rate, and the grid's ETA (`grid_eta`).
@@ -28,9 +28,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from ..errors import AcoeError
-from ..progress import FileReporter, Progress, Throttle, fmt_duration, fmt_rate, is_terminal, read_progress
-from ..threads import DEFAULT_THREADS, check_threads
+from ..core.errors import AcoeError
+from ..core.progress import FileReporter, Progress, Throttle, fmt_duration, fmt_rate, is_terminal, read_progress
+from ..core.threads import DEFAULT_THREADS, check_threads
 from .cells import build_cells, describe, execute, registered, slug
 from .spec import GridSpec
 
@@ -60,7 +60,7 @@ def _reporting(cell: dict, path: Path) -> Iterator[None]:
     """While a cell runs in this process, keep its progress file `path` current: a training cell's
     steps (`counting_steps`), an evaluation cell's episodes (`counting_episodes`)."""
     if cell["kind"] == "train" and not cell.get("wrap"):
-        from ..training import counting_steps
+        from ..runs.training import counting_steps
 
         reporter = FileReporter(path, int(cell["steps"]), "steps", every=REPORT_EVERY)
         started = False
@@ -79,7 +79,7 @@ def _reporting(cell: dict, path: Path) -> Iterator[None]:
         finally:
             reporter.remove()
     elif cell["kind"] in ("eval", "certify", "curve"):
-        from ..evaluation import counting_episodes
+        from ..envs.episodes import counting_episodes
 
         total = (_suite_episodes(cell) if cell["kind"] == "eval" else
                  int(cell["episodes"]) * int(cell["points"]) if cell["kind"] == "curve" else int(cell["episodes"]))
@@ -119,7 +119,7 @@ def _time_limit(env_id: str) -> int:
     try:
         import gymnasium as gym
 
-        from ..envs import env_info
+        from ..envs.factory import env_info
 
         return int(gym.spec(env_info(env_id).id).max_episode_steps or 1000)
     except Exception:  # an unknown env: its cells report that themselves
@@ -149,7 +149,7 @@ _COSTS: dict[Any, float] = {}
 
 def _evaluations(cell: dict) -> list[tuple[str, float]] | None:
     """The (spec, ε) evaluations an evaluation cell plays (`worst` members included), None if unknown."""
-    from ..evaluation_suite import default_eps, plan
+    from ..evaluation.suite import default_eps, plan
 
     try:
         return plan([cell["attack"]], cell.get("eps"),
@@ -540,7 +540,7 @@ def _provenance_mismatch(db, cells: list[dict], threads: int) -> str:
     """A sentence naming how the grid's finished cells were computed differently from the cells
     this run will compute (torch threads, CPU, BLAS: each changes float sums, so the grid's
     numbers would no longer be one machine's); '' when they agree or nothing was recorded."""
-    from ..threads import NUMERIC_PROVENANCE, provenance
+    from ..core.threads import NUMERIC_PROVENANCE, provenance
 
     here = {**provenance(), "torch_threads": threads}
     seen: dict[str, dict[Any, int]] = {}
@@ -570,7 +570,7 @@ def run_grid(spec: GridSpec, db_path: str | Path, out_root: str | Path = "runs/b
     attack its adversary). With `progress`, show each running cell's progress and the ETA: live
     when stderr is a terminal, else a line through `log` every `progress.PLAIN_EVERY` seconds.
     `threads`: torch threads per worker (default: see `LocalPool`, `RayPool`)."""
-    from ..store import ResultsDB
+    from ..runs.store import ResultsDB
 
     check_threads(threads)
     db_path = str(Path(db_path).resolve())

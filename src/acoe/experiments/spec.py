@@ -52,7 +52,7 @@ from typing import Any
 
 import yaml
 
-from ..errors import AcoeError, suggest
+from ..core.errors import AcoeError, suggest
 
 SPEC_VERSION = 1
 TOP_KEYS = {"version", "name", "mirrors", "envs", "methods", "seeds", "steps", "set", "evaluation",
@@ -124,7 +124,7 @@ class GridSpec:
     preset_steps: dict[tuple[str, str], int] = field(default_factory=dict)
     eps_units: list[str] = field(default_factory=lambda: ["policy"])  # evaluation cells per units
     certify: list[float] = field(default_factory=list)  # ε of the certification cells (none: no cells)
-    certify_bound: str = "ibp"  # their bound method (acoe.certify)
+    certify_bound: str = "ibp"  # their bound method (acoe.evaluation.certify)
     curve: bool = False  # a learning-curve cell per run: every kept checkpoint evaluated clean
     budget: dict[str, float] = field(default_factory=dict)  # env → the clean return its curves should reach
     budget_fraction: float = 0.95  # the share of that return that counts as reached
@@ -139,7 +139,7 @@ class GridSpec:
         given = {**self.overrides, **_as_set(self.envs[env].get("set", {}), f"envs.{env}.set"), **method.overrides}
         if method.source is None:
             return given
-        from ..training import wrap_keys
+        from ..runs.training import wrap_keys
 
         own = wrap_keys(method.algo, self.method(method.source).algo)
         return {k: v for k, v in given.items() if k in own}
@@ -258,7 +258,7 @@ def _int(value: Any, path: str, minimum: int = 0) -> int:
 
 def _eps_units(value: Any, path: str) -> list[str]:
     """`evaluation.eps_units`: one units name or a non-empty list of distinct ones."""
-    from ..threat import check_units
+    from ..policy.threat import check_units
 
     values = value if isinstance(value, list) else [value]
     if not values or len(set(map(str, values))) != len(values):
@@ -272,7 +272,7 @@ def _eps_units(value: Any, path: str) -> list[str]:
 def _existing_method(m: dict[str, Any], path: str, envs: list[str], before: list[Method]) -> Method:
     """A method of existing run directories: ``runs: [DIR, ...]`` (a one-env grid) or
     ``runs: {ENV: [DIR, ...]}``; each must be a finished run of that env, all of one algorithm."""
-    from ..rundir import RunDir
+    from ..runs.rundir import RunDir
 
     _unknown(m, {"name", "runs"}, path)
     raw = m["runs"]
@@ -312,7 +312,7 @@ def _existing_method(m: dict[str, Any], path: str, envs: list[str], before: list
 def _check_source(method: Method, before: list[Method], path: str) -> None:
     """`from:` names an earlier row whose algorithm `method.algo` wraps; `set` only its own keys."""
     from ..algorithms import get_algo
-    from ..training import wrap_keys
+    from ..runs.training import wrap_keys
 
     spec = get_algo(method.algo)
     if not spec.wraps:
@@ -339,8 +339,8 @@ def _check_source(method: Method, before: list[Method], path: str) -> None:
 def parse_spec(data: dict[str, Any], where: str = "spec") -> GridSpec:
     """Validate a spec mapping; every error names the path of the bad entry."""
     from ..algorithms import methods as registered, planned_methods
-    from ..evaluation_suite import expand, validate
-    from ..envs import env_info
+    from ..evaluation.suite import expand, validate
+    from ..envs.factory import env_info
 
     _unknown(data, TOP_KEYS, where)
     if data.get("version", SPEC_VERSION) != SPEC_VERSION:
@@ -532,8 +532,8 @@ def _budget(raw: Any, envs: list[str], curve: bool, where: str) -> tuple[dict[st
 def _check_combinations(spec: GridSpec, where: str) -> None:
     """Refuse impossible env × method pairs (and bad overrides) before any work starts."""
     from ..algorithms import get_algo
-    from ..config import resolve_config
-    from ..envs import env_spaces
+    from ..runs.config import resolve_config
+    from ..envs.factory import env_spaces
 
     for env in spec.envs:
         _, action_space = env_spaces(env)

@@ -14,7 +14,7 @@ import io
 
 import numpy as np
 
-from ..learning_curve import budget, mean_curve
+from ..evaluation.learning_curve import budget, mean_curve
 from .tables import Results
 
 

@@ -198,7 +198,7 @@ def training_curves(res: Results, out: Path, points: int = 100, window: int = 20
 
 
 def checkpoint_curves(res: Results, out: Path) -> list[Path]:
-    from ..learning_curve import mean_curve
+    from ..evaluation.learning_curve import mean_curve
 
     plt = _plt()
     paths = []

@@ -16,14 +16,12 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import __version__
-from ..errors import AcoeError
-from ..rundir import atomic_write_text
+from ..core.version import __version__
+from ..core.errors import AcoeError
+from ..core.files import atomic_write_text
 from . import plots
 from .curves import budget_lines, curves_csv, curves_markdown
-from .tables import (EXPORT_FIELDS, Results, certification_note, export_rows, results_table, robust_legend,
-                     robust_table, robust_to_csv, robust_to_latex, robust_to_markdown, score_matrices, spec_json,
-                     status_line, to_csv, to_latex, to_markdown)
+from .tables import EXPORT_FIELDS, Results, certification_note, export_rows, results_table, robust_legend, robust_table, robust_to_csv, robust_to_latex, robust_to_markdown, score_matrices, spec_json, status_line, to_csv, to_latex, to_markdown
 
 FORMATS = ("md", "tex", "csv")
 EXPORTS = ("rliable",)

@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from ..attacks.base import attack_label
-from ..errors import AcoeError, suggest
+from ..core.errors import AcoeError, suggest
 from ..experiments.cells import attack_specs, build_cells, registered
 from ..experiments.spec import GridSpec
 from .stats import MIN_RUNS, eval_noise_ci, iqm, probability_of_improvement, stratified_bootstrap_ci
@@ -55,7 +55,7 @@ class Results:
     outside_runs: list[str] = field(default_factory=list)  # run directories outside the results folder
     baseline: str | None = None  # the method P(improvement) is measured against; None: the first one
     run_uids: dict[tuple[str, str, int], str] = field(default_factory=dict)  # (env, method, run seed) → run uid
-    #: certification results (`acoe.certify`) by (env, method, metric, bound, ε, ε units) → {seed: value}
+    #: certification results (`acoe.evaluation.certify`) by (env, method, metric, bound, ε, ε units) → {seed: value}
     certs: dict[tuple[str, str, str, str, float, str], dict[int, float]] = field(default_factory=dict)
     #: learning curves (`acoe curve`) by (env, method) → {seed: {checkpoint step: mean clean return}}
     curves: dict[tuple[str, str], dict[int, dict[int, float]]] = field(default_factory=dict)
@@ -108,7 +108,7 @@ def collect(spec: GridSpec, db_path: str | Path, out_root: str | Path = "runs/be
     """Every evaluation the cells of `spec` stored (a `worst` cell's member rows excluded:
     a column shows each attack's own cell). `baseline` names the method the robust statistics
     compare against (default: the first implemented one)."""
-    from ..store import ResultsDB
+    from ..runs.store import ResultsDB
 
     if baseline is not None:
         names = [m.name for m in spec.methods if not m.missing]
@@ -154,7 +154,7 @@ def _check_run_paths(res: Results, root: Path) -> None:
     and `res.outside_runs` (read from outside the results folder `root`), warning of each."""
     import warnings
 
-    from ..errors import AcoeWarning
+    from ..core.errors import AcoeWarning
 
     for (env, method), paths in res.run_paths.items():
         for p in paths:
@@ -343,7 +343,7 @@ def export_rows(res: Results) -> list[dict]:
     return rows
 
 
-# -- certification columns (acoe.certify) -------------------------------------------------
+# -- certification columns (acoe.evaluation.certify) -------------------------------------------------
 CERT_METRICS = {"acr": ("ACR", "higher"), "kl_bound": ("KL bound", "lower")}
 
 
