@@ -23,11 +23,18 @@ from acoe.attacks import make_attack
 from acoe.attacks.gradient import objective
 
 DEFAULT = [
-    ("random", 0.1), ("random", 0.15),
-    ("pgd", 0.1), ("critic-sappo", 0.1), ("pgd:steps=50", 0.1),      # critic objective
-    ("pgd-action", 0.1), ("pgd-action:steps=50", 0.1),
-    ("mad", 0.1), ("mad-sappo", 0.1), ("mad:steps=50", 0.1),
-    ("mad", 0.15), ("mad-sappo", 0.15),
+    ("random", 0.1),
+    ("random", 0.15),
+    ("pgd", 0.1),
+    ("critic-sappo", 0.1),
+    ("pgd:steps=50", 0.1),  # critic objective
+    ("pgd-action", 0.1),
+    ("pgd-action:steps=50", 0.1),
+    ("mad", 0.1),
+    ("mad-sappo", 0.1),
+    ("mad:steps=50", 0.1),
+    ("mad", 0.15),
+    ("mad-sappo", 0.15),
 ]
 
 
@@ -68,14 +75,21 @@ def main() -> None:
         res = agent.evaluate(args.episodes, args.seed, attack=make_attack(spec, threat, seed=args.seed))
         step = (time.perf_counter() - t0) / res.lengths.sum()
         rows.append((spec, eps, res, reached, step / clean_step))
-        print(f"{spec:>22} ε {eps:<5g} {res.mean:8.1f} ± {res.std:6.1f}  {100 * res.mean / clean.mean:5.1f}%  "
-              f"KL {reached:.4f}  step cost ×{step / clean_step:.1f}", flush=True)
-    print(f"\n{agent.env_id} {agent.config.algo}, {agent.steps} steps, {args.episodes} episodes, seed {args.seed}, "
-          f"ε in {args.eps_units} units; KL over {len(states)} visited states")
+        print(
+            f"{spec:>22} ε {eps:<5g} {res.mean:8.1f} ± {res.std:6.1f}  {100 * res.mean / clean.mean:5.1f}%  "
+            f"KL {reached:.4f}  step cost ×{step / clean_step:.1f}",
+            flush=True,
+        )
+    print(
+        f"\n{agent.env_id} {agent.config.algo}, {agent.steps} steps, {args.episodes} episodes, seed {args.seed}, "
+        f"ε in {args.eps_units} units; KL over {len(states)} visited states"
+    )
     print("| attack | ε | return | kept | mean KL reached | step cost |\n|---|---|---|---|---|---|")
     for spec, eps, res, reached, cost in rows:
-        print(f"| {spec} | {eps:g} | {res.mean:.1f} ± {res.std:.1f} | {100 * res.mean / clean.mean:.0f}% | "
-              f"{reached:.4f} | ×{cost:.1f} |")
+        print(
+            f"| {spec} | {eps:g} | {res.mean:.1f} ± {res.std:.1f} | {100 * res.mean / clean.mean:.0f}% | "
+            f"{reached:.4f} | ×{cost:.1f} |"
+        )
 
 
 if __name__ == "__main__":

@@ -79,15 +79,24 @@ def batched_and_loop(victim, x: torch.Tensor, pts: torch.Tensor, threat, steps: 
     t_batched = time.perf_counter() - t0
     g = torch.Generator().manual_seed(1)
     t0 = time.perf_counter()
-    rows = [a3b(victim, x[i:i + 1], pts[i:i + 1], threat, steps=steps, generator=g).weights
-            for i in range(len(x))]
+    rows = [a3b(victim, x[i : i + 1], pts[i : i + 1], threat, steps=steps, generator=g).weights for i in range(len(x))]
     t_loop = time.perf_counter() - t0
     return batched, t_batched, t_loop, (torch.cat(rows) - batched.weights).abs().max().item()
 
 
-def plain_a3b(policy, x_obs: torch.Tensor, pts: torch.Tensor, eps: float, low, high, steps: int,
-              generator: torch.Generator, step: float = 0.05, temperature: float = 0.01,
-              min_denominator: float = 1e-8) -> torch.Tensor:
+def plain_a3b(
+    policy,
+    x_obs: torch.Tensor,
+    pts: torch.Tensor,
+    eps: float,
+    low,
+    high,
+    steps: int,
+    generator: torch.Generator,
+    step: float = 0.05,
+    temperature: float = 0.01,
+    min_denominator: float = 1e-8,
+) -> torch.Tensor:
     """A3B weights ``[B, n]`` for an SB3 Gaussian MLP actor, in plain batched torch."""
     net, head, log_std = policy.mlp_extractor.policy_net, policy.action_net, policy.log_std
 
@@ -136,12 +145,14 @@ def plain_a3b(policy, x_obs: torch.Tensor, pts: torch.Tensor, eps: float, low, h
 def library_and_plain(victim, x: torch.Tensor, pts: torch.Tensor, threat, steps: int, repeats: int):
     """Median seconds of the library's A3B and of `plain_a3b`, alternating, after one warm-up each:
     (library s, plain s, max |Δweight|)."""
+
     def library():
         return a3b(victim, x, pts, threat, steps=steps, generator=torch.Generator().manual_seed(1)).weights
 
     def plain():
-        return plain_a3b(victim.policy, x, pts, threat.eps, victim.low, victim.high, steps,
-                         torch.Generator().manual_seed(1))
+        return plain_a3b(
+            victim.policy, x, pts, threat.eps, victim.low, victim.high, steps, torch.Generator().manual_seed(1)
+        )
 
     diff = (library() - plain()).abs().max().item()
     times: dict = {library: [], plain: []}
@@ -170,17 +181,22 @@ def main() -> None:
     threat = ThreatModel(args.eps, low=victim.low, high=victim.high)
     pts = neighbourhood(x, threat, args.neighbours, generator=torch.Generator().manual_seed(args.seed))
     t_lib, t_plain, diff_plain = library_and_plain(victim, x, pts, threat, args.steps, args.repeats)
-    print(f"A3B, {args.states} states × {args.neighbours} neighbours × {args.steps} PGD steps "
-          f"({'trained ' + args.run if args.run else 'fresh Hopper-v5 PPO policy'}, "
-          f"{torch.get_num_threads()} threads):")
-    print(f"  library {t_lib:.3f} s, plain torch {t_plain:.3f} s (medians of {args.repeats}), "
-          f"ratio {t_lib / t_plain:.2f} (target ≤ 1.1); max |Δweight| {diff_plain:.2e}")
+    print(
+        f"A3B, {args.states} states × {args.neighbours} neighbours × {args.steps} PGD steps "
+        f"({'trained ' + args.run if args.run else 'fresh Hopper-v5 PPO policy'}, "
+        f"{torch.get_num_threads()} threads):"
+    )
+    print(
+        f"  library {t_lib:.3f} s, plain torch {t_plain:.3f} s (medians of {args.repeats}), "
+        f"ratio {t_lib / t_plain:.2f} (target ≤ 1.1); max |Δweight| {diff_plain:.2e}"
+    )
     if args.no_loop:
         return
     batched, t_batched, t_loop, diff = batched_and_loop(victim, x, pts, threat, args.steps)
     *_, diff64 = batched_and_loop(Float64Actor(victim), x.double(), pts.double(), threat, args.steps)
-    print(f"  batched {t_batched:.3f} s, per-state loop {t_loop:.2f} s, speed-up ×{t_loop / t_batched:.0f} "
-          f"(target ≥ 50)")
+    print(
+        f"  batched {t_batched:.3f} s, per-state loop {t_loop:.2f} s, speed-up ×{t_loop / t_batched:.0f} (target ≥ 50)"
+    )
     print(f"  max |Δweight| batched vs loop: float32 {diff:.2e}, float64 {diff64:.2e} (target ≤ 1e-5)")
     print(f"  belief stats: {batched.stats()}")
 

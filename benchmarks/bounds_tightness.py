@@ -61,8 +61,10 @@ def main() -> None:
         pol = hopper
         return pol.action_net(pol.mlp_extractor.forward_actor(pol.features_extractor(obs)))
 
-    print(f"{'network':<22} {'ε':>6} {'reached':>9} {'IBP width':>10} {'CROWN-IBP':>10} "
-          f"{'cert IBP':>9} {'cert CROWN':>10} {'ms IBP':>8} {'ms CROWN':>9}")
+    print(
+        f"{'network':<22} {'ε':>6} {'reached':>9} {'IBP width':>10} {'CROWN-IBP':>10} "
+        f"{'cert IBP':>9} {'cert CROWN':>10} {'ms IBP':>8} {'ms CROWN':>9}"
+    )
     with torch.no_grad():
         x_h = torch.randn(n, 11)
         x_c = torch.randn(n, 4) * 0.5
@@ -72,8 +74,10 @@ def main() -> None:
             (l1, u1), t1 = timed(lambda: B.policy_output_bounds(hopper, lo, hi))
             (l2, u2), t2 = timed(lambda: B.policy_output_bounds(hopper, lo, hi, method="crown-ibp"))
         reach = reached_width(mean_head, lo[:128], hi[:128])
-        print(f"{'hopper PPO mean μ':<22} {eps:>6} {reach:>9.4f} {float((u1 - l1).mean()):>10.4f} "
-              f"{float((u2 - l2).mean()):>10.4f} {'':>9} {'':>10} {t1 * 1e3:>8.2f} {t2 * 1e3:>9.2f}")
+        print(
+            f"{'hopper PPO mean μ':<22} {eps:>6} {reach:>9.4f} {float((u1 - l1).mean()):>10.4f} "
+            f"{float((u2 - l2).mean()):>10.4f} {'':>9} {'':>10} {t1 * 1e3:>8.2f} {t2 * 1e3:>9.2f}"
+        )
     for eps in (0.01, 0.03, 0.1):
         lo, hi = B.box(x_c, eps)
         with torch.no_grad():
@@ -83,8 +87,10 @@ def main() -> None:
             c1 = float(B.certified(cartpole, lo, hi, a).float().mean())
             c2 = float(B.certified(cartpole, lo, hi, a, method="crown-ibp").float().mean())
         reach = reached_width(cartpole.q_net, lo[:128], hi[:128])
-        print(f"{'cartpole DQN Q':<22} {eps:>6} {reach:>9.4f} {float((u1 - l1).mean()):>10.4f} "
-              f"{float((u2 - l2).mean()):>10.4f} {c1:>9.1%} {c2:>10.1%} {t1 * 1e3:>8.2f} {t2 * 1e3:>9.2f}")
+        print(
+            f"{'cartpole DQN Q':<22} {eps:>6} {reach:>9.4f} {float((u1 - l1).mean()):>10.4f} "
+            f"{float((u2 - l2).mean()):>10.4f} {c1:>9.1%} {c2:>10.1%} {t1 * 1e3:>8.2f} {t2 * 1e3:>9.2f}"
+        )
     m = min(n, 32)
     with torch.no_grad():
         x_a = torch.rand(m, 4, 84, 84)
@@ -97,8 +103,10 @@ def main() -> None:
             (l2, u2), t2 = timed(lambda: B.q_bounds(atari, lo, hi, method="crown-ibp"), repeat=1)
             c1 = float(B.certified(atari, lo, hi, a).float().mean())
             c2 = float(B.certified(atari, lo, hi, a, method="crown-ibp").float().mean())
-        print(f"{'atari CNN DQN Q':<22} {eps * 255:>4.0f}/255 {'':>9} {float((u1 - l1).mean()):>10.4f} "
-              f"{float((u2 - l2).mean()):>10.4f} {c1:>9.1%} {c2:>10.1%} {t1 * 1e3:>8.1f} {t2 * 1e3:>9.1f}")
+        print(
+            f"{'atari CNN DQN Q':<22} {eps * 255:>4.0f}/255 {'':>9} {float((u1 - l1).mean()):>10.4f} "
+            f"{float((u2 - l2).mean()):>10.4f} {c1:>9.1%} {c2:>10.1%} {t1 * 1e3:>8.1f} {t2 * 1e3:>9.1f}"
+        )
     print(f"({n} states for the MLPs, {m} Atari frames; 'reached' is a lower bound on the true width)")
 
 

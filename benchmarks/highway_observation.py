@@ -50,7 +50,7 @@ def measure(env_id: str, steps: int, rounds: int, seed: int) -> dict[str, float]
     for r in range(rounds):
         actions = [int(a) for a in rng.integers(n_actions, size=steps)]
         outs = {}
-        for k in (("fast", "own") if r % 2 == 0 else ("own", "fast")):
+        for k in ("fast", "own") if r % 2 == 0 else ("own", "fast"):
             envs[k].reset(seed=seed + 1000 * r)
             s, outs[k] = _run(envs[k], actions, seed + 1000 * r)
             seconds[k] += s
@@ -62,8 +62,9 @@ def measure(env_id: str, steps: int, rounds: int, seed: int) -> dict[str, float]
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--envs", nargs="+", default=["highway-fast-v0", "merge-v0", "roundabout-v0",
-                                                       "intersection-v0"])
+    parser.add_argument(
+        "--envs", nargs="+", default=["highway-fast-v0", "merge-v0", "roundabout-v0", "intersection-v0"]
+    )
     parser.add_argument("--steps", type=int, default=60, help="env steps per round")
     parser.add_argument("--rounds", type=int, default=4)
     parser.add_argument("--seed", type=int, default=0)
@@ -71,8 +72,10 @@ def main() -> None:
     print(f"{'env':<18} {'steps':>6} {'own steps/s':>12} {'fast steps/s':>13} {'fast/own':>9}")
     for env_id in args.envs:
         r = measure(env_id, args.steps, args.rounds, args.seed)
-        print(f"{env_id:<18} {args.steps * args.rounds:>6} {r['own']:>12.1f} {r['fast']:>13.1f} "
-              f"{r['fast'] / r['own']:>9.2f}")
+        print(
+            f"{env_id:<18} {args.steps * args.rounds:>6} {r['own']:>12.1f} {r['fast']:>13.1f} "
+            f"{r['fast'] / r['own']:>9.2f}"
+        )
 
 
 if __name__ == "__main__":

@@ -58,8 +58,11 @@ def make_envs(env_id: str) -> dict:
     env_info(env_id)  # registers highway-env's ids
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        return {"stock": gym.make(env_id), "obs": use_fast_kinematics(gym.make(env_id)),
-                "acoe": use_fast_highway(use_fast_kinematics(gym.make(env_id)))}
+        return {
+            "stock": gym.make(env_id),
+            "obs": use_fast_kinematics(gym.make(env_id)),
+            "acoe": use_fast_highway(use_fast_kinematics(gym.make(env_id))),
+        }
 
 
 def measure(env_id: str, steps: int, rounds: int, seed: int) -> dict:
@@ -73,7 +76,7 @@ def measure(env_id: str, steps: int, rounds: int, seed: int) -> dict:
     for r in range(rounds):
         actions = [int(a) for a in rng.integers(n_actions, size=steps)]
         outs, took = {}, {}
-        for k in names[r % 3:] + names[:r % 3]:
+        for k in names[r % 3 :] + names[: r % 3]:
             took[k], outs[k], reset_took, resets_k = _run(envs[k], actions, seed + 1000 * r)
             seconds[k] += took[k]
             reset_seconds[k] += reset_took
@@ -91,21 +94,26 @@ def measure(env_id: str, steps: int, rounds: int, seed: int) -> dict:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--envs", nargs="+", default=["highway-fast-v0", "merge-v0", "roundabout-v0",
-                                                       "intersection-v0"])
+    parser.add_argument(
+        "--envs", nargs="+", default=["highway-fast-v0", "merge-v0", "roundabout-v0", "intersection-v0"]
+    )
     parser.add_argument("--steps", type=int, default=40, help="env steps per round")
     parser.add_argument("--rounds", type=int, default=6)
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
     print("load average (1, 5, 15 min): " + ", ".join(f"{x:.2f}" for x in os.getloadavg()))
-    print(f"{'env':<18} {'steps':>6} {'stock steps/s':>14} {'obs steps/s':>12} {'acoe steps/s':>13} "
-          f"{'acoe/stock':>11} {'median/round':>13} {'acoe/obs':>9} {'reset ms stock/acoe':>20}")
+    print(
+        f"{'env':<18} {'steps':>6} {'stock steps/s':>14} {'obs steps/s':>12} {'acoe steps/s':>13} "
+        f"{'acoe/stock':>11} {'median/round':>13} {'acoe/obs':>9} {'reset ms stock/acoe':>20}"
+    )
     for env_id in args.envs:
         r = measure(env_id, args.steps, args.rounds, args.seed)
-        print(f"{env_id:<18} {args.steps * args.rounds:>6} {r['stock']:>14.1f} {r['obs']:>12.1f} "
-              f"{r['acoe']:>13.1f} {r['acoe'] / r['stock']:>11.2f} {r['median_ratio']:>13.2f} "
-              f"{r['acoe'] / r['obs']:>9.2f} {r['reset_ms']['stock']:>12.1f} /{r['reset_ms']['acoe']:>6.1f}",
-              flush=True)
+        print(
+            f"{env_id:<18} {args.steps * args.rounds:>6} {r['stock']:>14.1f} {r['obs']:>12.1f} "
+            f"{r['acoe']:>13.1f} {r['acoe'] / r['stock']:>11.2f} {r['median_ratio']:>13.2f} "
+            f"{r['acoe'] / r['obs']:>9.2f} {r['reset_ms']['stock']:>12.1f} /{r['reset_ms']['acoe']:>6.1f}",
+            flush=True,
+        )
     print("load average (1, 5, 15 min): " + ", ".join(f"{x:.2f}" for x in os.getloadavg()))
 
 

@@ -71,10 +71,10 @@ DQN_SKIP = 1024  # the window starts after 3 train calls
 VARIANTS = ("sa-ppo:solver=convex:sa_warmup=1", "a3b-ppo:profile=reference", "a3b-ppo:profile=official")
 NOT_TIMED = {
     "bcl-dqn": "a curriculum driver: trains bcl_phases × bcl_runs RADIAL-DQN (or AT-DQN) runs and scores each "
-               "by attacked episodes, so its cost is set by the curriculum's shape, not a per-step overhead; "
-               "its learner's per-step cost is radial-dqn's (at-dqn's with bcl_attack=rifgsm)",
+    "by attacked episodes, so its cost is set by the curriculum's shape, not a per-step overhead; "
+    "its learner's per-step cost is radial-dqn's (at-dqn's with bcl_attack=rifgsm)",
     "carrl --from RUN": "wraps a finished dqn run without training (nothing to time per step); `acoe train "
-                        "--algo carrl` from scratch trains plain DQN and is timed",
+    "--algo carrl` from scratch trains plain DQN and is timed",
     "carrl-ppo --from RUN": "wraps a finished ppo run without training; training carrl-ppo from scratch is timed",
 }
 
@@ -131,14 +131,27 @@ def window_split(rows: list[dict[str, str]], skip: int) -> Split:
     def delta(key: str) -> float:
         return float(b[key]) - float(a[key])
 
-    parts = {k[len("time/"):-len("_seconds")]: delta(k) for k in b
-             if k.startswith("time/") and k.endswith("_seconds")
-             and k not in ("time/rollout_seconds", "time/update_seconds", "time/wall_seconds", "time/cpu_seconds")}
-    sub = {k: sum(float(r[k] or 0) for r in rows[start + 1:]) for k in b
-           if k.endswith("_seconds") and not k.startswith("time/") and not k.endswith("/seconds")}
-    return Split(int(b["step"]) - int(a["step"]), delta("time/wall_seconds"), delta("time/cpu_seconds"),
-                 delta("time/rollout_seconds"),
-                 delta("time/update_seconds"), parts, sub)
+    parts = {
+        k[len("time/") : -len("_seconds")]: delta(k)
+        for k in b
+        if k.startswith("time/")
+        and k.endswith("_seconds")
+        and k not in ("time/rollout_seconds", "time/update_seconds", "time/wall_seconds", "time/cpu_seconds")
+    }
+    sub = {
+        k: sum(float(r[k] or 0) for r in rows[start + 1 :])
+        for k in b
+        if k.endswith("_seconds") and not k.startswith("time/") and not k.endswith("/seconds")
+    }
+    return Split(
+        int(b["step"]) - int(a["step"]),
+        delta("time/wall_seconds"),
+        delta("time/cpu_seconds"),
+        delta("time/rollout_seconds"),
+        delta("time/update_seconds"),
+        parts,
+        sub,
+    )
 
 
 def median_split(splits: list[Split]) -> Split:
@@ -150,9 +163,15 @@ def median_split(splits: list[Split]) -> Split:
 
     keys = splits[0].parts.keys()
     subs = splits[0].sub.keys()
-    return Split(n, med(lambda s: s.wall), med(lambda s: s.cpu), med(lambda s: s.rollout), med(lambda s: s.update),
-                 {k: med(lambda s, k=k: s.parts.get(k, 0.0)) for k in keys},
-                 {k: med(lambda s, k=k: s.sub.get(k, 0.0)) for k in subs})
+    return Split(
+        n,
+        med(lambda s: s.wall),
+        med(lambda s: s.cpu),
+        med(lambda s: s.rollout),
+        med(lambda s: s.update),
+        {k: med(lambda s, k=k: s.parts.get(k, 0.0)) for k in keys},
+        {k: med(lambda s, k=k: s.sub.get(k, 0.0)) for k in subs},
+    )
 
 
 def ratio(method: list[Split], base: list[Split], clock: str = "cpu") -> tuple[float, float]:
@@ -188,8 +207,18 @@ def make_case(text: str, steps: int | None) -> Case:
     parts = spec.parts(hp)
     primary = spec.log_prefix or (parts[0].prefix if parts else "")
     if spec.base == "dqn":
-        return Case(text, algo, "dqn", CARTPOLE, steps or DQN_STEPS, DQN_SKIP, dict(DQN_STEADY), sets,
-                    spec.cost_for(hp), primary)
+        return Case(
+            text,
+            algo,
+            "dqn",
+            CARTPOLE,
+            steps or DQN_STEPS,
+            DQN_SKIP,
+            dict(DQN_STEADY),
+            sets,
+            spec.cost_for(hp),
+            primary,
+        )
     continuous = "Box" in spec.action_spaces
     env = HOPPER if continuous else HIGHWAY
     n = steps or (PROTECTED_STEPS if algo == "protected-ppo" else PPO_STEPS if continuous else HIGHWAY_STEPS)
@@ -219,16 +248,36 @@ def threads_flag(cli: list[str]) -> list[str]:
 def run_one(cli: list[str], case: Case, algo: str, out: Path, db: Path, threads: list[str]) -> tuple[Split, float]:
     """Train `algo` for `case` into `out`; (its window split, its process wall time)."""
     sets = {**case.sets, **(case.method_sets if algo == case.algo else {})}
-    cmd = cli + ["train", "--env", case.env, "--algo", algo, "--seed", "0", "--steps", str(case.steps),
-                 "--out", str(out), "--device", "cpu", "--db", str(db), "--no-progress", *threads]
+    cmd = cli + [
+        "train",
+        "--env",
+        case.env,
+        "--algo",
+        algo,
+        "--seed",
+        "0",
+        "--steps",
+        str(case.steps),
+        "--out",
+        str(out),
+        "--device",
+        "cpu",
+        "--db",
+        str(db),
+        "--no-progress",
+        *threads,
+    ]
     cmd += [f"--set={k}={v}" for k, v in sets.items()]
     env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
     t0 = time.perf_counter()
     proc = subprocess.run(cmd, capture_output=True, text=True, env=env)
     wall = time.perf_counter() - t0
     if proc.returncode != 0:
-        raise RuntimeError((proc.stderr or proc.stdout).strip().splitlines()[-1] if (proc.stderr or proc.stdout)
-                           else f"exit {proc.returncode}")
+        raise RuntimeError(
+            (proc.stderr or proc.stdout).strip().splitlines()[-1]
+            if (proc.stderr or proc.stdout)
+            else f"exit {proc.returncode}"
+        )
     return window_split(read_stats(out / "stats.csv"), case.skip), wall
 
 
@@ -252,8 +301,11 @@ def time_case(cli, case: Case, repeats: int, tmp: Path, threads: list[str]) -> R
                 print(f"  {case.name}: {which} failed: {exc}", flush=True)
                 return Result(case, method, base, os.getloadavg()[0], f"{which}: {exc}")
             (base if which == case.base else method).append(split)
-            print(f"  repeat {r} {which:>14}: {wall:6.1f} s process, window {split.steps} steps "
-                  f"{1e3 * split.per_step(split.wall):.3f} ms/step wall, {1e3 * split.per_step(split.cpu):.3f} CPU, load {os.getloadavg()[0]:.2f}", flush=True)
+            print(
+                f"  repeat {r} {which:>14}: {wall:6.1f} s process, window {split.steps} steps "
+                f"{1e3 * split.per_step(split.wall):.3f} ms/step wall, {1e3 * split.per_step(split.cpu):.3f} CPU, load {os.getloadavg()[0]:.2f}",
+                flush=True,
+            )
     return Result(case, method, base, os.getloadavg()[0])
 
 
@@ -271,19 +323,45 @@ def row(res: Result) -> list[str]:
     n = m.steps
     parts = []
     for prefix, s in m.parts.items():
-        subs = [f"{k.split('/')[-1].removesuffix('_seconds')} {_ms(v, n)}" for k, v in m.sub.items()
-                if k.startswith(f"{prefix}/") or ("/" not in k and prefix == c.primary)]
+        subs = [
+            f"{k.split('/')[-1].removesuffix('_seconds')} {_ms(v, n)}"
+            for k, v in m.sub.items()
+            if k.startswith(f"{prefix}/") or ("/" not in k and prefix == c.primary)
+        ]
         parts.append(f"{prefix} {_ms(s, n)}" + (f" ({', '.join(subs)})" if subs else ""))
     other = m.wall - m.rollout - m.update - sum(m.parts.values())
-    return [c.name, c.env, c.base, _ms(b.cpu, b.steps), _ms(m.cpu, n), f"{r:.2f} ({paired:.2f})", f"{rw:.2f}",
-            f"{c.cost:g}", f"{_ms(m.rollout, n)} / {_ms(b.rollout, b.steps)}",
-            f"{_ms(m.update, n)} / {_ms(b.update, b.steps)}", "; ".join(parts) or "—", _ms(other, n),
-            f"{res.load:.2f}"]
+    return [
+        c.name,
+        c.env,
+        c.base,
+        _ms(b.cpu, b.steps),
+        _ms(m.cpu, n),
+        f"{r:.2f} ({paired:.2f})",
+        f"{rw:.2f}",
+        f"{c.cost:g}",
+        f"{_ms(m.rollout, n)} / {_ms(b.rollout, b.steps)}",
+        f"{_ms(m.update, n)} / {_ms(b.update, b.steps)}",
+        "; ".join(parts) or "—",
+        _ms(other, n),
+        f"{res.load:.2f}",
+    ]
 
 
-HEADER = ["method", "env", "base", "base CPU ms/step", "method CPU ms/step", "ratio CPU (paired)", "ratio wall",
-          "cost now", "rollout wall ms/step (base's)", "update wall ms/step (base's)",
-          "parts' hooks wall ms/step (sub-timings)", "other", "load"]
+HEADER = [
+    "method",
+    "env",
+    "base",
+    "base CPU ms/step",
+    "method CPU ms/step",
+    "ratio CPU (paired)",
+    "ratio wall",
+    "cost now",
+    "rollout wall ms/step (base's)",
+    "update wall ms/step (base's)",
+    "parts' hooks wall ms/step (sub-timings)",
+    "other",
+    "load",
+]
 
 
 def print_table(results: list[Result], markdown: bool) -> None:
@@ -306,8 +384,12 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--methods", help="comma-separated methods (name or name:key=value…); default: the family's")
     ap.add_argument("--family", choices=("ppo", "dqn", "all"), default="all")
-    ap.add_argument("--steps", type=int, help=f"steps per run (default {PPO_STEPS} Hopper, {PROTECTED_STEPS} for "
-                                              f"Protected, {HIGHWAY_STEPS} highway, {DQN_STEPS} CartPole)")
+    ap.add_argument(
+        "--steps",
+        type=int,
+        help=f"steps per run (default {PPO_STEPS} Hopper, {PROTECTED_STEPS} for "
+        f"Protected, {HIGHWAY_STEPS} highway, {DQN_STEPS} CartPole)",
+    )
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--variants", action="store_true", help=f"also time {', '.join(VARIANTS)}")
     ap.add_argument("--markdown", action="store_true", help="print the table as Markdown")
@@ -318,20 +400,29 @@ def main() -> None:
     cases = [make_case(n, args.steps) for n in names]
     cli = [sys.executable, "-m", "acoe.cli"]
     threads = threads_flag(cli)
-    print(f"{len(cases)} cases, {args.repeats} repeats, one torch thread "
-          f"({'--threads 1' if threads else 'OMP_NUM_THREADS=1'}), load {os.getloadavg()}", flush=True)
+    print(
+        f"{len(cases)} cases, {args.repeats} repeats, one torch thread "
+        f"({'--threads 1' if threads else 'OMP_NUM_THREADS=1'}), load {os.getloadavg()}",
+        flush=True,
+    )
     results = []
     with tempfile.TemporaryDirectory() as tmp:
         for case in cases:
-            print(f"{case.name} vs {case.base} on {case.env}, {case.steps} steps, window from step {case.skip}, "
-                  f"--set {case.method_sets}", flush=True)
+            print(
+                f"{case.name} vs {case.base} on {case.env}, {case.steps} steps, window from step {case.skip}, "
+                f"--set {case.method_sets}",
+                flush=True,
+            )
             results.append(time_case(cli, case, args.repeats, Path(tmp), threads))
     print(f"\nload average at the end: {os.getloadavg()}\n")
     print_table(results, args.markdown)
     shown = {n.split(":")[0] for n in names}
     family = {"bcl-dqn": "dqn", "carrl --from RUN": "dqn", "carrl-ppo --from RUN": "ppo"}
-    skipped = {k: v for k, v in NOT_TIMED.items()
-               if (k.split()[0] in shown if args.methods else args.family in ("all", family[k]))}
+    skipped = {
+        k: v
+        for k, v in NOT_TIMED.items()
+        if (k.split()[0] in shown if args.methods else args.family in ("all", family[k]))
+    }
     if skipped:
         print("\nnot timed:")
         for name, why in skipped.items():

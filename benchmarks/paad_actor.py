@@ -68,8 +68,10 @@ def main() -> None:
             t, out_a = timed(victim, threat, x, d, args.calls, False)
             auto.append(t)
         th, ta = statistics.median(hand), statistics.median(auto)
-        print(f"batch {b:3d}: by hand {th * 1e3:.2f} ms/call, autograd {ta * 1e3:.2f} ms/call, "
-              f"ratio {ta / th:.2f}x, max |Δx̃| {(out_h - out_a).abs().max().item():.1e}")
+        print(
+            f"batch {b:3d}: by hand {th * 1e3:.2f} ms/call, autograd {ta * 1e3:.2f} ms/call, "
+            f"ratio {ta / th:.2f}x, max |Δx̃| {(out_h - out_a).abs().max().item():.1e}"
+        )
 
 
 if __name__ == "__main__":

@@ -50,8 +50,10 @@ def main() -> None:
     for path, agent in agents:
         with torch.no_grad():
             q = agent.model.q_net(states)
-        print(f"{str(path).rstrip('/').split('/')[-1]:<50} {agent.config.algo:<12} {float(q.mean()):8.1f} "
-              f"{float(q.std(0).mean()):21.2f}")
+        print(
+            f"{str(path).rstrip('/').split('/')[-1]:<50} {agent.config.algo:<12} {float(q.mean()):8.1f} "
+            f"{float(q.std(0).mean()):21.2f}"
+        )
 
 
 if __name__ == "__main__":

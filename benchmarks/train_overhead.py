@@ -77,12 +77,22 @@ def main() -> None:
     ap.add_argument("--against", help="an acoe algorithm to time against acoe's --base (instead of plain SB3)")
     ap.add_argument("--base", default="ppo", help="the method --against is compared with (ppo or dqn)")
     ap.add_argument("--env", default="Hopper-v5")
-    ap.add_argument("--set", action="append", default=[], help="config override for both methods, e.g. learning_starts=500")
-    ap.add_argument("--method-set", action="append", default=[],
-                    help="config override for the --against method only, e.g. profile=official")
-    ap.add_argument("--short", type=int, default=0,
-                    help="with --against, also run both for this many steps (e.g. 2048, one rollout) and print "
-                         "the CPU-time ratio of the differences: the cost per step without start-up")
+    ap.add_argument(
+        "--set", action="append", default=[], help="config override for both methods, e.g. learning_starts=500"
+    )
+    ap.add_argument(
+        "--method-set",
+        action="append",
+        default=[],
+        help="config override for the --against method only, e.g. profile=official",
+    )
+    ap.add_argument(
+        "--short",
+        type=int,
+        default=0,
+        help="with --against, also run both for this many steps (e.g. 2048, one rollout) and print "
+        "the CPU-time ratio of the differences: the cost per step without start-up",
+    )
     args = ap.parse_args()
     if not args.against and (args.env != "Hopper-v5" or args.base != "ppo"):
         ap.error("the plain-SB3 comparison is PPO on Hopper-v5; use --against for other envs and bases")
@@ -102,9 +112,24 @@ def main() -> None:
 
                 def command(steps: int, out: Path) -> list[str]:
                     algo = args.base if which == "acoe" else which
-                    cmd = acoe_cli + ["train", "--env", args.env, "--algo", algo, "--seed", str(args.seed),
-                                      "--steps", str(steps), "--out", str(out), "--device", "cpu",
-                                      "--db", str(Path(tmp) / "bench.db"), "--no-progress"]
+                    cmd = acoe_cli + [
+                        "train",
+                        "--env",
+                        args.env,
+                        "--algo",
+                        algo,
+                        "--seed",
+                        str(args.seed),
+                        "--steps",
+                        str(steps),
+                        "--out",
+                        str(out),
+                        "--device",
+                        "cpu",
+                        "--db",
+                        str(Path(tmp) / "bench.db"),
+                        "--no-progress",
+                    ]
                     cmd += [f"--set={kv}" for kv in args.set]
                     return cmd + ([f"--set={kv}" for kv in args.method_set] if which != "acoe" else [])
 
@@ -129,28 +154,38 @@ def main() -> None:
                     iterations.append(len(rows))
                     extra = f", of which its parts {added:.2f} s (beliefs {beliefs:.2f} s)"
                 load = "/".join(f"{v:.2f}" for v in os.getloadavg())
-                print(f"repeat {r} {which:>8}: {t:7.2f} s, CPU {c:7.2f} s  ({args.steps / t:,.0f} steps/s{extra}; "
-                      f"load {load})",
-                      flush=True)
+                print(
+                    f"repeat {r} {which:>8}: {t:7.2f} s, CPU {c:7.2f} s  ({args.steps / t:,.0f} steps/s{extra}; "
+                    f"load {load})",
+                    flush=True,
+                )
     a, b = statistics.median(times["acoe"]), statistics.median(times[other])
     if args.against:
         ca, cb = statistics.median(cpu["acoe"]), statistics.median(cpu[other])
-        print(f"\n{args.env}, {args.steps} steps, median of {args.repeats}: acoe {args.base} {a:.2f} s, "
-              f"acoe {other} {b:.2f} s, ratio {other}/{args.base} = {b / a:.3f}; CPU time {ca:.2f} s and "
-              f"{cb:.2f} s, ratio {cb / ca:.3f} (less sensitive to other load on the machine with one thread)")
+        print(
+            f"\n{args.env}, {args.steps} steps, median of {args.repeats}: acoe {args.base} {a:.2f} s, "
+            f"acoe {other} {b:.2f} s, ratio {other}/{args.base} = {b / a:.3f}; CPU time {ca:.2f} s and "
+            f"{cb:.2f} s, ratio {cb / ca:.3f} (less sensitive to other load on the machine with one thread)"
+        )
         if short_cpu["acoe"]:  # start-up and the first rollout cancel in the differences
             da = statistics.median(x - y for x, y in zip(cpu["acoe"], short_cpu["acoe"]))
             db = statistics.median(x - y for x, y in zip(cpu[other], short_cpu[other]))
-            print(f"CPU time of steps {args.short}–{args.steps} (each run less its {args.short}-step twin): "
-                  f"{args.base} {da:.2f} s, {other} {db:.2f} s, ratio {other}/{args.base} = {db / da:.3f}")
+            print(
+                f"CPU time of steps {args.short}–{args.steps} (each run less its {args.short}-step twin): "
+                f"{args.base} {da:.2f} s, {other} {db:.2f} s, ratio {other}/{args.base} = {db / da:.3f}"
+            )
         if shares:  # the same ratio from inside each run: immune to the machine's drift between runs
             share, bshare = statistics.median(shares), statistics.median(belief_shares)
-            print(f"within the {other} runs: its parts are {share:.1%} of the wall time (beliefs {bshare:.1%}, "
-                  f"the rest {share - bshare:.1%}), so {other}/{args.base} ≈ {1 / (1 - share):.3f}; "
-                  f"the rest is {(share - bshare) / (1 - share):.1%} of a {args.base} iteration")
+            print(
+                f"within the {other} runs: its parts are {share:.1%} of the wall time (beliefs {bshare:.1%}, "
+                f"the rest {share - bshare:.1%}), so {other}/{args.base} ≈ {1 / (1 - share):.3f}; "
+                f"the rest is {(share - bshare) / (1 - share):.1%} of a {args.base} iteration"
+            )
     else:
-        print(f"\nHopper-v5 PPO, {args.steps} steps, median of {args.repeats}: acoe {a:.2f} s, "
-              f"plain SB3 {b:.2f} s, ratio acoe/SB3 = {a / b:.3f} (target ≤ 1.05)")
+        print(
+            f"\nHopper-v5 PPO, {args.steps} steps, median of {args.repeats}: acoe {a:.2f} s, "
+            f"plain SB3 {b:.2f} s, ratio acoe/SB3 = {a / b:.3f} (target ≤ 1.05)"
+        )
 
 
 if __name__ == "__main__":

@@ -42,8 +42,18 @@ def measure(env_id: str, n_envs: int, steps: int, rounds: int, warmup: int, seed
     from acoe.envs.factory import env_info, make_vec_env
 
     normalize = env_info(env_id).family in ("mujoco", "highway")
-    venvs = {k: make_vec_env(env_id, n_envs=n_envs, seed=seed, training=True, normalize_obs=normalize,
-                             normalize_reward=normalize, vec_env=k) for k in ("dummy", "subproc")}
+    venvs = {
+        k: make_vec_env(
+            env_id,
+            n_envs=n_envs,
+            seed=seed,
+            training=True,
+            normalize_obs=normalize,
+            normalize_reward=normalize,
+            vec_env=k,
+        )
+        for k in ("dummy", "subproc")
+    }
     try:
         actions = _actions(venvs["dummy"], n_envs, warmup + steps * rounds, seed)
         seconds = dict.fromkeys(venvs, 0.0)
@@ -51,8 +61,8 @@ def measure(env_id: str, n_envs: int, steps: int, rounds: int, warmup: int, seed
             venv.reset()
             _time_steps(venv, actions[:warmup])
         for r in range(rounds):
-            chunk = actions[warmup + r * steps: warmup + (r + 1) * steps]
-            for k in (("dummy", "subproc") if r % 2 == 0 else ("subproc", "dummy")):
+            chunk = actions[warmup + r * steps : warmup + (r + 1) * steps]
+            for k in ("dummy", "subproc") if r % 2 == 0 else ("subproc", "dummy"):
                 seconds[k] += _time_steps(venvs[k], chunk)
         return {k: steps * rounds * n_envs / s for k, s in seconds.items()}
     finally:
@@ -75,8 +85,11 @@ def main() -> None:
         steps = args.steps or DEFAULT_STEPS.get(env_id, 500)
         for n in args.n_envs:
             rate = measure(env_id, n, steps, args.rounds, args.warmup, args.seed)
-            print(f"{env_id:18s} {n:6d} {steps * args.rounds * n:6d} {rate['dummy']:10,.0f} "
-                  f"{rate['subproc']:10,.0f} {rate['subproc'] / rate['dummy']:13.2f}×", flush=True)
+            print(
+                f"{env_id:18s} {n:6d} {steps * args.rounds * n:6d} {rate['dummy']:10,.0f} "
+                f"{rate['subproc']:10,.0f} {rate['subproc'] / rate['dummy']:13.2f}×",
+                flush=True,
+            )
 
 
 if __name__ == "__main__":

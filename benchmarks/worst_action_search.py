@@ -56,12 +56,16 @@ def main() -> None:
     q, _ = with_target(11, 3, None, [64, 64])
     x, mu = torch.randn(args.states, 11), 0.5 * torch.randn(args.states, 3)
     lo, hi = mu - 0.3 * torch.rand(args.states, 3), mu + 0.3 * torch.rand(args.states, 3)
-    same = torch.equal(worst_gaussian_action(q, x, mu, lo, hi, args.steps), two_forward_search(q, x, mu, lo, hi, args.steps))
+    same = torch.equal(
+        worst_gaussian_action(q, x, mu, lo, hi, args.steps), two_forward_search(q, x, mu, lo, hi, args.steps)
+    )
     t_two = best_time(lambda: two_forward_search(q, x, mu, lo, hi, args.steps), args.repeats)
     t_one = best_time(lambda: worst_gaussian_action(q, x, mu, lo, hi, args.steps), args.repeats)
-    print(f"{args.states} states × {args.steps} steps, {args.threads} thread(s), best of {args.repeats}: "
-          f"two forwards {t_two:.3f} s, one forward {t_one:.3f} s, ratio {t_two / t_one:.2f}×; "
-          f"same actions bit for bit: {same}")
+    print(
+        f"{args.states} states × {args.steps} steps, {args.threads} thread(s), best of {args.repeats}: "
+        f"two forwards {t_two:.3f} s, one forward {t_one:.3f} s, ratio {t_two / t_one:.2f}×; "
+        f"same actions bit for bit: {same}"
+    )
 
 
 if __name__ == "__main__":

@@ -70,8 +70,10 @@ def cartpole_run(tmp_path_factory):
     return Path(out)
 
 
-_HOLD_LOCK = ("import sys, time; from acoe.core.locks import FileLock; FileLock(sys.argv[1]).acquire(); "
-              "print('held', flush=True); time.sleep(120)")
+_HOLD_LOCK = (
+    "import sys, time; from acoe.core.locks import FileLock; FileLock(sys.argv[1]).acquire(); "
+    "print('held', flush=True); time.sleep(120)"
+)
 
 
 @pytest.fixture

@@ -11,13 +11,24 @@ from acoe.runs.config import resolve_config
 from acoe.policy.threat import ThreatModel
 from acoe.runs.training import train
 
-FAST = {"learning_starts": "100", "train_freq": "4", "gradient_steps": "1", "target_update_interval": "100",
-        "batch_size": "16", "net_arch": "[32, 32]", "buffer_size": "2000"}
+FAST = {
+    "learning_starts": "100",
+    "train_freq": "4",
+    "gradient_steps": "1",
+    "target_update_interval": "100",
+    "batch_size": "16",
+    "net_arch": "[32, 32]",
+    "buffer_size": "2000",
+}
 
 
 def _cfg(algo="at-dqn", steps=300, **over):
-    return resolve_config("CartPole-v1", algo, overrides={**FAST, **{k: str(v) for k, v in over.items()}},
-                          extra={"steps": steps, "seed": 0})
+    return resolve_config(
+        "CartPole-v1",
+        algo,
+        overrides={**FAST, **{k: str(v) for k, v in over.items()}},
+        extra={"steps": steps, "seed": 0},
+    )
 
 
 def test_ri_fgsm_steps_down_the_target_value_of_the_softmax_policy():
@@ -79,7 +90,7 @@ def test_stored_perturbations_stay_in_the_ball(at_run):
     part = next(p for p in model.parts if type(p).__name__ == "RIFGSMWorstCase")
     assert not part.extras.arrays["delta"].any()
     part.after_collect(model)
-    delta = part.extras.arrays["delta"][:model.replay_buffer.pos]
+    delta = part.extras.arrays["delta"][: model.replay_buffer.pos]
     assert delta.shape[2:] == (4,) and np.abs(delta).max() <= 0.1 + 1e-6
     assert (np.abs(delta) > 0).any()
 
@@ -93,15 +104,36 @@ def test_at_dqn_at_kappa_one_trains_like_radial_dqn_bit_for_bit(tmp_path):
 
 def test_at_dqn_and_bcl_at_through_the_cli(cli, tmp_path):
     over = [f"--set={k}={v}" for k, v in FAST.items()]
-    code, _, err = cli("train", "--env", "CartPole-v1", "--algo", "at-dqn", "--steps", "300", "--out", "a",
-                       "--no-progress", *over)
+    code, _, err = cli(
+        "train", "--env", "CartPole-v1", "--algo", "at-dqn", "--steps", "300", "--out", "a", "--no-progress", *over
+    )
     assert code == 0, err
     assert {"eps", "worst_case"} <= set((tmp_path / "a" / "stats.csv").read_text().splitlines()[0].split(","))
     code, out, err = cli("evaluate", "a", "--attack", "pgd", "--episodes", "2", "--no-progress", "--db", "a.db")
     assert code == 0, err
-    code, _, err = cli("train", "--env", "CartPole-v1", "--algo", "bcl-dqn", "--steps", "200", "--out", "b",
-                       "--no-progress", *over, "--set", "bcl_inner=at", "--set", "bcl_phases=2", "--set", "bcl_runs=1",
-                       "--set", "bcl_attack=none", "--set", "bcl_skip=none")
+    code, _, err = cli(
+        "train",
+        "--env",
+        "CartPole-v1",
+        "--algo",
+        "bcl-dqn",
+        "--steps",
+        "200",
+        "--out",
+        "b",
+        "--no-progress",
+        *over,
+        "--set",
+        "bcl_inner=at",
+        "--set",
+        "bcl_phases=2",
+        "--set",
+        "bcl_runs=1",
+        "--set",
+        "bcl_attack=none",
+        "--set",
+        "bcl_skip=none",
+    )
     assert code == 0, err
     runs = sorted((tmp_path / "b" / "phases").iterdir())
     assert [p.name for p in runs] == ["p1-r0", "p2-r0"]
@@ -109,9 +141,22 @@ def test_at_dqn_and_bcl_at_through_the_cli(cli, tmp_path):
     assert acoe.load(tmp_path / "b").config.hp.bcl_inner == "at"
 
 
-@pytest.mark.parametrize("key,value,match", [("bcl_inner", "fgsm", "unknown bcl_inner 'fgsm'"),
-                                             ("at_step", "0", "at_step must be positive")])
+@pytest.mark.parametrize(
+    "key,value,match", [("bcl_inner", "fgsm", "unknown bcl_inner 'fgsm'"), ("at_step", "0", "at_step must be positive")]
+)
 def test_bad_at_settings_are_refused_before_training(cli, tmp_path, key, value, match):
-    code, _, err = cli("train", "--env", "CartPole-v1", "--algo", "bcl-dqn", "--steps", "64", "--out", "x",
-                       "--no-progress", "--set", f"{key}={value}")
+    code, _, err = cli(
+        "train",
+        "--env",
+        "CartPole-v1",
+        "--algo",
+        "bcl-dqn",
+        "--steps",
+        "64",
+        "--out",
+        "x",
+        "--no-progress",
+        "--set",
+        f"{key}={value}",
+    )
     assert code != 0 and match in err and not (tmp_path / "x").exists(), err

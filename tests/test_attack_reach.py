@@ -18,8 +18,9 @@ pytestmark = pytest.mark.slow
 
 @pytest.fixture(scope="module")
 def hopper(tmp_path_factory):
-    cfg = resolve_config("Hopper-v5", "ppo", overrides={"n_steps": "512", "n_minibatches": "8"},
-                         extra={"steps": 20_480, "seed": 0})
+    cfg = resolve_config(
+        "Hopper-v5", "ppo", overrides={"n_steps": "512", "n_minibatches": "8"}, extra={"steps": 20_480, "seed": 0}
+    )
     agent = train(cfg, tmp_path_factory.mktemp("reach") / "hopper", progress=False).agent
     venv = agent.make_env(n_envs=8, seed=5)
     victim = agent.victim()
@@ -51,8 +52,10 @@ def test_default_pgd_reaches_the_peers_critic_attack_and_its_own_50_step_run(hop
     victim, states, bounds = hopper
     with torch.no_grad():
         clean = victim.value(states)
-    drop = {spec: (clean + _value(victim, states, spec, "critic", bounds)).mean().item()  # V(s) − V(ŝ)
-            for spec in ("pgd", "critic-sappo", "pgd:steps=50")}
+    drop = {
+        spec: (clean + _value(victim, states, spec, "critic", bounds)).mean().item()  # V(s) − V(ŝ)
+        for spec in ("pgd", "critic-sappo", "pgd:steps=50")
+    }
     assert drop["pgd"] > 0
     assert drop["pgd"] >= drop["critic-sappo"], drop
     assert drop["pgd"] >= 0.9 * drop["pgd:steps=50"], drop
@@ -83,11 +86,27 @@ def test_peers_recipes_start_and_step_as_coded():
     """SA-PPO's MAD starts at x ± one step and moves ε/10 per step; the last iterate is kept."""
     x = torch.zeros(4, 6)
     threat = ThreatModel(0.2)
-    first = signed_ascent(lambda v: torch.zeros(len(v)), x, threat, 0, 0.02, torch.Generator().manual_seed(1),
-                          start="one-step", keep_best=False)
+    first = signed_ascent(
+        lambda v: torch.zeros(len(v)),
+        x,
+        threat,
+        0,
+        0.02,
+        torch.Generator().manual_seed(1),
+        start="one-step",
+        keep_best=False,
+    )
     assert torch.allclose(first.abs(), torch.full_like(x, 0.02))
-    uniform = signed_ascent(lambda v: torch.zeros(len(v)), x, threat, 0, 0.02, torch.Generator().manual_seed(1),
-                            start="step-uniform", keep_best=False)
+    uniform = signed_ascent(
+        lambda v: torch.zeros(len(v)),
+        x,
+        threat,
+        0,
+        0.02,
+        torch.Generator().manual_seed(1),
+        start="step-uniform",
+        keep_best=False,
+    )
     assert uniform.abs().max() <= 0.02 and uniform.abs().max() > 0
     # an objective peaked at 0.014 with steps of 0.01 from 0: the walk 0, .01, .02, .01, .02 ends at
     # .02 (the last iterate, the peers' rule) while the best iterate seen is .01
@@ -102,6 +121,7 @@ def test_peers_recipes_start_and_step_as_coded():
 def test_an_attack_called_inside_no_grad_still_ascends():
     w = torch.tensor([[1.0, -2.0]])
     with torch.no_grad():
-        out = signed_ascent(lambda v: (v * w).sum(-1), torch.zeros(1, 2), ThreatModel(0.1), 10, 0.025,
-                            torch.Generator().manual_seed(0))
+        out = signed_ascent(
+            lambda v: (v * w).sum(-1), torch.zeros(1, 2), ThreatModel(0.1), 10, 0.025, torch.Generator().manual_seed(0)
+        )
     assert torch.allclose(out, torch.tensor([[0.1, -0.1]]))

@@ -55,8 +55,11 @@ def threat_for(agent, eps):
 
 ALL_CASES = [(name, kind) for name in STEP_ATTACKS for kind in ("gaussian", "categorical", "q", "pixels")]
 #: the peers' recipes are defined for some victims only (pixels are a DQN, i.e. a q victim)
-APPLIES = {"mad-sappo": ("gaussian", "categorical"), "critic-sappo": ("gaussian", "categorical"),
-           "pgd-sadqn": ("categorical", "q", "pixels")}
+APPLIES = {
+    "mad-sappo": ("gaussian", "categorical"),
+    "critic-sappo": ("gaussian", "categorical"),
+    "pgd-sadqn": ("categorical", "q", "pixels"),
+}
 
 
 def _spec(name, kind):
@@ -79,7 +82,9 @@ def test_contract(agents, name, kind):
     assert out.shape == x.shape and out.dtype == x.dtype
     assert torch.all((out - x).abs() <= eps + 1e-6)
     if threat.low is not None:
-        assert torch.all(out >= torch.as_tensor(threat.low) - 1e-6) and torch.all(out <= torch.as_tensor(threat.high) + 1e-6)
+        assert torch.all(out >= torch.as_tensor(threat.low) - 1e-6) and torch.all(
+            out <= torch.as_tensor(threat.high) + 1e-6
+        )
     assert not torch.equal(out, x)
     # ε = 0 is the identity
     assert torch.equal(make_attack(_spec(name, kind), threat_for(agent, 0.0), seed=3)(victim, x), x)
@@ -97,7 +102,7 @@ def test_batched_equals_unbatched(agents, name):
     params = {"noise": "0"} if getattr(ATTACKS[name].Params(), "noise", 0) > 0 else {}  # noise draws follow B
     batched = make_attack(name, threat, seed=1, **params)(victim, x)
     single = make_attack(name, threat, seed=1, **params)
-    rows = torch.cat([single(victim, x[i:i + 1]) for i in range(len(x))])
+    rows = torch.cat([single(victim, x[i : i + 1]) for i in range(len(x))])
     torch.testing.assert_close(batched, rows, atol=1e-5, rtol=0)
 
 
@@ -116,17 +121,20 @@ def _mean_objective(agent, spec, obj, eps, states):
         return objective(victim, obj, states)(out).mean().item()
 
 
-@pytest.mark.parametrize("kind, spec, obj, eps", [
-    ("gaussian", "mad", "kl", 0.1),
-    ("gaussian", "pgd-action", "action", 0.1),
-    ("gaussian", "pgd", "critic", 0.1),
-    ("gaussian", "fgsm", "critic", 0.1),
-    ("categorical", "mad", "kl", 0.1),
-    ("categorical", "pgd", "ce", 0.1),
-    ("categorical", "pgd-action", "ce", 0.1),
-    ("q", "pgd", "ce", 0.1),
-    ("q", "mad", "kl", 0.1),
-])
+@pytest.mark.parametrize(
+    "kind, spec, obj, eps",
+    [
+        ("gaussian", "mad", "kl", 0.1),
+        ("gaussian", "pgd-action", "action", 0.1),
+        ("gaussian", "pgd", "critic", 0.1),
+        ("gaussian", "fgsm", "critic", 0.1),
+        ("categorical", "mad", "kl", 0.1),
+        ("categorical", "pgd", "ce", 0.1),
+        ("categorical", "pgd-action", "ce", 0.1),
+        ("q", "pgd", "ce", 0.1),
+        ("q", "mad", "kl", 0.1),
+    ],
+)
 def test_attack_beats_random_on_its_own_objective(agents, kind, spec, obj, eps):
     agent = agents[kind]
     states = visited_states(agent)
@@ -156,8 +164,9 @@ def test_more_steps_never_weaker(agents, spec, obj):
     f = objective(victim, obj, states)
     values = []
     for steps in (0, 2, 5, 10, 20):  # a fixed step of 0.25ε, so each run extends the previous one
-        out = make_attack(f"{spec}:steps={steps},travel={0.25 * max(steps, 1)}", threat_for(agent, 0.1),
-                          seed=4)(victim, states)
+        out = make_attack(f"{spec}:steps={steps},travel={0.25 * max(steps, 1)}", threat_for(agent, 0.1), seed=4)(
+            victim, states
+        )
         with torch.no_grad():
             values.append(f(out))
     for weaker, stronger in zip(values, values[1:]):
@@ -167,8 +176,10 @@ def test_more_steps_never_weaker(agents, spec, obj):
 
 def test_worst_is_never_better_than_any_member(agents):
     agent = agents["gaussian"]
-    results = {spec: agent.evaluate(episodes=3, seed=2, attack=make_attack(spec, threat_for(agent, 0.2), seed=2))
-               for spec in ("random", "mad", "pgd-action")}
+    results = {
+        spec: agent.evaluate(episodes=3, seed=2, attack=make_attack(spec, threat_for(agent, 0.2), seed=2))
+        for spec in ("random", "mad", "pgd-action")
+    }
     worst = worst_of(results)
     for r in results.values():
         assert np.all(worst.returns <= r.returns)
@@ -189,19 +200,25 @@ def test_attacked_evaluation_records_statistics(agents):
 def test_clean_evaluation_does_not_depend_on_env_count(agents):
     agent = agents["gaussian"]
     # episode k starts from the same state; batched matmuls differ only in the last float bits
-    np.testing.assert_allclose(agent.evaluate(episodes=4, seed=3, n_envs=1).returns,
-                               agent.evaluate(episodes=4, seed=3, n_envs=3).returns, rtol=1e-5)
+    np.testing.assert_allclose(
+        agent.evaluate(episodes=4, seed=3, n_envs=1).returns,
+        agent.evaluate(episodes=4, seed=3, n_envs=3).returns,
+        rtol=1e-5,
+    )
 
 
-@pytest.mark.parametrize("spec, message", [
-    ("nope", "unknown attack 'nope'"),
-    ("mad:stepz=3", "unknown parameter 'stepz' for attack 'mad' (did you mean: steps?)"),
-    ("pgd:steps=-1", "steps must be non-negative"),
-    ("pgd:travel=0", "travel must be positive"),
-    ("mad:start=middle", "unknown start 'middle'"),
-    ("pgd:objective=banana", "unknown objective 'banana'"),
-    ("pgd:steps", "is not key=value"),
-])
+@pytest.mark.parametrize(
+    "spec, message",
+    [
+        ("nope", "unknown attack 'nope'"),
+        ("mad:stepz=3", "unknown parameter 'stepz' for attack 'mad' (did you mean: steps?)"),
+        ("pgd:steps=-1", "steps must be non-negative"),
+        ("pgd:travel=0", "travel must be positive"),
+        ("mad:start=middle", "unknown start 'middle'"),
+        ("pgd:objective=banana", "unknown objective 'banana'"),
+        ("pgd:steps", "is not key=value"),
+    ],
+)
 def test_bad_attack_specs(spec, message):
     with pytest.raises(AcoeError) as exc:
         make_attack(spec, ThreatModel(0.1))
@@ -219,6 +236,7 @@ def test_bad_eps_and_missing_capabilities(agents):
 
 def test_subclasses_cannot_bypass_projection():
     with pytest.raises(TypeError, match="must implement run"):
+
         class Sneaky(Attack):
             def __call__(self, victim, x):
                 return x + 100
@@ -314,14 +332,35 @@ def test_adversary_training_defaults_are_sb3_ppos_and_settings_reach_the_model(a
     from acoe.attacks.learned import AdversaryTraining, train_adversary
 
     # the defaults: SB3 PPO's, the rollout capped at a quarter of the training (the cap at least 64)
-    assert AdversaryTraining().ppo_kwargs(256) == {"n_steps": 64, "batch_size": 64, "learning_rate": 3e-4,
-                                                   "n_epochs": 10, "clip_range": 0.2, "ent_coef": 0.0,
-                                                   "gamma": 0.99, "gae_lambda": 0.95}
+    assert AdversaryTraining().ppo_kwargs(256) == {
+        "n_steps": 64,
+        "batch_size": 64,
+        "learning_rate": 3e-4,
+        "n_epochs": 10,
+        "clip_range": 0.2,
+        "ent_coef": 0.0,
+        "gamma": 0.99,
+        "gae_lambda": 0.95,
+    }
     assert AdversaryTraining().ppo_kwargs(1_000_000)["n_steps"] == 2048
     assert AdversaryTraining(n_steps=512).ppo_kwargs(100)["n_steps"] == 64
-    out = train_adversary(agents["gaussian"], "paad", 128, tmp_path / "a", eps=0.2, progress=False,
-                          training={"lr": "1e-3", "lr_schedule": "linear", "n_steps": "32", "batch_size": "16",
-                                    "clip_range": "0.4", "ent_coef": "3e-4", "normalize_reward": "true"})
+    out = train_adversary(
+        agents["gaussian"],
+        "paad",
+        128,
+        tmp_path / "a",
+        eps=0.2,
+        progress=False,
+        training={
+            "lr": "1e-3",
+            "lr_schedule": "linear",
+            "n_steps": "32",
+            "batch_size": "16",
+            "clip_range": "0.4",
+            "ent_coef": "3e-4",
+            "normalize_reward": "true",
+        },
+    )
     model = PPO.load(out / "model.zip", device="cpu")
     assert (model.n_steps, model.batch_size, model.ent_coef) == (32, 16, 3e-4)
     assert model.clip_range(1.0) == 0.4 and model.lr_schedule(0.5) == pytest.approx(5e-4)
@@ -331,12 +370,15 @@ def test_adversary_training_defaults_are_sb3_ppos_and_settings_reach_the_model(a
     assert rows and all(float(r.split(",")[1]) > 0 for r in rows)
 
 
-@pytest.mark.parametrize("args,match", [
-    (["--kind", "paad", "--set", "lr=-1"], "lr must be positive"),
-    (["--kind", "optimal", "--set", "lr_schedul=linear"], "unknown parameter 'lr_schedul'.*did you mean"),
-    (["--kind", "rs", "--set", "lr=1e-3"], "rs adversaries take no training settings"),
-    (["--kind", "paad", "--set", "lr"], "--set expects key=value"),
-])
+@pytest.mark.parametrize(
+    "args,match",
+    [
+        (["--kind", "paad", "--set", "lr=-1"], "lr must be positive"),
+        (["--kind", "optimal", "--set", "lr_schedul=linear"], "unknown parameter 'lr_schedul'.*did you mean"),
+        (["--kind", "rs", "--set", "lr=1e-3"], "rs adversaries take no training settings"),
+        (["--kind", "paad", "--set", "lr"], "--set expects key=value"),
+    ],
+)
 def test_bad_adversary_settings_are_refused_before_the_victim_is_loaded(cli, tmp_path, args, match):
     code, _, err = cli("attack", "train", "--victim", "no-such-run", "--out", "adv", "--no-progress", *args)
     assert code == 2 and re.search(match, err) and len(err.strip().splitlines()) == 1, err
@@ -356,7 +398,6 @@ def test_learned_adversary_refuses_another_victim(agents, adversaries):
         make_attack(f"rs:path={path}", ThreatModel(0.1))
     with pytest.raises(AcoeError, match="is not a trained adversary"):
         make_attack("paad:path=/nonexistent", ThreatModel(0.1))
-
 
 
 @pytest.mark.parametrize("kind", ["gaussian", "categorical"])
@@ -395,10 +436,15 @@ def test_critical_lookahead_restores_the_simulator(agents):
 
 def test_critical_attacks_within_budget_and_threshold(agents):
     agent = agents["gaussian"]
-    some = agent.evaluate(episodes=2, seed=0,
-                          attack=make_attack("critical:depth=3,window=2,threshold=-1e9,budget=7", threat_for(agent, 0.2)))
+    some = agent.evaluate(
+        episodes=2,
+        seed=0,
+        attack=make_attack("critical:depth=3,window=2,threshold=-1e9,budget=7", threat_for(agent, 0.2)),
+    )
     assert all(e.extras["attacked_steps"] == 7 for e in some.episodes)
-    never = agent.evaluate(episodes=1, seed=0, attack=make_attack("critical:depth=3,threshold=1e9", threat_for(agent, 0.2)))
+    never = agent.evaluate(
+        episodes=1, seed=0, attack=make_attack("critical:depth=3,threshold=1e9", threat_for(agent, 0.2))
+    )
     assert never.episodes[0].extras["attacked_steps"] == 0
 
 
@@ -416,7 +462,7 @@ def test_learned_batched_equals_unbatched(agents, adversaries, kind):
     threat = threat_for(agent, 0.2)
     batched = make_attack(f"{kind}:path={adversaries[kind]}", threat, seed=2)(victim, x)
     single = make_attack(f"{kind}:path={adversaries[kind]}", threat, seed=2)
-    rows = torch.cat([single(victim, x[i:i + 1]) for i in range(len(x))])
+    rows = torch.cat([single(victim, x[i : i + 1]) for i in range(len(x))])
     torch.testing.assert_close(batched, rows, atol=1e-5, rtol=0)
 
 
@@ -481,12 +527,31 @@ def test_langevin_scale_computed_once_gives_the_per_step_ascent_bit_for_bit(monk
     threat = ThreatModel(0.1)
 
     def run():
-        return ascent.signed_ascent(lambda v: torch.tanh(v @ w).pow(2).sum(-1), x, threat, 10, alpha,
-                                    torch.Generator().manual_seed(2), start="one-step", noise=0.3, keep_best=False)
+        return ascent.signed_ascent(
+            lambda v: torch.tanh(v @ w).pow(2).sum(-1),
+            x,
+            threat,
+            10,
+            alpha,
+            torch.Generator().manual_seed(2),
+            start="one-step",
+            noise=0.3,
+            keep_best=False,
+        )
 
     once = run()
     monkeypatch.setattr(ascent, "_noisy", _noisy_per_step)
     assert torch.equal(run(), once)
-    assert not torch.equal(run(), ascent.signed_ascent(lambda v: torch.tanh(v @ w).pow(2).sum(-1), x, threat, 10,
-                                                       alpha, torch.Generator().manual_seed(2), start="one-step",
-                                                       keep_best=False))  # the noise matters here
+    assert not torch.equal(
+        run(),
+        ascent.signed_ascent(
+            lambda v: torch.tanh(v @ w).pow(2).sum(-1),
+            x,
+            threat,
+            10,
+            alpha,
+            torch.Generator().manual_seed(2),
+            start="one-step",
+            keep_best=False,
+        ),
+    )  # the noise matters here

@@ -72,8 +72,12 @@ CASES = [
     ("vf_coef<0", None, TRAIN + ["--set", "vf_coef=-1"], "vf_coef must be non-negative"),
     ("max_grad_norm=0", None, TRAIN + ["--set", "max_grad_norm=0"], "max_grad_norm must be positive"),
     ("n_minibatches=0", None, TRAIN + ["--set", "n_minibatches=0"], "n_minibatches must be positive"),
-    ("minibatch of 1", None, TRAIN + ["--set", "n_envs=1", "--set", "n_steps=4", "--set", "n_minibatches=4"],
-     "n_steps·n_envs/n_minibatches = 1 sample(s)"),
+    (
+        "minibatch of 1",
+        None,
+        TRAIN + ["--set", "n_envs=1", "--set", "n_steps=4", "--set", "n_minibatches=4"],
+        "n_steps·n_envs/n_minibatches = 1 sample(s)",
+    ),
     ("n_envs=0", None, TRAIN + ["--set", "n_envs=0"], "n_envs must be positive"),
     ("checkpoint_every=0", None, TRAIN + ["--set", "checkpoint_every=0"], "checkpoint_every must be positive"),
     ("pi_layers=[0]", None, TRAIN + ["--set", "pi_layers=[64, 0]"], "pi_layers must list positive layer sizes"),
@@ -94,32 +98,64 @@ CASES = [
     ("certify bound", None, ["certify", "run", "--eps", "0.1", "--bound", "lp"], "lp"),
     ("certify missing run", None, ["certify", "nowhere", "--eps", "0.1"], "nowhere"),
     ("tau=0", None, TRAIN + ["--algo", "dqn", "--set", "tau=0"], "tau must be in (0, 1]"),
-    ("exploration_fraction", None, TRAIN + ["--algo", "dqn", "--set", "exploration_fraction=1.5"],
-     "exploration_fraction must be in [0, 1]"),
-    ("target_update_interval", None, TRAIN + ["--algo", "dqn", "--set", "target_update_interval=0"],
-     "target_update_interval must be positive"),
+    (
+        "exploration_fraction",
+        None,
+        TRAIN + ["--algo", "dqn", "--set", "exploration_fraction=1.5"],
+        "exploration_fraction must be in [0, 1]",
+    ),
+    (
+        "target_update_interval",
+        None,
+        TRAIN + ["--algo", "dqn", "--set", "target_update_interval=0"],
+        "target_update_interval must be positive",
+    ),
     ("train_freq=0", None, TRAIN + ["--algo", "dqn", "--set", "train_freq=0"], "train_freq must be positive"),
-    ("learning_starts<0", None, TRAIN + ["--algo", "dqn", "--set", "learning_starts=-1"],
-     "learning_starts must be non-negative"),
+    (
+        "learning_starts<0",
+        None,
+        TRAIN + ["--algo", "dqn", "--set", "learning_starts=-1"],
+        "learning_starts must be non-negative",
+    ),
     ("batch_size=0", None, TRAIN + ["--algo", "dqn", "--set", "batch_size=0"], "batch_size must be positive"),
-    ("robust_lambda<0", None, TRAIN + ["--algo", "a3b-ppo", "--set", "robust_lambda=-0.1"],
-     "robust_lambda must be non-negative"),
+    (
+        "robust_lambda<0",
+        None,
+        TRAIN + ["--algo", "a3b-ppo", "--set", "robust_lambda=-0.1"],
+        "robust_lambda must be non-negative",
+    ),
     ("neighbours=0", None, TRAIN + ["--algo", "a3b-ppo", "--set", "neighbours=0"], "neighbours must be positive"),
-    ("belief_eps<0", None, TRAIN + ["--algo", "a2b-ppo", "--set", "belief_eps=-0.1"],
-     "belief_eps must be non-negative"),
+    (
+        "belief_eps<0",
+        None,
+        TRAIN + ["--algo", "a2b-ppo", "--set", "belief_eps=-0.1"],
+        "belief_eps must be non-negative",
+    ),
     ("temperature=0", None, TRAIN + ["--algo", "a2b-dqn", "--set", "temperature=0"], "temperature must be positive"),
     # run-level options
     ("seed 2^40", None, TRAIN + ["--seed", "1099511627776"], "seed must be in [0, 4294967295], got 1099511627776"),
     ("device foo", None, TRAIN + ["--device", "foo"], "unknown device 'foo'"),
     ("steps 1.5", None, TRAIN + ["--steps", "1.5"], "--steps must be an integer"),
-    ("env_kwargs", None, TRAIN + ["--set", "env_kwargs={foo: 1}"],
-     "env_kwargs {'foo': 1} are not accepted by CartPole-v1"),
-    ("missing extra", _box2d_missing, ["train", "--env", "LunarLander-v3", "--steps", "256", "--out", "new"],
-     'pip install "gymnasium[box2d]"'),
+    (
+        "env_kwargs",
+        None,
+        TRAIN + ["--set", "env_kwargs={foo: 1}"],
+        "env_kwargs {'foo': 1} are not accepted by CartPole-v1",
+    ),
+    (
+        "missing extra",
+        _box2d_missing,
+        ["train", "--env", "LunarLander-v3", "--steps", "256", "--out", "new"],
+        'pip install "gymnasium[box2d]"',
+    ),
     ("--out is a file", _write("afile", "x"), TRAIN[:-1] + ["afile"], "output directory afile is a file"),
     ("--out under a file", _write("afile", "x"), TRAIN[:-1] + ["afile/r"], "is a file, not a folder"),
-    ("train --db in a file", _write("afile", "x"), TRAIN + ["--db", "afile/x.db"],
-     "results database afile/x.db cannot be created"),
+    (
+        "train --db in a file",
+        _write("afile", "x"),
+        TRAIN + ["--db", "afile/x.db"],
+        "results database afile/x.db cannot be created",
+    ),
     ("train --db garbage", _write("junk.db", "garbage\n"), TRAIN + ["--db", "junk.db"], "not an SQLite database"),
     # damaged run.json, on evaluation and on resume
     ("run.json null", _run_json("null"), EVAL, "run.json is corrupt (holds null, not a JSON object)"),
@@ -146,30 +182,53 @@ CASES = [
     ("train --threads 0", None, TRAIN + ["--threads", "0"], "--threads must be at least 1, got 0"),
     ("evaluate --seed abc", None, EVAL + ["--seed", "abc"], "--seed must be an integer"),
     ("evaluate --n-envs abc", None, EVAL + ["--n-envs", "abc"], "--n-envs must be an integer"),
-    ("certify --n-envs abc", None, ["certify", "run", "--eps", "0.1", "--n-envs", "abc"], "--n-envs must be an integer"),
+    (
+        "certify --n-envs abc",
+        None,
+        ["certify", "run", "--eps", "0.1", "--n-envs", "abc"],
+        "--n-envs must be an integer",
+    ),
     ("render --fps abc", None, ["render", "run", "--fps", "abc"], "--fps must be an integer"),
     ("render --max-steps abc", None, ["render", "run", "--max-steps", "abc"], "--max-steps must be an integer"),
     ("render --every 1.5", None, ["render", "run", "--every", "1.5"], "--every must be an integer"),
     ("bench --workers abc", None, ["bench", "quick", "--workers", "abc"], "--workers must be an integer"),
     ("bench --seeds abc", None, ["bench", "quick", "--seeds", "abc"], "--seeds must be an integer"),
     ("bench --seed abc", None, ["bench", "quick", "--seed", "abc"], "--seed must be an integer"),
-    ("adversary at another ε", None, EVAL + ["--attack", "none", "--attack", "rs:path=adv", "--eps", "0.3"],
-     "was trained at ε 0.1, not 0.3"),
+    (
+        "adversary at another ε",
+        None,
+        EVAL + ["--attack", "none", "--attack", "rs:path=adv", "--eps", "0.3"],
+        "was trained at ε 0.1, not 0.3",
+    ),
     # report
     ("report, no database", _no_db, ["report"], "does not exist; run acoe bench quick first"),
     ("report, 0-byte database", _write("zero.db", ""), ["report", "--db", "zero.db"], "is empty (0 bytes)"),
     ("report, empty database", None, ["report"], "holds no results of grid quick"),
     # grid specs
     ("grid eps: [abc]", _grid(eps="[abc]"), ["bench", "grid.yaml"], "grid.yaml.evaluation.eps[0]: expected a"),
-    ("grid adversary eps: abc", _grid(adversaries="[{kind: rs, steps: 100, eps: abc}]"), ["bench", "grid.yaml"],
-     "grid.yaml.adversaries[0].eps: expected a non-negative number"),
+    (
+        "grid adversary eps: abc",
+        _grid(adversaries="[{kind: rs, steps: 100, eps: abc}]"),
+        ["bench", "grid.yaml"],
+        "grid.yaml.adversaries[0].eps: expected a non-negative number",
+    ),
     ("bench --steps 1.5", _grid(), ["bench", "grid.yaml", "--steps", "1.5"], "--steps must be an integer"),
-    ("bench --db garbage", lambda tmp: (_grid()(tmp), (tmp / "junk.db").write_text("no")),
-     ["bench", "grid.yaml", "--db", "junk.db"], "not an SQLite database"),
+    (
+        "bench --db garbage",
+        lambda tmp: (_grid()(tmp), (tmp / "junk.db").write_text("no")),
+        ["bench", "grid.yaml", "--db", "junk.db"],
+        "not an SQLite database",
+    ),
 ]
 if os.geteuid() != 0:  # root may write anywhere
-    CASES.append(("unwritable --db", lambda tmp: (tmp / "ro").mkdir(mode=0o555), EVAL + ["--db", "ro/x.db"],
-                  "ro is not writable"))
+    CASES.append(
+        (
+            "unwritable --db",
+            lambda tmp: (tmp / "ro").mkdir(mode=0o555),
+            EVAL + ["--db", "ro/x.db"],
+            "ro is not writable",
+        )
+    )
 
 
 def _snapshot(root: Path) -> dict[str, str]:
@@ -186,13 +245,15 @@ def adversary(cartpole_run, tmp_path_factory):
     import acoe
     from acoe.attacks.learned import train_adversary
 
-    return train_adversary(acoe.load(cartpole_run, device="cpu"), "rs", 200,
-                           tmp_path_factory.mktemp("adv") / "adv", eps=0.1)
+    return train_adversary(
+        acoe.load(cartpole_run, device="cpu"), "rs", 200, tmp_path_factory.mktemp("adv") / "adv", eps=0.1
+    )
 
 
 @pytest.mark.parametrize("setup, args, message", [c[1:] for c in CASES], ids=[c[0] for c in CASES])
-def test_bad_input_is_refused_in_one_line_before_any_work(cli, tmp_path, monkeypatch, cartpole_run, adversary,
-                                                          setup, args, message):
+def test_bad_input_is_refused_in_one_line_before_any_work(
+    cli, tmp_path, monkeypatch, cartpole_run, adversary, setup, args, message
+):
     import acoe.runs.agent
     import acoe.runs.training
 
@@ -227,8 +288,12 @@ def test_the_same_adversary_is_accepted_at_its_own_eps_or_as_a_transfer_attack(c
 def _tiny_config(**extra):
     from acoe.runs.config import parse_set, resolve_config
 
-    return resolve_config("CartPole-v1", "ppo", overrides=parse_set(["n_envs=1", "n_steps=64", "n_minibatches=2"]),
-                          extra={"steps": 128, **extra})
+    return resolve_config(
+        "CartPole-v1",
+        "ppo",
+        overrides=parse_set(["n_envs=1", "n_steps=64", "n_minibatches=2"]),
+        extra={"steps": 128, **extra},
+    )
 
 
 def test_resume_marks_a_run_killed_after_its_final_checkpoint_finished(cli, cartpole_run, tmp_path):
@@ -279,8 +344,11 @@ def test_resume_restarts_a_run_killed_before_its_first_checkpoint(cli, tmp_path,
 
     with monkeypatch.context() as m:
         m.setattr(RunCallback, "_on_step", ctrl_c_at_step_32)
-        with pytest.raises(AcoeError, match=r"interrupted before the first checkpoint — start it again from "
-                                            r"step 0 with: acoe train --resume .*r1"):
+        with pytest.raises(
+            AcoeError,
+            match=r"interrupted before the first checkpoint — start it again from "
+            r"step 0 with: acoe train --resume .*r1",
+        ):
             train(_tiny_config(), tmp_path / "r1", progress=False)
     assert json.loads((tmp_path / "r1" / "run.json").read_text())["status"] == "interrupted"
     # a SIGKILL at the same point: status running, no checkpoint, a partial curve and TB log, and
@@ -299,7 +367,9 @@ def test_resume_restarts_a_run_killed_before_its_first_checkpoint(cli, tmp_path,
         meta = json.loads((tmp_path / name / "run.json").read_text())
         assert (meta["status"], meta["steps_done"]) == ("finished", 128)
         assert meta["versions"]["acoe"] and meta["versions"]["torch"]
-        assert [p.name for p in (tmp_path / name / "checkpoints").iterdir() if p.name != ".gitignore"] == ["step-000000000128"]
+        assert [p.name for p in (tmp_path / name / "checkpoints").iterdir() if p.name != ".gitignore"] == [
+            "step-000000000128"
+        ]
     rows = (tmp_path / "r2" / "curve.csv").read_text().splitlines()
     assert "-1.0" not in "".join(rows) and rows[1].split(",")[1] == "1"
     assert not (tmp_path / "r2" / "tb" / "train_1" / "events.out.tfevents.stale").exists()
@@ -315,8 +385,24 @@ def test_a_dry_run_leaves_a_zero_byte_database_alone(cli, tmp_path):
 
 
 def test_attacks_refuse_policies_with_discrete_observations(cli, tmp_path):
-    code, _, err = cli("train", "--env", "FrozenLake-v1", "--steps", "256", "--out", "fl", "--no-progress",
-                       "--set", "n_steps=64", "--set", "n_envs=2", "--set", "n_minibatches=2", "--set", "n_epochs=1")
+    code, _, err = cli(
+        "train",
+        "--env",
+        "FrozenLake-v1",
+        "--steps",
+        "256",
+        "--out",
+        "fl",
+        "--no-progress",
+        "--set",
+        "n_steps=64",
+        "--set",
+        "n_envs=2",
+        "--set",
+        "n_minibatches=2",
+        "--set",
+        "n_epochs=1",
+    )
     assert code == 0, err
     code, _, err = cli("evaluate", "fl", "--attack", "mad", "--episodes", "1")
     assert code == 2 and "Box" in err and "Traceback" not in err

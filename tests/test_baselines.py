@@ -24,12 +24,31 @@ from acoe.runs.training import train
 
 PPO_FAST = {"n_envs": "2", "n_steps": "128", "n_minibatches": "4", "n_epochs": "2"}
 WOCAR_FAST = {"q_epochs": "2", "q_minibatches": "4", "sa_warmup": "0.3"}
-OFFICIAL_FAST = {"profile": "official", "delta_epochs": "2", "delta_minibatches": "4", "q_epochs": "2",
-                 "q_minibatches": "4", "smoothness_steps": "2", "pgd_steps": "3", "worst_steps": "5"}
-RAD_FAST = {"q_epochs": "2", "q_minibatches": "4", "rad_epochs": "2", "rad_minibatches": "4", "sa_warmup": "0.3",
-            "worst_steps": "5"}
-DQN_FAST = {"learning_starts": "200", "train_freq": "4", "gradient_steps": "1", "target_update_interval": "100",
-            "buffer_size": "2000"}
+OFFICIAL_FAST = {
+    "profile": "official",
+    "delta_epochs": "2",
+    "delta_minibatches": "4",
+    "q_epochs": "2",
+    "q_minibatches": "4",
+    "smoothness_steps": "2",
+    "pgd_steps": "3",
+    "worst_steps": "5",
+}
+RAD_FAST = {
+    "q_epochs": "2",
+    "q_minibatches": "4",
+    "rad_epochs": "2",
+    "rad_minibatches": "4",
+    "sa_warmup": "0.3",
+    "worst_steps": "5",
+}
+DQN_FAST = {
+    "learning_starts": "200",
+    "train_freq": "4",
+    "gradient_steps": "1",
+    "target_update_interval": "100",
+    "buffer_size": "2000",
+}
 
 
 def _params(model) -> torch.Tensor:
@@ -46,8 +65,8 @@ def test_ramps_hand_computed():
     assert ramp(0.1, 0.25, 0.5) == 0.0 and ramp(0.5, 0.25, 0.5) == 0.5 and ramp(0.8, 0.25, 0.5) == 1.0
     # smoothed, m 0.25, β 4: at the mid point v = m / ((1 − m)·β + m) = 1/13; before it α·u⁴
     assert ramp(0.25 + 0.5 * 0.25, 0.25, 0.5, "smoothed") == pytest.approx(1 / 13)
-    alpha = 1 / (0.25 ** 3 * 3.25)
-    assert ramp(0.25 + 0.5 * 0.1, 0.25, 0.5, "smoothed") == pytest.approx(alpha * 0.1 ** 4)
+    alpha = 1 / (0.25**3 * 3.25)
+    assert ramp(0.25 + 0.5 * 0.1, 0.25, 0.5, "smoothed") == pytest.approx(alpha * 0.1**4)
     assert ramp(0.25 + 0.5 * 0.625, 0.25, 0.5, "smoothed") == pytest.approx(1 / 13 + (12 / 13) * 0.5)
     # expo: floor at the start, geometric to the mid point, where r·ln r = m/((1 − m)·floor)
     floor = 1e-10 / 0.075
@@ -107,8 +126,21 @@ def test_dueling_advantage_bounds_contain_the_centred_advantage():
 
 
 def test_dueling_dqn_trains_saves_loads_and_certifies(cli, tmp_path):
-    code, _, err = cli("train", "--env", "CartPole-v1", "--algo", "dqn", "--steps", "400", "--out", "r", "--no-progress",
-                       "--set", "dueling=true", *[f"--set={k}={v}" for k, v in DQN_FAST.items()])
+    code, _, err = cli(
+        "train",
+        "--env",
+        "CartPole-v1",
+        "--algo",
+        "dqn",
+        "--steps",
+        "400",
+        "--out",
+        "r",
+        "--no-progress",
+        "--set",
+        "dueling=true",
+        *[f"--set={k}={v}" for k, v in DQN_FAST.items()],
+    )
     assert code == 0, err
     agent = acoe.load(tmp_path / "r")
     assert type(agent.model.policy.q_net.q_net).__name__ == "DuelingHead"
@@ -128,7 +160,9 @@ class Probe(Part):
         pol = algo.policy
         with torch.no_grad():
             best = pol.q_net(data.next_observations).argmax(1, keepdim=True)
-            double = data.rewards + (1 - data.dones) * algo.gamma * pol.q_net_target(data.next_observations).gather(1, best)
+            double = data.rewards + (1 - data.dones) * algo.gamma * pol.q_net_target(data.next_observations).gather(
+                1, best
+            )
             err = out["q"].gather(1, data.actions.long()) - out["target"]
         Probe.seen.append((out["target"].clone(), double, out["td_loss"].detach(), err))
         return {}
@@ -143,8 +177,17 @@ def test_double_q_target_and_td_loss_are_what_the_learner_uses(td_loss):
 
     Probe.seen = []
     hp = DQNParams(double_q=True, td_loss=td_loss)
-    model = RobustDQN("MlpPolicy", make_vec_env("CartPole-v1", n_envs=1, seed=0), seed=0, device="cpu",
-                      learning_starts=100, train_freq=4, target_update_interval=50, parts=(Probe,), hp=hp)
+    model = RobustDQN(
+        "MlpPolicy",
+        make_vec_env("CartPole-v1", n_envs=1, seed=0),
+        seed=0,
+        device="cpu",
+        learning_starts=100,
+        train_freq=4,
+        target_update_interval=50,
+        parts=(Probe,),
+        hp=hp,
+    )
     model.learn(400)
     assert len(Probe.seen) > 50
     for target, double, loss, err in Probe.seen:
@@ -207,13 +250,13 @@ def test_radial_surrogate_is_the_least_of_six_clip_terms_with_its_bound_terms_ow
     up, low = torch.full((2,), math.log(2.0), **d), torch.full((2,), math.log(0.5), **d)
     adv = torch.tensor([1.0, -1.0], **d)
     # A = 1: {1, 1, 2, 1.2, 0.5, 0.8} → 0.5; A = −1: {−1, −1, −2, −1.2, −0.5, −0.8} → −2
-    torch.testing.assert_close(worst_clipped_surrogate(lp, up, low, old, adv, adv, 0.2),
-                               torch.tensor([0.5, -2.0], **d))
+    torch.testing.assert_close(worst_clipped_surrogate(lp, up, low, old, adv, adv, 0.2), torch.tensor([0.5, -2.0], **d))
     # the released code's raw advantages in the bound terms only, here 0.1 and 3:
     # {1, 1, 0.2, 0.12, 0.05, 0.08} → 0.05; {−1, −1, 6, 3.6, 1.5, 2.4} → −1
     raw = torch.tensor([0.1, 3.0], **d)
-    torch.testing.assert_close(worst_clipped_surrogate(lp, up, low, old, adv, raw, 0.2),
-                               torch.tensor([0.05, -1.0], **d))
+    torch.testing.assert_close(
+        worst_clipped_surrogate(lp, up, low, old, adv, raw, 0.2), torch.tensor([0.05, -1.0], **d)
+    )
 
 
 def test_radial_ppo_bound_advantages_setting_reaches_the_update(tmp_path):
@@ -227,10 +270,13 @@ def test_radial_ppo_bound_advantages_setting_reaches_the_update(tmp_path):
 
 
 # -- parity with the natural variants ---------------------------------------------------------------
-@pytest.mark.parametrize("env,over", [
-    ("CartPole-v1", {"radial_weight": 0.0}),
-    ("Pendulum-v1", {"radial_eps": 0.0}),
-])
+@pytest.mark.parametrize(
+    "env,over",
+    [
+        ("CartPole-v1", {"radial_weight": 0.0}),
+        ("Pendulum-v1", {"radial_eps": 0.0}),
+    ],
+)
 def test_radial_ppo_at_weight_or_eps_zero_is_ppo_bit_for_bit(tmp_path, env, over):
     plain = _train(tmp_path, "ppo", env, "ppo", 512, **PPO_FAST)
     radial = _train(tmp_path, "radial", env, "radial-ppo", 512, radial_start=0, radial_length=0.5, **PPO_FAST, **over)
@@ -240,19 +286,42 @@ def test_radial_ppo_at_weight_or_eps_zero_is_ppo_bit_for_bit(tmp_path, env, over
 NATURAL = {"dueling": "true", "double_q": "true", "td_loss": "min-sq-abs"}
 
 
-@pytest.mark.parametrize("algo,over", [("radial-dqn", {"kappa": 1.0}), ("car-dqn", {"td_weight": 1.0}),
-                                       ("wocar-dqn", {"kappa_end": 1.0, "worst_ratio": 0.0, "dueling": "false"})])
+@pytest.mark.parametrize(
+    "algo,over",
+    [
+        ("radial-dqn", {"kappa": 1.0}),
+        ("car-dqn", {"td_weight": 1.0}),
+        ("wocar-dqn", {"kappa_end": 1.0, "worst_ratio": 0.0, "dueling": "false"}),
+    ],
+)
 def test_dqn_baselines_at_weight_zero_are_their_natural_variant_bit_for_bit(tmp_path, algo, over):
-    natural = _train(tmp_path, "dqn", "CartPole-v1", "dqn", 500, **DQN_FAST,
-                     **{**NATURAL, **({"dueling": "false"} if algo == "wocar-dqn" else {})})
+    natural = _train(
+        tmp_path,
+        "dqn",
+        "CartPole-v1",
+        "dqn",
+        500,
+        **DQN_FAST,
+        **{**NATURAL, **({"dueling": "false"} if algo == "wocar-dqn" else {})},
+    )
     robust = _train(tmp_path, algo, "CartPole-v1", algo, 500, **DQN_FAST, **over)
     assert torch.equal(_params(natural), _params(robust))
 
 
 def test_natural_variant_with_everything_off_is_our_dqn(tmp_path):
     plain = _train(tmp_path, "dqn", "CartPole-v1", "dqn", 500, **DQN_FAST)
-    natural = _train(tmp_path, "radial", "CartPole-v1", "radial-dqn", 500, **DQN_FAST, kappa=1.0, dueling="false",
-                     double_q="false", td_loss="huber")
+    natural = _train(
+        tmp_path,
+        "radial",
+        "CartPole-v1",
+        "radial-dqn",
+        500,
+        **DQN_FAST,
+        kappa=1.0,
+        dueling="false",
+        double_q="false",
+        td_loss="huber",
+    )
     assert torch.equal(_params(plain), _params(natural))
 
 
@@ -270,7 +339,9 @@ def test_soft_worst_lies_between_mean_and_max():
 
 
 def test_car_dqn_weighted_loss_is_at_least_the_mean_td_loss(tmp_path):
-    model = _train(tmp_path, "car", "CartPole-v1", "car-dqn", 600, **DQN_FAST, car_eps=0.05, car_start=0, car_length=0.5)
+    model = _train(
+        tmp_path, "car", "CartPole-v1", "car-dqn", 600, **DQN_FAST, car_eps=0.05, car_start=0, car_length=0.5
+    )
     rows = (tmp_path / "car" / "stats.csv").read_text().splitlines()
     header = rows[0].split(",")
     table = [dict(zip(header, r.split(","))) for r in rows[1:]]
@@ -292,16 +363,19 @@ def test_car_dqn_weighted_loss_is_at_least_the_mean_td_loss(tmp_path):
 
 
 # -- end to end -----------------------------------------------------------------------------------
-@pytest.mark.parametrize("algo,env,extra,columns", [
-    ("radial-ppo", "CartPole-v1", {}, ("adv_surrogate", "logp_gap")),
-    ("radial-ppo", "Pendulum-v1", {}, ("adv_surrogate", "logp_gap")),
-    ("radial-dqn", "CartPole-v1", {}, ("overlap", "overlap_rate")),
-    ("car-dqn", "CartPole-v1", {}, ("inf_loss", "mean_loss")),
-    ("car-dqn", "CartPole-v1", {"solver": "pgd", "td_loss": "huber"}, ("inf_loss", "mean_loss")),
-    ("wocar-ppo", "Pendulum-v1", WOCAR_FAST, ("q_loss", "worst_q_mean", "weight", "sa/kl")),
-    ("wocar-ppo", "CartPole-v1", WOCAR_FAST, ("q_loss", "worst_q_mean", "weight", "sa/kl")),
-    ("wocar-dqn", "CartPole-v1", {}, ("td", "radial", "worst_loss", "kappa")),
-])
+@pytest.mark.parametrize(
+    "algo,env,extra,columns",
+    [
+        ("radial-ppo", "CartPole-v1", {}, ("adv_surrogate", "logp_gap")),
+        ("radial-ppo", "Pendulum-v1", {}, ("adv_surrogate", "logp_gap")),
+        ("radial-dqn", "CartPole-v1", {}, ("overlap", "overlap_rate")),
+        ("car-dqn", "CartPole-v1", {}, ("inf_loss", "mean_loss")),
+        ("car-dqn", "CartPole-v1", {"solver": "pgd", "td_loss": "huber"}, ("inf_loss", "mean_loss")),
+        ("wocar-ppo", "Pendulum-v1", WOCAR_FAST, ("q_loss", "worst_q_mean", "weight", "sa/kl")),
+        ("wocar-ppo", "CartPole-v1", WOCAR_FAST, ("q_loss", "worst_q_mean", "weight", "sa/kl")),
+        ("wocar-dqn", "CartPole-v1", {}, ("td", "radial", "worst_loss", "kappa")),
+    ],
+)
 def test_baselines_train_end_to_end_through_the_cli(cli, tmp_path, algo, env, extra, columns):
     fast = PPO_FAST if algo.endswith("ppo") else DQN_FAST
     prefix = algo.split("-")[0]
@@ -322,14 +396,22 @@ def test_baselines_train_end_to_end_through_the_cli(cli, tmp_path, algo, env, ex
     assert code == 0, err
 
 
-@pytest.mark.parametrize("algo,env,prefix,extra", [
-    ("sa-ppo", "Pendulum-v1", "sa", {}), ("sa-dqn", "CartPole-v1", "sa", {}),
-    ("radial-ppo", "Pendulum-v1", "radial", {}), ("radial-dqn", "CartPole-v1", "radial", {}),
-    ("car-dqn", "CartPole-v1", "car", {}), ("wocar-ppo", "Pendulum-v1", "wocar", WOCAR_FAST),
-    ("wocar-dqn", "CartPole-v1", "wocar", {}), ("a3b-ppo", "Pendulum-v1", "wocar", OFFICIAL_FAST),
-    ("rad-ppo", "Pendulum-v1", "wocar", RAD_FAST), ("rad-dqn", "CartPole-v1", "cacoe", {}),
-    ("at-dqn", "CartPole-v1", "at", {}),
-])
+@pytest.mark.parametrize(
+    "algo,env,prefix,extra",
+    [
+        ("sa-ppo", "Pendulum-v1", "sa", {}),
+        ("sa-dqn", "CartPole-v1", "sa", {}),
+        ("radial-ppo", "Pendulum-v1", "radial", {}),
+        ("radial-dqn", "CartPole-v1", "radial", {}),
+        ("car-dqn", "CartPole-v1", "car", {}),
+        ("wocar-ppo", "Pendulum-v1", "wocar", WOCAR_FAST),
+        ("wocar-dqn", "CartPole-v1", "wocar", {}),
+        ("a3b-ppo", "Pendulum-v1", "wocar", OFFICIAL_FAST),
+        ("rad-ppo", "Pendulum-v1", "wocar", RAD_FAST),
+        ("rad-dqn", "CartPole-v1", "cacoe", {}),
+        ("at-dqn", "CartPole-v1", "at", {}),
+    ],
+)
 def test_baselines_resume_after_an_interrupt(tmp_path, interrupted_then_resumed, algo, env, prefix, extra):
     """Killed at a checkpoint, resumed: the same parts, and the same evaluation as a fresh load."""
     fast = {**(PPO_FAST if algo.endswith("ppo") else DQN_FAST), **extra}
@@ -338,38 +420,45 @@ def test_baselines_resume_after_an_interrupt(tmp_path, interrupted_then_resumed,
     assert result.agent.model.num_timesteps >= 1024
     assert [p.prefix for p in result.agent.model.parts][0] == prefix
     loaded = acoe.load(tmp_path / "run")
-    np.testing.assert_array_equal(loaded.evaluate(episodes=2, seed=0).returns,
-                                  result.agent.evaluate(episodes=2, seed=0).returns)
+    np.testing.assert_array_equal(
+        loaded.evaluate(episodes=2, seed=0).returns, result.agent.evaluate(episodes=2, seed=0).returns
+    )
     # every part network was saved with the run and comes back as the resumed run left it
-    networks = [n for n in result.agent.model._part_modules
-                if isinstance(getattr(result.agent.model, n), torch.nn.Module)]
+    networks = [
+        n for n in result.agent.model._part_modules if isinstance(getattr(result.agent.model, n), torch.nn.Module)
+    ]
     assert bool(networks) == (algo in ("wocar-ppo", "wocar-dqn", "a3b-ppo", "rad-ppo", "rad-dqn"))
     for name in networks:
-        torch.testing.assert_close(getattr(loaded.model, name).state_dict(),
-                                   getattr(result.agent.model, name).state_dict(), rtol=0, atol=0)
+        torch.testing.assert_close(
+            getattr(loaded.model, name).state_dict(), getattr(result.agent.model, name).state_dict(), rtol=0, atol=0
+        )
 
 
-@pytest.mark.parametrize("algo,key,value,match", [
-    ("radial-ppo", "radial_weight", "1.5", "radial_weight must be in"),
-    ("radial-ppo", "radial_schedule", "cosine", "unknown radial_schedule"),
-    ("radial-ppo", "radial_bound_advantages", "centered", "radial_bound_advantages must be normalized or raw"),
-    ("radial-dqn", "kappa", "-0.1", "kappa must be in"),
-    ("radial-dqn", "radial_start", "2", "fractions of the run"),
-    ("car-dqn", "solver", "crown", "unknown solver"),
-    ("car-dqn", "car_lambda", "0", "car_lambda must be positive"),
-    ("dqn", "td_loss", "l2", "unknown td_loss"),
-    ("a3b-dqn", "dueling", "true", "not dueling"),
-    ("sa-dqn", "sa_schedule", "cosine", "unknown sa_schedule"),
-    ("wocar-ppo", "q_schedule", "stage", "unknown q_schedule"),
-    ("wocar-ppo", "q_tau", "0", "q_tau must be in"),
-    ("wocar-ppo", "worst_eps", "-1", "must be non-negative"),
-    ("wocar-dqn", "dueling", "true", "not dueling"),
-    ("wocar-dqn", "kappa_end", "2", "kappa_end and worst_ratio"),
-    ("wocar-dqn", "wocar_schedule", "cosine", "unknown wocar_schedule"),
-])
+@pytest.mark.parametrize(
+    "algo,key,value,match",
+    [
+        ("radial-ppo", "radial_weight", "1.5", "radial_weight must be in"),
+        ("radial-ppo", "radial_schedule", "cosine", "unknown radial_schedule"),
+        ("radial-ppo", "radial_bound_advantages", "centered", "radial_bound_advantages must be normalized or raw"),
+        ("radial-dqn", "kappa", "-0.1", "kappa must be in"),
+        ("radial-dqn", "radial_start", "2", "fractions of the run"),
+        ("car-dqn", "solver", "crown", "unknown solver"),
+        ("car-dqn", "car_lambda", "0", "car_lambda must be positive"),
+        ("dqn", "td_loss", "l2", "unknown td_loss"),
+        ("a3b-dqn", "dueling", "true", "not dueling"),
+        ("sa-dqn", "sa_schedule", "cosine", "unknown sa_schedule"),
+        ("wocar-ppo", "q_schedule", "stage", "unknown q_schedule"),
+        ("wocar-ppo", "q_tau", "0", "q_tau must be in"),
+        ("wocar-ppo", "worst_eps", "-1", "must be non-negative"),
+        ("wocar-dqn", "dueling", "true", "not dueling"),
+        ("wocar-dqn", "kappa_end", "2", "kappa_end and worst_ratio"),
+        ("wocar-dqn", "wocar_schedule", "cosine", "unknown wocar_schedule"),
+    ],
+)
 def test_bad_baseline_settings_are_refused_before_training(cli, tmp_path, algo, key, value, match):
-    code, _, err = cli("train", "--env", "CartPole-v1", "--algo", algo, "--steps", "64", "--set", f"{key}={value}",
-                       "--out", "r")
+    code, _, err = cli(
+        "train", "--env", "CartPole-v1", "--algo", algo, "--steps", "64", "--set", f"{key}={value}", "--out", "r"
+    )
     assert code == 2 and match in err, err
     assert len(err.strip().splitlines()) == 1, err
     assert not (tmp_path / "r").exists()
@@ -396,7 +485,9 @@ def test_carrl_from_a_dqn_run_keeps_its_weights_and_at_eps_zero_its_actions(cli,
     assert torch.equal(_params(source.model), _params(wrapped.model))
     assert wrapped.run.meta["status"] == "finished" and wrapped.run.meta["steps_done"] == source.run.meta["steps_done"]
     assert wrapped.run.meta["wrapped_uid"] == source.run.meta["uid"]
-    np.testing.assert_array_equal(source.evaluate(episodes=3, seed=0).returns, wrapped.evaluate(episodes=3, seed=0).returns)
+    np.testing.assert_array_equal(
+        source.evaluate(episodes=3, seed=0).returns, wrapped.evaluate(episodes=3, seed=0).returns
+    )
 
 
 def test_carrl_never_acts_on_an_action_whose_certified_lower_bound_is_beaten(cli, dqn_run, tmp_path):
@@ -450,12 +541,15 @@ def test_carrl_trains_like_dqn(tmp_path):
     assert torch.equal(_params(plain), _params(carrl))
 
 
-@pytest.mark.parametrize("args,match", [
-    (["--algo", "carrl", "--set", "learning_rate=0.1"], "only carrl's own keys"),
-    (["--algo", "radial-dqn"], "trains its own networks"),
-    (["--algo", "carrl-ppo"], "wraps runs of ppo"),
-    (["--algo", "carrl", "--env", "CartPole-v1"], "--from wraps a trained run"),
-])
+@pytest.mark.parametrize(
+    "args,match",
+    [
+        (["--algo", "carrl", "--set", "learning_rate=0.1"], "only carrl's own keys"),
+        (["--algo", "radial-dqn"], "trains its own networks"),
+        (["--algo", "carrl-ppo"], "wraps runs of ppo"),
+        (["--algo", "carrl", "--env", "CartPole-v1"], "--from wraps a trained run"),
+    ],
+)
 def test_bad_from_is_refused_in_one_line(cli, dqn_run, tmp_path, args, match):
     code, _, err = cli("train", "--from", str(dqn_run), "--out", "w", *args)
     assert code == 2 and match in err, err
@@ -481,13 +575,24 @@ def _visited(agent, n_episodes: int = 3) -> torch.Tensor:
 def test_radial_dqn_certifies_more_actions_than_dqn(tmp_path):
     """Same seed and budget (6,000 CartPole steps): RADIAL-DQN's certified-action rate at ε 0.05 on
     the states its own greedy policy visits is higher than DQN's."""
-    over = {"learning_starts": "500", "train_freq": "4", "gradient_steps": "1", "target_update_interval": "250",
-            "exploration_fraction": "0.3", "net_arch": "[64, 64]"}
+    over = {
+        "learning_starts": "500",
+        "train_freq": "4",
+        "gradient_steps": "1",
+        "target_update_interval": "250",
+        "exploration_fraction": "0.3",
+        "net_arch": "[64, 64]",
+    }
     rate = {}
-    for algo, extra in (("dqn", {}), ("radial-dqn", {"radial_eps": "0.05", "kappa": "0.2", "radial_start": "0.1",
-                                                     "radial_length": "0.4"})):
-        agent = train(resolve_config("CartPole-v1", algo, overrides={**over, **extra}, extra={"steps": 6000, "seed": 0}),
-                      tmp_path / algo, progress=False).agent
+    for algo, extra in (
+        ("dqn", {}),
+        ("radial-dqn", {"radial_eps": "0.05", "kappa": "0.2", "radial_start": "0.1", "radial_length": "0.4"}),
+    ):
+        agent = train(
+            resolve_config("CartPole-v1", algo, overrides={**over, **extra}, extra={"steps": 6000, "seed": 0}),
+            tmp_path / algo,
+            progress=False,
+        ).agent
         x = _visited(agent)
         lo, hi = agent.victim().threat(0.05).box(x)
         with torch.no_grad():
@@ -503,10 +608,18 @@ def test_radial_ppo_narrows_its_certified_action_box(tmp_path):
     policy visits, is smaller for RADIAL-PPO than for PPO."""
     over = {"n_envs": "2", "n_steps": "256", "n_minibatches": "8", "n_epochs": "4"}
     width = {}
-    for algo, extra in (("ppo", {}), ("radial-ppo", {"radial_eps": "0.05", "radial_start": "0.1",
-                                                     "radial_length": "0.3", "radial_schedule": "linear"})):
-        agent = train(resolve_config("Pendulum-v1", algo, overrides={**over, **extra}, extra={"steps": 8192, "seed": 0}),
-                      tmp_path / algo, progress=False).agent
+    for algo, extra in (
+        ("ppo", {}),
+        (
+            "radial-ppo",
+            {"radial_eps": "0.05", "radial_start": "0.1", "radial_length": "0.3", "radial_schedule": "linear"},
+        ),
+    ):
+        agent = train(
+            resolve_config("Pendulum-v1", algo, overrides={**over, **extra}, extra={"steps": 8192, "seed": 0}),
+            tmp_path / algo,
+            progress=False,
+        ).agent
         x = _visited(agent, 1)
         lo, hi = agent.victim().threat(0.05).box(x)
         with torch.no_grad():
@@ -528,8 +641,9 @@ def test_undominated_actions_hand_computed():
 
 @pytest.fixture(scope="module")
 def pendulum_wocar(tmp_path_factory):
-    cfg = resolve_config("Pendulum-v1", "wocar-ppo", overrides={**PPO_FAST, **WOCAR_FAST},
-                         extra={"steps": 1024, "seed": 0})
+    cfg = resolve_config(
+        "Pendulum-v1", "wocar-ppo", overrides={**PPO_FAST, **WOCAR_FAST}, extra={"steps": 1024, "seed": 0}
+    )
     return train(cfg, tmp_path_factory.mktemp("wocar") / "r", progress=False).agent.model
 
 
@@ -593,14 +707,19 @@ def test_worst_action_search_is_the_plain_search_bit_for_bit_and_exact_on_a_line
     out = worst_gaussian_action(linear, torch.zeros(2, 1), torch.zeros(2, 2), lo, hi, 4)
     assert torch.equal(out, torch.tensor([[-1.0, 1.0], [-1.0, 1.0]]))
     # zero steps: the start, μ clipped to the box
-    assert torch.equal(worst_gaussian_action(linear, torch.zeros(1, 1), torch.tensor([[3.0, -0.5]]), lo[:1], hi[:1], 0),
-                       torch.tensor([[1.0, -0.5]]))
+    assert torch.equal(
+        worst_gaussian_action(linear, torch.zeros(1, 1), torch.tensor([[3.0, -0.5]]), lo[:1], hi[:1], 0),
+        torch.tensor([[1.0, -0.5]]),
+    )
 
 
 @pytest.mark.parametrize("activation,n,hidden", [(torch.nn.Tanh, 2048, [64, 64]), (torch.nn.ReLU, 300, [32, 16, 8])])
 def test_graph_free_worst_action_search_is_autograds_bit_for_bit(activation, n, hidden):
-    from acoe.algorithms.worst_q import _worst_gaussian_action_autograd, critic_value_and_action_grad, \
-        worst_gaussian_action
+    from acoe.algorithms.worst_q import (
+        _worst_gaussian_action_autograd,
+        critic_value_and_action_grad,
+        worst_gaussian_action,
+    )
     from acoe.algorithms.cacoe.blocks import RewardModel, mlp
 
     torch.manual_seed(1)
@@ -615,18 +734,27 @@ def test_graph_free_worst_action_search_is_autograds_bit_for_bit(activation, n, 
     ref = q(x, a_)
     (ref_grad,) = torch.autograd.grad(ref.sum(), a_)
     assert torch.equal(value, ref.detach()) and torch.equal(grad, ref_grad)
-    assert torch.equal(worst_gaussian_action(q, x, mu, lo, hi, 20), _worst_gaussian_action_autograd(q, x, mu, lo, hi, 20))
+    assert torch.equal(
+        worst_gaussian_action(q, x, mu, lo, hi, 20), _worst_gaussian_action_autograd(q, x, mu, lo, hi, 20)
+    )
     assert critic_value_and_action_grad(RewardModel(11, 4, 4), x) is None  # discrete actions: autograd
 
 
-@pytest.mark.parametrize("algo,over", [("wocar-ppo", {"q_epochs": 2, "q_minibatches": 4, "worst_steps": 8}),
-                                       ("rad-ppo", RAD_FAST)])
+@pytest.mark.parametrize(
+    "algo,over", [("wocar-ppo", {"q_epochs": 2, "q_minibatches": 4, "worst_steps": 8}), ("rad-ppo", RAD_FAST)]
+)
 def test_graph_free_worst_action_search_trains_the_autograd_searchs_networks(tmp_path, monkeypatch, algo, over):
     import acoe.algorithms.worst_q as wq
 
     def nets(model):
-        return torch.cat([p.detach().flatten() for name in ("policy", "worst_q", "regret_net")
-                          if hasattr(model, name) for p in getattr(model, name).parameters()])
+        return torch.cat(
+            [
+                p.detach().flatten()
+                for name in ("policy", "worst_q", "regret_net")
+                if hasattr(model, name)
+                for p in getattr(model, name).parameters()
+            ]
+        )
 
     fast = nets(_train(tmp_path, "fast", "Hopper-v5", algo, 512, **PPO_FAST, **over))
     monkeypatch.setattr(wq, "critic_value_and_action_grad", lambda q, x: None)  # autograd's search
@@ -645,16 +773,33 @@ def test_radial_ppo_with_its_victim_built_per_epoch_trains_as_per_minibatch(tmp_
 
 def test_wocar_ppo_without_its_terms_is_ppo_bit_for_bit(tmp_path):
     plain = _train(tmp_path, "ppo", "Pendulum-v1", "ppo", 512, **PPO_FAST)
-    wocar = _train(tmp_path, "wocar", "Pendulum-v1", "wocar-ppo", 512, q_weight=0.0, kappa=0.0, **PPO_FAST,
-                   **WOCAR_FAST)
+    wocar = _train(
+        tmp_path, "wocar", "Pendulum-v1", "wocar-ppo", 512, q_weight=0.0, kappa=0.0, **PPO_FAST, **WOCAR_FAST
+    )
     assert torch.equal(_params(plain), _params(wocar))
 
 
 def test_worst_case_critic_reads_highways_vehicle_arrays_and_refuses_pixels(cli, tmp_path):
     """highway's Kinematics observation is a [vehicles, features] array, not an image: Q̲ reads it flat."""
-    code, _, err = cli("train", "--env", "highway-fast-v0", "--algo", "wocar-ppo", "--steps", "32", "--out", "h",
-                       "--no-progress", "--set", "n_steps=16", "--set", "n_minibatches=2", "--set", "n_epochs=1",
-                       *(f"--set={k}={v}" for k, v in WOCAR_FAST.items()))
+    code, _, err = cli(
+        "train",
+        "--env",
+        "highway-fast-v0",
+        "--algo",
+        "wocar-ppo",
+        "--steps",
+        "32",
+        "--out",
+        "h",
+        "--no-progress",
+        "--set",
+        "n_steps=16",
+        "--set",
+        "n_minibatches=2",
+        "--set",
+        "n_epochs=1",
+        *(f"--set={k}={v}" for k, v in WOCAR_FAST.items()),
+    )
     assert code == 0, err
     model = acoe.load(tmp_path / "h").model
     critic = next(p for p in model.parts if p.prefix == "wocar")
@@ -690,8 +835,15 @@ def test_worst_case_critic_is_below_the_policy_critic_on_the_same_states(tmp_pat
         worst = part.worst_q(x_next, part.worst_actions(model, victim, x_next))
     assert bool((worst <= nominal + 1e-6).all()) and bool((worst < nominal - 1e-4).any())
 
-    over = {**PPO_FAST, "q_weight": 0.0, "kappa": 0.0, "q_epochs": "8", "q_minibatches": "8", "q_tau": "0.1",
-            "q_lr": "1e-3"}
+    over = {
+        **PPO_FAST,
+        "q_weight": 0.0,
+        "kappa": 0.0,
+        "q_epochs": "8",
+        "q_minibatches": "8",
+        "q_tau": "0.1",
+        "q_lr": "1e-3",
+    }
     q = {}
     for name, eps in (("plain", 0.0), ("worst", 0.2)):
         trained = _train(tmp_path, name, "Pendulum-v1", "wocar-ppo", 2048, worst_eps=eps, **over)
@@ -759,8 +911,11 @@ def test_official_profile_fills_what_the_user_did_not_set():
     assert (hp.neighbourhood, hp.normalize_terms, hp.lambda_warmup, hp.smoothness_coef) == ("reference", True, 1.0, 0.1)
     assert cacoe_parts(hp) == (WorstAttackCritic, CACoE, Smoothness)
     reference = resolve_config("Hopper-v5", "a3b-ppo", overrides={"profile": "reference"}).hp
-    assert (reference.reward_estimator, reference.delta_estimator, reference.denominator) == ("model", "to_go",
-                                                                                             "surrogate")
+    assert (reference.reward_estimator, reference.delta_estimator, reference.denominator) == (
+        "model",
+        "to_go",
+        "surrogate",
+    )
     assert cacoe_parts(reference) == (CACoE, Smoothness)
     # A2B has no A3B denominator: the critic stays only for the reward proxy
     a2b = resolve_config("Hopper-v5", "a2b-ppo", overrides={"profile": "official", "reward_estimator": "model"}).hp
@@ -782,10 +937,10 @@ def test_worst_action_denominator_hand_computed():
 
     x = torch.tensor([[0.0], [1.0]], dtype=torch.float64)
     pts = torch.tensor([[[0.05], [0.15]], [[1.0], [1.0]]], dtype=torch.float64)  # μ = 0.1, 0.3 | 2, 2
-    worst = torch.tensor([[0.5], [1.3], [2.0], [2.0]], dtype=torch.float64)      # row 2: nothing forced
+    worst = torch.tensor([[0.5], [1.3], [2.0], [2.0]], dtype=torch.float64)  # row 2: nothing forced
     b = a3b_worst_action(_LinearGaussian(), x, pts, worst, temperature=0.01)
-    den = max(0.4 ** 2, 1.0 ** 2) / 2                                            # 0.5
-    z = torch.tensor([0.1 ** 2 / 2, 0.3 ** 2 / 2], dtype=torch.float64) / den      # 0.01, 0.09
+    den = max(0.4**2, 1.0**2) / 2  # 0.5
+    z = torch.tensor([0.1**2 / 2, 0.3**2 / 2], dtype=torch.float64) / den  # 0.01, 0.09
     torch.testing.assert_close(b.scores[0], z)
     torch.testing.assert_close(b.weights[0], torch.softmax(z / 0.01, -1))
     assert b.clamped.tolist() == [[False, False], [True, True]]
@@ -805,9 +960,16 @@ def test_official_reward_proxy_hand_computed():
     critic.worst_q = Sum()
     algo = type("Algo", (), {"parts": [critic]})()
     part = CACoE.__new__(CACoE)
-    dr = part.worst_q_delta_r(algo, _LinearGaussian(), torch.tensor([[1.0]]), torch.tensor([[0.5]]),
-                              torch.tensor([[[1.2], [0.8]]]), torch.tensor([[0.25, 0.75]], dtype=torch.float64),
-                              torch.tensor([2.0]), torch.tensor([[3.0]]))
+    dr = part.worst_q_delta_r(
+        algo,
+        _LinearGaussian(),
+        torch.tensor([[1.0]]),
+        torch.tensor([[0.5]]),
+        torch.tensor([[[1.2], [0.8]]]),
+        torch.tensor([[0.25, 0.75]], dtype=torch.float64),
+        torch.tensor([2.0]),
+        torch.tensor([[3.0]]),
+    )
     # Q̲(s', μ(s')) = 3 + 6 = 9; Q̲(s_k, a) = 1.7, 1.3; δ_R = 2 − (0.25·(−7.3) + 0.75·(−7.7)) = 9.6
     torch.testing.assert_close(dr, torch.tensor([9.6], dtype=torch.float64))
 
@@ -830,26 +992,43 @@ def test_official_delta_td_step_hand_computed():
             net.net[0].bias.fill_(0.5)
     part.delta_optimizer = torch.optim.SGD(part.delta_net.parameters(), lr=0.0)
     part.gen = torch.Generator().manual_seed(0)
-    loss = part.fit_delta_td(SimpleNamespace(device="cpu", gamma=0.9), _LinearGaussian(),
-                             torch.tensor([[1.0], [0.0]]), torch.tensor([[0.5], [1.0]]), torch.tensor([1.0, -1.0]),
-                             torch.tensor([[2.0], [3.0]]), torch.tensor([1.0, 0.0]))
-    assert loss == pytest.approx(((2.5 - 10.45) ** 2 + 3.5 ** 2) / 2)
+    loss = part.fit_delta_td(
+        SimpleNamespace(device="cpu", gamma=0.9),
+        _LinearGaussian(),
+        torch.tensor([[1.0], [0.0]]),
+        torch.tensor([[0.5], [1.0]]),
+        torch.tensor([1.0, -1.0]),
+        torch.tensor([[2.0], [3.0]]),
+        torch.tensor([1.0, 0.0]),
+    )
+    assert loss == pytest.approx(((2.5 - 10.45) ** 2 + 3.5**2) / 2)
 
 
 def test_official_recipe_without_its_terms_is_ppo_bit_for_bit(tmp_path):
     """λ 0, no smoothing, unnormalized: Q̲, δ(s, a) and the worst-action beliefs train beside PPO
     on their own RNG and leave its policy exactly as plain PPO's."""
     plain = _train(tmp_path, "ppo", "Pendulum-v1", "ppo", 512, **PPO_FAST)
-    official = _train(tmp_path, "a3b", "Pendulum-v1", "a3b-ppo", 512, **PPO_FAST, **OFFICIAL_FAST,
-                      robust_lambda=0.0, smoothness_coef=0.0, normalize_terms="false")
+    official = _train(
+        tmp_path,
+        "a3b",
+        "Pendulum-v1",
+        "a3b-ppo",
+        512,
+        **PPO_FAST,
+        **OFFICIAL_FAST,
+        robust_lambda=0.0,
+        smoothness_coef=0.0,
+        normalize_terms="false",
+    )
     assert [type(p).__name__ for p in official.parts] == ["WorstAttackCritic", "CACoE"]
     assert torch.equal(_params(plain), _params(official))
 
 
 def test_official_a3b_trains_end_to_end(cli, tmp_path):
     over = [f"--set={k}={v}" for k, v in {**PPO_FAST, **OFFICIAL_FAST}.items()]
-    code, _, err = cli("train", "--env", "Pendulum-v1", "--algo", "a3b-ppo", "--steps", "512", "--out", "r",
-                       "--no-progress", *over)
+    code, _, err = cli(
+        "train", "--env", "Pendulum-v1", "--algo", "a3b-ppo", "--steps", "512", "--out", "r", "--no-progress", *over
+    )
     assert code == 0, err
     rows = (tmp_path / "r" / "stats.csv").read_text().splitlines()
     last = dict(zip(rows[0].split(","), rows[-1].split(",")))
@@ -863,13 +1042,17 @@ def test_official_a3b_trains_end_to_end(cli, tmp_path):
     assert code == 0, err
 
 
-@pytest.mark.parametrize("algo,env,match", [
-    ("a3b-ppo", "CartPole-v1", "needs a Box action space"),
-    ("a3b-lstm-ppo", "Pendulum-v1", "for the MLP policy"),
-])
+@pytest.mark.parametrize(
+    "algo,env,match",
+    [
+        ("a3b-ppo", "CartPole-v1", "needs a Box action space"),
+        ("a3b-lstm-ppo", "Pendulum-v1", "for the MLP policy"),
+    ],
+)
 def test_official_recipe_refuses_what_it_does_not_cover(cli, tmp_path, algo, env, match):
-    code, _, err = cli("train", "--env", env, "--algo", algo, "--steps", "64", "--set", "profile=official",
-                       "--out", "r")
+    code, _, err = cli(
+        "train", "--env", env, "--algo", algo, "--steps", "64", "--set", "profile=official", "--out", "r"
+    )
     assert code == 2 and match in err, err
     assert len(err.strip().splitlines()) == 1, err
     assert not (tmp_path / "r").exists()
@@ -952,8 +1135,9 @@ def test_rad_attack_reward_setting_reaches_the_regret_update(tmp_path):
     regret = lambda m: torch.cat([p.detach().flatten() for p in m.parts[1].regret_net.parameters()])  # noqa: E731
     code = _train(tmp_path, "code", "CartPole-v1", "rad-ppo", 256, **PPO_FAST, **RAD_FAST)
     again = _train(tmp_path, "again", "CartPole-v1", "rad-ppo", 256, **PPO_FAST, **RAD_FAST)
-    bellman = _train(tmp_path, "bellman", "CartPole-v1", "rad-ppo", 256, rad_attack_reward="bellman",
-                     **PPO_FAST, **RAD_FAST)
+    bellman = _train(
+        tmp_path, "bellman", "CartPole-v1", "rad-ppo", 256, rad_attack_reward="bellman", **PPO_FAST, **RAD_FAST
+    )
     assert torch.equal(regret(code), regret(again))
     assert not torch.allclose(regret(code), regret(bellman))
 
@@ -961,8 +1145,9 @@ def test_rad_attack_reward_setting_reaches_the_regret_update(tmp_path):
 @pytest.mark.parametrize("env", ["CartPole-v1", "Pendulum-v1"])
 def test_rad_ppo_trains_end_to_end_through_the_cli(cli, tmp_path, env):
     over = [f"--set={k}={v}" for k, v in {**PPO_FAST, **RAD_FAST}.items()]
-    code, _, err = cli("train", "--env", env, "--algo", "rad-ppo", "--steps", "512", "--out", "r", "--no-progress",
-                       *over)
+    code, _, err = cli(
+        "train", "--env", env, "--algo", "rad-ppo", "--steps", "512", "--out", "r", "--no-progress", *over
+    )
     assert code == 0, err
     rows = (tmp_path / "r" / "stats.csv").read_text().splitlines()
     last = dict(zip(rows[0].split(","), rows[-1].split(",")))
@@ -977,16 +1162,20 @@ def test_rad_ppo_trains_end_to_end_through_the_cli(cli, tmp_path, env):
     assert code == 0, err
 
 
-@pytest.mark.parametrize("key,value,match", [
-    ("rad_schedule", "stage", "unknown rad_schedule"),
-    ("rad_tau", "0", "rad_tau must be in"),
-    ("rad_weight", "-1", "rad_weight must be non-negative"),
-    ("rad_attack_reward", "model", "unknown rad_attack_reward"),
-    ("worst_eps", "-1", "must be non-negative"),
-])
+@pytest.mark.parametrize(
+    "key,value,match",
+    [
+        ("rad_schedule", "stage", "unknown rad_schedule"),
+        ("rad_tau", "0", "rad_tau must be in"),
+        ("rad_weight", "-1", "rad_weight must be non-negative"),
+        ("rad_attack_reward", "model", "unknown rad_attack_reward"),
+        ("worst_eps", "-1", "must be non-negative"),
+    ],
+)
 def test_bad_rad_settings_are_refused_before_training(cli, tmp_path, key, value, match):
-    code, _, err = cli("train", "--env", "CartPole-v1", "--algo", "rad-ppo", "--steps", "64", "--set",
-                       f"{key}={value}", "--out", "r")
+    code, _, err = cli(
+        "train", "--env", "CartPole-v1", "--algo", "rad-ppo", "--steps", "64", "--set", f"{key}={value}", "--out", "r"
+    )
     assert code == 2 and match in err, err
     assert len(err.strip().splitlines()) == 1, err
     assert not (tmp_path / "r").exists()
@@ -994,7 +1183,14 @@ def test_bad_rad_settings_are_refused_before_training(cli, tmp_path, key, value,
 
 def test_rad_ppo_presets_cite_the_released_configs():
     hp = resolve_config("Hopper-v5", "rad-ppo").hp
-    assert (hp.sa_eps, hp.worst_eps, hp.rad_weight, hp.kappa, hp.rad_lr, hp.q_lr) == (0.075, 0.075, 0.8, 0.1, 4e-4, 4e-4)
+    assert (hp.sa_eps, hp.worst_eps, hp.rad_weight, hp.kappa, hp.rad_lr, hp.q_lr) == (
+        0.075,
+        0.075,
+        0.8,
+        0.1,
+        4e-4,
+        4e-4,
+    )
     for env in ("Ant-v5", "HalfCheetah-v5"):
         hp = resolve_config(env, "rad-ppo").hp
         assert (hp.sa_eps, hp.rad_weight, hp.learning_rate) == (0.1, 0.5, 1e-4)
@@ -1013,8 +1209,9 @@ def test_rad_dqn_is_delta_dqn_with_rads_regret_and_at_weight_zero_dqn(tmp_path):
 
 def test_rad_dqn_trains_end_to_end_through_the_cli(cli, tmp_path):
     over = [f"--set={k}={v}" for k, v in DQN_FAST.items()]
-    code, _, err = cli("train", "--env", "CartPole-v1", "--algo", "rad-dqn", "--steps", "600", "--out", "r",
-                       "--no-progress", *over)
+    code, _, err = cli(
+        "train", "--env", "CartPole-v1", "--algo", "rad-dqn", "--steps", "600", "--out", "r", "--no-progress", *over
+    )
     assert code == 0, err
     rows = (tmp_path / "r" / "stats.csv").read_text().splitlines()
     last = dict(zip(rows[0].split(","), rows[-1].split(",")))

@@ -64,7 +64,7 @@ GAUSS = LinearGaussian([[1.0, -2.0]], [0.3], sigma=0.5)
 X_OBS = torch.zeros(1, 2, dtype=D)
 POINTS = torch.tensor([[[0.1, 0.0], [0.0, 0.1], [-0.05, 0.05]]], dtype=D)
 # Δμ = W (s − s_o) = 0.1, −0.2, −0.15; KL = Δμ² / (2 · 0.25)
-KLS = [0.1 ** 2 / 0.5, 0.2 ** 2 / 0.5, 0.15 ** 2 / 0.5]
+KLS = [0.1**2 / 0.5, 0.2**2 / 0.5, 0.15**2 / 0.5]
 
 
 def test_a2b_exact_gaussian():
@@ -76,8 +76,9 @@ def test_a2b_exact_gaussian():
 def test_a3b_exact_gaussian_with_pgd_surrogate():
     eps = 0.1
     # the worst case in the ball around s moves μ by ε·‖w‖₁ = 0.3: KL = 0.3² / 0.5 = 0.18 for every s
-    b = a3b(GAUSS, X_OBS, POINTS, ThreatModel(eps), steps=50, temperature=0.01,
-            generator=torch.Generator().manual_seed(0))
+    b = a3b(
+        GAUSS, X_OBS, POINTS, ThreatModel(eps), steps=50, temperature=0.01, generator=torch.Generator().manual_seed(0)
+    )
     z = [k / 0.18 for k in KLS]
     torch.testing.assert_close(b.scores[0], torch.tensor(z, dtype=D), atol=1e-9, rtol=0)
     torch.testing.assert_close(b.weights[0], torch.tensor(_softmax(z, 0.01), dtype=D), atol=1e-6, rtol=0)
@@ -121,8 +122,11 @@ def test_invariants_on_a_random_policy(method):
     threat = ThreatModel(0.2)
     x = torch.randn(7, 5, dtype=D, generator=torch.Generator().manual_seed(0))
     pts = neighbourhood(x, threat, 6, generator=torch.Generator().manual_seed(1))
-    belief = (a2b(pol, x, pts) if method == "a2b"
-              else a3b(pol, x, pts, threat, steps=10, generator=torch.Generator().manual_seed(2)))
+    belief = (
+        a2b(pol, x, pts)
+        if method == "a2b"
+        else a3b(pol, x, pts, threat, steps=10, generator=torch.Generator().manual_seed(2))
+    )
     w = belief.weights
     assert w.shape == (7, 6) and w.dtype == D
     assert torch.all(torch.isfinite(w)) and torch.all(w >= 0)
@@ -135,11 +139,13 @@ def test_permutation_equivariance_and_batching():
     x = torch.tensor([[0.0, 0.0], [0.5, -0.3]], dtype=D)
     pts = neighbourhood(x, threat, 5, generator=torch.Generator().manual_seed(0))
     perm = torch.tensor([3, 0, 4, 1, 2])
-    for method in (lambda p, xs: a2b(GAUSS, xs, p),
-                   lambda p, xs: a3b(GAUSS, xs, p, threat, generator=torch.Generator().manual_seed(5))):
+    for method in (
+        lambda p, xs: a2b(GAUSS, xs, p),
+        lambda p, xs: a3b(GAUSS, xs, p, threat, generator=torch.Generator().manual_seed(5)),
+    ):
         w = method(pts, x).weights
         torch.testing.assert_close(method(pts[:, perm], x).weights, w[:, perm], atol=1e-12, rtol=0)
-        rows = torch.cat([method(pts[i:i + 1], x[i:i + 1]).weights for i in range(2)])
+        rows = torch.cat([method(pts[i : i + 1], x[i : i + 1]).weights for i in range(2)])
         torch.testing.assert_close(rows, w, atol=1e-12, rtol=0)
 
 
@@ -207,7 +213,7 @@ def test_a2b_is_exact_beyond_the_old_score_clip():
     """σ = 1e-6: every KL exceeds 1e6, yet the softmax is the formula's, not uniform."""
     tiny = LinearGaussian([[1.0, -2.0]], [0.3], sigma=1e-6)
     b = a2b(tiny, X_OBS, POINTS)
-    kls = [d ** 2 / 2e-12 for d in (0.1, 0.2, 0.15)]  # 5e9, 2e10, 1.125e10: differences ≫ T = 1
+    kls = [d**2 / 2e-12 for d in (0.1, 0.2, 0.15)]  # 5e9, 2e10, 1.125e10: differences ≫ T = 1
     torch.testing.assert_close(b.scores[0], torch.tensor(kls, dtype=D), rtol=1e-9, atol=0)
     assert b.weights[0].tolist() == [0.0, 1.0, 0.0]
     # two KLs 1 nat apart at 2e7: the weights are softmax([0, 1]), exact
@@ -224,8 +230,9 @@ def test_nonfinite_scores_fall_back_and_are_counted():
     pts = torch.tensor([[[0.2], [nan], [0.4], [0.0]], [[0.2], [inf], [inf], [0.4]]], dtype=D)
     b = a2b(Identity(), x, pts, temperature=0.1)
     # row 0: the NaN counts as score 0 (like s_o itself); row 1: the two +∞ share the weight
-    torch.testing.assert_close(b.weights[0], torch.tensor(_softmax([0.02, 0.0, 0.08, 0.0], 0.1), dtype=D),
-                               atol=1e-12, rtol=0)
+    torch.testing.assert_close(
+        b.weights[0], torch.tensor(_softmax([0.02, 0.0, 0.08, 0.0], 0.1), dtype=D), atol=1e-12, rtol=0
+    )
     assert b.weights[1].tolist() == [0.0, 0.5, 0.5, 0.0]
     assert b.nonfinite.tolist() == [[False, True, False, False], [False, True, True, False]]
     assert b.stats()["nonfinite"] == 3 / 8
@@ -281,8 +288,15 @@ def _hopper_victim():
     from acoe.policy.inputs import PolicyInput
     from acoe.policy.victim import Victim
 
-    model = PPO("MlpPolicy", make_vec_env("Hopper-v5", n_envs=1, seed=0), seed=0, n_steps=64, batch_size=64,
-                device="cpu", policy_kwargs={"net_arch": [64, 64], "activation_fn": torch.nn.Tanh})
+    model = PPO(
+        "MlpPolicy",
+        make_vec_env("Hopper-v5", n_envs=1, seed=0),
+        seed=0,
+        n_steps=64,
+        batch_size=64,
+        device="cpu",
+        policy_kwargs={"net_arch": [64, 64], "activation_fn": torch.nn.Tanh},
+    )
     with torch.no_grad():
         model.policy.log_std.copy_(torch.tensor([-0.5, 0.0, 0.3]))
     return Victim(model, PolicyInput.from_model(model))

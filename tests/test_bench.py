@@ -19,10 +19,18 @@ from acoe.reporting.tables import collect, results_table, robust_table, to_csv, 
 from acoe.runs.store import ResultsDB
 
 TINY = {
-    "version": 1, "name": "tiny", "mirrors": "a test grid", "envs": ["CartPole-v1"],
-    "methods": [{"name": "PPO", "algo": "ppo"}, {"name": "A2B", "algo": "a2b-ppo", "set": {"neighbours": 3}},
-                {"name": "Example", "algo": "example-planned"}],
-    "seeds": 2, "steps": 512, "set": {"n_envs": 2, "n_steps": 128},
+    "version": 1,
+    "name": "tiny",
+    "mirrors": "a test grid",
+    "envs": ["CartPole-v1"],
+    "methods": [
+        {"name": "PPO", "algo": "ppo"},
+        {"name": "A2B", "algo": "a2b-ppo", "set": {"neighbours": 3}},
+        {"name": "Example", "algo": "example-planned"},
+    ],
+    "seeds": 2,
+    "steps": 512,
+    "set": {"n_envs": 2, "n_steps": 128},
     "evaluation": {"episodes": 2, "seed": 0, "n_envs": 2, "attacks": ["none", "mad"]},
 }
 
@@ -30,8 +38,19 @@ TINY = {
 # -- specs ----------------------------------------------------------------------------------
 def test_every_preset_loads_and_names_what_it_mirrors():
     names = preset_names()
-    assert {"quick", "paper-highway", "paper-atari", "paper-mujoco", "ablation-eps", "ablation-lambda",
-            "ablation-neighbours", "lstm", "long-horizon", "cacoe-hopper", "cacoe-hopper-5m"} <= set(names)
+    assert {
+        "quick",
+        "paper-highway",
+        "paper-atari",
+        "paper-mujoco",
+        "ablation-eps",
+        "ablation-lambda",
+        "ablation-neighbours",
+        "lstm",
+        "long-horizon",
+        "cacoe-hopper",
+        "cacoe-hopper-5m",
+    } <= set(names)
     for n in names:
         spec = load_spec(n)
         assert spec.mirrors and spec.methods and spec.envs
@@ -42,15 +61,18 @@ def test_every_preset_loads_and_names_what_it_mirrors():
     assert [m.name for m in load_spec("paper-atari").methods if m.missing] == []
 
 
-@pytest.mark.parametrize("change, message", [
-    (lambda d: d.update(envs=["CartPole-v1", "NoSuchEnv-v0"]), "tiny.envs[1]: unknown env 'NoSuchEnv-v0'"),
-    (lambda d: d["methods"].append({"algo": "ppo2"}), "tiny.methods[3].algo: unknown method 'ppo2'"),
-    (lambda d: d.update(colour="red"), "tiny.colour: unknown key"),
-    (lambda d: d["evaluation"].update(attacks=["none", "mdd"]), "tiny.evaluation.attacks[1]: unknown attack 'mdd'"),
-    (lambda d: d["methods"][1]["set"].update(neighbours=0), "tiny.methods[1] on CartPole-v1: neighbours must be"),
-    (lambda d: d.update(seeds=0), "tiny.seeds: expected an integer ≥ 1"),
-    (lambda d: d.update(columns=["pgd"]), "tiny.columns[0]: 'pgd' is not one of the grid's attacks"),
-])
+@pytest.mark.parametrize(
+    "change, message",
+    [
+        (lambda d: d.update(envs=["CartPole-v1", "NoSuchEnv-v0"]), "tiny.envs[1]: unknown env 'NoSuchEnv-v0'"),
+        (lambda d: d["methods"].append({"algo": "ppo2"}), "tiny.methods[3].algo: unknown method 'ppo2'"),
+        (lambda d: d.update(colour="red"), "tiny.colour: unknown key"),
+        (lambda d: d["evaluation"].update(attacks=["none", "mdd"]), "tiny.evaluation.attacks[1]: unknown attack 'mdd'"),
+        (lambda d: d["methods"][1]["set"].update(neighbours=0), "tiny.methods[1] on CartPole-v1: neighbours must be"),
+        (lambda d: d.update(seeds=0), "tiny.seeds: expected an integer ≥ 1"),
+        (lambda d: d.update(columns=["pgd"]), "tiny.columns[0]: 'pgd' is not one of the grid's attacks"),
+    ],
+)
 def test_bad_specs_are_refused_with_the_path_of_the_bad_entry(change, message):
     import copy
 
@@ -62,13 +84,18 @@ def test_bad_specs_are_refused_with_the_path_of_the_bad_entry(change, message):
 
 def test_dqn_on_a_continuous_env_is_refused_before_any_work():
     data = {**TINY, "envs": ["Pendulum-v1"], "methods": [{"name": "DQN", "algo": "dqn"}]}
-    with pytest.raises(AcoeError, match=r"tiny.methods\[0\]: dqn needs a Discrete action space, but Pendulum-v1 has Box"):
+    with pytest.raises(
+        AcoeError, match=r"tiny.methods\[0\]: dqn needs a Discrete action space, but Pendulum-v1 has Box"
+    ):
         parse_spec(data, "tiny")
 
 
 def test_benchmarks_doc_names_every_method_of_baselines_cartpole():
-    row = next(line for line in (Path(__file__).resolve().parents[1] / "docs" / "benchmarks.md").read_text()
-               .splitlines() if line.startswith("| `baselines-cartpole` |"))
+    row = next(
+        line
+        for line in (Path(__file__).resolve().parents[1] / "docs" / "benchmarks.md").read_text().splitlines()
+        if line.startswith("| `baselines-cartpole` |")
+    )
     spec = load_spec("baselines-cartpole")
     assert [m.name for m in spec.methods if m.name not in row] == []
     assert f"× {len(spec.seeds)} seeds" in row
@@ -79,7 +106,7 @@ def test_bench_cli_refusals(cli, tmp_path):
     assert code == 2 and "no preset or spec file 'no-such-preset'" in err
     code, out, _ = cli("bench", "--list")
     assert code == 0 and "paper-mujoco" in out and "Table 3" in out
-    assert "missing (planned, not built): example-planned" in out   # only the tests' stand-in
+    assert "missing (planned, not built): example-planned" in out  # only the tests' stand-in
     # each table once: one header each, one row per preset and per method
     from acoe.algorithms import methods
 
@@ -98,9 +125,9 @@ def test_bench_cli_refusals(cli, tmp_path):
 
 # -- statistics (hand-computed) ---------------------------------------------------------------
 def test_iqm_cuts_a_quarter_from_each_end():
-    assert iqm([1, 2, 3, 4, 5, 6, 7, 8]) == 4.5          # mean of 3, 4, 5, 6
-    assert iqm([8, 1, 100, 2, 3, -50, 4, 5]) == 3.5      # sorted: -50 1 2 3 4 5 8 100 → 2, 3, 4, 5
-    assert iqm([1, 2, 3]) == 2.0                          # ⌊3/4⌋ = 0 cut: the mean
+    assert iqm([1, 2, 3, 4, 5, 6, 7, 8]) == 4.5  # mean of 3, 4, 5, 6
+    assert iqm([8, 1, 100, 2, 3, -50, 4, 5]) == 3.5  # sorted: -50 1 2 3 4 5 8 100 → 2, 3, 4, 5
+    assert iqm([1, 2, 3]) == 2.0  # ⌊3/4⌋ = 0 cut: the mean
 
 
 def test_stratified_bootstrap_ci_hand_cases():
@@ -126,9 +153,16 @@ class Ep:
     extras: dict = field(default_factory=dict)
 
 
-RETURNS = {("PPO", 0, "none"): [10, 20], ("PPO", 1, "none"): [30, 30], ("PPO", 0, "mad"): [5, 5],
-           ("PPO", 1, "mad"): [7, 9], ("A2B", 0, "none"): [20, 20], ("A2B", 1, "none"): [24, 26],
-           ("A2B", 0, "mad"): [18, 20], ("A2B", 1, "mad"): [21, 21]}
+RETURNS = {
+    ("PPO", 0, "none"): [10, 20],
+    ("PPO", 1, "none"): [30, 30],
+    ("PPO", 0, "mad"): [5, 5],
+    ("PPO", 1, "mad"): [7, 9],
+    ("A2B", 0, "none"): [20, 20],
+    ("A2B", 1, "none"): [24, 26],
+    ("A2B", 0, "mad"): [18, 20],
+    ("A2B", 1, "mad"): [21, 21],
+}
 
 GOLDEN_MD = """| Method | CartPole-v1 · Unperturbed | CartPole-v1 · MAD |
 |:---|---:|---:|
@@ -161,21 +195,41 @@ def _fill(spec, db_path, out, returns):
         db.register_cells(spec.name, [(c["key"], c["kind"], c) for c in cells])
         for c in cells:
             if c["kind"] == "train":
-                meta = {"uid": c["key"], "env": c["env"], "algo": c["algo"], "seed": c["seed"], "steps": 512,
-                        "steps_done": 512, "status": "finished"}
+                meta = {
+                    "uid": c["key"],
+                    "env": c["env"],
+                    "algo": c["algo"],
+                    "seed": c["seed"],
+                    "steps": 512,
+                    "steps_done": 512,
+                    "status": "finished",
+                }
                 db.upsert_run(meta, c["path"], {})
                 db.finish_cell(c["key"], run_uid=c["key"], result={"path": c["path"]})
         for c in cells:
             if c["kind"] == "eval":
-                rows = [{"run_uid": c["train"], "seed": 0, "attack": c["attack"].split(":")[0], "eps": e,
-                         "episodes": [Ep(r) for r in returns(c, e)]}
-                        for e in ([0.0] if c["attack"] == "none" else c["eps"] or [0.15])]
+                rows = [
+                    {
+                        "run_uid": c["train"],
+                        "seed": 0,
+                        "attack": c["attack"].split(":")[0],
+                        "eps": e,
+                        "episodes": [Ep(r) for r in returns(c, e)],
+                    }
+                    for e in ([0.0] if c["attack"] == "none" else c["eps"] or [0.15])
+                ]
                 db.finish_cell(c["key"], run_uid=c["train"], evaluations=rows)
 
 
 def test_eps_sweeps_and_attack_settings_get_their_own_columns_and_plots(tmp_path):
-    data = {**TINY, "evaluation": {"episodes": 2, "attacks": ["none", "mad", "timed:budget=10", "timed:budget=20"],
-                                   "eps": [0.1, 0.2]}}
+    data = {
+        **TINY,
+        "evaluation": {
+            "episodes": 2,
+            "attacks": ["none", "mad", "timed:budget=10", "timed:budget=20"],
+            "eps": [0.1, 0.2],
+        },
+    }
     spec = parse_spec(data, "tiny")
 
     def returns(c, e):
@@ -185,23 +239,42 @@ def test_eps_sweeps_and_attack_settings_get_their_own_columns_and_plots(tmp_path
     _fill(spec, tmp_path / "s.db", tmp_path / "bench", returns)
     res = collect(spec, tmp_path / "s.db", tmp_path / "bench")
     labels = [c.label for c in res.columns()]
-    assert labels == ["Unperturbed", "MAD ε 0.1", "MAD ε 0.2", "Timed budget=10 ε 0.1", "Timed budget=10 ε 0.2",
-                      "Timed budget=20 ε 0.1", "Timed budget=20 ε 0.2"]
+    assert labels == [
+        "Unperturbed",
+        "MAD ε 0.1",
+        "MAD ε 0.2",
+        "Timed budget=10 ε 0.1",
+        "Timed budget=10 ε 0.2",
+        "Timed budget=20 ε 0.1",
+        "Timed budget=20 ε 0.2",
+    ]
     cols, rows = results_table(res)
-    assert [c.text for c in rows[0][1]] == ["100 ± 0", "90.00 ± 0.00", "80.00 ± 0.00", "80.00 ± 0.00",
-                                            "70.00 ± 0.00", "70.00 ± 0.00", "60.00 ± 0.00"]
+    assert [c.text for c in rows[0][1]] == [
+        "100 ± 0",
+        "90.00 ± 0.00",
+        "80.00 ± 0.00",
+        "80.00 ± 0.00",
+        "70.00 ± 0.00",
+        "70.00 ± 0.00",
+        "60.00 ± 0.00",
+    ]
     from acoe.reporting import plots
 
     names = {p.name for p in plots.all_plots(res, tmp_path / "plots")}
-    assert {"eps-cartpole-v1-mad.png", "strength-cartpole-v1-timed-budget.png", "training-cartpole-v1.png"} - names \
-        == {"training-cartpole-v1.png"}  # no curve.csv in a fixture
+    assert {"eps-cartpole-v1-mad.png", "strength-cartpole-v1-timed-budget.png", "training-cartpole-v1.png"} - names == {
+        "training-cartpole-v1.png"
+    }  # no curve.csv in a fixture
 
 
 @pytest.fixture
 def fixture_db(tmp_path):
     spec = parse_spec(TINY, "tiny")
-    _fill(spec, tmp_path / "fixture.db", tmp_path / "bench",
-          lambda c, e: RETURNS[(c["method"], c["run_seed"], c["attack"])])
+    _fill(
+        spec,
+        tmp_path / "fixture.db",
+        tmp_path / "bench",
+        lambda c, e: RETURNS[(c["method"], c["run_seed"], c["attack"])],
+    )
     return spec, tmp_path / "fixture.db", tmp_path / "bench"
 
 
@@ -219,8 +292,13 @@ def test_golden_markdown_latex_and_bold(fixture_db):
 
 
 def test_a_greyed_row_is_never_best_and_is_shown_greyed(tmp_path):
-    data = {**TINY, "methods": [{"name": "PPO", "algo": "ppo"}, {"name": "A2B", "algo": "a2b-ppo", "grey": True,
-                                 "set": {"neighbours": 3}}]}
+    data = {
+        **TINY,
+        "methods": [
+            {"name": "PPO", "algo": "ppo"},
+            {"name": "A2B", "algo": "a2b-ppo", "grey": True, "set": {"neighbours": 3}},
+        ],
+    }
     spec = parse_spec(data, "tiny")
     _fill(spec, tmp_path / "g.db", tmp_path / "bench", lambda c, e: RETURNS[(c["method"], c["run_seed"], c["attack"])])
     res = collect(spec, tmp_path / "g.db", tmp_path / "bench")
@@ -250,14 +328,24 @@ def test_report_and_plots_from_the_fixture_database(fixture_db, tmp_path):
     assert "<b>20.00 ± 1.00</b>" in page and "not implemented yet: Example" in page and "data:image/png;base64," in page
     assert {p.name for p in paths["plots"]} >= {"robustness-cartpole-v1.png", "robustness-cartpole-v1.pdf"}
     assert (tmp_path / "report" / "robust.md").read_text().count("CartPole-v1") == 4
-    assert "![robustness-cartpole-v1](plots/robustness-cartpole-v1.png)" in (tmp_path / "report" / "report.md").read_text()
+    assert (
+        "![robustness-cartpole-v1](plots/robustness-cartpole-v1.png)" in (tmp_path / "report" / "report.md").read_text()
+    )
 
 
 def test_steps_labels_are_engineering_notation():
     from acoe.reporting.plots import steps_label
 
-    assert [steps_label(x) for x in (0, 500, 2_000, 250_000, 1_000_000, 1_500_000, 2.5e7, 3e9)] == \
-        ["0", "500", "2k", "250k", "1M", "1.5M", "25M", "3B"]
+    assert [steps_label(x) for x in (0, 500, 2_000, 250_000, 1_000_000, 1_500_000, 2.5e7, 3e9)] == [
+        "0",
+        "500",
+        "2k",
+        "250k",
+        "1M",
+        "1.5M",
+        "25M",
+        "3B",
+    ]
 
 
 @pytest.mark.parametrize("end", [512, 300_000, 997_376, 5_000_000])
@@ -293,16 +381,23 @@ def test_probability_of_improvement_is_measured_against_the_chosen_baseline(fixt
     # (Unperturbed run scores: PPO [15, 30], A2B [20, 25]; P with 3 runs: tests/test_run_level_stats.py)
     rows = robust_table(collect(spec, db_path, out))
     assert {(r.column, r.method): (r.iqm, r.n, r.low, r.p_improve) for r in rows} == {
-        ("Unperturbed", "PPO"): (22.5, 2, None, None), ("Unperturbed", "A2B"): (22.5, 2, None, None),
-        ("MAD", "PPO"): (6.5, 2, None, None), ("MAD", "A2B"): (20.0, 2, None, None)}
+        ("Unperturbed", "PPO"): (22.5, 2, None, None),
+        ("Unperturbed", "A2B"): (22.5, 2, None, None),
+        ("MAD", "PPO"): (6.5, 2, None, None),
+        ("MAD", "A2B"): (20.0, 2, None, None),
+    }
     assert all(r.note == "n=2: CI and P need ≥ 3 runs per method" for r in rows)
     res = collect(spec, db_path, out, baseline="A2B")
     assert all(r.p_improve is None for r in robust_table(res))
     write_report(res, tmp_path / "report")
     robust_md = (tmp_path / "report" / "robust.md").read_text()
-    assert "| Env | Column | Method | n (runs) | IQM | 95% CI (runs) | P(> A2B) | eval-noise CI (episodes) |" in robust_md
+    assert (
+        "| Env | Column | Method | n (runs) | IQM | 95% CI (runs) | P(> A2B) | eval-noise CI (episodes) |" in robust_md
+    )
     assert "CI and P need ≥ 3 runs per method on both sides" in robust_md and "here: n=2." in robust_md
-    with pytest.raises(AcoeError, match=r"baseline 'A2C' is not an implemented method of grid tiny \(did you mean: A2B"):
+    with pytest.raises(
+        AcoeError, match=r"baseline 'A2C' is not an implemented method of grid tiny \(did you mean: A2B"
+    ):
         collect(spec, db_path, out, baseline="A2C")
     with pytest.raises(AcoeError, match="baseline 'Example' is not an implemented method"):
         collect(spec, db_path, out, baseline="Example")
@@ -312,9 +407,11 @@ def test_probability_of_improvement_is_measured_against_the_chosen_baseline(fixt
 def _counts(db_path):
     c = sqlite3.connect(db_path)
     try:
-        return (c.execute("SELECT COUNT(*), COUNT(DISTINCT cell_key) FROM evaluations").fetchone(),
-                c.execute("SELECT COUNT(*) FROM runs").fetchone()[0],
-                dict(c.execute("SELECT status, COUNT(*) FROM cells GROUP BY status").fetchall()))
+        return (
+            c.execute("SELECT COUNT(*), COUNT(DISTINCT cell_key) FROM evaluations").fetchone(),
+            c.execute("SELECT COUNT(*) FROM runs").fetchone()[0],
+            dict(c.execute("SELECT status, COUNT(*) FROM cells GROUP BY status").fetchall()),
+        )
     finally:
         c.close()
 
@@ -329,7 +426,7 @@ def local_grid(tmp_path_factory):
 
 def test_tiny_grid_on_the_local_pool(local_grid):
     spec, root, outcome = local_grid
-    assert outcome.cells == 12 and outcome.done == 12 and not outcome.failed   # 4 runs + 4 × (none, mad)
+    assert outcome.cells == 12 and outcome.done == 12 and not outcome.failed  # 4 runs + 4 × (none, mad)
     (rows, distinct), runs, status = _counts(root / "g.db")
     assert rows == distinct == 8 and runs == 4 and status == {"done": 12}
     res = collect(spec, root / "g.db", root / "bench")
@@ -374,8 +471,15 @@ def test_a_grid_shares_the_cells_of_another_by_key_and_reads_them_where_they_are
     spec, root, _ = local_grid
     shutil.copytree(root, tmp_path / "r")  # a copy of the fixture's results folder: database and runs
     root, tmp_path = tmp_path / "r", tmp_path / "r"
-    other = parse_spec({**TINY, "name": "tiny-b", "methods": TINY["methods"][:1],
-                        "evaluation": {**TINY["evaluation"], "attacks": ["none", "random"]}}, "tiny-b")
+    other = parse_spec(
+        {
+            **TINY,
+            "name": "tiny-b",
+            "methods": TINY["methods"][:1],
+            "evaluation": {**TINY["evaluation"], "attacks": ["none", "random"]},
+        },
+        "tiny-b",
+    )
     cells = build_cells(other, (tmp_path / "bench").resolve())
     with ResultsDB(tmp_path / "g.db") as db:
         db.register_cells(other.name, [(c["key"], c["kind"], c) for c in cells])
@@ -387,7 +491,8 @@ def test_a_grid_shares_the_cells_of_another_by_key_and_reads_them_where_they_are
     # the 2 PPO runs and their clean evaluations are the other grid's; only `random` runs here
     assert (outcome.skipped, outcome.done, outcome.failed) == (4, 2, [])
     assert not (tmp_path / "bench" / "tiny-b").exists() or not any(
-        p.name.startswith("cartpole") for p in (tmp_path / "bench" / "tiny-b").iterdir())
+        p.name.startswith("cartpole") for p in (tmp_path / "bench" / "tiny-b").iterdir()
+    )
     res = collect(other, tmp_path / "g.db", tmp_path / "bench")
     assert sorted(res.run_paths[("CartPole-v1", "PPO")]) == sorted(c["path"] for c in trains)
     assert {k[2] for k in res.scores} == {"none", "random"} and all(len(v) == 2 for v in res.scores.values())
@@ -395,7 +500,8 @@ def test_a_grid_shares_the_cells_of_another_by_key_and_reads_them_where_they_are
 
 def _same_scores(a, b) -> bool:
     return a.keys() == b.keys() and all(
-        a[k].keys() == b[k].keys() and all(np.array_equal(a[k][s], b[k][s]) for s in a[k]) for k in a)
+        a[k].keys() == b[k].keys() and all(np.array_equal(a[k][s], b[k][s]) for s in a[k]) for k in a
+    )
 
 
 def test_a_results_folder_copied_elsewhere_reports_the_same_numbers(local_grid, tmp_path, cli):
@@ -420,10 +526,20 @@ def test_a_results_folder_copied_elsewhere_reports_the_same_numbers(local_grid, 
     here = str(second.resolve())
     assert all(p.startswith(here) for v in after.run_paths.values() for p in v)
     assert {k: sorted(v) for k, v in after.run_paths.items()} == {
-        k: sorted(p.replace(str(root.resolve()), here) for p in v) for k, v in before.run_paths.items()}
+        k: sorted(p.replace(str(root.resolve()), here) for p in v) for k, v in before.run_paths.items()
+    }
     (tmp_path / "tiny.yaml").write_text(yaml.safe_dump(TINY))
-    code, out, err = cli("report", "--preset", str(tmp_path / "tiny.yaml"), "--db", str(second / "g.db"),
-                         "--out", str(second / "bench"), "--format", "md")
+    code, out, err = cli(
+        "report",
+        "--preset",
+        str(tmp_path / "tiny.yaml"),
+        "--db",
+        str(second / "g.db"),
+        "--out",
+        str(second / "bench"),
+        "--format",
+        "md",
+    )
     assert code == 0 and "warning" not in err, err
     report = second / "bench" / "tiny" / "report"
     assert (report / "results.md").read_text() == to_markdown(before)
@@ -480,8 +596,9 @@ def test_a_run_killed_before_its_first_checkpoint_restarts_without_a_stale_row(t
     cell = next(c for c in build_cells(spec, (tmp_path / "bench").resolve()) if c["kind"] == "train")
     with ResultsDB(tmp_path / "g.db") as db:
         db.register_cells("tiny", [(cell["key"], cell["kind"], cell)])
-        cfg = resolve_config(cell["env"], cell["algo"], overrides=cell["set"],
-                             extra={"steps": cell["steps"], "seed": cell["seed"]})
+        cfg = resolve_config(
+            cell["env"], cell["algo"], overrides=cell["set"], extra={"steps": cell["steps"], "seed": cell["seed"]}
+        )
         killed = RunDir.create(Path(cell["path"]), cfg)  # what a kill before the first checkpoint leaves
         db.upsert_run(killed.meta, killed.path, cfg.to_dict())
     assert execute(cell, str(tmp_path / "g.db"))["status"] == "done"
@@ -496,8 +613,9 @@ def test_same_table_on_a_local_ray(tmp_path):
     pytest.importorskip("ray")
     spec = parse_spec({**TINY, "seeds": 1, "methods": TINY["methods"][:1]}, "tiny")
     local = run_grid(spec, tmp_path / "l.db", tmp_path / "bench", progress=False, log=lambda line: None)
-    on_ray = run_grid(spec, tmp_path / "r.db", tmp_path / "bench-ray", workers=2, ray=True, progress=False,
-                      log=lambda line: None)
+    on_ray = run_grid(
+        spec, tmp_path / "r.db", tmp_path / "bench-ray", workers=2, ray=True, progress=False, log=lambda line: None
+    )
     assert local.done == on_ray.done == 3 and not on_ray.failed
     table = to_markdown(collect(spec, tmp_path / "l.db", tmp_path / "bench"))
     assert "n/a" not in table
@@ -544,15 +662,30 @@ def test_ray_missing_names_the_extra(monkeypatch):
 def test_ready_evaluations_start_before_training_and_training_longest_first(tmp_path):
     from acoe.experiments.runner import _priority
 
-    data = {**TINY, "seeds": 1, "steps": 500, "set": {},
-            "methods": [{"name": "PPO", "algo": "ppo"}, {"name": "long PPO", "algo": "ppo", "steps": 900},
-                        {"name": "A2B", "algo": "a2b-ppo"}],  # registered cost 1.3: 650 weighted steps
-            "adversaries": [{"kind": "rs", "steps": 256, "eps": 0.1, "methods": ["PPO"]}],
-            "evaluation": {"episodes": 2, "attacks": ["none"], "certify": [0.1]}}
+    data = {
+        **TINY,
+        "seeds": 1,
+        "steps": 500,
+        "set": {},
+        "methods": [
+            {"name": "PPO", "algo": "ppo"},
+            {"name": "long PPO", "algo": "ppo", "steps": 900},
+            {"name": "A2B", "algo": "a2b-ppo"},
+        ],  # registered cost 1.3: 650 weighted steps
+        "adversaries": [{"kind": "rs", "steps": 256, "eps": 0.1, "methods": ["PPO"]}],
+        "evaluation": {"episodes": 2, "attacks": ["none"], "certify": [0.1]},
+    }
     cells = build_cells(parse_spec(data, "tiny"), tmp_path)
     order = [(c["kind"], c["method"]) for c in sorted(cells, key=_priority)]
-    assert order[:7] == [("eval", "PPO"), ("eval", "PPO"), ("eval", "long PPO"), ("eval", "A2B"),
-                         ("certify", "PPO"), ("certify", "long PPO"), ("certify", "A2B")]
+    assert order[:7] == [
+        ("eval", "PPO"),
+        ("eval", "PPO"),
+        ("eval", "long PPO"),
+        ("eval", "A2B"),
+        ("certify", "PPO"),
+        ("certify", "long PPO"),
+        ("certify", "A2B"),
+    ]
     assert order[7:] == [("train", "long PPO"), ("train", "A2B"), ("train", "PPO"), ("adversary", "PPO")]
 
 
@@ -562,16 +695,31 @@ def test_training_order_weighs_a_method_by_its_cost_for_the_cells_settings(tmp_p
     from acoe.algorithms import get_algo
     from acoe.experiments.runner import _priority
 
-    data = {**TINY, "envs": ["Pendulum-v1"], "seeds": 1, "steps": 500, "set": {},
-            "methods": [{"name": "A3B", "algo": "a3b-ppo"}, {"name": "SGLD", "algo": "sa-ppo"},
-                        {"name": "reference", "algo": "a3b-ppo", "set": {"profile": "reference"}},
-                        {"name": "convex", "algo": "sa-ppo", "set": {"solver": "convex"}},
-                        {"name": "official", "algo": "a3b-ppo", "set": {"profile": "official"}},
-                        {"name": "PPO", "algo": "ppo"}],
-            "evaluation": {"episodes": 2, "attacks": ["none"]}}
+    data = {
+        **TINY,
+        "envs": ["Pendulum-v1"],
+        "seeds": 1,
+        "steps": 500,
+        "set": {},
+        "methods": [
+            {"name": "A3B", "algo": "a3b-ppo"},
+            {"name": "SGLD", "algo": "sa-ppo"},
+            {"name": "reference", "algo": "a3b-ppo", "set": {"profile": "reference"}},
+            {"name": "convex", "algo": "sa-ppo", "set": {"solver": "convex"}},
+            {"name": "official", "algo": "a3b-ppo", "set": {"profile": "official"}},
+            {"name": "PPO", "algo": "ppo"},
+        ],
+        "evaluation": {"episodes": 2, "attacks": ["none"]},
+    }
     cells = [c for c in build_cells(parse_spec(data, "tiny"), tmp_path) if c["kind"] == "train"]
-    assert [c["method"] for c in sorted(cells, key=_priority)] == ["official", "reference", "convex", "SGLD",
-                                                                   "A3B", "PPO"]
+    assert [c["method"] for c in sorted(cells, key=_priority)] == [
+        "official",
+        "reference",
+        "convex",
+        "SGLD",
+        "A3B",
+        "PPO",
+    ]
     assert get_algo("a3b-ppo").cost_for() == 1.5 and get_algo("sa-ppo").cost_for() == 1.9  # their defaults
 
 
@@ -580,10 +728,18 @@ def test_steps_to_go_count_every_phase_run_and_what_a_run_has_done(tmp_path):
     from acoe.experiments.cells import steps_to_go
     from acoe.runs.rundir import RunDir
 
-    data = {**TINY, "seeds": 1, "steps": 500,
-            "methods": [{"name": "DQN", "algo": "dqn"}, {"name": "CARRL", "algo": "carrl", "from": "DQN"},
-                        {"name": "BCL", "algo": "bcl-dqn", "set": {"bcl_phases": 3, "bcl_runs": 2}}],
-            "set": {}, "adversaries": [{"kind": "rs", "steps": 256, "eps": 0.1, "methods": ["DQN"]}]}
+    data = {
+        **TINY,
+        "seeds": 1,
+        "steps": 500,
+        "methods": [
+            {"name": "DQN", "algo": "dqn"},
+            {"name": "CARRL", "algo": "carrl", "from": "DQN"},
+            {"name": "BCL", "algo": "bcl-dqn", "set": {"bcl_phases": 3, "bcl_runs": 2}},
+        ],
+        "set": {},
+        "adversaries": [{"kind": "rs", "steps": 256, "eps": 0.1, "methods": ["DQN"]}],
+    }
     every = build_cells(parse_spec(data, "tiny"), tmp_path)
     assert [steps_to_go(c) for c in every if c["kind"] == "adversary"] == [256]  # no checkpoints: all of it
     cells = {c["method"]: c for c in every if c["kind"] == "train"}
@@ -608,8 +764,21 @@ def test_bench_cli_end_to_end(cli, tmp_path):
     assert code == 0 and out.count("done ") == 6 and out.count("new ") == 6
     assert "12 cells, 6 done; 1,024 training steps to go" in out
     # a part of the grid: only PPO's seed 1 runs, the report still covers every method
-    code, out, err = cli("bench", "tiny.yaml", "--db", "b.db", "--out", "bench", "--no-progress", "--seeds", "2",
-                         "--method", "PPO", "--seed", "1")
+    code, out, err = cli(
+        "bench",
+        "tiny.yaml",
+        "--db",
+        "b.db",
+        "--out",
+        "bench",
+        "--no-progress",
+        "--seeds",
+        "2",
+        "--method",
+        "PPO",
+        "--seed",
+        "1",
+    )
     assert code == 0, err
     assert "3 of 3 cells to run" in err and "A2B" in out
     code, out, _ = cli("bench", "tiny.yaml", "--db", "b.db", "--out", "bench", "--dry-run", "--seeds", "2")
@@ -643,17 +812,26 @@ def test_report_opens_in_headless_chromium_and_shows_its_tables(fixture_db, tmp_
     spec, db_path, out = fixture_db
     write_report(collect(spec, db_path, out), tmp_path / "report")
     page = (tmp_path / "report" / "report.html").resolve().as_uri()
-    flags = [browser, "--headless", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage",
-             "--hide-scrollbars", f"--user-data-dir={tmp_path / 'profile'}"]
-    dom = subprocess.run(flags + ["--enable-logging=stderr", "--v=0", "--dump-dom", page],
-                         capture_output=True, text=True, timeout=120)
+    flags = [
+        browser,
+        "--headless",
+        "--no-sandbox",
+        "--disable-gpu",
+        "--disable-dev-shm-usage",
+        "--hide-scrollbars",
+        f"--user-data-dir={tmp_path / 'profile'}",
+    ]
+    dom = subprocess.run(
+        flags + ["--enable-logging=stderr", "--v=0", "--dump-dom", page], capture_output=True, text=True, timeout=120
+    )
     assert dom.returncode == 0, dom.stderr[-2000:]
     assert '<table class="results">' in dom.stdout and '<table class="robust">' in dom.stdout
     assert "<b>20.00 ± 1.00</b>" in dom.stdout
     assert "Uncaught" not in dom.stderr and "CONSOLE" not in dom.stderr, dom.stderr[-2000:]
     shot = tmp_path / "shot.png"
-    run = subprocess.run(flags + [f"--screenshot={shot}", "--window-size=1200,900", page],
-                         capture_output=True, text=True, timeout=120)
+    run = subprocess.run(
+        flags + [f"--screenshot={shot}", "--window-size=1200,900", page], capture_output=True, text=True, timeout=120
+    )
     assert run.returncode == 0 and shot.is_file(), run.stderr[-2000:]
     img = np.asarray(Image.open(shot).convert("L"))
     assert img.shape == (900, 1200)
@@ -662,13 +840,22 @@ def test_report_opens_in_headless_chromium_and_shows_its_tables(fixture_db, tmp_
 
 
 def test_learned_adversaries_are_cells_and_their_levels_columns(tmp_path):
-    data = {**TINY, "seeds": 1, "methods": [{"name": "PPO", "algo": "ppo"}],
-            "evaluation": {"episodes": 2, "attacks": ["none"]},
-            "adversaries": [{"kind": "rs", "steps": 256, "eps": 0.1, "levels": [1, 5]}]}
+    data = {
+        **TINY,
+        "seeds": 1,
+        "methods": [{"name": "PPO", "algo": "ppo"}],
+        "evaluation": {"episodes": 2, "attacks": ["none"]},
+        "adversaries": [{"kind": "rs", "steps": 256, "eps": 0.1, "levels": [1, 5]}],
+    }
     spec = parse_spec(data, "tiny")
     kinds = [(c["kind"], c.get("attack")) for c in build_cells(spec, tmp_path / "bench")]
-    assert kinds == [("train", None), ("adversary", None), ("eval", "none"), ("eval", "rs:level=1"),
-                     ("eval", "rs:level=5")]
+    assert kinds == [
+        ("train", None),
+        ("adversary", None),
+        ("eval", "none"),
+        ("eval", "rs:level=1"),
+        ("eval", "rs:level=5"),
+    ]
     outcome = run_grid(spec, tmp_path / "a.db", tmp_path / "bench", progress=False, log=lambda line: None)
     assert outcome.done == 5 and not outcome.failed, outcome.failed
     res = collect(spec, tmp_path / "a.db", tmp_path / "bench")
@@ -679,18 +866,27 @@ def test_learned_adversaries_are_cells_and_their_levels_columns(tmp_path):
 
 
 def test_a_learned_adversary_can_attack_only_some_rows(tmp_path):
-    data = {**TINY, "seeds": 1, "methods": TINY["methods"][:2], "evaluation": {"episodes": 2, "attacks": ["none"]},
-            "adversaries": [{"kind": "rs", "steps": 256, "eps": 0.1, "methods": ["A2B"]}]}
+    data = {
+        **TINY,
+        "seeds": 1,
+        "methods": TINY["methods"][:2],
+        "evaluation": {"episodes": 2, "attacks": ["none"]},
+        "adversaries": [{"kind": "rs", "steps": 256, "eps": 0.1, "methods": ["A2B"]}],
+    }
     spec = parse_spec(data, "tiny")
     assert spec.name == "tiny"  # the grid keeps its name (not the last method the adversary names)
     cells = build_cells(spec, tmp_path / "bench")
     assert {c["grid"] for c in cells} == {"tiny"}
     assert all(Path(c["path"]).is_relative_to(tmp_path / "bench" / "tiny") for c in cells if "path" in c)
     assert [(c["kind"], c["method"]) for c in cells if c["kind"] == "adversary"] == [("adversary", "A2B")]
-    assert sorted((c["method"], c["attack"]) for c in cells if c["kind"] == "eval") == \
-        [("A2B", "none"), ("A2B", "rs"), ("PPO", "none")]
-    every = build_cells(parse_spec({**data, "adversaries": [{"kind": "rs", "steps": 256, "eps": 0.1}]}, "tiny"),
-                        tmp_path / "bench")
+    assert sorted((c["method"], c["attack"]) for c in cells if c["kind"] == "eval") == [
+        ("A2B", "none"),
+        ("A2B", "rs"),
+        ("PPO", "none"),
+    ]
+    every = build_cells(
+        parse_spec({**data, "adversaries": [{"kind": "rs", "steps": 256, "eps": 0.1}]}, "tiny"), tmp_path / "bench"
+    )
     assert {c["key"] for c in cells} < {c["key"] for c in every}  # the same keys as without `methods`
     with pytest.raises(AcoeError, match=r"tiny.adversaries\[0\].methods\[0\]: the grid has no method 'A3B'"):
         parse_spec({**data, "adversaries": [{"kind": "rs", "methods": ["A3B"]}]}, "tiny")
@@ -702,14 +898,21 @@ def test_an_adversarys_training_settings_are_part_of_its_cell(tmp_path):
     import hashlib
     import json
 
-    data = {**TINY, "seeds": 1, "methods": [{"name": "PPO", "algo": "ppo"}], "evaluation": {"episodes": 2, "attacks": ["none"]},
-            "adversaries": [{"kind": "paad", "steps": 256, "eps": 0.1}]}
+    data = {
+        **TINY,
+        "seeds": 1,
+        "methods": [{"name": "PPO", "algo": "ppo"}],
+        "evaluation": {"episodes": 2, "attacks": ["none"]},
+        "adversaries": [{"kind": "paad", "steps": 256, "eps": 0.1}],
+    }
     plain = next(c for c in build_cells(parse_spec(data, "tiny"), tmp_path / "b") if c["kind"] == "adversary")
     old = {"train": plain["train"], "adversary_kind": "paad", "steps": 256, "eps": 0.1, "seed": 0}
     assert plain["key"] == "adversary-" + hashlib.sha256(json.dumps(old, sort_keys=True).encode()).hexdigest()[:16]
     assert "training" not in plain
-    tuned = {**data, "adversaries": [{"kind": "paad", "steps": 256, "eps": 0.1,
-                                      "set": {"lr": 1e-3, "normalize_reward": True}}]}
+    tuned = {
+        **data,
+        "adversaries": [{"kind": "paad", "steps": 256, "eps": 0.1, "set": {"lr": 1e-3, "normalize_reward": True}}],
+    }
     cell = next(c for c in build_cells(parse_spec(tuned, "tiny"), tmp_path / "b") if c["kind"] == "adversary")
     assert cell["training"] == {"lr": "0.001", "normalize_reward": "true"} and cell["key"] != plain["key"]
     with pytest.raises(AcoeError, match=r"tiny.adversaries\[0\].set: unknown parameter 'learning_rate'.*did you mean"):
@@ -726,8 +929,12 @@ def test_a_grid_evaluates_existing_runs_without_training_them(cartpole_run, tmp_
     mine = tmp_path / "mine"
     shutil.copytree(cartpole_run, mine)
     before = sorted(p.name for p in tmp_path.iterdir())
-    data = {**TINY, "methods": [{"name": "Mine", "runs": [str(mine)]}], "seeds": 2,
-            "evaluation": {**TINY["evaluation"], "attacks": ["none"]}}
+    data = {
+        **TINY,
+        "methods": [{"name": "Mine", "runs": [str(mine)]}],
+        "seeds": 2,
+        "evaluation": {**TINY["evaluation"], "attacks": ["none"]},
+    }
     spec = parse_spec(data, "tiny")
     cells = build_cells(spec, tmp_path / "bench")
     assert [c["kind"] for c in cells] == ["train", "eval"]  # one run for two seeds: seed 0 only
@@ -735,8 +942,10 @@ def test_a_grid_evaluates_existing_runs_without_training_them(cartpole_run, tmp_
     db = tmp_path / "res" / "g.db"  # its results folder does not hold the run: the report says so
     outcome = run_grid(spec, db, tmp_path / "bench", progress=False, log=lambda line: None)
     assert outcome.done == 2 and not outcome.failed
-    with pytest.warns(AcoeWarning, match=f"1 run directory is read from outside the results folder "
-                                         f"{tmp_path.resolve() / 'res'}: {mine.resolve()}"):
+    with pytest.warns(
+        AcoeWarning,
+        match=f"1 run directory is read from outside the results folder {tmp_path.resolve() / 'res'}: {mine.resolve()}",
+    ):
         res = collect(spec, db, tmp_path / "bench")
     assert res.outside_runs == [str(mine.resolve())] and not res.missing_runs
     with ResultsDB(db) as store:
@@ -753,19 +962,30 @@ def test_a_grid_evaluates_existing_runs_without_training_them(cartpole_run, tmp_
         parse_spec({**data, "methods": [{"name": "Mine", "runs": [str(tmp_path / "nowhere")]}]}, "tiny")
 
 
-WRAP = {**TINY, "methods": [{"name": "PPO", "algo": "ppo"},
-                            {"name": "CARRL", "algo": "carrl-ppo", "from": "PPO", "set": {"carrl_eps": 0.02}}],
-        "seeds": 1, "evaluation": {**TINY["evaluation"], "attacks": ["none"]}}
+WRAP = {
+    **TINY,
+    "methods": [
+        {"name": "PPO", "algo": "ppo"},
+        {"name": "CARRL", "algo": "carrl-ppo", "from": "PPO", "set": {"carrl_eps": 0.02}},
+    ],
+    "seeds": 1,
+    "evaluation": {**TINY["evaluation"], "attacks": ["none"]},
+}
 
 
-@pytest.mark.parametrize("method, message", [
-    ({"name": "C", "algo": "carrl-ppo", "from": "DQN"}, r"tiny.methods\[1\].from: no method 'DQN' listed before"),
-    ({"name": "C", "algo": "a2b-ppo", "from": "PPO"}, r"from: a2b-ppo trains its own networks"),
-    ({"name": "C", "algo": "carrl", "from": "PPO"}, r"from: carrl wraps runs of dqn, but 'PPO' is ppo"),
-    ({"name": "C", "algo": "carrl-ppo", "from": "PPO", "set": {"learning_rate": 0.1}},
-     r"tiny.methods\[1\].set: .* set only carrl-ppo's own keys \(carrl_bound, carrl_eps\), not learning_rate"),
-    ({"name": "C", "algo": "carrl-ppo", "from": "PPO", "steps": 100}, r"tiny.methods\[1\].steps: unknown key"),
-])
+@pytest.mark.parametrize(
+    "method, message",
+    [
+        ({"name": "C", "algo": "carrl-ppo", "from": "DQN"}, r"tiny.methods\[1\].from: no method 'DQN' listed before"),
+        ({"name": "C", "algo": "a2b-ppo", "from": "PPO"}, r"from: a2b-ppo trains its own networks"),
+        ({"name": "C", "algo": "carrl", "from": "PPO"}, r"from: carrl wraps runs of dqn, but 'PPO' is ppo"),
+        (
+            {"name": "C", "algo": "carrl-ppo", "from": "PPO", "set": {"learning_rate": 0.1}},
+            r"tiny.methods\[1\].set: .* set only carrl-ppo's own keys \(carrl_bound, carrl_eps\), not learning_rate",
+        ),
+        ({"name": "C", "algo": "carrl-ppo", "from": "PPO", "steps": 100}, r"tiny.methods\[1\].steps: unknown key"),
+    ],
+)
 def test_a_method_from_another_rows_runs_is_checked_before_any_work(method, message):
     with pytest.raises(AcoeError, match=message):
         parse_spec({**WRAP, "methods": [WRAP["methods"][0], method]}, "tiny")
@@ -786,9 +1006,9 @@ def test_a_method_from_another_rows_runs_wraps_them_and_trains_nothing(tmp_path)
     assert carrl["wrap"] == ppo["key"] and carrl["steps"] == 0 and carrl["set"] == {"carrl_eps": "0.02"}
     keep = selection(spec, ["CARRL"])
     assert [c["key"] for c in cells if keep(c)] == [ppo["key"], carrl["key"]] + [
-        c["key"] for c in cells if c["kind"] == "eval" and c["method"] == "CARRL"]
-    outcome = run_grid(spec, tmp_path / "g.db", tmp_path / "bench", progress=False, log=lambda line: None,
-                       only=keep)
+        c["key"] for c in cells if c["kind"] == "eval" and c["method"] == "CARRL"
+    ]
+    outcome = run_grid(spec, tmp_path / "g.db", tmp_path / "bench", progress=False, log=lambda line: None, only=keep)
     assert outcome.done == 3 and not outcome.failed
     a, b = load(ppo["path"]), load(carrl["path"])
     assert b.run.meta["wrapped_uid"] == a.run.uid and b.config.hp.carrl_eps == 0.02
@@ -800,8 +1020,9 @@ def test_a_method_from_another_rows_runs_wraps_them_and_trains_nothing(tmp_path)
     res = collect(spec, tmp_path / "g.db", tmp_path / "bench")
     assert [m for (_, m, *_) in res.scores] == ["CARRL"]
     # a new key for a changed radius, the same PPO cell
-    other = parse_spec({**WRAP, "methods": [WRAP["methods"][0], {**WRAP["methods"][1], "set": {"carrl_eps": 0.05}}]},
-                       "tiny")
+    other = parse_spec(
+        {**WRAP, "methods": [WRAP["methods"][0], {**WRAP["methods"][1], "set": {"carrl_eps": 0.05}}]}, "tiny"
+    )
     again = [c for c in build_cells(other, (tmp_path / "bench").resolve()) if c["kind"] == "train"]
     assert again[0]["key"] == ppo["key"] and again[1]["key"] != carrl["key"]
 
@@ -815,8 +1036,14 @@ def test_threads_reach_every_worker(tmp_path, monkeypatch):
     assert DEFAULT_THREADS == 1
     spec = parse_spec({**TINY, "seeds": 1, "methods": TINY["methods"][:1]}, "tiny")
     seen = []
-    monkeypatch.setattr(runner, "execute", lambda cell, db, threads: (
-        seen.append(threads), {"key": cell["key"], "status": "done", "error": None, "wall": 0.0})[1])
+    monkeypatch.setattr(
+        runner,
+        "execute",
+        lambda cell, db, threads: (
+            seen.append(threads),
+            {"key": cell["key"], "status": "done", "error": None, "wall": 0.0},
+        )[1],
+    )
     run_grid(spec, tmp_path / "g.db", tmp_path / "bench", workers=1, threads=2, progress=False, log=lambda line: None)
     assert seen == [2, 2, 2]
     seen.clear()
@@ -853,9 +1080,17 @@ def test_a_worst_cell_reuses_its_members_finished_cells(tmp_path, monkeypatch):
         return original(self, *args, attack=attack, **kwargs)
 
     monkeypatch.setattr(Agent, "evaluate", spy)
-    data = {**TINY, "seeds": 1, "methods": TINY["methods"][:1],
-            "evaluation": {"episodes": 2, "seed": 0, "n_envs": 1,
-                           "attacks": ["none", "random", "mad", "worst:members=random+mad+fgsm"]}}
+    data = {
+        **TINY,
+        "seeds": 1,
+        "methods": TINY["methods"][:1],
+        "evaluation": {
+            "episodes": 2,
+            "seed": 0,
+            "n_envs": 1,
+            "attacks": ["none", "random", "mad", "worst:members=random+mad+fgsm"],
+        },
+    }
     spec = parse_spec(data, "tiny")
     run_grid(spec, tmp_path / "g.db", tmp_path / "bench", progress=False, log=lambda line: None)
     assert played == [None, "Random", "MAD", "FGSM"]  # the worst cell played fgsm alone
@@ -864,8 +1099,9 @@ def test_a_worst_cell_reuses_its_members_finished_cells(tmp_path, monkeypatch):
         stored = [(r["return"], r["length"], json.loads(r["extras"])) for r in db.episodes(row["id"])]
         run_path = db.run_path(db.runs()[0])
     monkeypatch.setattr(Agent, "evaluate", original)
-    (fresh,) = [e for e in run_suite(load(run_path), ["worst:members=random+mad+fgsm"], None, 2, seed=0)
-                if e.attack == "worst"]
+    (fresh,) = [
+        e for e in run_suite(load(run_path), ["worst:members=random+mad+fgsm"], None, 2, seed=0) if e.attack == "worst"
+    ]
     assert stored == [(e.ret, e.length, e.extras) for e in fresh.result.episodes]
 
 
@@ -880,8 +1116,9 @@ def test_an_adversary_names_its_victim_relative_to_itself(cartpole_run, tmp_path
 
     results = tmp_path / "results"
     shutil.copytree(cartpole_run, results / "bench" / "run")
-    adv = train_adversary(acoe.load(results / "bench" / "run"), "rs", 64, results / "bench" / "adversaries" / "a",
-                          eps=0.1, progress=False)
+    adv = train_adversary(
+        acoe.load(results / "bench" / "run"), "rs", 64, results / "bench" / "adversaries" / "a", eps=0.1, progress=False
+    )
     assert json.loads((adv / "adversary.json").read_text())["victim_path"] == "../../run"
     results.rename(tmp_path / "moved")
     adv = tmp_path / "moved" / "bench" / "adversaries" / "a"

@@ -59,8 +59,15 @@ def mlp(act, dims=(6, 24, 24, 5), dtype=torch.float32):
 
 def cnn(padding_mode="zeros"):
     return nn.Sequential(
-        nn.Conv2d(2, 4, 3, stride=2, padding=1, padding_mode=padding_mode), nn.ReLU(),
-        nn.Conv2d(4, 3, 3), nn.Tanh(), nn.Flatten(), nn.Linear(12, 10), nn.ReLU(), nn.Linear(10, 3))
+        nn.Conv2d(2, 4, 3, stride=2, padding=1, padding_mode=padding_mode),
+        nn.ReLU(),
+        nn.Conv2d(4, 3, 3),
+        nn.Tanh(),
+        nn.Flatten(),
+        nn.Linear(12, 10),
+        nn.ReLU(),
+        nn.Linear(10, 3),
+    )
 
 
 def random_boxes(shape, n=6, eps=0.3, low=-1.0, high=1.0, dtype=torch.float32):
@@ -123,8 +130,11 @@ def test_single_linear_layer_bounds_are_attained():
     assert up.item() == pytest.approx(2 * 0.5 - 3 * 0.75 + 0.5)
 
 
-@pytest.mark.parametrize("layer", [nn.Linear(6, 4), nn.Conv2d(2, 3, 3, stride=2, padding=1),
-                                   nn.Conv2d(2, 4, 2, groups=2, dilation=2)], ids=["linear", "conv", "conv-groups"])
+@pytest.mark.parametrize(
+    "layer",
+    [nn.Linear(6, 4), nn.Conv2d(2, 3, 3, stride=2, padding=1), nn.Conv2d(2, 4, 2, groups=2, dilation=2)],
+    ids=["linear", "conv", "conv-groups"],
+)
 def test_affine_layer_bounds_are_the_true_extremes(layer):
     """For one affine layer IBP is exact: sign-gradient steps reach the optimal corner. (Not so
     with reflect padding, where a border input enters one output twice.)"""
@@ -370,24 +380,33 @@ def test_box_hand_computed_and_from_a_threat_model():
     assert torch.equal(lo, t_lo) and torch.equal(hi, t_hi)
 
 
-@pytest.mark.parametrize("call, match", [
-    (lambda: B.box(torch.zeros(2, 3), -0.1), "non-negative"),
-    (lambda: B.box(torch.zeros(2, 3), torch.ones(4)), "does not broadcast"),
-    (lambda: B.box(torch.zeros(2, 3), "0.1"), "ThreatModel or a radius"),
-    (lambda: B.interval(nn.Linear(3, 2), torch.ones(2, 3), torch.zeros(2, 3)), "empty box"),
-    (lambda: B.interval(nn.Linear(3, 2), torch.zeros(2, 3), torch.zeros(2, 4)), "different shapes"),
-    (lambda: B.interval(nn.Linear(3, 2), torch.zeros(2, 4), torch.zeros(2, 4)), r"do not fit Linear\(3, 2\)"),
-    (lambda: B.interval(nn.Linear(3, 2), torch.full((2, 3), -np.inf), torch.zeros(2, 3)), "finite"),
-    (lambda: B.interval(nn.Sequential(nn.Linear(3, 3), nn.Softmax(-1)), torch.zeros(1, 3), torch.zeros(1, 3)),
-     "does not support Softmax layers"),
-    (lambda: B.interval(nn.LSTM(3, 3), torch.zeros(1, 3), torch.zeros(1, 3)), "does not support LSTM layers"),
-    (lambda: B.bound(nn.Linear(3, 2), torch.zeros(1, 3), torch.zeros(1, 3), method="crown"), "did you mean"),
-    (lambda: B.q_margin_lower(nn.Sequential(nn.Linear(3, 2), nn.ReLU()), torch.zeros(1, 3), torch.zeros(1, 3), [0]),
-     "last layer is nn.Linear, not ReLU"),
-    (lambda: B.q_margin_lower(nn.Linear(3, 2), torch.zeros(1, 3), torch.zeros(1, 3), [2]), r"in \[0, 2\)"),
-    (lambda: B.q_margin_lower(nn.Linear(3, 2), torch.zeros(1, 3), torch.zeros(1, 3), [0.0]), "integer"),
-    (lambda: B.q_margin_lower(nn.Linear(3, 2), torch.zeros(2, 3), torch.zeros(2, 3), [0]), "one action per box"),
-])
+@pytest.mark.parametrize(
+    "call, match",
+    [
+        (lambda: B.box(torch.zeros(2, 3), -0.1), "non-negative"),
+        (lambda: B.box(torch.zeros(2, 3), torch.ones(4)), "does not broadcast"),
+        (lambda: B.box(torch.zeros(2, 3), "0.1"), "ThreatModel or a radius"),
+        (lambda: B.interval(nn.Linear(3, 2), torch.ones(2, 3), torch.zeros(2, 3)), "empty box"),
+        (lambda: B.interval(nn.Linear(3, 2), torch.zeros(2, 3), torch.zeros(2, 4)), "different shapes"),
+        (lambda: B.interval(nn.Linear(3, 2), torch.zeros(2, 4), torch.zeros(2, 4)), r"do not fit Linear\(3, 2\)"),
+        (lambda: B.interval(nn.Linear(3, 2), torch.full((2, 3), -np.inf), torch.zeros(2, 3)), "finite"),
+        (
+            lambda: B.interval(nn.Sequential(nn.Linear(3, 3), nn.Softmax(-1)), torch.zeros(1, 3), torch.zeros(1, 3)),
+            "does not support Softmax layers",
+        ),
+        (lambda: B.interval(nn.LSTM(3, 3), torch.zeros(1, 3), torch.zeros(1, 3)), "does not support LSTM layers"),
+        (lambda: B.bound(nn.Linear(3, 2), torch.zeros(1, 3), torch.zeros(1, 3), method="crown"), "did you mean"),
+        (
+            lambda: B.q_margin_lower(
+                nn.Sequential(nn.Linear(3, 2), nn.ReLU()), torch.zeros(1, 3), torch.zeros(1, 3), [0]
+            ),
+            "last layer is nn.Linear, not ReLU",
+        ),
+        (lambda: B.q_margin_lower(nn.Linear(3, 2), torch.zeros(1, 3), torch.zeros(1, 3), [2]), r"in \[0, 2\)"),
+        (lambda: B.q_margin_lower(nn.Linear(3, 2), torch.zeros(1, 3), torch.zeros(1, 3), [0.0]), "integer"),
+        (lambda: B.q_margin_lower(nn.Linear(3, 2), torch.zeros(2, 3), torch.zeros(2, 3), [0]), "one action per box"),
+    ],
+)
 def test_bad_input_is_a_one_line_acoe_error(call, match):
     with pytest.raises(AcoeError, match=match) as info:
         call()
@@ -411,8 +430,13 @@ def test_sb3_ppo_policy_bounds_contain_outputs(env_id, method):
 
     torch.manual_seed(12)
     env = gym.make(env_id)
-    policy = ActorCriticPolicy(env.observation_space, env.action_space, LR, net_arch=dict(pi=[32, 32], vf=[16]),
-                               share_features_extractor=env_id == "CartPole-v1")
+    policy = ActorCriticPolicy(
+        env.observation_space,
+        env.action_space,
+        LR,
+        net_arch=dict(pi=[32, 32], vf=[16]),
+        share_features_extractor=env_id == "CartPole-v1",
+    )
     obs = torch.as_tensor(np.stack([env.observation_space.sample() for _ in range(6)])).float()
     lo, hi = B.box(obs, 0.05)
     low, up = B.policy_output_bounds(policy, lo, hi, method=method)

@@ -34,8 +34,9 @@ def test_delta_to_go_is_batched_over_envs():
     boot = torch.rand(7, 3, dtype=torch.float64) * dones
     full = delta_to_go(delta, dones, boot, 0.9)
     for e in range(3):
-        torch.testing.assert_close(delta_to_go(delta[:, e:e + 1], dones[:, e:e + 1], boot[:, e:e + 1], 0.9),
-                                   full[:, e:e + 1])
+        torch.testing.assert_close(
+            delta_to_go(delta[:, e : e + 1], dones[:, e : e + 1], boot[:, e : e + 1], 0.9), full[:, e : e + 1]
+        )
 
 
 def test_reward_model_recovers_a_known_reward():
@@ -101,28 +102,70 @@ def test_q_proxy_iteration_recovers_a_known_q():
 
 
 def test_q_proxy_estimator_trains_and_logs_stats(cli, tmp_path):
-    code, _, err = cli("train", "--env", "CartPole-v1", "--algo", "a3b-ppo", "--steps", "1024", "--out", "q",
-                       "--no-progress", "--set", "reward_estimator=q_proxy", "--set", "n_steps=128", "--set", "n_envs=2",
-                       "--set", "neighbours=3", "--set", "pgd_steps=3")
+    code, _, err = cli(
+        "train",
+        "--env",
+        "CartPole-v1",
+        "--algo",
+        "a3b-ppo",
+        "--steps",
+        "1024",
+        "--out",
+        "q",
+        "--no-progress",
+        "--set",
+        "reward_estimator=q_proxy",
+        "--set",
+        "n_steps=128",
+        "--set",
+        "n_envs=2",
+        "--set",
+        "neighbours=3",
+        "--set",
+        "pgd_steps=3",
+    )
     assert code == 0, err
     import csv
+
     rows = list(csv.DictReader(open(tmp_path / "q" / "stats.csv")))
     assert [int(r["step"]) for r in rows] == [256, 512, 768, 1024]
-    for key in ("belief_ess", "delta_r_mean", "delta_hat_mean", "reward_loss", "delta_loss", "belief_clamped",
-                "delta_hat_std", "advantage_std", "correction_scale", "seconds"):
+    for key in (
+        "belief_ess",
+        "delta_r_mean",
+        "delta_hat_mean",
+        "reward_loss",
+        "delta_loss",
+        "belief_clamped",
+        "delta_hat_std",
+        "advantage_std",
+        "correction_scale",
+        "seconds",
+    ):
         assert all(np.isfinite(float(r[key])) for r in rows), key
     for r in rows:  # the spread of λ·δ̂ over that of Â, as logged separately
         want = 0.2 * float(r["delta_hat_std"]) / float(r["advantage_std"])
         assert float(r["correction_scale"]) == pytest.approx(want, rel=1e-6)
-    code, _, err = cli("train", "--env", "CartPole-v1", "--algo", "a3b-ppo", "--set", "reward_estimator=wocar",
-                       "--out", "x")
+    code, _, err = cli(
+        "train", "--env", "CartPole-v1", "--algo", "a3b-ppo", "--set", "reward_estimator=wocar", "--out", "x"
+    )
     assert code == 2 and "unknown reward_estimator 'wocar'" in err
 
 
 def test_delta_ppo_on_pixels_uses_cnn_features(tmp_path):
-    cfg = resolve_config("ALE/Pong-v5", "a3b-ppo", overrides={
-        "n_envs": "2", "n_steps": "32", "n_minibatches": "2", "n_epochs": "1", "neighbours": "2",
-        "pgd_steps": "2", "reward_buffer": "128"}, extra={"steps": 128})
+    cfg = resolve_config(
+        "ALE/Pong-v5",
+        "a3b-ppo",
+        overrides={
+            "n_envs": "2",
+            "n_steps": "32",
+            "n_minibatches": "2",
+            "n_epochs": "1",
+            "neighbours": "2",
+            "pgd_steps": "2",
+            "reward_buffer": "128",
+        },
+        extra={"steps": 128},
+    )
     result = train(cfg, tmp_path / "pong", progress=False)
     model = result.agent.model
     assert model.reward_model.net[0].in_features == model.policy.features_dim + 6  # 512 features + 6 actions
@@ -145,18 +188,23 @@ def test_lambda_zero_is_plain_ppo(tmp_path, algo):
     common = {"steps": 1024, "seed": 1}
     ppo = train(resolve_config("CartPole-v1", "ppo", extra=common), tmp_path / "ppo", progress=False)
     over = {"robust_lambda": "0", "pgd_steps": "3"}
-    delta = train(resolve_config("CartPole-v1", algo, overrides=over, extra=common), tmp_path / "delta",
-                  progress=False)
+    delta = train(resolve_config("CartPole-v1", algo, overrides=over, extra=common), tmp_path / "delta", progress=False)
     assert torch.equal(_policy_params(ppo.agent.model), _policy_params(delta.agent.model))
-    with_lambda = train(resolve_config("CartPole-v1", algo, overrides={"pgd_steps": "3"}, extra=common),
-                        tmp_path / "lam", progress=False)
+    with_lambda = train(
+        resolve_config("CartPole-v1", algo, overrides={"pgd_steps": "3"}, extra=common),
+        tmp_path / "lam",
+        progress=False,
+    )
     assert not torch.equal(_policy_params(ppo.agent.model), _policy_params(with_lambda.agent.model))
 
 
 def test_a3b_ppo_continuous_trains_logs_saves_resumes(tmp_path):
-    cfg = resolve_config("InvertedPendulum-v5", "a3b-ppo",
-                         overrides={"n_steps": "512", "n_minibatches": "8", "pgd_steps": "5", "checkpoint_every": "512"},
-                         extra={"steps": 1536})
+    cfg = resolve_config(
+        "InvertedPendulum-v5",
+        "a3b-ppo",
+        overrides={"n_steps": "512", "n_minibatches": "8", "pgd_steps": "5", "checkpoint_every": "512"},
+        extra={"steps": 1536},
+    )
 
     def stop(run):
         if run.meta["steps_done"] >= 1024 and run.meta["status"] == "running":
@@ -173,15 +221,28 @@ def test_a3b_ppo_continuous_trains_logs_saves_resumes(tmp_path):
         a = torch.cat([p.flatten() for p in getattr(model, name).parameters()])
         b = torch.cat([p.flatten() for p in getattr(loaded.model, name).parameters()])
         assert torch.equal(a, b)
-    np.testing.assert_array_equal(result.agent.evaluate(episodes=2, seed=0).returns,
-                                  loaded.evaluate(episodes=2, seed=0).returns)
+    np.testing.assert_array_equal(
+        result.agent.evaluate(episodes=2, seed=0).returns, loaded.evaluate(episodes=2, seed=0).returns
+    )
     events = list((tmp_path / "run" / "tb").rglob("events.out.tfevents*"))
     assert events and any(b"cacoe/belief_ess" in e.read_bytes() for e in events)
 
 
 def test_delta_ppo_cli_end_to_end(cli, tmp_path):
-    code, out, err = cli("train", "--env", "CartPole-v1", "--algo", "a2b-ppo", "--steps", "512",
-                         "--out", "r", "--no-progress", "--set", "neighbours=4")
+    code, out, err = cli(
+        "train",
+        "--env",
+        "CartPole-v1",
+        "--algo",
+        "a2b-ppo",
+        "--steps",
+        "512",
+        "--out",
+        "r",
+        "--no-progress",
+        "--set",
+        "neighbours=4",
+    )
     assert code == 0, err
     code, out, err = cli("evaluate", "r", "--episodes", "2", "--attack", "none", "--attack", "mad")
     assert code == 0, err
@@ -209,12 +270,23 @@ def test_smoothness_term_trains_and_makes_the_policy_smoother(tmp_path):
     from acoe.policy.threat import ThreatModel
 
     common = {"steps": 2048, "seed": 0}
-    over = {"n_steps": "1024", "n_minibatches": "8", "pgd_steps": "3", "robust_lambda": "0", "smoothness_warmup": "0",
-            "smoothness_steps": "3", "smoothness_eps": "0.3"}
-    plain = train(resolve_config("InvertedPendulum-v5", "a3b-ppo", overrides=over, extra=common), tmp_path / "a",
-                  progress=False).agent
-    smooth = train(resolve_config("InvertedPendulum-v5", "a3b-ppo", overrides={**over, "smoothness_coef": "1.0"},
-                                  extra=common), tmp_path / "b", progress=False).agent
+    over = {
+        "n_steps": "1024",
+        "n_minibatches": "8",
+        "pgd_steps": "3",
+        "robust_lambda": "0",
+        "smoothness_warmup": "0",
+        "smoothness_steps": "3",
+        "smoothness_eps": "0.3",
+    }
+    plain = train(
+        resolve_config("InvertedPendulum-v5", "a3b-ppo", overrides=over, extra=common), tmp_path / "a", progress=False
+    ).agent
+    smooth = train(
+        resolve_config("InvertedPendulum-v5", "a3b-ppo", overrides={**over, "smoothness_coef": "1.0"}, extra=common),
+        tmp_path / "b",
+        progress=False,
+    ).agent
     kls = []
     for agent in (plain, smooth):
         victim = agent.victim()
@@ -229,16 +301,25 @@ def test_smoothness_term_trains_and_makes_the_policy_smoother(tmp_path):
     assert kls[1] < kls[0], kls
 
 
-DQN_FAST = {"learning_starts": "300", "gradient_steps": "4", "train_freq": "16", "belief_fraction": "0.25",
-            "pgd_steps": "3", "neighbours": "4"}
+DQN_FAST = {
+    "learning_starts": "300",
+    "gradient_steps": "4",
+    "train_freq": "16",
+    "belief_fraction": "0.25",
+    "pgd_steps": "3",
+    "neighbours": "4",
+}
 
 
 def test_delta_dqn_lambda_zero_is_plain_dqn(tmp_path):
     common = {"steps": 1200, "seed": 2}
     plain = {k: v for k, v in DQN_FAST.items() if k in ("learning_starts", "gradient_steps", "train_freq")}
     dqn = train(resolve_config("CartPole-v1", "dqn", overrides=plain, extra=common), tmp_path / "dqn", progress=False)
-    delta = train(resolve_config("CartPole-v1", "a3b-dqn", overrides={**DQN_FAST, "robust_lambda": "0"}, extra=common),
-                  tmp_path / "delta", progress=False)
+    delta = train(
+        resolve_config("CartPole-v1", "a3b-dqn", overrides={**DQN_FAST, "robust_lambda": "0"}, extra=common),
+        tmp_path / "delta",
+        progress=False,
+    )
     q = lambda m: torch.cat([p.detach().flatten() for p in m.policy.q_net.parameters()])  # noqa: E731
     assert torch.equal(q(dqn.agent.model), q(delta.agent.model))
     logged = delta.agent.model.logger.name_to_value  # δ statistics were recorded
@@ -248,12 +329,17 @@ def test_delta_dqn_lambda_zero_is_plain_dqn(tmp_path):
 @pytest.mark.parametrize("target", ["min", "policy"])
 def test_delta_dqn_acts_on_q_minus_lambda_delta_and_round_trips(cli, tmp_path, target):
     over = [f"--set={k}={v}" for k, v in {**DQN_FAST, "delta_target": target, "belief": "a2b"}.items()]
-    code, _, err = cli("train", "--env", "CartPole-v1", "--algo", "a2b-dqn", "--steps", "800", "--out", "r",
-                       "--no-progress", *over)
+    code, _, err = cli(
+        "train", "--env", "CartPole-v1", "--algo", "a2b-dqn", "--steps", "800", "--out", "r", "--no-progress", *over
+    )
     assert code == 0, err
     agent = acoe.load("r")
     pol = agent.model.policy
-    assert type(agent.model).__name__ == "RobustDQN" and type(pol).__name__ == "DeltaDQNPolicy" and pol.robust_lambda == 0.2
+    assert (
+        type(agent.model).__name__ == "RobustDQN"
+        and type(pol).__name__ == "DeltaDQNPolicy"
+        and pol.robust_lambda == 0.2
+    )
     assert any(p.abs().sum() > 0 for p in pol.delta_net.parameters())
     venv = agent.make_env(n_envs=3, seed=0)
     obs = venv.reset()
@@ -276,16 +362,35 @@ def test_graph_free_gradients_train_a3b_ppo_as_autograd_bit_for_bit(tmp_path, mo
     from acoe.algorithms import sa_ppo
     from acoe.algorithms.cacoe.beliefs import _RowsKL
 
-    over = {"n_envs": "2", "n_steps": "128", "n_minibatches": "4", "n_epochs": "2", "neighbours": "3",
-            "pgd_steps": "6", "smoothness_steps": "3", "worst_steps": "4", "q_epochs": "2", "q_minibatches": "4",
-            "delta_epochs": "2", "delta_minibatches": "4", "smoothness_warmup": "0", "lambda_warmup": "0",
-            "profile": profile}
+    over = {
+        "n_envs": "2",
+        "n_steps": "128",
+        "n_minibatches": "4",
+        "n_epochs": "2",
+        "neighbours": "3",
+        "pgd_steps": "6",
+        "smoothness_steps": "3",
+        "worst_steps": "4",
+        "q_epochs": "2",
+        "q_minibatches": "4",
+        "delta_epochs": "2",
+        "delta_minibatches": "4",
+        "smoothness_warmup": "0",
+        "lambda_warmup": "0",
+        "profile": profile,
+    }
 
     def nets(name):
         cfg = resolve_config("Hopper-v5", "a3b-ppo", overrides=over, extra={"steps": 512, "seed": 3})
         model = train(cfg, tmp_path / name, progress=False).agent.model
-        return torch.cat([p.detach().flatten() for n in ("policy", "worst_q", "delta_net", "reward_model")
-                          if hasattr(model, n) for p in getattr(model, n).parameters()])
+        return torch.cat(
+            [
+                p.detach().flatten()
+                for n in ("policy", "worst_q", "delta_net", "reward_model")
+                if hasattr(model, n)
+                for p in getattr(model, n).parameters()
+            ]
+        )
 
     fast = nets("fast")
     monkeypatch.setattr(_RowsKL, "value_and_grad", lambda self: None)

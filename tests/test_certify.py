@@ -37,15 +37,27 @@ class _BoxEnv(gym.Env):
 def _dqn(obs_dim=2, n_actions=3, net_arch=()):
     from stable_baselines3 import DQN
 
-    return DQN("MlpPolicy", _BoxEnv(obs_dim, spaces.Discrete(n_actions)), policy_kwargs={"net_arch": list(net_arch)},
-               device="cpu", seed=0)
+    return DQN(
+        "MlpPolicy",
+        _BoxEnv(obs_dim, spaces.Discrete(n_actions)),
+        policy_kwargs={"net_arch": list(net_arch)},
+        device="cpu",
+        seed=0,
+    )
 
 
 def _ppo(obs_dim, action_space, pi=()):
     from stable_baselines3 import PPO
 
-    return PPO("MlpPolicy", _BoxEnv(obs_dim, action_space), policy_kwargs={"net_arch": dict(pi=list(pi), vf=[8])},
-               device="cpu", seed=0, n_steps=8, batch_size=8)
+    return PPO(
+        "MlpPolicy",
+        _BoxEnv(obs_dim, action_space),
+        policy_kwargs={"net_arch": dict(pi=list(pi), vf=[8])},
+        device="cpu",
+        seed=0,
+        n_steps=8,
+        batch_size=8,
+    )
 
 
 def _set_linear(layer: torch.nn.Linear, weight, bias) -> None:
@@ -75,8 +87,13 @@ def test_a_linear_q_is_certified_exactly_when_eps_times_the_weight_gap_is_below_
     # s = (0.5, 0.2): Q = (0.5, 0.2, −0.7), a* = 0; vs action 1 the margin is 0.3 with ‖w0 − w1‖₁ = 2,
     # vs action 2 it is 1.2 with ‖w0 − w2‖₁ = 3: certified iff 2ε < 0.3, i.e. ε < 0.15
     x = torch.tensor([[0.5, 0.2]])
-    for eps, margin, ok in [(0.0, 0.3, True), (0.1, 0.1, True), (0.14, 0.02, True), (0.16, -0.02, False),
-                            (0.2, -0.1, False)]:
+    for eps, margin, ok in [
+        (0.0, 0.3, True),
+        (0.1, 0.1, True),
+        (0.14, 0.02, True),
+        (0.16, -0.02, False),
+        (0.2, -0.1, False),
+    ]:
         (sb,) = certify_inputs(victim, x, eps, method)
         assert sb.actions.tolist() == [0]
         assert sb.margin.item() == pytest.approx(margin, abs=1e-6)
@@ -105,8 +122,15 @@ def test_categorical_ppo_is_certified_on_its_logits():
 
 def test_pixel_policies_get_boxes_in_sb3_units():
     # an image space: SB3 divides by 255 inside the network, the threat model is in [0, 1] pixels
-    v = SimpleNamespace(pixels=True, recurrent=False, kind="q", decision=True,
-                        policy=SimpleNamespace(), action_space=spaces.Discrete(2), device="cpu")
+    v = SimpleNamespace(
+        pixels=True,
+        recurrent=False,
+        kind="q",
+        decision=True,
+        policy=SimpleNamespace(),
+        action_space=spaces.Discrete(2),
+        device="cpu",
+    )
     cert = Certifier.__new__(Certifier)
     cert.victim = v
     from acoe.policy.threat import ThreatModel
@@ -141,7 +165,10 @@ def test_delta_dqn_certifies_its_acting_rule_soundly_with_the_documented_loosene
     hand = gap - eps * (dq.abs().sum(-1) + lam * dd.abs().sum(-1))
     exact = gap - eps * (dq - lam * dd).abs().sum(-1)
     own = torch.nn.functional.one_hot(a, 3).bool()
-    hand, exact = hand.masked_fill(own, float("inf")).min(-1).values, exact.masked_fill(own, float("inf")).min(-1).values
+    hand, exact = (
+        hand.masked_fill(own, float("inf")).min(-1).values,
+        exact.masked_fill(own, float("inf")).min(-1).values,
+    )
     assert torch.allclose(sb.margin, hand, atol=1e-5)
     assert (sb.margin <= exact + 1e-6).all() and (sb.margin < exact - 1e-3).any()
 
@@ -254,8 +281,7 @@ def test_unsupported_policies_are_one_line_errors():
     from acoe.policy.victim import ActorQVictim
 
     env = _BoxEnv(3, spaces.Box(-1.0, 1.0, (1,), np.float32))
-    lstm = RecurrentVictim(RecurrentPPO("MlpLstmPolicy", env, n_steps=8, batch_size=8, device="cpu"),
-                           PolicyInput((3,)))
+    lstm = RecurrentVictim(RecurrentPPO("MlpLstmPolicy", env, n_steps=8, batch_size=8, device="cpu"), PolicyInput((3,)))
     with pytest.raises(AcoeError, match="recurrent \\(LSTM\\)"):
         Certifier(lstm)
     sac = ActorQVictim(SAC("MlpPolicy", env, device="cpu", buffer_size=10), PolicyInput((3,)))
@@ -267,8 +293,17 @@ def test_unsupported_policies_are_one_line_errors():
 
 
 # -- the results database -----------------------------------------------------------------------
-META = {"uid": "run-a", "name": "a", "env": "CartPole-v1", "family": "classic", "algo": "dqn",
-        "seed": 0, "steps": 100, "steps_done": 100, "status": "finished"}
+META = {
+    "uid": "run-a",
+    "name": "a",
+    "env": "CartPole-v1",
+    "family": "classic",
+    "algo": "dqn",
+    "seed": 0,
+    "steps": 100,
+    "steps_done": 100,
+    "status": "finished",
+}
 ROW = dict(eps=0.01, bound="ibp", episodes=5, seed=0, kind="discrete", states=100, acr=0.75, wall_time=1.5)
 
 
@@ -279,11 +314,15 @@ def test_a_version_3_database_gains_certifications_keeping_its_rows(tmp_path):
     path = tmp_path / "v3.db"
     conn = sqlite3.connect(path)
     conn.executescript(MIGRATIONS[1] + MIGRATIONS[2] + MIGRATIONS[3])
-    conn.execute("INSERT INTO runs (uid, name, path, env, algo, seed, steps, status, created_at, updated_at) "
-                 "VALUES ('run-a', 'a', '/x', 'CartPole-v1', 'dqn', 0, 100, 'finished', 0, 0)")
-    conn.execute("INSERT INTO evaluations (run_uid, attack, eps, seed, episodes, deterministic, mean_return, "
-                 "std_return, mean_length, created_at, eps_units) VALUES ('run-a', 'pgd', 0.1, 0, 1, 1, 5.0, 0.0, "
-                 "10, 0, 'raw')")
+    conn.execute(
+        "INSERT INTO runs (uid, name, path, env, algo, seed, steps, status, created_at, updated_at) "
+        "VALUES ('run-a', 'a', '/x', 'CartPole-v1', 'dqn', 0, 100, 'finished', 0, 0)"
+    )
+    conn.execute(
+        "INSERT INTO evaluations (run_uid, attack, eps, seed, episodes, deterministic, mean_return, "
+        "std_return, mean_length, created_at, eps_units) VALUES ('run-a', 'pgd', 0.1, 0, 1, 1, 5.0, 0.0, "
+        "10, 0, 'raw')"
+    )
     conn.execute("PRAGMA user_version = 3")
     conn.commit()
     conn.close()
@@ -310,23 +349,38 @@ def test_certifications_are_upserted_on_their_key(tmp_path):
         assert first == again and len({first, other, raw}) == 3 and len(rows) == 3
         row = next(r for r in rows if r["id"] == first)
         assert (row["acr"], row["states"], row["kl_mean"], json.loads(row["extras"])) == (0.5, 120, None, {})
-        cont = db.add_certification("run-a", **{**ROW, "kind": "continuous", "acr": None, "seed": 1, "width_mean": 0.1,
-                                                "width_max": 0.3, "kl_mean": 0.01, "kl_max": 0.05})
-        assert tuple(db.conn.execute("SELECT kind, acr, kl_max FROM certifications WHERE id = ?", (cont,)).fetchone()) \
-            == ("continuous", None, 0.05)
+        cont = db.add_certification(
+            "run-a",
+            **{
+                **ROW,
+                "kind": "continuous",
+                "acr": None,
+                "seed": 1,
+                "width_mean": 0.1,
+                "width_max": 0.3,
+                "kl_mean": 0.01,
+                "kl_max": 0.05,
+            },
+        )
+        assert tuple(
+            db.conn.execute("SELECT kind, acr, kl_max FROM certifications WHERE id = ?", (cont,)).fetchone()
+        ) == ("continuous", None, 0.05)
 
 
-@pytest.mark.parametrize("bad, message", [
-    ({"acr": None}, "needs a finite, non-negative acr"),
-    ({"acr": 1.5}, "in \\[0, 1\\]"),
-    ({"kl_mean": 0.1}, "has no kl_mean"),
-    ({"kind": "continuous"}, "a continuous certification has no acr"),
-    ({"kind": "continuous", "acr": None}, "continuous certification needs a finite, non-negative width_mean"),
-    ({"bound": "lp"}, "unknown bound method"),
-    ({"eps": -0.1}, "non-negative"),
-    ({"eps_units": "pixels"}, "unknown ε units"),
-    ({"states": 0}, "at least one episode and one state"),
-])
+@pytest.mark.parametrize(
+    "bad, message",
+    [
+        ({"acr": None}, "needs a finite, non-negative acr"),
+        ({"acr": 1.5}, "in \\[0, 1\\]"),
+        ({"kl_mean": 0.1}, "has no kl_mean"),
+        ({"kind": "continuous"}, "a continuous certification has no acr"),
+        ({"kind": "continuous", "acr": None}, "continuous certification needs a finite, non-negative width_mean"),
+        ({"bound": "lp"}, "unknown bound method"),
+        ({"eps": -0.1}, "non-negative"),
+        ({"eps_units": "pixels"}, "unknown ε units"),
+        ({"states": 0}, "at least one episode and one state"),
+    ],
+)
 def test_bad_certifications_write_nothing(tmp_path, bad, message):
     from acoe.runs.store import ResultsDB
 
@@ -357,9 +411,28 @@ def test_certify_cli_on_a_tiny_cartpole_dqn(cli, tmp_path):
     from acoe.runs.agent import load
     from acoe.runs.store import ResultsDB
 
-    code, _, err = cli("train", "--env", "CartPole-v1", "--algo", "dqn", "--steps", "300", "--seed", "0", "--out",
-                       "dqn", "--set", "learning_starts=100", "--set", "train_freq=50", "--set", "gradient_steps=5",
-                       "--set", "net_arch=[32,32]", "--no-progress")
+    code, _, err = cli(
+        "train",
+        "--env",
+        "CartPole-v1",
+        "--algo",
+        "dqn",
+        "--steps",
+        "300",
+        "--seed",
+        "0",
+        "--out",
+        "dqn",
+        "--set",
+        "learning_starts=100",
+        "--set",
+        "train_freq=50",
+        "--set",
+        "gradient_steps=5",
+        "--set",
+        "net_arch=[32,32]",
+        "--no-progress",
+    )
     assert code == 0, err
     code, out, err = cli("certify", "dqn", "--eps", "0,0.02,0.5", "--episodes", "4", "--seed", "1", "--n-envs", "2")
     assert code == 0, err
@@ -376,8 +449,11 @@ def test_certify_cli_on_a_tiny_cartpole_dqn(cli, tmp_path):
         rows = db.certifications()
         run = db.runs()[0]
     assert [r["eps"] for r in rows] == [0.0, 0.02, 0.5]
-    assert all((r["run_uid"], r["kind"], r["bound"], r["episodes"], r["seed"], r["eps_units"])
-               == (run["uid"], "discrete", "ibp", 4, 1, "policy") for r in rows)
+    assert all(
+        (r["run_uid"], r["kind"], r["bound"], r["episodes"], r["seed"], r["eps_units"])
+        == (run["uid"], "discrete", "ibp", 4, 1, "policy")
+        for r in rows
+    )
     assert {r["states"] for r in rows} == {int(lengths.sum())}  # the states of acoe evaluate's episodes
     acr = [r["acr"] for r in rows]
     assert acr[0] == pytest.approx(1.0) and acr[0] >= acr[1] >= acr[2] and acr[2] < 1
@@ -391,12 +467,32 @@ def test_certify_cli_on_a_tiny_cartpole_dqn(cli, tmp_path):
 def test_certify_cli_on_a_tiny_pendulum_ppo(cli, tmp_path):
     from acoe.runs.store import ResultsDB
 
-    code, _, err = cli("train", "--env", "Pendulum-v1", "--algo", "ppo", "--steps", "300", "--seed", "0", "--out",
-                       "ppo", "--set", "n_steps=64", "--set", "n_envs=2", "--set", "n_minibatches=2", "--set",
-                       "n_epochs=2", "--no-progress")
+    code, _, err = cli(
+        "train",
+        "--env",
+        "Pendulum-v1",
+        "--algo",
+        "ppo",
+        "--steps",
+        "300",
+        "--seed",
+        "0",
+        "--out",
+        "ppo",
+        "--set",
+        "n_steps=64",
+        "--set",
+        "n_envs=2",
+        "--set",
+        "n_minibatches=2",
+        "--set",
+        "n_epochs=2",
+        "--no-progress",
+    )
     assert code == 0, err
-    code, out, err = cli("certify", "ppo", "--eps", "0.01,0.1", "--episodes", "1", "--bound", "crown-ibp",
-                         "--eps-units", "raw")
+    code, out, err = cli(
+        "certify", "ppo", "--eps", "0.01,0.1", "--episodes", "1", "--bound", "crown-ibp", "--eps-units", "raw"
+    )
     assert code == 0, err
     assert "KL bound mean" in out and "crown-ibp" in out
     with ResultsDB(tmp_path / "acoe.db") as db:
@@ -412,10 +508,13 @@ def test_certify_cli_refuses_bad_input_before_any_work(cli, tmp_path):
 
     code, _, err = cli("certify", tmp_path / "missing", "--eps", "0.1")
     assert code == 2 and "run directory not found" in err and err.count("\n") == 1
-    for args, message in [(["--eps", "-1"], "non-negative"), (["--eps", "x"], "comma-separated"),
-                          (["--eps", "0.1", "--bound", "lp"], "unknown bound method"),
-                          (["--eps", "0.1", "--eps-units", "pixels"], "unknown ε units"),
-                          (["--eps", "0.1", "--episodes", "0"], "positive")]:
+    for args, message in [
+        (["--eps", "-1"], "non-negative"),
+        (["--eps", "x"], "comma-separated"),
+        (["--eps", "0.1", "--bound", "lp"], "unknown bound method"),
+        (["--eps", "0.1", "--eps-units", "pixels"], "unknown ε units"),
+        (["--eps", "0.1", "--episodes", "0"], "positive"),
+    ]:
         code, _, err = cli("certify", tmp_path / "missing", *args)  # checked before the run is read
         assert code == 2 and message in err and err.count("\n") == 1, (args, err)
     sac = SAC("MlpPolicy", "Pendulum-v1", device="cpu", buffer_size=10)
@@ -470,21 +569,25 @@ def test_a_grid_certifies_its_runs_and_reports_acr_columns(tmp_path):
     res = collect(spec, tmp_path / "acoe.db", tmp_path / "out")
     cols, table = results_table(res)
     assert [c.label for c in cols] == ["Unperturbed", "ACR ε 0.01", "ACR ε 0.5"]
-    (name, cellrow), = table
+    ((name, cellrow),) = table
     assert name == "DQN" and [c.text for c in cellrow[1:]] == [f"{r['acr']:.2f}" for r in rows]
     paths = write_report(res, tmp_path / "report")
     assert "ACR ε 0.01" in (tmp_path / "report" / "results.md").read_text()
     assert "ACR: fraction of the clean evaluation states" in paths["pages"][1].read_text()
     # rerun: nothing left to do
-    assert run_grid(spec, tmp_path / "acoe.db", out_root=tmp_path / "out", progress=False,
-                    log=lambda _: None).skipped == 3
+    assert (
+        run_grid(spec, tmp_path / "acoe.db", out_root=tmp_path / "out", progress=False, log=lambda _: None).skipped == 3
+    )
 
 
-@pytest.mark.parametrize("bad, message", [
-    ({"certify": "0.1"}, "evaluation.certify: expected a list"),
-    ({"certify": [0.1, -1]}, "evaluation.certify\\[1\\]"),
-    ({"certify_bound": "lp"}, "certify_bound: use ibp or crown-ibp"),
-])
+@pytest.mark.parametrize(
+    "bad, message",
+    [
+        ({"certify": "0.1"}, "evaluation.certify: expected a list"),
+        ({"certify": [0.1, -1]}, "evaluation.certify\\[1\\]"),
+        ({"certify_bound": "lp"}, "certify_bound: use ibp or crown-ibp"),
+    ],
+)
 def test_bad_certify_entries_in_a_grid_spec_name_their_path(bad, message):
     import yaml
 
@@ -516,9 +619,12 @@ def test_certification_columns_follow_each_env_and_bold_the_better_end():
     res.certs[("Pendulum-v1", "B", "kl_bound", "ibp", 0.1, "raw")] = {0: 1e-3, 1: 1e-3}
     cols, rows = results_table(res)
     assert [(c.env, c.label) for c in cols] == [
-        ("CartPole-v1", "Unperturbed"), ("CartPole-v1", "ACR ε 0.01"),
-        ("Pendulum-v1", "Unperturbed"), ("Pendulum-v1", "KL bound ε 0.1 (raw) CROWN-IBP"),
-        ("Pendulum-v1", "KL bound ε 0.1 (raw)")]
+        ("CartPole-v1", "Unperturbed"),
+        ("CartPole-v1", "ACR ε 0.01"),
+        ("Pendulum-v1", "Unperturbed"),
+        ("Pendulum-v1", "KL bound ε 0.1 (raw) CROWN-IBP"),
+        ("Pendulum-v1", "KL bound ε 0.1 (raw)"),
+    ]
     (_, a), (_, b) = rows
     assert (a[1].text, a[1].bold, b[1].text, b[1].bold) == ("0.60 ± 0.10", False, "0.90 (1/2)", True)  # ACR: higher
     assert (a[4].text, a[4].bold, b[4].text, b[4].bold) == ("0.003 ± 0.001", False, "0.001 ± 0", True)  # KL: lower

@@ -11,8 +11,20 @@ from acoe.runs.store import ResultsDB
 
 
 def test_train_evaluate_runs(cli, tmp_path):
-    code, out, err = cli("train", "--env", "CartPole-v1", "--steps", "512", "--out", "r1", "--no-progress",
-                         "--set", "n_envs=2", "--set", "n_minibatches=2")
+    code, out, err = cli(
+        "train",
+        "--env",
+        "CartPole-v1",
+        "--steps",
+        "512",
+        "--out",
+        "r1",
+        "--no-progress",
+        "--set",
+        "n_envs=2",
+        "--set",
+        "n_minibatches=2",
+    )
     assert code == 0, err
     assert "trained ppo on CartPole-v1 for 512 steps" in out
     code, out, err = cli("evaluate", "r1", "--episodes", "4", "--seed", "2", "--show-episodes")
@@ -38,9 +50,21 @@ def test_runs_shows_certifications_like_evaluations(cli, cartpole_run, tmp_path,
     with ResultsDB(tmp_path / "acoe.db") as db:
         (run,) = db.runs()
         (cert,) = db.certifications()
-        db.add_certification(run["uid"], eps=0.5, eps_units="raw", bound="crown-ibp", episodes=3, seed=0,
-                             kind="continuous", states=7, wall_time=0.1, width_mean=0.01234, width_max=0.5,
-                             kl_mean=2.5, kl_max=3.0)
+        db.add_certification(
+            run["uid"],
+            eps=0.5,
+            eps_units="raw",
+            bound="crown-ibp",
+            episodes=3,
+            seed=0,
+            kind="continuous",
+            states=7,
+            wall_time=0.1,
+            width_mean=0.01234,
+            width_max=0.5,
+            kl_mean=2.5,
+            kl_max=3.0,
+        )
     code, out, err = cli("runs")
     assert code == 0, err
     (line,) = [ln for ln in out.splitlines() if "cartpole-ppo" in ln]
@@ -52,13 +76,13 @@ def test_run_outside_runs_dir_records_into_default_db(cli, tmp_path, monkeypatch
     monkeypatch.delenv("ACOE_DB")
     (tmp_path / "work").mkdir()
     monkeypatch.chdir(tmp_path / "work")
-    code, _, err = cli("train", "--env", "CartPole-v1", "--steps", "256", "--out", tmp_path / "elsewhere" / "r",
-                       "--no-progress")
+    code, _, err = cli(
+        "train", "--env", "CartPole-v1", "--steps", "256", "--out", tmp_path / "elsewhere" / "r", "--no-progress"
+    )
     assert code == 0, err
     with ResultsDB(tmp_path / "work" / "runs" / "acoe.db") as db:
         assert [r["name"] for r in db.runs()] == ["r"]
-    code, _, err = cli("evaluate", tmp_path / "elsewhere" / "r", "--episodes", "1",
-                       "--db", tmp_path / "explicit.db")
+    code, _, err = cli("evaluate", tmp_path / "elsewhere" / "r", "--episodes", "1", "--db", tmp_path / "explicit.db")
     assert code == 0, err
     with ResultsDB(tmp_path / "explicit.db") as db:
         assert len(db.evaluations()) == 1
@@ -94,20 +118,29 @@ def test_cli_docs_list_the_commands_and_the_run_name_format_of_the_code():
     assert len(examples) >= 4 and all(name.fullmatch(e) for e in examples), examples
 
 
-@pytest.mark.parametrize("args, message", [
-    (["train", "--env", "CartPol-v1"], "unknown env 'CartPol-v1' (did you mean: CartPole-v1"),
-    (["train", "--env", "CartPole-v1", "--algo", "sac"], "unknown algorithm 'sac'"),
-    (["train", "--env", "Pendulum-v1", "--algo", "dqn"], "dqn needs a Discrete action space, but Pendulum-v1 has Box"),
-    (["train", "--env", "Hopper-v5", "--algo", "dqn"], "dqn needs a Discrete action space"),
-    (["train", "--env", "CartPole-v1", "--steps", "0"], "steps must be positive"),
-    (["train", "--env", "CartPole-v1", "--set", "gama=0.9"], "unknown config key 'gama' for ppo (did you mean: gamma"),
-    (["train", "--env", "CartPole-v1", "--config", "missing.yaml"], "config file not found"),
-    (["train"], "--env is required"),
-    (["train", "--resume", "r", "--steps", "10"], "pass only --resume RUN"),
-    (["train", "--resume", "nowhere"], "run directory not found"),
-    (["evaluate", "nowhere"], "run directory not found"),
-    (["evaluate", "nowhere", "--episodes", "0"], "--episodes must be positive"),
-])
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["train", "--env", "CartPol-v1"], "unknown env 'CartPol-v1' (did you mean: CartPole-v1"),
+        (["train", "--env", "CartPole-v1", "--algo", "sac"], "unknown algorithm 'sac'"),
+        (
+            ["train", "--env", "Pendulum-v1", "--algo", "dqn"],
+            "dqn needs a Discrete action space, but Pendulum-v1 has Box",
+        ),
+        (["train", "--env", "Hopper-v5", "--algo", "dqn"], "dqn needs a Discrete action space"),
+        (["train", "--env", "CartPole-v1", "--steps", "0"], "steps must be positive"),
+        (
+            ["train", "--env", "CartPole-v1", "--set", "gama=0.9"],
+            "unknown config key 'gama' for ppo (did you mean: gamma",
+        ),
+        (["train", "--env", "CartPole-v1", "--config", "missing.yaml"], "config file not found"),
+        (["train"], "--env is required"),
+        (["train", "--resume", "r", "--steps", "10"], "pass only --resume RUN"),
+        (["train", "--resume", "nowhere"], "run directory not found"),
+        (["evaluate", "nowhere"], "run directory not found"),
+        (["evaluate", "nowhere", "--episodes", "0"], "--episodes must be positive"),
+    ],
+)
 def test_bad_input_is_one_line_and_writes_nothing(cli, tmp_path, args, message):
     before = sorted(p.name for p in tmp_path.iterdir())
     code, out, err = cli(*args, "--out", "newrun") if args[0] == "train" and "--resume" not in args else cli(*args)
@@ -132,13 +165,26 @@ def test_resume_of_finished_run_is_refused_and_touches_nothing(cli, cartpole_run
     code, _, err = cli("train", "--resume", run)
     assert code == 2 and "already finished" in err
     assert len(err.strip().splitlines()) == 1 and err.startswith("error: ")
-    assert {p: (p.stat().st_mtime_ns, p.read_bytes() if p.is_file() else None)
-            for p in sorted(run.rglob("*"))} == before
+    assert {
+        p: (p.stat().st_mtime_ns, p.read_bytes() if p.is_file() else None) for p in sorted(run.rglob("*"))
+    } == before
 
 
 def test_attacked_evaluation_stores_full_parameters(cli, cartpole_run, tmp_path):
-    code, out, err = cli("evaluate", cartpole_run, "--episodes", "2", "--attack", "none",
-                         "--attack", "pgd:steps=3", "--attack", "worst:members=random+mad", "--eps", "0.2")
+    code, out, err = cli(
+        "evaluate",
+        cartpole_run,
+        "--episodes",
+        "2",
+        "--attack",
+        "none",
+        "--attack",
+        "pgd:steps=3",
+        "--attack",
+        "worst:members=random+mad",
+        "--eps",
+        "0.2",
+    )
     assert code == 0, err
     with ResultsDB(tmp_path / "acoe.db") as db:
         rows = db.evaluations()
@@ -159,15 +205,18 @@ def test_default_eps_follow_the_paper(cli, cartpole_run, tmp_path):
         assert [(r["attack"], r["eps"]) for r in db.evaluations()] == [("pgd", 0.1), ("mad", 0.15)]
 
 
-@pytest.mark.parametrize("args, message", [
-    (["--attack", "madd"], "unknown attack 'madd' (did you mean: mad"),
-    (["--attack", "mad:stepz=2"], "unknown parameter 'stepz' for attack 'mad'"),
-    (["--attack", "mad", "--eps", "-0.1"], "ε must be non-negative"),
-    (["--attack", "mad", "--eps", "abc"], "--eps expects comma-separated numbers"),
-    (["--attack", "worst:members=worst"], "worst:members= needs"),
-    (["--attack", "optimal:path=nowhere"], "is not a trained adversary"),
-    (["--attack", "critical", "--stochastic"], "--stochastic applies to clean evaluation only"),
-])
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--attack", "madd"], "unknown attack 'madd' (did you mean: mad"),
+        (["--attack", "mad:stepz=2"], "unknown parameter 'stepz' for attack 'mad'"),
+        (["--attack", "mad", "--eps", "-0.1"], "ε must be non-negative"),
+        (["--attack", "mad", "--eps", "abc"], "--eps expects comma-separated numbers"),
+        (["--attack", "worst:members=worst"], "worst:members= needs"),
+        (["--attack", "optimal:path=nowhere"], "is not a trained adversary"),
+        (["--attack", "critical", "--stochastic"], "--stochastic applies to clean evaluation only"),
+    ],
+)
 def test_bad_attack_input_is_refused_before_work(cli, cartpole_run, tmp_path, args, message):
     code, _, err = cli("evaluate", cartpole_run, *args)
     assert code == 2 and message in err, err
@@ -175,8 +224,21 @@ def test_bad_attack_input_is_refused_before_work(cli, cartpole_run, tmp_path, ar
 
 
 def test_attack_train_cli_and_victim_check(cli, cartpole_run, tmp_path):
-    code, out, err = cli("attack", "train", "--victim", cartpole_run, "--kind", "rs", "--steps", "300",
-                         "--eps", "0.2", "--out", "adv", "--no-progress")
+    code, out, err = cli(
+        "attack",
+        "train",
+        "--victim",
+        cartpole_run,
+        "--kind",
+        "rs",
+        "--steps",
+        "300",
+        "--eps",
+        "0.2",
+        "--out",
+        "adv",
+        "--no-progress",
+    )
     assert code == 0, err
     assert "use it with: acoe evaluate" in out
     code, _, err = cli("evaluate", cartpole_run, "--episodes", "1", "--attack", "rs:path=adv", "--eps", "0.2")

@@ -31,22 +31,26 @@ def _clean_cells() -> dict[str, tuple[Path, dict, list[float]]]:
     evaluation cell: (run dir, cell spec, the first 2 stored episode returns)."""
     out: dict[str, tuple[Path, dict, list[float]]] = {}
     for db in DATABASES:
-        rows = _read(db, "SELECT r.algo, r.path, c.spec, e.id FROM evaluations e JOIN runs r ON r.uid = e.run_uid "
-                         "JOIN cells c ON c.key = e.cell_key WHERE e.attack = 'none' AND r.seed = 0 "
-                         "AND c.status = 'done' ORDER BY r.path, e.id")
+        rows = _read(
+            db,
+            "SELECT r.algo, r.path, c.spec, e.id FROM evaluations e JOIN runs r ON r.uid = e.run_uid "
+            "JOIN cells c ON c.key = e.cell_key WHERE e.attack = 'none' AND r.seed = 0 "
+            "AND c.status = 'done' ORDER BY r.path, e.id",
+        )
         for r in rows:
             spec = json.loads(r["spec"])
             if r["algo"] in out or spec.get("rounds") not in (None, 1):
                 continue
-            eps = [e["return"] for e in _read(db, "SELECT return FROM episodes WHERE evaluation_id = ? "
-                                                  "ORDER BY idx LIMIT 2", r["id"])]
+            eps = [
+                e["return"]
+                for e in _read(db, "SELECT return FROM episodes WHERE evaluation_id = ? ORDER BY idx LIMIT 2", r["id"])
+            ]
             out[r["algo"]] = (resolve(r["path"], db.parent), spec, eps)
     return out
 
 
 CLEAN = _clean_cells()
-PPO_FAMILY = ["ppo", "sa-ppo", "radial-ppo", "wocar-ppo", "rad-ppo", "protected-ppo", "carrl-ppo", "a2b-ppo",
-              "a3b-ppo"]
+PPO_FAMILY = ["ppo", "sa-ppo", "radial-ppo", "wocar-ppo", "rad-ppo", "protected-ppo", "carrl-ppo", "a2b-ppo", "a3b-ppo"]
 
 
 def test_every_ppo_family_method_has_a_committed_run():
@@ -63,8 +67,15 @@ def test_a_committed_run_reproduces_its_first_two_clean_episodes(algo):
     if "rounds" in spec:  # a policy set: its EXP3 round first, then the scored episodes
         from acoe.evaluation.suite import adapted_suite
 
-        (entry,) = adapted_suite(agent, ["none"], None, 2, spec["rounds"] or int(agent.config.hp.rounds),
-                                 seed=spec["seed"], n_envs=spec["n_envs"])
+        (entry,) = adapted_suite(
+            agent,
+            ["none"],
+            None,
+            2,
+            spec["rounds"] or int(agent.config.hp.rounds),
+            seed=spec["seed"],
+            n_envs=spec["n_envs"],
+        )
         replayed = [e.ret for e in entry.result.episodes]
     else:
         # with the cell's n_envs: a policy batch of another size rounds differently (MKL), and a
@@ -77,8 +88,9 @@ def _committed_grids() -> list[tuple[Path, str]]:
     from acoe.experiments.spec import preset_names
 
     names = set(preset_names())
-    return [(db, g["grid"]) for db in DATABASES for g in _read(db, "SELECT DISTINCT grid FROM cells")
-            if g["grid"] in names]
+    return [
+        (db, g["grid"]) for db in DATABASES for g in _read(db, "SELECT DISTINCT grid FROM cells") if g["grid"] in names
+    ]
 
 
 @pytest.mark.parametrize("db, grid", _committed_grids(), ids=lambda v: v if isinstance(v, str) else v.name)
@@ -96,9 +108,16 @@ def test_a_committed_grid_keeps_its_cell_keys(db, grid):
 #: Finished cells a grid's spec no longer builds, kept on purpose: baselines-hopper's first three
 #: PA-AD attackers against A3B (official), trained at SB3's defaults before the grid set the
 #: directors' settings, and their evaluations (the finding in docs/results.md).
-LEGACY = {"baselines-hopper": {"adversary-3e2f77616f9b8651", "adversary-9f34849ba4e471fc",
-                               "adversary-cfce9d612e870f62", "eval-5ef60139b70a8487", "eval-9aa409b4aa0616aa",
-                               "eval-cbeb2539c7558782"}}
+LEGACY = {
+    "baselines-hopper": {
+        "adversary-3e2f77616f9b8651",
+        "adversary-9f34849ba4e471fc",
+        "adversary-cfce9d612e870f62",
+        "eval-5ef60139b70a8487",
+        "eval-9aa409b4aa0616aa",
+        "eval-cbeb2539c7558782",
+    }
+}
 
 
 FIXTURES = Path(__file__).resolve().parent / "fixtures" / "runs"

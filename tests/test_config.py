@@ -24,9 +24,20 @@ def test_per_env_preset_section_overrides_defaults():
 
 
 def test_set_overrides_are_typed():
-    cfg = resolve_config("CartPole-v1", "ppo", overrides=parse_set(
-        ["learning_rate=1e-3", "pi_layers=[32, 16]", "normalize_obs=true", "steps=1e4", "n_envs=2",
-         "n_minibatches=2"]))
+    cfg = resolve_config(
+        "CartPole-v1",
+        "ppo",
+        overrides=parse_set(
+            [
+                "learning_rate=1e-3",
+                "pi_layers=[32, 16]",
+                "normalize_obs=true",
+                "steps=1e4",
+                "n_envs=2",
+                "n_minibatches=2",
+            ]
+        ),
+    )
     assert cfg.hp.learning_rate == 1e-3 and isinstance(cfg.hp.learning_rate, float)
     assert cfg.hp.pi_layers == [32, 16]
     assert cfg.normalize_obs is True
@@ -40,17 +51,22 @@ def test_order_file_then_cli_then_set(tmp_path):
     assert (cfg.steps, cfg.seed, cfg.hp.learning_rate) == (5000, 7, 0.01)
 
 
-@pytest.mark.parametrize("args, message", [
-    (dict(env="CartPol-v1", algo="ppo"), "unknown env 'CartPol-v1' (did you mean: CartPole-v1"),
-    (dict(env="CartPole-v1", algo="ppp"), "unknown algorithm 'ppp'"),
-    (dict(env="CartPole-v1", algo="ppo", overrides={"lerning_rate": "1"}),
-     "unknown config key 'lerning_rate' for ppo (did you mean: learning_rate"),
-    (dict(env="CartPole-v1", algo="ppo", overrides={"steps": "0"}), "steps must be positive"),
-    (dict(env="CartPole-v1", algo="ppo", overrides={"steps": "-5"}), "steps must be positive"),
-    (dict(env="CartPole-v1", algo="ppo", overrides={"steps": "many"}), "'steps' must be int"),
-    (dict(env="CartPole-v1", algo="ppo", overrides={"n_minibatches": "3"}), "not divisible"),
-    (dict(env="CartPole-v1", algo="ppo", overrides={"preset": "x"}), "set automatically"),
-])
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (dict(env="CartPol-v1", algo="ppo"), "unknown env 'CartPol-v1' (did you mean: CartPole-v1"),
+        (dict(env="CartPole-v1", algo="ppp"), "unknown algorithm 'ppp'"),
+        (
+            dict(env="CartPole-v1", algo="ppo", overrides={"lerning_rate": "1"}),
+            "unknown config key 'lerning_rate' for ppo (did you mean: learning_rate",
+        ),
+        (dict(env="CartPole-v1", algo="ppo", overrides={"steps": "0"}), "steps must be positive"),
+        (dict(env="CartPole-v1", algo="ppo", overrides={"steps": "-5"}), "steps must be positive"),
+        (dict(env="CartPole-v1", algo="ppo", overrides={"steps": "many"}), "'steps' must be int"),
+        (dict(env="CartPole-v1", algo="ppo", overrides={"n_minibatches": "3"}), "not divisible"),
+        (dict(env="CartPole-v1", algo="ppo", overrides={"preset": "x"}), "set automatically"),
+    ],
+)
 def test_bad_config_is_one_line_error(args, message):
     with pytest.raises(AcoeError) as exc:
         resolve_config(**args)
@@ -77,9 +93,18 @@ def test_parse_set_requires_key_value():
         parse_set(["learning_rate"])
 
 
-@pytest.mark.parametrize("value, expected", [
-    ("1e6", 1_000_000), ("2.5e5", 250_000), ("256", 256), ("1_000", 1000), (3.0, 3), (7, 7), ("-2", -2),
-])
+@pytest.mark.parametrize(
+    "value, expected",
+    [
+        ("1e6", 1_000_000),
+        ("2.5e5", 250_000),
+        ("256", 256),
+        ("1_000", 1000),
+        (3.0, 3),
+        (7, 7),
+        ("-2", -2),
+    ],
+)
 def test_integers_take_scientific_notation(value, expected):
     from acoe.runs.config import parse_int
 
@@ -101,34 +126,46 @@ def test_set_takes_scientific_notation_for_integer_keys():
         resolve_config("CartPole-v1", "dqn", overrides=parse_set(["buffer_size=1.5"]))
 
 
-@pytest.mark.parametrize("algo, key, value, message", [
-    ("ppo", "gamma", "5", "gamma must be in (0, 1], got 5.0"),
-    ("ppo", "gamma", "0", "gamma must be in (0, 1], got 0.0"),
-    ("ppo", "gae_lambda", "1.01", "gae_lambda must be in (0, 1], got 1.01"),
-    ("ppo", "learning_rate", "0", "learning_rate must be positive, got 0.0"),
-    ("ppo", "learning_rate", "nan", "learning_rate must be a finite number, got nan"),
-    ("ppo", "n_epochs", "0", "n_epochs must be positive, got 0"),
-    ("ppo", "seed", "4294967296", "seed must be in [0, 4294967295], got 4294967296"),
-    ("ppo", "seed", "-1", "seed must be in [0, 4294967295], got -1"),
-    ("ppo", "device", "gpu", "unknown device 'gpu' (use auto, cpu, cuda or cuda:N)"),
-    ("ppo", "vf_layers", "[0]", "vf_layers must list positive layer sizes, got [0]"),
-    ("dqn", "exploration_final_eps", "-0.1", "exploration_final_eps must be in [0, 1], got -0.1"),
-    ("dqn", "gradient_steps", "0", "gradient_steps must be positive (or -1: one per env step), got 0"),
-    ("a3b-ppo", "pgd_step", "0", "pgd_step must be positive, got 0.0"),
-    ("a3b-ppo", "smoothness_warmup", "2", "smoothness_warmup must be in [0, 1], got 2.0"),
-    ("a3b-ppo", "reward_epochs", "0", "reward_epochs must be positive, got 0"),
-    ("a2b-dqn", "belief_fraction", "0", "belief_fraction must be in (0, 1], got 0.0"),
-    ("ppo-lstm", "lstm_hidden_size", "0", "lstm_hidden_size must be positive, got 0"),
-    ("a3b-lstm-ppo", "history_topk", "0", "history_topk must be positive, got 0"),
-])
+@pytest.mark.parametrize(
+    "algo, key, value, message",
+    [
+        ("ppo", "gamma", "5", "gamma must be in (0, 1], got 5.0"),
+        ("ppo", "gamma", "0", "gamma must be in (0, 1], got 0.0"),
+        ("ppo", "gae_lambda", "1.01", "gae_lambda must be in (0, 1], got 1.01"),
+        ("ppo", "learning_rate", "0", "learning_rate must be positive, got 0.0"),
+        ("ppo", "learning_rate", "nan", "learning_rate must be a finite number, got nan"),
+        ("ppo", "n_epochs", "0", "n_epochs must be positive, got 0"),
+        ("ppo", "seed", "4294967296", "seed must be in [0, 4294967295], got 4294967296"),
+        ("ppo", "seed", "-1", "seed must be in [0, 4294967295], got -1"),
+        ("ppo", "device", "gpu", "unknown device 'gpu' (use auto, cpu, cuda or cuda:N)"),
+        ("ppo", "vf_layers", "[0]", "vf_layers must list positive layer sizes, got [0]"),
+        ("dqn", "exploration_final_eps", "-0.1", "exploration_final_eps must be in [0, 1], got -0.1"),
+        ("dqn", "gradient_steps", "0", "gradient_steps must be positive (or -1: one per env step), got 0"),
+        ("a3b-ppo", "pgd_step", "0", "pgd_step must be positive, got 0.0"),
+        ("a3b-ppo", "smoothness_warmup", "2", "smoothness_warmup must be in [0, 1], got 2.0"),
+        ("a3b-ppo", "reward_epochs", "0", "reward_epochs must be positive, got 0"),
+        ("a2b-dqn", "belief_fraction", "0", "belief_fraction must be in (0, 1], got 0.0"),
+        ("ppo-lstm", "lstm_hidden_size", "0", "lstm_hidden_size must be positive, got 0"),
+        ("a3b-lstm-ppo", "history_topk", "0", "history_topk must be positive, got 0"),
+    ],
+)
 def test_out_of_range_values_are_refused_with_the_range(algo, key, value, message):
     with pytest.raises(AcoeError) as exc:
         resolve_config("CartPole-v1", algo, overrides={key: value})
     assert str(exc.value) == message
 
 
-@pytest.mark.parametrize("key, value", [("gamma", "1"), ("gae_lambda", "1"), ("seed", "4294967295"),
-                                        ("ent_coef", "0"), ("device", "cuda:0"), ("device", "cpu")])
+@pytest.mark.parametrize(
+    "key, value",
+    [
+        ("gamma", "1"),
+        ("gae_lambda", "1"),
+        ("seed", "4294967295"),
+        ("ent_coef", "0"),
+        ("device", "cuda:0"),
+        ("device", "cpu"),
+    ],
+)
 def test_range_bounds_that_are_allowed(key, value):
     resolve_config("CartPole-v1", "ppo", overrides={key: value})
 

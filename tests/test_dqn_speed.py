@@ -11,10 +11,18 @@ from acoe.runs.config import resolve_config
 from acoe.runs.training import train
 
 #: gradient steps over three collections, ε at full strength from the start
-FAST = {"learning_starts": "64", "train_freq": "64", "gradient_steps": "4", "target_update_interval": "10",
-        "buffer_size": "1000", "batch_size": "32"}
-FULL = {"radial-dqn": {"radial_start": "0", "radial_length": "0", "radial_eps": "0.05"},
-        "car-dqn": {"car_start": "0", "car_length": "0"}}
+FAST = {
+    "learning_starts": "64",
+    "train_freq": "64",
+    "gradient_steps": "4",
+    "target_update_interval": "10",
+    "buffer_size": "1000",
+    "batch_size": "32",
+}
+FULL = {
+    "radial-dqn": {"radial_start": "0", "radial_length": "0", "radial_eps": "0.05"},
+    "car-dqn": {"car_start": "0", "car_length": "0"},
+}
 
 
 def _params(model) -> torch.Tensor:
@@ -22,8 +30,9 @@ def _params(model) -> torch.Tensor:
 
 
 def _train(tmp_path, name, algo, **over):
-    cfg = resolve_config("CartPole-v1", algo, overrides={**FAST, **FULL.get(algo, {}), **over},
-                         extra={"steps": 256, "seed": 5})
+    cfg = resolve_config(
+        "CartPole-v1", algo, overrides={**FAST, **FULL.get(algo, {}), **over}, extra={"steps": 256, "seed": 5}
+    )
     return train(cfg, tmp_path / name, progress=False).agent.model
 
 
@@ -32,8 +41,9 @@ def _victim_per_step(part, algo):
     return training_victim(algo, decision=False)
 
 
-@pytest.mark.parametrize("algo,over", [("radial-dqn", {}), ("car-dqn", {}),
-                                       ("car-dqn", {"solver": "pgd", "td_loss": "huber"})])
+@pytest.mark.parametrize(
+    "algo,over", [("radial-dqn", {}), ("car-dqn", {}), ("car-dqn", {"solver": "pgd", "td_loss": "huber"})]
+)
 def test_victim_built_once_per_collection_trains_bit_for_bit(tmp_path, monkeypatch, algo, over):
     new = _train(tmp_path, "new", algo, **over)
     with monkeypatch.context() as m:

@@ -25,9 +25,17 @@ def test_classic_shapes_and_bounds():
     np.testing.assert_array_equal(low, -high)
 
 
-@pytest.mark.parametrize("env_id, dim", [("Hopper-v5", 11), ("Walker2d-v5", 17), ("HalfCheetah-v5", 17),
-                                         ("Ant-v5", 105), ("InvertedPendulum-v5", 4),
-                                         ("InvertedDoublePendulum-v5", 9)])
+@pytest.mark.parametrize(
+    "env_id, dim",
+    [
+        ("Hopper-v5", 11),
+        ("Walker2d-v5", 17),
+        ("HalfCheetah-v5", 17),
+        ("Ant-v5", 105),
+        ("InvertedPendulum-v5", 4),
+        ("InvertedDoublePendulum-v5", 9),
+    ],
+)
 def test_mujoco_normalized_inputs_stay_in_bounds(env_id, dim):
     venv = make_vec_env(env_id, n_envs=1, seed=0, training=True, normalize_obs=True, clip_obs=0.5)
     obs = venv.reset()
@@ -72,9 +80,15 @@ def _wrappers(env):
         env = env.env
 
 
-@pytest.mark.parametrize("env_id, shape, n_actions", [
-    ("highway-fast-v0", (5, 5), 5), ("merge-v0", (5, 5), 5),
-    ("roundabout-v0", (5, 5), 5), ("intersection-v0", (15, 7), 3)])
+@pytest.mark.parametrize(
+    "env_id, shape, n_actions",
+    [
+        ("highway-fast-v0", (5, 5), 5),
+        ("merge-v0", (5, 5), 5),
+        ("roundabout-v0", (5, 5), 5),
+        ("intersection-v0", (15, 7), 3),
+    ],
+)
 def test_highway_spaces_without_deprecation_noise(env_id, shape, n_actions):
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("default")

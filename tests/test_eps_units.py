@@ -26,8 +26,12 @@ def normalized_run(tmp_path_factory):
     from acoe.runs.training import train
 
     out = tmp_path_factory.mktemp("eps-units") / "cartpole-norm"
-    cfg = resolve_config("CartPole-v1", "ppo", overrides={"normalize_obs": "true", "n_envs": "2", "n_steps": "64"},
-                         extra={"steps": 128, "seed": 0})
+    cfg = resolve_config(
+        "CartPole-v1",
+        "ppo",
+        overrides={"normalize_obs": "true", "n_envs": "2", "n_steps": "64"},
+        extra={"steps": 128, "seed": 0},
+    )
     train(cfg, out, progress=False)
     return Path(out)
 
@@ -51,8 +55,10 @@ def test_raw_radii_are_eps_over_the_normalizers_std(agent):
     torch.testing.assert_close(r[0], torch.tensor([EPS / 2, 2 * EPS, EPS, EPS]), rtol=1e-6, atol=0)
     # the normalizer's own ε enters: 1 / sqrt(σ² + e)
     agent.norm_epsilon = 0.01
-    torch.testing.assert_close(agent.threat(EPS, "raw").radius_like(x)[0, :2],
-                               torch.tensor([EPS / np.sqrt(4.01), EPS / np.sqrt(0.26)], dtype=torch.float32))
+    torch.testing.assert_close(
+        agent.threat(EPS, "raw").radius_like(x)[0, :2],
+        torch.tensor([EPS / np.sqrt(4.01), EPS / np.sqrt(0.26)], dtype=torch.float32),
+    )
     # policy units stay a cube of radius ε
     torch.testing.assert_close(agent.threat(EPS, "policy").radius_like(x), torch.full((1, 1), EPS))
 
@@ -164,8 +170,20 @@ def test_evaluation_rows_store_their_units(normalized_run, cli, tmp_path):
     from acoe.runs.store import ResultsDB
 
     db = tmp_path / "u.db"
-    code, out, err = cli("evaluate", normalized_run, "--attack", "random", "--eps", "0.1", "--episodes", "2",
-                         "--eps-units", "raw", "--db", db)
+    code, out, err = cli(
+        "evaluate",
+        normalized_run,
+        "--attack",
+        "random",
+        "--eps",
+        "0.1",
+        "--episodes",
+        "2",
+        "--eps-units",
+        "raw",
+        "--db",
+        db,
+    )
     assert code == 0, err
     assert "0.1 (raw)" in out
     code, _, err = cli("evaluate", normalized_run, "--attack", "random", "--eps", "0.1", "--episodes", "2", "--db", db)
@@ -182,10 +200,14 @@ def test_a_version_2_database_gains_eps_units_keeping_its_rows(tmp_path):
     path = tmp_path / "v2.db"
     conn = sqlite3.connect(path)
     conn.executescript(MIGRATIONS[1] + MIGRATIONS[2])
-    conn.execute("INSERT INTO runs (uid, name, path, env, algo, seed, steps, status, created_at, updated_at) "
-                 "VALUES ('run-a', 'a', '/x', 'CartPole-v1', 'ppo', 0, 100, 'finished', 0, 0)")
-    conn.execute("INSERT INTO evaluations (run_uid, attack, eps, seed, episodes, deterministic, mean_return, "
-                 "std_return, mean_length, created_at) VALUES ('run-a', 'pgd', 0.1, 0, 1, 1, 5.0, 0.0, 10, 0)")
+    conn.execute(
+        "INSERT INTO runs (uid, name, path, env, algo, seed, steps, status, created_at, updated_at) "
+        "VALUES ('run-a', 'a', '/x', 'CartPole-v1', 'ppo', 0, 100, 'finished', 0, 0)"
+    )
+    conn.execute(
+        "INSERT INTO evaluations (run_uid, attack, eps, seed, episodes, deterministic, mean_return, "
+        "std_return, mean_length, created_at) VALUES ('run-a', 'pgd', 0.1, 0, 1, 1, 5.0, 0.0, 10, 0)"
+    )
     conn.execute("PRAGMA user_version = 2")
     conn.commit()
     conn.close()
@@ -195,18 +217,35 @@ def test_a_version_2_database_gains_eps_units_keeping_its_rows(tmp_path):
         assert old["eps_units"] == "policy" and old["mean_return"] == 5.0
         db.add_evaluation("run-a", [Episode(1.0, 2)], seed=0, attack="pgd", eps=0.1, eps_units="raw")
         db.register_cells("g", [("eval-1", "eval", {"attack": "pgd"})])
-        db.finish_cell("eval-1", run_uid="run-a", evaluations=[
-            {"run_uid": "run-a", "seed": 0, "episodes": [Episode(3.0, 4)], "attack": "pgd", "eps": 0.1,
-             "eps_units": "raw"}])
+        db.finish_cell(
+            "eval-1",
+            run_uid="run-a",
+            evaluations=[
+                {
+                    "run_uid": "run-a",
+                    "seed": 0,
+                    "episodes": [Episode(3.0, 4)],
+                    "attack": "pgd",
+                    "eps": 0.1,
+                    "eps_units": "raw",
+                }
+            ],
+        )
         assert [r["eps_units"] for r in db.evaluations()] == ["policy", "raw", "raw"]
         with pytest.raises(AcoeError, match="unknown ε units 'metres'"):
             db.add_evaluation("run-a", [Episode(1.0, 2)], seed=0, eps_units="metres")
 
 
 # -- grids ---------------------------------------------------------------------------------------
-TINY = {"version": 1, "name": "tiny", "envs": ["CartPole-v1"], "methods": [{"name": "PPO", "algo": "ppo"}],
-        "seeds": 1, "steps": 512, "evaluation": {"episodes": 2, "n_envs": 2, "attacks": ["none", "random", "pgd"],
-                                                 "eps": [0.1]}}
+TINY = {
+    "version": 1,
+    "name": "tiny",
+    "envs": ["CartPole-v1"],
+    "methods": [{"name": "PPO", "algo": "ppo"}],
+    "seeds": 1,
+    "steps": 512,
+    "evaluation": {"episodes": 2, "n_envs": 2, "attacks": ["none", "random", "pgd"], "eps": [0.1]},
+}
 
 
 def test_grid_keys_are_unchanged_at_the_default_units():
@@ -218,13 +257,24 @@ def test_grid_keys_are_unchanged_at_the_default_units():
 
     cells = build_cells(load_spec("quick"), "runs/bench")
     assert [c["key"] for c in cells if c["kind"] == "train"] == [
-        "train-077753f99a4b2789", "train-cbc9f847d6bef761", "train-c70981fe71cb3565"]
+        "train-077753f99a4b2789",
+        "train-cbc9f847d6bef761",
+        "train-c70981fe71cb3565",
+    ]
     assert [c["key"] for c in cells if c.get("attack") in ("none", "random")] == [
-        "eval-668a5a7cb8caa561", "eval-31a11b3949d587a0", "eval-793479bf6958697a", "eval-deda8b21a3b037f4",
-        "eval-f86170a14639623a", "eval-8d0a4a57fcdf102f"]
+        "eval-668a5a7cb8caa561",
+        "eval-31a11b3949d587a0",
+        "eval-793479bf6958697a",
+        "eval-deda8b21a3b037f4",
+        "eval-f86170a14639623a",
+        "eval-8d0a4a57fcdf102f",
+    ]
     tiny = build_cells(parse_spec(copy.deepcopy(TINY), "tiny"), "runs/bench")
     assert [c["key"] for c in tiny if c["kind"] == "train" or c["attack"] in ("none", "random")] == [
-        "train-a33d552328be3a9e", "eval-900e0e46b8069940", "eval-ff1fcaecacea7e05"]
+        "train-a33d552328be3a9e",
+        "eval-900e0e46b8069940",
+        "eval-ff1fcaecacea7e05",
+    ]
     # naming the default explicitly changes nothing, and no cell carries the default in its content
     explicit = copy.deepcopy(TINY)
     explicit["evaluation"]["eps_units"] = "policy"
@@ -242,7 +292,12 @@ def test_raw_units_add_distinct_eval_cells_and_one_clean_cell():
     cells = build_cells(parse_spec(both, "tiny"), "runs/bench")
     evals = [c for c in cells if c["kind"] == "eval"]
     assert [(c["attack"], c.get("eps_units")) for c in evals] == [
-        ("none", None), ("random", None), ("pgd", None), ("random", "raw"), ("pgd", "raw")]
+        ("none", None),
+        ("random", None),
+        ("pgd", None),
+        ("random", "raw"),
+        ("pgd", "raw"),
+    ]
     assert [c["key"] for c in cells][:4] == [c["key"] for c in base]  # the policy cells keep their keys
     assert len({c["key"] for c in cells}) == len(cells)
     raw_only = copy.deepcopy(TINY)
@@ -259,9 +314,14 @@ def test_the_eps_units_preset_trains_into_the_existing_run_directories():
     assert spec.eps_units == ["policy", "raw"] and spec.eps == [0.05, 0.1] and spec.steps == 1_000_000
     assert [(m.name, m.algo, m.overrides) for m in spec.methods] == [("PPO", "ppo", {})]
     cells = build_cells(spec, Path("runs/bench").resolve())
-    paths = [Path(c["path"]).relative_to(Path("runs/bench").resolve()).as_posix() for c in cells if c["kind"] == "train"]
-    assert paths == ["eps-units/hopper-v5_ppo_s0_c633ae", "eps-units/hopper-v5_ppo_s1_2c28e8",
-                     "eps-units/hopper-v5_ppo_s2_197611"]
+    paths = [
+        Path(c["path"]).relative_to(Path("runs/bench").resolve()).as_posix() for c in cells if c["kind"] == "train"
+    ]
+    assert paths == [
+        "eps-units/hopper-v5_ppo_s0_c633ae",
+        "eps-units/hopper-v5_ppo_s1_2c28e8",
+        "eps-units/hopper-v5_ppo_s2_197611",
+    ]
     evals = [c for c in cells if c["kind"] == "eval"]
     assert len(evals) == 3 * (1 + 4 * 2)  # per seed: clean once, 4 attacks × 2 units (each at both ε)
 
@@ -273,12 +333,17 @@ def test_raw_columns_say_so_and_policy_labels_stay(tmp_path):
     data = copy.deepcopy(TINY)
     data["evaluation"]["eps_units"] = ["policy", "raw"]
     res = Results(parse_spec(data, "tiny"))
-    res.scores = {("CartPole-v1", "PPO", "none", 0.0, "policy"): {0: np.array([10.0])},
-                  ("CartPole-v1", "PPO", "pgd", 0.1, "policy"): {0: np.array([8.0, 6.0])},
-                  ("CartPole-v1", "PPO", "pgd", 0.1, "raw"): {0: np.array([4.0, 2.0])}}
+    res.scores = {
+        ("CartPole-v1", "PPO", "none", 0.0, "policy"): {0: np.array([10.0])},
+        ("CartPole-v1", "PPO", "pgd", 0.1, "policy"): {0: np.array([8.0, 6.0])},
+        ("CartPole-v1", "PPO", "pgd", 0.1, "raw"): {0: np.array([4.0, 2.0])},
+    }
     cols = [c for c in res.columns() if c.attack in ("none", "pgd")]
-    assert [(c.label, c.eps_units) for c in cols] == [("Unperturbed", "policy"), ("PGD ε 0.1", "policy"),
-                                                      ("PGD ε 0.1 (raw)", "raw")]
+    assert [(c.label, c.eps_units) for c in cols] == [
+        ("Unperturbed", "policy"),
+        ("PGD ε 0.1", "policy"),
+        ("PGD ε 0.1 (raw)", "raw"),
+    ]
     assert [res.seed_means("CartPole-v1", "PPO", c)[0] for c in cols] == [10.0, 7.0, 3.0]
     res.scores.pop(("CartPole-v1", "PPO", "pgd", 0.1, "policy"))
     assert [c.label for c in res.columns() if c.attack == "pgd"] == ["PGD ε 0.1 (raw)"]
@@ -311,9 +376,19 @@ def test_belief_neighbourhoods_use_the_rollouts_statistics():
     from acoe.runs.config import resolve_config
     from acoe.runs.training import prepare
 
-    cfg = resolve_config("CartPole-v1", "a3b-ppo", overrides={
-        "normalize_obs": "true", "belief_eps_units": "raw", "neighbours": "5", "n_envs": "1", "n_steps": "64",
-        "pgd_steps": "5"}, extra={"steps": 64, "seed": 0})
+    cfg = resolve_config(
+        "CartPole-v1",
+        "a3b-ppo",
+        overrides={
+            "normalize_obs": "true",
+            "belief_eps_units": "raw",
+            "neighbours": "5",
+            "n_envs": "1",
+            "n_steps": "64",
+            "pgd_steps": "5",
+        },
+        extra={"steps": 64, "seed": 0},
+    )
     venv = prepare(cfg)
     model = get_algo(cfg.algo).build(cfg, venv, "cpu", None)
     venv.obs_rms.var = VAR.copy()
@@ -327,8 +402,12 @@ def test_belief_neighbourhoods_use_the_rollouts_statistics():
     assert bool(((nu - pts).abs() <= r + 1e-6).all())
     # the statistics at the time of the rollout: new variances, new radii
     venv.obs_rms.var = np.ones(4)
-    torch.testing.assert_close(training_victim(model).threat(cfg.hp.belief_eps, "raw").radius_like(x),
-                               torch.full((1, 4), cfg.hp.belief_eps), rtol=1e-6, atol=0)
+    torch.testing.assert_close(
+        training_victim(model).threat(cfg.hp.belief_eps, "raw").radius_like(x),
+        torch.full((1, 4), cfg.hp.belief_eps),
+        rtol=1e-6,
+        atol=0,
+    )
     model.learn(64)  # one rollout with raw-unit beliefs goes through
     venv.close()
 
@@ -337,10 +416,12 @@ def test_belief_neighbourhoods_use_the_rollouts_statistics():
 def test_bad_units_are_refused_with_one_line(cartpole_run, cli):
     with pytest.raises(AcoeError, match=r"unknown ε units 'furlongs' \(choose from: policy, raw\)"):
         ThreatModel(EPS, units="furlongs")
-    for args in (["evaluate", cartpole_run, "--attack", "pgd", "--eps", "0.1", "--eps-units", "furlongs"],
-                 ["render", cartpole_run, "--attack", "pgd", "--eps", "0.1", "--eps-units", "furlongs"],
-                 ["attack", "train", "--victim", cartpole_run, "--kind", "optimal", "--eps-units", "furlongs"],
-                 ["evaluate", cartpole_run, "--attack", "pgd", "--eps-units", "raw"]):
+    for args in (
+        ["evaluate", cartpole_run, "--attack", "pgd", "--eps", "0.1", "--eps-units", "furlongs"],
+        ["render", cartpole_run, "--attack", "pgd", "--eps", "0.1", "--eps-units", "furlongs"],
+        ["attack", "train", "--victim", cartpole_run, "--kind", "optimal", "--eps-units", "furlongs"],
+        ["evaluate", cartpole_run, "--attack", "pgd", "--eps-units", "raw"],
+    ):
         code, out, err = cli(*args)
         assert code == 2 and err.startswith("error: ") and err.count("\n") == 1, (args, err)
         assert "Traceback" not in err
@@ -364,8 +445,9 @@ def test_render_attacks_in_raw_units(normalized_run, cli, tmp_path, monkeypatch)
     same attack and units."""
     from acoe.runs.store import ResultsDB
 
-    code, out, err = cli("render", normalized_run, "--attack", "random", "--eps", "0.5", "--eps-units", "raw",
-                         "--max-steps", "500")
+    code, out, err = cli(
+        "render", normalized_run, "--attack", "random", "--eps", "0.5", "--eps-units", "raw", "--max-steps", "500"
+    )
     assert code == 0, err
     assert "under random ε 0.5 (raw units)" in out
     video = normalized_run / "videos" / "random-eps0.5-raw-s0.gif"
@@ -373,8 +455,20 @@ def test_render_attacks_in_raw_units(normalized_run, cli, tmp_path, monkeypatch)
     video.unlink()
     video.parent.rmdir()  # the run directory is shared by this module's tests
     ret = float(out.split("return ")[1].split()[0])
-    code, _, err = cli("evaluate", normalized_run, "--attack", "random", "--eps", "0.5", "--eps-units", "raw",
-                       "--episodes", "1", "--db", tmp_path / "r.db")
+    code, _, err = cli(
+        "evaluate",
+        normalized_run,
+        "--attack",
+        "random",
+        "--eps",
+        "0.5",
+        "--eps-units",
+        "raw",
+        "--episodes",
+        "1",
+        "--db",
+        tmp_path / "r.db",
+    )
     assert code == 0, err
     with ResultsDB(tmp_path / "r.db") as db:
         (row,) = db.evaluations()

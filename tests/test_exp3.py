@@ -60,9 +60,14 @@ def test_long_horizons_do_not_overflow():
     assert np.isfinite(alg.probs()).all() and alg.probs()[0] == pytest.approx(1.0)
 
 
-@pytest.mark.parametrize("kwargs,match", [({"k": 0, "rounds": 5}, "at least one arm"),
-                                          ({"k": 3, "rounds": 0}, "at least one round"),
-                                          ({"k": 3, "rounds": 5, "lr": 0.0}, "must be positive")])
+@pytest.mark.parametrize(
+    "kwargs,match",
+    [
+        ({"k": 0, "rounds": 5}, "at least one arm"),
+        ({"k": 3, "rounds": 0}, "at least one round"),
+        ({"k": 3, "rounds": 5, "lr": 0.0}, "must be positive"),
+    ],
+)
 def test_bad_settings_are_refused(kwargs, match):
     with pytest.raises(AcoeError, match=match):
         EXP3(**kwargs)

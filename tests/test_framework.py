@@ -36,11 +36,14 @@ def _pair(sb3_cls, ours_cls, env_id: str, steps: int, **kwargs):
     return out
 
 
-@pytest.mark.parametrize("env_id,extra", [
-    ("CartPole-v1", {}),
-    ("Pendulum-v1", {"clip_range_vf": 0.2}),
-    ("CartPole-v1", {"target_kl": 0.002, "clip_range_vf": 0.1}),
-])
+@pytest.mark.parametrize(
+    "env_id,extra",
+    [
+        ("CartPole-v1", {}),
+        ("Pendulum-v1", {"clip_range_vf": 0.2}),
+        ("CartPole-v1", {"target_kl": 0.002, "clip_range_vf": 0.1}),
+    ],
+)
 def test_robust_ppo_without_parts_is_sb3_ppo_bit_for_bit(env_id, extra):
     sb3, ours = _pair(PPO, RobustPPO, env_id, 512, n_steps=128, batch_size=64, n_epochs=4, **extra)
     assert torch.equal(_params(sb3), _params(ours))
@@ -58,24 +61,46 @@ def test_robust_recurrent_ppo_without_parts_is_recurrent_ppo_bit_for_bit():
 
     out = []
     for cls in (RecurrentPPO, RobustRecurrentPPO):
-        model = cls("MlpLstmPolicy", make_vec_env("CartPole-v1", n_envs=2, seed=0), seed=1, device="cpu",
-                    n_steps=64, batch_size=64, n_epochs=2, clip_range_vf=0.2, policy_kwargs={"lstm_hidden_size": 16})
+        model = cls(
+            "MlpLstmPolicy",
+            make_vec_env("CartPole-v1", n_envs=2, seed=0),
+            seed=1,
+            device="cpu",
+            n_steps=64,
+            batch_size=64,
+            n_epochs=2,
+            clip_range_vf=0.2,
+            policy_kwargs={"lstm_hidden_size": 16},
+        )
         model.learn(256)
         out.append(model)
     assert torch.equal(_params(out[0]), _params(out[1]))
 
 
 def test_robust_dqn_without_parts_is_sb3_dqn_bit_for_bit():
-    sb3, ours = _pair(DQN, RobustDQN, "CartPole-v1", 600, learning_starts=100, train_freq=4,
-                      target_update_interval=100, buffer_size=1000)
+    sb3, ours = _pair(
+        DQN,
+        RobustDQN,
+        "CartPole-v1",
+        600,
+        learning_starts=100,
+        train_freq=4,
+        target_update_interval=100,
+        buffer_size=1000,
+    )
     assert torch.equal(_params(sb3), _params(ours))
 
 
 @pytest.mark.parametrize("algo", ["ppo", "dqn", "ppo-lstm"])
 def test_plain_methods_through_the_registry_equal_sb3(algo, tmp_path):
-    cfg = resolve_config("CartPole-v1", algo, overrides={"n_envs": "2", "n_steps": "64", "n_minibatches": "2",
-                                                          "n_epochs": "2"} if algo != "dqn" else
-                         {"learning_starts": "100"}, extra={"steps": 256, "seed": 5})
+    cfg = resolve_config(
+        "CartPole-v1",
+        algo,
+        overrides={"n_envs": "2", "n_steps": "64", "n_minibatches": "2", "n_epochs": "2"}
+        if algo != "dqn"
+        else {"learning_starts": "100"},
+        extra={"steps": 256, "seed": 5},
+    )
     result = train(cfg, tmp_path / "r", progress=False)
     model = result.agent.model
     assert type(model).__name__ == {"ppo": "RobustPPO", "dqn": "RobustDQN", "ppo-lstm": "RobustRecurrentPPO"}[algo]
@@ -122,16 +147,20 @@ class ToyParams(PPOParams):
 
 @pytest.fixture
 def toy_method():
-    method("toy-ppo", base="ppo", label="Toy-PPO", summary="a test's method", parts=lambda hp: (ToyValueHead,),
-           cost=2.0)(ToyParams)
+    method(
+        "toy-ppo", base="ppo", label="Toy-PPO", summary="a test's method", parts=lambda hp: (ToyValueHead,), cost=2.0
+    )(ToyParams)
     yield "toy-ppo"
     unregister("toy-ppo")
 
 
 def test_a_method_registered_in_a_test_trains_saves_loads_and_evaluates(toy_method, tmp_path):
-    cfg = resolve_config("CartPole-v1", toy_method, overrides={"n_envs": "2", "n_steps": "64", "n_minibatches": "2",
-                                                                "n_epochs": "2", "toy_weight": "0.5"},
-                         extra={"steps": 512, "seed": 0, "checkpoint_every": 256})
+    cfg = resolve_config(
+        "CartPole-v1",
+        toy_method,
+        overrides={"n_envs": "2", "n_steps": "64", "n_minibatches": "2", "n_epochs": "2", "toy_weight": "0.5"},
+        extra={"steps": 512, "seed": 0, "checkpoint_every": 256},
+    )
     assert cfg.preset == "ppo-classic"  # a PPO-based method gets PPO's presets
     result = train(cfg, tmp_path / "toy", progress=False)
     model = result.agent.model
@@ -139,18 +168,29 @@ def test_a_method_registered_in_a_test_trains_saves_loads_and_evaluates(toy_meth
     loaded = acoe.load(tmp_path / "toy")
     assert torch.equal(loaded.model.toy_head.weight, model.toy_head.weight)
     assert loaded.model.toy_optimizer.state_dict()["state"]  # the optimizer's state came back too
-    np.testing.assert_array_equal(loaded.evaluate(episodes=2, seed=0).returns,
-                                  result.agent.evaluate(episodes=2, seed=0).returns)
+    np.testing.assert_array_equal(
+        loaded.evaluate(episodes=2, seed=0).returns, result.agent.evaluate(episodes=2, seed=0).returns
+    )
     rows = list(csv.DictReader(open(tmp_path / "toy" / "stats.csv")))
     assert {"logp", "head_loss", "seconds"} <= set(rows[0]) and len(rows) == 4
     # the term changed training: the same run at weight 0 ends elsewhere
-    cfg0 = resolve_config("CartPole-v1", toy_method, overrides={"n_envs": "2", "n_steps": "64", "n_minibatches": "2",
-                                                                 "n_epochs": "2", "toy_weight": "0"},
-                          extra={"steps": 512, "seed": 0})
+    cfg0 = resolve_config(
+        "CartPole-v1",
+        toy_method,
+        overrides={"n_envs": "2", "n_steps": "64", "n_minibatches": "2", "n_epochs": "2", "toy_weight": "0"},
+        extra={"steps": 512, "seed": 0},
+    )
     zero = train(cfg0, tmp_path / "toy0", progress=False).agent.model
-    plain = train(resolve_config("CartPole-v1", "ppo", overrides={"n_envs": "2", "n_steps": "64", "n_minibatches": "2",
-                                                                  "n_epochs": "2"}, extra={"steps": 512, "seed": 0}),
-                  tmp_path / "plain", progress=False).agent.model
+    plain = train(
+        resolve_config(
+            "CartPole-v1",
+            "ppo",
+            overrides={"n_envs": "2", "n_steps": "64", "n_minibatches": "2", "n_epochs": "2"},
+            extra={"steps": 512, "seed": 0},
+        ),
+        tmp_path / "plain",
+        progress=False,
+    ).agent.model
     assert torch.equal(_params(zero), _params(plain))  # weight 0: the aux head leaves the policy alone
     assert not torch.equal(_params(model), _params(plain))
 
@@ -160,9 +200,20 @@ def test_registry_feeds_specs_cli_and_scheduler(toy_method, tmp_path):
     from acoe.experiments.spec import parse_spec
 
     assert get_algo(toy_method).label == "Toy-PPO"
-    spec = parse_spec({"name": "g", "envs": ["CartPole-v1"], "methods": ["ppo", toy_method, "example-planned"],
-                       "steps": 256, "evaluation": {"episodes": 1, "attacks": ["none"]}})
-    assert [(m.name, m.missing) for m in spec.methods] == [("ppo", False), (toy_method, False), ("Example planned", True)]
+    spec = parse_spec(
+        {
+            "name": "g",
+            "envs": ["CartPole-v1"],
+            "methods": ["ppo", toy_method, "example-planned"],
+            "steps": 256,
+            "evaluation": {"episodes": 1, "attacks": ["none"]},
+        }
+    )
+    assert [(m.name, m.missing) for m in spec.methods] == [
+        ("ppo", False),
+        (toy_method, False),
+        ("Example planned", True),
+    ]
     cell = {"kind": "train", "steps": 100}
     assert _priority({**cell, "algo": toy_method}) < _priority({**cell, "algo": "ppo"})  # cost 2 starts first
     assert "example-planned" in planned_methods() and "example-planned" not in methods()
@@ -222,9 +273,12 @@ def test_the_docs_methods_table_lists_every_registered_method():
     from pathlib import Path
 
     text = (Path(__file__).resolve().parents[1] / "docs" / "methods.md").read_text()
-    table = text[text.index("<!-- METHODS TABLE"):text.index("<!-- END METHODS TABLE -->")]
-    listed = [line.split("|")[1].strip().strip("`") for line in table.splitlines()
-              if line.startswith("| `") and not line.startswith("| `--algo`")]
+    table = text[text.index("<!-- METHODS TABLE") : text.index("<!-- END METHODS TABLE -->")]
+    listed = [
+        line.split("|")[1].strip().strip("`")
+        for line in table.splitlines()
+        if line.startswith("| `") and not line.startswith("| `--algo`")
+    ]
     assert sorted(listed) == sorted(methods()), "docs/methods.md's table and the registry disagree"
     for name, spec in methods().items():
         row = next(line for line in table.splitlines() if line.startswith(f"| `{name}` |"))

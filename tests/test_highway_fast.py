@@ -11,8 +11,10 @@ import pytest
 
 from acoe.envs.factory import PAPER_ENVS, env_info, make_vec_env
 
-pytestmark = [pytest.mark.filterwarnings("ignore:.*is out of date"),
-              pytest.mark.filterwarnings("ignore:.*is not within the observation space")]
+pytestmark = [
+    pytest.mark.filterwarnings("ignore:.*is out of date"),
+    pytest.mark.filterwarnings("ignore:.*is not within the observation space"),
+]
 
 #: Episode length cap in the default trajectory tests (env steps; the envs' own durations are
 #: 30/11/13, merge-v0 ends where its road does; random actions mostly crash before).
@@ -48,9 +50,18 @@ def _stock_class(vehicle) -> str:
 
 def _vehicles(env):
     """Every vehicle's exact state: class, position and heading/speed bits, lanes, crash flag."""
-    return [(_stock_class(v), v.position.tobytes(), np.float64(v.heading).tobytes(),
-             np.float64(v.speed).tobytes(), v.lane_index, getattr(v, "target_lane_index", None),
-             v.crashed) for v in env.unwrapped.road.vehicles]
+    return [
+        (
+            _stock_class(v),
+            v.position.tobytes(),
+            np.float64(v.heading).tobytes(),
+            np.float64(v.speed).tobytes(),
+            v.lane_index,
+            getattr(v, "target_lane_index", None),
+            v.crashed,
+        )
+        for v in env.unwrapped.road.vehicles
+    ]
 
 
 def _play(env_id, episodes, seed=0, fast_vehicles=True, idle=0.0, full=False, **config):
@@ -97,11 +108,14 @@ def test_trajectories_equal_stock_highway_env_many(env_id):
     assert _play(env_id, 20, seed=100, idle=0.7, full=True) >= 20 * 4
 
 
-@pytest.mark.parametrize("env_id, config", [
-    ("highway-fast-v0", {"other_vehicles_type": "highway_env.vehicle.behavior.AggressiveVehicle"}),
-    ("merge-v0", {"neighbour_vehicles_connected_lanes": True}),
-    ("roundabout-v0", {"show_trajectories": True}),  # the road records vehicle histories
-])
+@pytest.mark.parametrize(
+    "env_id, config",
+    [
+        ("highway-fast-v0", {"other_vehicles_type": "highway_env.vehicle.behavior.AggressiveVehicle"}),
+        ("merge-v0", {"neighbour_vehicles_connected_lanes": True}),
+        ("roundabout-v0", {"show_trajectories": True}),  # the road records vehicle histories
+    ],
+)
 def test_settings_the_fast_path_leaves_to_highway_env(env_id, config):
     """Other vehicle classes (not switched), the connected-lanes neighbour search and recorded
     histories: still highway-env's trajectories."""
@@ -134,7 +148,8 @@ def test_closest_lane_matches_every_lane_type(env_id):
     assert [network.get_closest_lane_index(p, h) for p, h in zip(positions, headings)] == own
     assert network.closest_lane_indexes(positions, headings) == own
     assert [network.get_closest_lane_index(p) for p in positions[:50]] == [
-        RoadNetwork.get_closest_lane_index(network, p) for p in positions[:50]]
+        RoadNetwork.get_closest_lane_index(network, p) for p in positions[:50]
+    ]
     assert len(set(own)) > 1
 
 
@@ -196,8 +211,9 @@ def test_connected_lanes_search_falls_back_to_highway_env(monkeypatch):
     assert calls == [1]
 
 
-@pytest.mark.parametrize("a", [0.0, -0.0, 0.5, -2.5, 3, -3, 0, 7, np.inf, -np.inf, np.nan,
-                               np.float64(0.25), np.float64(-0.0), np.pi / 4])
+@pytest.mark.parametrize(
+    "a", [0.0, -0.0, 0.5, -2.5, 3, -3, 0, 7, np.inf, -np.inf, np.nan, np.float64(0.25), np.float64(-0.0), np.pi / 4]
+)
 def test_scalar_clip_is_numpys(a):
     clip = _fast().scalar_clip
     bounds = [0, -0.0, 0.0, 1, -1.0, np.pi / 4, -np.pi / 4, np.float64(2.0), np.inf]
@@ -307,5 +323,8 @@ def test_closest_lane_follows_lanes_added_later():
     position = np.array([50.0, 40.0])
     assert network.get_closest_lane_index(position, 0.0) != ("x", "y", 0)
     network.add_lane("x", "y", StraightLane([0.0, 40.0], [100.0, 40.0]))
-    assert network.get_closest_lane_index(position, 0.0) == ("x", "y", 0) == \
-        RoadNetwork.get_closest_lane_index(network, position, 0.0)
+    assert (
+        network.get_closest_lane_index(position, 0.0)
+        == ("x", "y", 0)
+        == RoadNetwork.get_closest_lane_index(network, position, 0.0)
+    )

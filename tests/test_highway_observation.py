@@ -6,8 +6,10 @@ import pytest
 
 from acoe.envs.factory import PAPER_ENVS, env_info, make_vec_env
 
-pytestmark = [pytest.mark.filterwarnings("ignore:.*is out of date"),
-              pytest.mark.filterwarnings("ignore:.*is not within the observation space")]
+pytestmark = [
+    pytest.mark.filterwarnings("ignore:.*is out of date"),
+    pytest.mark.filterwarnings("ignore:.*is not within the observation space"),
+]
 
 
 def _highway():
@@ -59,18 +61,37 @@ def _observations(env_id, **config):
     return fast, base_cls.observe(observation), env
 
 
-@pytest.mark.parametrize("config", [
-    {"absolute": True},
-    {"order": "shuffled"},
-    {"normalize": False},
-    {"clip": False, "vehicles_count": 8, "see_behind": True},
-    {"features": ["presence", "x", "y", "vx", "vy", "heading", "cos_h", "sin_h", "cos_d", "sin_d",
-                  "long_off", "lat_off", "ang_off"], "observe_intentions": True},
-    {"features": ["x", "cos_h", "presence"], "features_range": {"x": [-50, 50]}},
-    {"vehicles_count": 1},
-    {"features": ["presence", "x", "x"]},  # highway-env repeats the column: so does the fallback
-    {"features_range": {"x": [-50, 50, 0], "vx": [-20, 20]}},  # extra range entries are ignored
-])
+@pytest.mark.parametrize(
+    "config",
+    [
+        {"absolute": True},
+        {"order": "shuffled"},
+        {"normalize": False},
+        {"clip": False, "vehicles_count": 8, "see_behind": True},
+        {
+            "features": [
+                "presence",
+                "x",
+                "y",
+                "vx",
+                "vy",
+                "heading",
+                "cos_h",
+                "sin_h",
+                "cos_d",
+                "sin_d",
+                "long_off",
+                "lat_off",
+                "ang_off",
+            ],
+            "observe_intentions": True,
+        },
+        {"features": ["x", "cos_h", "presence"], "features_range": {"x": [-50, 50]}},
+        {"vehicles_count": 1},
+        {"features": ["presence", "x", "x"]},  # highway-env repeats the column: so does the fallback
+        {"features_range": {"x": [-50, 50, 0], "vx": [-20, 20]}},  # extra range entries are ignored
+    ],
+)
 def test_each_observation_setting_matches(config):
     fast, own, _ = _observations("highway-fast-v0", **config)
     assert fast.dtype == own.dtype == np.float32 and fast.shape == own.shape
@@ -86,15 +107,16 @@ def test_obstacles_match_and_unknown_records_fall_back(monkeypatch):
     own_observe = base_cls.observe
     calls = []
     monkeypatch.setattr(base_cls, "observe", lambda self: calls.append(1) or own_observe(self))
-    for features, falls_back in ((["presence", "x", "y", "vx", "vy", "cos_h"], False),
-                                 (["presence", "x", "heading"], True)):
+    for features, falls_back in (
+        (["presence", "x", "y", "vx", "vy", "cos_h"], False),
+        (["presence", "x", "heading"], True),
+    ):
         _, _, env = _observations("highway-fast-v0", features=features)
         road, ego = env.unwrapped.road, env.unwrapped.vehicle
         obstacle = Obstacle(road, ego.position + np.array([8.0, 0.0]), heading=0.3)
         road.objects.append(obstacle)
         observation = env.unwrapped.observation_type
-        assert obstacle in road.close_objects_to(ego, env.unwrapped.PERCEPTION_DISTANCE, count=4,
-                                                 see_behind=False)
+        assert obstacle in road.close_objects_to(ego, env.unwrapped.PERCEPTION_DISTANCE, count=4, see_behind=False)
         calls.clear()
         fast = observation.observe()
         assert len(calls) == int(falls_back)

@@ -55,8 +55,17 @@ def ppo_cartpole(tmp_path_factory):
 def ppo_pendulum_vn(tmp_path_factory):
     from stable_baselines3 import PPO
 
-    return _train(tmp_path_factory, "ppo-pendulum", PPO, "Pendulum-v1", 256, normalize=True,
-                  n_steps=128, batch_size=64, n_epochs=2)
+    return _train(
+        tmp_path_factory,
+        "ppo-pendulum",
+        PPO,
+        "Pendulum-v1",
+        256,
+        normalize=True,
+        n_steps=128,
+        batch_size=64,
+        n_epochs=2,
+    )
 
 
 @pytest.fixture(scope="module")
@@ -70,24 +79,47 @@ def a2c_cartpole(tmp_path_factory):
 def dqn_cartpole(tmp_path_factory):
     from stable_baselines3 import DQN
 
-    return _train(tmp_path_factory, "dqn-cartpole", DQN, "CartPole-v1", 300, learning_starts=100,
-                  policy_kwargs={"net_arch": [32, 32]})
+    return _train(
+        tmp_path_factory,
+        "dqn-cartpole",
+        DQN,
+        "CartPole-v1",
+        300,
+        learning_starts=100,
+        policy_kwargs={"net_arch": [32, 32]},
+    )
 
 
 @pytest.fixture(scope="module")
 def sac_pendulum(tmp_path_factory):
     from stable_baselines3 import SAC
 
-    return _train(tmp_path_factory, "sac-pendulum", SAC, "Pendulum-v1", 150, learning_starts=100,
-                  batch_size=32, policy_kwargs={"net_arch": [32, 32]})
+    return _train(
+        tmp_path_factory,
+        "sac-pendulum",
+        SAC,
+        "Pendulum-v1",
+        150,
+        learning_starts=100,
+        batch_size=32,
+        policy_kwargs={"net_arch": [32, 32]},
+    )
 
 
 @pytest.fixture(scope="module")
 def td3_pendulum(tmp_path_factory):
     from stable_baselines3 import TD3
 
-    return _train(tmp_path_factory, "td3-pendulum", TD3, "Pendulum-v1", 150, learning_starts=100,
-                  batch_size=32, policy_kwargs={"net_arch": [32, 32]})
+    return _train(
+        tmp_path_factory,
+        "td3-pendulum",
+        TD3,
+        "Pendulum-v1",
+        150,
+        learning_starts=100,
+        batch_size=32,
+        policy_kwargs={"net_arch": [32, 32]},
+    )
 
 
 def _states(env_id: str, n: int = 64) -> np.ndarray:
@@ -108,14 +140,17 @@ def _sha(path: Path) -> str:
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
-@pytest.mark.parametrize("which, env_id, algo, normalized, policy_class", [
-    ("ppo_cartpole", "CartPole-v1", "sb3-ppo", False, "stable_baselines3.common.policies.ActorCriticPolicy"),
-    ("ppo_pendulum_vn", "Pendulum-v1", "sb3-ppo", True, "stable_baselines3.common.policies.ActorCriticPolicy"),
-    ("a2c_cartpole", "CartPole-v1", "sb3-a2c", False, "stable_baselines3.common.policies.ActorCriticPolicy"),
-    ("dqn_cartpole", "CartPole-v1", "sb3-dqn", False, "stable_baselines3.dqn.policies.DQNPolicy"),
-    ("sac_pendulum", "Pendulum-v1", "sb3-sac", False, "stable_baselines3.sac.policies.SACPolicy"),
-    ("td3_pendulum", "Pendulum-v1", "sb3-td3", False, "stable_baselines3.td3.policies.TD3Policy"),
-])
+@pytest.mark.parametrize(
+    "which, env_id, algo, normalized, policy_class",
+    [
+        ("ppo_cartpole", "CartPole-v1", "sb3-ppo", False, "stable_baselines3.common.policies.ActorCriticPolicy"),
+        ("ppo_pendulum_vn", "Pendulum-v1", "sb3-ppo", True, "stable_baselines3.common.policies.ActorCriticPolicy"),
+        ("a2c_cartpole", "CartPole-v1", "sb3-a2c", False, "stable_baselines3.common.policies.ActorCriticPolicy"),
+        ("dqn_cartpole", "CartPole-v1", "sb3-dqn", False, "stable_baselines3.dqn.policies.DQNPolicy"),
+        ("sac_pendulum", "Pendulum-v1", "sb3-sac", False, "stable_baselines3.sac.policies.SACPolicy"),
+        ("td3_pendulum", "Pendulum-v1", "sb3-td3", False, "stable_baselines3.td3.policies.TD3Policy"),
+    ],
+)
 def test_imported_run_acts_as_sb3_predicts(request, tmp_path, which, env_id, algo, normalized, policy_class):
     model, zip_path, norm = request.getfixturevalue(which)
     done = import_policy(env_id, model=zip_path, vecnormalize=norm, out=tmp_path / "run")  # --algo from the zip
@@ -177,7 +212,7 @@ def test_off_policy_victim_value_and_distribution(request, tmp_path, which):
             assert torch.all(d.log_std == torch.tensor(np.log(DETERMINISTIC_SIGMA), dtype=d.log_std.dtype))
             y = x + 0.05
             d2 = victim.dist(y)
-            manual = ((d.mean - d2.mean) ** 2).sum(-1) / (2 * DETERMINISTIC_SIGMA ** 2)
+            manual = ((d.mean - d2.mean) ** 2).sum(-1) / (2 * DETERMINISTIC_SIGMA**2)
             torch.testing.assert_close(kl(d, d2), manual)
     # the value is differentiable in the input (the critic attack's gradient exists)
     xg = x.clone().requires_grad_(True)
@@ -252,8 +287,9 @@ def test_mujoco_import_without_statistics_is_raw(tmp_path, tmp_path_factory):
     """acoe's own MuJoCo runs normalize; an imported one without statistics must not."""
     from stable_baselines3 import PPO
 
-    model, zip_path, _ = _train(tmp_path_factory, "ppo-hopper", PPO, "Hopper-v5", 64, n_steps=64, batch_size=64,
-                                n_epochs=1)
+    model, zip_path, _ = _train(
+        tmp_path_factory, "ppo-hopper", PPO, "Hopper-v5", 64, n_steps=64, batch_size=64, n_epochs=1
+    )
     import_policy("Hopper-v5", model=zip_path, out=tmp_path / "run")
     agent = acoe.load(tmp_path / "run", device="cpu")
     assert agent.config.normalize_obs is False and agent.input_bounds() == (None, None)
@@ -299,8 +335,13 @@ def test_zoo_folder_is_found(cli, tmp_path, ppo_pendulum_vn, flag):
 
 
 def test_algo_detection(ppo_cartpole, a2c_cartpole, dqn_cartpole, sac_pendulum, td3_pendulum, tmp_path):
-    for (_, path, _), name in ((ppo_cartpole, "ppo"), (a2c_cartpole, "a2c"), (dqn_cartpole, "dqn"),
-                               (sac_pendulum, "sac"), (td3_pendulum, "td3")):
+    for (_, path, _), name in (
+        (ppo_cartpole, "ppo"),
+        (a2c_cartpole, "a2c"),
+        (dqn_cartpole, "dqn"),
+        (sac_pendulum, "sac"),
+        (td3_pendulum, "td3"),
+    ):
         assert resolve_algo(None, read_zip_data(path), path) == name
     # an actor-critic zip without PPO's or TRPO's keys: ambiguous unless --algo or a Zoo folder says
     data = {"policy_class": {"__module__": "stable_baselines3.common.policies"}}
@@ -319,8 +360,10 @@ def test_space_mismatch_names_the_difference():
     assert space_mismatch(box, gym.spaces.Box(-1.0, 1.0, (2,), np.float32)) is None
     assert space_mismatch(box, gym.spaces.Box(-1.0, 1.0, (3,), np.float32)) == "shape (2,) vs (3,)"
     assert space_mismatch(box, gym.spaces.Box(-1.0, 1.0, (2,), np.float64)) == "dtype float32 vs float64"
-    assert space_mismatch(box, gym.spaces.Box(-1.0, np.array([1.0, 2.0], np.float32), (2,), np.float32)) == \
-        "high bound 1 vs 2 (coordinate 1)"
+    assert (
+        space_mismatch(box, gym.spaces.Box(-1.0, np.array([1.0, 2.0], np.float32), (2,), np.float32))
+        == "high bound 1 vs 2 (coordinate 1)"
+    )
     assert space_mismatch(gym.spaces.Discrete(2), gym.spaces.Discrete(3)) == "Discrete(2) vs Discrete(3)"
     assert space_mismatch(gym.spaces.Discrete(2), box) == "Discrete(2) vs Box(2,) float32"
 
@@ -341,8 +384,10 @@ def _refusal_args(case, tmp_path, ppo_cartpole, ppo_pendulum_vn, cartpole_stats)
     if case == "wrong env":
         return ["--env", "Acrobot-v1", "--model", cart], "does not fit Acrobot-v1: its observation space differs"
     if case == "stats shape":
-        return (["--env", "Pendulum-v1", "--model", pend, "--vecnormalize", cartpole_stats],
-                "holds statistics of shape (4,), but the env's observations have shape (3,)")
+        return (
+            ["--env", "Pendulum-v1", "--model", pend, "--vecnormalize", cartpole_stats],
+            "holds statistics of shape (4,), but the env's observations have shape (3,)",
+        )
     if case == "missing zip":
         return ["--env", "CartPole-v1", "--model", tmp_path.parent / "nope.zip"], "model file not found"
     if case == "not a zip":
@@ -362,15 +407,32 @@ def _refusal_args(case, tmp_path, ppo_cartpole, ppo_pendulum_vn, cartpole_stats)
         (tmp_path / "taken").mkdir()
         return ["--env", "CartPole-v1", "--model", cart, "--out", "taken"], "taken exists already"
     if case == "missing stats":
-        return ["--env", "CartPole-v1", "--model", cart, "--vecnormalize", "none.pkl"], \
-            "normalization statistics not found: none.pkl"
+        return [
+            "--env",
+            "CartPole-v1",
+            "--model",
+            cart,
+            "--vecnormalize",
+            "none.pkl",
+        ], "normalization statistics not found: none.pkl"
     raise AssertionError(case)
 
 
-@pytest.mark.parametrize("case", ["wrong env", "stats shape", "missing zip", "not a zip", "zip without data",
-                                  "unknown algo", "algo mismatch", "out exists", "missing stats"])
-def test_refusals_are_one_line_and_write_nothing(cli, tmp_path, case, ppo_cartpole, ppo_pendulum_vn,
-                                                 cartpole_stats):
+@pytest.mark.parametrize(
+    "case",
+    [
+        "wrong env",
+        "stats shape",
+        "missing zip",
+        "not a zip",
+        "zip without data",
+        "unknown algo",
+        "algo mismatch",
+        "out exists",
+        "missing stats",
+    ],
+)
+def test_refusals_are_one_line_and_write_nothing(cli, tmp_path, case, ppo_cartpole, ppo_pendulum_vn, cartpole_stats):
     args, message = _refusal_args(case, tmp_path, ppo_cartpole, ppo_pendulum_vn, cartpole_stats)
     if "--out" not in args:
         args = [*args, "--out", "new/run"]
@@ -401,8 +463,21 @@ def test_action_space_mismatch_is_refused(cli, tmp_path, sac_pendulum, tmp_path_
 def test_attack_train_and_render_work_on_an_imported_run(cli, tmp_path, ppo_cartpole):
     _, zip_path, _ = ppo_cartpole
     import_policy("CartPole-v1", model=zip_path, out=tmp_path / "run")
-    code, out, err = cli("attack", "train", "--victim", "run", "--kind", "rs", "--steps", "200", "--eps", "0.1",
-                         "--out", "adv", "--no-progress")
+    code, out, err = cli(
+        "attack",
+        "train",
+        "--victim",
+        "run",
+        "--kind",
+        "rs",
+        "--steps",
+        "200",
+        "--eps",
+        "0.1",
+        "--out",
+        "adv",
+        "--no-progress",
+    )
     assert code == 0, err
     code, _, err = cli("evaluate", "run", "--episodes", "1", "--attack", "rs:path=adv", "--eps", "0.1")
     assert code == 0, err

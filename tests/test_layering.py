@@ -23,8 +23,19 @@ import torch
 import acoe
 
 #: The layers, lowest first; each imports only from itself and the ones before it.
-LAYERS = ("acoe.core", "acoe.policy", "acoe.envs", "acoe.bounds", "acoe.attacks", "acoe.algorithms", "acoe.runs",
-          "acoe.evaluation", "acoe.experiments", "acoe.reporting", "acoe.cli")
+LAYERS = (
+    "acoe.core",
+    "acoe.policy",
+    "acoe.envs",
+    "acoe.bounds",
+    "acoe.attacks",
+    "acoe.algorithms",
+    "acoe.runs",
+    "acoe.evaluation",
+    "acoe.experiments",
+    "acoe.reporting",
+    "acoe.cli",
+)
 SRC = Path(acoe.__file__).parent
 
 
@@ -47,7 +58,7 @@ def _imports_in(source: str, module: str, package: bool = False) -> set[str]:
     out = set()
     for node in ast.walk(ast.parse(source)):
         if isinstance(node, ast.ImportFrom):
-            base = base_parts[:len(base_parts) - node.level + 1] if node.level else []
+            base = base_parts[: len(base_parts) - node.level + 1] if node.level else []
             name = ".".join(base + ([node.module] if node.module else []))
             out |= {name} | {f"{name}.{a.name}" for a in node.names}
         elif isinstance(node, ast.Import):
@@ -74,19 +85,30 @@ def test_no_module_imports_a_layer_above_its_own(module, path):
 
 def test_the_source_scan_sees_function_level_and_relative_imports():
     src = "import torch\nfrom ..core.errors import AcoeError\n\n\ndef f():\n    from ..attacks.gradient import signed_ascent\n"
-    assert _imports_in(src, "acoe.policy.probe") == {"acoe.core.errors", "acoe.core.errors.AcoeError",
-                                                     "acoe.attacks.gradient", "acoe.attacks.gradient.signed_ascent"}
+    assert _imports_in(src, "acoe.policy.probe") == {
+        "acoe.core.errors",
+        "acoe.core.errors.AcoeError",
+        "acoe.attacks.gradient",
+        "acoe.attacks.gradient.signed_ascent",
+    }
     nested = "def g():\n    import acoe.algorithms.cacoe.blocks\n    from ..runs.config import _coerce\n"
-    assert _imports_in(nested, "acoe.attacks.probe") == {"acoe.algorithms.cacoe.blocks", "acoe.runs.config",
-                                                         "acoe.runs.config._coerce"}
+    assert _imports_in(nested, "acoe.attacks.probe") == {
+        "acoe.algorithms.cacoe.blocks",
+        "acoe.runs.config",
+        "acoe.runs.config._coerce",
+    }
     assert _imports_in("from . import beliefs as B\n", "acoe.algorithms.cacoe", package=True) == {
-        "acoe.algorithms.cacoe", "acoe.algorithms.cacoe.beliefs"}
+        "acoe.algorithms.cacoe",
+        "acoe.algorithms.cacoe.beliefs",
+    }
 
 
 def _imported(module: str) -> set[str]:
     """The acoe modules a fresh interpreter holds after ``import module``."""
-    code = (f"import json, sys, {module}; "
-            "print(json.dumps(sorted(m for m in sys.modules if m == 'acoe' or m.startswith('acoe.'))))")
+    code = (
+        f"import json, sys, {module}; "
+        "print(json.dumps(sorted(m for m in sys.modules if m == 'acoe' or m.startswith('acoe.'))))"
+    )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
     return set(json.loads(out.stdout.strip().splitlines()[-1]))
@@ -94,8 +116,10 @@ def _imported(module: str) -> set[str]:
 
 def test_what_the_registry_loads_dynamically_stays_below_the_runs():
     # every registered method (imported by name) pulls in no layer above the algorithms
-    code = ("import json, sys; from acoe.algorithms import methods; methods(); "
-            "print(json.dumps(sorted(m for m in sys.modules if m.startswith('acoe.'))))")
+    code = (
+        "import json, sys; from acoe.algorithms import methods; methods(); "
+        "print(json.dumps(sorted(m for m in sys.modules if m.startswith('acoe.'))))"
+    )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
     names = json.loads(out.stdout.strip().splitlines()[-1])
@@ -164,9 +188,22 @@ def test_attack_metadata_gives_the_suite_and_the_tables_their_values():
     assert {n for n in CATALOG if eps_group(n) == "mad"} == {"mad", "random", "worst"}
     assert default_eps("worst", "CartPole-v1") == 0.15 and default_eps("pgd-action", "CartPole-v1") == 0.1
     assert default_eps("no-such-attack", "CartPole-v1") == 0.1
-    labels = {"none": "Unperturbed", "random": "Random", "fgsm": "FGSM", "pgd": "PGD", "pgd-action": "PGD-action",
-              "mad": "MAD", "worst": "Worst", "rs": "RS", "optimal": "Optimal", "paad": "PA-AD", "timed": "Timed",
-              "critical": "Critical", "mad-sappo": "mad-sappo", "no-such-attack": "no-such-attack"}
+    labels = {
+        "none": "Unperturbed",
+        "random": "Random",
+        "fgsm": "FGSM",
+        "pgd": "PGD",
+        "pgd-action": "PGD-action",
+        "mad": "MAD",
+        "worst": "Worst",
+        "rs": "RS",
+        "optimal": "Optimal",
+        "paad": "PA-AD",
+        "timed": "Timed",
+        "critical": "Critical",
+        "mad-sappo": "mad-sappo",
+        "no-such-attack": "no-such-attack",
+    }
     assert {n: attack_label(n) for n in labels} == labels
     # none and worst are names an evaluation knows, not attacks make_attack builds
     assert "none" not in ATTACKS and "worst" not in ATTACKS and set(ATTACKS) <= set(CATALOG)
@@ -181,8 +218,15 @@ def test_attack_kinds_and_victim_kinds():
     assert KINDS == ("optimal", "paad", "rs") and {n for n, k in kinds.items() if k == "learned"} == set(KINDS)
     assert kinds["none"] == "none" and kinds["random"] == "random" and kinds["worst"] == "ensemble"
     assert kinds["timed"] == "timed" and kinds["critical"] == "critical-state"
-    assert {n for n, k in kinds.items() if k == "gradient"} == {"fgsm", "pgd", "pgd-action", "mad", "mad-sappo",
-                                                                 "critic-sappo", "pgd-sadqn"}
+    assert {n for n, k in kinds.items() if k == "gradient"} == {
+        "fgsm",
+        "pgd",
+        "pgd-action",
+        "mad",
+        "mad-sappo",
+        "critic-sappo",
+        "pgd-sadqn",
+    }
     assert {n for n, c in CATALOG.items() if not c.myopic} == {"timed", "critical", "worst"}
     assert CATALOG["mad-sappo"].victim_kinds == ("gaussian", "categorical")
     assert CATALOG["pgd-sadqn"].victim_kinds == ("q", "categorical") and CATALOG["pgd"].victim_kinds is None
@@ -227,8 +271,7 @@ class _Normalizer(SimpleNamespace):
 
 
 def _model(shape, normalizer=None):
-    return SimpleNamespace(observation_space=SimpleNamespace(shape=shape),
-                           get_vec_normalize_env=lambda: normalizer)
+    return SimpleNamespace(observation_space=SimpleNamespace(shape=shape), get_vec_normalize_env=lambda: normalizer)
 
 
 def test_policy_input_of_a_model_in_training():

@@ -31,8 +31,12 @@ def test_ppo_learns_cartpole(tmp_path):
 
 def test_dqn_learns_cartpole(tmp_path):
     # Random play scores about 22; 30k steps with 64 gradient steps per 256 reach about 150.
-    cfg = resolve_config("CartPole-v1", "dqn", overrides={"gradient_steps": "64", "net_arch": "[64, 64]"},
-                         extra={"steps": 30_000, "seed": 0})
+    cfg = resolve_config(
+        "CartPole-v1",
+        "dqn",
+        overrides={"gradient_steps": "64", "net_arch": "[64, 64]"},
+        extra={"steps": 30_000, "seed": 0},
+    )
     result = train(cfg, tmp_path / "run", progress=False)
     score = result.agent.evaluate(episodes=10, seed=0).mean
     assert score >= 100, score

@@ -21,8 +21,9 @@ def curve_run(tmp_path_factory):
     from acoe.runs.training import train
 
     out = tmp_path_factory.mktemp("curve") / "cartpole-ppo"
-    cfg = resolve_config("CartPole-v1", "ppo", extra={"steps": 2048, "seed": 0, "checkpoint_every": 512,
-                                                      "keep_checkpoints": 8})
+    cfg = resolve_config(
+        "CartPole-v1", "ppo", extra={"steps": 2048, "seed": 0, "checkpoint_every": 512, "keep_checkpoints": 8}
+    )
     train(cfg, out, progress=False)
     return Path(out)
 
@@ -42,15 +43,28 @@ def test_mean_curve_and_budget_by_hand():
 
 def test_curve_points_upsert_and_filter(tmp_path):
     with ResultsDB(tmp_path / "a.db") as db:
-        db.upsert_run({"uid": "r", "env": "CartPole-v1", "algo": "ppo", "seed": 0, "steps": 10, "steps_done": 10,
-                       "status": "finished"}, tmp_path / "r", {})
+        db.upsert_run(
+            {
+                "uid": "r",
+                "env": "CartPole-v1",
+                "algo": "ppo",
+                "seed": 0,
+                "steps": 10,
+                "steps_done": 10,
+                "status": "finished",
+            },
+            tmp_path / "r",
+            {},
+        )
         db.add_curve_point("r", 512, [Episode(1.0, 10), Episode(3.0, 30)], seed=0)
         db.add_curve_point("r", 512, [Episode(5.0, 50), Episode(7.0, 70)], seed=0)  # replaces
         db.add_curve_point("r", 256, [Episode(2.0, 20)], seed=0)
         db.add_curve_point("r", 512, [Episode(9.0, 90)], seed=1)
         rows = db.curve_points("r", seed=0)
         assert [(r["step"], r["episodes"], r["mean_return"], r["std_return"], r["mean_length"]) for r in rows] == [
-            (256, 1, 2.0, 0.0, 20.0), (512, 2, 6.0, 1.0, 60.0)]
+            (256, 1, 2.0, 0.0, 20.0),
+            (512, 2, 6.0, 1.0, 60.0),
+        ]
         assert [r["mean_return"] for r in db.curve_points("r", seed=1)] == [9.0]
         assert len(db.curve_points(episodes=1)) == 2
         assert db.forget_run("r") is False  # its curve points refer to it
@@ -101,17 +115,21 @@ def test_curve_cli_stores_points_and_resumes_them(curve_run, cli, tmp_path):
     assert code == 0, err
     assert again.count("(stored)") == 4
     first = points[0]["mean_return"]
-    code, out, err = cli("curve", curve_run, "--episodes", "3", "--db", db, "--no-progress",
-                         "--target", str(first), "--fraction", "1")
+    code, out, err = cli(
+        "curve", curve_run, "--episodes", "3", "--db", db, "--no-progress", "--target", str(first), "--fraction", "1"
+    )
     assert code == 0, err
     assert "first reaches 100%" in out and "at step 512" in out
 
 
-@pytest.mark.parametrize("args, message", [
-    (["--fraction", "0"], "--fraction must be in (0, 1]"),
-    (["--target", "-3"], "--target must be a positive return"),
-    (["--episodes", "0"], "--episodes must be positive"),
-])
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--fraction", "0"], "--fraction must be in (0, 1]"),
+        (["--target", "-3"], "--target must be a positive return"),
+        (["--episodes", "0"], "--episodes must be positive"),
+    ],
+)
 def test_curve_cli_refuses_bad_input_in_one_line(curve_run, cli, tmp_path, args, message):
     code, out, err = cli("curve", curve_run, *args, "--db", tmp_path / "x.db")
     assert code == 2 and message in err and len(err.strip().splitlines()) == 1
@@ -148,10 +166,12 @@ def test_grid_curve_cells_report_the_budget(cli, tmp_path):
     assert [c["kind"] for c in cells] == ["train", "train", "eval", "eval", "curve", "curve"]
     assert [c["points"] for c in cells if c["kind"] == "curve"] == [2, 2]
     # the curve cells add cells; the others keep the keys they had without them
-    spec_file.write_text(SPEC.replace(", curve: true", "").replace("budget: {targets: {CartPole-v1: 9.0}, "
-                                                                   "fraction: 0.5}\n", ""))
-    assert [c["key"] for c in build_cells(load_spec(str(spec_file)), tmp_path / "out")] == \
-        [c["key"] for c in cells if c["kind"] != "curve"]
+    spec_file.write_text(
+        SPEC.replace(", curve: true", "").replace("budget: {targets: {CartPole-v1: 9.0}, fraction: 0.5}\n", "")
+    )
+    assert [c["key"] for c in build_cells(load_spec(str(spec_file)), tmp_path / "out")] == [
+        c["key"] for c in cells if c["kind"] != "curve"
+    ]
     spec_file.write_text(SPEC)
     code, out, err = cli("bench", spec_file, "--out", tmp_path / "out", "--db", tmp_path / "g.db", "--no-progress")
     assert code == 0, err
@@ -163,15 +183,23 @@ def test_grid_curve_cells_report_the_budget(cli, tmp_path):
     assert code == 0 and "all 6 cells are done" in out + err
 
 
-@pytest.mark.parametrize("replace, message", [
-    (("evaluation: {episodes: 3, seed: 0, attacks: [none], curve: true}",
-      "evaluation: {episodes: 3, seed: 0, attacks: [none]}"), "set evaluation.curve: true"),
-    (("CartPole-v1: 9.0", "Pendulum-v1: 9.0"), "budget.targets.Pendulum-v1: not one of the grid's envs"),
-    (("CartPole-v1: 9.0", "CartPole-v1: -1"), "expected a positive return"),
-    (("fraction: 0.5", "fraction: 2"), "budget.fraction: expected a number in (0, 1]"),
-    (("fraction: 0.5", "fractoin: 0.5"), "budget.fractoin: unknown key"),
-    (("curve: true", "curve: yes please"), "evaluation.curve: expected true or false"),
-])
+@pytest.mark.parametrize(
+    "replace, message",
+    [
+        (
+            (
+                "evaluation: {episodes: 3, seed: 0, attacks: [none], curve: true}",
+                "evaluation: {episodes: 3, seed: 0, attacks: [none]}",
+            ),
+            "set evaluation.curve: true",
+        ),
+        (("CartPole-v1: 9.0", "Pendulum-v1: 9.0"), "budget.targets.Pendulum-v1: not one of the grid's envs"),
+        (("CartPole-v1: 9.0", "CartPole-v1: -1"), "expected a positive return"),
+        (("fraction: 0.5", "fraction: 2"), "budget.fraction: expected a number in (0, 1]"),
+        (("fraction: 0.5", "fractoin: 0.5"), "budget.fractoin: unknown key"),
+        (("curve: true", "curve: yes please"), "evaluation.curve: expected true or false"),
+    ],
+)
 def test_grid_budget_is_validated(tmp_path, replace, message):
     from acoe.experiments.spec import load_spec
 

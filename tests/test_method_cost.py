@@ -33,8 +33,14 @@ def test_window_split_differences_the_totals_and_sums_the_sub_timings_after_the_
     assert s.parts == {"cacoe": 1.75}
     assert s.sub == {"belief_seconds": 0.75}  # 0.25 + 0.5; the part's own `seconds` is not a sub-timing
     later = mc.window_split(rows, 3000)  # the first row at or after 3,000 steps is 4096
-    assert (later.steps, later.wall, later.rollout, later.update, later.parts, later.sub) == \
-        (2048, 2.0, 1.0, 0.5, {"cacoe": 1.0}, {"belief_seconds": 0.5})
+    assert (later.steps, later.wall, later.rollout, later.update, later.parts, later.sub) == (
+        2048,
+        2.0,
+        1.0,
+        0.5,
+        {"cacoe": 1.0},
+        {"belief_seconds": 0.5},
+    )
     with pytest.raises(ValueError):
         mc.window_split(rows, 5000)  # one row left: no window
 
@@ -54,21 +60,30 @@ def test_ratio_of_medians_and_median_of_paired_ratios():
 
 
 def test_median_split_is_per_step_and_scaled_to_the_first_splits_steps():
-    splits = [_split(1000, 1.0, rollout=0.5, parts={"sa": 0.25}), _split(2000, 4.0, rollout=3.0, parts={"sa": 1.0}),
-              _split(4000, 4.0, rollout=1.0, parts={"sa": 4.0})]
+    splits = [
+        _split(1000, 1.0, rollout=0.5, parts={"sa": 0.25}),
+        _split(2000, 4.0, rollout=3.0, parts={"sa": 1.0}),
+        _split(4000, 4.0, rollout=1.0, parts={"sa": 4.0}),
+    ]
     m = mc.median_split(splits)  # per step: cpu 1, 2, 1 ms; rollout 0.5, 1.5, 0.25; sa 0.25, 0.5, 1
     assert m.steps == 1000
     assert m.cpu == pytest.approx(1.0) and m.rollout == pytest.approx(0.5) and m.parts == {"sa": pytest.approx(0.5)}
 
 
 def test_method_variants_parse_and_get_their_env_window_and_cost():
-    assert mc.parse_method("a3b-ppo:profile=reference:pgd_steps=3") == ("a3b-ppo", {"profile": "reference",
-                                                                                   "pgd_steps": "3"})
+    assert mc.parse_method("a3b-ppo:profile=reference:pgd_steps=3") == (
+        "a3b-ppo",
+        {"profile": "reference", "pgd_steps": "3"},
+    )
     with pytest.raises(ValueError):
         mc.parse_method("sa-ppo:convex")
     convex = mc.make_case("sa-ppo:solver=convex", None)
-    assert (convex.env, convex.base, convex.cost, convex.method_sets) == \
-        ("Hopper-v5", "ppo", 2.0, {"sa_warmup": 0, "solver": "convex"})
+    assert (convex.env, convex.base, convex.cost, convex.method_sets) == (
+        "Hopper-v5",
+        "ppo",
+        2.0,
+        {"sa_warmup": 0, "solver": "convex"},
+    )
     prot = mc.make_case("protected-ppo", 8192)
     assert prot.skip == 4096 and prot.method_sets["policies"] == 2  # timed over the second member only
     assert mc.make_case("carrl-ppo", None).env == "highway-fast-v0"  # discrete actions only

@@ -20,8 +20,15 @@ from acoe.policy.victim import Victim
 
 def _ppo(env_id: str, activation=nn.Tanh, arch=(64, 64), seed=0):
     env = make_vec_env(env_id, n_envs=1, seed=seed)
-    return PPO("MlpPolicy", env, seed=seed, n_steps=64, batch_size=64, device="cpu",
-               policy_kwargs={"activation_fn": activation, "net_arch": list(arch)})
+    return PPO(
+        "MlpPolicy",
+        env,
+        seed=seed,
+        n_steps=64,
+        batch_size=64,
+        device="cpu",
+        policy_kwargs={"activation_fn": activation, "net_arch": list(arch)},
+    )
 
 
 def _victim(model):
@@ -79,7 +86,9 @@ def test_the_hand_objective_equals_autograds(monkeypatch):
     vg = learned._paad_gaussian_value_and_grad(victim.mlp_head(), clean.mean.detach(), direction, scale.detach())
     xa = (x + 0.1 * torch.randn_like(x)).requires_grad_(True)
     delta = victim.dist(xa).mean - clean.mean.detach()
-    f = torch.nn.functional.cosine_similarity(delta, direction, dim=-1, eps=1e-8) + (delta / scale.detach()).norm(dim=-1)
+    f = torch.nn.functional.cosine_similarity(delta, direction, dim=-1, eps=1e-8) + (delta / scale.detach()).norm(
+        dim=-1
+    )
     f.sum().backward()
     value, grad = vg(xa.detach())
     assert torch.allclose(value, f.detach(), atol=1e-5) and torch.allclose(grad, xa.grad, atol=1e-5)

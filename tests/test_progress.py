@@ -18,13 +18,30 @@ class Clock:
 
 
 def _train(key="train-a", steps=3000, algo="ppo", method="PPO"):
-    return {"key": key, "kind": "train", "env": "CartPole-v1", "method": method, "seed": 0, "steps": steps,
-            "algo": algo}
+    return {
+        "key": key,
+        "kind": "train",
+        "env": "CartPole-v1",
+        "method": method,
+        "seed": 0,
+        "steps": steps,
+        "algo": algo,
+    }
 
 
 def _eval(key, train="train-a", attack="mad"):
-    return {"key": key, "kind": "eval", "env": "CartPole-v1", "method": "PPO", "run_seed": 0, "attack": attack,
-            "train": train, "eps": None, "episodes": 2, "eps_preset": "paper"}
+    return {
+        "key": key,
+        "kind": "eval",
+        "env": "CartPole-v1",
+        "method": "PPO",
+        "run_seed": 0,
+        "attack": attack,
+        "train": train,
+        "eps": None,
+        "episodes": 2,
+        "eps_preset": "paper",
+    }
 
 
 def test_throttle_first_line_after_the_interval_then_every_interval():
@@ -48,8 +65,10 @@ def test_count_progress_plain_line_and_its_30_s_throttle():
     assert lines == []  # nothing in the first 30 s
     clock.t = 30.0
     shown.add(15)
-    assert lines == ["evaluate: 25/100 episodes (25%), now pgd ε 0.1 (2 of 4), 0.83 episodes/s, "
-                     "ETA 1m 30s (at the mean rate of the 30 s so far)"]
+    assert lines == [
+        "evaluate: 25/100 episodes (25%), now pgd ε 0.1 (2 of 4), 0.83 episodes/s, "
+        "ETA 1m 30s (at the mean rate of the 30 s so far)"
+    ]
     clock.t = 59.0
     shown.add(5)
     assert len(lines) == 1
@@ -96,8 +115,18 @@ def test_grid_line_from_a_fake_running_cell(tmp_path):
     clock, lines = Clock(100.0), []
     shown = GridProgress("g", 3, 2, tmp_path, terminal=False, write=lines.append, every=30.0, clock=clock)
     cell = _train()
-    shown.pending = [{"key": f"adv-{k}", "kind": "adversary", "train": "train-a", "env": "CartPole-v1",
-                      "method": "PPO", "run_seed": 0, "adversary_kind": "optimal"} for k in "bc"]  # no estimate
+    shown.pending = [
+        {
+            "key": f"adv-{k}",
+            "kind": "adversary",
+            "train": "train-a",
+            "env": "CartPole-v1",
+            "method": "PPO",
+            "run_seed": 0,
+            "adversary_kind": "optimal",
+        }
+        for k in "bc"
+    ]  # no estimate
     shown.start(cell)
     write_progress(tmp_path / "train-a.json", 1500, 3000, "steps", since_done=500, since=100.0, now=110.0)
     clock.t = 129.0
@@ -105,10 +134,12 @@ def test_grid_line_from_a_fake_running_cell(tmp_path):
     assert lines == []
     clock.t = 130.0
     shown.tick()
-    assert lines == ["bench g, 30 s: 0 of 3 cells done, 1 running, 2 waiting: "
-                     "train CartPole-v1 PPO s0: 1,500/3,000 steps (50%, 100 steps/s) — "
-                     "ETA ≥ 15 s (from 1 running cell's rate and 0 finished cells' wall times; "
-                     "2 cells not yet estimable)"]
+    assert lines == [
+        "bench g, 30 s: 0 of 3 cells done, 1 running, 2 waiting: "
+        "train CartPole-v1 PPO s0: 1,500/3,000 steps (50%, 100 steps/s) — "
+        "ETA ≥ 15 s (from 1 running cell's rate and 0 finished cells' wall times; "
+        "2 cells not yet estimable)"
+    ]
     clock.t = 140.0
     shown.tick()
     assert len(lines) == 1
@@ -121,7 +152,8 @@ def test_grid_line_from_a_fake_running_cell(tmp_path):
     assert live.file.getvalue().splitlines() == [
         "bench g, 40 s: 0 of 3 cells done, 1 running, 2 waiting — ETA ≥ 15 s",
         "  train CartPole-v1 PPO s0: 1,500/3,000 steps (50%, 100 steps/s)",
-        "  (ETA from 1 running cell's rate and 0 finished cells' wall times; 2 cells not yet estimable)"]
+        "  (ETA from 1 running cell's rate and 0 finished cells' wall times; 2 cells not yet estimable)",
+    ]
     shown.finish(cell, {"status": "done", "wall": 40.0})
     assert not (tmp_path / "train-a.json").exists() and shown.done == 1
     assert shown.finished == [(cell, 40.0, 100.0)]  # its last rate, for the cells to come
@@ -129,14 +161,22 @@ def test_grid_line_from_a_fake_running_cell(tmp_path):
 
 def test_grid_eta_hand_case():
     a, d = _train("train-a", steps=300), _train("train-d", steps=300)
-    running = [(a, 10.0, Progress(100, 300, "steps", 10.0)),      # 20 s left at its own rate
-               (_eval("eval-b", train="train-d"), 2.0, None)]     # evals take 5 s: 3 s left
-    pending = [_train("train-c", steps=300),                       # ppo at (10 + 6)/2 = 8 steps/s: 37.5 s
-               _train("train-e", steps=200, algo="a2b-ppo"),       # no a2b rate yet: PPO's 8 / cost 1.3 → 32.5 s
-               _eval("eval-f"), _eval("eval-g"),                   # 5 s each
-               {"key": "adv-h", "kind": "adversary", "train": "train-c"}]  # no estimate
-    finished = [(d, 50.0, None), (_eval("eval-x", train="train-d"), 4.0, None),
-                (_eval("eval-y", train="train-d"), 6.0, None)]     # train-d: 300 steps in 50 s = 6/s
+    running = [
+        (a, 10.0, Progress(100, 300, "steps", 10.0)),  # 20 s left at its own rate
+        (_eval("eval-b", train="train-d"), 2.0, None),
+    ]  # evals take 5 s: 3 s left
+    pending = [
+        _train("train-c", steps=300),  # ppo at (10 + 6)/2 = 8 steps/s: 37.5 s
+        _train("train-e", steps=200, algo="a2b-ppo"),  # no a2b rate yet: PPO's 8 / cost 1.3 → 32.5 s
+        _eval("eval-f"),
+        _eval("eval-g"),  # 5 s each
+        {"key": "adv-h", "kind": "adversary", "train": "train-c"},
+    ]  # no estimate
+    finished = [
+        (d, 50.0, None),
+        (_eval("eval-x", train="train-d"), 4.0, None),
+        (_eval("eval-y", train="train-d"), 6.0, None),
+    ]  # train-d: 300 steps in 50 s = 6/s
     # each mad eval's prior: 2 episodes × 500 steps × 0.73 / 8 PPO steps/s = 91.25 s; the two
     # finished took 5 s on average, so every prior is scaled by 5 / 91.25
     from acoe.algorithms import methods
@@ -149,11 +189,11 @@ def test_grid_eta_hand_case():
 
 
 def test_grid_eta_waits_for_the_training_its_evaluations_need():
-    running = [(_train("train-a", steps=300), 10.0, Progress(100, 300, "steps", 10.0))]   # 20 s left
-    pending = [_eval(f"eval-{i}") for i in range(4)]                            # 4 × 5 s, after train-a
+    running = [(_train("train-a", steps=300), 10.0, Progress(100, 300, "steps", 10.0))]  # 20 s left
+    pending = [_eval(f"eval-{i}") for i in range(4)]  # 4 × 5 s, after train-a
     finished = [(_eval("eval-x", train="train-z"), 5.0, None)]
     eta, unknown, _ = grid_eta(running, pending, finished, slots=2)
-    assert eta == 20 + 4 * 5 / 2 and unknown == 0   # not (20 + 20) / 2 = 20: they cannot start earlier
+    assert eta == 20 + 4 * 5 / 2 and unknown == 0  # not (20 + 20) / 2 = 20: they cannot start earlier
     assert grid_eta([], [_eval("eval-0")], [], slots=2)[:2] == (None, 1)
 
 
@@ -162,9 +202,9 @@ def test_grid_eta_estimates_untimed_evaluations_from_the_attack_cost_table():
     limit × the attack's cost per step, over the env's PPO-equivalent training rate."""
     from acoe.experiments.runner import ATTACK_STEP_COST
 
-    running = [(_train("train-a", steps=300), 10.0, Progress(100, 300, "steps", 10.0))]   # 20 s left
+    running = [(_train("train-a", steps=300), 10.0, Progress(100, 300, "steps", 10.0))]  # 20 s left
     pending = [_eval("eval-m", attack="mad"), _eval("eval-n", attack="none")]
-    mad, none = (2 * 500 * ATTACK_STEP_COST[a] / 10.0 for a in ("mad", "none"))     # 73 s and 26 s
+    mad, none = (2 * 500 * ATTACK_STEP_COST[a] / 10.0 for a in ("mad", "none"))  # 73 s and 26 s
     assert (mad, none) == pytest.approx((73.0, 26.0))
     eta, unknown, _ = grid_eta(running, pending, [], slots=2)
     assert unknown == 0 and eta == pytest.approx(20 + (mad + none) / 2)
@@ -180,8 +220,12 @@ def test_a_training_worker_reports_its_steps(tmp_path, monkeypatch):
     from acoe.runs.config import resolve_config
     from acoe.runs.training import RunCallback, train
 
-    cfg = resolve_config("CartPole-v1", "ppo", overrides={"n_steps": "64", "n_envs": "1", "checkpoint_every": "128",
-                                                          "n_epochs": "1"}, extra={"steps": 384, "seed": 0})
+    cfg = resolve_config(
+        "CartPole-v1",
+        "ppo",
+        overrides={"n_steps": "64", "n_envs": "1", "checkpoint_every": "128", "n_epochs": "1"},
+        extra={"steps": 384, "seed": 0},
+    )
     path = tmp_path / "cell.json"
     seen = []
     monkeypatch.setattr(runner, "REPORT_EVERY", 0.0)  # a write at every step
@@ -210,8 +254,9 @@ def test_an_evaluation_worker_reports_the_episodes_of_its_whole_suite(cartpole_r
 
 def test_evaluate_prints_the_suites_episode_progress_when_not_a_terminal(cli, cartpole_run, monkeypatch):
     monkeypatch.setattr(P, "PLAIN_EVERY", 0.0)  # a line at every step
-    code, out, err = cli("evaluate", cartpole_run, "--episodes", "2", "--attack", "random", "--attack", "pgd",
-                         "--eps", "0.1")
+    code, out, err = cli(
+        "evaluate", cartpole_run, "--episodes", "2", "--attack", "random", "--attack", "pgd", "--eps", "0.1"
+    )
     assert code == 0, err
     lines = [line for line in err.splitlines() if line.startswith("evaluate: ")]
     assert lines and lines[0].startswith("evaluate: 0/4 episodes (0%), now random ε 0.1 (1 of 2)")

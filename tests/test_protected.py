@@ -1,5 +1,6 @@
 """Protected: the set's pre-training (members, the PA-AD director, the merged regret rewards), its
 resume, and the test-time adaptation by EXP3 over the set (`acoe evaluate --rounds`)."""
+
 from __future__ import annotations
 
 import json
@@ -16,13 +17,26 @@ from acoe.runs.config import resolve_config
 from acoe.core.errors import AcoeError
 from acoe.runs.training import train
 
-FAST = {"n_envs": "2", "n_steps": "64", "n_minibatches": "2", "n_epochs": "2", "adv_actor_steps": "2",
-        "adv_epochs": "2", "sa_steps": "1", "policies": "3", "best_every": "2"}
+FAST = {
+    "n_envs": "2",
+    "n_steps": "64",
+    "n_minibatches": "2",
+    "n_epochs": "2",
+    "adv_actor_steps": "2",
+    "adv_epochs": "2",
+    "sa_steps": "1",
+    "policies": "3",
+    "best_every": "2",
+}
 
 
 def _cfg(steps=768, seed=0, **over):
-    return resolve_config("CartPole-v1", "protected-ppo", overrides={**FAST, **{k: str(v) for k, v in over.items()}},
-                          extra={"steps": steps, "seed": seed, "checkpoint_every": 256})
+    return resolve_config(
+        "CartPole-v1",
+        "protected-ppo",
+        overrides={**FAST, **{k: str(v) for k, v in over.items()}},
+        extra={"steps": steps, "seed": seed, "checkpoint_every": 256},
+    )
 
 
 @pytest.fixture(scope="module")
@@ -48,8 +62,8 @@ def test_gae_hand_computed():
     last = torch.tensor([2.0])
     dones = torch.tensor([[0.0], [1.0], [0.0]])
     adv, ret = gae(r, v, last, dones, gamma=0.9, lam=0.5)
-    d2 = 3.0 + 0.9 * 2.0 - 1.5          # step 2 bootstraps from V(x_T)
-    d1 = 2.0 - 1.0                       # step 1 ends its episode
+    d2 = 3.0 + 0.9 * 2.0 - 1.5  # step 2 bootstraps from V(x_T)
+    d1 = 2.0 - 1.0  # step 1 ends its episode
     d0 = 1.0 + 0.9 * 1.0 - 0.5
     expected = [d0 + 0.9 * 0.5 * d1, d1, d2]
     torch.testing.assert_close(adv.flatten(), torch.tensor(expected))
@@ -59,7 +73,7 @@ def test_gae_hand_computed():
 def test_the_set_is_trained_into_one_run(protected_run):
     agent = acoe.load(protected_run)
     model = agent.model
-    assert int(model.protected_state.members_done) == 2   # members 0 and 1 kept; member 2 is the policy
+    assert int(model.protected_state.members_done) == 2  # members 0 and 1 kept; member 2 is the policy
     members = policy_set(agent)
     assert len(members) == 3
     flat = [torch.cat([v.flatten().float() for v in m.values()]) for m in members]
@@ -80,10 +94,14 @@ def test_the_set_is_trained_into_one_run(protected_run):
 
 def test_without_adversary_or_smoothing_one_member_is_ppo_bit_for_bit(tmp_path):
     fast = {k: v for k, v in FAST.items() if not k.startswith(("adv_", "sa_", "policies", "best"))}
-    ppo = train(resolve_config("CartPole-v1", "ppo", overrides=fast, extra={"steps": 512, "seed": 1}),
-                tmp_path / "ppo", progress=False).agent.model
-    prot = train(_cfg(steps=512, seed=1, policies=1, kappa=0.0, adv_eps=0.0), tmp_path / "prot",
-                 progress=False).agent.model
+    ppo = train(
+        resolve_config("CartPole-v1", "ppo", overrides=fast, extra={"steps": 512, "seed": 1}),
+        tmp_path / "ppo",
+        progress=False,
+    ).agent.model
+    prot = train(
+        _cfg(steps=512, seed=1, policies=1, kappa=0.0, adv_eps=0.0), tmp_path / "prot", progress=False
+    ).agent.model
     for a, b in zip(ppo.policy.parameters(), prot.policy.parameters()):
         torch.testing.assert_close(a, b, rtol=0, atol=0)
 
@@ -96,8 +114,8 @@ def test_rounds_one_never_adapts_and_adaptation_is_reproducible(protected_run):
     assert len(one.result.episodes) == 6 and len(one.arms) == 1
     many = adapt(agent, None, rounds=6, episodes=6, seed=0, lr=5.0, normalizer=500.0)
     np.testing.assert_allclose(many.probs[0], np.full(3, 1 / 3))
-    np.testing.assert_array_equal(many.final, many.probs[-1])      # scored with round T's distribution
-    assert not np.allclose(many.final, 1 / 3)                         # it adapted
+    np.testing.assert_array_equal(many.final, many.probs[-1])  # scored with round T's distribution
+    assert not np.allclose(many.final, 1 / 3)  # it adapted
     again = adapt(agent, None, rounds=6, episodes=6, seed=0, lr=5.0, normalizer=500.0)
     np.testing.assert_array_equal(again.probs, many.probs)
     np.testing.assert_array_equal(again.result.returns, many.result.returns)
@@ -115,8 +133,19 @@ def test_rounds_one_never_adapts_and_adaptation_is_reproducible(protected_run):
 
 
 def test_evaluate_rounds_through_the_cli_stores_the_adaptation(cli, protected_run, tmp_path):
-    code, out, err = cli("evaluate", str(protected_run), "--rounds", "3", "--attack", "random", "--episodes", "4",
-                         "--db", "r.db", "--no-progress")
+    code, out, err = cli(
+        "evaluate",
+        str(protected_run),
+        "--rounds",
+        "3",
+        "--attack",
+        "random",
+        "--episodes",
+        "4",
+        "--db",
+        "r.db",
+        "--no-progress",
+    )
     assert code == 0, err
     assert "3 round(s) over 3 policies" in out
     with sqlite3.connect(tmp_path / "r.db") as c:
@@ -141,7 +170,7 @@ def test_killed_pre_training_resumes_and_keeps_the_finished_members(tmp_path):
         train(cfg, tmp_path / "run", progress=False, on_checkpoint=stop)
     killed = acoe.load(tmp_path / "run")
     done = int(killed.model.protected_state.members_done)
-    assert killed.steps == 512 and done >= 1        # at least member 0 was finished before the kill
+    assert killed.steps == 512 and done >= 1  # at least member 0 was finished before the kill
     kept = [{k: v.clone() for k, v in killed.model.protected_members[j].state_dict().items()} for j in range(done)]
     from acoe.runs.training import resume
 
@@ -154,17 +183,32 @@ def test_killed_pre_training_resumes_and_keeps_the_finished_members(tmp_path):
     assert steps == sorted(set(steps))
 
 
-@pytest.mark.parametrize("key,value,match", [
-    ("history", "10", "LSTM histories are not supported"),
-    ("adv_rollouts", "both", "unknown adv_rollouts"),
-    ("regret_sign", "minus", "unknown regret_sign"),
-    ("policies", "0", "policies must be at least 1"),
-    ("adv_eps", "-0.1", "ε"),
-    ("exp3_normalizer", "0", "exp3_normalizer must be positive"),
-])
+@pytest.mark.parametrize(
+    "key,value,match",
+    [
+        ("history", "10", "LSTM histories are not supported"),
+        ("adv_rollouts", "both", "unknown adv_rollouts"),
+        ("regret_sign", "minus", "unknown regret_sign"),
+        ("policies", "0", "policies must be at least 1"),
+        ("adv_eps", "-0.1", "ε"),
+        ("exp3_normalizer", "0", "exp3_normalizer must be positive"),
+    ],
+)
 def test_bad_protected_settings_are_refused_before_training(cli, tmp_path, key, value, match):
-    code, _, err = cli("train", "--env", "CartPole-v1", "--algo", "protected-ppo", "--steps", "64", "--set",
-                       f"{key}={value}", "--out", "r", "--no-progress")
+    code, _, err = cli(
+        "train",
+        "--env",
+        "CartPole-v1",
+        "--algo",
+        "protected-ppo",
+        "--steps",
+        "64",
+        "--set",
+        f"{key}={value}",
+        "--out",
+        "r",
+        "--no-progress",
+    )
     assert code != 0 and match in err and len(err.strip().splitlines()) == 1, err
     assert not (tmp_path / "r").exists()
 
@@ -173,13 +217,27 @@ def test_a_set_whose_members_get_less_than_one_rollout_each_is_refused(cli, tmp_
     import acoe.runs.training
 
     monkeypatch.setattr(acoe.runs.training, "_learn", lambda *a, **k: pytest.fail("training started"))
-    code, out, err = cli("train", "--env", "CartPole-v1", "--algo", "protected-ppo", "--set", "policies=100",
-                         "--steps", "256", "--out", "r", "--no-progress")
+    code, out, err = cli(
+        "train",
+        "--env",
+        "CartPole-v1",
+        "--algo",
+        "protected-ppo",
+        "--set",
+        "policies=100",
+        "--steps",
+        "256",
+        "--out",
+        "r",
+        "--no-progress",
+    )
     lines = err.strip().splitlines()
     assert code == 2 and len(lines) == 1 and lines[0].startswith("error: "), err
     # CartPole's preset: n_steps 32 × n_envs 8 = 256 env steps a rollout; 256 / 100 members = 2 steps each
-    assert ("steps 256 split over policies=100 give each member 2 env steps, less than one rollout "
-            "(n_steps·n_envs = 32·8 = 256); use at least 25600 steps or at most policies=1") in lines[0]
+    assert (
+        "steps 256 split over policies=100 give each member 2 env steps, less than one rollout "
+        "(n_steps·n_envs = 32·8 = 256); use at least 25600 steps or at most policies=1"
+    ) in lines[0]
     assert sorted(p.name for p in tmp_path.iterdir()) == []
     # the boundary, FAST's rollout being 64 × 2 = 128 env steps: one rollout per member is enough
     assert _cfg(steps=3 * 128).hp.policies == 3
@@ -188,8 +246,22 @@ def test_a_set_whose_members_get_less_than_one_rollout_each_is_refused(cli, tmp_
 
 
 def test_rounds_on_a_run_without_a_set_is_refused(cli, tmp_path):
-    code, _, err = cli("train", "--env", "CartPole-v1", "--algo", "ppo", "--steps", "64", "--out", "p",
-                       "--no-progress", "--set", "n_envs=2", "--set", "n_steps=32")
+    code, _, err = cli(
+        "train",
+        "--env",
+        "CartPole-v1",
+        "--algo",
+        "ppo",
+        "--steps",
+        "64",
+        "--out",
+        "p",
+        "--no-progress",
+        "--set",
+        "n_envs=2",
+        "--set",
+        "n_steps=32",
+    )
     assert code == 0, err
     code, _, err = cli("evaluate", "p", "--rounds", "3", "--episodes", "2")
     assert code != 0 and "has none" in err and len(err.strip().splitlines()) == 1, err
@@ -201,8 +273,14 @@ def test_mujoco_preset_keeps_the_full_settings():
     hp = resolve_config("Hopper-v5", "protected-ppo").hp
     cfg = resolve_config("Hopper-v5", "protected-ppo")
     assert cfg.steps == 10 * 2441 * 2048 and hp.policies == 10
-    assert (hp.kappa, hp.sa_steps, hp.adv_eps, hp.adv_lr, hp.adv_value_lr, hp.adv_clip_range) == \
-        (0.3, 2, 0.075, 1e-2, 1e-3, 0.4)
+    assert (hp.kappa, hp.sa_steps, hp.adv_eps, hp.adv_lr, hp.adv_value_lr, hp.adv_clip_range) == (
+        0.3,
+        2,
+        0.075,
+        1e-2,
+        1e-3,
+        0.4,
+    )
     assert (hp.rounds, hp.exp3_lr, hp.exp3_normalizer, hp.history) == (800, 5.0, 6000.0, -1)
 
 
@@ -210,22 +288,56 @@ def test_highway_preset_and_a_tiny_highway_set_through_the_cli(cli, tmp_path):
     hp = resolve_config("highway-fast-v0", "protected-ppo").hp
     assert (hp.policies, hp.kappa, hp.adv_eps, hp.adv_minibatches, hp.exp3_normalizer) == (3, 0.3, 0.075, 8, 30.0)
     assert resolve_config("merge-v0", "protected-ppo").hp.exp3_normalizer == 15.0
-    code, _, err = cli("train", "--env", "highway-fast-v0", "--algo", "protected-ppo", "--steps", "48", "--out", "h",
-                       "--no-progress", "--set", "n_steps=16", "--set", "n_minibatches=2", "--set", "n_epochs=1",
-                       "--set", "adv_epochs=1", "--set", "adv_minibatches=2", "--set", "adv_actor_steps=2",
-                       "--set", "sa_steps=1", "--set", "best_every=1")
+    code, _, err = cli(
+        "train",
+        "--env",
+        "highway-fast-v0",
+        "--algo",
+        "protected-ppo",
+        "--steps",
+        "48",
+        "--out",
+        "h",
+        "--no-progress",
+        "--set",
+        "n_steps=16",
+        "--set",
+        "n_minibatches=2",
+        "--set",
+        "n_epochs=1",
+        "--set",
+        "adv_epochs=1",
+        "--set",
+        "adv_minibatches=2",
+        "--set",
+        "adv_actor_steps=2",
+        "--set",
+        "sa_steps=1",
+        "--set",
+        "best_every=1",
+    )
     assert code == 0, err
     assert len(policy_set(acoe.load(tmp_path / "h"))) == 3  # discrete meta-actions: PA-AD's target distributions
-    code, out, err = cli("evaluate", "h", "--rounds", "2", "--attack", "random", "--episodes", "1", "--no-progress",
-                         "--db", "h.db")
+    code, out, err = cli(
+        "evaluate", "h", "--rounds", "2", "--attack", "random", "--episodes", "1", "--no-progress", "--db", "h.db"
+    )
     assert code == 0 and "2 round(s) over 3 policies" in out, err
 
 
-GRID = {"version": 1, "name": "sets", "mirrors": "a test grid", "envs": ["CartPole-v1"],
-        "methods": [{"name": "Protected†", "algo": "protected-ppo", "rounds": 1},
-                    {"name": "Protected (T=3)", "algo": "protected-ppo", "rounds": 3}],
-        "seeds": 1, "steps": 384, "set": {k: v for k, v in FAST.items()},
-        "evaluation": {"episodes": 2, "seed": 0, "n_envs": 2, "attacks": ["none", "random"]}}
+GRID = {
+    "version": 1,
+    "name": "sets",
+    "mirrors": "a test grid",
+    "envs": ["CartPole-v1"],
+    "methods": [
+        {"name": "Protected†", "algo": "protected-ppo", "rounds": 1},
+        {"name": "Protected (T=3)", "algo": "protected-ppo", "rounds": 3},
+    ],
+    "seeds": 1,
+    "steps": 384,
+    "set": {k: v for k, v in FAST.items()},
+    "evaluation": {"episodes": 2, "seed": 0, "n_envs": 2, "attacks": ["none", "random"]},
+}
 
 
 def test_grid_rows_differing_in_rounds_share_one_trained_set(cli, tmp_path):
@@ -243,7 +355,9 @@ def test_grid_rows_differing_in_rounds_share_one_trained_set(cli, tmp_path):
     assert code == 0, err
     assert "Protected†" in out and "Protected (T=3)" in out
     with sqlite3.connect(tmp_path / "b.db") as c:
-        rounds = sorted(json.loads(p)["adaptation"]["rounds"] for (p,) in c.execute("SELECT attack_params FROM evaluations"))
+        rounds = sorted(
+            json.loads(p)["adaptation"]["rounds"] for (p,) in c.execute("SELECT attack_params FROM evaluations")
+        )
     assert rounds == [1, 1, 3, 3]
     bad = {**GRID, "methods": [{"name": "PPO", "algo": "ppo", "rounds": 3}]}
     (tmp_path / "bad.yaml").write_text(yaml.safe_dump(bad))
@@ -252,7 +366,19 @@ def test_grid_rows_differing_in_rounds_share_one_trained_set(cli, tmp_path):
 
 
 def test_pixel_inputs_are_refused_before_anything_is_written(cli, tmp_path):
-    code, _, err = cli("train", "--env", "ALE/Pong-v5", "--algo", "protected-ppo", "--steps", "20480", "--out", "r",
-                       "--no-progress", "--set", "n_envs=1")
+    code, _, err = cli(
+        "train",
+        "--env",
+        "ALE/Pong-v5",
+        "--algo",
+        "protected-ppo",
+        "--steps",
+        "20480",
+        "--out",
+        "r",
+        "--no-progress",
+        "--set",
+        "n_envs=1",
+    )
     assert code != 0 and "not pixels" in err and len(err.strip().splitlines()) == 1, err
     assert not (tmp_path / "r").exists()

@@ -29,8 +29,9 @@ def test_render_writes_the_episode_evaluate_plays_first(cli, cartpole_run, tmp_p
     assert f"{length} frames, {length} steps, return {clean.returns[0]:.2f}" in out  # reset + all but the last step
     n, size = _frames(tmp_path / "clean.gif")
     assert 1 < n <= length and size == (600, 400)  # the GIF writer merges identical consecutive frames
-    code, out, err = cli("render", cartpole_run, "--out", tmp_path / "mad.gif", "--attack", "mad", "--eps", "0.3",
-                         "--every", "5")
+    code, out, err = cli(
+        "render", cartpole_run, "--out", tmp_path / "mad.gif", "--attack", "mad", "--eps", "0.3", "--every", "5"
+    )
     assert code == 0, err
     assert "under mad ε 0.3" in out
     assert np.asarray(Image.open(tmp_path / "mad.gif").convert("L")).std() > 0
@@ -42,8 +43,23 @@ def test_render_prints_nothing_on_stderr_without_xdg_runtime_dir(cartpole_run, t
     env = {k: v for k, v in os.environ.items() if k != "XDG_RUNTIME_DIR"}
     (tmp_path / "tmp").mkdir()
     env["TMPDIR"] = str(tmp_path / "tmp")  # the private runtime directory goes here, and is removed
-    done = subprocess.run([sys.executable, "-m", "acoe.cli", "render", str(cartpole_run), "--max-steps", "3",
-                           "--out", str(tmp_path / "v.gif")], env=env, capture_output=True, text=True, timeout=300)
+    done = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "acoe.cli",
+            "render",
+            str(cartpole_run),
+            "--max-steps",
+            "3",
+            "--out",
+            str(tmp_path / "v.gif"),
+        ],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert done.returncode == 0, done.stderr
     assert done.stderr == "" and "4 frames, 3 steps" in done.stdout
     assert list((tmp_path / "tmp").iterdir()) == []
@@ -62,8 +78,20 @@ def test_render_refusals(cli, cartpole_run, tmp_path):
 def test_highway_frames_move(cli, tmp_path):
     """highway-env draws with pygame: its frames must change from step to step (SDL's dummy video
     driver would give the same blank frame every time)."""
-    code, _, err = cli("train", "--env", "highway-fast-v0", "--steps", "32", "--set", "n_envs=1", "--set", "n_steps=32",
-                       "--out", "hw", "--no-progress")
+    code, _, err = cli(
+        "train",
+        "--env",
+        "highway-fast-v0",
+        "--steps",
+        "32",
+        "--set",
+        "n_envs=1",
+        "--set",
+        "n_steps=32",
+        "--out",
+        "hw",
+        "--no-progress",
+    )
     assert code == 0, err
     code, out, err = cli("render", "hw", "--max-steps", "8", "--out", tmp_path / "hw.gif")
     assert code == 0, err

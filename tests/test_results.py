@@ -58,10 +58,18 @@ def test_a_committed_run_loads_and_replays_its_first_clean_episodes(db_name, run
 
     db = RESULTS / db_name
     (run,) = _read(db, "SELECT uid, path FROM runs WHERE name = ?", (run_name,))
-    evaluation = _read(db, "SELECT e.id, e.seed, c.spec FROM evaluations e JOIN cells c ON c.key = e.cell_key "
-                           "WHERE e.run_uid = ? AND e.attack = 'none' ORDER BY e.id LIMIT 1", (run["uid"],))[0]
-    stored = [(r["return"], r["length"]) for r in _read(
-        db, "SELECT return, length FROM episodes WHERE evaluation_id = ? ORDER BY idx LIMIT 2", (evaluation["id"],))]
+    evaluation = _read(
+        db,
+        "SELECT e.id, e.seed, c.spec FROM evaluations e JOIN cells c ON c.key = e.cell_key "
+        "WHERE e.run_uid = ? AND e.attack = 'none' ORDER BY e.id LIMIT 1",
+        (run["uid"],),
+    )[0]
+    stored = [
+        (r["return"], r["length"])
+        for r in _read(
+            db, "SELECT return, length FROM episodes WHERE evaluation_id = ? ORDER BY idx LIMIT 2", (evaluation["id"],)
+        )
+    ]
     spec = json.loads(evaluation["spec"])
     agent = acoe.load(resolve(run["path"], db.parent), device="cpu")
     # the cell's own number of envs, one episode each: the policy sees batches of the same shape as
@@ -69,8 +77,15 @@ def test_a_committed_run_loads_and_replays_its_first_clean_episodes(db_name, run
     threads = torch.get_num_threads()
     torch.set_num_threads(1)  # as the grid ran its cells
     try:
-        (entry,) = run_suite(agent, ["none"], None, spec["n_envs"], seed=evaluation["seed"], n_envs=spec["n_envs"],
-                             eps_preset=spec["eps_preset"])
+        (entry,) = run_suite(
+            agent,
+            ["none"],
+            None,
+            spec["n_envs"],
+            seed=evaluation["seed"],
+            n_envs=spec["n_envs"],
+            eps_preset=spec["eps_preset"],
+        )
     finally:
         torch.set_num_threads(threads)
     assert [(e.ret, e.length) for e in entry.result.episodes[:2]] == stored

@@ -15,9 +15,14 @@ from acoe.reporting.tables import collect, robust_table, robust_to_csv, robust_t
 from acoe.runs.store import ResultsDB
 
 GRID = {
-    "version": 1, "name": "runs", "mirrors": "a test grid", "envs": ["CartPole-v1"],
+    "version": 1,
+    "name": "runs",
+    "mirrors": "a test grid",
+    "envs": ["CartPole-v1"],
     "methods": [{"name": "PPO", "algo": "ppo"}, {"name": "A2B", "algo": "a2b-ppo"}],
-    "seeds": 3, "steps": 512, "set": {"n_envs": 2, "n_steps": 128},
+    "seeds": 3,
+    "steps": 512,
+    "set": {"n_envs": 2, "n_steps": 128},
     "evaluation": {"episodes": 2, "seed": 0, "n_envs": 2, "attacks": ["none", "mad"]},
 }
 
@@ -37,8 +42,15 @@ def _fill(spec, db_path, out, returns):
         db.register_cells(spec.name, [(c["key"], c["kind"], c) for c in cells])
         for c in cells:
             if c["kind"] == "train":
-                meta = {"uid": c["key"], "env": c["env"], "algo": c["algo"], "seed": c["seed"], "steps": 512,
-                        "steps_done": 512, "status": "finished"}
+                meta = {
+                    "uid": c["key"],
+                    "env": c["env"],
+                    "algo": c["algo"],
+                    "seed": c["seed"],
+                    "steps": 512,
+                    "steps_done": 512,
+                    "status": "finished",
+                }
                 db.upsert_run(meta, c["path"], {})
                 db.finish_cell(c["key"], run_uid=c["key"], result={"path": c["path"]})
         for c in cells:
@@ -48,8 +60,16 @@ def _fill(spec, db_path, out, returns):
             values = [returns(c, e) for e in epss]
             if any(v is None for v in values):
                 continue
-            rows = [{"run_uid": c["train"], "seed": 0, "attack": c["attack"].split(":")[0], "eps": e,
-                     "episodes": [Ep(float(r)) for r in v]} for e, v in zip(epss, values)]
+            rows = [
+                {
+                    "run_uid": c["train"],
+                    "seed": 0,
+                    "attack": c["attack"].split(":")[0],
+                    "eps": e,
+                    "episodes": [Ep(float(r)) for r in v],
+                }
+                for e, v in zip(epss, values)
+            ]
             db.finish_cell(c["key"], run_uid=c["train"], evaluations=rows)
 
 
@@ -65,15 +85,15 @@ def _by(rows):
 
 # -- the pure functions, hand-computed ------------------------------------------------------------
 def test_iqm_of_run_scores_and_of_a_runs_by_tasks_matrix():
-    assert iqm([15.0, 30.0, 22.5]) == 22.5                          # 3 runs: ⌊3/4⌋ = 0 cut, the mean
+    assert iqm([15.0, 30.0, 22.5]) == 22.5  # 3 runs: ⌊3/4⌋ = 0 cut, the mean
     m = np.array([[1.0, 10.0], [2.0, 20.0], [3.0, 30.0], [4.0, 40.0]])  # [runs 4, tasks 2]
-    assert iqm(m) == (3 + 4 + 10 + 20) / 4                           # all 8 run × task scores, 2 cut each end
-    assert iqm([1.0, np.nan, 3.0]) == 2.0                            # a run without a result is left out
+    assert iqm(m) == (3 + 4 + 10 + 20) / 4  # all 8 run × task scores, 2 cut each end
+    assert iqm([1.0, np.nan, 3.0]) == 2.0  # a run without a result is left out
 
 
 def test_bootstrap_resamples_runs_within_each_task():
     # identical runs: every resample is the same → a zero-width CI
-    assert stratified_bootstrap_ci(np.array([[7.0, 3.0]] * 3)) == (5.0, 5.0)   # IQM of 3 3 3 7 7 7 = 5
+    assert stratified_bootstrap_ci(np.array([[7.0, 3.0]] * 3)) == (5.0, 5.0)  # IQM of 3 3 3 7 7 7 = 5
     # strata are the tasks (columns); were rows resampled instead, [1, 5] rows would mix
     assert stratified_bootstrap_ci([[1.0, 1.0, 1.0], [5.0, 5.0, 5.0]]) == (3.0, 3.0)
     # one task, runs [0, 0, 1]: a resample's IQM (= mean of 3) is 0 with P 8/27 and 1 with P 1/27 > 2.5%
@@ -83,14 +103,14 @@ def test_bootstrap_resamples_runs_within_each_task():
 def test_bootstrap_matches_a_direct_computation_with_the_same_rng():
     scores = np.array([[1.0, 10.0], [4.0, 20.0], [9.0, 70.0]])  # [runs 3, tasks 2]
     rng = np.random.default_rng(3)
-    idx = [rng.integers(0, 3, size=(7, 3)) for _ in range(2)]   # per task, in task order
+    idx = [rng.integers(0, 3, size=(7, 3)) for _ in range(2)]  # per task, in task order
     values = [iqm(np.concatenate([scores[idx[0][k], 0], scores[idx[1][k], 1]])) for k in range(7)]
     want = tuple(np.percentile(values, [2.5, 97.5]))
     assert stratified_bootstrap_ci(scores, reps=7, seed=3) == pytest.approx(want, abs=1e-12)
 
 
 def test_probability_of_improvement_per_env_averaged_over_envs():
-    x = np.array([[3.0, 1.0], [4.0, 1.0], [5.0, 1.0]])   # [runs, envs]
+    x = np.array([[3.0, 1.0], [4.0, 1.0], [5.0, 1.0]])  # [runs, envs]
     y = np.array([[1.0, 2.0], [2.0, 2.0], [3.0, 2.0]])
     # env 0: 3 beats 1, 2 and ties 3 (2.5); 4 and 5 beat all (3 + 3) → 8.5/9. env 1: never → 0.
     assert probability_of_improvement(x, y) == pytest.approx((8.5 / 9 + 0.0) / 2)
@@ -108,7 +128,7 @@ def test_eval_noise_interval_resamples_episodes_and_keeps_the_runs():
 
 
 # -- the table from a database ----------------------------------------------------------------------
-SCORES = {"PPO": [10.0, 20.0, 30.0], "A2B": [15.0, 20.0, 40.0]}   # Unperturbed run scores by seed
+SCORES = {"PPO": [10.0, 20.0, 30.0], "A2B": [15.0, 20.0, 40.0]}  # Unperturbed run scores by seed
 
 
 def _unperturbed_and_constant_mad(c, e):
@@ -122,13 +142,13 @@ def test_run_level_table_hand_values_and_the_chosen_baseline(tmp_path):
     spec, db, out = _db(tmp_path, _unperturbed_and_constant_mad)
     rows = _by(robust_table(collect(spec, db, out)))
     ppo, a2b = rows[("CartPole-v1", "Unperturbed", "PPO")], rows[("CartPole-v1", "Unperturbed", "A2B")]
-    assert (ppo.n, ppo.episodes, ppo.iqm, a2b.iqm) == (3, 6, 20.0, 25.0)        # IQM of 3 runs: their mean
+    assert (ppo.n, ppo.episodes, ppo.iqm, a2b.iqm) == (3, 6, 20.0, 25.0)  # IQM of 3 runs: their mean
     # resampled IQM of 3 runs = their mean; all-lowest / all-highest each have P 1/27 > 2.5%
     assert (ppo.low, ppo.high) == (10.0, 30.0) and (a2b.low, a2b.high) == (15.0, 40.0)
     # A2B vs PPO runs: 15 beats 10 (1); 20 beats 10, ties 20 (1.5); 40 beats all (3) → 5.5 / 9
     assert ppo.p_improve is None and a2b.p_improve == pytest.approx(5.5 / 9)
     mad = rows[("CartPole-v1", "MAD", "A2B")]
-    assert (mad.low, mad.high, mad.p_improve) == (20.0, 20.0, 0.5)   # identical runs: zero width, all ties
+    assert (mad.low, mad.high, mad.p_improve) == (20.0, 20.0, 0.5)  # identical runs: zero width, all ties
     rows = _by(robust_table(collect(spec, db, out, baseline="A2B")))
     assert rows[("CartPole-v1", "Unperturbed", "PPO")].p_improve == pytest.approx(3.5 / 9)
     assert rows[("CartPole-v1", "Unperturbed", "A2B")].p_improve is None
@@ -151,7 +171,7 @@ def test_fewer_than_three_runs_print_the_iqm_only_and_say_why(tmp_path):
     assert one.note == "n=1: CI and P need ≥ 3 runs per method"
     ppo = by[("CartPole-v1", "Unperturbed", "PPO")]
     assert (ppo.n, ppo.iqm, ppo.low) == (2, 15.0, None)
-    a2b = by[("CartPole-v1", "Unperturbed", "A2B")]   # 3 runs: a CI, but no P against a 2-run baseline
+    a2b = by[("CartPole-v1", "Unperturbed", "A2B")]  # 3 runs: a CI, but no P against a 2-run baseline
     assert (a2b.n, a2b.low, a2b.high, a2b.p_improve) == (3, 15.0, 40.0, None)
     assert a2b.note == "PPO n=2: P needs ≥ 3 runs per method"
     md = robust_to_markdown(rows, "PPO")
@@ -171,16 +191,20 @@ def test_episode_pooling_is_confident_where_runs_are_not(tmp_path):
     episode-pooled statistics call A2B better with confidence; run-level statistics refuse."""
     jitter = np.linspace(-1.0, 1.0, 50)
     level = {("PPO", 0): 100.0, ("PPO", 1): 100.0, ("A2B", 0): 150.0, ("A2B", 1): 101.0}
-    spec, db, out = _db(tmp_path, lambda c, e: level[(c["method"], c["run_seed"])] + jitter, seeds=2,
-                        evaluation={**GRID["evaluation"], "episodes": 50, "attacks": ["none"]})
+    spec, db, out = _db(
+        tmp_path,
+        lambda c, e: level[(c["method"], c["run_seed"])] + jitter,
+        seeds=2,
+        evaluation={**GRID["evaluation"], "episodes": 50, "attacks": ["none"]},
+    )
     res = collect(spec, db, out)
     col = res.columns()[0]
-    base, x = res._get("CartPole-v1", "PPO", col), res._get("CartPole-v1", "A2B", col)   # {run seed: [50]}
+    base, x = res._get("CartPole-v1", "PPO", col), res._get("CartPole-v1", "A2B", col)  # {run seed: [50]}
     pooled_p = probability_of_improvement(np.concatenate([x[0], x[1]]), np.concatenate([base[0], base[1]]))
     # run 0 beats all 100 PPO episodes (5000 pairs); run 1 (101 + j_i) beats 100 + j_k unless
     # k − i ≥ 25: 2500 − 325 per PPO run → (5000 + 2 · 2175) / 10000
     assert pooled_p == pytest.approx(0.935)
-    old_lo, _ = stratified_bootstrap_ci([x[0], x[1]])      # episodes resampled within each run
+    old_lo, _ = stratified_bootstrap_ci([x[0], x[1]])  # episodes resampled within each run
     assert old_lo > 120 > iqm(np.concatenate([base[0], base[1]]))
     a2b = _by(robust_table(res))[("CartPole-v1", "Unperturbed", "A2B")]
     assert (a2b.n, a2b.iqm, a2b.low, a2b.p_improve) == (2, pytest.approx(125.5), None, None)
@@ -191,20 +215,23 @@ def test_three_runs_one_far_better_give_an_honest_interval(tmp_path):
     CI of A2B spans its runs and holds PPO's IQM, and P is the hand value over runs."""
     jitter = np.linspace(-1.0, 1.0, 50)
     level = {"PPO": [100.0, 110.0, 120.0], "A2B": [95.0, 105.0, 130.0]}
-    spec, db, out = _db(tmp_path, lambda c, e: level[c["method"]][c["run_seed"]] + jitter,
-                        evaluation={**GRID["evaluation"], "episodes": 50, "attacks": ["none"]})
+    spec, db, out = _db(
+        tmp_path,
+        lambda c, e: level[c["method"]][c["run_seed"]] + jitter,
+        evaluation={**GRID["evaluation"], "episodes": 50, "attacks": ["none"]},
+    )
     res = collect(spec, db, out)
     col = res.columns()[0]
-    eps_ppo = list(res._get("CartPole-v1", "PPO", col).values())   # [runs][episodes]
+    eps_ppo = list(res._get("CartPole-v1", "PPO", col).values())  # [runs][episodes]
     eps_a2b = list(res._get("CartPole-v1", "A2B", col).values())
     old_ppo, old_a2b = stratified_bootstrap_ci(eps_ppo), stratified_bootstrap_ci(eps_a2b)
-    assert old_a2b[1] < old_ppo[0]                       # old: "PPO better", confidently
+    assert old_a2b[1] < old_ppo[0]  # old: "PPO better", confidently
     rows = _by(robust_table(res))
     ppo, a2b = rows[("CartPole-v1", "Unperturbed", "PPO")], rows[("CartPole-v1", "Unperturbed", "A2B")]
     assert ppo.iqm == pytest.approx(110.0) and (a2b.low, a2b.high) == (pytest.approx(95.0), pytest.approx(130.0))
     assert a2b.low < ppo.iqm < a2b.high
-    assert a2b.p_improve == pytest.approx(4 / 9)         # 95: 0; 105 beats 100: 1; 130 beats all: 3
-    assert a2b.noise_high - a2b.noise_low < 1.0          # evaluation noise alone is small here
+    assert a2b.p_improve == pytest.approx(4 / 9)  # 95: 0; 105 beats 100: 1; 130 beats all: 3
+    assert a2b.noise_high - a2b.noise_low < 1.0  # evaluation noise alone is small here
 
 
 # -- the rliable export -------------------------------------------------------------------------------
@@ -215,16 +242,22 @@ def test_export_rliable_writes_the_runs_by_tasks_matrix(cli, tmp_path):
 
     def returns(c, e):
         if c["env"] == "Acrobot-v1" and c["method"] == "A2B" and c["run_seed"] == 2 and c["attack"] == "mad":
-            return None                                  # a run without a result yet → NaN
-        s = base[c["env"]] + 10 * c["run_seed"] + (5 if c["method"] == "A2B" else 0) - (20 if c["attack"] == "mad" else 0)
+            return None  # a run without a result yet → NaN
+        s = (
+            base[c["env"]]
+            + 10 * c["run_seed"]
+            + (5 if c["method"] == "A2B" else 0)
+            - (20 if c["attack"] == "mad" else 0)
+        )
         return [s - 1, s + 1]
 
     data = {**GRID, "envs": ["CartPole-v1", "Acrobot-v1"]}
     (tmp_path / "g.yaml").write_text(yaml.safe_dump(data))
     spec = parse_spec(data, "runs")
     _fill(spec, tmp_path / "r.db", tmp_path / "bench", returns)
-    code, out, err = cli("report", "--preset", "g.yaml", "--db", "r.db", "--out", "bench", "--format", "md",
-                         "--export", "rliable")
+    code, out, err = cli(
+        "report", "--preset", "g.yaml", "--db", "r.db", "--out", "bench", "--format", "md", "--export", "rliable"
+    )
     assert code == 0, err
     where = tmp_path / "bench" / "runs" / "report"
     assert "export: " in out and "rliable.npz" in out and "rliable.csv" in out
@@ -236,12 +269,24 @@ def test_export_rliable_writes_the_runs_by_tasks_matrix(cli, tmp_path):
         np.testing.assert_array_equal(d["A2B|MAD"], [[85, -95], [95, -85], [105, np.nan]])
         assert d["PPO|MAD"].shape == (3, 2) and d["PPO|MAD"].dtype == np.float64
     rows = list(csv.DictReader(open(where / "rliable.csv")))
-    assert list(rows[0]) == ["env", "method", "column", "attack", "eps", "eps_units", "run_seed", "run_uid", "score",
-                             "episodes"]
+    assert list(rows[0]) == [
+        "env",
+        "method",
+        "column",
+        "attack",
+        "eps",
+        "eps_units",
+        "run_seed",
+        "run_uid",
+        "score",
+        "episodes",
+    ]
     assert len(rows) == 2 * 2 * 2 * 3 - 1
-    one = next(r for r in rows if (r["env"], r["method"], r["column"], r["run_seed"]) == ("Acrobot-v1", "A2B", "MAD", "1"))
+    one = next(
+        r for r in rows if (r["env"], r["method"], r["column"], r["run_seed"]) == ("Acrobot-v1", "A2B", "MAD", "1")
+    )
     assert (one["attack"], float(one["eps"]), float(one["score"]), one["episodes"]) == ("mad", 0.15, -85.0, "2")
-    assert one["eps_units"] == "policy"                  # the database's units of ε (the default here)
+    assert one["eps_units"] == "policy"  # the database's units of ε (the default here)
     train = {c["key"] for c in build_cells(spec, (tmp_path / "bench").resolve()) if c["kind"] == "train"}
     assert one["run_uid"] in train
 
@@ -259,14 +304,14 @@ def test_terminal_table_uses_the_terminals_bold_not_markdown(tmp_path, monkeypat
     import acoe.cli as cli_mod
 
     spec, db, out = _db(tmp_path, _unperturbed_and_constant_mad)
-    res = collect(spec, db, out)   # Unperturbed: A2B best (25.00 ± 10.80); MAD: both 20.00 ± 0.00, both bold
+    res = collect(spec, db, out)  # Unperturbed: A2B best (25.00 ± 10.80); MAD: both 20.00 ± 0.00, both bold
     tty = Console(file=io.StringIO(), force_terminal=True, color_system="standard", width=200)
     monkeypatch.setattr(cli_mod, "console", tty)
     cli_mod._print_table(res)
     text = tty.file.getvalue()
     assert "**" not in text
     assert "\x1b[1m25.00 ± 10.80\x1b[0m" in text and "\x1b[1m20.00 ± 0.00\x1b[0m" in text
-    assert "20.00 ± 8.16" in text and "\x1b[1m20.00 ± 8.16" not in text   # PPO's Unperturbed: not the best
+    assert "20.00 ± 8.16" in text and "\x1b[1m20.00 ± 8.16" not in text  # PPO's Unperturbed: not the best
     plain = Console(file=io.StringIO(), width=200)
     monkeypatch.setattr(cli_mod, "console", plain)
     cli_mod._print_table(res)

@@ -39,18 +39,26 @@ def test_load_returns_an_agent_that_acts(cartpole_run):
     assert actions.shape == (3,) and set(actions) <= {0, 1}
 
 
-@pytest.mark.parametrize("damage, message", [
-    (lambda run: (run / "run.json").unlink(), "not an acoe run directory"),
-    (lambda run: (run / "run.json").write_text("{trunc"), "run.json is corrupt"),
-    (lambda run: (run / "config.yaml").unlink(), "incomplete (no config.yaml)"),
-    (lambda run: shutil.rmtree(run / "checkpoints"), "has no checkpoint yet"),
-    (lambda run: (_latest(run) / "manifest.json").unlink(), "incomplete (no manifest.json)"),
-    (lambda run: (_latest(run) / "model.zip").write_bytes((_latest(run) / "model.zip").read_bytes()[:500]),
-     "model.zip does not match its checksum"),
-    (lambda run: (run / "config.yaml").write_text(
-        (run / "config.yaml").read_text().replace("env: CartPole-v1", "env: Acrobot-v1")),
-     "config.yaml is for env 'Acrobot-v1' but run.json says 'CartPole-v1'"),
-])
+@pytest.mark.parametrize(
+    "damage, message",
+    [
+        (lambda run: (run / "run.json").unlink(), "not an acoe run directory"),
+        (lambda run: (run / "run.json").write_text("{trunc"), "run.json is corrupt"),
+        (lambda run: (run / "config.yaml").unlink(), "incomplete (no config.yaml)"),
+        (lambda run: shutil.rmtree(run / "checkpoints"), "has no checkpoint yet"),
+        (lambda run: (_latest(run) / "manifest.json").unlink(), "incomplete (no manifest.json)"),
+        (
+            lambda run: (_latest(run) / "model.zip").write_bytes((_latest(run) / "model.zip").read_bytes()[:500]),
+            "model.zip does not match its checksum",
+        ),
+        (
+            lambda run: (run / "config.yaml").write_text(
+                (run / "config.yaml").read_text().replace("env: CartPole-v1", "env: Acrobot-v1")
+            ),
+            "config.yaml is for env 'Acrobot-v1' but run.json says 'CartPole-v1'",
+        ),
+    ],
+)
 def test_damaged_run_is_refused_with_the_reason(cartpole_run, tmp_path, damage, message):
     run = _copy(cartpole_run, tmp_path)
     damage(run)
@@ -100,8 +108,9 @@ def test_a_run_being_trained_is_not_trained_twice(tmp_path, hold_lock):
     from acoe.runs.rundir import LOCK_FILE
     from acoe.runs.training import resume, train
 
-    cfg = resolve_config("CartPole-v1", "ppo", overrides={"n_steps": "64", "n_envs": "1", "checkpoint_every": "64"},
-                         extra={"steps": 256})
+    cfg = resolve_config(
+        "CartPole-v1", "ppo", overrides={"n_steps": "64", "n_envs": "1", "checkpoint_every": "64"}, extra={"steps": 256}
+    )
 
     def stop(run):
         if run.meta["steps_done"] >= 128 and run.meta["status"] == "running":
@@ -179,8 +188,9 @@ def test_default_run_names_differ_by_config_and_never_collide(tmp_path, monkeypa
     a = resolve_config("CartPole-v1", "ppo", overrides=parse_set(["learning_rate=1e-3"]))
     b = resolve_config("CartPole-v1", "ppo", overrides=parse_set(["learning_rate=2e-3"]))
     assert default_run_name(a) != default_run_name(b)
-    assert default_run_name(a) == default_run_name(resolve_config("CartPole-v1", "ppo", overrides=parse_set(
-        ["learning_rate=1e-3"])))
+    assert default_run_name(a) == default_run_name(
+        resolve_config("CartPole-v1", "ppo", overrides=parse_set(["learning_rate=1e-3"]))
+    )
     name = default_run_name(a)
     assert name.startswith("CartPole-v1_ppo_s0_20260101-120000_") and len(name.rsplit("_", 1)[1]) == 6
     # the same config twice in the same second: the second run gets the next free name
@@ -192,10 +202,13 @@ def test_default_run_names_differ_by_config_and_never_collide(tmp_path, monkeypa
         RunDir.create(tmp_path / name, a)
 
 
-@pytest.mark.parametrize("text, message", [
-    ("null", "holds null, not a JSON object"),
-    ("[1, 2]", "holds [1, 2], not a JSON object"),
-])
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        ("null", "holds null, not a JSON object"),
+        ("[1, 2]", "holds [1, 2], not a JSON object"),
+    ],
+)
 def test_run_json_that_is_not_an_object_is_refused(cartpole_run, tmp_path, text, message):
     run = _copy(cartpole_run, tmp_path)
     (run / "run.json").write_text(text)
@@ -203,8 +216,10 @@ def test_run_json_that_is_not_an_object_is_refused(cartpole_run, tmp_path, text,
         RunDir.open(run)
 
 
-@pytest.mark.parametrize("key, value", [("seed", "0"), ("steps", 2.5), ("status", 3), ("uid", None),
-                                        ("steps_done", True), ("steps_done", -1)])
+@pytest.mark.parametrize(
+    "key, value",
+    [("seed", "0"), ("steps", 2.5), ("status", 3), ("uid", None), ("steps_done", True), ("steps_done", -1)],
+)
 def test_run_json_fields_of_the_wrong_type_are_refused(cartpole_run, tmp_path, key, value):
     run = _copy(cartpole_run, tmp_path)
     meta = json.loads((run / "run.json").read_text())
@@ -232,11 +247,21 @@ def test_only_the_newest_checkpoint_is_left_to_version_control(tmp_path):
         run.save_checkpoint(Model(), steps, keep=3)
     assert [p.name for p in run.checkpoint_dirs()] == ["step-000000000064", "step-000000000128", "step-000000000192"]
     assert (run.path / "checkpoints" / ".gitignore").read_text().splitlines()[1:] == [
-        "/*", "!/.gitignore", "!/step-000000000192/"]
-    seen = subprocess.run(["git", "-C", str(tmp_path), "status", "--porcelain", "--untracked-files=all"],
-                          capture_output=True, text=True, check=True).stdout.split()
-    assert sorted(p for p in seen if p != "??") == ["r/checkpoints/.gitignore",
-                                                    "r/checkpoints/step-000000000192/manifest.json",
-                                                    "r/checkpoints/step-000000000192/model.zip",
-                                                    "r/config.yaml", "r/run.json"]
+        "/*",
+        "!/.gitignore",
+        "!/step-000000000192/",
+    ]
+    seen = subprocess.run(
+        ["git", "-C", str(tmp_path), "status", "--porcelain", "--untracked-files=all"],
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout.split()
+    assert sorted(p for p in seen if p != "??") == [
+        "r/checkpoints/.gitignore",
+        "r/checkpoints/step-000000000192/manifest.json",
+        "r/checkpoints/step-000000000192/model.zip",
+        "r/config.yaml",
+        "r/run.json",
+    ]
     assert run.latest_checkpoint().steps == 192

@@ -19,8 +19,14 @@ from acoe.runs.training import train
 from acoe.policy.victim import Victim
 
 PPO_FAST = {"n_envs": "2", "n_steps": "128", "n_minibatches": "4", "n_epochs": "2"}
-DQN_FAST = {"learning_starts": "200", "train_freq": "4", "gradient_steps": "1", "target_update_interval": "100",
-            "sa_start": "0", "sa_length": "0.5"}
+DQN_FAST = {
+    "learning_starts": "200",
+    "train_freq": "4",
+    "gradient_steps": "1",
+    "target_update_interval": "100",
+    "sa_start": "0",
+    "sa_length": "0.5",
+}
 
 
 def test_presets_carry_sa_ppos_per_env_numbers():
@@ -34,11 +40,17 @@ def test_presets_carry_sa_ppos_per_env_numbers():
     assert resolve_config("ALE/BankHeist-v5", "sa-dqn").hp.kappa == 0.02
 
 
-@pytest.mark.parametrize("algo,key,value,match", [
-    ("sa-ppo", "solver", "crown", "unknown solver"), ("sa-ppo", "kappa", "-1", "non-negative"),
-    ("sa-ppo", "sa_warmup", "2", r"\[0, 1\]"), ("sa-ppo", "sa_eps_units", "pixels", "sa_eps_units"),
-    ("sa-dqn", "solver", "sgld", "unknown solver"), ("sa-dqn", "bound", "lp", "unknown bound"),
-])
+@pytest.mark.parametrize(
+    "algo,key,value,match",
+    [
+        ("sa-ppo", "solver", "crown", "unknown solver"),
+        ("sa-ppo", "kappa", "-1", "non-negative"),
+        ("sa-ppo", "sa_warmup", "2", r"\[0, 1\]"),
+        ("sa-ppo", "sa_eps_units", "pixels", "sa_eps_units"),
+        ("sa-dqn", "solver", "sgld", "unknown solver"),
+        ("sa-dqn", "bound", "lp", "unknown bound"),
+    ],
+)
 def test_bad_settings_are_refused_before_training(algo, key, value, match):
     env = "CartPole-v1"
     with pytest.raises(AcoeError, match=match):
@@ -65,7 +77,16 @@ def test_eps_schedule_is_a_fraction_of_the_run_interpolated_per_minibatch():
         num_timesteps, _total_timesteps = 200, 1000
 
     class HP:
-        kappa, sa_eps, sa_eps_units, sa_steps, sa_warmup, solver, sa_beta, bound = 1, 0.1, "policy", 1, 0.5, "sgld", 0, "ibp"
+        kappa, sa_eps, sa_eps_units, sa_steps, sa_warmup, solver, sa_beta, bound = (
+            1,
+            0.1,
+            "policy",
+            1,
+            0.5,
+            "sgld",
+            0,
+            "ibp",
+        )
 
     part = StateAdversarialKL(HP())
     part.s = part.settings()
@@ -85,15 +106,22 @@ def test_others_min_ignores_the_greedy_column():
     assert _others_min(m, torch.tensor([0, 1])).tolist() == [-1.0, 3.0]
 
 
-@pytest.mark.parametrize("algo,env,extra", [
-    ("sa-ppo", "Pendulum-v1", {}), ("sa-ppo", "Pendulum-v1", {"solver": "convex", "bound": "ibp"}),
-    ("sa-ppo", "Hopper-v5", {"solver": "convex"}),  # float64 observations, a float32 network
-    ("sa-ppo", "CartPole-v1", {}),
-    ("sa-dqn", "CartPole-v1", {"bound": "ibp"}), ("sa-dqn", "CartPole-v1", {"solver": "pgd"}),
-])
+@pytest.mark.parametrize(
+    "algo,env,extra",
+    [
+        ("sa-ppo", "Pendulum-v1", {}),
+        ("sa-ppo", "Pendulum-v1", {"solver": "convex", "bound": "ibp"}),
+        ("sa-ppo", "Hopper-v5", {"solver": "convex"}),  # float64 observations, a float32 network
+        ("sa-ppo", "CartPole-v1", {}),
+        ("sa-dqn", "CartPole-v1", {"bound": "ibp"}),
+        ("sa-dqn", "CartPole-v1", {"solver": "pgd"}),
+    ],
+)
 def test_sa_methods_train_end_to_end_through_the_cli(cli, tmp_path, algo, env, extra):
     fast = PPO_FAST if algo == "sa-ppo" else DQN_FAST
-    over = [f"--set={k}={v}" for k, v in {**fast, **extra, **({"sa_warmup": "0.3"} if algo == "sa-ppo" else {})}.items()]
+    over = [
+        f"--set={k}={v}" for k, v in {**fast, **extra, **({"sa_warmup": "0.3"} if algo == "sa-ppo" else {})}.items()
+    ]
     code, _, err = cli("train", "--env", env, "--algo", algo, "--steps", "512", "--out", "r", "--no-progress", *over)
     assert code == 0, err
     rows = (tmp_path / "r" / "stats.csv").read_text().splitlines()
@@ -126,8 +154,11 @@ def test_sa_ppo_lowers_the_kl_mad_reaches(tmp_path):
     over = {"n_envs": "2", "n_steps": "256", "n_minibatches": "8", "n_epochs": "4"}
     reached = {}
     for algo, extra in (("ppo", {}), ("sa-ppo", {"kappa": "10", "sa_eps": "0.1", "sa_warmup": "0.25"})):
-        agent = train(resolve_config("CartPole-v1", algo, overrides={**over, **extra}, extra=common), tmp_path / algo,
-                      progress=False).agent
+        agent = train(
+            resolve_config("CartPole-v1", algo, overrides={**over, **extra}, extra=common),
+            tmp_path / algo,
+            progress=False,
+        ).agent
         victim = Victim.from_agent(agent)
         x = _states(agent, 2)
         attack = make_attack("mad", victim.threat(0.1), seed=0)
@@ -143,13 +174,24 @@ def test_sa_ppo_lowers_the_kl_mad_reaches(tmp_path):
 @pytest.mark.slow
 def test_sa_dqn_certifies_more_actions_than_dqn(tmp_path):
     common = {"steps": 6000, "seed": 0}
-    over = {"learning_starts": "500", "train_freq": "4", "gradient_steps": "1", "target_update_interval": "250",
-            "exploration_fraction": "0.3", "net_arch": "[64, 64]"}
+    over = {
+        "learning_starts": "500",
+        "train_freq": "4",
+        "gradient_steps": "1",
+        "target_update_interval": "250",
+        "exploration_fraction": "0.3",
+        "net_arch": "[64, 64]",
+    }
     rate = {}
-    for algo, extra in (("dqn", {}), ("sa-dqn", {"sa_eps": "0.05", "kappa": "0.5", "sa_start": "0.1",
-                                                 "sa_length": "0.4", "bound": "ibp"})):
-        agent = train(resolve_config("CartPole-v1", algo, overrides={**over, **extra}, extra=common), tmp_path / algo,
-                      progress=False).agent
+    for algo, extra in (
+        ("dqn", {}),
+        ("sa-dqn", {"sa_eps": "0.05", "kappa": "0.5", "sa_start": "0.1", "sa_length": "0.4", "bound": "ibp"}),
+    ):
+        agent = train(
+            resolve_config("CartPole-v1", algo, overrides={**over, **extra}, extra=common),
+            tmp_path / algo,
+            progress=False,
+        ).agent
         x = _states(agent, 3)
         victim = Victim.from_agent(agent)
         lo, hi = victim.threat(0.05).box(x)
@@ -170,8 +212,17 @@ def _sgld_autograd(self, victim, x, threat):
     with torch.no_grad():
         clean = victim.dist(x)
     alpha = threat.radius_like(x) / max(self.s.steps, 1)
-    x_hat = signed_ascent(lambda v: self.divergence(clean, victim.dist(v)), x, threat, self.s.steps, alpha,
-                          self.gen, start="one-step", noise=math.sqrt(self.s.beta), keep_best=False)
+    x_hat = signed_ascent(
+        lambda v: self.divergence(clean, victim.dist(v)),
+        x,
+        threat,
+        self.s.steps,
+        alpha,
+        self.gen,
+        start="one-step",
+        noise=math.sqrt(self.s.beta),
+        keep_best=False,
+    )
     return self.divergence(victim.dist(x), victim.dist(x_hat.detach())).mean()
 
 
@@ -181,11 +232,14 @@ def _trained_params(tmp_path, name, env, algo, overrides, steps=512):
     return {k: v.clone() for k, v in model.policy.state_dict().items()}
 
 
-@pytest.mark.parametrize("env,algo,extra", [
-    ("Hopper-v5", "sa-ppo", {"sa_warmup": "0"}),
-    ("Hopper-v5", "wocar-ppo", {"sa_warmup": "0", "worst_steps": "3", "q_epochs": "1"}),
-    ("Pendulum-v1", "sa-ppo", {"sa_warmup": "0.5", "sa_steps": "4"}),
-])
+@pytest.mark.parametrize(
+    "env,algo,extra",
+    [
+        ("Hopper-v5", "sa-ppo", {"sa_warmup": "0"}),
+        ("Hopper-v5", "wocar-ppo", {"sa_warmup": "0", "worst_steps": "3", "q_epochs": "1"}),
+        ("Pendulum-v1", "sa-ppo", {"sa_warmup": "0.5", "sa_steps": "4"}),
+    ],
+)
 def test_sgld_by_hand_trains_the_autograd_solvers_parameters_bit_for_bit(tmp_path, monkeypatch, env, algo, extra):
     over = {**PPO_FAST, **extra}
     fast = _trained_params(tmp_path, "fast", env, algo, over)
@@ -215,8 +269,15 @@ def test_sgld_gradient_by_hand_is_autograds_bit_for_bit():
     from stable_baselines3 import PPO
     from stable_baselines3.common.env_util import make_vec_env
 
-    model = PPO("MlpPolicy", make_vec_env("Hopper-v5", n_envs=1, seed=0), seed=0, n_steps=64, batch_size=64,
-                device="cpu", policy_kwargs={"net_arch": [64, 64], "activation_fn": torch.nn.Tanh})
+    model = PPO(
+        "MlpPolicy",
+        make_vec_env("Hopper-v5", n_envs=1, seed=0),
+        seed=0,
+        n_steps=64,
+        batch_size=64,
+        device="cpu",
+        policy_kwargs={"net_arch": [64, 64], "activation_fn": torch.nn.Tanh},
+    )
     victim = Victim(model, PolicyInput.from_model(model))
     g = torch.Generator().manual_seed(0)
     x = torch.randn(64, 11, generator=g, dtype=torch.float64)  # Hopper's observations; a float32 network

@@ -8,15 +8,23 @@ from acoe.core.errors import AcoeError
 from acoe.envs.episodes import Episode
 from acoe.runs.store import SCHEMA_VERSION, ResultsDB, default_db_path
 
-META = {"uid": "run-a", "name": "a", "env": "CartPole-v1", "family": "classic", "algo": "ppo",
-        "seed": 0, "steps": 100, "steps_done": 100, "status": "finished"}
+META = {
+    "uid": "run-a",
+    "name": "a",
+    "env": "CartPole-v1",
+    "family": "classic",
+    "algo": "ppo",
+    "seed": 0,
+    "steps": 100,
+    "steps_done": 100,
+    "status": "finished",
+}
 
 
 def _writer(path, worker, n):
     with ResultsDB(path) as db:
         for k in range(n):
-            db.add_evaluation("run-a", [Episode(float(worker * 1000 + k), 10 + j) for j in range(5)],
-                              seed=worker)
+            db.add_evaluation("run-a", [Episode(float(worker * 1000 + k), 10 + j) for j in range(5)], seed=worker)
 
 
 def test_schema_is_created_on_a_new_path(tmp_path):
@@ -43,7 +51,9 @@ def test_evaluation_round_trip_and_statistics(tmp_path):
         assert row["mean_return"] == 2.0 and row["std_return"] == 1.0 and row["mean_length"] == 4.0
         eps = db.episodes(eid)
         assert [(e["idx"], e["return"], e["length"], e["extras"]) for e in eps] == [
-            (0, 1.0, 3, "{}"), (1, 3.0, 5, '{"k": 1}')]
+            (0, 1.0, 3, "{}"),
+            (1, 3.0, 5, '{"k": 1}'),
+        ]
 
 
 def test_upsert_updates_progress(tmp_path):
@@ -121,10 +131,14 @@ def test_a_version_1_database_is_migrated_keeping_its_rows(tmp_path):
     path = tmp_path / "v1.db"
     conn = sqlite3.connect(path)
     conn.executescript(MIGRATIONS[1])
-    conn.execute("INSERT INTO runs (uid, name, path, env, algo, seed, steps, status, created_at, updated_at) "
-                 "VALUES ('run-a', 'a', '/x', 'CartPole-v1', 'ppo', 0, 100, 'finished', 0, 0)")
-    conn.execute("INSERT INTO evaluations (run_uid, seed, episodes, deterministic, mean_return, std_return, "
-                 "mean_length, created_at) VALUES ('run-a', 0, 1, 1, 5.0, 0.0, 10, 0)")
+    conn.execute(
+        "INSERT INTO runs (uid, name, path, env, algo, seed, steps, status, created_at, updated_at) "
+        "VALUES ('run-a', 'a', '/x', 'CartPole-v1', 'ppo', 0, 100, 'finished', 0, 0)"
+    )
+    conn.execute(
+        "INSERT INTO evaluations (run_uid, seed, episodes, deterministic, mean_return, std_return, "
+        "mean_length, created_at) VALUES ('run-a', 0, 1, 1, 5.0, 0.0, 10, 0)"
+    )
     conn.execute("PRAGMA user_version = 1")
     conn.commit()
     conn.close()
@@ -134,11 +148,13 @@ def test_a_version_1_database_is_migrated_keeping_its_rows(tmp_path):
         assert ev["mean_return"] == 5.0 and ev["cell_key"] is None and ev["eps_units"] == "policy"
         db.register_cells("g", [("eval-1", "eval", {"attack": "none"})])
         db.start_cell("eval-1")
-        ids = db.finish_cell("eval-1", run_uid="run-a", evaluations=[
-            {"run_uid": "run-a", "seed": 0, "episodes": [Episode(3.0, 4)]}])
+        ids = db.finish_cell(
+            "eval-1", run_uid="run-a", evaluations=[{"run_uid": "run-a", "seed": 0, "episodes": [Episode(3.0, 4)]}]
+        )
         # finishing again (a retried cell) replaces its rows instead of adding to them
-        ids2 = db.finish_cell("eval-1", run_uid="run-a", evaluations=[
-            {"run_uid": "run-a", "seed": 0, "episodes": [Episode(4.0, 4)]}])
+        ids2 = db.finish_cell(
+            "eval-1", run_uid="run-a", evaluations=[{"run_uid": "run-a", "seed": 0, "episodes": [Episode(4.0, 4)]}]
+        )
         rows = db.conn.execute("SELECT id, mean_return FROM evaluations WHERE cell_key = 'eval-1'").fetchall()
         assert [tuple(r) for r in rows] == [(ids2[0], 4.0)] and ids != ids2
         assert db.cell("eval-1")["status"] == "done" and db.cell("eval-1")["attempts"] == 1
@@ -178,29 +194,43 @@ def test_a_version_4_database_gets_relative_paths_that_still_resolve(tmp_path):
 
     results = tmp_path / "results"
     run_a, adv_a = results / "bench" / "g" / "run-a", results / "bench" / "g" / "adversaries" / "adv-a"
-    run_b = results / "bench" / "g" / "run-b"     # recorded at an old place that is gone
-    run_c = tmp_path / "elsewhere" / "run-c"      # outside the results folder: stays absolute
+    run_b = results / "bench" / "g" / "run-b"  # recorded at an old place that is gone
+    run_c = tmp_path / "elsewhere" / "run-c"  # outside the results folder: stays absolute
     for d in (run_a, adv_a, run_b, run_c):
         d.mkdir(parents=True)
     gone = tmp_path / "gone" / "results" / "bench" / "g" / "run-b"
     conn = _v4_database(results / "r.db")
     for uid, path in (("a", run_a), ("b", gone), ("c", run_c), ("d", "/nowhere/run-d")):
-        conn.execute("INSERT INTO runs (uid, name, path, env, algo, seed, steps, status, created_at, updated_at) "
-                     "VALUES (?, ?, ?, 'Hopper-v5', 'ppo', 0, 100, 'finished', 0, 0)", (uid, uid, str(path)))
-    conn.execute("INSERT INTO cells (key, grid, kind, spec, status, result) VALUES ('train-a', 'g', 'train', ?, "
-                 "'done', ?)", (json.dumps({"path": str(run_a), "seed": 0}), json.dumps({"path": str(run_a)})))
-    conn.execute("INSERT INTO cells (key, grid, kind, spec, status, result) VALUES ('adversary-a', 'g', "
-                 "'adversary', ?, 'done', ?)", (json.dumps({"path": str(adv_a)}),
-                                                json.dumps({"path": str(adv_a), "eps": 0.075})))
-    conn.execute("INSERT INTO cells (key, grid, kind, spec) VALUES ('eval-a', 'g', 'eval', ?)",
-                 (json.dumps({"attack": "paad", "train": "train-a"}),))
+        conn.execute(
+            "INSERT INTO runs (uid, name, path, env, algo, seed, steps, status, created_at, updated_at) "
+            "VALUES (?, ?, ?, 'Hopper-v5', 'ppo', 0, 100, 'finished', 0, 0)",
+            (uid, uid, str(path)),
+        )
+    conn.execute(
+        "INSERT INTO cells (key, grid, kind, spec, status, result) VALUES ('train-a', 'g', 'train', ?, 'done', ?)",
+        (json.dumps({"path": str(run_a), "seed": 0}), json.dumps({"path": str(run_a)})),
+    )
+    conn.execute(
+        "INSERT INTO cells (key, grid, kind, spec, status, result) VALUES ('adversary-a', 'g', "
+        "'adversary', ?, 'done', ?)",
+        (json.dumps({"path": str(adv_a)}), json.dumps({"path": str(adv_a), "eps": 0.075})),
+    )
+    conn.execute(
+        "INSERT INTO cells (key, grid, kind, spec) VALUES ('eval-a', 'g', 'eval', ?)",
+        (json.dumps({"attack": "paad", "train": "train-a"}),),
+    )
     # a pending cell's run, made nowhere yet, in the folder run-b's old place shows the rows came from
-    conn.execute("INSERT INTO cells (key, grid, kind, spec) VALUES ('train-e', 'g', 'train', ?)",
-                 (json.dumps({"path": str(gone.with_name("run-e"))}),))
+    conn.execute(
+        "INSERT INTO cells (key, grid, kind, spec) VALUES ('train-e', 'g', 'train', ?)",
+        (json.dumps({"path": str(gone.with_name("run-e"))}),),
+    )
     params = {"level": 5, "path": str(adv_a), "adversary": {"kind": "paad", "victim_path": str(gone)}}
-    conn.execute("INSERT INTO evaluations (run_uid, attack, attack_params, seed, episodes, deterministic, "
-                 "mean_return, std_return, mean_length, created_at, cell_key) VALUES ('a', 'paad', ?, 0, 1, 1, "
-                 "5.0, 0.0, 10, 0, 'eval-a')", (json.dumps(params),))
+    conn.execute(
+        "INSERT INTO evaluations (run_uid, attack, attack_params, seed, episodes, deterministic, "
+        "mean_return, std_return, mean_length, created_at, cell_key) VALUES ('a', 'paad', ?, 0, 1, 1, "
+        "5.0, 0.0, 10, 0, 'eval-a')",
+        (json.dumps(params),),
+    )
     conn.commit()
     conn.close()
 
@@ -209,19 +239,29 @@ def test_a_version_4_database_gets_relative_paths_that_still_resolve(tmp_path):
         raw = {r["uid"]: r["path"] for r in db.runs()}
         assert raw == {"a": "bench/g/run-a", "b": "bench/g/run-b", "c": str(run_c), "d": "/nowhere/run-d"}
         assert {r["uid"]: db.run_path(r) for r in db.runs()} == {
-            "a": run_a, "b": run_b, "c": run_c, "d": Path("/nowhere/run-d")}
+            "a": run_a,
+            "b": run_b,
+            "c": run_c,
+            "d": Path("/nowhere/run-d"),
+        }
         train, adv, ev = db.cell("train-a"), db.cell("adversary-a"), db.evaluations()[0]
         assert json.loads(train["spec"]) == {"path": "bench/g/run-a", "seed": 0}
         assert json.loads(adv["result"]) == {"path": "bench/g/adversaries/adv-a", "eps": 0.075}
         assert json.loads(db.cell("eval-a")["spec"]) == {"attack": "paad", "train": "train-a"}  # no path: as it was
         assert json.loads(db.cell("train-e")["spec"]) == {"path": "bench/g/run-e"}
         assert db.cell_spec(db.cell("train-e"))["path"] == str(results / "bench" / "g" / "run-e")
-        assert json.loads(ev["attack_params"]) == {"level": 5, "path": "bench/g/adversaries/adv-a",
-                                                   "adversary": {"kind": "paad", "victim_path": "bench/g/run-b"}}
+        assert json.loads(ev["attack_params"]) == {
+            "level": 5,
+            "path": "bench/g/adversaries/adv-a",
+            "adversary": {"kind": "paad", "victim_path": "bench/g/run-b"},
+        }
         assert db.cell_spec(train)["path"] == db.cell_result(train)["path"] == str(run_a)
         assert db.cell_result(adv) == {"path": str(adv_a), "eps": 0.075}
-        assert db.attack_params(ev) == {"level": 5, "path": str(adv_a),
-                                        "adversary": {"kind": "paad", "victim_path": str(run_b)}}
+        assert db.attack_params(ev) == {
+            "level": 5,
+            "path": str(adv_a),
+            "adversary": {"kind": "paad", "victim_path": str(run_b)},
+        }
 
 
 def test_paths_are_written_relative_to_the_results_folder(tmp_path):
@@ -233,9 +273,20 @@ def test_paths_are_written_relative_to_the_results_folder(tmp_path):
         db.upsert_run(META, inside, {})
         db.upsert_run({**META, "uid": "run-b"}, outside, {})
         db.register_cells("g", [("train-1", "train", {"path": str(inside)})])
-        db.finish_cell("train-1", run_uid="run-a", result={"path": str(inside), "steps": 5}, evaluations=[
-            {"run_uid": "run-a", "seed": 0, "episodes": [Episode(1.0, 1)], "attack": "paad",
-             "attack_params": {"path": str(results / "adv"), "adversary": {"victim_path": str(inside)}}}])
+        db.finish_cell(
+            "train-1",
+            run_uid="run-a",
+            result={"path": str(inside), "steps": 5},
+            evaluations=[
+                {
+                    "run_uid": "run-a",
+                    "seed": 0,
+                    "episodes": [Episode(1.0, 1)],
+                    "attack": "paad",
+                    "attack_params": {"path": str(results / "adv"), "adversary": {"victim_path": str(inside)}},
+                }
+            ],
+        )
         assert {r["uid"]: r["path"] for r in db.runs()} == {"run-a": "bench/run", "run-b": str(outside)}
         row = db.cell("train-1")
         assert json.loads(row["spec"])["path"] == json.loads(row["result"])["path"] == "bench/run"

@@ -37,8 +37,20 @@ def test_default_is_one_thread_and_zero_is_refused():
 
 
 def test_train_records_threads_and_provenance(cli, tmp_path):
-    code, _, err = cli("train", "--env", "CartPole-v1", "--steps", "256", "--set", "n_steps=128",
-                       "--out", tmp_path / "run", "--no-progress", "--threads", "2")
+    code, _, err = cli(
+        "train",
+        "--env",
+        "CartPole-v1",
+        "--steps",
+        "256",
+        "--set",
+        "n_steps=128",
+        "--out",
+        tmp_path / "run",
+        "--no-progress",
+        "--threads",
+        "2",
+    )
     assert code == 0, err
     meta = json.loads((tmp_path / "run" / "run.json").read_text())
     assert meta["provenance"]["torch_threads"] == 2
@@ -51,8 +63,12 @@ def test_train_records_threads_and_provenance(cli, tmp_path):
 
 def _interrupted_run(path, steps: int):
     """A CartPole PPO run under 1 thread, interrupted after its first checkpoint (step 256)."""
-    cfg = resolve_config("CartPole-v1", "ppo", overrides={"checkpoint_every": "256", "n_steps": "128", "n_envs": "2"},
-                         extra={"steps": steps})
+    cfg = resolve_config(
+        "CartPole-v1",
+        "ppo",
+        overrides={"checkpoint_every": "256", "n_steps": "128", "n_envs": "2"},
+        extra={"steps": steps},
+    )
 
     def stop_after_first(run):
         if run.meta["steps_done"] > 0 and run.meta["status"] == "running":
@@ -85,9 +101,20 @@ def test_grid_resumed_with_other_threads_warns(tmp_path):
     from acoe.experiments.spec import parse_spec
     from acoe.runs.store import ResultsDB
 
-    spec = parse_spec({"version": 1, "name": "tiny", "mirrors": "a test", "envs": ["CartPole-v1"],
-                       "methods": [{"name": "PPO", "algo": "ppo"}], "seeds": 1, "steps": 256, "set": {"n_steps": 128},
-                       "evaluation": {"episodes": 2, "seed": 0, "attacks": ["none"]}}, "tiny")
+    spec = parse_spec(
+        {
+            "version": 1,
+            "name": "tiny",
+            "mirrors": "a test",
+            "envs": ["CartPole-v1"],
+            "methods": [{"name": "PPO", "algo": "ppo"}],
+            "seeds": 1,
+            "steps": 256,
+            "set": {"n_steps": 128},
+            "evaluation": {"episodes": 2, "seed": 0, "attacks": ["none"]},
+        },
+        "tiny",
+    )
     lines: list[str] = []
     run_grid(spec, tmp_path / "g.db", tmp_path / "bench", threads=1, progress=False, log=lines.append)
     assert not [line for line in lines if line.startswith("warning")]
@@ -98,5 +125,8 @@ def test_grid_resumed_with_other_threads_warns(tmp_path):
     lines.clear()
     run_grid(spec, tmp_path / "g.db", tmp_path / "bench", threads=2, progress=False, log=lines.append)
     warned = [line for line in lines if line.startswith("warning")]
-    assert len(warned) == 1 and re.search(rf"{len(results)} finished cell\(s\) ran with torch_threads 1, "
-                                          r"this run uses torch_threads 2", warned[0])
+    assert len(warned) == 1 and re.search(
+        rf"{len(results)} finished cell\(s\) ran with torch_threads 1, "
+        r"this run uses torch_threads 2",
+        warned[0],
+    )

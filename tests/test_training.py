@@ -26,15 +26,19 @@ def test_same_seed_same_training(tmp_path):
     a, b = (r.agent for r in results)
     assert torch.equal(_params(a.model), _params(b.model))
     np.testing.assert_array_equal(a.evaluate(episodes=3, seed=5).returns, b.evaluate(episodes=3, seed=5).returns)
-    other = train(resolve_config("CartPole-v1", "ppo", extra={"steps": 1024, "seed": 4}), tmp_path / "c",
-                  progress=False)
+    other = train(
+        resolve_config("CartPole-v1", "ppo", extra={"steps": 1024, "seed": 4}), tmp_path / "c", progress=False
+    )
     assert not torch.equal(_params(a.model), _params(other.agent.model))
 
 
-@pytest.mark.parametrize("env_id, algo, steps, extra", [
-    ("Hopper-v5", "ppo", 4096, {}),                 # normalization statistics travel with the model
-    ("CartPole-v1", "dqn", 1500, {"learning_starts": 500}),
-])
+@pytest.mark.parametrize(
+    "env_id, algo, steps, extra",
+    [
+        ("Hopper-v5", "ppo", 4096, {}),  # normalization statistics travel with the model
+        ("CartPole-v1", "dqn", 1500, {"learning_starts": 500}),
+    ],
+)
 def test_save_load_evaluate_matches_in_memory(tmp_path, env_id, algo, steps, extra):
     cfg = resolve_config(env_id, algo, overrides=extra, extra={"steps": steps})
     result = train(cfg, tmp_path / "run", progress=False)
@@ -69,9 +73,12 @@ def test_interrupt_keeps_last_checkpoint_and_resume_finishes(tmp_path):
 
 
 def test_dqn_resume_restores_replay_buffer(tmp_path):
-    cfg = resolve_config("CartPole-v1", "dqn", overrides={"checkpoint_every": "600", "learning_starts": "100",
-                                                    "train_freq": "4", "gradient_steps": "1"},
-                         extra={"steps": 1200})
+    cfg = resolve_config(
+        "CartPole-v1",
+        "dqn",
+        overrides={"checkpoint_every": "600", "learning_starts": "100", "train_freq": "4", "gradient_steps": "1"},
+        extra={"steps": 1200},
+    )
 
     def stop(run):
         if run.meta["steps_done"] > 0 and run.meta["status"] == "running":
@@ -92,8 +99,14 @@ def _default_sigint():
 
 
 def _acoe(*args, **kw):
-    return subprocess.Popen([sys.executable, "-m", "acoe.cli", *map(str, args)], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, preexec_fn=_default_sigint, **kw)
+    return subprocess.Popen(
+        [sys.executable, "-m", "acoe.cli", *map(str, args)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        preexec_fn=_default_sigint,
+        **kw,
+    )
 
 
 def _wait_for_checkpoint(run, proc, timeout=120):
@@ -109,8 +122,18 @@ def _wait_for_checkpoint(run, proc, timeout=120):
 @pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGINT])
 def test_killed_cli_run_resumes_to_the_same_total(tmp_path, sig):
     run = tmp_path / "run"
-    proc = _acoe("train", "--env", "CartPole-v1", "--steps", "12000", "--out", run, "--no-progress",
-                 "--set", "checkpoint_every=1024")
+    proc = _acoe(
+        "train",
+        "--env",
+        "CartPole-v1",
+        "--steps",
+        "12000",
+        "--out",
+        run,
+        "--no-progress",
+        "--set",
+        "checkpoint_every=1024",
+    )
     _wait_for_checkpoint(run, proc)
     proc.send_signal(sig)
     out, err = proc.communicate(timeout=60)

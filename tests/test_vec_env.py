@@ -65,11 +65,14 @@ def test_env_thunks_pickle_and_build():
         env.close()
 
 
-@pytest.mark.parametrize("env_id, kw", [
-    ("Hopper-v5", {"normalize_obs": True, "normalize_reward": True}),   # float64 obs and rewards
-    ("Pendulum-v1", {"normalize_obs": True, "normalize_reward": True}),
-    ("CartPole-v1", {}),
-])
+@pytest.mark.parametrize(
+    "env_id, kw",
+    [
+        ("Hopper-v5", {"normalize_obs": True, "normalize_reward": True}),  # float64 obs and rewards
+        ("Pendulum-v1", {"normalize_obs": True, "normalize_reward": True}),
+        ("CartPole-v1", {}),
+    ],
+)
 def test_subproc_steps_like_dummy(env_id, kw):
     obs_d, rew_d, done_d = _rollout(env_id, "dummy", **kw)
     obs_s, rew_s, done_s = _rollout(env_id, "subproc", **kw)
@@ -102,17 +105,27 @@ def test_subproc_bad_env_kwargs_is_the_same_one_line_error():
     assert "\n" not in messages[0]
 
 
-@pytest.mark.parametrize("env_id, steps, overrides", [
-    ("CartPole-v1", 256, {"n_envs": "2", "n_steps": "64", "n_epochs": "2"}),
-    # normalized float rewards: identical only if subprocess rewards are float32 like DummyVecEnv's
-    ("Pendulum-v1", 256, {"n_envs": "2", "n_steps": "64", "n_minibatches": "4", "n_epochs": "2",
-                          "normalize_reward": "true"}),
-])
+@pytest.mark.parametrize(
+    "env_id, steps, overrides",
+    [
+        ("CartPole-v1", 256, {"n_envs": "2", "n_steps": "64", "n_epochs": "2"}),
+        # normalized float rewards: identical only if subprocess rewards are float32 like DummyVecEnv's
+        (
+            "Pendulum-v1",
+            256,
+            {"n_envs": "2", "n_steps": "64", "n_minibatches": "4", "n_epochs": "2", "normalize_reward": "true"},
+        ),
+    ],
+)
 def test_training_subproc_equals_dummy(tmp_path, env_id, steps, overrides):
     agents = {}
     for vec_env in ("dummy", "subproc"):
-        cfg = resolve_config(env_id, "ppo", overrides={**overrides, "vec_env": vec_env},
-                             extra={"steps": steps, "seed": 1, "device": "cpu"})
+        cfg = resolve_config(
+            env_id,
+            "ppo",
+            overrides={**overrides, "vec_env": vec_env},
+            extra={"steps": steps, "seed": 1, "device": "cpu"},
+        )
         agents[vec_env] = train(cfg, tmp_path / vec_env, progress=False).agent
     d, s = agents["dummy"], agents["subproc"]
     assert d.steps == s.steps == steps
@@ -134,9 +147,12 @@ def test_training_subproc_equals_dummy(tmp_path, env_id, steps, overrides):
 
 def test_evaluate_subproc_equals_dummy(tmp_path):
     # unnormalized float64 rewards: no VecNormalize casts them, the returns are sums of env rewards
-    cfg = resolve_config("Pendulum-v1", "ppo", overrides={"n_envs": "2", "n_steps": "64", "n_minibatches": "2",
-                                                          "n_epochs": "1", "normalize_obs": "false"},
-                         extra={"steps": 128, "seed": 0, "device": "cpu"})
+    cfg = resolve_config(
+        "Pendulum-v1",
+        "ppo",
+        overrides={"n_envs": "2", "n_steps": "64", "n_minibatches": "2", "n_epochs": "1", "normalize_obs": "false"},
+        extra={"steps": 128, "seed": 0, "device": "cpu"},
+    )
     agent = train(cfg, tmp_path / "run", progress=False).agent
     dummy = agent.evaluate(episodes=5, seed=3, n_envs=3)
     sub = agent.evaluate(episodes=5, seed=3, n_envs=3, vec_env="subproc")
@@ -165,8 +181,15 @@ def test_how_a_run_is_stepped_stays_out_of_its_grid_cell_key(tmp_path):
     from acoe.experiments.spec import parse_spec
 
     def keys(extra):
-        spec = parse_spec({"name": "g", "envs": ["CartPole-v1"], "methods": [{"algo": "ppo", "set": extra}],
-                           "steps": 256, "evaluation": {"episodes": 1, "attacks": ["none"]}})
+        spec = parse_spec(
+            {
+                "name": "g",
+                "envs": ["CartPole-v1"],
+                "methods": [{"algo": "ppo", "set": extra}],
+                "steps": 256,
+                "evaluation": {"episodes": 1, "attacks": ["none"]},
+            }
+        )
         return [(c["key"], c.get("path")) for c in build_cells(spec, tmp_path)]
 
     plain = keys({})
@@ -175,8 +198,22 @@ def test_how_a_run_is_stepped_stays_out_of_its_grid_cell_key(tmp_path):
 
 
 def test_evaluate_cli_takes_vec_env(cli, tmp_path):
-    code, _, err = cli("train", "--env", "CartPole-v1", "--steps", "256", "--out", "r", "--no-progress",
-                       "--set", "n_steps=128", "--set", "n_minibatches=2", "--set", "n_epochs=1")
+    code, _, err = cli(
+        "train",
+        "--env",
+        "CartPole-v1",
+        "--steps",
+        "256",
+        "--out",
+        "r",
+        "--no-progress",
+        "--set",
+        "n_steps=128",
+        "--set",
+        "n_minibatches=2",
+        "--set",
+        "n_epochs=1",
+    )
     assert code == 0, err
     code, out, err = cli("evaluate", "r", "--episodes", "2", "--n-envs", "2", "--vec-env", "subproc")
     assert code == 0, err

@@ -19,32 +19,48 @@ from rich.text import Text
 from .core.errors import AcoeError
 from .core.threads import use_threads
 
-app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
-                  help="Adversarially robust RL: train, attack, evaluate and compare agents.")
+app = typer.Typer(
+    add_completion=False,
+    no_args_is_help=True,
+    pretty_exceptions_enable=False,
+    help="Adversarially robust RL: train, attack, evaluate and compare agents.",
+)
 console = Console() if sys.stdout.isatty() else Console(width=160)
 err_console = Console(stderr=True)
 
-DbOption = Annotated[Optional[Path], typer.Option(
-    "--db", help="results database (default: $ACOE_DB or runs/acoe.db)")]
-EpsUnitsOption = Annotated[str, typer.Option(
-    "--eps-units", help="units of ε: policy (policy-input units: normalized observations, [0, 1] pixels) | raw "
-                        "(the env's raw observation units: per-dimension radius ε / sqrt(σ_i² + 1e-8) under the run's "
-                        "frozen normalization statistics, ε/255 for Atari pixels, the same as policy for "
-                        "unnormalized envs; needs an explicit ε)")]
+DbOption = Annotated[Optional[Path], typer.Option("--db", help="results database (default: $ACOE_DB or runs/acoe.db)")]
+EpsUnitsOption = Annotated[
+    str,
+    typer.Option(
+        "--eps-units",
+        help="units of ε: policy (policy-input units: normalized observations, [0, 1] pixels) | raw "
+        "(the env's raw observation units: per-dimension radius ε / sqrt(σ_i² + 1e-8) under the run's "
+        "frozen normalization statistics, ε/255 for Atari pixels, the same as policy for "
+        "unnormalized envs; needs an explicit ε)",
+    ),
+]
 
 
 def _count(name: str):
     """A parser for an integer option that also takes scientific notation (1e6, 2.5e5; not 1.5)."""
+
     def parse(value):
         from .runs.config import parse_int
 
         return parse_int(value, name)
+
     return parse
 
 
-ThreadsOption = Annotated[Optional[int], typer.Option(
-    "--threads", parser=_count("--threads"), help="torch CPU threads (default 1: as fast as one per core for MLP policies on an idle machine, "
-                      "several times faster on a loaded one; raise it for CNNs on an idle machine)")]
+ThreadsOption = Annotated[
+    Optional[int],
+    typer.Option(
+        "--threads",
+        parser=_count("--threads"),
+        help="torch CPU threads (default 1: as fast as one per core for MLP policies on an idle machine, "
+        "several times faster on a loaded one; raise it for CNNs on an idle machine)",
+    ),
+]
 
 
 def _open_db(db: Path | None):
@@ -55,12 +71,14 @@ def _open_db(db: Path | None):
 
 def _record_run(db_path: Path | None):
     """A checkpoint hook that mirrors the run's metadata into the results database."""
+
     def hook(run) -> None:
         try:
             with _open_db(db_path) as db:
                 db.upsert_run(run.meta, run.path, run.config.to_dict())
         except Exception as exc:  # the run must not die because the database is busy
             err_console.print(f"[yellow]warning:[/] could not record run in the database: {exc}")
+
     return hook
 
 
@@ -74,8 +92,10 @@ def _print_methods() -> None:
     for p in planned.values():
         table.add_row(p.name, p.label, "", "", "[dim]planned: a grid may name it; reported as missing[/]")
     console.print(table)
-    console.print(f"{len(methods())} methods; missing (planned, not built): "
-                  f"{', '.join(planned) if planned else 'none'}", highlight=False)
+    console.print(
+        f"{len(methods())} methods; missing (planned, not built): {', '.join(planned) if planned else 'none'}",
+        highlight=False,
+    )
 
 
 @app.command("methods")
@@ -86,17 +106,43 @@ def methods_cmd() -> None:
 
 @app.command()
 def train(
-    env: Annotated[Optional[str], typer.Option(help="environment id, e.g. CartPole-v1, Hopper-v5, ALE/Pong-v5, highway-fast-v0")] = None,
-    algo: Annotated[str, typer.Option(help="method: a registered name, e.g. ppo, dqn, a3b-ppo, a3b-dqn, sa-ppo, sa-dqn (`acoe methods` lists them all)")] = "ppo",
+    env: Annotated[
+        Optional[str], typer.Option(help="environment id, e.g. CartPole-v1, Hopper-v5, ALE/Pong-v5, highway-fast-v0")
+    ] = None,
+    algo: Annotated[
+        str,
+        typer.Option(
+            help="method: a registered name, e.g. ppo, dqn, a3b-ppo, a3b-dqn, sa-ppo, sa-dqn (`acoe methods` lists them all)"
+        ),
+    ] = "ppo",
     seed: Annotated[Optional[int], typer.Option(parser=_count("--seed"), help="random seed")] = None,
-    steps: Annotated[Optional[int], typer.Option(parser=_count("--steps"), help="total environment steps, e.g. 1e6 (default: the preset's)")] = None,
+    steps: Annotated[
+        Optional[int],
+        typer.Option(parser=_count("--steps"), help="total environment steps, e.g. 1e6 (default: the preset's)"),
+    ] = None,
     out: Annotated[Optional[Path], typer.Option(help="run directory (default: runs/ENV_ALGO_sSEED_TIME_HASH)")] = None,
     config: Annotated[Optional[Path], typer.Option(help="YAML file of config keys")] = None,
-    set_: Annotated[Optional[list[str]], typer.Option("--set", help="override a config key: --set learning_rate=1e-3 (repeatable)")] = None,
+    set_: Annotated[
+        Optional[list[str]], typer.Option("--set", help="override a config key: --set learning_rate=1e-3 (repeatable)")
+    ] = None,
     device: Annotated[Optional[str], typer.Option(help="auto | cpu | cuda (auto uses a GPU where present)")] = None,
-    vec_env: Annotated[Optional[str], typer.Option(help="dummy | subproc: training envs stepped in turn in this process, or one process each (faster for slow envs such as highway); the same results either way")] = None,
-    resume: Annotated[Optional[Path], typer.Option(help="continue this killed run from its last checkpoint (from step 0 if it had none)")] = None,
-    from_: Annotated[Optional[Path], typer.Option("--from", help="wrap this finished run without training (a decision-time method: --algo carrl around a dqn run, carrl-ppo around a ppo run)")] = None,
+    vec_env: Annotated[
+        Optional[str],
+        typer.Option(
+            help="dummy | subproc: training envs stepped in turn in this process, or one process each (faster for slow envs such as highway); the same results either way"
+        ),
+    ] = None,
+    resume: Annotated[
+        Optional[Path],
+        typer.Option(help="continue this killed run from its last checkpoint (from step 0 if it had none)"),
+    ] = None,
+    from_: Annotated[
+        Optional[Path],
+        typer.Option(
+            "--from",
+            help="wrap this finished run without training (a decision-time method: --algo carrl around a dqn run, carrl-ppo around a ppo run)",
+        ),
+    ] = None,
     progress: Annotated[bool, typer.Option(help="show a progress bar")] = True,
     db: DbOption = None,
     threads: ThreadsOption = None,
@@ -117,29 +163,43 @@ def train(
         from .runs.training import wrap
 
         if any(v is not None for v in (env, seed, steps, config, resume)):
-            raise AcoeError("--from wraps a trained run with its saved config; pass only --from RUN --algo NAME "
-                            "(and optionally --set of the method's own keys, --out, --device)")
+            raise AcoeError(
+                "--from wraps a trained run with its saved config; pass only --from RUN --algo NAME "
+                "(and optionally --set of the method's own keys, --out, --device)"
+            )
         result = wrap(from_, algo, parse_set(set_), out, device=device, on_checkpoint=hook)
-        console.print(f"wrapped {result.run.wrapped_from} ({result.run.meta['steps_done']} steps) as "
-                      f"{algo} → {result.run.path}")
+        console.print(
+            f"wrapped {result.run.wrapped_from} ({result.run.meta['steps_done']} steps) as {algo} → {result.run.path}"
+        )
         return
     if resume is not None:
         if any(v is not None for v in (env, seed, steps, out, config, set_)):
-            raise AcoeError("--resume continues a run with its saved config; "
-                            "pass only --resume RUN (and optionally --device, --vec-env)")
+            raise AcoeError(
+                "--resume continues a run with its saved config; "
+                "pass only --resume RUN (and optionally --device, --vec-env)"
+            )
         result = resume_run(resume, progress=progress, device=device, vec_env=vec_env, on_checkpoint=hook)
     else:
         if env is None:
             raise AcoeError("--env is required (or --resume RUN)")
-        cfg = resolve_config(env, algo, config, parse_set(set_),
-                             extra={"seed": seed, "steps": steps, "device": device, "vec_env": vec_env})
+        cfg = resolve_config(
+            env,
+            algo,
+            config,
+            parse_set(set_),
+            extra={"seed": seed, "steps": steps, "device": device, "vec_env": vec_env},
+        )
         result = train_run(cfg, out, progress=progress, on_checkpoint=hook)
     run = result.run
     if result.marked_finished:
-        console.print(f"{run.path} already had its final checkpoint ({run.meta['steps_done']} steps); marked it finished")
+        console.print(
+            f"{run.path} already had its final checkpoint ({run.meta['steps_done']} steps); marked it finished"
+        )
         return
-    console.print(f"trained {run.config.algo} on {run.config.env} for {run.meta['steps_done']} steps "
-                  f"in {result.wall_time:.1f}s → {run.path}")
+    console.print(
+        f"trained {run.config.algo} on {run.config.env} for {run.meta['steps_done']} steps "
+        f"in {result.wall_time:.1f}s → {run.path}"
+    )
 
 
 def _parse_eps(text: str | None) -> list[float] | None:
@@ -155,8 +215,7 @@ def _parse_eps(text: str | None) -> list[float] | None:
     return values or None
 
 
-def _check_suite(agent, specs: list[str], eps: list[float] | None, eps_preset: str, eps_units: str,
-                 seed: int) -> None:
+def _check_suite(agent, specs: list[str], eps: list[float] | None, eps_preset: str, eps_units: str, seed: int) -> None:
     """Build every attack of the suite once and check it fits the victim, before any episode."""
     from .attacks.base import make_attack, parse_spec
     from .evaluation.suite import default_eps, plan
@@ -190,24 +249,45 @@ def _check_playing(db: Path | None, device: str, vec_env: str, episodes: int, n_
 def evaluate(
     run: Annotated[Path, typer.Argument(help="run directory")],
     episodes: Annotated[int, typer.Option(parser=_count("--episodes"), help="test episodes per (attack, ε)")] = 50,
-    seed: Annotated[int, typer.Option(parser=_count("--seed"), help="seed of the evaluation episodes (and of the attacks)")] = 0,
-    attack: Annotated[Optional[list[str]], typer.Option(
-        help="attack spec NAME[:key=value,...] (repeatable): none, random, fgsm, pgd, pgd-action, mad, "
-             "worst[:members=a+b], or all")] = None,
-    eps: Annotated[Optional[str], typer.Option(
-        help="comma-separated ε in --eps-units (default: the env's preset per attack, policy units)")] = None,
+    seed: Annotated[
+        int, typer.Option(parser=_count("--seed"), help="seed of the evaluation episodes (and of the attacks)")
+    ] = 0,
+    attack: Annotated[
+        Optional[list[str]],
+        typer.Option(
+            help="attack spec NAME[:key=value,...] (repeatable): none, random, fgsm, pgd, pgd-action, mad, "
+            "worst[:members=a+b], or all"
+        ),
+    ] = None,
+    eps: Annotated[
+        Optional[str],
+        typer.Option(help="comma-separated ε in --eps-units (default: the env's preset per attack, policy units)"),
+    ] = None,
     eps_units: EpsUnitsOption = "policy",
     eps_preset: Annotated[str, typer.Option(help="paper | peers (MuJoCo per-env ε)")] = "paper",
     n_envs: Annotated[int, typer.Option(parser=_count("--n-envs"), help="parallel evaluation envs")] = 1,
-    vec_env: Annotated[str, typer.Option(help="dummy | subproc: evaluation envs stepped in turn in this process, or one process each; the same episodes either way")] = "dummy",
-    stochastic: Annotated[bool, typer.Option(help="sample actions instead of the deterministic action (clean only)")] = False,
+    vec_env: Annotated[
+        str,
+        typer.Option(
+            help="dummy | subproc: evaluation envs stepped in turn in this process, or one process each; the same episodes either way"
+        ),
+    ] = "dummy",
+    stochastic: Annotated[
+        bool, typer.Option(help="sample actions instead of the deterministic action (clean only)")
+    ] = False,
     device: Annotated[str, typer.Option(help="auto | cpu | cuda")] = "auto",
     show_episodes: Annotated[bool, typer.Option(help="print every episode")] = False,
-    rounds: Annotated[Optional[int], typer.Option(
-        parser=_count("--rounds"), help="a policy set's test-time adaptation (Protected): T rounds of EXP3, one episode each, against "
-             "each attack, then --episodes from the final weights (1: no adaptation)")] = None,
-    progress: Annotated[bool, typer.Option(
-        help="show the suite's episodes done of total: live on a terminal, else a line every 30 s")] = True,
+    rounds: Annotated[
+        Optional[int],
+        typer.Option(
+            parser=_count("--rounds"),
+            help="a policy set's test-time adaptation (Protected): T rounds of EXP3, one episode each, against "
+            "each attack, then --episodes from the final weights (1: no adaptation)",
+        ),
+    ] = None,
+    progress: Annotated[
+        bool, typer.Option(help="show the suite's episodes done of total: live on a terminal, else a line every 30 s")
+    ] = True,
     db: DbOption = None,
     threads: ThreadsOption = None,
 ) -> None:
@@ -234,22 +314,64 @@ def evaluate(
         from .evaluation.suite import adapted_suite
 
         policy_set(agent)  # a run without a set is refused before any episode
-        entries = adapted_suite(agent, specs, eps_values, episodes, rounds, seed=seed, n_envs=n_envs,
-                                eps_preset=eps_preset, eps_units=eps_units, progress=progress)
+        entries = adapted_suite(
+            agent,
+            specs,
+            eps_values,
+            episodes,
+            rounds,
+            seed=seed,
+            n_envs=n_envs,
+            eps_preset=eps_preset,
+            eps_units=eps_units,
+            progress=progress,
+        )
     elif stochastic:
         from .evaluation.suite import SuiteEntry
 
-        entries = [SuiteEntry("none", {}, 0.0, agent.evaluate(episodes, seed, n_envs, deterministic=False,
-                                                               progress=progress and sys.stderr.isatty(),
-                                                               vec_env=vec_env))]
+        entries = [
+            SuiteEntry(
+                "none",
+                {},
+                0.0,
+                agent.evaluate(
+                    episodes,
+                    seed,
+                    n_envs,
+                    deterministic=False,
+                    progress=progress and sys.stderr.isatty(),
+                    vec_env=vec_env,
+                ),
+            )
+        ]
     else:
-        entries = run_suite(agent, specs, eps_values, episodes, seed=seed, n_envs=n_envs,
-                            eps_preset=eps_preset, progress=progress, eps_units=eps_units, vec_env=vec_env)
+        entries = run_suite(
+            agent,
+            specs,
+            eps_values,
+            episodes,
+            seed=seed,
+            n_envs=n_envs,
+            eps_preset=eps_preset,
+            progress=progress,
+            eps_units=eps_units,
+            vec_env=vec_env,
+        )
     with _open_db(db) as store:
         store.upsert_run(agent.run.meta, agent.run.path, agent.config.to_dict())
-        ids = [store.add_evaluation(agent.run.uid, e.result.episodes, seed=seed, deterministic=not stochastic,
-                                    attack=e.attack, attack_params=e.params, eps=e.eps,
-                                    eps_units=e.eps_units) for e in entries]
+        ids = [
+            store.add_evaluation(
+                agent.run.uid,
+                e.result.episodes,
+                seed=seed,
+                deterministic=not stochastic,
+                attack=e.attack,
+                attack_params=e.params,
+                eps=e.eps,
+                eps_units=e.eps_units,
+            )
+            for e in entries
+        ]
         where = store.path
     if show_episodes:
         table = Table("attack", "ε", "episode", "return", "length")
@@ -258,20 +380,35 @@ def evaluate(
                 table.add_row(e.attack, f"{e.eps:g}", str(i), f"{ep.ret:.2f}", str(ep.length))
         console.print(table)
     clean = next((e.result.mean for e in entries if e.attack == "none"), None)
-    table = Table(title=f"{agent.config.env} {agent.config.algo} ({agent.steps} steps), {episodes} episodes, "
-                        f"{'stochastic' if stochastic else 'deterministic'}, seed {seed}")
+    table = Table(
+        title=f"{agent.config.env} {agent.config.algo} ({agent.steps} steps), {episodes} episodes, "
+        f"{'stochastic' if stochastic else 'deterministic'}, seed {seed}"
+    )
     for col in ("attack", "ε", "return", "of clean", "length", "action changed", "mean ‖δ‖∞", "eval id"):
         table.add_column(col)
     for e, eid in zip(entries, ids):
         ex = e.result.episodes[0].extras
-        changed = (f"{sum(ep.extras['action_changed'] for ep in e.result.episodes) / len(e.result.episodes):.2f}"
-                   if "action_changed" in ex else "-")
-        pert = (f"{sum(ep.extras['perturbation_linf'] for ep in e.result.episodes) / len(e.result.episodes):.3f}"
-                if "perturbation_linf" in ex else "-")
+        changed = (
+            f"{sum(ep.extras['action_changed'] for ep in e.result.episodes) / len(e.result.episodes):.2f}"
+            if "action_changed" in ex
+            else "-"
+        )
+        pert = (
+            f"{sum(ep.extras['perturbation_linf'] for ep in e.result.episodes) / len(e.result.episodes):.3f}"
+            if "perturbation_linf" in ex
+            else "-"
+        )
         ratio = f"{100 * e.result.mean / clean:.0f}%" if clean not in (None, 0.0) and e.attack != "none" else "-"
-        table.add_row(e.attack, f"{e.eps:g}" + (" (raw)" if e.eps_units == "raw" else ""),
-                      f"{e.result.mean:.2f} ± {e.result.std:.2f}", ratio,
-                      f"{e.result.lengths.mean():.1f}", changed, pert, str(eid))
+        table.add_row(
+            e.attack,
+            f"{e.eps:g}" + (" (raw)" if e.eps_units == "raw" else ""),
+            f"{e.result.mean:.2f} ± {e.result.std:.2f}",
+            ratio,
+            f"{e.result.lengths.mean():.1f}",
+            changed,
+            pert,
+            str(eid),
+        )
     console.print(table)
     if rounds is not None:
         from .evaluation.adaptation import write_rounds
@@ -279,9 +416,12 @@ def evaluate(
         for e in (e for e in entries if "adaptation" in e.params):
             a = e.params["adaptation"]
             path = write_rounds(agent.run, e.attack, e.eps, seed, e.params)
-            console.print(f"{e.attack}: {a['rounds']} round(s) over {a['members']} policies; scored from weights "
-                          f"{', '.join(f'{p:.3f}' for p in a['final_probs'])}; per round: {path}",
-                          markup=False, highlight=False)
+            console.print(
+                f"{e.attack}: {a['rounds']} round(s) over {a['members']} policies; scored from weights "
+                f"{', '.join(f'{p:.3f}' for p in a['final_probs'])}; per round: {path}",
+                markup=False,
+                highlight=False,
+            )
     console.print(f"stored {len(ids)} evaluation(s) in {where}")
 
 
@@ -289,11 +429,19 @@ def evaluate(
 def certify(
     run: Annotated[Path, typer.Argument(help="run directory")],
     eps: Annotated[str, typer.Option(help="comma-separated ε in --eps-units, e.g. 0.01 or 0.01,0.05")],
-    episodes: Annotated[int, typer.Option(parser=_count("--episodes"), help="clean evaluation episodes whose states are certified (those acoe evaluate plays)")] = 50,
+    episodes: Annotated[
+        int,
+        typer.Option(
+            parser=_count("--episodes"),
+            help="clean evaluation episodes whose states are certified (those acoe evaluate plays)",
+        ),
+    ] = 50,
     seed: Annotated[int, typer.Option(parser=_count("--seed"), help="seed of the evaluation episodes")] = 0,
     bound: Annotated[str, typer.Option(help="bound method: ibp | crown-ibp")] = "ibp",
     eps_units: EpsUnitsOption = "policy",
-    n_envs: Annotated[int, typer.Option(parser=_count("--n-envs"), help="parallel evaluation envs (the same states either way)")] = 1,
+    n_envs: Annotated[
+        int, typer.Option(parser=_count("--n-envs"), help="parallel evaluation envs (the same states either way)")
+    ] = 1,
     device: Annotated[str, typer.Option(help="auto | cpu | cuda")] = "auto",
     progress: Annotated[bool, typer.Option(help="show a progress bar of the episodes")] = True,
     db: DbOption = None,
@@ -320,24 +468,44 @@ def certify(
     check_method(bound)
     agent = load(run, device=device)
     certifier_for(agent, bound)  # an unsupported policy is refused before any episode
-    results = certify_run(agent, values, episodes, seed=seed, method=bound, eps_units=eps_units, n_envs=n_envs,
-                          progress=progress and sys.stderr.isatty())
+    results = certify_run(
+        agent,
+        values,
+        episodes,
+        seed=seed,
+        method=bound,
+        eps_units=eps_units,
+        n_envs=n_envs,
+        progress=progress and sys.stderr.isatty(),
+    )
     with _open_db(db) as store:
         ids = record(store, agent, results)
         where = store.path
     discrete = results[0].kind == "discrete"
-    console.print(f"{agent.config.env} {agent.config.algo} ({agent.steps} steps): certified over the states of "
-                  f"{episodes} clean episodes, seed {seed}" + (" (δ-DQN: Q − λ·δ)" if results[0].extras.get("rule")
-                                                              == "q-lambda-delta" else ""), highlight=False)
+    console.print(
+        f"{agent.config.env} {agent.config.algo} ({agent.steps} steps): certified over the states of "
+        f"{episodes} clean episodes, seed {seed}"
+        + (" (δ-DQN: Q − λ·δ)" if results[0].extras.get("rule") == "q-lambda-delta" else ""),
+        highlight=False,
+    )
     table = Table()
     cols = ["ε", "states"] + (["ACR"] if discrete else ["width mean", "width max", "KL bound mean", "KL bound max"])
     for col in cols + ["bound", "seconds", "id"]:
         table.add_column(col, justify="right")
     for r, rid in zip(results, ids):
-        stats = [f"{r.acr:.3f}"] if discrete else [f"{r.width_mean:.4g}", f"{r.width_max:.4g}", f"{r.kl_mean:.4g}",
-                                                    f"{r.kl_max:.4g}"]
-        table.add_row(f"{r.eps:g}" + (" (raw)" if r.eps_units == "raw" else ""), str(r.states), *stats, r.bound,
-                      f"{r.wall_time:.1f}", str(rid))
+        stats = (
+            [f"{r.acr:.3f}"]
+            if discrete
+            else [f"{r.width_mean:.4g}", f"{r.width_max:.4g}", f"{r.kl_mean:.4g}", f"{r.kl_max:.4g}"]
+        )
+        table.add_row(
+            f"{r.eps:g}" + (" (raw)" if r.eps_units == "raw" else ""),
+            str(r.states),
+            *stats,
+            r.bound,
+            f"{r.wall_time:.1f}",
+            str(rid),
+        )
     console.print(table)
     console.print(f"stored {len(ids)} certification(s) in {where}")
 
@@ -347,12 +515,21 @@ def curve(
     run: Annotated[list[Path], typer.Argument(help="run directories (for a budget: one method's seeds on one env)")],
     episodes: Annotated[int, typer.Option(parser=_count("--episodes"), help="clean test episodes per checkpoint")] = 50,
     seed: Annotated[int, typer.Option(parser=_count("--seed"), help="seed of the evaluation episodes")] = 0,
-    n_envs: Annotated[int, typer.Option(parser=_count("--n-envs"), help="parallel evaluation envs (the same episode seeds; "
-                                                                            "the policy's batch size can change the last bits)")] = 1,
+    n_envs: Annotated[
+        int,
+        typer.Option(
+            parser=_count("--n-envs"),
+            help="parallel evaluation envs (the same episode seeds; the policy's batch size can change the last bits)",
+        ),
+    ] = 1,
     vec_env: Annotated[str, typer.Option(help="dummy | subproc (the same episodes either way)")] = "dummy",
-    target: Annotated[Optional[float], typer.Option(
-        help="a clean return to reach (e.g. the paper's): names the first checkpoint step at which the mean over "
-             "the runs reaches --fraction of it")] = None,
+    target: Annotated[
+        Optional[float],
+        typer.Option(
+            help="a clean return to reach (e.g. the paper's): names the first checkpoint step at which the mean over "
+            "the runs reaches --fraction of it"
+        ),
+    ] = None,
     fraction: Annotated[float, typer.Option(help="share of --target that counts as reached")] = 0.95,
     device: Annotated[str, typer.Option(help="auto | cpu | cuda")] = "auto",
     progress: Annotated[bool, typer.Option(help="show each checkpoint's episodes")] = True,
@@ -381,12 +558,24 @@ def curve(
     curves: dict[str, dict[int, float]] = {}
     with _open_db(db) as store:
         for r in opened:
-            def show(point, before, name=r.path.name):
-                console.print(f"{name} step {point.step:,}: {point.mean:.2f} ± {point.std:.2f}"
-                              + (" (stored)" if before else ""), highlight=False)
 
-            points = evaluate_checkpoints(r.path, episodes, seed, n_envs, db=store, device=device, vec_env=vec_env,
-                                          progress=progress and sys.stderr.isatty(), on_point=show)
+            def show(point, before, name=r.path.name):
+                console.print(
+                    f"{name} step {point.step:,}: {point.mean:.2f} ± {point.std:.2f}" + (" (stored)" if before else ""),
+                    highlight=False,
+                )
+
+            points = evaluate_checkpoints(
+                r.path,
+                episodes,
+                seed,
+                n_envs,
+                db=store,
+                device=device,
+                vec_env=vec_env,
+                progress=progress and sys.stderr.isatty(),
+                on_point=show,
+            )
             curves[r.path.name] = {p.step: p.mean for p in points}
         where = store.path
     steps = sorted(set().union(*(set(c) for c in curves.values())))
@@ -406,10 +595,14 @@ def curve(
     if target is not None:
         found = budget({i: c for i, c in enumerate(curves.values())}, target, fraction)
         runs_text = f"the mean over {len(curves)} runs" if len(curves) > 1 else "the run (one seed)"
-        console.print(f"budget: {runs_text} first reaches {fraction:.0%} of {target:g} ({fraction * target:.2f}) at step "
-                      f"{found:,}" if found is not None else
-                      f"budget: {runs_text} never reaches {fraction:.0%} of {target:g} ({fraction * target:.2f}) "
-                      f"in {steps[-1]:,} steps", highlight=False)
+        console.print(
+            f"budget: {runs_text} first reaches {fraction:.0%} of {target:g} ({fraction * target:.2f}) at step "
+            f"{found:,}"
+            if found is not None
+            else f"budget: {runs_text} never reaches {fraction:.0%} of {target:g} ({fraction * target:.2f}) "
+            f"in {steps[-1]:,} steps",
+            highlight=False,
+        )
     console.print(f"stored the curve points in {where}", highlight=False)
 
 
@@ -421,15 +614,28 @@ app.add_typer(attack_app, name="attack")
 def attack_train(
     victim: Annotated[Path, typer.Option(help="run directory of the victim")],
     kind: Annotated[str, typer.Option(help="optimal (SA-RL) | paad (PA-AD) | rs (Robust-Sarsa)")],
-    steps: Annotated[int, typer.Option(parser=_count("--steps"), help="victim environment steps to train on")] = 100_000,
-    eps: Annotated[Optional[float], typer.Option(help="ε in --eps-units (default: the env's PGD preset, policy units)")] = None,
+    steps: Annotated[
+        int, typer.Option(parser=_count("--steps"), help="victim environment steps to train on")
+    ] = 100_000,
+    eps: Annotated[
+        Optional[float], typer.Option(help="ε in --eps-units (default: the env's PGD preset, policy units)")
+    ] = None,
     eps_units: EpsUnitsOption = "policy",
     seed: Annotated[int, typer.Option(parser=_count("--seed"), help="random seed")] = 0,
-    out: Annotated[Optional[Path], typer.Option(help="adversary directory (default: runs/adversaries/RUN-KIND-epsE-sS)")] = None,
+    out: Annotated[
+        Optional[Path], typer.Option(help="adversary directory (default: runs/adversaries/RUN-KIND-epsE-sS)")
+    ] = None,
     progress: Annotated[bool, typer.Option(help="show a progress bar")] = True,
-    set_: Annotated[Optional[list[str]], typer.Option("--set", help=(
-        "the adversary's PPO (optimal, paad): lr, lr_schedule, n_steps, batch_size, n_epochs, clip_range, "
-        "ent_coef, gamma, gae_lambda, normalize_reward; e.g. --set lr=1e-3 (repeatable)"))] = None,
+    set_: Annotated[
+        Optional[list[str]],
+        typer.Option(
+            "--set",
+            help=(
+                "the adversary's PPO (optimal, paad): lr, lr_schedule, n_steps, batch_size, n_epochs, clip_range, "
+                "ent_coef, gamma, gae_lambda, normalize_reward; e.g. --set lr=1e-3 (repeatable)"
+            ),
+        ),
+    ] = None,
     threads: ThreadsOption = None,
 ) -> None:
     """Train a learned adversary tied to its victim; saves 5 levels of attacker optimality."""
@@ -456,25 +662,37 @@ def attack_train(
     agent = load(victim, device="cpu")
     e = eps if eps is not None else default_eps("pgd", agent.env_id)
     raw = "-raw" if eps_units == "raw" else ""
-    target = out if out is not None else Path("runs") / "adversaries" / f"{agent.run.path.name}-{kind}-eps{e:g}{raw}-s{seed}"
-    path = train_adversary(agent, kind, steps, target, e, seed=seed, progress=progress, units=eps_units,
-                           training=training)
-    console.print(f"trained {kind} adversary (ε {e:g} {eps_units} units, {steps} steps) against {agent.run.path} → {path}\n"
-                  f"use it with: acoe evaluate {agent.run.path} --attack {kind}:path={path} --eps {e:g}"
-                  + (" --eps-units raw" if eps_units == "raw" else ""))
+    target = (
+        out if out is not None else Path("runs") / "adversaries" / f"{agent.run.path.name}-{kind}-eps{e:g}{raw}-s{seed}"
+    )
+    path = train_adversary(
+        agent, kind, steps, target, e, seed=seed, progress=progress, units=eps_units, training=training
+    )
+    console.print(
+        f"trained {kind} adversary (ε {e:g} {eps_units} units, {steps} steps) against {agent.run.path} → {path}\n"
+        f"use it with: acoe evaluate {agent.run.path} --attack {kind}:path={path} --eps {e:g}"
+        + (" --eps-units raw" if eps_units == "raw" else "")
+    )
 
 
 @app.command("import")
 def import_(
     env: Annotated[str, typer.Option(help="environment the policy acts in, e.g. CartPole-v1, Hopper-v5")],
-    model: Annotated[Optional[Path], typer.Option(
-        help="stable-baselines3 model .zip, or an RL Zoo run folder (logs/ALGO/ENV_N/)")] = None,
-    vecnormalize: Annotated[Optional[Path], typer.Option(
-        help="its VecNormalize statistics (vecnormalize.pkl); without: raw observations")] = None,
-    algo: Annotated[Optional[str], typer.Option(
-        help="ppo, a2c, dqn, sac, td3, ddpg, trpo, ppo_lstm (default: read from the zip)")] = None,
-    zoo: Annotated[Optional[Path], typer.Option(help="an RL Zoo run folder (finds the zip and vecnormalize.pkl)")] = None,
-    out: Annotated[Optional[Path], typer.Option(help="new run directory (default: runs/ENV_sb3-ALGO_imported_TIME)")] = None,
+    model: Annotated[
+        Optional[Path], typer.Option(help="stable-baselines3 model .zip, or an RL Zoo run folder (logs/ALGO/ENV_N/)")
+    ] = None,
+    vecnormalize: Annotated[
+        Optional[Path], typer.Option(help="its VecNormalize statistics (vecnormalize.pkl); without: raw observations")
+    ] = None,
+    algo: Annotated[
+        Optional[str], typer.Option(help="ppo, a2c, dqn, sac, td3, ddpg, trpo, ppo_lstm (default: read from the zip)")
+    ] = None,
+    zoo: Annotated[
+        Optional[Path], typer.Option(help="an RL Zoo run folder (finds the zip and vecnormalize.pkl)")
+    ] = None,
+    out: Annotated[
+        Optional[Path], typer.Option(help="new run directory (default: runs/ENV_sb3-ALGO_imported_TIME)")
+    ] = None,
     threads: ThreadsOption = None,
 ) -> None:
     """Make a run directory from your own SB3 policy, for evaluate, attack train and render."""
@@ -483,18 +701,24 @@ def import_(
 
     done = import_policy(env, model=model, vecnormalize=vecnormalize, algo=algo, out=out, zoo=zoo)
     src = done.source
-    norm = (f"observations normalized with the frozen statistics of {src.vecnormalize}" if done.normalized
-            else "raw observations (no normalization)")
-    console.print(f"imported {done.algo} on {done.run.config.env} ({done.steps} steps) from {src.model}; "
-                  f"{norm} → {done.run.path}\nevaluate it with: acoe evaluate {done.run.path} --attack none "
-                  "--attack pgd", markup=False, highlight=False)
+    norm = (
+        f"observations normalized with the frozen statistics of {src.vecnormalize}"
+        if done.normalized
+        else "raw observations (no normalization)"
+    )
+    console.print(
+        f"imported {done.algo} on {done.run.config.env} ({done.steps} steps) from {src.model}; "
+        f"{norm} → {done.run.path}\nevaluate it with: acoe evaluate {done.run.path} --attack none "
+        "--attack pgd",
+        markup=False,
+        highlight=False,
+    )
 
 
 def _certification_text(c) -> str:
     """One certification row as `acoe runs` shows it: ``BOUND ε: ACR a`` (discrete actions) or
     ``BOUND ε: width w, KL k`` (means over the states), then its episodes."""
-    stats = (f"ACR {c['acr']:.3f}" if c["kind"] == "discrete"
-             else f"width {c['width_mean']:.3g}, KL {c['kl_mean']:.3g}")
+    stats = f"ACR {c['acr']:.3f}" if c["kind"] == "discrete" else f"width {c['width_mean']:.3g}, KL {c['kl_mean']:.3g}"
     return f"{c['bound']} {c['eps']:g}{' (raw)' if c['eps_units'] == 'raw' else ''}: {stats} ({c['episodes']})"
 
 
@@ -516,26 +740,46 @@ def runs(db: DbOption = None) -> None:
     for c in certs:
         certs_of.setdefault(c["run_uid"], []).append(c)
     table = Table(title=f"runs in {where}")
-    for col in ("run", "env", "algo", "seed", "steps", "status", "evaluations (attack ε: mean ± std, episodes)",
-                "certifications (bound ε: ACR or mean width, KL bound, episodes)"):
+    for col in (
+        "run",
+        "env",
+        "algo",
+        "seed",
+        "steps",
+        "status",
+        "evaluations (attack ε: mean ± std, episodes)",
+        "certifications (bound ε: ACR or mean width, KL bound, episodes)",
+    ):
         table.add_column(col)
     for r in rows:
-        ev = "; ".join(f"{e['attack']} {e['eps']:g}{' (raw)' if e['eps_units'] == 'raw' else ''}: {e['mean_return']:.1f} ± {e['std_return']:.1f} ({e['episodes']})"
-                       for e in by_run.get(r["uid"], [])) or "-"
+        ev = (
+            "; ".join(
+                f"{e['attack']} {e['eps']:g}{' (raw)' if e['eps_units'] == 'raw' else ''}: {e['mean_return']:.1f} ± {e['std_return']:.1f} ({e['episodes']})"
+                for e in by_run.get(r["uid"], [])
+            )
+            or "-"
+        )
         cert = "; ".join(_certification_text(c) for c in certs_of.get(r["uid"], [])) or "-"
-        table.add_row(r["name"], r["env"], r["algo"], str(r["seed"]),
-                      f"{r['steps_done']}/{r['steps']}", r["status"], ev, cert)
+        table.add_row(
+            r["name"], r["env"], r["algo"], str(r["seed"]), f"{r['steps_done']}/{r['steps']}", r["status"], ev, cert
+        )
     console.print(table)
 
 
 @app.command()
 def render(
     run: Annotated[Path, typer.Argument(help="run directory")],
-    out: Annotated[Optional[Path], typer.Option(help="video file, .gif or .mp4 (default: RUN/videos/ATTACK-epsE-sS.gif)")] = None,
+    out: Annotated[
+        Optional[Path], typer.Option(help="video file, .gif or .mp4 (default: RUN/videos/ATTACK-epsE-sS.gif)")
+    ] = None,
     attack: Annotated[str, typer.Option(help="attack spec NAME[:key=value,...] or none")] = "none",
-    eps: Annotated[Optional[float], typer.Option(help="ε in --eps-units (default: the env's preset for the attack, policy units)")] = None,
+    eps: Annotated[
+        Optional[float], typer.Option(help="ε in --eps-units (default: the env's preset for the attack, policy units)")
+    ] = None,
     eps_units: EpsUnitsOption = "policy",
-    seed: Annotated[int, typer.Option(parser=_count("--seed"), help="evaluation seed: renders that seed's first evaluation episode")] = 0,
+    seed: Annotated[
+        int, typer.Option(parser=_count("--seed"), help="evaluation seed: renders that seed's first evaluation episode")
+    ] = 0,
     max_steps: Annotated[int, typer.Option(parser=_count("--max-steps"), help="stop after this many steps")] = 1000,
     fps: Annotated[int, typer.Option(parser=_count("--fps"), help="frames per second of the video")] = 30,
     every: Annotated[int, typer.Option(parser=_count("--every"), help="keep every N-th frame")] = 1,
@@ -564,8 +808,10 @@ def render(
     raw = "-raw" if eps_units == "raw" and attacker is not None else ""
     path = out or Path(run) / "videos" / f"{name}-eps{e:g}{raw}-s{seed}.gif"
     result = render_episode(agent, path, attack=attacker, seed=seed, max_steps=max_steps, fps=fps, every=every)
-    console.print(f"{result.path}: {result.frames} frames, {result.length} steps, return {result.episode_return:.2f}"
-                  + (f" under {name} ε {e:g}" + (" (raw units)" if raw else "") if attacker is not None else ""))
+    console.print(
+        f"{result.path}: {result.frames} frames, {result.length} steps, return {result.episode_return:.2f}"
+        + (f" under {name} ε {e:g}" + (" (raw units)" if raw else "") if attacker is not None else "")
+    )
 
 
 def _print_table(res) -> None:
@@ -573,10 +819,16 @@ def _print_table(res) -> None:
 
     cols, rows = results_table(res)
     n = len(res.spec.seeds)
-    table = Table(title=f"{res.spec.name}: " + (f"mean ± std over {n} seeds of {res.spec.episodes}-episode means"
-                                                if n > 1 else f"one seed, mean of {res.spec.episodes} episodes")
-                  + (" (bold: best per column;" if console.is_terminal else " (best per column: bold in results.md;")
-                  + " k/n: seeds with results so far)")
+    table = Table(
+        title=f"{res.spec.name}: "
+        + (
+            f"mean ± std over {n} seeds of {res.spec.episodes}-episode means"
+            if n > 1
+            else f"one seed, mean of {res.spec.episodes} episodes"
+        )
+        + (" (bold: best per column;" if console.is_terminal else " (best per column: bold in results.md;")
+        + " k/n: seeds with results so far)"
+    )
     table.add_column("method")
     for c in cols:
         table.add_column(f"{c.env}\n{c.label}", justify="right")
@@ -592,23 +844,45 @@ def _print_table(res) -> None:
 @app.command()
 def bench(
     grid: Annotated[Optional[str], typer.Argument(help="preset name (see --list) or a grid spec YAML file")] = None,
-    list_: Annotated[bool, typer.Option("--list", help="name the presets (what each mirrors in the paper) and the methods")] = False,
+    list_: Annotated[
+        bool, typer.Option("--list", help="name the presets (what each mirrors in the paper) and the methods")
+    ] = False,
     workers: Annotated[int, typer.Option(parser=_count("--workers"), help="local worker processes")] = 1,
-    threads: Annotated[Optional[int], typer.Option(
-        help="torch CPU threads per worker (default 1: see acoe train --help)")] = None,
+    threads: Annotated[
+        Optional[int], typer.Option(help="torch CPU threads per worker (default 1: see acoe train --help)")
+    ] = None,
     ray: Annotated[bool, typer.Option("--ray", help="run the cells on a local Ray")] = False,
     ray_address: Annotated[Optional[str], typer.Option(help="run the cells on the Ray cluster at this address")] = None,
-    seeds: Annotated[Optional[int], typer.Option(parser=_count("--seeds"), help="training seeds 0..N-1 (default: the spec's)")] = None,
-    steps: Annotated[Optional[int], typer.Option(parser=_count("--steps"), help="training steps of every run, e.g. 1e6 (default: the spec's)")] = None,
-    episodes: Annotated[Optional[int], typer.Option(parser=_count("--episodes"), help="evaluation episodes (default: the spec's)")] = None,
-    method: Annotated[Optional[list[str]], typer.Option(
-        help="run only this method of the grid (repeatable); the report still covers the whole grid")] = None,
-    seed: Annotated[Optional[list[int]], typer.Option(parser=_count("--seed"), help="run only this training seed (repeatable)")] = None,
+    seeds: Annotated[
+        Optional[int], typer.Option(parser=_count("--seeds"), help="training seeds 0..N-1 (default: the spec's)")
+    ] = None,
+    steps: Annotated[
+        Optional[int],
+        typer.Option(parser=_count("--steps"), help="training steps of every run, e.g. 1e6 (default: the spec's)"),
+    ] = None,
+    episodes: Annotated[
+        Optional[int], typer.Option(parser=_count("--episodes"), help="evaluation episodes (default: the spec's)")
+    ] = None,
+    method: Annotated[
+        Optional[list[str]],
+        typer.Option(help="run only this method of the grid (repeatable); the report still covers the whole grid"),
+    ] = None,
+    seed: Annotated[
+        Optional[list[int]], typer.Option(parser=_count("--seed"), help="run only this training seed (repeatable)")
+    ] = None,
     out: Annotated[Path, typer.Option(help="where the grid's run directories go")] = Path("runs/bench"),
-    report_dir: Annotated[Optional[Path], typer.Option("--report", help="report directory (default: OUT/GRID/report)")] = None,
-    progress: Annotated[bool, typer.Option(
-        help="show each running cell's progress and the grid's ETA: live on a terminal, else a line every 30 s")] = True,
-    dry_run: Annotated[bool, typer.Option("--dry-run", help="list the grid's cells and their status; run nothing")] = False,
+    report_dir: Annotated[
+        Optional[Path], typer.Option("--report", help="report directory (default: OUT/GRID/report)")
+    ] = None,
+    progress: Annotated[
+        bool,
+        typer.Option(
+            help="show each running cell's progress and the grid's ETA: live on a terminal, else a line every 30 s"
+        ),
+    ] = True,
+    dry_run: Annotated[
+        bool, typer.Option("--dry-run", help="list the grid's cells and their status; run nothing")
+    ] = False,
     db: DbOption = None,
 ) -> None:
     """Run a benchmark grid (resumable: done cells are skipped), then print its table and write its report."""
@@ -641,15 +915,27 @@ def bench(
                 status = {k: r["status"] for k, r in registered(store, cells).items()}
         for c in cells:
             console.print(f"{status.get(c['key'], 'new'):8s} {describe(c)}", markup=False, highlight=False)
-        steps_total = sum(steps_to_go(c) for c in cells
-                          if c["kind"] in ("train", "adversary") and status.get(c["key"]) != "done")
-        console.print(f"{len(cells)} cells, {sum(status.get(c['key']) == 'done' for c in cells)} done; "
-                      f"{steps_total:,} training steps to go")
+        steps_total = sum(
+            steps_to_go(c) for c in cells if c["kind"] in ("train", "adversary") and status.get(c["key"]) != "done"
+        )
+        console.print(
+            f"{len(cells)} cells, {sum(status.get(c['key']) == 'done' for c in cells)} done; "
+            f"{steps_total:,} training steps to go"
+        )
         return
     try:
-        outcome = run_grid(spec, db_path, out_root=out, workers=workers, ray=ray, ray_address=ray_address, threads=threads,
-                           progress=progress,
-                           log=lambda line: err_console.print(line, markup=False, highlight=False, soft_wrap=True), only=only)
+        outcome = run_grid(
+            spec,
+            db_path,
+            out_root=out,
+            workers=workers,
+            ray=ray,
+            ray_address=ray_address,
+            threads=threads,
+            progress=progress,
+            log=lambda line: err_console.print(line, markup=False, highlight=False, soft_wrap=True),
+            only=only,
+        )
     except KeyboardInterrupt:
         err_console.print("interrupted; finished cells are kept — rerun the same command to resume", highlight=False)
         sys.exit(130)
@@ -667,17 +953,29 @@ def bench(
 @app.command()
 def report(
     preset: Annotated[str, typer.Option(help="preset name or grid spec file whose results to report")] = "quick",
-    format_: Annotated[str, typer.Option("--format", help="comma-separated table formats: md, tex, csv")] = "md,tex,csv",
-    out: Annotated[Path, typer.Option(help="the grid's run directory root (as given to acoe bench --out)")] = Path("runs/bench"),
-    report_dir: Annotated[Optional[Path], typer.Option("--report", help="report directory (default: OUT/GRID/report)")] = None,
+    format_: Annotated[
+        str, typer.Option("--format", help="comma-separated table formats: md, tex, csv")
+    ] = "md,tex,csv",
+    out: Annotated[Path, typer.Option(help="the grid's run directory root (as given to acoe bench --out)")] = Path(
+        "runs/bench"
+    ),
+    report_dir: Annotated[
+        Optional[Path], typer.Option("--report", help="report directory (default: OUT/GRID/report)")
+    ] = None,
     seeds: Annotated[Optional[int], typer.Option(parser=_count("--seeds"), help="as given to acoe bench")] = None,
     steps: Annotated[Optional[int], typer.Option(parser=_count("--steps"), help="as given to acoe bench")] = None,
     episodes: Annotated[Optional[int], typer.Option(parser=_count("--episodes"), help="as given to acoe bench")] = None,
-    baseline: Annotated[Optional[str], typer.Option(
-        help="method the robust statistics' P(improvement) compares against (default: the grid's first)")] = None,
-    export: Annotated[Optional[str], typer.Option(
-        help="also export the data: rliable (runs × tasks score matrix per method and column: "
-             "rliable.npz and tidy rliable.csv in the report directory)")] = None,
+    baseline: Annotated[
+        Optional[str],
+        typer.Option(help="method the robust statistics' P(improvement) compares against (default: the grid's first)"),
+    ] = None,
+    export: Annotated[
+        Optional[str],
+        typer.Option(
+            help="also export the data: rliable (runs × tasks score matrix per method and column: "
+            "rliable.npz and tidy rliable.csv in the report directory)"
+        ),
+    ] = None,
     db: DbOption = None,
 ) -> None:
     """Render a grid's tables (the paper's layout and robust statistics), plots and HTML/Markdown report."""
@@ -696,15 +994,16 @@ def report(
     db_path = check_db_has_data(db or default_db_path(), f"run acoe bench {preset} first")
     res = collect(spec, db_path, out, baseline=baseline)
     if not res.scores:
-        raise AcoeError(f"results database {db_path} holds no results of grid {spec.name}; "
-                        f"run acoe bench {preset} first")
+        raise AcoeError(
+            f"results database {db_path} holds no results of grid {spec.name}; run acoe bench {preset} first"
+        )
     _print_table(res)
     where = report_dir or out / spec.name / "report"
     paths = write_report(res, where, formats)
     console.print(f"report: {paths['pages'][0]}")
     for p in paths["tables"]:
         console.print(f"table: {p}")
-    for p in (write_export(res, where, export) if export is not None else []):
+    for p in write_export(res, where, export) if export is not None else []:
         console.print(f"export: {p}")
 
 
@@ -721,6 +1020,7 @@ def _show_warnings() -> None:
             err_console.print(f"warning: {message}", highlight=False, markup=False, soft_wrap=True)
         else:
             default(message, category, filename, lineno, file, line)
+
     warnings.showwarning = show
 
 

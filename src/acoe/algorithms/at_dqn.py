@@ -107,15 +107,24 @@ class RIFGSMWorstCase(_Scheduled):
         return {"worst_case": (1 - h.kappa, worst_case_loss(out["q"], q_pert, data.actions, out["target"]))}
 
 
-@method("at-dqn", base="dqn", label="AT-DQN (BCL)",
-        summary="κ·double-DQN loss + (1 − κ)·worst-case loss on RI-FGSM inputs stored at acting time (BCL-AT's inner loss)",
-        parts=lambda hp: (RIFGSMWorstCase,), preset="at-dqn", cost=2.7, log_prefix="at")
+@method(
+    "at-dqn",
+    base="dqn",
+    label="AT-DQN (BCL)",
+    summary="κ·double-DQN loss + (1 − κ)·worst-case loss on RI-FGSM inputs stored at acting time (BCL-AT's inner loss)",
+    parts=lambda hp: (RIFGSMWorstCase,),
+    preset="at-dqn",
+    cost=2.7,
+    log_prefix="at",
+)
 @dataclass
 class ATDQNParams(RadialDQNParams):
     """RADIAL-DQN's settings (natural variant, κ 0.8, the ε ramp) with BCL-AT's RI-FGSM step."""
 
-    at_step: float = field(default=0.375, metadata={
-        "help": "RI-FGSM's signed step from its random start (policy-input units; BCL-AT: 0.375)"})
+    at_step: float = field(
+        default=0.375,
+        metadata={"help": "RI-FGSM's signed step from its random start (policy-input units; BCL-AT: 0.375)"},
+    )
 
     def validate(self, n_envs: int) -> None:
         super().validate(n_envs)

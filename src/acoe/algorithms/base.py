@@ -200,8 +200,15 @@ class RobustMixin:
         return tuple(p.prefix for p in self.parts)
 
     def _excluded_save_params(self) -> list[str]:
-        return super()._excluded_save_params() + ["parts", "_part_modules", "part_seconds", "time_totals",
-                                                  "_time_origin", "train_config", *self._part_modules]
+        return super()._excluded_save_params() + [
+            "parts",
+            "_part_modules",
+            "part_seconds",
+            "time_totals",
+            "_time_origin",
+            "train_config",
+            *self._part_modules,
+        ]
 
     def _get_torch_save_params(self):
         state_dicts, other = super()._get_torch_save_params()
@@ -354,8 +361,9 @@ class RobustOnPolicyMixin(RobustMixin):
                 if clip_range_vf is None:
                     values_pred = values
                 else:
-                    values_pred = batch.old_values + torch.clamp(values - batch.old_values, -clip_range_vf,
-                                                                 clip_range_vf)
+                    values_pred = batch.old_values + torch.clamp(
+                        values - batch.old_values, -clip_range_vf, clip_range_vf
+                    )
                 if mask is None:
                     value_loss = F.mse_loss(batch.returns, values_pred)
                 else:
@@ -375,9 +383,16 @@ class RobustOnPolicyMixin(RobustMixin):
                     weight = self._base_weight()
                     if weight is not None and weight != 1.0:  # a method that mixes the surrogate with its own
                         loss = loss + (weight - 1.0) * policy_loss
-                    out = {"values": values, "log_prob": log_prob, "entropy": entropy, "actions": actions,
-                           "mask": mask, "advantages": advantages, "clip_range": clip_range,
-                           "policy_loss": policy_loss}
+                    out = {
+                        "values": values,
+                        "log_prob": log_prob,
+                        "entropy": entropy,
+                        "actions": actions,
+                        "mask": mask,
+                        "advantages": advantages,
+                        "clip_range": clip_range,
+                        "policy_loss": policy_loss,
+                    }
                 self._optimize(loss, batch, out if extra else None, logs)
             self._n_updates += 1
             if not continue_training:
@@ -423,7 +438,7 @@ def td_error_loss(err: torch.Tensor, kind: str = "huber") -> torch.Tensor:
     if kind == "huber":
         return F.smooth_l1_loss(err, torch.zeros_like(err), reduction="none")
     if kind == "min-sq-abs":
-        return torch.minimum(err ** 2, err.abs())
+        return torch.minimum(err**2, err.abs())
     raise AcoeError(f"unknown td_loss '{kind}' (use {', '.join(TD_LOSSES)})")
 
 
@@ -442,8 +457,11 @@ class TransitionExtras:
 
     @classmethod
     def like(cls, rb, shapes: dict[str, tuple[int, ...]], dtype=np.float32) -> TransitionExtras:
-        return cls(rb.buffer_size, rb.n_envs,
-                   {k: np.zeros((rb.buffer_size, rb.n_envs, *s), dtype=dtype) for k, s in shapes.items()})
+        return cls(
+            rb.buffer_size,
+            rb.n_envs,
+            {k: np.zeros((rb.buffer_size, rb.n_envs, *s), dtype=dtype) for k, s in shapes.items()},
+        )
 
     def pending(self, rb) -> np.ndarray:
         """Buffer positions ``[P]`` to fill, oldest first (fewer than one ring between calls)."""
@@ -533,8 +551,11 @@ class RobustDQN(RobustMixin, DQN):
                 target_q_values = data.rewards + (1 - data.dones) * discounts * next_q_values
             q_all = self.q_net(data.observations)
             current_q_values = torch.gather(q_all, dim=1, index=data.actions.long())
-            loss = td_error_loss(current_q_values - target_q_values, td_loss).mean() if td_loss != "huber" \
+            loss = (
+                td_error_loss(current_q_values - target_q_values, td_loss).mean()
+                if td_loss != "huber"
                 else F.smooth_l1_loss(current_q_values, target_q_values)
+            )
             losses.append(loss.item())
             out = None
             if extra:

@@ -20,24 +20,37 @@ def bcl_parts(hp) -> tuple:
     return (RadialOverlap,) if hp.bcl_inner == "radial" else (RIFGSMWorstCase,)
 
 
-@method("bcl-dqn", base="dqn", label="BCL",
-        summary="RADIAL-DQN (or BCL-AT's RI-FGSM training) on BCL's bootstrapped curriculum over ε: phases of runs, each from the best of the last",
-        parts=bcl_parts, preset="bcl-dqn", cost=8.0, log_prefix="radial",
-        driver="acoe.runs.curriculum")
+@method(
+    "bcl-dqn",
+    base="dqn",
+    label="BCL",
+    summary="RADIAL-DQN (or BCL-AT's RI-FGSM training) on BCL's bootstrapped curriculum over ε: phases of runs, each from the best of the last",
+    parts=bcl_parts,
+    preset="bcl-dqn",
+    cost=8.0,
+    log_prefix="radial",
+    driver="acoe.runs.curriculum",
+)
 @dataclass
 class BCLParams(ATDQNParams):
     """The inner method's settings (RADIAL-DQN's, with BCL-AT's `at_step`; the ε ramp runs inside
     every phase run) plus the curriculum's; the run's `steps` are each phase run's."""
 
-    bcl_inner: str = field(default="radial", metadata={
-        "help": "inner loss of the phase runs: radial (BCL-RADIAL, radial-dqn) | at (BCL-AT, at-dqn)"})
+    bcl_inner: str = field(
+        default="radial",
+        metadata={"help": "inner loss of the phase runs: radial (BCL-RADIAL, radial-dqn) | at (BCL-AT, at-dqn)"},
+    )
     bcl_eps: float = field(default=1 / 255, metadata={"help": "ε of the last phase (policy units by default)"})
     bcl_phases: int = field(default=3, metadata={"help": "phases: ε_i = bcl_eps·i/P"})
     bcl_runs: int = field(default=3, metadata={"help": "runs per phase (the best one seeds the next phase)"})
-    bcl_skip: str = field(default="opportunistic", metadata={
-        "help": "opportunistic (jump to the largest ε the phase's best already holds) | none (every phase)"})
-    bcl_tolerance: float = field(default=0.9, metadata={
-        "help": "a later ε is held when its attacked return is ≥ this × the return at the phase's ε"})
+    bcl_skip: str = field(
+        default="opportunistic",
+        metadata={"help": "opportunistic (jump to the largest ε the phase's best already holds) | none (every phase)"},
+    )
+    bcl_tolerance: float = field(
+        default=0.9,
+        metadata={"help": "a later ε is held when its attacked return is ≥ this × the return at the phase's ε"},
+    )
     bcl_attack: str = field(default="pgd", metadata={"help": "attack that scores the runs for selection"})
     bcl_episodes: int = field(default=5, metadata={"help": "held-out episodes per selection score"})
 

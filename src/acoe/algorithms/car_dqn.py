@@ -51,8 +51,9 @@ class BellmanInfError(Part):
 
     def eps(self, algo) -> float:
         h = self.hp
-        return h.car_eps * ramp(algo.num_timesteps / max(algo._total_timesteps, 1), h.car_start, h.car_length,
-                                h.car_schedule)
+        return h.car_eps * ramp(
+            algo.num_timesteps / max(algo._total_timesteps, 1), h.car_start, h.car_length, h.car_schedule
+        )
 
     def base_weight(self, algo) -> float:
         return self.hp.td_weight
@@ -69,8 +70,9 @@ class BellmanInfError(Part):
             err = q.gather(1, a).squeeze(1) - y
         elif h.solver == "ibp":
             victim = collection_victim(self, algo)
-            lower, upper = q_bounds_over(algo, victim, _policy_input(victim, data.observations), eps,
-                                         h.car_eps_units, head=h.car_ibp_head)
+            lower, upper = q_bounds_over(
+                algo, victim, _policy_input(victim, data.observations), eps, h.car_eps_units, head=h.car_ibp_head
+            )
             err = torch.maximum((upper.gather(1, a).squeeze(1) - y).abs(), (lower.gather(1, a).squeeze(1) - y).abs())
         else:
             err = self.pgd_error(algo, data, a, y, eps)
@@ -92,8 +94,9 @@ class BellmanInfError(Part):
             return td_error_loss(q_net(victim._sb3_obs(v)).gather(1, a).squeeze(1) - y, h.td_loss)
 
         steps = max(h.car_pgd_steps, 1)
-        x_hat = signed_ascent(td, x, threat, h.car_pgd_steps, threat.radius_like(x) / steps, self.gen,
-                              start="ball", keep_best=False)
+        x_hat = signed_ascent(
+            td, x, threat, h.car_pgd_steps, threat.radius_like(x) / steps, self.gen, start="ball", keep_best=False
+        )
         return q_net(victim._sb3_obs(x_hat.detach())).gather(1, a).squeeze(1) - y
 
 
@@ -101,9 +104,16 @@ def car_parts(hp) -> tuple:
     return (BellmanInfError,)
 
 
-@method("car-dqn", base="dqn", label="CAR-DQN",
-        summary="DQN on a softmax-weighted worst-case (IBP or PGD) TD error: the Bellman ∞-error surrogate",
-        parts=car_parts, preset="car-dqn", cost=5.2, log_prefix="car")
+@method(
+    "car-dqn",
+    base="dqn",
+    label="CAR-DQN",
+    summary="DQN on a softmax-weighted worst-case (IBP or PGD) TD error: the Bellman ∞-error surrogate",
+    parts=car_parts,
+    preset="car-dqn",
+    cost=5.2,
+    log_prefix="car",
+)
 @dataclass
 class CARDQNParams(NaturalDQNParams):
     """DQN settings with CAR-DQN's natural variant (dueling, double-DQN, h = min(δ², |δ|) for its
@@ -116,13 +126,21 @@ class CARDQNParams(NaturalDQNParams):
     car_lambda: float = field(default=1.0, metadata={"help": "λ, softmax temperature of the batch weights"})
     td_weight: float = field(default=0.0, metadata={"help": "κ of κ·TD + (1 − κ)·L (CAR-DQN: 0, L alone)"})
     car_pgd_steps: int = field(default=5, metadata={"help": "PGD steps of solver=pgd"})
-    car_ibp_head: str = field(default="folded", metadata={
-        "help": "IBP through a dueling head: folded (one MLP, block-diagonal hidden layers) | streams (each "
-                "stream apart: the same bounds up to float32 rounding, about half the cost)"})
-    car_start: float = field(default=50_000 / 4_500_000, metadata={
-        "help": "fraction of the run at which ε starts ramping (CAR-DQN IBP: 50k of 4.5M frames)"})
-    car_length: float = field(default=3_950_000 / 4_500_000, metadata={
-        "help": "fraction of the run over which ε ramps (CAR-DQN IBP: 50k → 4M of 4.5M frames)"})
+    car_ibp_head: str = field(
+        default="folded",
+        metadata={
+            "help": "IBP through a dueling head: folded (one MLP, block-diagonal hidden layers) | streams (each "
+            "stream apart: the same bounds up to float32 rounding, about half the cost)"
+        },
+    )
+    car_start: float = field(
+        default=50_000 / 4_500_000,
+        metadata={"help": "fraction of the run at which ε starts ramping (CAR-DQN IBP: 50k of 4.5M frames)"},
+    )
+    car_length: float = field(
+        default=3_950_000 / 4_500_000,
+        metadata={"help": "fraction of the run over which ε ramps (CAR-DQN IBP: 50k → 4M of 4.5M frames)"},
+    )
     car_schedule: str = field(default="smoothed", metadata={"help": "ε ramp: smoothed | expo | linear"})
 
     def validate(self, n_envs: int) -> None:

@@ -117,7 +117,9 @@ class CertifiedActorCriticCnnPolicy(CertifiedActorCriticPolicy):
 class CARRLSettings:
     """CARRL's defender radius (policy-input units) and bound, mixed into a base's settings."""
 
-    carrl_eps: float = field(default=0.05, metadata={"help": "ε_rob: the defender's assumed radius (policy-input units)"})
+    carrl_eps: float = field(
+        default=0.05, metadata={"help": "ε_rob: the defender's assumed radius (policy-input units)"}
+    )
     carrl_bound: str = field(default="crown-ibp", metadata={"help": "certified lower bounds: crown-ibp | ibp"})
 
     def validate(self, n_envs: int) -> None:
@@ -142,17 +144,36 @@ def carrl_ppo_policy(cfg, kwargs: dict) -> None:
     kwargs["policy_kwargs"].update(carrl_eps=hp.carrl_eps, carrl_bound=hp.carrl_bound)
 
 
-@method("carrl", base="dqn", label="CARRL", summary="DQN acting on certified lower bounds of Q over the ε_rob ball "
-        "(decision time; --from RUN wraps a trained DQN)", parts=lambda hp: (), preset="carrl", cost=1.0,
-        customize=carrl_dqn_policy, wraps=("dqn",))
+@method(
+    "carrl",
+    base="dqn",
+    label="CARRL",
+    summary="DQN acting on certified lower bounds of Q over the ε_rob ball "
+    "(decision time; --from RUN wraps a trained DQN)",
+    parts=lambda hp: (),
+    preset="carrl",
+    cost=1.0,
+    customize=carrl_dqn_policy,
+    wraps=("dqn",),
+)
 @dataclass
 class CARRLParams(CARRLSettings, DQNParams):
     """DQN settings plus CARRL's defender radius and bound."""
 
 
-@method("carrl-ppo", base="ppo", label="CARRL (PPO, ours)", summary="PPO acting on certified lower bounds of its "
-        "logits over the ε_rob ball (ours: no source defines CARRL on PPO)", parts=lambda hp: (), preset="carrl-ppo",
-        cost=1.0, action_spaces=("Discrete",), customize=carrl_ppo_policy, wraps=("ppo",))
+@method(
+    "carrl-ppo",
+    base="ppo",
+    label="CARRL (PPO, ours)",
+    summary="PPO acting on certified lower bounds of its "
+    "logits over the ε_rob ball (ours: no source defines CARRL on PPO)",
+    parts=lambda hp: (),
+    preset="carrl-ppo",
+    cost=1.0,
+    action_spaces=("Discrete",),
+    customize=carrl_ppo_policy,
+    wraps=("ppo",),
+)
 @dataclass
 class CARRLPPOParams(CARRLSettings, PPOParams):
     """PPO settings plus CARRL's defender radius and bound."""

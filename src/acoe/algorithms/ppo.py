@@ -45,10 +45,12 @@ class PPOParams:
     gae_lambda: float = field(default=0.95, metadata={"help": "GAE λ"})
     clip_range: float = field(default=0.2, metadata={"help": "PPO clip ε (ratio clipping, not the attack ε)"})
     clip_schedule: str = field(default="constant", metadata={"help": "constant | linear"})
-    clip_range_vf: float = field(default=0.0, metadata={
-        "help": "clip new values to old ± this (in return units; 0: off)"})
-    target_kl: float = field(default=0.0, metadata={
-        "help": "stop an update's epochs once the approximate KL passes 1.5·target_kl (0: off)"})
+    clip_range_vf: float = field(
+        default=0.0, metadata={"help": "clip new values to old ± this (in return units; 0: off)"}
+    )
+    target_kl: float = field(
+        default=0.0, metadata={"help": "stop an update's epochs once the approximate KL passes 1.5·target_kl (0: off)"}
+    )
     ent_coef: float = field(default=0.0, metadata={"help": "entropy bonus weight"})
     vf_coef: float = field(default=0.5, metadata={"help": "value loss weight"})
     max_grad_norm: float = field(default=0.5, metadata={"help": "gradient clipping norm"})
@@ -78,18 +80,32 @@ class PPOParams:
 def build_ppo_kwargs(cfg, tensorboard_log: str | None, device: str) -> dict:
     """SB3 PPO constructor arguments (policy name first) for the resolved TrainConfig `cfg`."""
     hp: PPOParams = cfg.hp
-    policy_kwargs = dict(net_arch=dict(pi=list(hp.pi_layers), vf=list(hp.vf_layers)),
-                         activation_fn=ACTIVATIONS[hp.activation], ortho_init=hp.ortho_init,
-                         log_std_init=hp.log_std_init)
+    policy_kwargs = dict(
+        net_arch=dict(pi=list(hp.pi_layers), vf=list(hp.vf_layers)),
+        activation_fn=ACTIVATIONS[hp.activation],
+        ortho_init=hp.ortho_init,
+        log_std_init=hp.log_std_init,
+    )
     if hp.policy == "cnn":
         policy_kwargs.pop("log_std_init")
     return dict(
         policy="CnnPolicy" if hp.policy == "cnn" else "MlpPolicy",
         learning_rate=schedule(hp.learning_rate, hp.lr_schedule),
-        n_steps=hp.n_steps, batch_size=hp.n_steps * cfg.n_envs // hp.n_minibatches,
-        n_epochs=hp.n_epochs, gamma=hp.gamma, gae_lambda=hp.gae_lambda,
-        clip_range=schedule(hp.clip_range, hp.clip_schedule), clip_range_vf=hp.clip_range_vf or None,
-        target_kl=hp.target_kl or None, ent_coef=hp.ent_coef,
-        vf_coef=hp.vf_coef, max_grad_norm=hp.max_grad_norm,
-        normalize_advantage=hp.normalize_advantage, policy_kwargs=policy_kwargs,
-        tensorboard_log=tensorboard_log, seed=cfg.seed, device=device, verbose=0)
+        n_steps=hp.n_steps,
+        batch_size=hp.n_steps * cfg.n_envs // hp.n_minibatches,
+        n_epochs=hp.n_epochs,
+        gamma=hp.gamma,
+        gae_lambda=hp.gae_lambda,
+        clip_range=schedule(hp.clip_range, hp.clip_schedule),
+        clip_range_vf=hp.clip_range_vf or None,
+        target_kl=hp.target_kl or None,
+        ent_coef=hp.ent_coef,
+        vf_coef=hp.vf_coef,
+        max_grad_norm=hp.max_grad_norm,
+        normalize_advantage=hp.normalize_advantage,
+        policy_kwargs=policy_kwargs,
+        tensorboard_log=tensorboard_log,
+        seed=cfg.seed,
+        device=device,
+        verbose=0,
+    )

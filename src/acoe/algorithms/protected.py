@@ -108,8 +108,9 @@ class Trajectories:
     mean_return: float
 
 
-def gae(rewards: torch.Tensor, values: torch.Tensor, last_value: torch.Tensor, dones: torch.Tensor,
-        gamma: float, lam: float) -> tuple[torch.Tensor, torch.Tensor]:
+def gae(
+    rewards: torch.Tensor, values: torch.Tensor, last_value: torch.Tensor, dones: torch.Tensor, gamma: float, lam: float
+) -> tuple[torch.Tensor, torch.Tensor]:
     """Advantages and returns ``[T, E]`` for rewards r_t, values V(x_t) and V(x_T) ``[E]``; dones[t]
     ends the episode after step t (no bootstrap across it)."""
     adv = torch.zeros_like(rewards)
@@ -164,8 +165,15 @@ class DirectedInputs(VecEnvWrapper):
         obs, rewards, dones, infos = self.venv.step_wait()
         raw = self.venv.get_original_reward() if isinstance(self.venv, VecNormalize) else rewards
         if self.part.recording:
-            self.record.append((self._x, self._d, self._logp, torch.as_tensor(raw, dtype=torch.float32),
-                                torch.as_tensor(dones, dtype=torch.float32)))
+            self.record.append(
+                (
+                    self._x,
+                    self._d,
+                    self._logp,
+                    torch.as_tensor(raw, dtype=torch.float32),
+                    torch.as_tensor(dones, dtype=torch.float32),
+                )
+            )
         return self._perturb(obs), rewards, dones, infos
 
 
@@ -184,8 +192,7 @@ class ProtectedAdversary(Part):
         self.algo = algo
         self.victim = training_victim(algo)  # rebuilt at each rollout (its raw-unit scale follows the statistics)
         if self.victim.pixels:
-            raise AcoeError("protected-ppo perturbs vector observations (MuJoCo, classic control, highway), "
-                            "not pixels")
+            raise AcoeError("protected-ppo perturbs vector observations (MuJoCo, classic control, highway), not pixels")
         obs_dim = int(np.prod(algo.observation_space.shape))
         self.dir_dim = director_shape(self.victim)[0]
         with algo.part_rng(self.seed_offset):
@@ -202,8 +209,13 @@ class ProtectedAdversary(Part):
         self._adv_env = None
 
     def modules(self) -> dict:
-        return {"protected_director": self.director, "protected_pi_opt": self.pi_opt,
-                "protected_v_opt": self.v_opt, "protected_members": self.members, "protected_state": self.state}
+        return {
+            "protected_director": self.director,
+            "protected_pi_opt": self.pi_opt,
+            "protected_v_opt": self.v_opt,
+            "protected_members": self.members,
+            "protected_state": self.state,
+        }
 
     def wrap_env(self, env):
         return DirectedInputs(env, self)
@@ -267,9 +279,15 @@ class ProtectedAdversary(Part):
         if self._adv_env is None:
             from ..envs.factory import make_vec_env
 
-            self._adv_env = make_vec_env(cfg.env, n_envs=cfg.n_envs, seed=cfg.seed + 104_729, training=False,
-                                         normalize_obs=cfg.normalize_obs, clip_obs=cfg.clip_obs,
-                                         env_kwargs=cfg.env_kwargs)
+            self._adv_env = make_vec_env(
+                cfg.env,
+                n_envs=cfg.n_envs,
+                seed=cfg.seed + 104_729,
+                training=False,
+                normalize_obs=cfg.normalize_obs,
+                clip_obs=cfg.clip_obs,
+                env_kwargs=cfg.env_kwargs,
+            )
             self._adv_obs = None
         norm = algo.get_vec_normalize_env()
         if norm is not None and isinstance(self._adv_env, VecNormalize):  # the victim's input as it is now
@@ -303,8 +321,15 @@ class ProtectedAdversary(Part):
             rs.append(torch.as_tensor(rewards, dtype=torch.float32))
             dn.append(torch.as_tensor(dones, dtype=torch.float32))
         self._adv_obs = obs
-        return Trajectories(torch.stack(xs), torch.stack(ds), torch.stack(lps), torch.stack(rs), torch.stack(dn),
-                            victim.to_input(obs).float(), float(np.mean(finished)) if finished else float("nan"))
+        return Trajectories(
+            torch.stack(xs),
+            torch.stack(ds),
+            torch.stack(lps),
+            torch.stack(rs),
+            torch.stack(dn),
+            victim.to_input(obs).float(),
+            float(np.mean(finished)) if finished else float("nan"),
+        )
 
     def shared(self, algo) -> Trajectories:
         env = algo.env
@@ -364,8 +389,9 @@ class ProtectedAdversary(Part):
                 pi_loss.backward()
                 self.pi_opt.step()
                 own_rows = which[idx] == 0
-                v_pred = torch.where(own_rows, self.director.v_own(x[idx]).squeeze(-1),
-                                     self.director.v_best(x[idx]).squeeze(-1))
+                v_pred = torch.where(
+                    own_rows, self.director.v_own(x[idx]).squeeze(-1), self.director.v_best(x[idx]).squeeze(-1)
+                )
                 v_loss = ((v_pred - ret[idx]) ** 2).mean()
                 self.v_opt.zero_grad()
                 v_loss.backward()
@@ -384,8 +410,9 @@ def _member_victim(algo, policy):
     from ..policy.inputs import PolicyInput
     from ..policy.victim import Victim
 
-    view = SimpleNamespace(policy=policy, device=algo.device, action_space=algo.action_space,
-                           observation_space=algo.observation_space)
+    view = SimpleNamespace(
+        policy=policy, device=algo.device, action_space=algo.action_space, observation_space=algo.observation_space
+    )
     return Victim(view, PolicyInput.from_model(algo), decision=True)
 
 
@@ -407,18 +434,31 @@ def protected_parts(hp) -> tuple:
     return ((MemberSmoothness,) if hp.kappa > 0 else ()) + (ProtectedAdversary,)
 
 
-@method("protected-ppo", base="ppo", label="Protected-PPO",
-        summary="a set of non-dominated PPO policies, each trained against a fresh PA-AD adversary; EXP3 over the set at test time",
-        parts=protected_parts, preset="protected-ppo", cost=4.0, log_prefix="protected")
+@method(
+    "protected-ppo",
+    base="ppo",
+    label="Protected-PPO",
+    summary="a set of non-dominated PPO policies, each trained against a fresh PA-AD adversary; EXP3 over the set at test time",
+    parts=protected_parts,
+    preset="protected-ppo",
+    cost=4.0,
+    log_prefix="protected",
+)
 @dataclass
 class ProtectedParams(SAPPOParams):
     """PPO + SA-PPO's SGLD term (κ, sa_eps, …) + Protected's set and adversary + its test-time EXP3."""
 
     kappa: float = field(default=0.3, metadata={"help": "κ, weight of the SGLD smoothness term (robust_ppo_reg)"})
     sa_steps: int = field(default=2, metadata={"help": "SGLD steps (robust_ppo_pgd_steps)"})
-    policies: int = field(default=10, metadata={"help": "members of the set (the code's iteration); steps split evenly"})
-    history: int = field(default=-1, metadata={"help": "input history: -1 = MLP on one state (LSTM histories: not supported)"})
-    adv_eps: float = field(default=0.075, metadata={"help": "ε of the PA-AD adversary in training (policy units by default)"})
+    policies: int = field(
+        default=10, metadata={"help": "members of the set (the code's iteration); steps split evenly"}
+    )
+    history: int = field(
+        default=-1, metadata={"help": "input history: -1 = MLP on one state (LSTM histories: not supported)"}
+    )
+    adv_eps: float = field(
+        default=0.075, metadata={"help": "ε of the PA-AD adversary in training (policy units by default)"}
+    )
     adv_eps_units: str = field(default="policy", metadata={"help": "units of adv_eps: policy | raw"})
     adv_actor_steps: int = field(default=10, metadata={"help": "PA-AD actor's signed-gradient steps"})
     adv_lr: float = field(default=1e-2, metadata={"help": "director learning rate (adv_ppo_lr_adam)"})
@@ -428,14 +468,24 @@ class ProtectedParams(SAPPOParams):
     adv_epochs: int = field(default=10, metadata={"help": "director PPO epochs per update"})
     adv_minibatches: int = field(default=32, metadata={"help": "director PPO minibatches per epoch"})
     adv_layers: list[int] = field(default_factory=lambda: [64, 64], metadata={"help": "director hidden sizes (tanh)"})
-    adv_rollouts: str = field(default="separate", metadata={
-        "help": "separate (the adversary collects its own rollouts: the code) | shared (it learns from the victim's)"})
-    best_every: int = field(default=10, metadata={"help": "adversary updates between re-choosing the best earlier member"})
-    regret_sign: str = field(default="paper", metadata={
-        "help": "paper (adversary maximizes J(best) − J(current)) | code (merge_saps' signs: the reverse)"})
+    adv_rollouts: str = field(
+        default="separate",
+        metadata={
+            "help": "separate (the adversary collects its own rollouts: the code) | shared (it learns from the victim's)"
+        },
+    )
+    best_every: int = field(
+        default=10, metadata={"help": "adversary updates between re-choosing the best earlier member"}
+    )
+    regret_sign: str = field(
+        default="paper",
+        metadata={"help": "paper (adversary maximizes J(best) − J(current)) | code (merge_saps' signs: the reverse)"},
+    )
     rounds: int = field(default=800, metadata={"help": "test-time EXP3 rounds, one episode each (the paper's 800)"})
     exp3_lr: float = field(default=5.0, metadata={"help": "EXP3 lr: η = lr·√(ln K/(K·T)) (dynamic_attack.py's 5.0)"})
-    exp3_normalizer: float = field(default=6000.0, metadata={"help": "returns are divided by this before EXP3 (6000: MuJoCo)"})
+    exp3_normalizer: float = field(
+        default=6000.0, metadata={"help": "returns are divided by this before EXP3 (6000: MuJoCo)"}
+    )
 
     def check_steps(self, steps: int, n_envs: int) -> None:
         """Refuse a split of `steps` that gives a member less than one rollout (n_steps × n_envs
@@ -443,10 +493,12 @@ class ProtectedParams(SAPPOParams):
         rollout = self.n_steps * n_envs
         if steps < self.policies * rollout:
             fewer = f" or at most policies={steps // rollout}" if steps >= rollout else ""
-            raise AcoeError(f"protected-ppo: steps {steps} split over policies={self.policies} give each member "
-                            f"{steps // self.policies} env steps, less than one rollout (n_steps·n_envs = "
-                            f"{self.n_steps}·{n_envs} = {rollout}); use at least {self.policies * rollout} "
-                            f"steps{fewer}")
+            raise AcoeError(
+                f"protected-ppo: steps {steps} split over policies={self.policies} give each member "
+                f"{steps // self.policies} env steps, less than one rollout (n_steps·n_envs = "
+                f"{self.n_steps}·{n_envs} = {rollout}); use at least {self.policies * rollout} "
+                f"steps{fewer}"
+            )
 
     def validate(self, n_envs: int) -> None:
         super().validate(n_envs)
@@ -455,8 +507,10 @@ class ProtectedParams(SAPPOParams):
         if self.policies < 1:
             raise AcoeError(f"policies must be at least 1, got {self.policies}")
         if self.history not in (-1, 1):
-            raise AcoeError(f"history={self.history}: LSTM histories are not supported (PA-AD and the SGLD term "
-                            "need a feed-forward victim); use history=-1, the MLP set")
+            raise AcoeError(
+                f"history={self.history}: LSTM histories are not supported (PA-AD and the SGLD term "
+                "need a feed-forward victim); use history=-1, the MLP set"
+            )
         if self.adv_rollouts not in ADV_ROLLOUTS:
             raise AcoeError(f"unknown adv_rollouts '{self.adv_rollouts}' (use {', '.join(ADV_ROLLOUTS)})")
         if self.regret_sign not in REGRET_SIGNS:

@@ -65,8 +65,9 @@ class RegretCritic(Part):
         self.n_actions = critic.n_actions
         obs_dim, act_dim = critic.obs_dim, critic.act_dim
         with algo.part_rng(self.seed_offset):
-            self.regret_net, self.regret_target = with_target(obs_dim, act_dim, self.n_actions, h.rad_layers,
-                                                              algo.device)
+            self.regret_net, self.regret_target = with_target(
+                obs_dim, act_dim, self.n_actions, h.rad_layers, algo.device
+            )
         self.regret_optimizer = torch.optim.Adam(self.regret_net.parameters(), lr=h.rad_lr)
         self.gen = self.generator(algo)
         self.recorder: StepRecorder | None = None
@@ -76,8 +77,11 @@ class RegretCritic(Part):
         return WorstAttackCritic.of(algo)
 
     def modules(self) -> dict:
-        return {"regret_net": self.regret_net, "regret_target": self.regret_target,
-                "regret_optimizer": self.regret_optimizer}
+        return {
+            "regret_net": self.regret_net,
+            "regret_target": self.regret_target,
+            "regret_optimizer": self.regret_optimizer,
+        }
 
     def wrap_env(self, env):
         self.recorder = env if isinstance(env, StepRecorder) else StepRecorder(env)
@@ -87,8 +91,9 @@ class RegretCritic(Part):
         self.recorder.clear()
 
     @torch.no_grad()
-    def worst_reward(self, algo, victim, x: torch.Tensor, x_next: torch.Tensor,
-                     discount: torch.Tensor | float = 1.0) -> torch.Tensor:
+    def worst_reward(
+        self, algo, victim, x: torch.Tensor, x_next: torch.Tensor, discount: torch.Tensor | float = 1.0
+    ) -> torch.Tensor:
         """Q̲(s, a⁻) − discount·Q̲(s', a'⁻) ``[N]``: the reward under the attack that minimizes δ at s
         and s'. The code's estimate has `discount` 1; `rad_attack_reward=bellman` passes
         γ·(1 − terminal) ``[N]``, the Bellman identity's reward."""
@@ -111,11 +116,25 @@ class RegretCritic(Part):
             low = self.worst_reward(algo, victim, t.x, t.x_next, discount)
             regret_reward.append(float((t.rewards - low).mean()))
             for idx in minibatches(t.n, h.rad_minibatches, self.gen, algo.device):
-                y = td_targets(self.regret_target, t.rewards[idx] - low[idx], t.x_next[idx],
-                               None if mu is None else mu[idx], None if probs is None else probs[idx],
-                               t.not_terminal[idx], algo.gamma)
-                losses.append(soft_td_step(self.regret_net, self.regret_target, self.regret_optimizer,
-                                           (t.x[idx], t.acts[idx]), y, h.rad_tau))
+                y = td_targets(
+                    self.regret_target,
+                    t.rewards[idx] - low[idx],
+                    t.x_next[idx],
+                    None if mu is None else mu[idx],
+                    None if probs is None else probs[idx],
+                    t.not_terminal[idx],
+                    algo.gamma,
+                )
+                losses.append(
+                    soft_td_step(
+                        self.regret_net,
+                        self.regret_target,
+                        self.regret_optimizer,
+                        (t.x[idx], t.acts[idx]),
+                        y,
+                        h.rad_tau,
+                    )
+                )
         with torch.no_grad():
             self.regret = self.regret_target(t.x, t.acts).double().cpu().view(t.T, t.E)
         self.record(algo, "regret_loss", sum(losses) / len(losses) if losses else 0.0)
@@ -138,9 +157,16 @@ def rad_parts(hp) -> tuple:
     return (WorstAttackCritic, RegretCritic) + ((StateAdversarialKL,) if hp.kappa > 0 else ())
 
 
-@method("rad-ppo", base="ppo", label="RAD-PPO",
-        summary="PPO on Â − w·δ, δ RAD's regret (CCER) learned by TD against WocaR's worst-attack critic, plus SGLD",
-        parts=rad_parts, preset="rad-ppo", cost=3.9, log_prefix="rad")
+@method(
+    "rad-ppo",
+    base="ppo",
+    label="RAD-PPO",
+    summary="PPO on Â − w·δ, δ RAD's regret (CCER) learned by TD against WocaR's worst-attack critic, plus SGLD",
+    parts=rad_parts,
+    preset="rad-ppo",
+    cost=3.9,
+    log_prefix="rad",
+)
 @dataclass
 class RADPPOParams(WorstQParams, SAPPOParams):
     """PPO + SA-PPO's SGLD term (κ, sa_eps, …) + WocaR's Q̲ (`WorstQParams`, ε_w in `sa_eps_units`)
@@ -155,16 +181,21 @@ class RADPPOParams(WorstQParams, SAPPOParams):
     rad_tau: float = field(default=0.001, metadata={"help": "soft update rate of the regret's target network"})
     rad_layers: list[int] = field(default_factory=lambda: [64, 64], metadata={"help": "hidden sizes of δ (tanh)"})
     normalize_terms: bool = field(default=True, metadata={"help": "normalize Â and δ over the rollout before mixing"})
-    rad_attack_reward: str = field(default="code", metadata={
-        "help": "the reward under attack R̲: code: Q̲(s, a⁻) − Q̲(s', a'⁻) (released code) | "
-                "bellman: Q̲(s, a⁻) − γ(1 − terminal)·Q̲(s', a'⁻) (ours)"})
+    rad_attack_reward: str = field(
+        default="code",
+        metadata={
+            "help": "the reward under attack R̲: code: Q̲(s, a⁻) − Q̲(s', a'⁻) (released code) | "
+            "bellman: Q̲(s, a⁻) − γ(1 − terminal)·Q̲(s', a'⁻) (ours)"
+        },
+    )
 
     def validate(self, n_envs: int) -> None:
         super().validate(n_envs)
         self.validate_worst_q()
         if self.rad_attack_reward not in RAD_ATTACK_REWARDS:
-            raise AcoeError(f"unknown rad_attack_reward '{self.rad_attack_reward}' "
-                            f"(use {', '.join(RAD_ATTACK_REWARDS)})")
+            raise AcoeError(
+                f"unknown rad_attack_reward '{self.rad_attack_reward}' (use {', '.join(RAD_ATTACK_REWARDS)})"
+            )
         if self.rad_schedule not in PROGRESS_WEIGHTS:
             raise AcoeError(f"unknown rad_schedule '{self.rad_schedule}' (use {', '.join(PROGRESS_WEIGHTS)})")
         if self.rad_weight < 0:
@@ -178,14 +209,26 @@ class RADPPOParams(WorstQParams, SAPPOParams):
         return self.sa_eps_units
 
 
-@method("rad-dqn", base="dqn", label="RAD-DQN",
-        summary="DQN acting on Q − w·δ, δ RAD's regret over a uniform ε-neighbourhood (ours: no released DQN code)",
-        parts=delta_dqn_parts, preset="rad-dqn", cost=2.1, log_prefix="cacoe", customize=delta_dqn_policy)
+@method(
+    "rad-dqn",
+    base="dqn",
+    label="RAD-DQN",
+    summary="DQN acting on Q − w·δ, δ RAD's regret over a uniform ε-neighbourhood (ours: no released DQN code)",
+    parts=delta_dqn_parts,
+    preset="rad-dqn",
+    cost=2.1,
+    log_prefix="cacoe",
+    customize=delta_dqn_policy,
+)
 @dataclass
 class RADDQNParams(DeltaDQNParams):
     """δ-DQN's settings with RAD's choices: uniform weights over N(s) (the regret's expectation),
     the policy-consistent δ target δ⁻(s', π(s')), and w = `robust_lambda` 0.2 (RAD's 1:4)."""
 
-    belief: str = field(default="uniform", metadata={"help": "uniform: RAD's expectation over N(s) (a2b | a3b: C-ACoE)"})
-    delta_target: str = field(default="policy", metadata={
-        "help": "policy (RAD: δ⁻(s', π(s')), π = argmax(Q − wδ)) | min (δ-DQN's paper target)"})
+    belief: str = field(
+        default="uniform", metadata={"help": "uniform: RAD's expectation over N(s) (a2b | a3b: C-ACoE)"}
+    )
+    delta_target: str = field(
+        default="policy",
+        metadata={"help": "policy (RAD: δ⁻(s', π(s')), π = argmax(Q − wδ)) | min (δ-DQN's paper target)"},
+    )

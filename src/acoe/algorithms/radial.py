@@ -42,8 +42,9 @@ from .registry import method
 
 
 # -- log-likelihood bounds ----------------------------------------------------------------------
-def gaussian_logp_bounds(actions: torch.Tensor, lo: torch.Tensor, hi: torch.Tensor,
-                         log_std: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+def gaussian_logp_bounds(
+    actions: torch.Tensor, lo: torch.Tensor, hi: torch.Tensor, log_std: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor]:
     """(lower, upper) ``[N]`` of log N(a; μ, diag σ²) over μ ∈ [lo, hi] ``[N, D]`` for actions
     ``[N, D]``, log σ ``[D]`` (state-independent)."""
     sigma = log_std.exp()
@@ -55,7 +56,9 @@ def gaussian_logp_bounds(actions: torch.Tensor, lo: torch.Tensor, hi: torch.Tens
     return lower, upper
 
 
-def categorical_logp_bounds(actions: torch.Tensor, lo: torch.Tensor, hi: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+def categorical_logp_bounds(
+    actions: torch.Tensor, lo: torch.Tensor, hi: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor]:
     """(lower, upper) ``[N]`` of log softmax(z)_a over logits z ∈ [lo, hi] ``[N, A]``, actions ``[N]``."""
     a = actions.long().view(-1, 1)
     own = torch.zeros_like(lo, dtype=torch.bool).scatter_(1, a, True)
@@ -64,9 +67,15 @@ def categorical_logp_bounds(actions: torch.Tensor, lo: torch.Tensor, hi: torch.T
     return lower, upper
 
 
-def worst_clipped_surrogate(log_prob: torch.Tensor, upper_lp: torch.Tensor, lower_lp: torch.Tensor,
-                            old_log_prob: torch.Tensor, adv: torch.Tensor, bound_adv: torch.Tensor,
-                            clip: float) -> torch.Tensor:
+def worst_clipped_surrogate(
+    log_prob: torch.Tensor,
+    upper_lp: torch.Tensor,
+    lower_lp: torch.Tensor,
+    old_log_prob: torch.Tensor,
+    adv: torch.Tensor,
+    bound_adv: torch.Tensor,
+    clip: float,
+) -> torch.Tensor:
     """RADIAL-PPO's adversarial surrogate ``[N]``: the least of the six PPO-clip terms r·A and
     clip(r, 1 ± clip)·A, r = exp(log π − log π_old) for the nominal log-likelihood (with advantages
     `adv`) and for its upper and lower bounds over the ball (with `bound_adv`: the same advantages as
@@ -78,8 +87,9 @@ def worst_clipped_surrogate(log_prob: torch.Tensor, upper_lp: torch.Tensor, lowe
     return torch.stack(terms).min(0).values
 
 
-def bounded_td_loss(q: torch.Tensor, lower: torch.Tensor, upper: torch.Tensor, actions: torch.Tensor,
-                    target: torch.Tensor) -> torch.Tensor:
+def bounded_td_loss(
+    q: torch.Tensor, lower: torch.Tensor, upper: torch.Tensor, actions: torch.Tensor, target: torch.Tensor
+) -> torch.Tensor:
     """RADIAL's "approach 1" ``[N]`` (the worse-bound form WocaR-DQN trains with): Σ_y min(d², d),
     d_y = max(|u_y − t_y|, |l_y − t_y|) for Q bounds [lower, upper] ``[N, A]`` over the ball, t_y the
     TD target ``[N, 1]`` (no gradient) for the taken action ``[N]`` and Q(s, y) ``[N, A]`` (with its
@@ -88,7 +98,7 @@ def bounded_td_loss(q: torch.Tensor, lower: torch.Tensor, upper: torch.Tensor, a
     own = torch.zeros_like(q, dtype=torch.bool).scatter_(1, actions.long().view(-1, 1), True)
     t = torch.where(own, target.detach().expand_as(q), q)
     d = torch.maximum((upper - t).abs(), (lower - t).abs())
-    return torch.minimum(d ** 2, d).sum(1)
+    return torch.minimum(d**2, d).sum(1)
 
 
 def _policy_input(victim, observations: torch.Tensor) -> torch.Tensor:
@@ -107,8 +117,9 @@ class _Scheduled(Part):
         """ε from `radial_eps_start` (0 unless set: a curriculum's previous phase) to `radial_eps`."""
         h = self.hp
         start = float(getattr(h, "radial_eps_start", 0.0))
-        return start + (h.radial_eps - start) * ramp(self.progress(algo), h.radial_start, h.radial_length,
-                                                     h.radial_schedule)
+        return start + (h.radial_eps - start) * ramp(
+            self.progress(algo), h.radial_start, h.radial_length, h.radial_schedule
+        )
 
 
 # -- RADIAL-PPO ---------------------------------------------------------------------------------
@@ -144,15 +155,23 @@ class RadialSurrogate(_Scheduled):
             low_lp, up_lp = categorical_logp_bounds(actions, l, u)
         adv = out["advantages"]
         bound_adv = adv if self.hp.radial_bound_advantages == "normalized" else batch.advantages
-        worst = worst_clipped_surrogate(out["log_prob"], up_lp, low_lp, batch.old_log_prob, adv, bound_adv,
-                                        out["clip_range"])
+        worst = worst_clipped_surrogate(
+            out["log_prob"], up_lp, low_lp, batch.old_log_prob, adv, bound_adv, out["clip_range"]
+        )
         self.record(algo, "logp_gap", float((up_lp - low_lp).detach().mean()))
         return {"adv_surrogate": (self.hp.radial_weight, -worst.mean())}
 
 
-@method("radial-ppo", base="ppo", label="RADIAL-PPO",
-        summary="PPO + worst-case clipped surrogate on IBP log-likelihood bounds (RADIAL)",
-        parts=lambda hp: (RadialSurrogate,), preset="radial-ppo", cost=1.4, log_prefix="radial")
+@method(
+    "radial-ppo",
+    base="ppo",
+    label="RADIAL-PPO",
+    summary="PPO + worst-case clipped surrogate on IBP log-likelihood bounds (RADIAL)",
+    parts=lambda hp: (RadialSurrogate,),
+    preset="radial-ppo",
+    cost=1.4,
+    log_prefix="radial",
+)
 @dataclass
 class RadialPPOParams(PPOParams):
     """PPO settings plus RADIAL-PPO's (ε in `radial_eps_units`, policy-input by default)."""
@@ -163,9 +182,13 @@ class RadialPPOParams(PPOParams):
     radial_length: float = field(default=0.5, metadata={"help": "fraction of the run over which ε ramps to radial_eps"})
     radial_schedule: str = field(default="smoothed", metadata={"help": "ε ramp: smoothed | expo | linear"})
     radial_weight: float = field(default=0.5, metadata={"help": "w: share of the adversarial surrogate (1 − w clean)"})
-    radial_bound_advantages: str = field(default="normalized", metadata={
-        "help": "advantages of the four bound terms: normalized (the paper's formula, as the nominal terms) "
-                "| raw (the released code: unnormalized)"})
+    radial_bound_advantages: str = field(
+        default="normalized",
+        metadata={
+            "help": "advantages of the four bound terms: normalized (the paper's formula, as the nominal terms) "
+            "| raw (the released code: unnormalized)"
+        },
+    )
 
     def validate(self, n_envs: int) -> None:
         super().validate(n_envs)
@@ -187,8 +210,9 @@ def collection_victim(part, algo):
     return cached[2]
 
 
-def q_bounds_over(algo, victim, x: torch.Tensor, eps: float, units: str, nominal_value: bool = False,
-                  head: str = "folded"):
+def q_bounds_over(
+    algo, victim, x: torch.Tensor, eps: float, units: str, nominal_value: bool = False, head: str = "folded"
+):
     """IBP bounds (lower, upper) ``[N, A]`` of the online Q over the ball around policy inputs `x`.
     With `nominal_value`, a dueling network's V is taken at s, unbounded, plus
     bounds of A − mean(A): not bounds of Q, but exact in every difference of two actions' bounds
@@ -243,9 +267,16 @@ class RadialOverlap(_Scheduled):
         return {"overlap": (1 - h.kappa, l_adv)}
 
 
-@method("radial-dqn", base="dqn", label="RADIAL-DQN",
-        summary="κ·double-DQN loss + (1 − κ)·IBP overlap loss of the actions' Q bounds (RADIAL)",
-        parts=lambda hp: (RadialOverlap,), preset="radial-dqn", cost=3.3, log_prefix="radial")
+@method(
+    "radial-dqn",
+    base="dqn",
+    label="RADIAL-DQN",
+    summary="κ·double-DQN loss + (1 − κ)·IBP overlap loss of the actions' Q bounds (RADIAL)",
+    parts=lambda hp: (RadialOverlap,),
+    preset="radial-dqn",
+    cost=3.3,
+    log_prefix="radial",
+)
 @dataclass
 class RadialDQNParams(NaturalDQNParams):
     """DQN settings with RADIAL-DQN's natural variant (dueling, double-DQN, min(δ², |δ|)) and its
@@ -254,12 +285,18 @@ class RadialDQNParams(NaturalDQNParams):
     kappa: float = field(default=0.8, metadata={"help": "κ: weight of the natural loss (1 − κ: the overlap loss)"})
     radial_eps: float = field(default=1 / 255, metadata={"help": "radius ε of the ball at the end of the ramp"})
     radial_eps_units: str = field(default="policy", metadata={"help": "units of radial_eps: policy | raw"})
-    radial_eps_start: float = field(default=0.0, metadata={
-        "help": "ε at the start of the ramp (0; a curriculum phase starts from the previous phase's ε)"})
-    radial_start: float = field(default=50_000 / 4_500_000, metadata={
-        "help": "fraction of the run at which ε starts ramping (RADIAL: 50k of 4.5M frames)"})
-    radial_length: float = field(default=3_950_000 / 4_500_000, metadata={
-        "help": "fraction of the run over which ε ramps (RADIAL: 50k → 4M of 4.5M frames)"})
+    radial_eps_start: float = field(
+        default=0.0,
+        metadata={"help": "ε at the start of the ramp (0; a curriculum phase starts from the previous phase's ε)"},
+    )
+    radial_start: float = field(
+        default=50_000 / 4_500_000,
+        metadata={"help": "fraction of the run at which ε starts ramping (RADIAL: 50k of 4.5M frames)"},
+    )
+    radial_length: float = field(
+        default=3_950_000 / 4_500_000,
+        metadata={"help": "fraction of the run over which ε ramps (RADIAL: 50k → 4M of 4.5M frames)"},
+    )
     radial_schedule: str = field(default="smoothed", metadata={"help": "ε ramp: smoothed | expo | linear"})
 
     def validate(self, n_envs: int) -> None:

@@ -32,8 +32,12 @@ from ..core.errors import AcoeError, suggest
 BASES = {
     # base: (learner class, constructor-kwargs builder, default action spaces, default preset family)
     "ppo": ("acoe.algorithms.base:RobustPPO", "acoe.algorithms.ppo:build_ppo_kwargs", ("Box", "Discrete"), "ppo"),
-    "ppo-lstm": ("acoe.algorithms.base:RobustRecurrentPPO", "acoe.algorithms.cacoe.lstm_ppo:lstm_kwargs",
-                 ("Box", "Discrete"), "ppo"),
+    "ppo-lstm": (
+        "acoe.algorithms.base:RobustRecurrentPPO",
+        "acoe.algorithms.cacoe.lstm_ppo:lstm_kwargs",
+        ("Box", "Discrete"),
+        "ppo",
+    ),
     "dqn": ("acoe.algorithms.base:RobustDQN", "acoe.algorithms.dqn:dqn_kwargs", ("Discrete",), "dqn"),
 }
 
@@ -124,27 +128,53 @@ def register(spec: MethodSpec) -> MethodSpec:
         raise AcoeError(f"method {spec.name}: unknown base '{spec.base}' (use {', '.join(BASES)})")
     old = _METHODS.get(spec.name)
     if old is not None and old.params.__qualname__ != spec.params.__qualname__:
-        raise AcoeError(f"method '{spec.name}' is registered twice ({old.params.__qualname__}, "
-                        f"{spec.params.__qualname__})")
+        raise AcoeError(
+            f"method '{spec.name}' is registered twice ({old.params.__qualname__}, {spec.params.__qualname__})"
+        )
     _METHODS[spec.name] = spec
     _PLANNED.pop(spec.name, None)
     return spec
 
 
-def method(name: str, *, base: str, label: str, summary: str, parts: Callable[[Any], tuple] = _no_parts,
-           action_spaces: tuple[str, ...] | None = None, preset: str | None = None,
-           cost: float | Callable[[Any], float] = 1.0, log_prefix: str = "",
-           customize: Callable[[Any, dict], None] | None = None, victim: str | None = None,
-           wraps: tuple[str, ...] = (), driver: str | None = None):
+def method(
+    name: str,
+    *,
+    base: str,
+    label: str,
+    summary: str,
+    parts: Callable[[Any], tuple] = _no_parts,
+    action_spaces: tuple[str, ...] | None = None,
+    preset: str | None = None,
+    cost: float | Callable[[Any], float] = 1.0,
+    log_prefix: str = "",
+    customize: Callable[[Any, dict], None] | None = None,
+    victim: str | None = None,
+    wraps: tuple[str, ...] = (),
+    driver: str | None = None,
+):
     """Class decorator on a method's settings dataclass: registers the method `name`."""
     if base not in BASES:
         raise AcoeError(f"method {name}: unknown base '{base}' (use {', '.join(BASES)})")
 
     def wrap(params: type) -> type:
-        register(MethodSpec(name=name, params=params, base=base, label=label, summary=summary, parts=parts,
-                            action_spaces=tuple(action_spaces or BASES[base][2]),
-                            preset=preset or BASES[base][3], cost=cost, log_prefix=log_prefix,
-                            customize=customize, victim=victim, wraps=tuple(wraps), driver=driver))
+        register(
+            MethodSpec(
+                name=name,
+                params=params,
+                base=base,
+                label=label,
+                summary=summary,
+                parts=parts,
+                action_spaces=tuple(action_spaces or BASES[base][2]),
+                preset=preset or BASES[base][3],
+                cost=cost,
+                log_prefix=log_prefix,
+                customize=customize,
+                victim=victim,
+                wraps=tuple(wraps),
+                driver=driver,
+            )
+        )
         return params
 
     return wrap
@@ -167,8 +197,9 @@ def _discover() -> None:
     modules = {}  # leaf name → module: the baselines here, the paper's method in cacoe/
     for prefix in ("acoe.algorithms", "acoe.algorithms.cacoe"):
         package = importlib.import_module(prefix)
-        modules.update({info.name: f"{prefix}.{info.name}" for info in pkgutil.iter_modules(package.__path__)
-                        if not info.ispkg})
+        modules.update(
+            {info.name: f"{prefix}.{info.name}" for info in pkgutil.iter_modules(package.__path__) if not info.ispkg}
+        )
     names = sorted(modules)  # by leaf name, the order methods have always been listed in
     for name in ["ppo", "dqn"] + [n for n in names if n not in ("ppo", "dqn")]:  # the bases listed first
         importlib.import_module(modules[name])
@@ -209,4 +240,3 @@ def legacy_parts(model, hp) -> tuple:
         if type(hp) is spec.params:
             return tuple(spec.parts(hp))
     raise AcoeError(f"cannot rebuild a saved {type(model).__name__} with settings {type(hp).__name__}")
-

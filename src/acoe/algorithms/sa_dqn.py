@@ -83,8 +83,16 @@ class CertifiedMargin(Part):
                 q = q_net(victim._sb3_obs(v))
                 return -_others_min(q.gather(1, greedy.view(-1, 1)) - q, greedy)
 
-            x_hat = signed_ascent(margin, x, threat, h.sa_pgd_steps, threat.radius_like(x) / max(h.sa_pgd_steps, 1),
-                                  self.gen, start="clean", keep_best=False)
+            x_hat = signed_ascent(
+                margin,
+                x,
+                threat,
+                h.sa_pgd_steps,
+                threat.radius_like(x) / max(h.sa_pgd_steps, 1),
+                self.gen,
+                start="clean",
+                keep_best=False,
+            )
             reg = torch.clamp(margin(x_hat.detach()), min=-h.hinge_c)
         return {"hinge": (h.kappa, reg.mean())}
 
@@ -93,8 +101,16 @@ def sa_dqn_parts(hp) -> tuple:
     return (CertifiedMargin,)
 
 
-@method("sa-dqn", base="dqn", label="SA-DQN", summary="DQN + κ·hinge on the certified (IBP) or PGD margin of the greedy action",
-        parts=sa_dqn_parts, preset="sa-dqn", cost=4.4, log_prefix="sa")
+@method(
+    "sa-dqn",
+    base="dqn",
+    label="SA-DQN",
+    summary="DQN + κ·hinge on the certified (IBP) or PGD margin of the greedy action",
+    parts=sa_dqn_parts,
+    preset="sa-dqn",
+    cost=4.4,
+    log_prefix="sa",
+)
 @dataclass
 class SADQNParams(DQNParams):
     """DQN settings plus SA-DQN's (ε in `sa_eps_units`, policy-input by default)."""
@@ -108,8 +124,10 @@ class SADQNParams(DQNParams):
     sa_schedule: str = field(default="smoothed", metadata={"help": "ε ramp: smoothed (SA-DQN's) | linear | expo"})
     hinge_c: float = field(default=1.0, metadata={"help": "hinge constant c"})
     sa_pgd_steps: int = field(default=5, metadata={"help": "PGD steps of solver=pgd"})
-    bound: str = field(default="crown-ibp", metadata={
-        "help": "convex solver's bounds: crown-ibp (mixed into IBP as ε grows, SA-DQN) | ibp"})
+    bound: str = field(
+        default="crown-ibp",
+        metadata={"help": "convex solver's bounds: crown-ibp (mixed into IBP as ε grows, SA-DQN) | ibp"},
+    )
 
     def validate(self, n_envs: int) -> None:
         super().validate(n_envs)

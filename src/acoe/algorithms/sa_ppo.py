@@ -118,9 +118,18 @@ class StateAdversarialKL(Part):
         alpha = threat.radius_like(x) / steps
         head = victim.mlp_head() if clean.is_gaussian else None
         value_and_grad = None if head is None else gaussian_divergence_grad(head, clean, with_value=False)
-        x_hat = signed_ascent(lambda v: self.divergence(clean, victim.dist(v)), x, threat, self.s.steps, alpha,
-                              self.gen, start="one-step", noise=math.sqrt(self.s.beta), keep_best=False,
-                              value_and_grad=value_and_grad)
+        x_hat = signed_ascent(
+            lambda v: self.divergence(clean, victim.dist(v)),
+            x,
+            threat,
+            self.s.steps,
+            alpha,
+            self.gen,
+            start="one-step",
+            noise=math.sqrt(self.s.beta),
+            keep_best=False,
+            value_and_grad=value_and_grad,
+        )
         # D reads π(s) detached only: the clean forward above (same inputs, same weights) serves
         return self.divergence(clean, victim.dist(x_hat.detach())).mean()
 
@@ -128,7 +137,9 @@ class StateAdversarialKL(Part):
         from .. import bounds
 
         lo, hi = threat.box(x)
-        dtype = next(algo.policy.parameters()).dtype  # the box in the network's precision (Hopper observations are float64)
+        dtype = next(
+            algo.policy.parameters()
+        ).dtype  # the box in the network's precision (Hopper observations are float64)
         lo, hi = victim._sb3_obs(lo.to(dtype)), victim._sb3_obs(hi.to(dtype))
         l_ibp, u_ibp = bounds.policy_output_bounds(algo.policy, lo, hi, method="ibp")
         if self.s.bound == "crown-ibp" and beta < 1:
@@ -154,7 +165,7 @@ def gaussian_divergence_grad(head, clean, with_value: bool = True):
         mean, kept = head.forward(xa)
         z = (mean - mu) / sigma
         grad = head.autograd_input_grad(kept, (2.0 * z) / sigma)
-        value = (z ** 2).sum(-1) if with_value else None
+        value = (z**2).sum(-1) if with_value else None
         return value, grad.view_as(xa).to(xa)  # float64 inputs: the cast autograd's backward makes
 
     return value_and_grad
@@ -169,8 +180,13 @@ class Smoothness(StateAdversarialKL):
 
     def settings(self) -> SASettings:
         h = self.hp
-        return SASettings(h.smoothness_coef, h.smoothness_eps, getattr(h, "belief_eps_units", "policy"),
-                          h.smoothness_steps, h.smoothness_warmup)
+        return SASettings(
+            h.smoothness_coef,
+            h.smoothness_eps,
+            getattr(h, "belief_eps_units", "policy"),
+            h.smoothness_steps,
+            h.smoothness_warmup,
+        )
 
 
 def sa_parts(hp) -> tuple:
@@ -185,22 +201,33 @@ def sa_cost(hp) -> float:
     return 2.0 if hp.solver == "convex" else 1.9
 
 
-@method("sa-ppo", base="ppo", label="SA-PPO", summary="PPO + κ·max-KL state-adversarial regularizer (SGLD or convex)",
-        parts=sa_parts, cost=sa_cost, log_prefix="sa", preset="sa-ppo")
+@method(
+    "sa-ppo",
+    base="ppo",
+    label="SA-PPO",
+    summary="PPO + κ·max-KL state-adversarial regularizer (SGLD or convex)",
+    parts=sa_parts,
+    cost=sa_cost,
+    log_prefix="sa",
+    preset="sa-ppo",
+)
 @dataclass
 class SAPPOParams(PPOParams):
     """PPO settings plus SA-PPO's (ε in `sa_eps_units`, policy-input by default)."""
 
     solver: str = field(default="sgld", metadata={"help": "sgld (SGLD inner maximization) | convex (certified bound)"})
-    kappa: float = field(default=1.0, metadata={
-        "help": "κ, weight of the regularizer (SA-PPO's units: its KL without the ½)"})
+    kappa: float = field(
+        default=1.0, metadata={"help": "κ, weight of the regularizer (SA-PPO's units: its KL without the ½)"}
+    )
     sa_eps: float = field(default=0.075, metadata={"help": "radius ε of the regularizer's ball"})
     sa_eps_units: str = field(default="policy", metadata={"help": "units of sa_eps: policy | raw"})
     sa_steps: int = field(default=10, metadata={"help": "SGLD steps (step ε/K)"})
     sa_beta: float = field(default=1e-5, metadata={"help": "SGLD inverse temperature (noise √(2·step·β))"})
     sa_warmup: float = field(default=0.75, metadata={"help": "fraction of the run over which ε ramps from 0"})
-    bound: str = field(default="crown-ibp", metadata={
-        "help": "convex solver's bounds: crown-ibp (mixed into IBP on the ε schedule, SA-PPO) | ibp"})
+    bound: str = field(
+        default="crown-ibp",
+        metadata={"help": "convex solver's bounds: crown-ibp (mixed into IBP on the ε schedule, SA-PPO) | ibp"},
+    )
 
     def validate(self, n_envs: int) -> None:
         super().validate(n_envs)

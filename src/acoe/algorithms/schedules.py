@@ -54,8 +54,15 @@ def _lambert_w(c: float) -> float:
     return w
 
 
-def ramp(progress: float, start: float, length: float, kind: str = "linear", mid: float = 0.25,
-         beta: float = 4.0, floor: float = 1e-10) -> float:
+def ramp(
+    progress: float,
+    start: float,
+    length: float,
+    kind: str = "linear",
+    mid: float = 0.25,
+    beta: float = 4.0,
+    floor: float = 1e-10,
+) -> float:
     """The fraction of the final value at `progress` (see the module docstring)."""
     if kind not in KINDS:
         raise ValueError(f"unknown schedule '{kind}' (use {', '.join(KINDS)})")
@@ -72,9 +79,9 @@ def ramp(progress: float, start: float, length: float, kind: str = "linear", mid
         if mid <= 0:
             return u
         alpha = 1.0 / (mid ** (beta - 1) * ((1 - mid) * beta + mid))
-        v_mid = alpha * mid ** beta
+        v_mid = alpha * mid**beta
         if u < mid:
-            return alpha * u ** beta
+            return alpha * u**beta
         return v_mid + (1 - v_mid) * (u - mid) / (1 - mid)
     # expo
     if mid <= 0:

@@ -56,15 +56,26 @@ def wocar_parts(hp) -> tuple:
 
 # cost 2.7: benchmarks/method_cost.py (the grid's 1M-step Hopper-v5 runs, two at a time: 4,835–4,924 s
 # against PPO's 1,100–1,450 s)
-@method("wocar-ppo", base="ppo", label="WocaR-PPO",
-        summary="PPO with a worst-attack critic Q̲ (IBP attacker set) in its advantage, plus SA-PPO's SGLD term",
-        parts=wocar_parts, preset="wocar-ppo", cost=2.7, log_prefix="wocar")
+@method(
+    "wocar-ppo",
+    base="ppo",
+    label="WocaR-PPO",
+    summary="PPO with a worst-attack critic Q̲ (IBP attacker set) in its advantage, plus SA-PPO's SGLD term",
+    parts=wocar_parts,
+    preset="wocar-ppo",
+    cost=2.7,
+    log_prefix="wocar",
+)
 @dataclass
 class WocarPPOParams(WorstQParams, SAPPOParams):
     """PPO + SA-PPO's SGLD term (κ, sa_eps, …) + WocaR's worst-attack critic (ε_w in `sa_eps_units`)."""
 
-    kappa: float = field(default=0.1, metadata={"help": "κ, weight of the SGLD smoothness term (WocaR: robust_ppo_reg)"})
-    q_weight: float = field(default=0.8, metadata={"help": "w: weight of Q̲ in the advantage at the end of its schedule"})
+    kappa: float = field(
+        default=0.1, metadata={"help": "κ, weight of the SGLD smoothness term (WocaR: robust_ppo_reg)"}
+    )
+    q_weight: float = field(
+        default=0.8, metadata={"help": "w: weight of Q̲ in the advantage at the end of its schedule"}
+    )
     q_schedule: str = field(default="linear", metadata={"help": "w_t: linear | exp | constant"})
     normalize_terms: bool = field(default=True, metadata={"help": "normalize Â and Q̲ over the rollout before adding"})
 

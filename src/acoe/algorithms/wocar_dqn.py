@@ -65,10 +65,13 @@ class WorstAttackQ(Part):
         a = data.actions.long().view(-1, 1)
         discounts = data.discounts if data.discounts is not None else algo.gamma
         with torch.no_grad():
-            mixed = (1 - h.worst_ratio) * algo.q_net(data.next_observations) \
-                + h.worst_ratio * self.worst_q(data.next_observations)
+            mixed = (1 - h.worst_ratio) * algo.q_net(data.next_observations) + h.worst_ratio * self.worst_q(
+                data.next_observations
+            )
             best = mixed.argmax(dim=1, keepdim=True)
-            target = data.rewards + (1 - data.dones) * discounts * algo.q_net_target(data.next_observations).gather(1, best)
+            target = data.rewards + (1 - data.dones) * discounts * algo.q_net_target(data.next_observations).gather(
+                1, best
+            )
         td = td_error_loss(q.gather(1, a) - target, h.td_loss).mean()
         victim = training_victim(algo, decision=False)
         terms = {"td": (kappa, td)}
@@ -90,8 +93,10 @@ class WorstAttackQ(Part):
         with torch.no_grad():
             lower, upper = q_bounds_over(algo, victim, x_next, h.worst_eps, h.wocar_eps_units)
             q_next = self.worst_q(data.next_observations).masked_fill(~undominated(lower, upper), float("inf"))
-            target = data.rewards.flatten() + (1 - data.dones.flatten()) * torch.as_tensor(discounts).flatten() \
-                * q_next.min(-1).values
+            target = (
+                data.rewards.flatten()
+                + (1 - data.dones.flatten()) * torch.as_tensor(discounts).flatten() * q_next.min(-1).values
+            )
         pred = self.worst_q(data.observations).gather(1, data.actions.long().view(-1, 1)).squeeze(1)
         loss = td_error_loss(pred - target, "min-sq-abs").mean()
         self.worst_optimizer.zero_grad()
@@ -105,9 +110,16 @@ def wocar_dqn_parts(hp) -> tuple:
     return (WorstAttackQ,)
 
 
-@method("wocar-dqn", base="dqn", label="WocaR-DQN",
-        summary="DQN with a worst-attack Q-network (IBP attacker set) in its target and RADIAL's IBP loss",
-        parts=wocar_dqn_parts, preset="wocar-dqn", cost=2.5, log_prefix="wocar")
+@method(
+    "wocar-dqn",
+    base="dqn",
+    label="WocaR-DQN",
+    summary="DQN with a worst-attack Q-network (IBP attacker set) in its target and RADIAL's IBP loss",
+    parts=wocar_dqn_parts,
+    preset="wocar-dqn",
+    cost=2.5,
+    log_prefix="wocar",
+)
 @dataclass
 class WocarDQNParams(NaturalDQNParams):
     """DQN settings with WocaR-DQN's (double-DQN, min(δ², |δ|), no dueling head; ε in
@@ -119,8 +131,10 @@ class WocarDQNParams(NaturalDQNParams):
     wocar_start: float = field(default=0.0, metadata={"help": "fraction of the run at which ε and κ start ramping"})
     wocar_length: float = field(default=1.0, metadata={"help": "fraction of the run over which they ramp"})
     wocar_schedule: str = field(default="linear", metadata={"help": "ramp: linear (WocaR-DQN's) | smoothed | expo"})
-    worst_eps: float = field(default=1 / 255, metadata={
-        "help": "ε_w, radius of the attacker set (the paper: the training ε; the code: 1e-3)"})
+    worst_eps: float = field(
+        default=1 / 255,
+        metadata={"help": "ε_w, radius of the attacker set (the paper: the training ε; the code: 1e-3)"},
+    )
     kappa_end: float = field(default=0.5, metadata={"help": "κ at the end of the ramp (from 1)"})
     worst_ratio: float = field(default=0.05, metadata={"help": "ρ: weight of Q̲ in the double-DQN action choice"})
     worst_rate: int = field(default=10, metadata={"help": "replay batches between Q̲ updates"})

@@ -34,8 +34,10 @@ from .recording import StepRecorder, rollout_tensors
 class WorstQParams:
     """The worst-attack critic's settings (ε_w in `worst_q_units()`)."""
 
-    worst_eps: float = field(default=0.075, metadata={
-        "help": "ε_w, radius of the attacker set A_adv (WocaR's paper: the training ε; its code: 0.01)"})
+    worst_eps: float = field(
+        default=0.075,
+        metadata={"help": "ε_w, radius of the attacker set A_adv (WocaR's paper: the training ε; its code: 0.01)"},
+    )
     worst_steps: int = field(default=50, metadata={"help": "signed steps of the worst-action search in the IBP box"})
     q_lr: float = field(default=4e-4, metadata={"help": "Adam learning rate of Q̲"})
     q_epochs: int = field(default=10, metadata={"help": "Q̲ epochs per rollout"})
@@ -56,8 +58,9 @@ class WorstQParams:
             raise AcoeError("q_epochs must be ≥ 0 and q_minibatches ≥ 1")
 
 
-def worst_gaussian_action(q: torch.nn.Module, x: torch.Tensor, mu: torch.Tensor, lo: torch.Tensor, hi: torch.Tensor,
-                          steps: int) -> torch.Tensor:
+def worst_gaussian_action(
+    q: torch.nn.Module, x: torch.Tensor, mu: torch.Tensor, lo: torch.Tensor, hi: torch.Tensor, steps: int
+) -> torch.Tensor:
     """argmin_a Q̲(x, a) over the box ``[lo, hi]`` ``[N, A]`` by `steps` signed steps of size
     (hi − lo)/steps from `mu`, clipped to the box (no gradient to Q̲'s parameters). Per row the
     iterate with the least Q̲ is kept, the start included (the code returns the last one), so
@@ -98,14 +101,15 @@ def critic_value_and_action_grad(q: torch.nn.Module, x: torch.Tensor):
 
     def value_and_grad(a: torch.Tensor, with_grad: bool):
         out, kept = head.forward(torch.cat([xf, a.float().view(len(a), -1)], -1))
-        grad = head.autograd_input_grad(kept, ones)[:, xf.shape[1]:] if with_grad else None
+        grad = head.autograd_input_grad(kept, ones)[:, xf.shape[1] :] if with_grad else None
         return out.squeeze(-1), grad
 
     return value_and_grad
 
 
-def _worst_gaussian_action_autograd(q: torch.nn.Module, x: torch.Tensor, mu: torch.Tensor, lo: torch.Tensor,
-                                    hi: torch.Tensor, steps: int) -> torch.Tensor:
+def _worst_gaussian_action_autograd(
+    q: torch.nn.Module, x: torch.Tensor, mu: torch.Tensor, lo: torch.Tensor, hi: torch.Tensor, steps: int
+) -> torch.Tensor:
     """`worst_gaussian_action` through autograd (any differentiable `q`)."""
     a = torch.minimum(torch.maximum(mu.detach(), lo), hi)
     step = (hi - lo) / max(steps, 1)
@@ -148,8 +152,10 @@ class WorstAttackCritic(Part):
         h = self.hp
         space = algo.action_space
         if training_victim(algo).pixels:  # vectors and highway's [vehicles, features] arrays (flattened)
-            raise AcoeError(f"{type(self).__name__}: the worst-attack critic Q̲ reads [s, a] of vector "
-                            "observations, not pixels (for Atari: wocar-dqn, a3b-dqn, rad-dqn)")
+            raise AcoeError(
+                f"{type(self).__name__}: the worst-attack critic Q̲ reads [s, a] of vector "
+                "observations, not pixels (for Atari: wocar-dqn, a3b-dqn, rad-dqn)"
+            )
         self.n_actions = int(space.n) if isinstance(space, gym.spaces.Discrete) else None
         self.act_dim = act_dim = self.n_actions or int(np.prod(space.shape))
         self.obs_dim = obs_dim = int(np.prod(algo.observation_space.shape))
@@ -169,8 +175,9 @@ class WorstAttackCritic(Part):
     def rollout_start(self, algo) -> None:
         self.recorder.clear()
 
-    def worst_actions(self, algo, victim, x: torch.Tensor, threat=None, q: torch.nn.Module | None = None
-                      ) -> torch.Tensor:
+    def worst_actions(
+        self, algo, victim, x: torch.Tensor, threat=None, q: torch.nn.Module | None = None
+    ) -> torch.Tensor:
         """a⁻ ``[N, A]`` (continuous) or ``[N]`` (discrete): the action an attacker in `threat`
         (default: the ball of radius ε_w) can make the policy take at policy inputs `x` that
         minimizes `q` (default: Q̲'s online network, as the code's search), read at `x`."""
@@ -206,9 +213,13 @@ class WorstAttackCritic(Part):
             for idx in minibatches(t.n, h.q_minibatches, self.gen, algo.device):
                 with torch.no_grad():
                     target = t.rewards[idx] + algo.gamma * t.not_terminal[idx] * self.worst_q_target(
-                        t.x_next[idx], a_minus[idx])
-                losses.append(soft_td_step(self.worst_q, self.worst_q_target, self.q_optimizer,
-                                           (t.x[idx], t.acts[idx]), target, h.q_tau))
+                        t.x_next[idx], a_minus[idx]
+                    )
+                losses.append(
+                    soft_td_step(
+                        self.worst_q, self.worst_q_target, self.q_optimizer, (t.x[idx], t.acts[idx]), target, h.q_tau
+                    )
+                )
         with torch.no_grad():
             self.q_taken = self.worst_q_target(t.x, t.acts).double().cpu().view(t.T, t.E)
         self.record(algo, "q_loss", float(np.mean(losses)) if losses else 0.0)

@@ -94,8 +94,9 @@ class Attack:
         """Refuse, with the reason, a victim that lacks what this attack needs."""
         space = getattr(getattr(victim, "model", None), "observation_space", None)
         if space is not None and type(space).__name__ != "Box":
-            raise AcoeError(f"attack '{self.name}' perturbs vector or image (Box) observations; "
-                            f"this policy observes {space}")
+            raise AcoeError(
+                f"attack '{self.name}' perturbs vector or image (Box) observations; this policy observes {space}"
+            )
         if getattr(victim, "recurrent", False) and not self.supports_recurrent:
             raise AcoeError(f"attack '{self.name}' does not support recurrent (LSTM) victims yet")
         for need in self.needs:
@@ -104,8 +105,10 @@ class Attack:
             if need == "value" and not victim.has_value:
                 raise AcoeError(f"attack '{self.name}' needs a value head, which this {victim.kind} victim lacks")
         if self.victim_kinds is not None and victim.kind not in self.victim_kinds:
-            raise AcoeError(f"attack '{self.name}' is defined for {' or '.join(self.victim_kinds)} victims, "
-                            f"not this {victim.kind} one")
+            raise AcoeError(
+                f"attack '{self.name}' is defined for {' or '.join(self.victim_kinds)} victims, "
+                f"not this {victim.kind} one"
+            )
 
     def bind(self, venv) -> None:
         """Called with the evaluation envs before the first step (lookahead attacks need them)."""
@@ -129,8 +132,9 @@ def build_params(cls: type, given: dict[str, Any], attack: str):
     for key, value in given.items():
         if key not in names:
             known = ", ".join(names) or "none"
-            raise AcoeError(f"unknown parameter '{key}' for attack '{attack}'{suggest(key, names)}; "
-                            f"its parameters: {known}")
+            raise AcoeError(
+                f"unknown parameter '{key}' for attack '{attack}'{suggest(key, names)}; its parameters: {known}"
+            )
         values[key] = coerce(key, hints[key], value, f"attack {attack}")
     params = cls(**values)
     if hasattr(params, "validate"):
@@ -175,8 +179,9 @@ def eps_group(name: str) -> str:
 def standard_suite() -> tuple[str, ...]:
     """The standard suite's attacks (``all`` without ``none`` and ``worst``; ``worst``'s default
     members), in their `Attack.standard` order."""
-    return tuple(c.name for c in sorted((c for c in ATTACKS.values() if c.standard is not None),
-                                        key=lambda c: c.standard))
+    return tuple(
+        c.name for c in sorted((c for c in ATTACKS.values() if c.standard is not None), key=lambda c: c.standard)
+    )
 
 
 def is_myopic(spec: str) -> bool:
@@ -205,8 +210,7 @@ def spec_version(spec: str) -> str | None:
     name, params = parse_spec(spec)
     if name == "worst":
         members = [m for m in params.get("members", "+".join(standard_suite())).split("+") if m]
-        versions = {parse_spec(m)[0]: ATTACKS[parse_spec(m)[0]].version for m in members
-                    if parse_spec(m)[0] in ATTACKS}
+        versions = {parse_spec(m)[0]: ATTACKS[parse_spec(m)[0]].version for m in members if parse_spec(m)[0] in ATTACKS}
         changed = {k: v for k, v in sorted(versions.items()) if v != 1}
         return ",".join(f"{k}={v}" for k, v in changed.items()) or None
     cls = ATTACKS.get(name)

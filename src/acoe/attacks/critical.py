@@ -26,12 +26,12 @@ from .base import Attack, is_myopic, make_attack, register
 
 @dataclass
 class CriticalParams:
-    depth: int = 5              # lookahead steps (strength knob)
-    window: int = 3             # consecutive steps attacked once triggered
-    threshold: float = 0.0      # minimum predicted return loss to attack
-    budget: int = 1_000_000     # attacked steps per episode, at most
-    stride: int = 1             # consider triggering every `stride` steps
-    inner: str = "pgd"          # the myopic attack used on attacked steps
+    depth: int = 5  # lookahead steps (strength knob)
+    window: int = 3  # consecutive steps attacked once triggered
+    threshold: float = 0.0  # minimum predicted return loss to attack
+    budget: int = 1_000_000  # attacked steps per episode, at most
+    stride: int = 1  # consider triggering every `stride` steps
+    inner: str = "pgd"  # the myopic attack used on attacked steps
 
     def validate(self) -> None:
         for key in ("depth", "budget"):

@@ -74,10 +74,10 @@ DEFAULT_TRAVEL = 2.5
 class PGDParams:
     steps: int = 10
     travel: float = DEFAULT_TRAVEL  # total path length in units of ε: step size = travel·ε / steps
-    objective: str = "auto"         # auto: ce for discrete/Q victims, critic for actor-critic
-    start: str = "ball"             # ball | one-step | step-uniform | clean (see start_point)
-    noise: float = 0.0              # SGLD noise scale (0: plain PGD)
-    keep_best: bool = True          # return the best iterate seen (false: the last one)
+    objective: str = "auto"  # auto: ce for discrete/Q victims, critic for actor-critic
+    start: str = "ball"  # ball | one-step | step-uniform | clean (see start_point)
+    noise: float = 0.0  # SGLD noise scale (0: plain PGD)
+    keep_best: bool = True  # return the best iterate seen (false: the last one)
 
     def validate(self) -> None:
         if self.steps < 0:
@@ -114,8 +114,9 @@ class GradientAttack(Attack):
         super().check(victim)  # (the peers' recipes name their victim_kinds)
         name = self.objective_name(victim)
         if name == "critic" and not victim.has_value:
-            raise AcoeError(f"attack '{self.name}' with objective critic needs a value head, "
-                            f"which this {victim.kind} victim lacks")
+            raise AcoeError(
+                f"attack '{self.name}' with objective critic needs a value head, which this {victim.kind} victim lacks"
+            )
         if name == "ce" and victim.kind == "gaussian":
             raise AcoeError(f"attack '{self.name}' with objective ce needs discrete actions")
 
@@ -127,8 +128,17 @@ class GradientAttack(Attack):
     def run(self, victim, x):
         p = self.params
         f = objective(victim, self.objective_name(victim), x)
-        return signed_ascent(f, x, self.threat, p.steps, self.step_size(x), self.generator,
-                             start=p.start, noise=p.noise, keep_best=p.keep_best)
+        return signed_ascent(
+            f,
+            x,
+            self.threat,
+            p.steps,
+            self.step_size(x),
+            self.generator,
+            start=p.start,
+            noise=p.noise,
+            keep_best=p.keep_best,
+        )
 
 
 @register
@@ -137,8 +147,10 @@ class PGD(GradientAttack):
     label = "PGD"
     standard = 2
     version = 2
-    summary = ("PGD: cross-entropy of the clean action (discrete/DQN), critic value (actor-critic); "
-               "uniform start, 10 steps of 0.25ε, best iterate")
+    summary = (
+        "PGD: cross-entropy of the clean action (discrete/DQN), critic value (actor-critic); "
+        "uniform start, 10 steps of 0.25ε, best iterate"
+    )
 
 
 @dataclass
@@ -186,18 +198,20 @@ class MAD(GradientAttack):
     standard = 4
     version = 2
     Params = MADParams
-    summary = ("MAD: maximize the policy divergence KL(π(s) ‖ π(s̃)) by signed ascent with SGLD noise; "
-               "uniform start, 10 steps of 0.25ε, best iterate")
+    summary = (
+        "MAD: maximize the policy divergence KL(π(s) ‖ π(s̃)) by signed ascent with SGLD noise; "
+        "uniform start, 10 steps of 0.25ε, best iterate"
+    )
 
 
 # -- the peers' exact recipes (BASELINES.md §0), for tables set beside the papers' ------------
 @dataclass
 class SAPPOMADParams(PGDParams):
     objective: str = "mad"
-    travel: float = 1.0         # step ε / steps
-    start: str = "one-step"     # x ± one step, random sign per coordinate
+    travel: float = 1.0  # step ε / steps
+    start: str = "one-step"  # x ± one step, random sign per coordinate
     noise: float = 1.0
-    keep_best: bool = False     # the last iterate
+    keep_best: bool = False  # the last iterate
 
 
 @register
@@ -228,7 +242,7 @@ class SAPPOCritic(GradientAttack):
 class SADQNPGDParams(PGDParams):
     objective: str = "ce"
     travel: float = 1.0
-    start: str = "ball"          # x + U(−ε, ε)
+    start: str = "ball"  # x + U(−ε, ε)
     keep_best: bool = False
 
 

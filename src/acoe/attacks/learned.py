@@ -68,8 +68,9 @@ class AdversaryEnv(gym.Env):
         self.venv = agent.make_env(n_envs=1, seed=seed)
         shape = self.venv.observation_space.shape
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, shape, np.float32)
-        self.action_space = gym.spaces.Box(-1.0, 1.0, director_shape(self.victim) if kind == "paad" else shape,
-                                           np.float32)
+        self.action_space = gym.spaces.Box(
+            -1.0, 1.0, director_shape(self.victim) if kind == "paad" else shape, np.float32
+        )
         self._x = None
         self._return, self._length = 0.0, 0
 
@@ -99,8 +100,9 @@ def director_shape(victim) -> tuple[int, ...]:
     return (int(n),)
 
 
-def paad_actor(victim, threat, x: torch.Tensor, direction: torch.Tensor, steps: int,
-               generator: torch.Generator | None = None) -> torch.Tensor:
+def paad_actor(
+    victim, threat, x: torch.Tensor, direction: torch.Tensor, steps: int, generator: torch.Generator | None = None
+) -> torch.Tensor:
     """Find x̃ in the ball moving the victim's action along the director's `direction` ``[B, A]``.
 
     Gaussian: maximize cos(μ(x̃) − μ(x), d) + ‖μ(x̃) − μ(x)‖ / σ̄. Discrete: maximize
@@ -124,9 +126,11 @@ def paad_actor(victim, threat, x: torch.Tensor, direction: torch.Tensor, steps: 
 
         def f(xa):
             return (target * F.log_softmax(victim.dist(xa).logits, -1)).sum(-1)
+
     g = generator if generator is not None else torch.Generator().manual_seed(0)
-    return signed_ascent(f, x, threat, steps, threat.radius(x) / max(steps, 1) * 2, g, random_start=True,
-                         value_and_grad=value_and_grad)
+    return signed_ascent(
+        f, x, threat, steps, threat.radius(x) / max(steps, 1) * 2, g, random_start=True, value_and_grad=value_and_grad
+    )
 
 
 def _paad_gaussian_value_and_grad(head, clean_mean: torch.Tensor, direction: torch.Tensor, scale: torch.Tensor):
@@ -142,7 +146,7 @@ def _paad_gaussian_value_and_grad(head, clean_mean: torch.Tensor, direction: tor
         n_safe = n.clamp_min(1e-8)
         dot = (delta * d).sum(-1, keepdim=True)
         value = dot / (n_safe * d_norm) + n / scale
-        grad_cos = d / (n_safe * d_norm) - torch.where(n > 1e-8, dot * delta / (n_safe ** 3 * d_norm), 0.0)
+        grad_cos = d / (n_safe * d_norm) - torch.where(n > 1e-8, dot * delta / (n_safe**3 * d_norm), 0.0)
         grad_mean = grad_cos + delta / (scale * n_safe) * (n > 0)
         return value.squeeze(-1).to(xa.device), head.input_grad(kept, grad_mean).view_as(xa).to(xa)
 
@@ -162,8 +166,9 @@ class SarsaQ(nn.Module):
 
     def __init__(self, obs_dim: int, act_dim: int, hidden: int = 64):
         super().__init__()
-        self.net = nn.Sequential(nn.Linear(obs_dim + act_dim, hidden), nn.Tanh(),
-                                 nn.Linear(hidden, hidden), nn.Tanh(), nn.Linear(hidden, 1))
+        self.net = nn.Sequential(
+            nn.Linear(obs_dim + act_dim, hidden), nn.Tanh(), nn.Linear(hidden, hidden), nn.Tanh(), nn.Linear(hidden, 1)
+        )
 
     def forward(self, x: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
         return self.net(torch.cat([x.flatten(1), a], -1)).squeeze(-1)
@@ -175,8 +180,17 @@ def _action_features(victim, actions: torch.Tensor) -> torch.Tensor:
     return F.one_hot(actions.long(), victim.action_space.n).float()
 
 
-def train_sarsa(agent, eps: float, steps: int, seed: int, gamma: float | None = None, reg: float = 0.1,
-                lr: float = 3e-4, on_level=None, units: str = "policy") -> SarsaQ:
+def train_sarsa(
+    agent,
+    eps: float,
+    steps: int,
+    seed: int,
+    gamma: float | None = None,
+    reg: float = 0.1,
+    lr: float = 3e-4,
+    on_level=None,
+    units: str = "policy",
+) -> SarsaQ:
     """Fit Q^π of the victim on `steps` of its own (deterministic) transitions (the smoothness
     penalty on the ball of radius `eps` in `units`)."""
     victim = agent.victim()
@@ -238,15 +252,15 @@ class AdversaryTraining:
     defaults are SB3's PPO defaults; the SA-PPO/ATLA lineage tunes these per victim (its attacker
     scans: lr 1e-3…1e-2, clip 0.2/0.4, entropy 0…1e-3, rewards normalized by their return)."""
 
-    lr: float = 3e-4                # Adam learning rate of the adversary's policy and value
-    lr_schedule: str = "constant"   # constant | linear (annealed to 0 over training)
-    n_steps: int = 2048             # rollout length (capped at max(64, steps/4))
-    batch_size: int = 64            # minibatch size (at most the rollout)
-    n_epochs: int = 10              # PPO epochs per rollout
-    clip_range: float = 0.2         # PPO clip
-    ent_coef: float = 0.0           # entropy bonus
-    gamma: float = 0.99             # the adversary's discount
-    gae_lambda: float = 0.95        # GAE λ
+    lr: float = 3e-4  # Adam learning rate of the adversary's policy and value
+    lr_schedule: str = "constant"  # constant | linear (annealed to 0 over training)
+    n_steps: int = 2048  # rollout length (capped at max(64, steps/4))
+    batch_size: int = 64  # minibatch size (at most the rollout)
+    n_epochs: int = 10  # PPO epochs per rollout
+    clip_range: float = 0.2  # PPO clip
+    ent_coef: float = 0.0  # entropy bonus
+    gamma: float = 0.99  # the adversary's discount
+    gae_lambda: float = 0.95  # GAE λ
     normalize_reward: bool = False  # scale −r by a running std of the discounted return (clip ±10)
 
     def validate(self) -> None:
@@ -254,17 +268,28 @@ class AdversaryTraining:
             raise AcoeError(f"lr_schedule must be constant or linear, got '{self.lr_schedule}'")
         if not self.lr > 0 or self.n_steps < 1 or self.batch_size < 1 or self.n_epochs < 1:
             raise AcoeError("lr must be positive and n_steps, batch_size, n_epochs at least 1")
-        if not 0 < self.clip_range or not 0 <= self.gamma <= 1 or not 0 <= self.gae_lambda <= 1 \
-                or not self.ent_coef >= 0:
+        if (
+            not 0 < self.clip_range
+            or not 0 <= self.gamma <= 1
+            or not 0 <= self.gae_lambda <= 1
+            or not self.ent_coef >= 0
+        ):
             raise AcoeError("clip_range must be positive, gamma and gae_lambda in [0, 1], ent_coef ≥ 0")
 
     def ppo_kwargs(self, steps: int) -> dict:
         """SB3 PPO's arguments for a `steps`-step training."""
         n_steps = int(min(self.n_steps, max(64, steps // 4)))
         lr = self.lr if self.lr_schedule == "constant" else (lambda left, lr=self.lr: lr * left)
-        return {"n_steps": n_steps, "batch_size": min(self.batch_size, n_steps), "learning_rate": lr,
-                "n_epochs": self.n_epochs, "clip_range": self.clip_range, "ent_coef": self.ent_coef,
-                "gamma": self.gamma, "gae_lambda": self.gae_lambda}
+        return {
+            "n_steps": n_steps,
+            "batch_size": min(self.batch_size, n_steps),
+            "learning_rate": lr,
+            "n_epochs": self.n_epochs,
+            "clip_range": self.clip_range,
+            "ent_coef": self.ent_coef,
+            "gamma": self.gamma,
+            "gae_lambda": self.gae_lambda,
+        }
 
 
 def adversary_training(kind: str, given: dict | None) -> AdversaryTraining:
@@ -277,9 +302,17 @@ def adversary_training(kind: str, given: dict | None) -> AdversaryTraining:
     return build_params(AdversaryTraining, dict(given or {}), f"{kind} training")
 
 
-def train_adversary(agent, kind: str, steps: int, out: Path, eps: float, seed: int = 0,
-                    progress: bool = True, units: str = "policy",
-                    training: dict | None = None) -> Path:
+def train_adversary(
+    agent,
+    kind: str,
+    steps: int,
+    out: Path,
+    eps: float,
+    seed: int = 0,
+    progress: bool = True,
+    units: str = "policy",
+    training: dict | None = None,
+) -> Path:
     """Train a `kind` adversary against `agent` for `steps` victim steps into directory `out`,
     at radius `eps` in `units` (``policy`` | ``raw``; recorded, and required wherever it is used),
     its PPO set by `training` (``AdversaryTraining`` fields as strings or values)."""
@@ -294,16 +327,25 @@ def train_adversary(agent, kind: str, steps: int, out: Path, eps: float, seed: i
     if out.exists() and any(out.iterdir()):
         raise AcoeError(f"output directory {out} exists and is not empty")
     victim = agent.victim()
-    meta = {"kind": kind, "victim_uid": agent.run.uid if agent.run else None,
-            "victim_path": stored(agent.run.path, out, inside_only=False) if agent.run else None,
-            "victim_env": agent.env_id, "obs_shape": list(agent.model.observation_space.shape),
-            "action_shape": list(director_shape(victim)), "eps": eps, "eps_units": units, "steps": steps, "seed": seed,
-            "created_at": time.time()}
+    meta = {
+        "kind": kind,
+        "victim_uid": agent.run.uid if agent.run else None,
+        "victim_path": stored(agent.run.path, out, inside_only=False) if agent.run else None,
+        "victim_env": agent.env_id,
+        "obs_shape": list(agent.model.observation_space.shape),
+        "action_shape": list(director_shape(victim)),
+        "eps": eps,
+        "eps_units": units,
+        "steps": steps,
+        "seed": seed,
+        "created_at": time.time(),
+    }
     if kind != "rs":
         meta["training"] = dataclasses.asdict(settings)
     (out / "levels").mkdir(parents=True, exist_ok=True)
     t0 = time.time()
     if kind == "rs":
+
         def save_level(level, q):
             d = out / "levels" / f"level-{level}"
             d.mkdir(parents=True, exist_ok=True)
@@ -361,8 +403,9 @@ def _write_curve(out: Path, rows: list[tuple[int, float, int]]) -> None:
 def load_adversary_meta(path: str | Path, kind: str) -> dict:
     p = Path(path)
     if not (p / META).is_file():
-        raise AcoeError(f"{p} is not a trained adversary (no {META}); train one with "
-                        f"acoe attack train --victim RUN --kind {kind}")
+        raise AcoeError(
+            f"{p} is not a trained adversary (no {META}); train one with acoe attack train --victim RUN --kind {kind}"
+        )
     try:
         meta = json.loads((p / META).read_text())
     except json.JSONDecodeError:
@@ -376,11 +419,11 @@ def load_adversary_meta(path: str | Path, kind: str) -> dict:
 
 @dataclass
 class LearnedParams:
-    path: str = ""              # adversary directory (from `acoe attack train`)
-    level: int = LEVELS         # attacker optimality level 1..5 (5 = final)
-    transfer: bool = False      # allow use against a victim other than the one it was trained on
-    steps: int = 10             # paad actor / rs PGD steps
-    sample: bool = False        # optimal/paad: draw the adversary's output from its policy (default: its mean)
+    path: str = ""  # adversary directory (from `acoe attack train`)
+    level: int = LEVELS  # attacker optimality level 1..5 (5 = final)
+    transfer: bool = False  # allow use against a victim other than the one it was trained on
+    steps: int = 10  # paad actor / rs PGD steps
+    sample: bool = False  # optimal/paad: draw the adversary's output from its policy (default: its mean)
 
     def validate(self) -> None:
         if not self.path:
@@ -398,32 +441,46 @@ class LearnedAttack(Attack):
         super().__init__(threat, seed=seed, **params)
         self.meta = load_adversary_meta(self.params.path, self.name)
         base = Path(self.params.path)
-        self.file = base / self.needs_model if self.params.level == LEVELS else \
-            base / "levels" / f"level-{self.params.level}" / self.needs_model
+        self.file = (
+            base / self.needs_model
+            if self.params.level == LEVELS
+            else base / "levels" / f"level-{self.params.level}" / self.needs_model
+        )
         if not self.file.is_file():
             raise AcoeError(f"adversary {base} has no level {self.params.level} ({self.file} missing)")
         trained_units = self.meta.get("eps_units", "policy")  # adversaries from before units: policy
         if threat.units != trained_units:
-            raise AcoeError(f"adversary {base} was trained with ε in {trained_units} units; "
-                            f"use it with --eps-units {trained_units}, not {threat.units}")
+            raise AcoeError(
+                f"adversary {base} was trained with ε in {trained_units} units; "
+                f"use it with --eps-units {trained_units}, not {threat.units}"
+            )
 
     def check(self, victim) -> None:
         super().check(victim)
         shape = list(victim.model.observation_space.shape)
         if shape != self.meta["obs_shape"]:
-            raise AcoeError(f"adversary {self.params.path} was trained on inputs of shape "
-                            f"{tuple(self.meta['obs_shape'])}, but this victim's are {tuple(shape)}")
+            raise AcoeError(
+                f"adversary {self.params.path} was trained on inputs of shape "
+                f"{tuple(self.meta['obs_shape'])}, but this victim's are {tuple(shape)}"
+            )
         uid = getattr(victim, "uid", None)
         if not self.params.transfer and uid != self.meta.get("victim_uid"):
-            raise AcoeError(f"adversary {self.params.path} was trained against run "
-                            f"{self.meta.get('victim_path')}, not this victim; pass transfer=true "
-                            "to use it as a transfer attack")
+            raise AcoeError(
+                f"adversary {self.params.path} was trained against run "
+                f"{self.meta.get('victim_path')}, not this victim; pass transfer=true "
+                "to use it as a transfer attack"
+            )
         trained_eps = self.meta.get("eps")
-        if not self.params.transfer and trained_eps is not None \
-                and abs(self.threat.eps - float(trained_eps)) > 1e-5 * max(abs(float(trained_eps)), 1e-8):
-            raise AcoeError(f"adversary {self.params.path} was trained at ε {float(trained_eps):g}, not "
-                            f"{self.threat.eps:g}; use it at ε {float(trained_eps):g}, or pass transfer=true "
-                            "to use it as a transfer attack")
+        if (
+            not self.params.transfer
+            and trained_eps is not None
+            and abs(self.threat.eps - float(trained_eps)) > 1e-5 * max(abs(float(trained_eps)), 1e-8)
+        ):
+            raise AcoeError(
+                f"adversary {self.params.path} was trained at ε {float(trained_eps):g}, not "
+                f"{self.threat.eps:g}; use it at ε {float(trained_eps):g}, or pass transfer=true "
+                "to use it as a transfer attack"
+            )
 
     def describe(self):
         return {**super().describe(), "adversary": self.meta}

@@ -33,9 +33,9 @@ def preference(victim, x: torch.Tensor) -> torch.Tensor:
 
 @dataclass
 class TimedParams:
-    budget: int = 100           # attacked steps per episode, at most
-    threshold: float = 0.0      # minimum preference score c(s) to attack
-    inner: str = "pgd"          # the myopic attack applied at chosen steps
+    budget: int = 100  # attacked steps per episode, at most
+    threshold: float = 0.0  # minimum preference score c(s) to attack
+    inner: str = "pgd"  # the myopic attack applied at chosen steps
 
     def validate(self) -> None:
         if self.budget < 0:
@@ -65,10 +65,12 @@ class Timed(Attack):
     def run(self, victim, x):
         if len(self.used) < len(x):
             self.used = np.concatenate([self.used, np.zeros(len(x) - len(self.used), dtype=np.int64)])
-        chosen = (preference(victim, x) >= self.params.threshold).cpu().numpy() & (self.used[:len(x)] < self.params.budget)
+        chosen = (preference(victim, x) >= self.params.threshold).cpu().numpy() & (
+            self.used[: len(x)] < self.params.budget
+        )
         if not chosen.any():
             return x
-        self.used[:len(x)] += chosen
+        self.used[: len(x)] += chosen
         idx = torch.as_tensor(np.flatnonzero(chosen), device=x.device)
         out = x.clone()
         out[idx] = self.inner(victim, x[idx])

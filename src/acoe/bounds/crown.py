@@ -96,8 +96,14 @@ def _backward_activation(lam: torch.Tensor, bias: torch.Tensor, a_pos, b_pos, a_
     return pos * a_pos + neg * a_neg, bias
 
 
-def crown_ibp_layers(layers: Sequence[nn.Module], lo: torch.Tensor, hi: torch.Tensor,
-                     spec: torch.Tensor | None = None, intersect: bool = True, backward: bool = True) -> Box:
+def crown_ibp_layers(
+    layers: Sequence[nn.Module],
+    lo: torch.Tensor,
+    hi: torch.Tensor,
+    spec: torch.Tensor | None = None,
+    intersect: bool = True,
+    backward: bool = True,
+) -> Box:
     """CROWN-IBP bounds of ``C·f(x)`` over the box ``[lo, hi]`` ``[N, *in]``, where f applies
     `layers` in order and ends in ``[N, out]``; `spec` C is ``[N, M, out]`` (None: the identity, so
     the bounds are of f itself, ``[N, out]``). Returns ``(lower, upper)`` ``[N, M]``. With

@@ -52,9 +52,11 @@ _LEAVES = (nn.Linear, nn.Conv2d, nn.Flatten, nn.Identity, PixelScale) + _ACTIVAT
 
 
 def _unsupported(m: Any) -> AcoeError:
-    return AcoeError(f"bound propagation does not support {type(m).__name__} layers "
-                     "(supported: Linear, Conv2d, ReLU, Tanh, Sigmoid, LeakyReLU, ELU, Flatten, Identity, "
-                     "Sequential, SB3 FlattenExtractor/NatureCNN/MlpExtractor/QNetwork)")
+    return AcoeError(
+        f"bound propagation does not support {type(m).__name__} layers "
+        "(supported: Linear, Conv2d, ReLU, Tanh, Sigmoid, LeakyReLU, ELU, Flatten, Identity, "
+        "Sequential, SB3 FlattenExtractor/NatureCNN/MlpExtractor/QNetwork)"
+    )
 
 
 def _own_forward(m: nn.Module, cls: type) -> bool:
@@ -95,7 +97,9 @@ def layers_of(module: nn.Module) -> list[nn.Module]:
     if _own_forward(module, torch_layers.NatureCNN):
         return layers_of(module.cnn) + layers_of(module.linear)
     if _own_forward(module, torch_layers.MlpExtractor):
-        raise AcoeError("an MlpExtractor has two outputs: bound both branches with interval(), or use policy_output_bounds")
+        raise AcoeError(
+            "an MlpExtractor has two outputs: bound both branches with interval(), or use policy_output_bounds"
+        )
     if _own_forward(module, QNetwork):
         return preprocess_layers(module) + layers_of(module.features_extractor) + layers_of(module.q_net)
     from ..policy.dueling import DuelingHead
@@ -154,7 +158,9 @@ def box(x: Any, threat_or_radius: Any, low: Any = None, high: Any = None) -> Box
         except RuntimeError:
             fits = False
         if not fits:
-            raise AcoeError(f"a radius of shape {tuple(r.shape)} does not broadcast to inputs of shape {tuple(x.shape)}")
+            raise AcoeError(
+                f"a radius of shape {tuple(r.shape)} does not broadcast to inputs of shape {tuple(x.shape)}"
+            )
         lo, hi = x - r, x + r
     if low is not None:
         lo = torch.maximum(lo, torch.as_tensor(low, dtype=x.dtype, device=x.device))
@@ -258,13 +264,16 @@ def _refuse_policies(module: Any) -> None:
     from stable_baselines3.dqn.policies import DQNPolicy
 
     if isinstance(module, ActorCriticPolicy):
-        raise AcoeError("an ActorCriticPolicy outputs sampled actions: bound it with policy_output_bounds or value_bounds")
+        raise AcoeError(
+            "an ActorCriticPolicy outputs sampled actions: bound it with policy_output_bounds or value_bounds"
+        )
     if isinstance(module, DQNPolicy):
         raise AcoeError("a DQNPolicy outputs greedy actions: bound its Q-values with q_bounds or q_margin_lower")
 
 
-def margin_linear_lower(weight: torch.Tensor, bias: torch.Tensor | None, lo: torch.Tensor, hi: torch.Tensor,
-                        actions: torch.Tensor) -> torch.Tensor:
+def margin_linear_lower(
+    weight: torch.Tensor, bias: torch.Tensor | None, lo: torch.Tensor, hi: torch.Tensor, actions: torch.Tensor
+) -> torch.Tensor:
     """Lower bounds ``[N, A]`` of ``q(a*) − q(y)`` for every y, where ``q = x·Wᵀ + b`` and x ranges
     over the box ``[lo, hi]`` ``[N, in]``; `actions` ``[N]`` holds a* per row. The difference is
     folded into the layer (``W[a*] − W[y]``, ``b[a*] − b[y]``) before bounding, so the result is at
@@ -277,8 +286,9 @@ def margin_linear_lower(weight: torch.Tensor, bias: torch.Tensor | None, lo: tor
     return low
 
 
-def spec_linear_box(spec: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor | None,
-                    lo: torch.Tensor, hi: torch.Tensor) -> Box:
+def spec_linear_box(
+    spec: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor | None, lo: torch.Tensor, hi: torch.Tensor
+) -> Box:
     """Bounds ``[N, M]`` of ``C·(x·Wᵀ + b)`` over the box ``[lo, hi]`` ``[N, in]`` with the
     specification `spec` C ``[N, M, out]`` folded into the layer first (``C·W``, ``C·b``)."""
     c, r = _center_radius(lo, hi)
@@ -298,8 +308,14 @@ def spec_box(spec: torch.Tensor, lo: torch.Tensor, hi: torch.Tensor) -> Box:
     return low, up
 
 
-def attained_extremes(f, lo: torch.Tensor, hi: torch.Tensor, steps: int = 40, halve_every: int = 10,
-                      generator: torch.Generator | None = None) -> Box:
+def attained_extremes(
+    f,
+    lo: torch.Tensor,
+    hi: torch.Tensor,
+    steps: int = 40,
+    halve_every: int = 10,
+    generator: torch.Generator | None = None,
+) -> Box:
     """(max, min) ``[N, out]`` of every output of `f` found inside each box ``[lo, hi]`` ``[N, *in]``
     by signed-gradient ascent / descent from a random start (one copy of the input per output,
     batched; the step starts at a quarter of the box and halves every `halve_every` steps).

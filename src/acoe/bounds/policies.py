@@ -13,14 +13,27 @@ from torch import nn
 
 from ..core.errors import AcoeError, suggest
 from .crown import crown_ibp_layers
-from .ibp import Box, _own_forward, _sb3, check_box, ibp_layers, layers_of, linear_box, margin_linear_lower, preprocess_layers, split_last_linear
+from .ibp import (
+    Box,
+    _own_forward,
+    _sb3,
+    check_box,
+    ibp_layers,
+    layers_of,
+    linear_box,
+    margin_linear_lower,
+    preprocess_layers,
+    split_last_linear,
+)
 
 METHODS = ("ibp", "crown-ibp")
 
 
 def _check_method(method: Any) -> str:
     if method not in METHODS:
-        raise AcoeError(f"unknown bound method {method!r}{suggest(str(method), METHODS)} (choose from: {', '.join(METHODS)})")
+        raise AcoeError(
+            f"unknown bound method {method!r}{suggest(str(method), METHODS)} (choose from: {', '.join(METHODS)})"
+        )
     return method
 
 

@@ -45,7 +45,7 @@ class FileLock:
 
 
 def holder(path: str | Path) -> str | None:
-    """"process N on HOST" while some process holds the lock on `path`, else None."""
+    """ "process N on HOST" while some process holds the lock on `path`, else None."""
     path = Path(path)
     try:
         fd = os.open(path, os.O_RDONLY)

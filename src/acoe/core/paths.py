@@ -30,7 +30,7 @@ def moved(path: str | Path, bases: list[Path]) -> Path | None:
     exists there (nearer bases first for a part of the same length); None if none does."""
     parts = Path(path).parts[1:]  # without the root
     for n in range(len(parts), 0, -1):
-        tail = Path(*parts[len(parts) - n:])
+        tail = Path(*parts[len(parts) - n :])
         for base in bases:
             if (base / tail).exists():
                 return base / tail

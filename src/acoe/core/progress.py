@@ -82,14 +82,21 @@ class Progress:
         return max(self.total - self.done, 0) / self.rate
 
 
-def write_progress(path: str | Path, done: int, total: int | None, unit: str, since_done: int,
-                   since: float, now: float | None = None) -> None:
+def write_progress(
+    path: str | Path, done: int, total: int | None, unit: str, since_done: int, since: float, now: float | None = None
+) -> None:
     """Replace the progress file `path` (atomically): `done` of `total` `unit`s, the stretch of
     work having begun at wall time `since` with `since_done` units done."""
     path = Path(path)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    data = {"done": int(done), "total": None if total is None else int(total), "unit": unit,
-            "since_done": int(since_done), "since": float(since), "t": float(time.time() if now is None else now)}
+    data = {
+        "done": int(done),
+        "total": None if total is None else int(total),
+        "unit": unit,
+        "since_done": int(since_done),
+        "since": float(since),
+        "t": float(time.time() if now is None else now),
+    }
     tmp.write_text(json.dumps(data))
     os.replace(tmp, path)
 
@@ -110,8 +117,9 @@ class FileReporter:
     """A worker's progress file: `update(done)` writes it at most every `every` seconds (and
     always at `total`); `start(done)` marks where the current stretch of work begins."""
 
-    def __init__(self, path: str | Path, total: int | None, unit: str, every: float = 1.0,
-                 clock: Callable[[], float] = time.time):
+    def __init__(
+        self, path: str | Path, total: int | None, unit: str, every: float = 1.0, clock: Callable[[], float] = time.time
+    ):
         self.path, self.total, self.unit, self.every, self.clock = Path(path), total, unit, every, clock
         self.done = 0
         self.start(0)
@@ -142,9 +150,16 @@ class CountProgress:
     line through `write` every `every` seconds. `stage(text)` names what runs now; `add(n)`
     counts n more units (n may be 0: just a chance to print)."""
 
-    def __init__(self, total: int, unit: str, label: str, terminal: bool | None = None,
-                 write: Callable[[str], None] | None = None, every: float | None = None,
-                 clock: Callable[[], float] = time.monotonic):
+    def __init__(
+        self,
+        total: int,
+        unit: str,
+        label: str,
+        terminal: bool | None = None,
+        write: Callable[[str], None] | None = None,
+        every: float | None = None,
+        clock: Callable[[], float] = time.monotonic,
+    ):
         self.total, self.unit, self.label, self.clock = int(total), unit, label, clock
         self.done, self.now_doing, self.t0 = 0, "", clock()
         self.terminal = is_terminal() if terminal is None else terminal
@@ -178,8 +193,10 @@ class CountProgress:
             out += f", now {self.now_doing}"
         if self.done > 0 and elapsed > 0:
             rate = self.done / elapsed
-            out += (f", {fmt_rate(rate)} {self.unit}/s, ETA {fmt_duration((self.total - self.done) / rate)}"
-                    f" (at the mean rate of the {fmt_duration(elapsed)} so far)")
+            out += (
+                f", {fmt_rate(rate)} {self.unit}/s, ETA {fmt_duration((self.total - self.done) / rate)}"
+                f" (at the mean rate of the {fmt_duration(elapsed)} so far)"
+            )
         else:
             out += f", {fmt_duration(elapsed)} elapsed"
         return out

@@ -78,5 +78,10 @@ def provenance() -> dict[str, Any]:
     "blas": torch's BLAS, "cpu_capability": SIMD level}``."""
     import torch
 
-    return {"cpu": cpu_model(), "cores": os.cpu_count() or 1, "machine": platform.machine(),
-            "torch_threads": torch.get_num_threads(), **_torch_build()}
+    return {
+        "cpu": cpu_model(),
+        "cores": os.cpu_count() or 1,
+        "machine": platform.machine(),
+        "torch_threads": torch.get_num_threads(),
+        **_torch_build(),
+    }

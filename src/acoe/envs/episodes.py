@@ -86,9 +86,13 @@ def count_episodes(n: int) -> None:
         hook(n)
 
 
-def evaluate(policy: Callable[[np.ndarray], np.ndarray], venv, episodes: int,
-             progress: bool | Callable[[int], None] = False,
-             observe: Callable[[np.ndarray, np.ndarray], None] | None = None) -> EvalResult:
+def evaluate(
+    policy: Callable[[np.ndarray], np.ndarray],
+    venv,
+    episodes: int,
+    progress: bool | Callable[[int], None] = False,
+    observe: Callable[[np.ndarray, np.ndarray], None] | None = None,
+) -> EvalResult:
     """Run `policy` (batch of observations → batch of actions) until `episodes` episodes end.
 
     A policy with an ``end_episode(i) -> dict`` method is told when env i's episode ends; the
@@ -182,8 +186,7 @@ class AttackedPolicy:
         if self._acc is not None:
             self._acc[i] = 0.0
         n = max(s[3], 1.0)
-        return {"action_changed": s[0] / n, "action_shift": s[1] / n, "perturbation_linf": s[2] / n,
-                **extras}
+        return {"action_changed": s[0] / n, "action_shift": s[1] / n, "perturbation_linf": s[2] / n, **extras}
 
 
 def worst_of(results: Mapping[str, EvalResult]) -> EvalResult:
@@ -201,7 +204,10 @@ def worst_of(results: Mapping[str, EvalResult]) -> EvalResult:
     episodes = []
     for k, w in enumerate(winners):
         src = results[names[w]].episodes[k]
-        extras = {**src.extras, "winner": names[w],
-                  "member_returns": {m: float(table[j, k]) for j, m in enumerate(names)}}
+        extras = {
+            **src.extras,
+            "winner": names[w],
+            "member_returns": {m: float(table[j, k]) for j, m in enumerate(names)},
+        }
         episodes.append(Episode(src.ret, src.length, extras))
     return EvalResult(episodes)

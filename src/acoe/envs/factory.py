@@ -44,9 +44,20 @@ warnings.filterwarnings("ignore", message=r".*is out of date\. You should consid
 
 #: Short names accepted on the command line, mapped to their canonical ids.
 ALIASES: dict[str, str] = {
-    **{name: f"{name}-v5" for name in (
-        "Hopper", "Walker2d", "HalfCheetah", "Ant", "InvertedPendulum",
-        "InvertedDoublePendulum", "Humanoid", "Swimmer", "Reacher")},
+    **{
+        name: f"{name}-v5"
+        for name in (
+            "Hopper",
+            "Walker2d",
+            "HalfCheetah",
+            "Ant",
+            "InvertedPendulum",
+            "InvertedDoublePendulum",
+            "Humanoid",
+            "Swimmer",
+            "Reacher",
+        )
+    },
     **{name: f"ALE/{name}-v5" for name in ("Pong", "Freeway", "BankHeist", "RoadRunner", "Breakout")},
     **{f"{name}-v5": f"ALE/{name}-v5" for name in ("Pong", "Freeway", "BankHeist", "RoadRunner", "Breakout")},
     "highway-fast": "highway-fast-v0",
@@ -60,8 +71,14 @@ ALIASES: dict[str, str] = {
 #: The environments of the paper's tables (and the fast CPU cases), by family.
 PAPER_ENVS: dict[str, tuple[str, ...]] = {
     "classic": ("CartPole-v1", "Pendulum-v1"),
-    "mujoco": ("Hopper-v5", "Walker2d-v5", "HalfCheetah-v5", "Ant-v5",
-               "InvertedPendulum-v5", "InvertedDoublePendulum-v5"),
+    "mujoco": (
+        "Hopper-v5",
+        "Walker2d-v5",
+        "HalfCheetah-v5",
+        "Ant-v5",
+        "InvertedPendulum-v5",
+        "InvertedDoublePendulum-v5",
+    ),
     "atari": ("ALE/Pong-v5", "ALE/Freeway-v5", "ALE/BankHeist-v5", "ALE/RoadRunner-v5"),
     "highway": ("highway-fast-v0", "merge-v0", "roundabout-v0", "intersection-v0"),
 }
@@ -69,8 +86,7 @@ PAPER_ENVS: dict[str, tuple[str, ...]] = {
 #: Evaluation and training ε of the paper (policy-input units): PGD 0.1, MAD 0.15, training 0.1.
 PAPER_EPS: dict[str, float] = {"pgd": 0.1, "mad": 0.15, "train": 0.1}
 #: Per-env ε used by the peers (SA-PPO, ATLA, WocaR, PA-AD) for MuJoCo, all attacks alike.
-PEER_EPS: dict[str, float] = {"Hopper-v5": 0.075, "Walker2d-v5": 0.05,
-                              "HalfCheetah-v5": 0.15, "Ant-v5": 0.15}
+PEER_EPS: dict[str, float] = {"Hopper-v5": 0.075, "Walker2d-v5": 0.05, "HalfCheetah-v5": 0.15, "Ant-v5": 0.15}
 
 _registered_extras = False
 
@@ -213,16 +229,24 @@ class _EnvThunk:
         if info.family == "atari":
             from stable_baselines3.common.atari_wrappers import AtariWrapper
 
-            env = AtariWrapper(env, noop_max=30, frame_skip=4, screen_size=84,
-                               terminal_on_life_loss=self.training, clip_reward=self.training)
+            env = AtariWrapper(
+                env,
+                noop_max=30,
+                frame_skip=4,
+                screen_size=84,
+                terminal_on_life_loss=self.training,
+                clip_reward=self.training,
+            )
         return env
 
 
-def _single_env_thunk(info: EnvInfo, training: bool, env_kwargs: dict[str, Any],
-                      render_mode: str | None, seeds: list[int] | None = None) -> _EnvThunk:
+def _single_env_thunk(
+    info: EnvInfo, training: bool, env_kwargs: dict[str, Any], render_mode: str | None, seeds: list[int] | None = None
+) -> _EnvThunk:
     """A picklable zero-argument callable that builds one env (see `_EnvThunk`)."""
-    return _EnvThunk(info, training, dict(env_kwargs), render_mode,
-                     None if seeds is None else tuple(int(s) for s in seeds))
+    return _EnvThunk(
+        info, training, dict(env_kwargs), render_mode, None if seeds is None else tuple(int(s) for s in seeds)
+    )
 
 
 #: How the envs of a vectorized env run: ``dummy`` one after another in this process,
@@ -247,7 +271,8 @@ def _start_method() -> str:
         return "spawn"
     # the env server imports these once; each env process is forked from it ready to go
     mp.get_context(SUBPROC_START_METHOD).set_forkserver_preload(
-        ["__main__", "stable_baselines3.common.vec_env.subproc_vec_env", "acoe.envs.factory"])
+        ["__main__", "stable_baselines3.common.vec_env.subproc_vec_env", "acoe.envs.factory"]
+    )
     return SUBPROC_START_METHOD
 
 
@@ -260,8 +285,9 @@ def _subproc_vec_env(thunks: list[_EnvThunk]):
         venv = SubprocVecEnv([_InSubprocess(t) for t in thunks], start_method=_start_method())
     except (EOFError, ConnectionError):
         thunks[0]().close()  # raises the env's own one-line error where it is one
-        raise AcoeError("an env process failed to start (see the traceback above); "
-                        "vec_env dummy runs the envs in this process") from None
+        raise AcoeError(
+            "an env process failed to start (see the traceback above); vec_env dummy runs the envs in this process"
+        ) from None
     return _as_dummy_class()(venv)
 
 
@@ -292,8 +318,9 @@ def _as_dummy_class():
         def __init__(self, venv):
             super().__init__(venv)
             space = venv.observation_space
-            self._obs_dtype = getattr(space, "dtype", None) if not isinstance(
-                space, gym.spaces.Dict | gym.spaces.Tuple) else None
+            self._obs_dtype = (
+                getattr(space, "dtype", None) if not isinstance(space, gym.spaces.Dict | gym.spaces.Tuple) else None
+            )
 
         def _obs(self, obs):
             return obs if self._obs_dtype is None else np.asarray(obs, dtype=self._obs_dtype)
@@ -308,11 +335,20 @@ def _as_dummy_class():
     return AsDummy
 
 
-def make_vec_env(name: str, n_envs: int = 1, seed: int | None = 0, training: bool = True,
-                 normalize_obs: bool = False, normalize_reward: bool = False,
-                 clip_obs: float = 10.0, gamma: float = 0.99,
-                 env_kwargs: dict[str, Any] | None = None, render_mode: str | None = None,
-                 episode_seeds: list[list[int]] | None = None, vec_env: str = "dummy"):
+def make_vec_env(
+    name: str,
+    n_envs: int = 1,
+    seed: int | None = 0,
+    training: bool = True,
+    normalize_obs: bool = False,
+    normalize_reward: bool = False,
+    clip_obs: float = 10.0,
+    gamma: float = 0.99,
+    env_kwargs: dict[str, Any] | None = None,
+    render_mode: str | None = None,
+    episode_seeds: list[list[int]] | None = None,
+    vec_env: str = "dummy",
+):
     """A vectorized env whose observations are the policy input's source.
 
     `vec_env`: ``dummy`` (``DummyVecEnv``, envs stepped in turn in this process) or ``subproc``
@@ -329,12 +365,14 @@ def make_vec_env(name: str, n_envs: int = 1, seed: int | None = 0, training: boo
         raise AcoeError(f"n_envs must be positive, got {n_envs}")
     if episode_seeds is not None and len(episode_seeds) != n_envs:
         raise AcoeError(f"episode_seeds needs one list per env ({n_envs}), got {len(episode_seeds)}")
-    from stable_baselines3.common.vec_env import (DummyVecEnv, VecFrameStack,
-                                                  VecNormalize, VecTransposeImage)
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecFrameStack, VecNormalize, VecTransposeImage
 
-    thunks = [_single_env_thunk(info, training, env_kwargs or {}, render_mode,
-                                None if episode_seeds is None else episode_seeds[i])
-              for i in range(n_envs)]
+    thunks = [
+        _single_env_thunk(
+            info, training, env_kwargs or {}, render_mode, None if episode_seeds is None else episode_seeds[i]
+        )
+        for i in range(n_envs)
+    ]
     if vec_env == "subproc":
         venv = _subproc_vec_env(thunks)
     else:
@@ -344,14 +382,20 @@ def make_vec_env(name: str, n_envs: int = 1, seed: int | None = 0, training: boo
     if info.family == "atari":
         venv = VecTransposeImage(VecFrameStack(venv, n_stack=4))
     elif normalize_obs or normalize_reward:
-        venv = VecNormalize(venv, training=training, norm_obs=normalize_obs,
-                            norm_reward=normalize_reward and training,
-                            clip_obs=clip_obs, gamma=gamma)
+        venv = VecNormalize(
+            venv,
+            training=training,
+            norm_obs=normalize_obs,
+            norm_reward=normalize_reward and training,
+            clip_obs=clip_obs,
+            gamma=gamma,
+        )
     return venv
 
 
-def policy_input_bounds(name: str, normalize_obs: bool, clip_obs: float = 10.0,
-                        observation_space: gym.Space | None = None):
+def policy_input_bounds(
+    name: str, normalize_obs: bool, clip_obs: float = 10.0, observation_space: gym.Space | None = None
+):
     """(low, high) of the policy input, broadcastable to one observation, or (None, None).
 
     Units are policy-input units: ±clip_obs for normalized observations, [0, 1] for Atari

@@ -145,8 +145,8 @@ class _LaneTable:
                 arg = self.pulsation * s + self.phase
                 r = np.where(self.sine, r - self.amplitude * np.sin(arg), r)
                 heading_at = np.where(
-                    self.sine, heading_at + np.arctan(self.amplitude * self.pulsation * np.cos(arg)),
-                    heading_at)
+                    self.sine, heading_at + np.arctan(self.amplitude * self.pulsation * np.cos(arg)), heading_at
+                )
             out[:, self.straight] = _distance(s, r, self.s_len, heading, heading_at)
         if self.n_circular:
             delta = positions[:, None, :] - self.c_center
@@ -161,8 +161,7 @@ class _LaneTable:
             out[:, self.circular] = _distance(s, r, self.c_len, heading, heading_at)
         for i in self.other:
             for k, position in enumerate(positions):
-                out[k, i] = self.lanes[i].distance_with_heading(
-                    position, None if headings is None else headings[k])
+                out[k, i] = self.lanes[i].distance_with_heading(position, None if headings is None else headings[k])
         return out
 
 
@@ -196,20 +195,23 @@ def _lane_coordinates(lane, positions: np.ndarray):
 
 def _on_lane(lane, s, r, margin: float):
     """``lane.on_lane(position, s, r, margin)`` for arrays `s`, `r` (lanes of constant width)."""
-    return (np.abs(r) <= lane.width / 2 + margin) & (-lane.VEHICLE_LENGTH <= s) & (
-        s < lane.length + lane.VEHICLE_LENGTH)
+    return (
+        (np.abs(r) <= lane.width / 2 + margin) & (-lane.VEHICLE_LENGTH <= s) & (s < lane.length + lane.VEHICLE_LENGTH)
+    )
 
 
 _OWN_ON_LANE = _lane.AbstractLane.on_lane
-_OWN_WIDTH_AT = {StraightLane: StraightLane.width_at, SineLane: StraightLane.width_at,
-                 CircularLane: CircularLane.width_at}
+_OWN_WIDTH_AT = {
+    StraightLane: StraightLane.width_at,
+    SineLane: StraightLane.width_at,
+    CircularLane: CircularLane.width_at,
+}
 
 
 def _batchable(lane) -> bool:
     """Whether `lane` is of a type `_lane_coordinates`/`_on_lane` reproduce exactly."""
     kind = type(lane)
-    return (kind in _OWN_WIDTH_AT and kind.on_lane is _OWN_ON_LANE
-            and kind.width_at is _OWN_WIDTH_AT[kind])
+    return kind in _OWN_WIDTH_AT and kind.on_lane is _OWN_ON_LANE and kind.width_at is _OWN_WIDTH_AT[kind]
 
 
 def _positions(objects) -> np.ndarray | None:
@@ -293,8 +295,7 @@ class _FastRoadMixin:
         phase = self.__dict__.get("_acoe_act")
         if phase is not None and phase.positions is not None:
             return phase.neighbours(lane, vehicle)
-        others = [v for v in self.vehicles + self.objects
-                  if v is not vehicle and not isinstance(v, Landmark)]
+        others = [v for v in self.vehicles + self.objects if v is not vehicle and not isinstance(v, Landmark)]
         if not others:
             return None, None
         positions = _positions(others)
@@ -347,11 +348,14 @@ class _FastRoadMixin:
         vehicles, objects = self.vehicles, self.objects
         everything = vehicles + objects
         positions = _positions(everything)
-        own = all(type(o).handle_collisions is RoadObject.handle_collisions
-                  and type(o)._is_colliding is RoadObject._is_colliding for o in everything)
+        own = all(
+            type(o).handle_collisions is RoadObject.handle_collisions
+            and type(o)._is_colliding is RoadObject._is_colliding
+            for o in everything
+        )
         if positions is None or not own:
             for i, vehicle in enumerate(vehicles):
-                for other in vehicles[i + 1:]:
+                for other in vehicles[i + 1 :]:
                     vehicle.handle_collisions(other, dt)
                 for other in objects:
                     vehicle.handle_collisions(other, dt)
@@ -491,8 +495,9 @@ class FastRegulatedRoad(_FastRoadMixin, RegulatedRoad):
         far = np.sqrt(np.vecdot(delta, delta)) > v1.LENGTH
         for t in np.nonzero(~far)[0]:
             if utils.rotated_rectangles_intersect(
-                    (positions_1[t], 1.5 * v1.LENGTH, 0.9 * v1.WIDTH, headings_1[t]),
-                    (positions_2[t], 1.5 * v2.LENGTH, 0.9 * v2.WIDTH, headings_2[t])):
+                (positions_1[t], 1.5 * v1.LENGTH, 0.9 * v1.WIDTH, headings_1[t]),
+                (positions_2[t], 1.5 * v2.LENGTH, 0.9 * v2.WIDTH, headings_2[t]),
+            ):
                 return True
         return None
 
@@ -503,7 +508,7 @@ class FastRegulatedRoad(_FastRoadMixin, RegulatedRoad):
 # ----------------------------------------------------------------------------------------------
 
 _NUMBER = (int, float, np.float64)
-_LARGE = 2 ** 62
+_LARGE = 2**62
 
 
 def scalar_clip(a, a_min, a_max, *args, **kwargs):
@@ -516,8 +521,14 @@ def scalar_clip(a, a_min, a_max, *args, **kwargs):
                 return np.float64(a)
             x = a if a >= a_min else a_min
             return np.float64(x if x <= a_max else a_max)
-        if ta is int and tl is int and th is int and -_LARGE < a < _LARGE and -_LARGE < a_min < _LARGE \
-                and -_LARGE < a_max < _LARGE:
+        if (
+            ta is int
+            and tl is int
+            and th is int
+            and -_LARGE < a < _LARGE
+            and -_LARGE < a_min < _LARGE
+            and -_LARGE < a_max < _LARGE
+        ):
             x = a if a >= a_min else a_min
             return np.int64(x if x <= a_max else a_max)
     return np.clip(a, a_min, a_max, *args, **kwargs)
@@ -533,8 +544,9 @@ def _with_scalar_clip(function):
     """`function` (highway-env's own code) run with `_numpy` as its ``np``."""
     namespace = dict(function.__globals__)
     namespace["np"] = _numpy
-    out = types.FunctionType(function.__code__, namespace, function.__name__, function.__defaults__,
-                             function.__closure__)
+    out = types.FunctionType(
+        function.__code__, namespace, function.__name__, function.__defaults__, function.__closure__
+    )
     out.__kwdefaults__ = function.__kwdefaults__
     out.__qualname__, out.__doc__, out.__module__ = function.__qualname__, function.__doc__, __name__
     return out
@@ -590,8 +602,9 @@ class FastMDPVehicle(MDPVehicle):
 #: Exact highway-env classes switched to the fast ones (subclasses may override what these run).
 _VEHICLES = {IDMVehicle: FastIDMVehicle, MDPVehicle: FastMDPVehicle}
 #: ``act`` methods that move no vehicle (the positions stacked for a decision phase stay valid).
-_STILL_ACTS = frozenset({Vehicle.act, ControlledVehicle.act, MDPVehicle.act, IDMVehicle.act,
-                         FastIDMVehicle.act, FastMDPVehicle.act})
+_STILL_ACTS = frozenset(
+    {Vehicle.act, ControlledVehicle.act, MDPVehicle.act, IDMVehicle.act, FastIDMVehicle.act, FastMDPVehicle.act}
+)
 
 _ROADS = {Road: FastRoad, RegulatedRoad: FastRegulatedRoad}
 _NETWORKS = {RoadNetwork: FastRoadNetwork}
@@ -657,9 +670,12 @@ def use_fast_highway(env: Any) -> Any:
     if version != TESTED_VERSION or not hasattr(np, "vecdot"):
         if not _warned:
             found = f"the installed {version}" if version != TESTED_VERSION else "numpy < 2"
-            warnings.warn(f"acoe's fast highway simulation is checked against highway-env "
-                          f"{TESTED_VERSION} and numpy 2, not {found}: running highway-env's own",
-                          RuntimeWarning, stacklevel=2)
+            warnings.warn(
+                f"acoe's fast highway simulation is checked against highway-env "
+                f"{TESTED_VERSION} and numpy 2, not {found}: running highway-env's own",
+                RuntimeWarning,
+                stacklevel=2,
+            )
             _warned = True
         return env
     base = env.unwrapped

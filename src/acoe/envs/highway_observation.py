@@ -98,18 +98,21 @@ class FastKinematicObservation(KinematicObservation):
         ego = self.observer_vehicle
         ego_kind = _record_kind(ego, features)
         close = self.env.road.close_objects_to(
-            ego, self.env.PERCEPTION_DISTANCE, count=self.vehicles_count - 1,
-            see_behind=self.see_behind, sort=self.order == "sorted",
-            vehicles_only=not self.include_obstacles)
-        observed = close[-self.vehicles_count + 1:] if close else []
+            ego,
+            self.env.PERCEPTION_DISTANCE,
+            count=self.vehicles_count - 1,
+            see_behind=self.see_behind,
+            sort=self.order == "sorted",
+            vehicles_only=not self.include_obstacles,
+        )
+        observed = close[-self.vehicles_count + 1 :] if close else []
         kinds = [_record_kind(v, features) for v in observed]
         origin = ego if not self.absolute else None
         origin_kind = _record_kind(ego, _RELATIVE) if origin is not None else None
         if ego_kind is None or None in kinds or (observed and origin is not None and origin_kind is None):
             return super().observe()
         rows = [_row(ego, ego_kind, None, None, features, True)]
-        rows += [_row(v, k, origin, origin_kind, features, self.observe_intentions)
-                 for v, k in zip(observed, kinds)]
+        rows += [_row(v, k, origin, origin_kind, features, self.observe_intentions) for v, k in zip(observed, kinds)]
         obs = np.asarray(rows, dtype=np.float64)
         if self.normalize:
             if not self.features_range:

@@ -31,8 +31,10 @@ def policy_set(agent) -> list[dict]:
     own policy; an error for a run without a set."""
     members = getattr(agent.model, "protected_members", None)
     if members is None:
-        raise AcoeError(f"--rounds adapts over a set of policies; run {agent.run.path if agent.run else ''} "
-                        f"({agent.config.algo}) has none (train one with --algo protected-ppo)")
+        raise AcoeError(
+            f"--rounds adapts over a set of policies; run {agent.run.path if agent.run else ''} "
+            f"({agent.config.algo}) has none (train one with --algo protected-ppo)"
+        )
     own = {k: v.clone() for k, v in agent.model.policy.state_dict().items()}
     return [{k: v.clone() for k, v in m.state_dict().items()} for m in members] + [own]
 
@@ -50,11 +52,14 @@ class Adaptation:
     result: EvalResult
 
     def describe(self) -> dict:
-        return {"rounds": int(len(self.arms)), "members": int(self.probs.shape[1]),
-                "final_probs": [round(float(p), 6) for p in self.final],
-                "round_arms": [int(a) for a in self.arms],
-                "round_returns": [round(float(r), 4) for r in self.round_returns],
-                "round_probs": [[round(float(p), 6) for p in row] for row in self.probs]}
+        return {
+            "rounds": int(len(self.arms)),
+            "members": int(self.probs.shape[1]),
+            "final_probs": [round(float(p), 6) for p in self.final],
+            "round_arms": [int(a) for a in self.arms],
+            "round_returns": [round(float(r), 4) for r in self.round_returns],
+            "round_probs": [[round(float(p), 6) for p in row] for row in self.probs],
+        }
 
 
 def write_rounds(run, attack: str, eps: float, seed: int, params: dict):
@@ -123,8 +128,17 @@ def _play(agent, attack, episode_indices: list[int], seed: int, n_envs: int) -> 
         venv.close()
 
 
-def adapt(agent, attack, rounds: int, episodes: int = 50, seed: int = 0, lr: float = 5.0,
-          normalizer: float = 6000.0, n_envs: int = 1, progress=None) -> Adaptation:
+def adapt(
+    agent,
+    attack,
+    rounds: int,
+    episodes: int = 50,
+    seed: int = 0,
+    lr: float = 5.0,
+    normalizer: float = 6000.0,
+    n_envs: int = 1,
+    progress=None,
+) -> Adaptation:
     """EXP3 over the agent's set for `rounds` rounds against `attack` (None: clean), then
     `episodes` scored episodes from the final distribution (see the module docstring). The draws
     come from generators seeded by `seed`; the agent's own policy is restored afterwards."""
@@ -163,5 +177,10 @@ def adapt(agent, attack, rounds: int, episodes: int = 50, seed: int = 0, lr: flo
     finally:
         with torch.no_grad():
             policy.load_state_dict(members[-1])
-    return Adaptation(np.array(probs), np.array(arms), np.array(rets), np.asarray(final),
-                      EvalResult([scored[i] for i in range(episodes)]))
+    return Adaptation(
+        np.array(probs),
+        np.array(arms),
+        np.array(rets),
+        np.asarray(final),
+        EvalResult([scored[i] for i in range(episodes)]),
+    )

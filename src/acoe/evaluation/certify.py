@@ -52,7 +52,18 @@ from typing import Any
 import numpy as np
 import torch
 
-from ..bounds import METHODS, actor_layers, bound, ibp_layers, layers_of, margin_spec, policy_output_bounds, q_layers, q_margin_lower, split_last_linear
+from ..bounds import (
+    METHODS,
+    actor_layers,
+    bound,
+    ibp_layers,
+    layers_of,
+    margin_spec,
+    policy_output_bounds,
+    q_layers,
+    q_margin_lower,
+    split_last_linear,
+)
 from ..bounds.ibp import preprocess_layers
 from ..core.errors import AcoeError, suggest
 from ..policy.threat import ThreatModel, check_eps, check_units
@@ -65,8 +76,9 @@ PIXEL_CHUNK = 128
 def check_method(method: Any) -> str:
     """`method` if it is a bound method (``ibp`` | ``crown-ibp``), else a one-line AcoeError."""
     if method not in METHODS:
-        raise AcoeError(f"unknown bound method {method!r}{suggest(str(method), METHODS)} "
-                        f"(choose from: {', '.join(METHODS)})")
+        raise AcoeError(
+            f"unknown bound method {method!r}{suggest(str(method), METHODS)} (choose from: {', '.join(METHODS)})"
+        )
     return method
 
 
@@ -111,11 +123,14 @@ class Certifier:
         self.victim, self.method = victim, check_method(method)
         policy = self.policy = victim.policy
         if getattr(victim, "recurrent", False):
-            raise AcoeError("certification does not support recurrent (LSTM) policies: bounds cannot pass through "
-                            "an LSTM state")
+            raise AcoeError(
+                "certification does not support recurrent (LSTM) policies: bounds cannot pass through an LSTM state"
+            )
         if isinstance(victim, ActorQVictim):
-            raise AcoeError(f"certification does not support {type(policy).__name__} (SAC/TD3/DDPG actors); "
-                            "it covers PPO/A2C/TRPO (Gaussian or categorical) and DQN policies")
+            raise AcoeError(
+                f"certification does not support {type(policy).__name__} (SAC/TD3/DDPG actors); "
+                "it covers PPO/A2C/TRPO (Gaussian or categorical) and DQN policies"
+            )
         if victim.kind != "gaussian" and _uses_certified_rule(policy) and victim.decision:
             self.rule = "carrl"
             self.rob_eps = float(policy.carrl_eps)
@@ -129,8 +144,10 @@ class Certifier:
                 split_last_linear(policy.q_net.q_net)  # both heads end in a Linear (else: one line)
                 split_last_linear(policy.delta_net)
             elif hasattr(policy, "action_scores") and victim.decision:
-                raise AcoeError(f"certification does not know the acting rule of {type(policy).__name__} "
-                                "(action_scores other than δ-DQN's Q − λ·δ)")
+                raise AcoeError(
+                    f"certification does not know the acting rule of {type(policy).__name__} "
+                    "(action_scores other than δ-DQN's Q − λ·δ)"
+                )
             else:
                 self.rule = "q"
                 split_last_linear(q_layers(policy))
@@ -143,8 +160,9 @@ class Certifier:
             self.rule = "gaussian-mean"
             actor_layers(policy)  # checks every layer
             if not isinstance(getattr(policy, "log_std", None), torch.Tensor):
-                raise AcoeError(f"certification needs a state-independent Gaussian σ (log_std), which "
-                                f"{type(policy).__name__} lacks")
+                raise AcoeError(
+                    f"certification needs a state-independent Gaussian σ (log_std), which {type(policy).__name__} lacks"
+                )
         self.kind = "continuous" if self.rule == "gaussian-mean" else "discrete"
 
     def sb3_box(self, x: torch.Tensor, threat: ThreatModel) -> tuple[torch.Tensor, torch.Tensor]:
@@ -165,8 +183,9 @@ class Certifier:
         scale = 255.0 if self.victim.pixels else 1.0
         wlo = wide.box(lo / scale)[0] * scale
         whi = wide.box(hi / scale)[1] * scale
-        low_a = ibp_layers(q_layers(self.policy) if self.victim.kind == "q" else actor_layers(self.policy),
-                           wlo, whi)[0].gather(1, actions.view(-1, 1))
+        low_a = ibp_layers(q_layers(self.policy) if self.victim.kind == "q" else actor_layers(self.policy), wlo, whi)[
+            0
+        ].gather(1, actions.view(-1, 1))
         _, up = self._scores_bounds(lo, hi)
         margin = low_a - up
         return margin.masked_fill(torch.nn.functional.one_hot(actions, self.n_actions).bool(), 0.0)
@@ -202,7 +221,7 @@ class Certifier:
         l, u = torch.minimum(l, mu), torch.maximum(u, mu)  # μ(x) is in the box; rounding aside
         dev = torch.maximum(mu - l, u - mu)
         var = torch.exp(2 * self.policy.log_std).expand_as(mu)
-        return StateBounds(width=u - l, kl=(dev ** 2 / (2 * var)).sum(-1))
+        return StateBounds(width=u - l, kl=(dev**2 / (2 * var)).sum(-1))
 
 
 @dataclass
@@ -231,10 +250,22 @@ class Certification:
 
     def row(self) -> dict[str, Any]:
         """Keyword arguments of `ResultsDB.add_certification` (run_uid aside)."""
-        return {"eps": self.eps, "eps_units": self.eps_units, "bound": self.bound, "episodes": self.episodes,
-                "seed": self.seed, "kind": self.kind, "states": self.states, "acr": self.acr,
-                "width_mean": self.width_mean, "width_max": self.width_max, "kl_mean": self.kl_mean,
-                "kl_max": self.kl_max, "wall_time": self.wall_time, "extras": self.extras}
+        return {
+            "eps": self.eps,
+            "eps_units": self.eps_units,
+            "bound": self.bound,
+            "episodes": self.episodes,
+            "seed": self.seed,
+            "kind": self.kind,
+            "states": self.states,
+            "acr": self.acr,
+            "width_mean": self.width_mean,
+            "width_max": self.width_max,
+            "kl_mean": self.kl_mean,
+            "kl_max": self.kl_max,
+            "wall_time": self.wall_time,
+            "extras": self.extras,
+        }
 
 
 class _Tally:
@@ -261,8 +292,9 @@ class _Tally:
             self.kl_max = max(self.kl_max, float(sb.kl.max()))
 
 
-def certify_inputs(victim, x: torch.Tensor, eps: float | Sequence[float], method: str = "ibp",
-                   eps_units: str = "policy") -> list[StateBounds]:
+def certify_inputs(
+    victim, x: torch.Tensor, eps: float | Sequence[float], method: str = "ibp", eps_units: str = "policy"
+) -> list[StateBounds]:
     """`StateBounds` of policy inputs `x` ``[B, *obs]`` at each ε (in `eps_units`) of `eps`, under
     the victim's threat model (`Victim.threat`)."""
     cert = Certifier(victim, method)
@@ -282,14 +314,23 @@ def check_eps_list(eps: float | Sequence[float]) -> list[float]:
 def certifier_for(agent, method: str = "ibp") -> Certifier:
     """The `Certifier` of a trained agent's policy (a one-line AcoeError where unsupported)."""
     if agent.recurrent:
-        raise AcoeError("certification does not support recurrent (LSTM) policies: bounds cannot pass through "
-                        "an LSTM state")
+        raise AcoeError(
+            "certification does not support recurrent (LSTM) policies: bounds cannot pass through an LSTM state"
+        )
     return Certifier(agent.victim(), method)
 
 
-def certify(agent, eps: float | Sequence[float], episodes: int = 50, seed: int = 0, method: str = "ibp",
-            eps_units: str = "policy", n_envs: int = 1, chunk: int | None = None,
-            progress: bool = False) -> list[Certification]:
+def certify(
+    agent,
+    eps: float | Sequence[float],
+    episodes: int = 50,
+    seed: int = 0,
+    method: str = "ibp",
+    eps_units: str = "policy",
+    n_envs: int = 1,
+    chunk: int | None = None,
+    progress: bool = False,
+) -> list[Certification]:
     """Certify `agent` (an `agent.Agent`) at every ε of `eps` (in `eps_units`) over the states of
     its clean evaluation episodes (`episodes`, seeded `seed`; the same as `acoe evaluate`'s).
 
@@ -340,15 +381,35 @@ def certify(agent, eps: float | Sequence[float], episodes: int = 50, seed: int =
     out = []
     for e, t in zip(values, tallies):
         n = max(t.n, 1)
-        common = dict(eps=e, eps_units=eps_units, bound=method, kind=cert.kind, states=t.n, episodes=episodes,
-                      seed=seed, wall_time=play + t.seconds)
+        common = dict(
+            eps=e,
+            eps_units=eps_units,
+            bound=method,
+            kind=cert.kind,
+            states=t.n,
+            episodes=episodes,
+            seed=seed,
+            wall_time=play + t.seconds,
+        )
         if cert.kind == "discrete":
-            out.append(Certification(**common, acr=t.certified / n,
-                                     extras={**extras, "actions": cert.n_actions, "margin_mean": t.margin_sum / n}))
+            out.append(
+                Certification(
+                    **common,
+                    acr=t.certified / n,
+                    extras={**extras, "actions": cert.n_actions, "margin_mean": t.margin_sum / n},
+                )
+            )
         else:
-            out.append(Certification(**common, width_mean=t.width_sum / n, width_max=t.width_max,
-                                     kl_mean=t.kl_sum / n, kl_max=t.kl_max,
-                                     extras={**extras, "action_dims": int(np.prod(victim.action_space.shape))}))
+            out.append(
+                Certification(
+                    **common,
+                    width_mean=t.width_sum / n,
+                    width_max=t.width_max,
+                    kl_mean=t.kl_sum / n,
+                    kl_max=t.kl_max,
+                    extras={**extras, "action_dims": int(np.prod(victim.action_space.shape))},
+                )
+            )
     return out
 
 

@@ -33,10 +33,18 @@ class CurvePoint:
     episodes: int
 
 
-def evaluate_checkpoints(path: str | Path, episodes: int = 50, seed: int = 0, n_envs: int = 1,
-                         db=None, device: str = "auto", vec_env: str = "dummy",
-                         cell_key: str | None = None, progress: bool = False,
-                         on_point: Callable[[CurvePoint, bool], None] | None = None) -> list[CurvePoint]:
+def evaluate_checkpoints(
+    path: str | Path,
+    episodes: int = 50,
+    seed: int = 0,
+    n_envs: int = 1,
+    db=None,
+    device: str = "auto",
+    vec_env: str = "dummy",
+    cell_key: str | None = None,
+    progress: bool = False,
+    on_point: Callable[[CurvePoint, bool], None] | None = None,
+) -> list[CurvePoint]:
     """Evaluate every kept checkpoint of run `path` clean (deterministic actions), oldest first.
 
     With `db` (an open `ResultsDB`) each point is stored as it finishes and a checkpoint already
@@ -56,8 +64,9 @@ def evaluate_checkpoints(path: str | Path, episodes: int = 50, seed: int = 0, n_
     if db is not None:
         db.upsert_run(run.meta, run.path, run.config.to_dict())
         for r in db.curve_points(run.uid, seed=seed, episodes=episodes):
-            known[int(r["step"])] = CurvePoint(int(r["step"]), float(r["mean_return"]), float(r["std_return"]),
-                                               int(r["episodes"]))
+            known[int(r["step"])] = CurvePoint(
+                int(r["step"]), float(r["mean_return"]), float(r["std_return"]), int(r["episodes"])
+            )
     points = []
     for step in steps:
         before = step in known
@@ -65,8 +74,7 @@ def evaluate_checkpoints(path: str | Path, episodes: int = 50, seed: int = 0, n_
             point = known[step]
         else:
             agent = load(run.path, device=device, checkpoint=step)
-            result = agent.evaluate(episodes, seed, n_envs, deterministic=True, progress=progress,
-                                    vec_env=vec_env)
+            result = agent.evaluate(episodes, seed, n_envs, deterministic=True, progress=progress, vec_env=vec_env)
             point = CurvePoint(step, float(result.returns.mean()), float(result.returns.std()), episodes)
             if db is not None:
                 db.add_curve_point(run.uid, step, result.episodes, seed, deterministic=True, cell_key=cell_key)
@@ -85,8 +93,7 @@ def mean_curve(curves: Mapping[int, Mapping[int, float]]) -> dict[int, float]:
     return {s: float(np.mean([c[s] for c in curves.values()])) for s in sorted(common)}
 
 
-def budget(curves: Mapping[int, Mapping[int, float]], target: float,
-           fraction: float = DEFAULT_FRACTION) -> int | None:
+def budget(curves: Mapping[int, Mapping[int, float]], target: float, fraction: float = DEFAULT_FRACTION) -> int | None:
     """The first step at which the mean over runs (`mean_curve`) reaches `fraction` × `target`,
     or None if it never does. `target` must be positive (a return to reach)."""
     if not 0 < fraction <= 1:

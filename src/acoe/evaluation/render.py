@@ -38,8 +38,9 @@ def _write(frames: list[np.ndarray], path: Path, fps: int) -> None:
         try:
             import imageio.v2 as imageio
         except ImportError:
-            raise AcoeError("writing MP4 needs imageio and imageio-ffmpeg: pip install imageio imageio-ffmpeg "
-                            "(or write a .gif)") from None
+            raise AcoeError(
+                "writing MP4 needs imageio and imageio-ffmpeg: pip install imageio imageio-ffmpeg (or write a .gif)"
+            ) from None
         imageio.mimwrite(tmp, [np.asarray(f, dtype=np.uint8) for f in frames], fps=fps)
     else:
         raise AcoeError(f"unknown video format '{path.suffix}' (use .gif or .mp4)")
@@ -69,8 +70,9 @@ def _runtime_dir():
         shutil.rmtree(path, ignore_errors=True)
 
 
-def render_episode(agent, out: str | Path, attack=None, seed: int = 0, max_steps: int = 1000,
-                   fps: int = 30, every: int = 1) -> Rendered:
+def render_episode(
+    agent, out: str | Path, attack=None, seed: int = 0, max_steps: int = 1000, fps: int = 30, every: int = 1
+) -> Rendered:
     """Play evaluation episode 0 of `seed` (the same episode `acoe evaluate --seed` plays first)
     and write every `every`-th frame to `out` (.gif or .mp4). An `attack` carries its threat model
     (ε and its units: build it on `agent.threat(eps, units)`)."""

@@ -42,7 +42,7 @@ def expand(specs: list[str]) -> list[str]:
     """Replace ``all`` by none, the standard suite and ``worst``; keep order, drop duplicates."""
     out: list[str] = []
     for spec in specs:
-        for s in (["none", *STANDARD, "worst"] if spec.strip() == "all" else [spec.strip()]):
+        for s in ["none", *STANDARD, "worst"] if spec.strip() == "all" else [spec.strip()]:
             if s not in out:
                 out.append(s)
     return out
@@ -83,11 +83,19 @@ def validate(specs: list[str], eps: list[float] | None, eps_units: str = "policy
             make_attack(member, make_threat(0.1, eps_units))  # builds (and so checks) the attack
 
 
-def run_suite(agent, specs: list[str], eps: list[float] | None, episodes: int, seed: int = 0,
-              n_envs: int = 1, eps_preset: str = "paper", progress: bool = False,
-              eps_units: str = "policy", vec_env: str = "dummy",
-              reuse: Callable[[str, dict[str, Any], float, str], EvalResult | None] | None = None
-              ) -> list[SuiteEntry]:
+def run_suite(
+    agent,
+    specs: list[str],
+    eps: list[float] | None,
+    episodes: int,
+    seed: int = 0,
+    n_envs: int = 1,
+    eps_preset: str = "paper",
+    progress: bool = False,
+    eps_units: str = "policy",
+    vec_env: str = "dummy",
+    reuse: Callable[[str, dict[str, Any], float, str], EvalResult | None] | None = None,
+) -> list[SuiteEntry]:
     """Evaluate `agent` under every spec at every ε (in `eps_units`: ``policy`` or ``raw``, see
     `Agent.threat`); members of `worst` are reported too. `reuse(name, params, ε, units)` may
     return the stored episodes of an evaluation with exactly these settings (and this `seed` and
@@ -111,15 +119,21 @@ def run_suite(agent, specs: list[str], eps: list[float] | None, episodes: int, s
             if name == "none":
                 # ε 0 is the same point in any units: clean rows are stored in policy units
                 stored = reuse("none", {}, 0.0, "policy") if reuse is not None else None
-                entry = SuiteEntry("none", {}, 0.0, stored or agent.evaluate(episodes, seed, n_envs, progress=tick,
-                                                                          vec_env=vec_env))
+                entry = SuiteEntry(
+                    "none", {}, 0.0, stored or agent.evaluate(episodes, seed, n_envs, progress=tick, vec_env=vec_env)
+                )
             else:
                 attack = make_attack(spec, agent.threat(e, eps_units), seed=seed)
                 attack.check(victim)
                 params = attack.describe()
                 stored = reuse(name, params, e, eps_units) if reuse is not None else None
-                entry = SuiteEntry(name, params, e, stored or agent.evaluate(
-                    episodes, seed, n_envs, progress=tick, attack=attack, vec_env=vec_env), eps_units)
+                entry = SuiteEntry(
+                    name,
+                    params,
+                    e,
+                    stored or agent.evaluate(episodes, seed, n_envs, progress=tick, attack=attack, vec_env=vec_env),
+                    eps_units,
+                )
             if stored is not None:  # counted as done, as if played
                 count_episodes(episodes)
                 if shown is not None:
@@ -130,12 +144,17 @@ def run_suite(agent, specs: list[str], eps: list[float] | None, episodes: int, s
 
     for spec in expand(specs):
         name, params = parse_spec(spec)
-        for e in ([0.0] if name == "none" else (eps or [default_eps(name, agent.env_id, eps_preset)])):
+        for e in [0.0] if name == "none" else (eps or [default_eps(name, agent.env_id, eps_preset)]):
             if name == "worst":
                 members = _members(params)
                 results = {m: run_one(m, e) for m in members}
-                worst = SuiteEntry("worst", {"members": {m: r.params for m, r in results.items()}}, e,
-                                   worst_of({m: r.result for m, r in results.items()}), eps_units)
+                worst = SuiteEntry(
+                    "worst",
+                    {"members": {m: r.params for m, r in results.items()}},
+                    e,
+                    worst_of({m: r.result for m, r in results.items()}),
+                    eps_units,
+                )
                 done[(spec, e)] = worst
                 order.append((spec, e))
             else:
@@ -145,10 +164,20 @@ def run_suite(agent, specs: list[str], eps: list[float] | None, episodes: int, s
     return [done[k] for k in order]
 
 
-def adapted_suite(agent, specs: list[str], eps: list[float] | None, episodes: int, rounds: int, seed: int = 0,
-                  n_envs: int = 1, eps_preset: str = "paper", eps_units: str = "policy",
-                  progress: bool = False, lr: float | None = None,
-                  normalizer: float | None = None) -> list[SuiteEntry]:
+def adapted_suite(
+    agent,
+    specs: list[str],
+    eps: list[float] | None,
+    episodes: int,
+    rounds: int,
+    seed: int = 0,
+    n_envs: int = 1,
+    eps_preset: str = "paper",
+    eps_units: str = "policy",
+    progress: bool = False,
+    lr: float | None = None,
+    normalizer: float | None = None,
+) -> list[SuiteEntry]:
     """A policy set's test-time adaptation (`acoe.evaluation.adaptation.adapt`) against every spec at every ε
     (no ``worst``): `rounds` EXP3 rounds, then `episodes` scored episodes. EXP3's lr and return
     normalizer default to the run's settings (`exp3_lr`, `exp3_normalizer`). Each entry's params
@@ -167,23 +196,40 @@ def adapted_suite(agent, specs: list[str], eps: list[float] | None, episodes: in
         attack = None if name == "none" else make_attack(spec, agent.threat(e, eps_units), seed=seed)
         if shown is not None:
             shown.stage(f"{spec}{'' if name == 'none' else f' ε {e:g}'} ({i + 1} of {len(planned)})")
-        run = adapt(agent, attack, rounds, episodes=episodes, seed=seed, lr=lr, normalizer=normalizer,
-                    n_envs=n_envs, progress=(lambda t: shown.add(1)) if shown is not None else None)
+        run = adapt(
+            agent,
+            attack,
+            rounds,
+            episodes=episodes,
+            seed=seed,
+            lr=lr,
+            normalizer=normalizer,
+            n_envs=n_envs,
+            progress=(lambda t: shown.add(1)) if shown is not None else None,
+        )
         params = {} if attack is None else attack.describe()
         params["adaptation"] = {**run.describe(), "exp3_lr": lr, "exp3_normalizer": normalizer}
-        done[(spec, e)] = SuiteEntry(name, params, 0.0 if name == "none" else e, run.result,
-                                     "policy" if name == "none" else eps_units)
+        done[(spec, e)] = SuiteEntry(
+            name, params, 0.0 if name == "none" else e, run.result, "policy" if name == "none" else eps_units
+        )
     if shown is not None:
         shown.close()
     out = []
     for spec in expand(specs):  # in the order asked; `worst` per episode over its members' adaptations
         name, params = parse_spec(spec)
-        for e in ([0.0] if name == "none" else (eps or [default_eps(name, agent.env_id, eps_preset)])):
+        for e in [0.0] if name == "none" else (eps or [default_eps(name, agent.env_id, eps_preset)]):
             if name == "worst":
                 members = {m: done[(m, e)] for m in _members(params)}
                 out += [m for m in members.values() if m not in out]
-                out.append(SuiteEntry("worst", {"members": {m: r.params for m, r in members.items()}}, e,
-                                      worst_of({m: r.result for m, r in members.items()}), eps_units))
+                out.append(
+                    SuiteEntry(
+                        "worst",
+                        {"members": {m: r.params for m, r in members.items()}},
+                        e,
+                        worst_of({m: r.result for m, r in members.items()}),
+                        eps_units,
+                    )
+                )
             elif done[(spec, e)] not in out:
                 out.append(done[(spec, e)])
     return out
@@ -195,7 +241,7 @@ def plan(specs: list[str], eps: list[float] | None, default: Callable[[str], flo
     out: list[tuple[str, float]] = []
     for spec in expand(specs):
         name, params = parse_spec(spec)
-        for e in ([0.0] if name == "none" else (eps or [default(name)])):
+        for e in [0.0] if name == "none" else (eps or [default(name)]):
             for key in [(m, e) for m in _members(params)] if name == "worst" else [(spec, e)]:
                 if key not in out:
                     out.append(key)

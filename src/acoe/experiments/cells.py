@@ -88,53 +88,114 @@ def build_cells(spec: GridSpec, out_root: str | Path) -> list[dict[str, Any]]:
             if m.missing:
                 continue
             existing = (m.runs or {}).get(env, []) if m.runs is not None else None
-            for seed in spec.seeds[:len(existing)] if existing is not None else spec.seeds:
+            for seed in spec.seeds[: len(existing)] if existing is not None else spec.seeds:
                 if m.source is not None:  # a decision-time wrap of another row's run: trains nothing
                     source = trained[(env, m.source, seed)]
-                    content = {"env": env, "algo": m.algo, "seed": seed, "from": source,
-                               "set": spec.overrides_for(env, m)}
+                    content = {
+                        "env": env,
+                        "algo": m.algo,
+                        "seed": seed,
+                        "from": source,
+                        "set": spec.overrides_for(env, m),
+                    }
                     key = _key("train", content)
                     run_dir = root / f"{slug(env)}_{slug(m.name)}_s{seed}_{key[-6:]}"
-                    tc = {"key": key, "kind": "train", "grid": spec.name, "method": m.name, **content,
-                          "steps": 0, "wrap": source, "from_method": m.source, "path": str(run_dir)}
+                    tc = {
+                        "key": key,
+                        "kind": "train",
+                        "grid": spec.name,
+                        "method": m.name,
+                        **content,
+                        "steps": 0,
+                        "wrap": source,
+                        "from_method": m.source,
+                        "path": str(run_dir),
+                    }
                 elif existing is not None:  # an existing run stands for this seed: recorded, not trained
                     run_dir = Path(existing[spec.seeds.index(seed)])
                     key = _key("train", {"env": env, "run": str(run_dir)})
-                    tc = {"key": key, "kind": "train", "grid": spec.name, "method": m.name, "env": env,
-                          "algo": m.algo, "seed": seed, "steps": 0, "set": {}, "path": str(run_dir),
-                          "existing": True}
+                    tc = {
+                        "key": key,
+                        "kind": "train",
+                        "grid": spec.name,
+                        "method": m.name,
+                        "env": env,
+                        "algo": m.algo,
+                        "seed": seed,
+                        "steps": 0,
+                        "set": {},
+                        "path": str(run_dir),
+                        "existing": True,
+                    }
                 else:
-                    content = {"env": env, "algo": m.algo, "seed": seed, "steps": spec.steps_for(env, m),
-                               "set": spec.overrides_for(env, m)}
+                    content = {
+                        "env": env,
+                        "algo": m.algo,
+                        "seed": seed,
+                        "steps": spec.steps_for(env, m),
+                        "set": spec.overrides_for(env, m),
+                    }
                     # how a run is stepped (device, vec_env) never changes its numbers: not in its key
-                    key = _key("train", {**content, "set": {k: v for k, v in content["set"].items()
-                                                            if k not in RUN_ONLY_KEYS}})
+                    key = _key(
+                        "train", {**content, "set": {k: v for k, v in content["set"].items() if k not in RUN_ONLY_KEYS}}
+                    )
                     run_dir = root / f"{slug(env)}_{slug(m.name)}_s{seed}_{key[-6:]}"
-                    tc = {"key": key, "kind": "train", "grid": spec.name, "method": m.name, **content,
-                          "path": str(run_dir)}
+                    tc = {
+                        "key": key,
+                        "kind": "train",
+                        "grid": spec.name,
+                        "method": m.name,
+                        **content,
+                        "path": str(run_dir),
+                    }
                 if all(t["key"] != tc["key"] for t in train):  # rows that differ only in evaluation share it
                     train.append(tc)
                 trained[(env, m.name, seed)] = key
                 targets = []
                 for a in (a for a in spec.adversaries if a.attacks(m.name)):
-                    ac_content = {"train": key, "adversary_kind": a.kind, "steps": a.steps, "eps": a.eps,
-                                  "seed": a.seed}
+                    ac_content = {
+                        "train": key,
+                        "adversary_kind": a.kind,
+                        "steps": a.steps,
+                        "eps": a.eps,
+                        "seed": a.seed,
+                    }
                     if a.training:  # only when given: the keys of default-trained adversaries stay as they were
                         ac_content["training"] = dict(sorted(a.training.items()))
                     akey = _key("adversary", ac_content)
-                    adv.append({"key": akey, "kind": "adversary", "grid": spec.name, "method": m.name, "env": env,
-                                "run_seed": seed, **ac_content,
-                                "adversary": None,
-                                "path": str(root / "adversaries" / f"{run_dir.name}_{a.kind}_{akey[-6:]}")})
-                    for attack in ([a.kind] if not a.levels else [f"{a.kind}:level={k}" for k in a.levels]):
+                    adv.append(
+                        {
+                            "key": akey,
+                            "kind": "adversary",
+                            "grid": spec.name,
+                            "method": m.name,
+                            "env": env,
+                            "run_seed": seed,
+                            **ac_content,
+                            "adversary": None,
+                            "path": str(root / "adversaries" / f"{run_dir.name}_{a.kind}_{akey[-6:]}"),
+                        }
+                    )
+                    for attack in [a.kind] if not a.levels else [f"{a.kind}:level={k}" for k in a.levels]:
                         targets.append((attack, akey, [a.eps] if a.eps is not None else None))
                 # per ε units (a clean cell once: ε 0 has none); learned adversaries in their own (policy)
-                targets = [(attack, None, spec.eps, u) for j, u in enumerate(spec.eps_units) for attack in spec.attacks
-                           if j == 0 or attack.split(":", 1)[0] != "none"] + [(*t, "policy") for t in targets]
+                targets = [
+                    (attack, None, spec.eps, u)
+                    for j, u in enumerate(spec.eps_units)
+                    for attack in spec.attacks
+                    if j == 0 or attack.split(":", 1)[0] != "none"
+                ] + [(*t, "policy") for t in targets]
                 for attack, akey, eps, units in targets:
-                    ec = {"train": key, "attack": attack, "eps": eps, "episodes": spec.episodes,
-                          "seed": spec.eval_seed, "n_envs": spec.n_envs, "eps_preset": spec.eps_preset,
-                          "adversary": akey}
+                    ec = {
+                        "train": key,
+                        "attack": attack,
+                        "eps": eps,
+                        "episodes": spec.episodes,
+                        "seed": spec.eval_seed,
+                        "n_envs": spec.n_envs,
+                        "eps_preset": spec.eps_preset,
+                        "adversary": akey,
+                    }
                     if units != "policy" and attack.split(":", 1)[0] != "none":  # the default stays out of the key
                         ec["eps_units"] = units
                     if adapts(m.algo):  # a policy set: EXP3 rounds (None: the run's setting)
@@ -142,18 +203,53 @@ def build_cells(spec: GridSpec, out_root: str | Path) -> list[dict[str, Any]]:
                     version = spec_version(attack)
                     if version is not None:  # only attacks changed since keys began: others keep theirs
                         ec["attack_version"] = version
-                    evals.append({"key": _key("eval", ec), "kind": "eval", "grid": spec.name, "method": m.name,
-                                  "env": env, "run_seed": seed, **ec})
+                    evals.append(
+                        {
+                            "key": _key("eval", ec),
+                            "kind": "eval",
+                            "grid": spec.name,
+                            "method": m.name,
+                            "env": env,
+                            "run_seed": seed,
+                            **ec,
+                        }
+                    )
                 for units in spec.eps_units if spec.certify else []:  # one cell per run and ε units
-                    cc = {"train": key, "eps": list(spec.certify), "eps_units": units, "bound": spec.certify_bound,
-                          "episodes": spec.episodes, "seed": spec.eval_seed}
-                    certs.append({"key": _key("certify", cc), "kind": "certify", "grid": spec.name, "method": m.name,
-                                  "env": env, "run_seed": seed, "n_envs": spec.n_envs, **cc})
+                    cc = {
+                        "train": key,
+                        "eps": list(spec.certify),
+                        "eps_units": units,
+                        "bound": spec.certify_bound,
+                        "episodes": spec.episodes,
+                        "seed": spec.eval_seed,
+                    }
+                    certs.append(
+                        {
+                            "key": _key("certify", cc),
+                            "kind": "certify",
+                            "grid": spec.name,
+                            "method": m.name,
+                            "env": env,
+                            "run_seed": seed,
+                            "n_envs": spec.n_envs,
+                            **cc,
+                        }
+                    )
                 if spec.curve and m.source is None and all(c["train"] != key for c in curves):
                     vc = {"train": key, "episodes": spec.episodes, "seed": spec.eval_seed}
-                    curves.append({"key": _key("curve", vc), "kind": "curve", "grid": spec.name, "method": m.name,
-                                   "env": env, "run_seed": seed, "n_envs": spec.n_envs,
-                                   "points": _curve_points(tc), **vc})
+                    curves.append(
+                        {
+                            "key": _key("curve", vc),
+                            "kind": "curve",
+                            "grid": spec.name,
+                            "method": m.name,
+                            "env": env,
+                            "run_seed": seed,
+                            "n_envs": spec.n_envs,
+                            "points": _curve_points(tc),
+                            **vc,
+                        }
+                    )
     return train + adv + evals + certs + curves
 
 
@@ -178,44 +274,60 @@ def registered(db, cells: list[dict[str, Any]]) -> dict[str, Any]:
     return rows
 
 
-def selection(spec: GridSpec, methods: list[str] | None = None,
-              seeds: list[int] | None = None) -> Callable[[dict[str, Any]], bool] | None:
+def selection(
+    spec: GridSpec, methods: list[str] | None = None, seeds: list[int] | None = None
+) -> Callable[[dict[str, Any]], bool] | None:
     """A predicate keeping the cells of the named `methods` and training `seeds` (None: all), so
     that parts of one grid can run in different processes or machines on one database."""
     names = [m.name for m in spec.methods]
     for name in methods or []:
         if name not in names:
-            raise AcoeError(f"--method: grid {spec.name} has no method '{name}'{suggest(name, names)} "
-                            f"(its methods: {', '.join(names)})")
+            raise AcoeError(
+                f"--method: grid {spec.name} has no method '{name}'{suggest(name, names)} "
+                f"(its methods: {', '.join(names)})"
+            )
     for seed in seeds or []:
         if seed not in spec.seeds:
-            raise AcoeError(f"--seed: grid {spec.name} has no seed {seed} (its seeds: "
-                            f"{', '.join(map(str, spec.seeds))}; --seeds N sets how many)")
+            raise AcoeError(
+                f"--seed: grid {spec.name} has no seed {seed} (its seeds: "
+                f"{', '.join(map(str, spec.seeds))}; --seeds N sets how many)"
+            )
     if not methods and not seeds:
         return None
     keep_m, keep_s = set(methods or names), set(seeds or spec.seeds)
     # a kept row `from` another row's runs needs that row's training cells
     sources = {m.source for m in spec.methods if m.name in keep_m and m.source is not None}
-    return lambda c: (c["method"] in keep_m or (c["kind"] == "train" and c["method"] in sources)) \
+    return lambda c: (
+        (c["method"] in keep_m or (c["kind"] == "train" and c["method"] in sources))
         and c.get("run_seed", c.get("seed")) in keep_s
+    )
 
 
 def describe(cell: dict[str, Any]) -> str:
     """One line naming a cell for progress output."""
     seed = cell.get("seed") if cell["kind"] == "train" else cell.get("run_seed")
     if cell["kind"] == "train":
-        what = f"existing run {cell['path']}" if cell.get("existing") else \
-            f"wraps {cell['from_method']}'s run" if cell.get("wrap") else f"{cell['steps']:,} steps"
+        what = (
+            f"existing run {cell['path']}"
+            if cell.get("existing")
+            else f"wraps {cell['from_method']}'s run"
+            if cell.get("wrap")
+            else f"{cell['steps']:,} steps"
+        )
     elif cell["kind"] == "adversary":
         what = f"{cell['adversary_kind']} adversary"
     elif cell["kind"] == "curve":
         what = f"clean curve, {cell['episodes']} episodes per checkpoint"
     elif cell["kind"] == "certify":
         what = f"{cell['bound']} ε {','.join(f'{e:g}' for e in cell['eps'])}" + (
-            " (raw)" if cell["eps_units"] == "raw" else "")
+            " (raw)" if cell["eps_units"] == "raw" else ""
+        )
     else:
-        what = cell["attack"] + (f" ε {','.join(f'{e:g}' for e in cell['eps'])}" if cell.get("eps") else "") \
+        what = (
+            cell["attack"]
+            + (f" ε {','.join(f'{e:g}' for e in cell['eps'])}" if cell.get("eps") else "")
             + (f" ({cell['eps_units']})" if cell.get("eps_units") else "")
+        )
     return f"{cell['kind']:9s} {cell['env']} {cell['method']} s{seed}: {what}"
 
 
@@ -244,16 +356,19 @@ def execute(cell: dict[str, Any], db_path: str, threads: int | None = None) -> d
                 return {"key": cell["key"], "status": "done", "error": None, "wall": 0.0, "elsewhere": True}
             db.start_cell(cell["key"])
             try:
-                {"train": _train, "adversary": _adversary, "eval": _evaluate,
-                 "certify": _certify, "curve": _curve}[cell["kind"]](cell, db)
+                {"train": _train, "adversary": _adversary, "eval": _evaluate, "certify": _certify, "curve": _curve}[
+                    cell["kind"]
+                ](cell, db)
                 db.note_cell(cell["key"], provenance=provenance())
             except KeyboardInterrupt:
                 db.fail_cell(cell["key"], "interrupted")
                 raise
             except Exception as exc:  # record it and let the grid go on
                 message = str(exc) if isinstance(exc, AcoeError) else f"{type(exc).__name__}: {exc}"
-                db.fail_cell(cell["key"], message if isinstance(exc, AcoeError) else
-                             message + "\n" + traceback.format_exc(limit=6))
+                db.fail_cell(
+                    cell["key"],
+                    message if isinstance(exc, AcoeError) else message + "\n" + traceback.format_exc(limit=6),
+                )
                 return {"key": cell["key"], "status": "failed", "error": message, "wall": time.time() - t0}
     finally:
         if lock is not None:
@@ -311,8 +426,9 @@ def _train(cell: dict[str, Any], db) -> None:
     elif path.exists():
         shutil.rmtree(path)  # a directory without run.json holds nothing to keep
     if not (path / "run.json").is_file():
-        cfg = resolve_config(cell["env"], cell["algo"], overrides=cell["set"],
-                             extra={"steps": cell["steps"], "seed": cell["seed"]})
+        cfg = resolve_config(
+            cell["env"], cell["algo"], overrides=cell["set"], extra={"steps": cell["steps"], "seed": cell["seed"]}
+        )
         train(cfg, path, progress=False, on_checkpoint=hook)
     run = RunDir.open(path)
     hook(run)
@@ -338,8 +454,16 @@ def _adversary(cell: dict[str, Any], db) -> None:
     out = Path(cell["path"])
     if out.exists():
         shutil.rmtree(out)  # adversary training has no checkpoints to resume from
-    train_adversary(agent, cell["adversary_kind"], cell["steps"], out, eps=eps, seed=cell["seed"], progress=False,
-                    training=cell.get("training"))
+    train_adversary(
+        agent,
+        cell["adversary_kind"],
+        cell["steps"],
+        out,
+        eps=eps,
+        seed=cell["seed"],
+        progress=False,
+        training=cell.get("training"),
+    )
     db.finish_cell(cell["key"], run_uid=agent.run.uid, result={"path": str(out), "eps": eps})
 
 
@@ -353,8 +477,10 @@ def _stored(db, run_uid: str, cell: dict[str, Any]):
         found = db.finished_evaluation(run_uid, name, params, eps, units, cell["seed"], cell["episodes"])
         if found is None:
             return None
-        return EvalResult([Episode(float(r["return"]), int(r["length"]), json.loads(r["extras"] or "{}"))
-                           for r in db.episodes(found)])
+        return EvalResult(
+            [Episode(float(r["return"]), int(r["length"]), json.loads(r["extras"] or "{}")) for r in db.episodes(found)]
+        )
+
     return reuse
 
 
@@ -376,19 +502,50 @@ def _evaluate(cell: dict[str, Any], db) -> None:
         from ..evaluation.suite import adapted_suite
 
         rounds = cell["rounds"] or int(agent.config.hp.rounds)
-        entries = adapted_suite(agent, [spec], eps, cell["episodes"], rounds, seed=cell["seed"],
-                                n_envs=cell["n_envs"], eps_preset=cell["eps_preset"],
-                                eps_units=cell.get("eps_units", "policy"))
+        entries = adapted_suite(
+            agent,
+            [spec],
+            eps,
+            cell["episodes"],
+            rounds,
+            seed=cell["seed"],
+            n_envs=cell["n_envs"],
+            eps_preset=cell["eps_preset"],
+            eps_units=cell.get("eps_units", "policy"),
+        )
     else:
-        entries = run_suite(agent, [spec], eps, cell["episodes"], seed=cell["seed"], n_envs=cell["n_envs"],
-                            eps_preset=cell["eps_preset"], eps_units=cell.get("eps_units", "policy"),
-                            reuse=_stored(db, agent.run.uid, cell) if spec.split(":", 1)[0] == "worst" else None)
+        entries = run_suite(
+            agent,
+            [spec],
+            eps,
+            cell["episodes"],
+            seed=cell["seed"],
+            n_envs=cell["n_envs"],
+            eps_preset=cell["eps_preset"],
+            eps_units=cell.get("eps_units", "policy"),
+            reuse=_stored(db, agent.run.uid, cell) if spec.split(":", 1)[0] == "worst" else None,
+        )
     db.upsert_run(agent.run.meta, agent.run.path, agent.config.to_dict())
     own = cell["attack"].split(":", 1)[0]  # a `worst` cell keeps its own rows; its episodes name the members'
-    rows = [{"run_uid": agent.run.uid, "episodes": e.result.episodes, "seed": cell["seed"], "attack": e.attack,
-             "attack_params": e.params, "eps": e.eps, "eps_units": e.eps_units} for e in entries if e.attack == own]
-    db.finish_cell(cell["key"], run_uid=agent.run.uid, evaluations=rows,
-                   result={"means": {f"{e.attack}@{e.eps:g}": e.result.mean for e in entries}})
+    rows = [
+        {
+            "run_uid": agent.run.uid,
+            "episodes": e.result.episodes,
+            "seed": cell["seed"],
+            "attack": e.attack,
+            "attack_params": e.params,
+            "eps": e.eps,
+            "eps_units": e.eps_units,
+        }
+        for e in entries
+        if e.attack == own
+    ]
+    db.finish_cell(
+        cell["key"],
+        run_uid=agent.run.uid,
+        evaluations=rows,
+        result={"means": {f"{e.attack}@{e.eps:g}": e.result.mean for e in entries}},
+    )
 
 
 def _certify(cell: dict[str, Any], db) -> None:
@@ -397,13 +554,27 @@ def _certify(cell: dict[str, Any], db) -> None:
 
     victim = _dependency(db, cell["train"], "training")
     agent = load(victim["path"])
-    results = certify(agent, cell["eps"], cell["episodes"], seed=cell["seed"], method=cell["bound"],
-                      eps_units=cell["eps_units"], n_envs=cell.get("n_envs", 1))
+    results = certify(
+        agent,
+        cell["eps"],
+        cell["episodes"],
+        seed=cell["seed"],
+        method=cell["bound"],
+        eps_units=cell["eps_units"],
+        n_envs=cell.get("n_envs", 1),
+    )
     db.upsert_run(agent.run.meta, agent.run.path, agent.config.to_dict())
     rows = [{**r.row(), "run_uid": agent.run.uid} for r in results]
-    db.finish_cell(cell["key"], run_uid=agent.run.uid, certifications=rows,
-                   result={"kind": results[0].kind, "states": results[0].states,
-                           **{f"{r.eps:g}": r.acr if r.kind == "discrete" else r.kl_mean for r in results}})
+    db.finish_cell(
+        cell["key"],
+        run_uid=agent.run.uid,
+        certifications=rows,
+        result={
+            "kind": results[0].kind,
+            "states": results[0].states,
+            **{f"{r.eps:g}": r.acr if r.kind == "discrete" else r.kl_mean for r in results},
+        },
+    )
 
 
 def _curve(cell: dict[str, Any], db) -> None:
@@ -412,9 +583,11 @@ def _curve(cell: dict[str, Any], db) -> None:
     from ..evaluation.learning_curve import evaluate_checkpoints
 
     victim = _dependency(db, cell["train"], "training")
-    points = evaluate_checkpoints(victim["path"], cell["episodes"], cell["seed"], cell.get("n_envs", 1), db=db,
-                                  cell_key=cell["key"])
+    points = evaluate_checkpoints(
+        victim["path"], cell["episodes"], cell["seed"], cell.get("n_envs", 1), db=db, cell_key=cell["key"]
+    )
     from ..runs.rundir import RunDir
 
-    db.finish_cell(cell["key"], run_uid=RunDir.open(victim["path"]).uid,
-                   result={"points": {str(p.step): p.mean for p in points}})
+    db.finish_cell(
+        cell["key"], run_uid=RunDir.open(victim["path"]).uid, result={"points": {str(p.step): p.mean for p in points}}
+    )

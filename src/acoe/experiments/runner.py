@@ -81,8 +81,13 @@ def _reporting(cell: dict, path: Path) -> Iterator[None]:
     elif cell["kind"] in ("eval", "certify", "curve"):
         from ..envs.episodes import counting_episodes
 
-        total = (_suite_episodes(cell) if cell["kind"] == "eval" else
-                 int(cell["episodes"]) * int(cell["points"]) if cell["kind"] == "curve" else int(cell["episodes"]))
+        total = (
+            _suite_episodes(cell)
+            if cell["kind"] == "eval"
+            else int(cell["episodes"]) * int(cell["points"])
+            if cell["kind"] == "curve"
+            else int(cell["episodes"])
+        )
         reporter = FileReporter(path, total, "episodes", every=REPORT_EVERY)
         try:
             with counting_episodes(reporter.add):
@@ -109,8 +114,16 @@ def _mean(values: list[float]) -> float | None:
 #: env (measured from the Hopper-v5 grid's cells: PPO trained at 780 steps/s; clean evaluation
 #: cells played 3,023 env steps/s, random 2,486, pgd 1,371, pgd-action 1,127, mad 1,069, paad
 #: 5,154). Unlisted attacks count 1. The ETA's prior for an evaluation nothing has timed yet.
-ATTACK_STEP_COST = {"none": 0.26, "random": 0.31, "fgsm": 0.35, "pgd": 0.57, "pgd-action": 0.69, "mad": 0.73,
-                    "optimal": 0.15, "paad": 0.15}
+ATTACK_STEP_COST = {
+    "none": 0.26,
+    "random": 0.31,
+    "fgsm": 0.35,
+    "pgd": 0.57,
+    "pgd-action": 0.69,
+    "mad": 0.73,
+    "optimal": 0.15,
+    "paad": 0.15,
+}
 
 
 @functools.lru_cache(maxsize=None)
@@ -152,8 +165,11 @@ def _evaluations(cell: dict) -> list[tuple[str, float]] | None:
     from ..evaluation.suite import default_eps, plan
 
     try:
-        return plan([cell["attack"]], cell.get("eps"),
-                    lambda name: default_eps(name, cell["env"], cell.get("eps_preset", "paper")))
+        return plan(
+            [cell["attack"]],
+            cell.get("eps"),
+            lambda name: default_eps(name, cell["env"], cell.get("eps_preset", "paper")),
+        )
     except Exception:  # the cell itself reports a bad spec
         return None
 
@@ -170,12 +186,19 @@ def _eval_units(cell: dict, elsewhere: frozenset = frozenset()) -> float | None:
         return None
     own = parse_spec(cell["attack"])[0] != "worst"
     per_episode = _time_limit(cell["env"]) * int(cell["episodes"])
-    return sum(per_episode * ATTACK_STEP_COST.get(parse_spec(spec)[0], 1.0) for spec, e in evaluations
-               if own or (cell.get("train"), spec, e) not in elsewhere)
+    return sum(
+        per_episode * ATTACK_STEP_COST.get(parse_spec(spec)[0], 1.0)
+        for spec, e in evaluations
+        if own or (cell.get("train"), spec, e) not in elsewhere
+    )
 
 
-def grid_eta(running: list[tuple[dict, float, Progress | None]], pending: list[dict],
-             finished: list[tuple[dict, float, float | None]], slots: int) -> tuple[float | None, int, str]:
+def grid_eta(
+    running: list[tuple[dict, float, Progress | None]],
+    pending: list[dict],
+    finished: list[tuple[dict, float, float | None]],
+    slots: int,
+) -> tuple[float | None, int, str]:
     """(seconds left, cells without an estimate, what the estimate is based on).
 
     `running`: (cell, seconds since it started, its progress or None); `finished`: (cell, wall
@@ -220,15 +243,22 @@ def grid_eta(running: list[tuple[dict, float, Progress | None]], pending: list[d
         return _mean(weighted.get(env, [])) or _mean(every_weighted)
 
     every = [c for c, _, _ in finished] + [c for c, _, _ in running] + list(pending)
-    elsewhere = frozenset((c.get("train"), spec, e) for c in every if c["kind"] == "eval"
-                          and not c["attack"].startswith("worst") for spec, e in (_evaluations(c) or []))
+    elsewhere = frozenset(
+        (c.get("train"), spec, e)
+        for c in every
+        if c["kind"] == "eval" and not c["attack"].startswith("worst")
+        for spec, e in (_evaluations(c) or [])
+    )
 
     def eval_prior(cell: dict) -> float | None:
         units, ref = _eval_units(cell, elsewhere), reference(cell["env"])
         return None if units is None or ref is None else units / ref
 
-    scales = [wall / prior for cell, wall, _ in finished if cell["kind"] == "eval" and wall > 0
-              and (prior := eval_prior(cell))]
+    scales = [
+        wall / prior
+        for cell, wall, _ in finished
+        if cell["kind"] == "eval" and wall > 0 and (prior := eval_prior(cell))
+    ]
     scale = _mean(scales) or 1.0
 
     def needed(cell: dict, elapsed: float, prog: Progress | None) -> float | None:
@@ -271,9 +301,15 @@ def _whose(n: int, which: str, what: str) -> str:
 def _short(cell: dict) -> str:
     if cell["kind"] == "train":
         return f"train {cell['env']} {cell['method']} s{cell['seed']}"
-    what = (cell["attack"] if cell["kind"] == "eval" else f"{cell['bound']} certification"
-            if cell["kind"] == "certify" else "clean curve" if cell["kind"] == "curve"
-            else cell["adversary_kind"] + " adversary")
+    what = (
+        cell["attack"]
+        if cell["kind"] == "eval"
+        else f"{cell['bound']} certification"
+        if cell["kind"] == "certify"
+        else "clean curve"
+        if cell["kind"] == "curve"
+        else cell["adversary_kind"] + " adversary"
+    )
     return f"{cell['kind']} {cell['env']} {cell['method']} s{cell.get('run_seed')} {what}"
 
 
@@ -290,8 +326,17 @@ class GridProgress:
     plain line through `write` every `every` seconds (`progress.PLAIN_EVERY`). Thread-safe: a
     ticker thread refreshes it."""
 
-    def __init__(self, name: str, total: int, slots: int, progress_dir: str | Path | None, terminal: bool,
-                 write: Callable[[str], None], every: float | None = None, clock: Callable[[], float] = time.time):
+    def __init__(
+        self,
+        name: str,
+        total: int,
+        slots: int,
+        progress_dir: str | Path | None,
+        terminal: bool,
+        write: Callable[[str], None],
+        every: float | None = None,
+        clock: Callable[[], float] = time.time,
+    ):
         self.name, self.total, self.slots, self.terminal, self.write = name, total, slots, terminal, write
         self.dir = Path(progress_dir) if progress_dir is not None else None
         self.clock, self.t0 = clock, clock()
@@ -361,8 +406,10 @@ class GridProgress:
 
     def _head(self, now: float) -> str:
         failed = f", {self.failed} failed" if self.failed else ""
-        return (f"bench {self.name}, {fmt_duration(now - self.t0)}: {self.done} of {self.total} cells done{failed}, "
-                f"{len(self.running)} running, {len(self.pending)} waiting")
+        return (
+            f"bench {self.name}, {fmt_duration(now - self.t0)}: {self.done} of {self.total} cells done{failed}, "
+            f"{len(self.running)} running, {len(self.pending)} waiting"
+        )
 
     def line(self) -> str:
         """The plain line: cells finished, each running cell's progress, the ETA."""
@@ -493,8 +540,7 @@ class RayPool:
             else:
                 # Ray nices its workers to 15; a local grid's cells are the work, not background
                 os.environ.setdefault("RAY_worker_niceness", "0")
-                ray.init(num_cpus=self.workers, ignore_reinit_error=True, log_to_driver=False,
-                         include_dashboard=False)
+                ray.init(num_cpus=self.workers, ignore_reinit_error=True, log_to_driver=False, include_dashboard=False)
         except Exception as exc:  # connection errors come in many types
             raise AcoeError(f"cannot reach the Ray cluster at {self.address or 'local'}: {exc}") from None
         self.remote = self.ray.remote(num_cpus=1)(_execute)
@@ -554,17 +600,28 @@ def _provenance_mismatch(db, cells: list[dict], threads: int) -> str:
                 seen[key][earlier[key]] += 1
     if not seen:
         return ""
-    parts = [f"{n} finished cell(s) ran with {key} {value}" for key, values in seen.items()
-             for value, n in values.items()]
+    parts = [
+        f"{n} finished cell(s) ran with {key} {value}" for key, values in seen.items() for value, n in values.items()
+    ]
     now = ", ".join(f"{key} {here[key]}" for key in seen)
-    return (f"{'; '.join(parts)}, this run uses {now}: its new cells' numbers are not bit for bit what the "
-            f"finished cells' setting gives (pass --threads to match)")
+    return (
+        f"{'; '.join(parts)}, this run uses {now}: its new cells' numbers are not bit for bit what the "
+        f"finished cells' setting gives (pass --threads to match)"
+    )
 
 
-def run_grid(spec: GridSpec, db_path: str | Path, out_root: str | Path = "runs/bench", workers: int = 1,
-             ray: bool = False, ray_address: str | None = None, progress: bool = True,
-             log: Callable[[str], None] | None = None,
-             only: Callable[[dict], bool] | None = None, threads: int | None = None) -> GridOutcome:
+def run_grid(
+    spec: GridSpec,
+    db_path: str | Path,
+    out_root: str | Path = "runs/bench",
+    workers: int = 1,
+    ray: bool = False,
+    ray_address: str | None = None,
+    progress: bool = True,
+    log: Callable[[str], None] | None = None,
+    only: Callable[[dict], bool] | None = None,
+    threads: int | None = None,
+) -> GridOutcome:
     """Run every cell of `spec` not yet done (of those `only` keeps; see `cells.selection`), each
     as soon as the cells it needs are done (an evaluation needs its training run, a learned
     attack its adversary). With `progress`, show each running cell's progress and the ETA: live
@@ -676,9 +733,11 @@ def run_grid(spec: GridSpec, db_path: str | Path, out_root: str | Path = "runs/b
             shown.__exit__(None, None, None)
             _remove_empty(Path(pool.progress_dir))
     outcome.wall = time.time() - t0
-    log(f"grid {spec.name}: {outcome.done} cells done, {len(outcome.failed)} failed, "
+    log(
+        f"grid {spec.name}: {outcome.done} cells done, {len(outcome.failed)} failed, "
         + (f"{outcome.busy} left to another process, " if outcome.busy else "")
-        + f"{outcome.skipped} already done, {outcome.wall:.0f} s")
+        + f"{outcome.skipped} already done, {outcome.wall:.0f} s"
+    )
     return outcome
 
 

@@ -55,14 +55,38 @@ import yaml
 from ..core.errors import AcoeError, suggest
 
 SPEC_VERSION = 1
-TOP_KEYS = {"version", "name", "mirrors", "envs", "methods", "seeds", "steps", "set", "evaluation",
-            "adversaries", "columns", "notes", "budget"}
-EVAL_KEYS = {"episodes", "seed", "n_envs", "attacks", "eps", "eps_preset", "eps_units", "certify", "certify_bound",
-             "curve"}
+TOP_KEYS = {
+    "version",
+    "name",
+    "mirrors",
+    "envs",
+    "methods",
+    "seeds",
+    "steps",
+    "set",
+    "evaluation",
+    "adversaries",
+    "columns",
+    "notes",
+    "budget",
+}
+EVAL_KEYS = {
+    "episodes",
+    "seed",
+    "n_envs",
+    "attacks",
+    "eps",
+    "eps_preset",
+    "eps_units",
+    "certify",
+    "certify_bound",
+    "curve",
+}
 BUDGET_KEYS = {"targets", "fraction"}
 METHOD_KEYS = {"name", "algo", "set", "steps", "runs", "rounds", "grey", "from"}
 WRAP_KEYS = {"name", "algo", "set", "grey", "from"}  # a method `from` another row's runs
 ADVERSARY_KEYS = {"kind", "steps", "eps", "seed", "levels", "methods", "set"}
+
 
 @dataclass
 class Method:
@@ -187,8 +211,9 @@ def _read_yaml_text(text: str, where: str) -> dict[str, Any]:
     return data
 
 
-def load_spec(name_or_path: str | Path, seeds: int | None = None, steps: int | None = None,
-              episodes: int | None = None) -> GridSpec:
+def load_spec(
+    name_or_path: str | Path, seeds: int | None = None, steps: int | None = None, episodes: int | None = None
+) -> GridSpec:
     """A shipped preset by name, or a YAML file; `seeds`/`steps`/`episodes` override the spec's."""
     text_name = str(name_or_path)
     if text_name in preset_names():
@@ -196,8 +221,10 @@ def load_spec(name_or_path: str | Path, seeds: int | None = None, steps: int | N
     else:
         path = Path(name_or_path)
         if not path.is_file():
-            raise AcoeError(f"no preset or spec file '{text_name}'{suggest(text_name, preset_names())} "
-                            f"(presets: {', '.join(preset_names())})")
+            raise AcoeError(
+                f"no preset or spec file '{text_name}'{suggest(text_name, preset_names())} "
+                f"(presets: {', '.join(preset_names())})"
+            )
         data, where = _read_yaml_text(path.read_text(), str(path)), str(path)
     if seeds is not None:
         data["seeds"] = seeds
@@ -221,15 +248,18 @@ def _as_set(value: Any, path: str) -> dict[str, str]:
         return {}
     if not isinstance(value, dict):
         raise AcoeError(f"{path}: expected a mapping of config keys")
-    return {str(k): (json.dumps(v) if isinstance(v, list | dict) else str(v).lower() if isinstance(v, bool) else str(v))
-            for k, v in value.items()}
+    return {
+        str(k): (json.dumps(v) if isinstance(v, list | dict) else str(v).lower() if isinstance(v, bool) else str(v))
+        for k, v in value.items()
+    }
 
 
 def _unknown(keys, allowed: set[str], path: str) -> None:
     for k in keys:
         if k not in allowed:
-            raise AcoeError(f"{path}.{k}: unknown key{suggest(str(k), sorted(allowed))} "
-                            f"(allowed: {', '.join(sorted(allowed))})")
+            raise AcoeError(
+                f"{path}.{k}: unknown key{suggest(str(k), sorted(allowed))} (allowed: {', '.join(sorted(allowed))})"
+            )
 
 
 def _eps(value: Any, path: str) -> float:
@@ -250,8 +280,13 @@ def _int(value: Any, path: str, minimum: int = 0) -> int:
             value = float(value)
         except ValueError:
             pass
-    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value) \
-            or int(value) != value or value < minimum:
+    if (
+        isinstance(value, bool)
+        or not isinstance(value, int | float)
+        or not math.isfinite(value)
+        or int(value) != value
+        or value < minimum
+    ):
         raise AcoeError(f"{path}: expected an integer ≥ {minimum}, got {given!r}")
     return int(value)
 
@@ -316,24 +351,32 @@ def _check_source(method: Method, before: list[Method], path: str) -> None:
 
     spec = get_algo(method.algo)
     if not spec.wraps:
-        raise AcoeError(f"{path}.from: {method.algo} trains its own networks; only a decision-time method "
-                        f"wraps another row's runs (e.g. carrl, carrl-ppo)")
+        raise AcoeError(
+            f"{path}.from: {method.algo} trains its own networks; only a decision-time method "
+            f"wraps another row's runs (e.g. carrl, carrl-ppo)"
+        )
     names = [o.name for o in before]
     source = next((o for o in before if o.name == method.source), None)
     if source is None:
-        raise AcoeError(f"{path}.from: no method '{method.source}' listed before this one"
-                        f"{suggest(method.source, names)}")
+        raise AcoeError(
+            f"{path}.from: no method '{method.source}' listed before this one{suggest(method.source, names)}"
+        )
     if source.runs is not None or source.missing:
-        raise AcoeError(f"{path}.from: '{source.name}' is not trained by this grid; wrap existing runs with "
-                        f"`acoe train --algo {method.algo} --from RUN` and list those under runs:")
+        raise AcoeError(
+            f"{path}.from: '{source.name}' is not trained by this grid; wrap existing runs with "
+            f"`acoe train --algo {method.algo} --from RUN` and list those under runs:"
+        )
     if source.algo not in spec.wraps:
-        raise AcoeError(f"{path}.from: {method.algo} wraps runs of {', '.join(spec.wraps)}, but "
-                        f"'{source.name}' is {source.algo}")
+        raise AcoeError(
+            f"{path}.from: {method.algo} wraps runs of {', '.join(spec.wraps)}, but '{source.name}' is {source.algo}"
+        )
     own = wrap_keys(method.algo, source.algo)
     bad = sorted(set(method.overrides) - own)
     if bad:
-        raise AcoeError(f"{path}.set: a method from another row's runs keeps their settings; set only "
-                        f"{method.algo}'s own keys ({', '.join(sorted(own))}), not {', '.join(bad)}")
+        raise AcoeError(
+            f"{path}.set: a method from another row's runs keeps their settings; set only "
+            f"{method.algo}'s own keys ({', '.join(sorted(own))}), not {', '.join(bad)}"
+        )
 
 
 def parse_spec(data: dict[str, Any], where: str = "spec") -> GridSpec:
@@ -388,17 +431,22 @@ def parse_spec(data: dict[str, Any], where: str = "spec") -> GridSpec:
         if algo not in known:
             raise AcoeError(f"{path}.algo: unknown method '{algo}'{suggest(algo, known)}")
         default_name = planned[algo].label if algo in planned else algo
-        method = Method(name=str(m.get("name") or default_name), algo=algo,
-                        overrides=_as_set(m.get("set"), f"{path}.set"),
-                        steps=_int(m["steps"], f"{path}.steps", 1) if "steps" in m else None,
-                        missing=algo not in implemented,
-                        rounds=_int(m["rounds"], f"{path}.rounds", 1) if "rounds" in m else None,
-                        grey=_grey(m, path), source=str(m["from"]) if "from" in m else None)
+        method = Method(
+            name=str(m.get("name") or default_name),
+            algo=algo,
+            overrides=_as_set(m.get("set"), f"{path}.set"),
+            steps=_int(m["steps"], f"{path}.steps", 1) if "steps" in m else None,
+            missing=algo not in implemented,
+            rounds=_int(m["rounds"], f"{path}.rounds", 1) if "rounds" in m else None,
+            grey=_grey(m, path),
+            source=str(m["from"]) if "from" in m else None,
+        )
         if method.source is not None and not method.missing:
             _check_source(method, methods, path)
         if method.rounds is not None and algo in implemented and not adapts(algo):
-            raise AcoeError(f"{path}.rounds: only a method that trains a policy set adapts at test time "
-                            f"(protected-ppo), not {algo}")
+            raise AcoeError(
+                f"{path}.rounds: only a method that trains a policy set adapts at test time (protected-ppo), not {algo}"
+            )
         if any(method.name == o.name for o in methods):
             raise AcoeError(f"{path}.name: method name '{method.name}' is used twice")
         methods.append(method)
@@ -413,8 +461,10 @@ def parse_spec(data: dict[str, Any], where: str = "spec") -> GridSpec:
     for i, m in enumerate(methods):
         for env, dirs in (m.runs or {}).items():
             if len(dirs) > len(seeds):
-                raise AcoeError(f"{where}.methods[{i}].runs.{env}: {len(dirs)} runs for {len(seeds)} seeds "
-                                f"(the runs stand for the seeds in order)")
+                raise AcoeError(
+                    f"{where}.methods[{i}].runs.{env}: {len(dirs)} runs for {len(seeds)} seeds "
+                    f"(the runs stand for the seeds in order)"
+                )
     steps = _int(data["steps"], f"{where}.steps", 1) if data.get("steps") is not None else None
     overrides = _as_set(data.get("set"), f"{where}.set")
 
@@ -477,17 +527,25 @@ def parse_spec(data: dict[str, Any], where: str = "spec") -> GridSpec:
                 raise AcoeError(f"{path}.methods: expected a list of the grid's method names")
             for j, target in enumerate(only):
                 if target not in names:
-                    raise AcoeError(f"{path}.methods[{j}]: the grid has no method '{target}'"
-                                    f"{suggest(str(target), names)}")
+                    raise AcoeError(
+                        f"{path}.methods[{j}]: the grid has no method '{target}'{suggest(str(target), names)}"
+                    )
         training = _as_set(a.get("set", {}), f"{path}.set")
         try:
             adversary_training(str(a["kind"]), training)
         except AcoeError as e:
             raise AcoeError(f"{path}.set: {e}") from None
-        adversaries.append(Adversary(str(a["kind"]), _int(a.get("steps", 100_000), f"{path}.steps", 1),
-                                     _eps(a["eps"], f"{path}.eps") if a.get("eps") is not None else None,
-                                     _int(a.get("seed", 0), f"{path}.seed"), levels,
-                                     [str(n) for n in only] if only is not None else None, training))
+        adversaries.append(
+            Adversary(
+                str(a["kind"]),
+                _int(a.get("steps", 100_000), f"{path}.steps", 1),
+                _eps(a["eps"], f"{path}.eps") if a.get("eps") is not None else None,
+                _int(a.get("seed", 0), f"{path}.seed"),
+                levels,
+                [str(n) for n in only] if only is not None else None,
+                training,
+            )
+        )
 
     names = [a.split(":", 1)[0] for a in attacks] + [a.kind for a in adversaries]
     columns = [str(c) for c in data.get("columns") or list(dict.fromkeys(names))]
@@ -495,13 +553,30 @@ def parse_spec(data: dict[str, Any], where: str = "spec") -> GridSpec:
         if c not in names:
             raise AcoeError(f"{where}.columns[{i}]: '{c}' is not one of the grid's attacks ({', '.join(names)})")
 
-    spec = GridSpec(name=name, mirrors=str(data.get("mirrors", "")), envs=envs, methods=methods, seeds=seeds,
-                    steps=steps, overrides=overrides, episodes=_int(ev.get("episodes", 50), f"{where}.evaluation.episodes", 1),
-                    eval_seed=_int(ev.get("seed", 0), f"{where}.evaluation.seed"),
-                    n_envs=_int(ev.get("n_envs", 1), f"{where}.evaluation.n_envs", 1),
-                    attacks=attacks, eps=eps, eps_preset=eps_preset, adversaries=adversaries, columns=columns,
-                    raw=data, eps_units=eps_units, certify=certify, certify_bound=certify_bound,
-                    curve=curve, budget=budget, budget_fraction=fraction)
+    spec = GridSpec(
+        name=name,
+        mirrors=str(data.get("mirrors", "")),
+        envs=envs,
+        methods=methods,
+        seeds=seeds,
+        steps=steps,
+        overrides=overrides,
+        episodes=_int(ev.get("episodes", 50), f"{where}.evaluation.episodes", 1),
+        eval_seed=_int(ev.get("seed", 0), f"{where}.evaluation.seed"),
+        n_envs=_int(ev.get("n_envs", 1), f"{where}.evaluation.n_envs", 1),
+        attacks=attacks,
+        eps=eps,
+        eps_preset=eps_preset,
+        adversaries=adversaries,
+        columns=columns,
+        raw=data,
+        eps_units=eps_units,
+        certify=certify,
+        certify_bound=certify_bound,
+        curve=curve,
+        budget=budget,
+        budget_fraction=fraction,
+    )
     _check_combinations(spec, where)
     return spec
 
@@ -543,8 +618,10 @@ def _check_combinations(spec: GridSpec, where: str) -> None:
                 continue
             algo = get_algo(m.algo)
             if kind not in algo.action_spaces:
-                raise AcoeError(f"{where}.methods[{i}]: {m.algo} needs a {' or '.join(algo.action_spaces)} "
-                                f"action space, but {env} has {kind} actions")
+                raise AcoeError(
+                    f"{where}.methods[{i}]: {m.algo} needs a {' or '.join(algo.action_spaces)} "
+                    f"action space, but {env} has {kind} actions"
+                )
             if m.source is not None:  # trains nothing: only its own keys to check
                 try:
                     resolve_config(env, m.algo, overrides=spec.overrides_for(env, m))

@@ -44,9 +44,20 @@ def start_point(threat, x: torch.Tensor, start: str, step_size, generator: torch
 DROP_FRACTION = 1 / 16
 
 
-def signed_ascent(f, x: torch.Tensor, threat, steps: int, step_size, generator: torch.Generator,
-                  random_start: bool = True, noise: float = 0.0, rowwise: bool = False,
-                  start: str | None = None, keep_best: bool = True, value_and_grad=None) -> torch.Tensor:
+def signed_ascent(
+    f,
+    x: torch.Tensor,
+    threat,
+    steps: int,
+    step_size,
+    generator: torch.Generator,
+    random_start: bool = True,
+    noise: float = 0.0,
+    rowwise: bool = False,
+    start: str | None = None,
+    keep_best: bool = True,
+    value_and_grad=None,
+) -> torch.Tensor:
     """Maximize f over the feasible set around `x` ``[B, *obs]``.
 
     Step i: x̃ ← Π(x̃ + α·sign(∇f + noise·√(2α)/(i+2)·ξ)), ξ ~ N(0, I) — stochastic-gradient
@@ -135,8 +146,9 @@ def _langevin_scale(noise: float, alpha: torch.Tensor):
     return noise * (math.sqrt(2 * float(alpha)) if alpha.dim() == 0 else torch.sqrt(2 * alpha))
 
 
-def _noisy(grad: torch.Tensor, noise: float, alpha: torch.Tensor, i: int, generator: torch.Generator,
-           langevin=None) -> torch.Tensor:
+def _noisy(
+    grad: torch.Tensor, noise: float, alpha: torch.Tensor, i: int, generator: torch.Generator, langevin=None
+) -> torch.Tensor:
     """sign(∇f + Langevin noise of step i); `alpha` the step size (scalar or per coordinate);
     `langevin` its `_langevin_scale`, where the caller computed it once for every step."""
     if noise > 0:

@@ -33,8 +33,11 @@ def _linears(stream: nn.Sequential) -> tuple[list[nn.Linear], list[nn.Module]]:
 
 
 def _bias(layer: nn.Linear) -> torch.Tensor:
-    return layer.bias if layer.bias is not None else torch.zeros(layer.out_features, dtype=layer.weight.dtype,
-                                                                  device=layer.weight.device)
+    return (
+        layer.bias
+        if layer.bias is not None
+        else torch.zeros(layer.out_features, dtype=layer.weight.dtype, device=layer.weight.device)
+    )
 
 
 class DuelingHead(nn.Module):
@@ -61,11 +64,15 @@ class DuelingHead(nn.Module):
         last_b = _bias(lv[-1]) + _bias(la[-1]) - _bias(la[-1]).mean()
         if len(lv) == 1:  # no hidden layers: both streams read the features
             return nn.Sequential(TensorLinear(lv[0].weight.expand(n, -1) + last_a_w, last_b))
-        layers: list[nn.Module] = [TensorLinear(torch.cat([lv[0].weight, la[0].weight]),
-                                                torch.cat([_bias(lv[0]), _bias(la[0])])), acts[0]]
+        layers: list[nn.Module] = [
+            TensorLinear(torch.cat([lv[0].weight, la[0].weight]), torch.cat([_bias(lv[0]), _bias(la[0])])),
+            acts[0],
+        ]
         for i in range(1, len(lv) - 1):
-            layers += [TensorLinear(torch.block_diag(lv[i].weight, la[i].weight),
-                                    torch.cat([_bias(lv[i]), _bias(la[i])])), acts[i]]
+            layers += [
+                TensorLinear(torch.block_diag(lv[i].weight, la[i].weight), torch.cat([_bias(lv[i]), _bias(la[i])])),
+                acts[i],
+            ]
         layers.append(TensorLinear(torch.cat([lv[-1].weight.expand(n, -1), last_a_w], dim=1), last_b))
         return nn.Sequential(*layers)
 

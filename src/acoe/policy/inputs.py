@@ -51,16 +51,26 @@ class PolicyInput:
     def flat(self) -> PolicyInput:
         """The same input as one vector ``[prod(shape)]``: array bounds and scale flattened."""
         size = int(np.prod(self.shape, dtype=np.int64))
-        return replace(self, shape=(size,), low=_flat(self.low, self.shape), high=_flat(self.high, self.shape),
-                       raw_scale=_flat(self.raw_scale, self.shape))
+        return replace(
+            self,
+            shape=(size,),
+            low=_flat(self.low, self.shape),
+            high=_flat(self.high, self.shape),
+            raw_scale=_flat(self.raw_scale, self.shape),
+        )
 
     @classmethod
     def from_agent(cls, agent) -> PolicyInput:
         """The input of a trained `agent.Agent`: its bounds (`Agent.input_bounds`), pixels, and the
         raw-unit scale of its frozen normalizer (`Agent.raw_scale`)."""
         low, high = agent.input_bounds()
-        return cls(tuple(agent.model.observation_space.shape), pixels=bool(agent.pixels), low=low, high=high,
-                   raw_scale=agent.raw_scale())
+        return cls(
+            tuple(agent.model.observation_space.shape),
+            pixels=bool(agent.pixels),
+            low=low,
+            high=high,
+            raw_scale=agent.raw_scale(),
+        )
 
     @classmethod
     def from_model(cls, model) -> PolicyInput:

@@ -37,8 +37,9 @@ class MLPHead:
         head = getattr(policy, "action_net", None)
         if getattr(policy, "lstm_actor", None) is not None:  # recurrent: an LSTM before the stack
             return None
-        if not (isinstance(extractor, FlattenExtractor) and isinstance(mlp, nn.Sequential)
-                and isinstance(head, nn.Linear)):
+        if not (
+            isinstance(extractor, FlattenExtractor) and isinstance(mlp, nn.Sequential) and isinstance(head, nn.Linear)
+        ):
             return None
         layers = _stack(list(mlp) + [head])
         return None if layers is None else cls(layers)

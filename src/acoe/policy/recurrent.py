@@ -62,8 +62,9 @@ class BoundPolicy:
 
     stateful = True  # dist needs the whole batch (rows are matched to states by position)
 
-    def __init__(self, stepper: LSTMStepper, state, pair: bool = False, obs_dim: int | None = None,
-                 low=None, high=None):
+    def __init__(
+        self, stepper: LSTMStepper, state, pair: bool = False, obs_dim: int | None = None, low=None, high=None
+    ):
         self.stepper, self.state, self.pair, self.obs_dim = stepper, state, pair, obs_dim
         self.rows = state[0].shape[1]
         if pair and low is not None and np.ndim(low) > 0:

@@ -137,8 +137,7 @@ def raw_scale(obs_rms: Any = None, epsilon: float = 1e-8, pixels: bool = False) 
     return None if scale is None else np.asarray(scale, dtype=np.float32) if np.ndim(scale) else float(scale)
 
 
-def make_threat(eps: float, units: str = "policy", low: Any = None, high: Any = None,
-                scale: Any = None) -> ThreatModel:
+def make_threat(eps: float, units: str = "policy", low: Any = None, high: Any = None, scale: Any = None) -> ThreatModel:
     """The threat model of a policy at nominal radius `eps` in `units` (``policy`` or ``raw``).
 
     `scale` is the policy's `raw_scale` (policy-input units per raw unit); it applies only to

@@ -35,8 +35,16 @@ class Victim:
 
     recurrent = False
 
-    def __init__(self, model, input: PolicyInput | None = None, decision: bool = True, *,
-                 pixels: bool = False, low=None, high=None):
+    def __init__(
+        self,
+        model,
+        input: PolicyInput | None = None,
+        decision: bool = True,
+        *,
+        pixels: bool = False,
+        low=None,
+        high=None,
+    ):
         self.model = model
         self.decision = decision  # Q-policies: use the acting scores (δ-DQN's Q − λδ) where present
         if input is None:

@@ -30,8 +30,16 @@ def budgets(res: Results) -> list[tuple[str, str, int, float, int | None, int]]:
         for name, curves in _series(res, env):
             common = mean_curve(curves)
             if common:
-                out.append((env, name, len(curves), res.spec.budget_fraction * target,
-                            budget(curves, target, res.spec.budget_fraction), max(common)))
+                out.append(
+                    (
+                        env,
+                        name,
+                        len(curves),
+                        res.spec.budget_fraction * target,
+                        budget(curves, target, res.spec.budget_fraction),
+                        max(common),
+                    )
+                )
     return out
 
 
@@ -42,10 +50,14 @@ def budget_lines(res: Results) -> list[str]:
     for env, name, n, threshold, found, last in budgets(res):
         runs = f"{n} runs" if n > 1 else "one seed"
         target = res.spec.budget[env]
-        lines.append(f"{env} {name} ({runs}): " + (
-            f"the mean clean return first reaches {frac:.0%} of {target:g} ({threshold:.2f}) at step {found:,}"
-            if found is not None else
-            f"the mean clean return does not reach {frac:.0%} of {target:g} ({threshold:.2f}) by step {last:,}"))
+        lines.append(
+            f"{env} {name} ({runs}): "
+            + (
+                f"the mean clean return first reaches {frac:.0%} of {target:g} ({threshold:.2f}) at step {found:,}"
+                if found is not None
+                else f"the mean clean return does not reach {frac:.0%} of {target:g} ({threshold:.2f}) by step {last:,}"
+            )
+        )
     return lines
 
 

@@ -65,8 +65,16 @@ def robustness_bars(res: Results, out: Path) -> list[Path]:
     return paths
 
 
-def _line_plot(res: Results, env: str, xs: list[float], keys: list[tuple[str, float, str]], title: str, xlabel: str,
-               out: Path, stem: str) -> list[Path]:
+def _line_plot(
+    res: Results,
+    env: str,
+    xs: list[float],
+    keys: list[tuple[str, float, str]],
+    title: str,
+    xlabel: str,
+    out: Path,
+    stem: str,
+) -> list[Path]:
     """Return against `xs`, one line per method; `keys[i]` = (attack spec, ε, ε units) of point i."""
     plt = _plt()
     fig, ax = plt.subplots(figsize=(4.5, 3.2))
@@ -96,10 +104,16 @@ def return_vs_eps(res: Results, out: Path) -> list[Path]:
                     eps = sorted({k[3] for k in res.scores if k[0] == env and k[2] == sp and k[4] == units})
                     raw = units == "raw"
                     if len(eps) >= 2:
-                        paths += _line_plot(res, env, eps, [(sp, e, units) for e in eps],
-                                            f"{env}: {attack_label(attack)}" + (" (raw ε)" if raw else ""),
-                                            f"attack ε ({'raw observation' if raw else 'policy-input'} units)", out,
-                                            f"eps-{slug(env)}-{slug(sp)}" + ("-raw" if raw else ""))
+                        paths += _line_plot(
+                            res,
+                            env,
+                            eps,
+                            [(sp, e, units) for e in eps],
+                            f"{env}: {attack_label(attack)}" + (" (raw ε)" if raw else ""),
+                            f"attack ε ({'raw observation' if raw else 'policy-input'} units)",
+                            out,
+                            f"eps-{slug(env)}-{slug(sp)}" + ("-raw" if raw else ""),
+                        )
     return paths
 
 
@@ -126,10 +140,19 @@ def attacker_strength(res: Results, out: Path) -> list[Path]:
             keys = []
             for i in order:
                 seen = sorted({(k[4] == "raw", k[3]) for k in res.scores if k[0] == env and k[2] == specs[i]})
-                keys.append((specs[i], seen[0][1], "raw" if seen[0][0] else "policy") if seen else (specs[i], 0.0, "policy"))
-            paths += _line_plot(res, env, [xs[i] for i in order], keys,
-                                f"{env}: {attack_label(attack)} by {key}", key, out,
-                                f"strength-{slug(env)}-{slug(attack)}-{slug(key)}")
+                keys.append(
+                    (specs[i], seen[0][1], "raw" if seen[0][0] else "policy") if seen else (specs[i], 0.0, "policy")
+                )
+            paths += _line_plot(
+                res,
+                env,
+                [xs[i] for i in order],
+                keys,
+                f"{env}: {attack_label(attack)} by {key}",
+                key,
+                out,
+                f"strength-{slug(env)}-{slug(attack)}-{slug(key)}",
+            )
     return paths
 
 
@@ -184,7 +207,7 @@ def training_curves(res: Results, out: Path, points: int = 100, window: int = 20
             ys = []
             for steps, rets in curves:
                 smooth = np.convolve(rets, np.ones(window) / window, mode="valid") if len(rets) >= window else rets
-                ys.append(np.interp(grid, steps[len(steps) - len(smooth):], smooth))
+                ys.append(np.interp(grid, steps[len(steps) - len(smooth) :], smooth))
             _band(ax, grid, np.array(ys), m.name)
             drew = True
         if drew:
@@ -214,8 +237,13 @@ def checkpoint_curves(res: Results, out: Path) -> list[Path]:
             _band(ax, steps, np.array([[c[s] for s in steps] for c in curves.values()]), name, marker=".")
         if env in res.spec.budget:
             threshold = res.spec.budget_fraction * res.spec.budget[env]
-            ax.axhline(threshold, ls="--", color="grey", lw=1,
-                       label=f"{res.spec.budget_fraction:.0%} of {res.spec.budget[env]:g}")
+            ax.axhline(
+                threshold,
+                ls="--",
+                color="grey",
+                lw=1,
+                label=f"{res.spec.budget_fraction:.0%} of {res.spec.budget[env]:g}",
+            )
         ax.set_xlabel("environment steps")
         _steps_axis(ax.xaxis)
         ax.set_ylabel(f"clean return ({res.spec.episodes} episodes)")
@@ -226,5 +254,10 @@ def checkpoint_curves(res: Results, out: Path) -> list[Path]:
 
 
 def all_plots(res: Results, out: Path) -> list[Path]:
-    return (robustness_bars(res, out) + return_vs_eps(res, out) + attacker_strength(res, out)
-            + training_curves(res, out) + checkpoint_curves(res, out))
+    return (
+        robustness_bars(res, out)
+        + return_vs_eps(res, out)
+        + attacker_strength(res, out)
+        + training_curves(res, out)
+        + checkpoint_curves(res, out)
+    )

@@ -21,7 +21,24 @@ from ..core.errors import AcoeError
 from ..core.files import atomic_write_text
 from . import plots
 from .curves import budget_lines, curves_csv, curves_markdown
-from .tables import EXPORT_FIELDS, Results, certification_note, export_rows, results_table, robust_legend, robust_table, robust_to_csv, robust_to_latex, robust_to_markdown, score_matrices, spec_json, status_line, to_csv, to_latex, to_markdown
+from .tables import (
+    EXPORT_FIELDS,
+    Results,
+    certification_note,
+    export_rows,
+    results_table,
+    robust_legend,
+    robust_table,
+    robust_to_csv,
+    robust_to_latex,
+    robust_to_markdown,
+    score_matrices,
+    spec_json,
+    status_line,
+    to_csv,
+    to_latex,
+    to_markdown,
+)
 
 FORMATS = ("md", "tex", "csv")
 EXPORTS = ("rliable",)
@@ -31,8 +48,11 @@ def missing_note(res: Results) -> str:
     """A sentence naming the runs whose directory was not found ('' if none)."""
     if not res.missing_runs:
         return ""
-    return (f"Training curves leave out {len(res.missing_runs)} run(s) whose directory was not found: "
-            + ", ".join(res.missing_runs) + ".")
+    return (
+        f"Training curves leave out {len(res.missing_runs)} run(s) whose directory was not found: "
+        + ", ".join(res.missing_runs)
+        + "."
+    )
 
 
 def write_tables(res: Results, out: Path, formats: tuple[str, ...] = FORMATS) -> list[Path]:
@@ -40,9 +60,11 @@ def write_tables(res: Results, out: Path, formats: tuple[str, ...] = FORMATS) ->
     out.mkdir(parents=True, exist_ok=True)
     rows = robust_table(res)
     base = res.baseline_name()
-    render = {"md": (to_markdown(res), robust_to_markdown(rows, base)),
-              "tex": (to_latex(res), robust_to_latex(rows, base)),
-              "csv": (to_csv(res), robust_to_csv(rows))}
+    render = {
+        "md": (to_markdown(res), robust_to_markdown(rows, base)),
+        "tex": (to_latex(res), robust_to_latex(rows, base)),
+        "csv": (to_csv(res), robust_to_csv(rows)),
+    }
     paths = []
     for f in formats:
         for stem, text in zip(("results", "robust"), render[f]):
@@ -60,22 +82,29 @@ def write_tables(res: Results, out: Path, formats: tuple[str, ...] = FORMATS) ->
 def _curves_page(res: Results) -> str:
     """The learning curves' tables, then the budget each reaches (when the spec names targets)."""
     budget = budget_lines(res)
-    return (f"Clean return of each kept checkpoint ({res.spec.episodes} deterministic episodes, evaluation seed "
-            f"{res.spec.eval_seed}): mean ± std over runs.\n\n" + curves_markdown(res)
-            + ("\n**Budget**\n\n" + "\n".join(f"- {b}" for b in budget) + "\n" if budget else ""))
+    return (
+        f"Clean return of each kept checkpoint ({res.spec.episodes} deterministic episodes, evaluation seed "
+        f"{res.spec.eval_seed}): mean ± std over runs.\n\n"
+        + curves_markdown(res)
+        + ("\n**Budget**\n\n" + "\n".join(f"- {b}" for b in budget) + "\n" if budget else "")
+    )
 
 
 def _html_table(res: Results) -> str:
     cols, rows = results_table(res)
     envs = list(dict.fromkeys(c.env for c in cols))
-    head1 = "<tr><th></th>" + "".join(
-        f'<th colspan="{sum(c.env == e for c in cols)}">{html.escape(e)}</th>' for e in envs) + "</tr>"
+    head1 = (
+        "<tr><th></th>"
+        + "".join(f'<th colspan="{sum(c.env == e for c in cols)}">{html.escape(e)}</th>' for e in envs)
+        + "</tr>"
+    )
     head2 = "<tr><th>Method</th>" + "".join(f"<th>{html.escape(c.label)}</th>" for c in cols) + "</tr>"
     body = []
     grey = {m.name for m in res.spec.methods if m.grey}
     for name, cells in rows:
-        tds = "".join(f"<td>{'<b>' if c.bold else ''}{html.escape(c.text)}{'</b>' if c.bold else ''}</td>"
-                      for c in cells)
+        tds = "".join(
+            f"<td>{'<b>' if c.bold else ''}{html.escape(c.text)}{'</b>' if c.bold else ''}</td>" for c in cells
+        )
         style = ' style="color:#888"' if name in grey else ""
         body.append(f"<tr{style}><th>{html.escape(name)}</th>{tds}</tr>")
     return f'<table class="results"><thead>{head1}{head2}</thead><tbody>{"".join(body)}</tbody></table>'
@@ -84,17 +113,21 @@ def _html_table(res: Results) -> str:
 def _html_robust(res: Results) -> str:
     rows = robust_table(res)
     base = res.baseline_name()
-    out = [f"<tr><th>Env</th><th>Column</th><th>Method</th><th>n (runs)</th><th>IQM</th><th>95% CI (runs)</th>"
-           f"<th>P(&gt; {html.escape(base)})</th><th>eval-noise CI (episodes)</th></tr>"]
+    out = [
+        f"<tr><th>Env</th><th>Column</th><th>Method</th><th>n (runs)</th><th>IQM</th><th>95% CI (runs)</th>"
+        f"<th>P(&gt; {html.escape(base)})</th><th>eval-noise CI (episodes)</th></tr>"
+    ]
 
     def interval(lo, hi):
         return "—" if lo is None or hi is None else f"[{lo:.2f}, {hi:.2f}]"
 
     for r in rows:
         p = "—" if r.p_improve is None else f"{r.p_improve:.2f}"
-        out.append(f"<tr><td>{html.escape(r.env)}</td><td>{html.escape(r.column)}</td><td>{html.escape(r.method)}</td>"
-                   f"<td>{r.n}</td><td>{r.iqm:.2f}</td><td>{interval(r.low, r.high)}</td><td>{p}</td>"
-                   f"<td>{interval(r.noise_low, r.noise_high)}</td></tr>")
+        out.append(
+            f"<tr><td>{html.escape(r.env)}</td><td>{html.escape(r.column)}</td><td>{html.escape(r.method)}</td>"
+            f"<td>{r.n}</td><td>{r.iqm:.2f}</td><td>{interval(r.low, r.high)}</td><td>{p}</td>"
+            f"<td>{interval(r.noise_low, r.noise_high)}</td></tr>"
+        )
     legend = "".join(f"<li>{html.escape(t)}</li>" for t in robust_legend(rows, base))
     return f'<table class="robust">{"".join(out)}</table>\n<ul class="note legend">{legend}</ul>'
 
@@ -116,7 +149,11 @@ def write_report(res: Results, out: Path, formats: tuple[str, ...] = FORMATS) ->
     errors = "".join(f"<li>{html.escape(w)}: {html.escape(e)}</li>" for w, e in res.errors)
     imgs = "".join(
         f'<figure><img alt="{p.stem}" src="data:image/png;base64,{base64.b64encode(p.read_bytes()).decode()}">'
-        f"<figcaption>{p.stem}</figcaption></figure>" for p in pngs)
+        f"<figcaption>{p.stem}</figcaption></figure>"
+        for p in pngs
+    )
+    budget_items = "".join(f"<li>{html.escape(b)}</li>" for b in budget_lines(res))
+    curves_html = f"<h2>Learning curves</h2><ul>{budget_items}</ul>" if res.curves else ""
     page = f"""<!DOCTYPE html>
 <html lang="en"><head><meta charset="utf-8"><title>acoe report: {html.escape(res.spec.name)}</title>
 <style>{CSS}</style></head><body>
@@ -125,26 +162,37 @@ def write_report(res: Results, out: Path, formats: tuple[str, ...] = FORMATS) ->
 <p class="note">acoe {__version__} · generated {stamp} · {html.escape(status_line(res))} ·
 mean ± std over seeds of the per-seed mean return ({res.spec.episodes} episodes each); best per column in bold; (k/n): k of the grid's n seeds have results so far</p>
 <h2>Results</h2>{_html_table(res)}
-{f'<p class="note">{html.escape(certification_note(res))}</p>' if certification_note(res) else ''}
-{f'<p class="note">— not implemented yet: {html.escape(", ".join(missing))}</p>' if missing else ''}
+{f'<p class="note">{html.escape(certification_note(res))}</p>' if certification_note(res) else ""}
+{f'<p class="note">— not implemented yet: {html.escape(", ".join(missing))}</p>' if missing else ""}
 <h2>Robust statistics</h2>
 <p class="note">rliable's statistics with the training run as the unit: IQM of run scores, a 95% CI from resampling runs, probability of improvement over {html.escape(res.baseline_name())}.</p>
 {_html_robust(res)}
-{f'<h2>Learning curves</h2><ul>{"".join(f"<li>{html.escape(b)}</li>" for b in budget_lines(res))}</ul>' if res.curves else ''}
+{curves_html}
 <h2>Plots</h2>{imgs or '<p class="note">no data to plot yet</p>'}
-{f'<p class="note">{html.escape(missing_note(res))}</p>' if missing_note(res) else ''}
-{f'<h2>Failed cells</h2><ul>{errors}</ul>' if errors else ''}
+{f'<p class="note">{html.escape(missing_note(res))}</p>' if missing_note(res) else ""}
+{f"<h2>Failed cells</h2><ul>{errors}</ul>" if errors else ""}
 <h2>Grid spec</h2><p class="note">{html.escape(res.spec.source)}</p><pre>{html.escape(spec_json(res))}</pre>
 </body></html>
 """
     atomic_write_text(out / "report.html", page)
-    md = [f"# acoe benchmark: {res.spec.name}", "", res.spec.mirrors, "",
-          f"acoe {__version__} · generated {stamp} · {status_line(res)}", "", "## Results", "", to_markdown(res),
-          *([certification_note(res), ""] if certification_note(res) else []),
-          "## Robust statistics", "",
-          robust_to_markdown(robust_table(res), res.baseline_name()),
-          *(["## Learning curves", "", _curves_page(res)] if res.curves else []),
-          "## Plots", ""]
+    md = [
+        f"# acoe benchmark: {res.spec.name}",
+        "",
+        res.spec.mirrors,
+        "",
+        f"acoe {__version__} · generated {stamp} · {status_line(res)}",
+        "",
+        "## Results",
+        "",
+        to_markdown(res),
+        *([certification_note(res), ""] if certification_note(res) else []),
+        "## Robust statistics",
+        "",
+        robust_to_markdown(robust_table(res), res.baseline_name()),
+        *(["## Learning curves", "", _curves_page(res)] if res.curves else []),
+        "## Plots",
+        "",
+    ]
     md += [f"![{p.stem}](plots/{p.name})" for p in pngs]
     md += ["", missing_note(res)] if missing_note(res) else []
     md += ["", "## Grid spec", "", "```json", spec_json(res), "```", ""]
@@ -169,9 +217,12 @@ def write_export(res: Results, out: Path, kind: str = "rliable") -> list[Path]:
     out.mkdir(parents=True, exist_ok=True)
     mats, tasks, seeds = score_matrices(res)
     arrays = {f"{m}|{c}": a for (m, c), a in mats.items()}
-    arrays.update(tasks=np.array(tasks, dtype=str), run_seeds=np.array(seeds, dtype=np.int64),
-                  methods=np.array(list(dict.fromkeys(m for m, _ in mats)), dtype=str),
-                  columns=np.array(list(dict.fromkeys(c for _, c in mats)), dtype=str))
+    arrays.update(
+        tasks=np.array(tasks, dtype=str),
+        run_seeds=np.array(seeds, dtype=np.int64),
+        methods=np.array(list(dict.fromkeys(m for m, _ in mats)), dtype=str),
+        columns=np.array(list(dict.fromkeys(c for _, c in mats)), dtype=str),
+    )
     npz = out / "rliable.npz"
     tmp = npz.with_name(f".{npz.name}.tmp")
     with open(tmp, "wb") as fh:

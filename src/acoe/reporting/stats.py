@@ -33,14 +33,14 @@ def iqm(x: Sequence[float] | np.ndarray) -> float:
     if a.size == 0:
         raise ValueError("iqm of an empty sample")
     cut = int(0.25 * a.size)
-    return float(a[cut:a.size - cut].mean())
+    return float(a[cut : a.size - cut].mean())
 
 
 def _iqm_rows(draws: np.ndarray) -> np.ndarray:
     """IQM of every row of ``[reps, n]`` → ``[reps]`` (sorts `draws` in place)."""
     draws.sort(axis=1)
     cut = int(0.25 * draws.shape[1])
-    return draws[:, cut:draws.shape[1] - cut].mean(axis=1)
+    return draws[:, cut : draws.shape[1] - cut].mean(axis=1)
 
 
 def _interval(values: np.ndarray, confidence: float) -> tuple[float, float]:
@@ -60,8 +60,9 @@ def _strata(scores) -> list[np.ndarray]:
     return [c[~np.isnan(c)] for c in cols if np.count_nonzero(~np.isnan(c))]
 
 
-def stratified_bootstrap_ci(strata, stat: Callable[[np.ndarray], float] = iqm, reps: int = 2000,
-                            confidence: float = 0.95, seed: int = 0) -> tuple[float, float]:
+def stratified_bootstrap_ci(
+    strata, stat: Callable[[np.ndarray], float] = iqm, reps: int = 2000, confidence: float = 0.95, seed: int = 0
+) -> tuple[float, float]:
     """(low, high) percentile interval of `stat` over `reps` stratified resamples.
 
     `strata`: a ``[runs, tasks]`` array of run scores (each column a stratum), or a list of 1-D
@@ -90,8 +91,10 @@ def probability_of_improvement(x, y) -> float:
     a = a[:, None] if a.ndim == 1 else a
     b = b[:, None] if b.ndim == 1 else b
     if a.ndim != 2 or b.ndim != 2 or a.shape[1] != b.shape[1]:
-        raise ValueError(f"probability of improvement needs [runs, tasks] samples over the same tasks, "
-                         f"got shapes {np.shape(x)} and {np.shape(y)}")
+        raise ValueError(
+            f"probability of improvement needs [runs, tasks] samples over the same tasks, "
+            f"got shapes {np.shape(x)} and {np.shape(y)}"
+        )
     per_task = []
     for j in range(a.shape[1]):
         xa, yb = a[:, j][~np.isnan(a[:, j])], b[:, j][~np.isnan(b[:, j])]
@@ -103,8 +106,9 @@ def probability_of_improvement(x, y) -> float:
     return float(np.mean(per_task))
 
 
-def eval_noise_ci(episodes: Sequence[Sequence[float]], reps: int = 2000, confidence: float = 0.95,
-                  seed: int = 0) -> tuple[float, float]:
+def eval_noise_ci(
+    episodes: Sequence[Sequence[float]], reps: int = 2000, confidence: float = 0.95, seed: int = 0
+) -> tuple[float, float]:
     """(low, high) percentile interval of the IQM of run scores when each run's episode returns
     (``[runs][episodes]``) are resampled with replacement and the runs themselves are kept.
 

@@ -33,13 +33,13 @@ from .stats import MIN_RUNS, eval_noise_ci, iqm, probability_of_improvement, str
 @dataclass
 class Column:
     env: str
-    attack: str      # attack name
-    spec: str        # the grid's attack spec (name[:params]) this column shows
+    attack: str  # attack name
+    spec: str  # the grid's attack spec (name[:params]) this column shows
     eps: float
     label: str
     eps_units: str = "policy"  # units of `eps` (policy | raw); a raw column's label says "(raw)"
-    kind: str = "attack"       # or "certify": `attack` is then the metric (acr | kl_bound), `spec` the bound method
-    better: str = "higher"     # which end of the column is bold: higher | lower
+    kind: str = "attack"  # or "certify": `attack` is then the metric (acr | kl_bound), `spec` the bound method
+    better: str = "higher"  # which end of the column is bold: higher | lower
 
 
 @dataclass
@@ -48,7 +48,7 @@ class Results:
 
     spec: GridSpec
     scores: dict[tuple[str, str, str, float, str], dict[int, np.ndarray]] = field(default_factory=dict)
-    status: dict[str, int] = field(default_factory=dict)      # cell status → count
+    status: dict[str, int] = field(default_factory=dict)  # cell status → count
     errors: list[tuple[str, str]] = field(default_factory=list)
     run_paths: dict[tuple[str, str], list[str]] = field(default_factory=dict)  # (env, method) → run dirs
     missing_runs: list[str] = field(default_factory=list)  # done runs whose directory is not found
@@ -85,8 +85,17 @@ class Results:
                     if len(specs) > 1 and ":" in sp:
                         label += " " + sp.split(":", 1)[1]
                     if len(seen) > 1 or (seen and seen[0][0]):
-                        out += [Column(env, attack, sp, e, f"{label} ε {e:g}" + (" (raw)" if raw else ""),
-                                       "raw" if raw else "policy") for raw, e in seen]
+                        out += [
+                            Column(
+                                env,
+                                attack,
+                                sp,
+                                e,
+                                f"{label} ε {e:g}" + (" (raw)" if raw else ""),
+                                "raw" if raw else "policy",
+                            )
+                            for raw, e in seen
+                        ]
                     else:
                         out.append(Column(env, attack, sp, seen[0][1] if seen else float("nan"), label))
         return out
@@ -97,14 +106,20 @@ class Results:
 
     def _get(self, env: str, method: str, col: Column) -> dict[int, np.ndarray]:
         for (e, m, sp, eps, units), v in self.scores.items():
-            if e == env and m == method and sp == col.spec and units == col.eps_units and (
-                    np.isnan(col.eps) or np.isclose(eps, col.eps)):
+            if (
+                e == env
+                and m == method
+                and sp == col.spec
+                and units == col.eps_units
+                and (np.isnan(col.eps) or np.isclose(eps, col.eps))
+            ):
                 return v
         return {}
 
 
-def collect(spec: GridSpec, db_path: str | Path, out_root: str | Path = "runs/bench",
-            baseline: str | None = None) -> Results:
+def collect(
+    spec: GridSpec, db_path: str | Path, out_root: str | Path = "runs/bench", baseline: str | None = None
+) -> Results:
     """Every evaluation the cells of `spec` stored (a `worst` cell's member rows excluded:
     a column shows each attack's own cell). `baseline` names the method the robust statistics
     compare against (default: the first implemented one)."""
@@ -113,8 +128,10 @@ def collect(spec: GridSpec, db_path: str | Path, out_root: str | Path = "runs/be
     if baseline is not None:
         names = [m.name for m in spec.methods if not m.missing]
         if baseline not in names:
-            raise AcoeError(f"baseline '{baseline}' is not an implemented method of grid {spec.name}"
-                            f"{suggest(baseline, names)}; its methods: {', '.join(names)}")
+            raise AcoeError(
+                f"baseline '{baseline}' is not an implemented method of grid {spec.name}"
+                f"{suggest(baseline, names)}; its methods: {', '.join(names)}"
+            )
     cells = {c["key"]: c for c in build_cells(spec, Path(out_root).resolve())}
     res = Results(spec, baseline=baseline)
     if not Path(db_path).exists():
@@ -127,13 +144,15 @@ def collect(spec: GridSpec, db_path: str | Path, out_root: str | Path = "runs/be
             st = row["status"] if row is not None else "pending"
             res.status[st] = res.status.get(st, 0) + 1
             if st == "failed":
-                res.errors.append((c["kind"] + " " + c["env"] + " " + c["method"], (row["error"] or "").splitlines()[0]))
+                res.errors.append(
+                    (c["kind"] + " " + c["env"] + " " + c["method"], (row["error"] or "").splitlines()[0])
+                )
             if c["kind"] == "train" and st == "done":  # where the run is: its result's path, resolved
                 path = db.cell_result(row).get("path") or c["path"]
                 res.run_paths.setdefault((c["env"], c["method"]), []).append(path)
         keys = [k for k, c in cells.items() if c["kind"] == "eval"]
         for i in range(0, len(keys), 500):
-            chunk = keys[i:i + 500]
+            chunk = keys[i : i + 500]
             q = ",".join("?" * len(chunk))
             for ev in db.conn.execute(f"SELECT * FROM evaluations WHERE cell_key IN ({q}) ORDER BY id", chunk):
                 c = cells[ev["cell_key"]]
@@ -163,13 +182,21 @@ def _check_run_paths(res: Results, root: Path) -> None:
             elif not Path(p).resolve().is_relative_to(root):
                 res.outside_runs.append(p)
     if res.missing_runs:
-        warnings.warn(f"grid {res.spec.name}: {len(res.missing_runs)} run director"
-                      f"{'y' if len(res.missing_runs) == 1 else 'ies'} not found (left out of the training "
-                      f"curves): {', '.join(res.missing_runs)}", AcoeWarning, stacklevel=3)
+        warnings.warn(
+            f"grid {res.spec.name}: {len(res.missing_runs)} run director"
+            f"{'y' if len(res.missing_runs) == 1 else 'ies'} not found (left out of the training "
+            f"curves): {', '.join(res.missing_runs)}",
+            AcoeWarning,
+            stacklevel=3,
+        )
     if res.outside_runs:
-        warnings.warn(f"grid {res.spec.name}: {len(res.outside_runs)} run director"
-                      f"{'y is' if len(res.outside_runs) == 1 else 'ies are'} read from outside the results "
-                      f"folder {root}: {', '.join(res.outside_runs)}", AcoeWarning, stacklevel=3)
+        warnings.warn(
+            f"grid {res.spec.name}: {len(res.outside_runs)} run director"
+            f"{'y is' if len(res.outside_runs) == 1 else 'ies are'} read from outside the results "
+            f"folder {root}: {', '.join(res.outside_runs)}",
+            AcoeWarning,
+            stacklevel=3,
+        )
 
 
 def _fmt(x: float, like: float | None = None) -> str:
@@ -198,8 +225,13 @@ def results_table(res: Results) -> tuple[list[Column], list[tuple[str, list[Tabl
             if m.missing:
                 cells.append(TableCell(None, None, 0, text="—"))
                 continue
-            means = list((certification_values(res, m.name, col) if col.kind == "certify"
-                          else res.seed_means(col.env, m.name, col)).values())
+            means = list(
+                (
+                    certification_values(res, m.name, col)
+                    if col.kind == "certify"
+                    else res.seed_means(col.env, m.name, col)
+                ).values()
+            )
             if not means:
                 cells.append(TableCell(None, None, 0, text="n/a"))
                 continue
@@ -228,15 +260,15 @@ class RobustRow:
     env: str
     column: str
     method: str
-    iqm: float                # IQM of the run scores (a run's score: mean return of its episodes)
-    low: float | None         # 95% CI from resampling runs; None with fewer than MIN_RUNS runs
+    iqm: float  # IQM of the run scores (a run's score: mean return of its episodes)
+    low: float | None  # 95% CI from resampling runs; None with fewer than MIN_RUNS runs
     high: float | None
-    p_improve: float | None   # P(method > baseline) over run scores; None for the baseline itself or < MIN_RUNS runs
-    n: int                    # runs (training seeds) with results
-    episodes: int = 0         # evaluation episodes over those runs
-    noise_low: float | None = None   # eval-noise interval: each run's episodes resampled, runs kept
+    p_improve: float | None  # P(method > baseline) over run scores; None for the baseline itself or < MIN_RUNS runs
+    n: int  # runs (training seeds) with results
+    episodes: int = 0  # evaluation episodes over those runs
+    noise_low: float | None = None  # eval-noise interval: each run's episodes resampled, runs kept
     noise_high: float | None = None
-    note: str = ""            # why CI or P is left out
+    note: str = ""  # why CI or P is left out
 
 
 def run_scores(per_seed: dict[int, np.ndarray]) -> np.ndarray:
@@ -276,8 +308,11 @@ def robust_table(res: Results, reps: int = 2000, seed: int = 0) -> list[RobustRo
                     note = f"{base} n={base_scores.size}: P needs ≥ {MIN_RUNS} runs per method"
             episodes = [per_seed[s] for s in sorted(per_seed)]
             nlo, nhi = eval_noise_ci(episodes, reps=reps, seed=seed)
-            out.append(RobustRow(col.env, col.label, m.name, iqm(scores), lo, hi, p, n,
-                                 sum(len(e) for e in episodes), nlo, nhi, note))
+            out.append(
+                RobustRow(
+                    col.env, col.label, m.name, iqm(scores), lo, hi, p, n, sum(len(e) for e in episodes), nlo, nhi, note
+                )
+            )
     return out
 
 
@@ -336,10 +371,20 @@ def export_rows(res: Results) -> list[dict]:
         for m in (m.name for m in res.spec.methods if not m.missing):
             per_seed = res._get(col.env, m, col)
             for s in sorted(per_seed):
-                rows.append({"env": col.env, "method": m, "column": col.label, "attack": col.attack,
-                             "eps": "" if np.isnan(col.eps) else f"{col.eps:g}", "eps_units": units, "run_seed": s,
-                             "run_uid": res.run_uids.get((col.env, m, s), ""),
-                             "score": float(np.mean(per_seed[s])), "episodes": int(len(per_seed[s]))})
+                rows.append(
+                    {
+                        "env": col.env,
+                        "method": m,
+                        "column": col.label,
+                        "attack": col.attack,
+                        "eps": "" if np.isnan(col.eps) else f"{col.eps:g}",
+                        "eps_units": units,
+                        "run_seed": s,
+                        "run_uid": res.run_uids.get((col.env, m, s), ""),
+                        "score": float(np.mean(per_seed[s])),
+                        "episodes": int(len(per_seed[s])),
+                    }
+                )
     return rows
 
 
@@ -360,7 +405,7 @@ def _collect_certifications(res: Results, db, cells: dict, rows: dict) -> None:
     uids = list(runs)
     found = []
     for i in range(0, len(uids), 500):
-        chunk = uids[i:i + 500]
+        chunk = uids[i : i + 500]
         q = ",".join("?" * len(chunk))
         found += db.conn.execute(f"SELECT * FROM certifications WHERE run_uid IN ({q})", chunk).fetchall()
     spec = res.spec
@@ -383,7 +428,8 @@ def _collect_curves(res: Results, db, cells: dict, rows: dict) -> None:
         points = db.curve_points(row["run_uid"], seed=res.spec.eval_seed, episodes=res.spec.episodes)
         if points:
             res.curves.setdefault((c["env"], c["method"]), {})[c["seed"]] = {
-                int(p["step"]): float(p["mean_return"]) for p in points}
+                int(p["step"]): float(p["mean_return"]) for p in points
+            }
 
 
 def certification_columns(res: Results) -> list[Column]:
@@ -392,10 +438,13 @@ def certification_columns(res: Results) -> list[Column]:
     than IBP is named ("ACR ε 0.01 CROWN-IBP")."""
     out = []
     order = {m: i for i, m in enumerate(CERT_METRICS)}
-    for env, metric, bound, eps, units in sorted({k[:1] + k[2:] for k in res.certs},
-                                                  key=lambda k: (k[0], order[k[1]], k[4] == "raw", k[2], k[3])):
+    for env, metric, bound, eps, units in sorted(
+        {k[:1] + k[2:] for k in res.certs}, key=lambda k: (k[0], order[k[1]], k[4] == "raw", k[2], k[3])
+    ):
         name, better = CERT_METRICS[metric]
-        label = f"{name} ε {eps:g}" + (" (raw)" if units == "raw" else "") + (f" {bound.upper()}" if bound != "ibp" else "")
+        label = (
+            f"{name} ε {eps:g}" + (" (raw)" if units == "raw" else "") + (f" {bound.upper()}" if bound != "ibp" else "")
+        )
         out.append(Column(env, metric, bound, eps, label, units, kind="certify", better=better))
     return out
 
@@ -422,12 +471,18 @@ def certification_note(res: Results) -> str:
         return ""
     parts = []
     if any(c.attack == "acr" for c in cols):
-        parts.append("ACR: fraction of the clean evaluation states whose greedy action is certified over the ε-ball "
-                     "(higher is better)")
+        parts.append(
+            "ACR: fraction of the clean evaluation states whose greedy action is certified over the ε-ball "
+            "(higher is better)"
+        )
     if any(c.attack == "kl_bound" for c in cols):
-        parts.append("KL bound: mean over those states of a certified upper bound on KL(π(s) ‖ π(ŝ)) over the ε-ball, "
-                     "nats (lower is better)")
-    return "; ".join(parts) + "; certified by acoe certify (IBP unless the column names CROWN-IBP); mean ± std over seeds."
+        parts.append(
+            "KL bound: mean over those states of a certified upper bound on KL(π(s) ‖ π(ŝ)) over the ε-ball, "
+            "nats (lower is better)"
+        )
+    return (
+        "; ".join(parts) + "; certified by acoe certify (IBP unless the column names CROWN-IBP); mean ± std over seeds."
+    )
 
 
 #: cell text of a certification column's values (a `_fmt`-like function of the value and its mean):
@@ -439,8 +494,9 @@ CERT_FORMATS = {"acr": lambda x, like=None: f"{x:.2f}", "kl_bound": lambda x, li
 def _missing_note(res: Results) -> str:
     missing = [m.name for m in res.spec.methods if m.missing]
     grey = [m.name for m in res.spec.methods if m.grey]
-    notes = ([f"— not implemented yet: {', '.join(missing)}."] if missing else []) + \
-        ([f"— greyed (never marked best): {', '.join(grey)}."] if grey else [])
+    notes = ([f"— not implemented yet: {', '.join(missing)}."] if missing else []) + (
+        [f"— greyed (never marked best): {', '.join(grey)}."] if grey else []
+    )
     return " ".join(notes)
 
 
@@ -459,8 +515,15 @@ def to_markdown(res: Results) -> str:
 
 
 def _tex_escape(s: str) -> str:
-    return s.replace("\\", r"\textbackslash{}").replace("_", r"\_").replace("&", r"\&").replace("%", r"\%") \
-        .replace("#", r"\#").replace("ε", r"$\epsilon$").replace("λ", r"$\lambda$")
+    return (
+        s.replace("\\", r"\textbackslash{}")
+        .replace("_", r"\_")
+        .replace("&", r"\&")
+        .replace("%", r"\%")
+        .replace("#", r"\#")
+        .replace("ε", r"$\epsilon$")
+        .replace("λ", r"$\lambda$")
+    )
 
 
 def to_latex(res: Results) -> str:
@@ -468,8 +531,9 @@ def to_latex(res: Results) -> str:
     envs = list(dict.fromkeys(c.env for c in cols))
     per_env = {e: [c for c in cols if c.env == e] for e in envs}
     lines = [r"\begin{tabular}{l" + "r" * len(cols) + "}", r"\toprule"]
-    lines.append(" & " + " & ".join(rf"\multicolumn{{{len(per_env[e])}}}{{c}}{{{_tex_escape(e)}}}" for e in envs)
-                 + r" \\")
+    lines.append(
+        " & " + " & ".join(rf"\multicolumn{{{len(per_env[e])}}}{{c}}{{{_tex_escape(e)}}}" for e in envs) + r" \\"
+    )
     pos, rules = 2, []
     for e in envs:
         rules.append(rf"\cmidrule(lr){{{pos}-{pos + len(per_env[e]) - 1}}}")
@@ -500,37 +564,65 @@ def to_csv(res: Results) -> str:
     for name, cells in rows:
         for col, c in zip(cols, cells):
             status = "missing" if c.text == "—" else ("no data" if c.mean is None else "ok")
-            w.writerow([col.env, name, col.label, col.attack, "" if np.isnan(col.eps) else f"{col.eps:g}", c.seeds,
-                        "" if c.mean is None else f"{c.mean:.6g}", "" if c.std is None else f"{c.std:.6g}",
-                        int(c.bold), status])
+            w.writerow(
+                [
+                    col.env,
+                    name,
+                    col.label,
+                    col.attack,
+                    "" if np.isnan(col.eps) else f"{col.eps:g}",
+                    c.seeds,
+                    "" if c.mean is None else f"{c.mean:.6g}",
+                    "" if c.std is None else f"{c.std:.6g}",
+                    int(c.bold),
+                    status,
+                ]
+            )
     return buf.getvalue()
 
 
 def robust_to_markdown(rows: list[RobustRow], baseline: str, reps: int = 2000) -> str:
-    lines = [f"| Env | Column | Method | n (runs) | IQM | 95% CI (runs) | P(> {baseline}) | eval-noise CI (episodes) |",
-             "|:---|:---|:---|---:|---:|---:|---:|---:|"]
+    lines = [
+        f"| Env | Column | Method | n (runs) | IQM | 95% CI (runs) | P(> {baseline}) | eval-noise CI (episodes) |",
+        "|:---|:---|:---|---:|---:|---:|---:|---:|",
+    ]
     for r in rows:
         p = "—" if r.p_improve is None else f"{r.p_improve:.2f}"
-        lines.append(f"| {r.env} | {r.column} | {r.method} | {r.n} | {_fmt(r.iqm)} | "
-                     f"{_interval_text(r.low, r.high, r.iqm)} | {p} | {_interval_text(r.noise_low, r.noise_high, r.iqm)} |")
+        lines.append(
+            f"| {r.env} | {r.column} | {r.method} | {r.n} | {_fmt(r.iqm)} | "
+            f"{_interval_text(r.low, r.high, r.iqm)} | {p} | {_interval_text(r.noise_low, r.noise_high, r.iqm)} |"
+        )
     return "\n".join(lines) + "\n\n" + "\n".join(f"- {t}" for t in robust_legend(rows, baseline, reps)) + "\n"
 
 
 def _tex_legend(s: str) -> str:
-    return _tex_escape(s).replace("≥", r"$\geq$").replace("½", r"$\frac{1}{2}$").replace("—", "--") \
-        .replace("–", "--").replace("<", r"$<$").replace(">", r"$>$")
+    return (
+        _tex_escape(s)
+        .replace("≥", r"$\geq$")
+        .replace("½", r"$\frac{1}{2}$")
+        .replace("—", "--")
+        .replace("–", "--")
+        .replace("<", r"$<$")
+        .replace(">", r"$>$")
+    )
 
 
 def robust_to_latex(rows: list[RobustRow], baseline: str, reps: int = 2000) -> str:
-    lines = [r"\begin{tabular}{lllrrrrr}", r"\toprule",
-             rf"Env & Column & Method & $n$ (runs) & IQM & 95\% CI (runs) & P($>$ {_tex_escape(baseline)}) & "
-             r"eval-noise CI (episodes) \\", r"\midrule"]
+    lines = [
+        r"\begin{tabular}{lllrrrrr}",
+        r"\toprule",
+        rf"Env & Column & Method & $n$ (runs) & IQM & 95\% CI (runs) & P($>$ {_tex_escape(baseline)}) & "
+        r"eval-noise CI (episodes) \\",
+        r"\midrule",
+    ]
     for r in rows:
         p = "--" if r.p_improve is None else f"{r.p_improve:.2f}"
         ci = _interval_text(r.low, r.high, r.iqm).replace("—", "--")
         noise = _interval_text(r.noise_low, r.noise_high, r.iqm).replace("—", "--")
-        lines.append(rf"{_tex_escape(r.env)} & {_tex_escape(r.column)} & {_tex_escape(r.method)} & {r.n} & "
-                     rf"{_fmt(r.iqm)} & {ci} & {p} & {noise} \\")
+        lines.append(
+            rf"{_tex_escape(r.env)} & {_tex_escape(r.column)} & {_tex_escape(r.method)} & {r.n} & "
+            rf"{_fmt(r.iqm)} & {ci} & {p} & {noise} \\"
+        )
     lines.append(r"\bottomrule")
     legend = " ".join(_tex_legend(t) for t in robust_legend(rows, baseline, reps))
     lines += [rf"\multicolumn{{8}}{{p{{0.95\linewidth}}}}{{\footnotesize {legend}}} \\", r"\end{tabular}"]
@@ -542,12 +634,40 @@ def robust_to_csv(rows: list[RobustRow]) -> str:
     why a CI or P is empty (fewer than 3 runs per method)."""
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
-    w.writerow(["env", "column", "method", "n_runs", "episodes", "iqm", "ci_low", "ci_high", "p_improvement",
-                "eval_noise_low", "eval_noise_high", "note"])
+    w.writerow(
+        [
+            "env",
+            "column",
+            "method",
+            "n_runs",
+            "episodes",
+            "iqm",
+            "ci_low",
+            "ci_high",
+            "p_improvement",
+            "eval_noise_low",
+            "eval_noise_high",
+            "note",
+        ]
+    )
     g = lambda x: "" if x is None else f"{x:.6g}"  # noqa: E731
     for r in rows:
-        w.writerow([r.env, r.column, r.method, r.n, r.episodes, f"{r.iqm:.6g}", g(r.low), g(r.high),
-                    "" if r.p_improve is None else f"{r.p_improve:.4f}", g(r.noise_low), g(r.noise_high), r.note])
+        w.writerow(
+            [
+                r.env,
+                r.column,
+                r.method,
+                r.n,
+                r.episodes,
+                f"{r.iqm:.6g}",
+                g(r.low),
+                g(r.high),
+                "" if r.p_improve is None else f"{r.p_improve:.4f}",
+                g(r.noise_low),
+                g(r.noise_high),
+                r.note,
+            ]
+        )
     return buf.getvalue()
 
 

@@ -38,8 +38,15 @@ class Agent:
     observations to actions.
     """
 
-    def __init__(self, model, config: TrainConfig, obs_rms=None, run: RunDir | None = None,
-                 steps: int | None = None, norm_epsilon: float = 1e-8):
+    def __init__(
+        self,
+        model,
+        config: TrainConfig,
+        obs_rms=None,
+        run: RunDir | None = None,
+        steps: int | None = None,
+        norm_epsilon: float = 1e-8,
+    ):
         self.model = model
         self.config = config
         self.obs_rms = copy.deepcopy(obs_rms)
@@ -66,8 +73,10 @@ class Agent:
         obs_rms, norm_epsilon = None, 1e-8
         if run.config.normalize_obs:
             if ckpt.normalizer is None:
-                raise AcoeError(f"checkpoint {ckpt.path} is incomplete: the run normalizes "
-                                "observations but has no normalization statistics")
+                raise AcoeError(
+                    f"checkpoint {ckpt.path} is incomplete: the run normalizes "
+                    "observations but has no normalization statistics"
+                )
             normalizer = load_normalizer_stats(ckpt.normalizer)
             obs_rms, norm_epsilon = normalizer.obs_rms, float(getattr(normalizer, "epsilon", 1e-8))
         agent = cls(model, run.config, obs_rms=obs_rms, run=run, steps=ckpt.steps, norm_epsilon=norm_epsilon)
@@ -82,20 +91,30 @@ class Agent:
             venv.close()
         ms = self.model.observation_space
         if ms.shape != space.shape:
-            raise AcoeError(f"model expects observations of shape {ms.shape} but env "
-                            f"'{self.config.env}' gives {space.shape}")
+            raise AcoeError(
+                f"model expects observations of shape {ms.shape} but env '{self.config.env}' gives {space.shape}"
+            )
         if self.obs_rms is not None and np.shape(self.obs_rms.mean) != space.shape:
-            raise AcoeError(f"normalization statistics have shape {np.shape(self.obs_rms.mean)} "
-                            f"but env '{self.config.env}' gives {space.shape}")
+            raise AcoeError(
+                f"normalization statistics have shape {np.shape(self.obs_rms.mean)} "
+                f"but env '{self.config.env}' gives {space.shape}"
+            )
 
     # -- running ------------------------------------------------------------------------
     @property
     def env_id(self) -> str:
         return self.config.env
 
-    def make_env(self, n_envs: int = 1, seed: int | None = 0, render_mode: str | None = None,
-                 env_kwargs: dict[str, Any] | None = None, episodes: int | None = None,
-                 vec_env: str = "dummy", indices: list[int] | None = None):
+    def make_env(
+        self,
+        n_envs: int = 1,
+        seed: int | None = 0,
+        render_mode: str | None = None,
+        env_kwargs: dict[str, Any] | None = None,
+        episodes: int | None = None,
+        vec_env: str = "dummy",
+        indices: list[int] | None = None,
+    ):
         """Evaluation env: frozen normalization, raw rewards, no reward clipping or life loss.
 
         With `episodes`, episode k (env-major) is reset with `envs.episode_seed(seed, k)`; with
@@ -107,12 +126,20 @@ class Agent:
         if indices is not None:
             seeds, start = [], 0
             for count in split_episodes(len(indices), n_envs):
-                seeds.append([episode_seed(seed, k) for k in indices[start:start + count]])
+                seeds.append([episode_seed(seed, k) for k in indices[start : start + count]])
                 start += count
-        venv = make_vec_env(cfg.env, n_envs=n_envs, seed=seed, training=False,
-                            normalize_obs=cfg.normalize_obs, clip_obs=cfg.clip_obs,
-                            env_kwargs=env_kwargs if env_kwargs is not None else cfg.env_kwargs,
-                            render_mode=render_mode, episode_seeds=seeds, vec_env=vec_env)
+        venv = make_vec_env(
+            cfg.env,
+            n_envs=n_envs,
+            seed=seed,
+            training=False,
+            normalize_obs=cfg.normalize_obs,
+            clip_obs=cfg.clip_obs,
+            env_kwargs=env_kwargs if env_kwargs is not None else cfg.env_kwargs,
+            render_mode=render_mode,
+            episode_seeds=seeds,
+            vec_env=vec_env,
+        )
         if cfg.normalize_obs:
             venv.obs_rms = copy.deepcopy(self.obs_rms)
             venv.epsilon = self.norm_epsilon
@@ -120,8 +147,12 @@ class Agent:
 
     def input_bounds(self):
         """(low, high) of the policy input, in policy-input units (see `envs.policy_input_bounds`)."""
-        return policy_input_bounds(self.config.env, self.config.normalize_obs, self.config.clip_obs,
-                                   observation_space=self.model.observation_space)
+        return policy_input_bounds(
+            self.config.env,
+            self.config.normalize_obs,
+            self.config.clip_obs,
+            observation_space=self.model.observation_space,
+        )
 
     @property
     def pixels(self) -> bool:
@@ -158,8 +189,9 @@ class Agent:
         n = len(obs)
         if getattr(self, "_starts", None) is None or len(self._starts) != n:
             self.reset(n)
-        actions, self._lstm_state = self.model.predict(obs, state=self._lstm_state, episode_start=self._starts,
-                                                       deterministic=deterministic)
+        actions, self._lstm_state = self.model.predict(
+            obs, state=self._lstm_state, episode_start=self._starts, deterministic=deterministic
+        )
         self._starts = np.zeros(n, dtype=bool)
         return actions
 
@@ -181,9 +213,17 @@ class Agent:
         spec = methods().get(self.config.algo)
         return Victim.from_agent(self, adapter=spec.victim_adapter() if spec is not None else None)
 
-    def evaluate(self, episodes: int = 50, seed: int = 0, n_envs: int = 1,
-                 deterministic: bool = True, progress: bool = False, attack=None,
-                 vec_env: str = "dummy", observe=None) -> EvalResult:
+    def evaluate(
+        self,
+        episodes: int = 50,
+        seed: int = 0,
+        n_envs: int = 1,
+        deterministic: bool = True,
+        progress: bool = False,
+        attack=None,
+        vec_env: str = "dummy",
+        observe=None,
+    ) -> EvalResult:
         """Play `episodes` episodes on fresh evaluation envs seeded with `seed`.
 
         With an `attack` (see `acoe.attacks`), the victim acts deterministically on the

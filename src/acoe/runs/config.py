@@ -37,15 +37,22 @@ class TrainConfig:
     seed: int = field(default=0, metadata={"help": "random seed (torch, numpy, envs)"})
     device: str = field(default="auto", metadata={"help": "auto | cpu | cuda[:N]"})
     n_envs: int = field(default=1, metadata={"help": "parallel training envs"})
-    vec_env: str = field(default="dummy", metadata={"help": "dummy (envs stepped in turn in this process) | subproc "
-                                                            "(one process per env; faster for slow envs such as highway "
-                                                            "or MuJoCo); the same results either way"})
+    vec_env: str = field(
+        default="dummy",
+        metadata={
+            "help": "dummy (envs stepped in turn in this process) | subproc "
+            "(one process per env; faster for slow envs such as highway "
+            "or MuJoCo); the same results either way"
+        },
+    )
     normalize_obs: bool = field(default=False, metadata={"help": "running mean/std observation normalization"})
     normalize_reward: bool = field(default=False, metadata={"help": "return-based reward scaling in training"})
     clip_obs: float = field(default=10.0, metadata={"help": "clip normalized observations to ±clip_obs"})
     checkpoint_every: int = field(default=50_000, metadata={"help": "steps between checkpoints"})
     keep_checkpoints: int = field(default=2, metadata={"help": "how many recent checkpoints to keep"})
-    save_replay_buffer: bool = field(default=True, metadata={"help": "off-policy: save the replay buffer with checkpoints (for exact resume)"})
+    save_replay_buffer: bool = field(
+        default=True, metadata={"help": "off-policy: save the replay buffer with checkpoints (for exact resume)"}
+    )
     env_kwargs: dict = field(default_factory=dict, metadata={"help": "keyword arguments for gymnasium.make"})
     preset: str = field(default="", metadata={"help": "preset file the defaults came from (set automatically)"})
     preset_version: int = field(default=0, metadata={"help": "version of that preset (set automatically)"})
@@ -69,30 +76,53 @@ _INF = float("inf")
 #: a key an algorithm does not have is skipped. Floats must also be finite.
 RANGES: dict[str, tuple[float, bool, float, bool]] = {
     # run-level
-    "steps": (1, True, _INF, False), "seed": (0, True, MAX_SEED, True), "n_envs": (1, True, _INF, False),
-    "clip_obs": (0, False, _INF, False), "checkpoint_every": (1, True, _INF, False),
+    "steps": (1, True, _INF, False),
+    "seed": (0, True, MAX_SEED, True),
+    "n_envs": (1, True, _INF, False),
+    "clip_obs": (0, False, _INF, False),
+    "checkpoint_every": (1, True, _INF, False),
     "keep_checkpoints": (1, True, _INF, False),
     # PPO and its variants
-    "learning_rate": (0, False, _INF, False), "n_steps": (1, True, _INF, False),
-    "n_minibatches": (1, True, _INF, False), "n_epochs": (1, True, _INF, False),
-    "gamma": (0, False, 1, True), "gae_lambda": (0, False, 1, True), "clip_range": (0, False, _INF, False),
-    "ent_coef": (0, True, _INF, False), "vf_coef": (0, True, _INF, False),
-    "max_grad_norm": (0, False, _INF, False), "log_std_init": (-_INF, False, _INF, False),
-    "lstm_hidden_size": (1, True, _INF, False), "n_lstm_layers": (1, True, _INF, False),
+    "learning_rate": (0, False, _INF, False),
+    "n_steps": (1, True, _INF, False),
+    "n_minibatches": (1, True, _INF, False),
+    "n_epochs": (1, True, _INF, False),
+    "gamma": (0, False, 1, True),
+    "gae_lambda": (0, False, 1, True),
+    "clip_range": (0, False, _INF, False),
+    "ent_coef": (0, True, _INF, False),
+    "vf_coef": (0, True, _INF, False),
+    "max_grad_norm": (0, False, _INF, False),
+    "log_std_init": (-_INF, False, _INF, False),
+    "lstm_hidden_size": (1, True, _INF, False),
+    "n_lstm_layers": (1, True, _INF, False),
     "history_topk": (1, True, _INF, False),
     # DQN and δ-DQN
-    "buffer_size": (1, True, _INF, False), "learning_starts": (0, True, _INF, False),
-    "batch_size": (1, True, _INF, False), "tau": (0, False, 1, True), "train_freq": (1, True, _INF, False),
-    "target_update_interval": (1, True, _INF, False), "exploration_fraction": (0, True, 1, True),
-    "exploration_initial_eps": (0, True, 1, True), "exploration_final_eps": (0, True, 1, True),
+    "buffer_size": (1, True, _INF, False),
+    "learning_starts": (0, True, _INF, False),
+    "batch_size": (1, True, _INF, False),
+    "tau": (0, False, 1, True),
+    "train_freq": (1, True, _INF, False),
+    "target_update_interval": (1, True, _INF, False),
+    "exploration_fraction": (0, True, 1, True),
+    "exploration_initial_eps": (0, True, 1, True),
+    "exploration_final_eps": (0, True, 1, True),
     "belief_fraction": (0, False, 1, True),
     # C-ACoE (ε in policy-input units)
-    "robust_lambda": (0, True, _INF, False), "neighbours": (1, True, _INF, False),
-    "belief_eps": (0, True, _INF, False), "pgd_steps": (0, True, _INF, False), "pgd_step": (0, False, _INF, False),
-    "temperature": (0, False, _INF, False), "delta_lr": (0, False, _INF, False), "reward_lr": (0, False, _INF, False),
-    "reward_epochs": (1, True, _INF, False), "reward_buffer": (1, True, _INF, False),
-    "lambda_warmup": (0, True, 1, True), "smoothness_coef": (0, True, _INF, False),
-    "smoothness_eps": (0, True, _INF, False), "smoothness_steps": (0, True, _INF, False),
+    "robust_lambda": (0, True, _INF, False),
+    "neighbours": (1, True, _INF, False),
+    "belief_eps": (0, True, _INF, False),
+    "pgd_steps": (0, True, _INF, False),
+    "pgd_step": (0, False, _INF, False),
+    "temperature": (0, False, _INF, False),
+    "delta_lr": (0, False, _INF, False),
+    "reward_lr": (0, False, _INF, False),
+    "reward_epochs": (1, True, _INF, False),
+    "reward_buffer": (1, True, _INF, False),
+    "lambda_warmup": (0, True, 1, True),
+    "smoothness_coef": (0, True, _INF, False),
+    "smoothness_eps": (0, True, _INF, False),
+    "smoothness_steps": (0, True, _INF, False),
     "smoothness_warmup": (0, True, 1, True),
 }
 #: Keys holding hidden-layer sizes: every entry at least 1.
@@ -121,8 +151,7 @@ def check_range(key: str, value: float) -> None:
     low, low_in, high, high_in = RANGES[key]
     if not isinstance(value, int) and not math.isfinite(value):
         raise AcoeError(f"{key} must be a finite number, got {value}")
-    ok = (low < value or (low_in and value == low)) \
-        and (value < high or (high_in and value == high))
+    ok = (low < value or (low_in and value == low)) and (value < high or (high_in and value == high))
     if not ok:
         rng = _range_text(low, low_in, high, high_in, isinstance(value, int))
         raise AcoeError(f"{key} must be {rng}, got {value}")
@@ -163,8 +192,13 @@ def check_device(device: Any, here: bool = False) -> str:
         d = None
     if d is None or d.type not in ("cpu", "cuda", "mps"):
         raise AcoeError(f"unknown device '{device}' (use auto, cpu, cuda or cuda:N)")
-    if here and d.type == "cuda" and d.index is not None and torch.cuda.is_available() \
-            and d.index >= torch.cuda.device_count():
+    if (
+        here
+        and d.type == "cuda"
+        and d.index is not None
+        and torch.cuda.is_available()
+        and d.index >= torch.cuda.device_count()
+    ):
         raise AcoeError(f"device {device}: this machine has {torch.cuda.device_count()} GPU(s)")
     return device
 
@@ -219,9 +253,13 @@ def _read_preset(path, env_id: str) -> tuple[dict[str, Any], int]:
     return merged, int(data.get("version", 0))
 
 
-def resolve_config(env: str, algo: str, config_file: str | Path | None = None,
-                   overrides: dict[str, Any] | None = None,
-                   extra: dict[str, Any] | None = None) -> TrainConfig:
+def resolve_config(
+    env: str,
+    algo: str,
+    config_file: str | Path | None = None,
+    overrides: dict[str, Any] | None = None,
+    extra: dict[str, Any] | None = None,
+) -> TrainConfig:
     """Build and validate a TrainConfig. Raises AcoeError (one line) on any bad input.
 
     `extra` holds CLI options (steps, seed, device) that sit between the file and --set.
@@ -237,7 +275,9 @@ def resolve_config(env: str, algo: str, config_file: str | Path | None = None,
                 given = file_values.pop(k)
                 resolved = env_info(given).id if k == "env" else given
                 if resolved != (info.id if k == "env" else algo):
-                    raise AcoeError(f"config file {config_file} is for {k} '{given}', not '{env if k == 'env' else algo}'")
+                    raise AcoeError(
+                        f"config file {config_file} is for {k} '{given}', not '{env if k == 'env' else algo}'"
+                    )
         for k in _AUTO_KEYS:
             file_values.pop(k, None)
         layers.append((f"config file {config_file}", file_values))
@@ -289,8 +329,10 @@ def validate(cfg: TrainConfig) -> None:
     if getattr(cfg.hp, "normalize_advantage", False) and hasattr(cfg.hp, "n_minibatches"):
         batch = cfg.hp.n_steps * cfg.n_envs // cfg.hp.n_minibatches
         if batch < 2:
-            raise AcoeError(f"minibatches of n_steps·n_envs/n_minibatches = {batch} sample(s) cannot have "
-                            "their advantages normalized; use at least 2 (or normalize_advantage=false)")
+            raise AcoeError(
+                f"minibatches of n_steps·n_envs/n_minibatches = {batch} sample(s) cannot have "
+                "their advantages normalized; use at least 2 (or normalize_advantage=false)"
+            )
 
 
 def build_config(env: str, algo: str, params: type, data: dict[str, Any], where: str) -> TrainConfig:

@@ -106,8 +106,9 @@ class Curriculum:
         atomic_write_text(self.run.path / STATE, json.dumps(self.state, indent=2) + "\n")
 
     def phase_state(self, i: int) -> dict[str, Any]:
-        return self.state["phases"].setdefault(str(i), {"eps": self.eps[i - 1], "runs": {}, "best": None,
-                                                        "start_from": None})
+        return self.state["phases"].setdefault(
+            str(i), {"eps": self.eps[i - 1], "runs": {}, "best": None, "start_from": None}
+        )
 
     def run_path(self, i: int, j: int) -> Path:
         return self.run.path / "phases" / f"p{i}-r{j}"
@@ -168,8 +169,14 @@ class Curriculum:
             if h.bcl_skip == "opportunistic" and i < last:
                 path = self.run.path / runs[str(best)]["path"]
                 at = {i: runs[str(best)]["score"]}
-                at.update({k: _score(path, h.bcl_attack, self.eps[k - 1], h.radial_eps_units, h.bcl_episodes,
-                                     SELECT_SEED + i) for k in range(i + 1, last + 1)})
+                at.update(
+                    {
+                        k: _score(
+                            path, h.bcl_attack, self.eps[k - 1], h.radial_eps_units, h.bcl_episodes, SELECT_SEED + i
+                        )
+                        for k in range(i + 1, last + 1)
+                    }
+                )
                 ps["scores_ahead"] = {str(k): v for k, v in at.items()}
                 nxt = next_phase(at, i, last, h.bcl_tolerance)
                 if nxt > i + 1:
@@ -201,13 +208,18 @@ class Curriculum:
         model = get_algo(self.cfg.algo).build(self.cfg, venv, self.cfg.device, None)
         model.policy.load_state_dict(trained.policy.state_dict())
         model.num_timesteps = int(trained.num_timesteps)
-        self.run.save_checkpoint(model, self.cfg.steps, normalizer=model.get_vec_normalize_env(),
-                                 keep=self.cfg.keep_checkpoints)
+        self.run.save_checkpoint(
+            model, self.cfg.steps, normalizer=model.get_vec_normalize_env(), keep=self.cfg.keep_checkpoints
+        )
         if src.curve_path.exists():
             atomic_write_text(self.run.curve_path, src.curve_path.read_text())
         venv.close()
-        self.run.save_meta(status="finished", steps_done=self.cfg.steps, versions=package_versions(),
-                           final_phase_run=str(self.final_path().relative_to(self.run.path)))
+        self.run.save_meta(
+            status="finished",
+            steps_done=self.cfg.steps,
+            versions=package_versions(),
+            final_phase_run=str(self.final_path().relative_to(self.run.path)),
+        )
 
 
 def _train_warm(cfg, path: Path, start: Path, progress: bool) -> None:
@@ -236,8 +248,11 @@ def train(cfg, out=None, progress: bool = True, on_checkpoint=None):
 
     prepare(cfg).close()  # every check on the env and the action space before anything is written
     inner_config(cfg, 0.0, cfg.hp.bcl_eps, cfg.seed)  # and on the inner method's settings
-    run = RunDir.create(Path("runs") / default_run_name(cfg), cfg, unique=True) if out is None else \
-        RunDir.create(Path(out), cfg)
+    run = (
+        RunDir.create(Path("runs") / default_run_name(cfg), cfg, unique=True)
+        if out is None
+        else RunDir.create(Path(out), cfg)
+    )
     return _drive(run, progress, on_checkpoint, load, TrainResult)
 
 
@@ -267,8 +282,9 @@ def _drive(run: RunDir, progress: bool, on_checkpoint, load, TrainResult):
             run.save_meta(status="interrupted")
             if on_checkpoint is not None:
                 on_checkpoint(run)
-            raise TrainingInterrupted(f"interrupted; finished phase runs are kept — continue with: "
-                                      f"acoe train --resume {run.path}") from None
+            raise TrainingInterrupted(
+                f"interrupted; finished phase runs are kept — continue with: acoe train --resume {run.path}"
+            ) from None
         except BaseException:
             run.save_meta(status="failed")
             raise

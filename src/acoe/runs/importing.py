@@ -53,8 +53,12 @@ SUPPORTED: dict[str, tuple[str, str, str]] = {
     "trpo": ("sb3-trpo", "sb3_contrib", "TRPO"),
     "ppo_lstm": ("sb3-ppo-lstm", "sb3_contrib", "RecurrentPPO"),
 }
-ALIASES = {"recurrentppo": "ppo_lstm", "ppo-lstm": "ppo_lstm", "recurrent_ppo": "ppo_lstm",
-           **{rec: name for name, (rec, _, _) in SUPPORTED.items()}}
+ALIASES = {
+    "recurrentppo": "ppo_lstm",
+    "ppo-lstm": "ppo_lstm",
+    "recurrent_ppo": "ppo_lstm",
+    **{rec: name for name, (rec, _, _) in SUPPORTED.items()},
+}
 #: Known SB3 / sb3-contrib algorithms acoe cannot attack (yet).
 UNSUPPORTED = {"qrdqn": "QR-DQN", "tqc": "TQC", "ars": "ARS", "crossq": "CrossQ", "her": "HER"}
 #: Recorded algo names of imported runs.
@@ -64,8 +68,13 @@ _SUPPORTED_LINE = "supported: " + ", ".join(SUPPORTED)
 
 # Entries of a model's `data` that evaluation never uses and that older Python or SB3 versions
 # pickled in ways this one may not read (schedules are closures): replaced on load.
-_CUSTOM_OBJECTS = {"learning_rate": 0.0, "lr_schedule": lambda _: 0.0, "clip_range": lambda _: 0.0,
-                   "clip_range_vf": None, "exploration_schedule": lambda _: 0.0}
+_CUSTOM_OBJECTS = {
+    "learning_rate": 0.0,
+    "lr_schedule": lambda _: 0.0,
+    "clip_range": lambda _: 0.0,
+    "clip_range_vf": None,
+    "exploration_schedule": lambda _: 0.0,
+}
 
 
 @dataclass
@@ -177,8 +186,10 @@ def resolve_algo(given: str | None, data: dict[str, Any], path: Path, hint: str 
         if name not in SUPPORTED:
             raise AcoeError(f"unknown --algo '{given}'{suggest(given, list(SUPPORTED))}; {_SUPPORTED_LINE}")
         if found and name not in found and not {name, *found} <= {"td3", "ddpg"}:
-            raise AcoeError(f"{path} looks like a {'/'.join(found)} model ({module}), not {name}; "
-                            f"drop --algo or pass --algo {found[0]}")
+            raise AcoeError(
+                f"{path} looks like a {'/'.join(found)} model ({module}), not {name}; "
+                f"drop --algo or pass --algo {found[0]}"
+            )
         return name
     if hint is not None:
         hint = ALIASES.get(hint.lower(), hint.lower())
@@ -217,15 +228,18 @@ def find_zoo(folder: Path) -> Source:
         finals = [p for p in zips if not re.fullmatch(r"rl_model_\d+_steps\.zip", p.name)]
         if len(finals) != 1:
             listed = ", ".join(p.name for p in zips) or "none"
-            raise AcoeError(f"cannot tell which model of Zoo folder {folder} to import (zips: {listed}); "
-                            "pass --model FILE.zip")
+            raise AcoeError(
+                f"cannot tell which model of Zoo folder {folder} to import (zips: {listed}); pass --model FILE.zip"
+            )
         model = finals[0]
     norm = folder / stem / "vecnormalize.pkl"
     if not norm.is_file():
         nested = sorted(p for p in folder.glob("*/vecnormalize.pkl") if p.is_file())
         if len(nested) > 1:
-            raise AcoeError(f"Zoo folder {folder} holds several vecnormalize.pkl "
-                            f"({', '.join(str(p.relative_to(folder)) for p in nested)}); pass --vecnormalize")
+            raise AcoeError(
+                f"Zoo folder {folder} holds several vecnormalize.pkl "
+                f"({', '.join(str(p.relative_to(folder)) for p in nested)}); pass --vecnormalize"
+            )
         beside = folder / "vecnormalize.pkl"
         norm = nested[0] if nested else (beside if beside.is_file() else None)
     hint = folder.parent.name.lower()
@@ -301,8 +315,10 @@ def _load_vecnormalize(path: Path, obs_shape: tuple[int, ...], family: str):
     if isinstance(rms, dict) or not hasattr(rms, "mean"):
         raise AcoeError(f"{path} normalizes dict observations, which acoe's envs do not have")
     if tuple(np.shape(rms.mean)) != tuple(obs_shape) or tuple(np.shape(rms.var)) != tuple(obs_shape):
-        raise AcoeError(f"{path} holds statistics of shape {tuple(np.shape(rms.mean))}, but the env's "
-                        f"observations have shape {tuple(obs_shape)}")
+        raise AcoeError(
+            f"{path} holds statistics of shape {tuple(np.shape(rms.mean))}, but the env's "
+            f"observations have shape {tuple(obs_shape)}"
+        )
     if family == "atari":
         raise AcoeError(f"{path} normalizes observations, but acoe's Atari policies read raw frames")
     if not (np.all(np.isfinite(rms.mean)) and np.all(np.isfinite(rms.var)) and np.all(np.asarray(rms.var) >= 0)):
@@ -331,9 +347,14 @@ class Imported:
     source: Source
 
 
-def import_policy(env: str, model: str | Path | None = None, vecnormalize: str | Path | None = None,
-                  algo: str | None = None, out: str | Path | None = None,
-                  zoo: str | Path | None = None) -> Imported:
+def import_policy(
+    env: str,
+    model: str | Path | None = None,
+    vecnormalize: str | Path | None = None,
+    algo: str | None = None,
+    out: str | Path | None = None,
+    zoo: str | Path | None = None,
+) -> Imported:
     """Make a finished run directory from an SB3 model (see the module docstring)."""
     from .config import TrainConfig, validate
     from ..envs.factory import env_info, make_vec_env
@@ -370,8 +391,10 @@ def import_policy(env: str, model: str | Path | None = None, vecnormalize: str |
         env_obs, env_act = venv.observation_space, venv.action_space
     finally:
         venv.close()
-    for what, ms, es in (("observation", sb3_model.observation_space, env_obs),
-                         ("action", sb3_model.action_space, env_act)):
+    for what, ms, es in (
+        ("observation", sb3_model.observation_space, env_obs),
+        ("action", sb3_model.action_space, env_act),
+    ):
         why = space_mismatch(ms, es)
         if why is not None:
             raise AcoeError(f"{source.model} does not fit {info.id}: its {what} space differs ({why})")
@@ -383,12 +406,24 @@ def import_policy(env: str, model: str | Path | None = None, vecnormalize: str |
         raise AcoeError(f"{source.model} has num_timesteps {steps}: it was saved before any training")
     seed = sb3_model.seed if isinstance(sb3_model.seed, int) and sb3_model.seed >= 0 else 0
     pixels = isinstance(env_obs, gym.spaces.Box) and env_obs.dtype == np.uint8 and len(env_obs.shape) == 3
-    hp = ImportedParams(policy="cnn" if pixels else "mlp", gamma=float(getattr(sb3_model, "gamma", 0.99)),
-                        sb3_class=SUPPORTED[name][2])
-    cfg = TrainConfig(env=info.id, algo=recorded, steps=steps, seed=seed, device="auto",
-                      n_envs=max(int(getattr(sb3_model, "n_envs", 1) or 1), 1),
-                      normalize_obs=normalized, normalize_reward=False, clip_obs=clip_obs,
-                      checkpoint_every=steps, keep_checkpoints=1, save_replay_buffer=False, hp=hp)
+    hp = ImportedParams(
+        policy="cnn" if pixels else "mlp", gamma=float(getattr(sb3_model, "gamma", 0.99)), sb3_class=SUPPORTED[name][2]
+    )
+    cfg = TrainConfig(
+        env=info.id,
+        algo=recorded,
+        steps=steps,
+        seed=seed,
+        device="auto",
+        n_envs=max(int(getattr(sb3_model, "n_envs", 1) or 1), 1),
+        normalize_obs=normalized,
+        normalize_reward=False,
+        clip_obs=clip_obs,
+        checkpoint_every=steps,
+        keep_checkpoints=1,
+        save_replay_buffer=False,
+        hp=hp,
+    )
     validate(cfg)
     policy = type(sb3_model.policy)
     run = _write_run(target, cfg, source, steps, f"{policy.__module__}.{policy.__qualname__}")
@@ -424,7 +459,8 @@ def _write_run(target: Path, cfg, source: Source, steps: int, policy_class: str)
         manifest = {"steps": steps, "files": digests, "created_at": time.time()}
         rd.atomic_write_text(ckpt / rd.MANIFEST, json.dumps(manifest, indent=2) + "\n")
         provenance = {
-            "model": str(source.model.resolve()), "model_sha256": digests[rd.MODEL_FILE],
+            "model": str(source.model.resolve()),
+            "model_sha256": digests[rd.MODEL_FILE],
             "vecnormalize": str(source.vecnormalize.resolve()) if source.vecnormalize is not None else None,
             "vecnormalize_sha256": digests.get(rd.NORM_FILE),
             "zoo_folder": str(source.zoo.resolve()) if source.zoo is not None else None,

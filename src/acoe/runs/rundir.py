@@ -64,11 +64,26 @@ NORM_FILE = "vecnormalize.pkl"
 BUFFER_FILE = "replay_buffer.pkl"
 LOCK_FILE = "train.lock"
 #: Distributions whose versions decide a run's numbers, recorded in run.json beside acoe's.
-VERSIONED_PACKAGES = ("torch", "stable-baselines3", "sb3-contrib", "gymnasium", "mujoco", "ale-py",
-                      "highway-env", "numpy")
+VERSIONED_PACKAGES = (
+    "torch",
+    "stable-baselines3",
+    "sb3-contrib",
+    "gymnasium",
+    "mujoco",
+    "ale-py",
+    "highway-env",
+    "numpy",
+)
 #: run.json keys every run has, with their types.
-META_TYPES: dict[str, type] = {"uid": str, "env": str, "algo": str, "seed": int, "steps": int,
-                               "steps_done": int, "status": str}
+META_TYPES: dict[str, type] = {
+    "uid": str,
+    "env": str,
+    "algo": str,
+    "seed": int,
+    "steps": int,
+    "steps_done": int,
+    "status": str,
+}
 
 
 def package_versions() -> dict[str, str | None]:
@@ -86,10 +101,12 @@ def git_revision() -> str:
     """The git revision of the acoe source tree (``+dirty`` when modified), or ``unknown``."""
     here = Path(__file__).resolve().parent
     try:
-        rev = subprocess.run(["git", "-C", str(here), "rev-parse", "HEAD"], capture_output=True,
-                             text=True, timeout=5, check=True).stdout.strip()
-        dirty = subprocess.run(["git", "-C", str(here), "status", "--porcelain", "--", "."],
-                               capture_output=True, text=True, timeout=5).stdout.strip()
+        rev = subprocess.run(
+            ["git", "-C", str(here), "rev-parse", "HEAD"], capture_output=True, text=True, timeout=5, check=True
+        ).stdout.strip()
+        dirty = subprocess.run(
+            ["git", "-C", str(here), "status", "--porcelain", "--", "."], capture_output=True, text=True, timeout=5
+        ).stdout.strip()
         return rev + ("+dirty" if dirty else "")
     except (OSError, subprocess.SubprocessError):
         return "unknown"
@@ -113,8 +130,9 @@ def check_new_run_dir(path: str | Path) -> None:
             raise AcoeError(f"output directory {path} is a file; choose another --out")
         if any(path.iterdir()):
             kind = "an acoe run" if (path / RUN_FILE).exists() else "not empty"
-            raise AcoeError(f"output directory {path} exists and is {kind}; "
-                            "choose another --out or resume it with --resume")
+            raise AcoeError(
+                f"output directory {path} exists and is {kind}; choose another --out or resume it with --resume"
+            )
         if not os.access(path, os.W_OK | os.X_OK):
             raise AcoeError(f"output directory {path} is not writable")
     else:
@@ -184,8 +202,10 @@ class RunDir:
             if _claim(target, meta):
                 break
             if not unique:
-                raise AcoeError(f"output directory {target} exists and is an acoe run; "
-                                "choose another --out or resume it with --resume")
+                raise AcoeError(
+                    f"output directory {target} exists and is an acoe run; "
+                    "choose another --out or resume it with --resume"
+                )
         else:
             raise AcoeError(f"no free run directory name next to {path}")
         try:
@@ -239,8 +259,9 @@ class RunDir:
                 raise AcoeError(f"{path / RUN_FILE} is incomplete (no '{key}')")
             if not isinstance(meta[key], tp) or isinstance(meta[key], bool):
                 kind = "an integer" if tp is int else "a string"
-                raise AcoeError(f"{path / RUN_FILE} is corrupt: '{key}' must be {kind}, "
-                                f"got {json.dumps(meta[key])[:40]}")
+                raise AcoeError(
+                    f"{path / RUN_FILE} is corrupt: '{key}' must be {kind}, got {json.dumps(meta[key])[:40]}"
+                )
         if not 0 <= meta["steps_done"]:
             raise AcoeError(f"{path / RUN_FILE} is corrupt: 'steps_done' is negative ({meta['steps_done']})")
         if not (path / CONFIG_FILE).is_file():
@@ -257,11 +278,14 @@ class RunDir:
             from_dict = config_from_dict
         cfg = from_dict(data, str(path / CONFIG_FILE))
         if cfg.env != meta["env"]:
-            raise AcoeError(f"run {path} is inconsistent: {CONFIG_FILE} is for env '{cfg.env}' "
-                            f"but {RUN_FILE} says '{meta['env']}'")
+            raise AcoeError(
+                f"run {path} is inconsistent: {CONFIG_FILE} is for env '{cfg.env}' but {RUN_FILE} says '{meta['env']}'"
+            )
         if cfg.algo != meta["algo"]:
-            raise AcoeError(f"run {path} is inconsistent: {CONFIG_FILE} is for algo '{cfg.algo}' "
-                            f"but {RUN_FILE} says '{meta['algo']}'")
+            raise AcoeError(
+                f"run {path} is inconsistent: {CONFIG_FILE} is for algo '{cfg.algo}' "
+                f"but {RUN_FILE} says '{meta['algo']}'"
+            )
         return cls(path, meta, cfg)
 
     # -- metadata -----------------------------------------------------------------------
@@ -308,8 +332,9 @@ class RunDir:
             return []
         return sorted(p for p in root.iterdir() if p.is_dir() and p.name.startswith("step-"))
 
-    def save_checkpoint(self, model, steps: int, normalizer=None, save_replay_buffer: bool = False,
-                        keep: int = 2) -> Checkpoint:
+    def save_checkpoint(
+        self, model, steps: int, normalizer=None, save_replay_buffer: bool = False, keep: int = 2
+    ) -> Checkpoint:
         """Write model (+ normalization stats, + replay buffer) as one atomic checkpoint."""
         root = self.path / CHECKPOINTS
         root.mkdir(exist_ok=True)
@@ -360,8 +385,11 @@ class RunDir:
         path = self.path / CHECKPOINTS / f"step-{int(steps):012d}"
         if not path.is_dir():
             kept = self.checkpoint_steps()
-            raise AcoeError(f"run {self.path} has no checkpoint at step {steps} (it keeps "
-                            + (", ".join(f"{k:,}" for k in kept) if kept else "none") + ")")
+            raise AcoeError(
+                f"run {self.path} has no checkpoint at step {steps} (it keeps "
+                + (", ".join(f"{k:,}" for k in kept) if kept else "none")
+                + ")"
+            )
         return verify_checkpoint(path)
 
     def check_not_training(self) -> None:
@@ -396,8 +424,10 @@ def write_checkpoint_ignore(root: Path, newest: str) -> None:
     """Write `root`/.gitignore (`root` a run's checkpoints folder) so that git tracks only the
     checkpoint `newest` (and this file): a run committed with its results carries its last
     checkpoint, optimizer state included, while the older ones stay on this disk, untracked."""
-    text = ("# only the newest checkpoint is version-controlled; older ones stay local\n"
-            f"/*\n!/{CHECKPOINT_IGNORE}\n!/{newest}/\n")
+    text = (
+        "# only the newest checkpoint is version-controlled; older ones stay local\n"
+        f"/*\n!/{CHECKPOINT_IGNORE}\n!/{newest}/\n"
+    )
     f = root / CHECKPOINT_IGNORE
     if not f.is_file() or f.read_text() != text:
         atomic_write_text(f, text)
@@ -420,6 +450,5 @@ def verify_checkpoint(path: Path) -> Checkpoint:
         if not f.is_file():
             raise AcoeError(f"checkpoint {path} is incomplete: {name} is missing")
         if sha256(f) != digest:
-            raise AcoeError(f"checkpoint {path} is corrupt: {name} does not match its checksum "
-                            "(truncated or modified)")
+            raise AcoeError(f"checkpoint {path} is corrupt: {name} does not match its checksum (truncated or modified)")
     return Checkpoint(path, steps)

@@ -102,8 +102,10 @@ def _relative_paths(conn: sqlite3.Connection, root: Path) -> None:
     lie in it or their layout exists there, or they lie in the folder the found ones were
     written in (`paths.relocate_all`); others stay as they are."""
     runs = conn.execute("SELECT uid, path FROM runs").fetchall()
-    cells = [(k, json.loads(s), None if r is None else json.loads(r))
-             for k, s, r in conn.execute("SELECT key, spec, result FROM cells").fetchall()]
+    cells = [
+        (k, json.loads(s), None if r is None else json.loads(r))
+        for k, s, r in conn.execute("SELECT key, spec, result FROM cells").fetchall()
+    ]
     evals = [(i, json.loads(p)) for i, p in conn.execute("SELECT id, attack_params FROM evaluations").fetchall()]
     values: list[str] = [p for _, p in runs]
     collect = lambda v: values.append(v) or v  # noqa: E731
@@ -120,13 +122,20 @@ def _relative_paths(conn: sqlite3.Connection, root: Path) -> None:
     for key, spec, result in cells:
         spec2, result2 = _with_path(spec, fix), None if result is None else _with_path(result, fix)
         if spec2 != spec or result2 != result:
-            conn.execute("UPDATE cells SET spec = ?, result = ? WHERE key = ?",
-                         (json.dumps(spec2, sort_keys=True), None if result2 is None else json.dumps(result2, sort_keys=True),
-                          key))
+            conn.execute(
+                "UPDATE cells SET spec = ?, result = ? WHERE key = ?",
+                (
+                    json.dumps(spec2, sort_keys=True),
+                    None if result2 is None else json.dumps(result2, sort_keys=True),
+                    key,
+                ),
+            )
     for eid, params in evals:
         params2 = _param_paths(params, fix)
         if params2 != params:
-            conn.execute("UPDATE evaluations SET attack_params = ? WHERE id = ?", (json.dumps(params2, sort_keys=True), eid))
+            conn.execute(
+                "UPDATE evaluations SET attack_params = ? WHERE id = ?", (json.dumps(params2, sort_keys=True), eid)
+            )
 
 
 MIGRATIONS: dict[int, Any] = {
@@ -338,8 +347,10 @@ class ResultsDB:
     def _apply_migrations(self, conn: sqlite3.Connection) -> None:
         version = self.schema_version  # re-read under the write lock
         if version > SCHEMA_VERSION:
-            raise AcoeError(f"results database {self.path} has schema version {version}, "
-                            f"newer than this acoe ({SCHEMA_VERSION}); upgrade acoe")
+            raise AcoeError(
+                f"results database {self.path} has schema version {version}, "
+                f"newer than this acoe ({SCHEMA_VERSION}); upgrade acoe"
+            )
         for v in range(version + 1, SCHEMA_VERSION + 1):
             if callable(MIGRATIONS[v]):  # a migration of the rows, not of the schema
                 MIGRATIONS[v](conn, self.root)
@@ -397,51 +408,90 @@ class ResultsDB:
     # -- writes -------------------------------------------------------------------------
     def upsert_run(self, meta: dict[str, Any], path: str | Path, config: dict[str, Any]) -> None:
         """Insert or update a run from its run.json `meta` and resolved `config`."""
-        row = (meta["uid"], meta.get("name", Path(path).name), self.stored_path(path),
-               meta["env"], meta.get("family"), meta["algo"], int(meta["seed"]),
-               int(meta["steps"]), int(meta["steps_done"]), meta["status"],
-               json.dumps(config, sort_keys=True), meta.get("package_version"),
-               meta.get("git_revision"), float(meta.get("created_at", time.time())),
-               float(meta.get("updated_at", time.time())))
-        self._write(lambda c: c.execute(
-            """INSERT INTO runs (uid, name, path, env, family, algo, seed, steps, steps_done,
+        row = (
+            meta["uid"],
+            meta.get("name", Path(path).name),
+            self.stored_path(path),
+            meta["env"],
+            meta.get("family"),
+            meta["algo"],
+            int(meta["seed"]),
+            int(meta["steps"]),
+            int(meta["steps_done"]),
+            meta["status"],
+            json.dumps(config, sort_keys=True),
+            meta.get("package_version"),
+            meta.get("git_revision"),
+            float(meta.get("created_at", time.time())),
+            float(meta.get("updated_at", time.time())),
+        )
+        self._write(
+            lambda c: c.execute(
+                """INSERT INTO runs (uid, name, path, env, family, algo, seed, steps, steps_done,
                                  status, config, package_version, git_revision, created_at,
                                  updated_at)
                VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)
                ON CONFLICT(uid) DO UPDATE SET path=excluded.path, steps_done=excluded.steps_done,
                    status=excluded.status, config=excluded.config,
-                   git_revision=excluded.git_revision, updated_at=excluded.updated_at""", row))
+                   git_revision=excluded.git_revision, updated_at=excluded.updated_at""",
+                row,
+            )
+        )
 
     def forget_run(self, run_uid: str) -> bool:
         """Delete the row of run `run_uid` if nothing recorded refers to it (no evaluation, no
         certification, no cell): the row of a run whose directory was removed to start it again.
         Returns whether a row was deleted."""
+
         def write(c: sqlite3.Connection) -> bool:
             cur = c.execute(
                 """DELETE FROM runs WHERE uid = ?
                      AND NOT EXISTS (SELECT 1 FROM evaluations WHERE run_uid = runs.uid)
                      AND NOT EXISTS (SELECT 1 FROM certifications WHERE run_uid = runs.uid)
                      AND NOT EXISTS (SELECT 1 FROM curve_points WHERE run_uid = runs.uid)
-                     AND NOT EXISTS (SELECT 1 FROM cells WHERE run_uid = runs.uid)""", (run_uid,))
+                     AND NOT EXISTS (SELECT 1 FROM cells WHERE run_uid = runs.uid)""",
+                (run_uid,),
+            )
             return cur.rowcount > 0
 
         return self._write(write)
 
-    def add_evaluation(self, run_uid: str, episodes: Sequence[Any], seed: int,
-                       deterministic: bool = True, attack: str = "none",
-                       attack_params: dict[str, Any] | None = None, eps: float = 0.0,
-                       cell_key: str | None = None, eps_units: str = "policy") -> int:
+    def add_evaluation(
+        self,
+        run_uid: str,
+        episodes: Sequence[Any],
+        seed: int,
+        deterministic: bool = True,
+        attack: str = "none",
+        attack_params: dict[str, Any] | None = None,
+        eps: float = 0.0,
+        cell_key: str | None = None,
+        eps_units: str = "policy",
+    ) -> int:
         """Record one evaluation and all its episodes atomically; returns the evaluation id.
 
         `episodes` are objects with ``ret``, ``length`` and ``extras`` (see `evaluation.Episode`);
         `eps` is in `eps_units` (``policy`` | ``raw``).
         """
-        return self._write(lambda c: self._insert_evaluation(c, run_uid, episodes, seed, deterministic,
-                                                             attack, attack_params, eps, cell_key, eps_units))
+        return self._write(
+            lambda c: self._insert_evaluation(
+                c, run_uid, episodes, seed, deterministic, attack, attack_params, eps, cell_key, eps_units
+            )
+        )
 
-    def _insert_evaluation(self, c: sqlite3.Connection, run_uid: str, episodes: Sequence[Any], seed: int,
-                           deterministic: bool, attack: str, attack_params: dict[str, Any] | None,
-                           eps: float, cell_key: str | None, eps_units: str = "policy") -> int:
+    def _insert_evaluation(
+        self,
+        c: sqlite3.Connection,
+        run_uid: str,
+        episodes: Sequence[Any],
+        seed: int,
+        deterministic: bool,
+        attack: str,
+        attack_params: dict[str, Any] | None,
+        eps: float,
+        cell_key: str | None,
+        eps_units: str = "policy",
+    ) -> int:
         from ..policy.threat import check_units
 
         check_units(eps_units)
@@ -458,19 +508,42 @@ class ResultsDB:
             """INSERT INTO evaluations (run_uid, attack, attack_params, eps, seed, episodes,
                    deterministic, mean_return, std_return, mean_length, package_version,
                    created_at, cell_key, eps_units) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)""",
-            (run_uid, attack, json.dumps(_param_paths(attack_params or {}, self.stored_path), sort_keys=True),
-             float(eps),
-             int(seed), len(episodes), int(bool(deterministic)), mean, std, mean_len,
-             __version__, time.time(), cell_key, eps_units))
+            (
+                run_uid,
+                attack,
+                json.dumps(_param_paths(attack_params or {}, self.stored_path), sort_keys=True),
+                float(eps),
+                int(seed),
+                len(episodes),
+                int(bool(deterministic)),
+                mean,
+                std,
+                mean_len,
+                __version__,
+                time.time(),
+                cell_key,
+                eps_units,
+            ),
+        )
         eval_id = int(cur.lastrowid)
         c.executemany(
             "INSERT INTO episodes (evaluation_id, idx, return, length, extras) VALUES (?, ?, ?, ?, ?)",
-            [(eval_id, i, float(e.ret), int(e.length), json.dumps(e.extras or {}, sort_keys=True))
-             for i, e in enumerate(episodes)])
+            [
+                (eval_id, i, float(e.ret), int(e.length), json.dumps(e.extras or {}, sort_keys=True))
+                for i, e in enumerate(episodes)
+            ],
+        )
         return eval_id
 
-    def add_curve_point(self, run_uid: str, step: int, episodes: Sequence[Any], seed: int,
-                        deterministic: bool = True, cell_key: str | None = None) -> None:
+    def add_curve_point(
+        self,
+        run_uid: str,
+        step: int,
+        episodes: Sequence[Any],
+        seed: int,
+        deterministic: bool = True,
+        cell_key: str | None = None,
+    ) -> None:
         """Record (or replace) the clean evaluation of run `run_uid`'s checkpoint at `step` env
         steps: `episodes` as for `add_evaluation`, their returns and lengths kept in order."""
         if not episodes:
@@ -487,13 +560,32 @@ class ResultsDB:
                 """INSERT OR REPLACE INTO curve_points (run_uid, step, seed, episodes, deterministic,
                        mean_return, std_return, mean_length, returns, lengths, cell_key, package_version,
                        created_at) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)""",
-                (run_uid, int(step), int(seed), len(rets), int(bool(deterministic)), mean, std,
-                 sum(lens) / len(lens), json.dumps(rets), json.dumps(lens), cell_key, __version__, time.time()))
+                (
+                    run_uid,
+                    int(step),
+                    int(seed),
+                    len(rets),
+                    int(bool(deterministic)),
+                    mean,
+                    std,
+                    sum(lens) / len(lens),
+                    json.dumps(rets),
+                    json.dumps(lens),
+                    cell_key,
+                    __version__,
+                    time.time(),
+                ),
+            )
 
         self._write(write)
 
-    def curve_points(self, run_uid: str | None = None, seed: int | None = None, episodes: int | None = None,
-                     deterministic: bool = True) -> list[sqlite3.Row]:
+    def curve_points(
+        self,
+        run_uid: str | None = None,
+        seed: int | None = None,
+        episodes: int | None = None,
+        deterministic: bool = True,
+    ) -> list[sqlite3.Row]:
         """Curve points (of one run, or all; of one evaluation seed and episode count, or all), by
         run and step."""
         where, args = ["deterministic = ?"], [int(bool(deterministic))]
@@ -501,31 +593,67 @@ class ResultsDB:
             if value is not None:
                 where.append(f"{col} = ?")
                 args.append(value)
-        return self.conn.execute(f"SELECT * FROM curve_points WHERE {' AND '.join(where)} ORDER BY run_uid, step",
-                                 args).fetchall()
+        return self.conn.execute(
+            f"SELECT * FROM curve_points WHERE {' AND '.join(where)} ORDER BY run_uid, step", args
+        ).fetchall()
 
-    def add_certification(self, run_uid: str, *, eps: float, bound: str, episodes: int, seed: int, kind: str,
-                          states: int, wall_time: float, eps_units: str = "policy", acr: float | None = None,
-                          width_mean: float | None = None, width_max: float | None = None,
-                          kl_mean: float | None = None, kl_max: float | None = None,
-                          extras: dict[str, Any] | None = None, cell_key: str | None = None) -> int:
+    def add_certification(
+        self,
+        run_uid: str,
+        *,
+        eps: float,
+        bound: str,
+        episodes: int,
+        seed: int,
+        kind: str,
+        states: int,
+        wall_time: float,
+        eps_units: str = "policy",
+        acr: float | None = None,
+        width_mean: float | None = None,
+        width_max: float | None = None,
+        kl_mean: float | None = None,
+        kl_max: float | None = None,
+        extras: dict[str, Any] | None = None,
+        cell_key: str | None = None,
+    ) -> int:
         """Record (insert or replace) one certification atomically; returns its row id.
 
         Keyed by (run_uid, eps, eps_units, bound, episodes, seed): recording it again updates
         the row. `kind` ``discrete`` needs `acr` in [0, 1]; ``continuous`` needs the four width
         and KL statistics (all ≥ 0). `eps` is in `eps_units`; `wall_time` in seconds.
         """
-        return self.add_certifications(run_uid, [dict(
-            eps=eps, eps_units=eps_units, bound=bound, episodes=episodes, seed=seed, kind=kind, states=states,
-            acr=acr, width_mean=width_mean, width_max=width_max, kl_mean=kl_mean, kl_max=kl_max,
-            wall_time=wall_time, extras=extras)], cell_key=cell_key)[0]
+        return self.add_certifications(
+            run_uid,
+            [
+                dict(
+                    eps=eps,
+                    eps_units=eps_units,
+                    bound=bound,
+                    episodes=episodes,
+                    seed=seed,
+                    kind=kind,
+                    states=states,
+                    acr=acr,
+                    width_mean=width_mean,
+                    width_max=width_max,
+                    kl_mean=kl_mean,
+                    kl_max=kl_max,
+                    wall_time=wall_time,
+                    extras=extras,
+                )
+            ],
+            cell_key=cell_key,
+        )[0]
 
-    def add_certifications(self, run_uid: str, rows: Sequence[dict[str, Any]],
-                           cell_key: str | None = None) -> list[int]:
+    def add_certifications(
+        self, run_uid: str, rows: Sequence[dict[str, Any]], cell_key: str | None = None
+    ) -> list[int]:
         """Record several certifications of one run (keyword arguments of `add_certification`
         without `run_uid`) in one transaction: all of them or none; returns their ids."""
-        return self._write(lambda c: [self._upsert_certification(c, {**r, "run_uid": run_uid, "cell_key": cell_key})
-                                      for r in rows])
+        return self._write(
+            lambda c: [self._upsert_certification(c, {**r, "run_uid": run_uid, "cell_key": cell_key}) for r in rows]
+        )
 
     def _upsert_certification(self, c: sqlite3.Connection, row: dict[str, Any]) -> int:
         from ..bounds import METHODS
@@ -545,8 +673,11 @@ class ResultsDB:
             v = row.get(name)
             if name in CERT_FIELDS[kind]:
                 if v is None or not math.isfinite(float(v)) or float(v) < 0 or (name == "acr" and float(v) > 1):
-                    raise AcoeError(f"a {kind} certification needs a finite, non-negative {name}"
-                                    + (" in [0, 1]" if name == "acr" else "") + f", got {v!r}")
+                    raise AcoeError(
+                        f"a {kind} certification needs a finite, non-negative {name}"
+                        + (" in [0, 1]" if name == "acr" else "")
+                        + f", got {v!r}"
+                    )
                 values[name] = float(v)
             elif v is not None:
                 raise AcoeError(f"a {kind} certification has no {name}")
@@ -554,10 +685,26 @@ class ResultsDB:
                 values[name] = None
         if c.execute("SELECT 1 FROM runs WHERE uid = ?", (row["run_uid"],)).fetchone() is None:
             raise AcoeError(f"run {row['run_uid']} is not in the results database {self.path}")
-        params = (row["run_uid"], eps, row.get("eps_units", "policy"), row["bound"], int(row["episodes"]),
-                  int(row["seed"]), kind, int(row["states"]), values["acr"], values["width_mean"], values["width_max"],
-                  values["kl_mean"], values["kl_max"], float(row["wall_time"]),
-                  json.dumps(row.get("extras") or {}, sort_keys=True), row.get("cell_key"), __version__, time.time())
+        params = (
+            row["run_uid"],
+            eps,
+            row.get("eps_units", "policy"),
+            row["bound"],
+            int(row["episodes"]),
+            int(row["seed"]),
+            kind,
+            int(row["states"]),
+            values["acr"],
+            values["width_mean"],
+            values["width_max"],
+            values["kl_mean"],
+            values["kl_max"],
+            float(row["wall_time"]),
+            json.dumps(row.get("extras") or {}, sort_keys=True),
+            row.get("cell_key"),
+            __version__,
+            time.time(),
+        )
         c.execute(
             """INSERT INTO certifications (run_uid, eps, eps_units, bound, episodes, seed, kind, states, acr,
                    width_mean, width_max, kl_mean, kl_max, wall_time, extras, cell_key, package_version, created_at)
@@ -566,17 +713,29 @@ class ResultsDB:
                    kind=excluded.kind, states=excluded.states, acr=excluded.acr, width_mean=excluded.width_mean,
                    width_max=excluded.width_max, kl_mean=excluded.kl_mean, kl_max=excluded.kl_max,
                    wall_time=excluded.wall_time, extras=excluded.extras, cell_key=excluded.cell_key,
-                   package_version=excluded.package_version, created_at=excluded.created_at""", params)
-        return int(c.execute("SELECT id FROM certifications WHERE run_uid = ? AND eps = ? AND eps_units = ? AND "
-                             "bound = ? AND episodes = ? AND seed = ?", params[:6]).fetchone()[0])
+                   package_version=excluded.package_version, created_at=excluded.created_at""",
+            params,
+        )
+        return int(
+            c.execute(
+                "SELECT id FROM certifications WHERE run_uid = ? AND eps = ? AND eps_units = ? AND "
+                "bound = ? AND episodes = ? AND seed = ?",
+                params[:6],
+            ).fetchone()[0]
+        )
 
     # -- benchmark cells ------------------------------------------------------------------
     def register_cells(self, grid: str, cells: Sequence[tuple[str, str, dict[str, Any]]]) -> None:
         """Add (key, kind, spec) cells of `grid` that are not there yet (existing ones keep their status)."""
-        self._write(lambda c: c.executemany(
-            "INSERT OR IGNORE INTO cells (key, grid, kind, spec) VALUES (?, ?, ?, ?)",
-            [(k, grid, kind, json.dumps(_with_path(spec, self.stored_path), sort_keys=True))
-             for k, kind, spec in cells]))
+        self._write(
+            lambda c: c.executemany(
+                "INSERT OR IGNORE INTO cells (key, grid, kind, spec) VALUES (?, ?, ?, ?)",
+                [
+                    (k, grid, kind, json.dumps(_with_path(spec, self.stored_path), sort_keys=True))
+                    for k, kind, spec in cells
+                ],
+            )
+        )
 
     def cell(self, key: str) -> sqlite3.Row | None:
         return self.conn.execute("SELECT * FROM cells WHERE key = ?", (key,)).fetchone()
@@ -591,34 +750,48 @@ class ResultsDB:
         cell through its content key)."""
         keys, out = list(keys), {}
         for i in range(0, len(keys), 500):
-            chunk = keys[i:i + 500]
+            chunk = keys[i : i + 500]
             q = ",".join("?" * len(chunk))
             out.update((r["key"], r) for r in self.conn.execute(f"SELECT * FROM cells WHERE key IN ({q})", chunk))
         return out
 
     def start_cell(self, key: str) -> None:
-        self._write(lambda c: c.execute(
-            "UPDATE cells SET status = 'running', attempts = attempts + 1, started_at = ?, error = NULL "
-            "WHERE key = ?", (time.time(), key)))
+        self._write(
+            lambda c: c.execute(
+                "UPDATE cells SET status = 'running', attempts = attempts + 1, started_at = ?, error = NULL "
+                "WHERE key = ?",
+                (time.time(), key),
+            )
+        )
 
     def fail_cell(self, key: str, error: str) -> None:
-        self._write(lambda c: c.execute(
-            "UPDATE cells SET status = 'failed', error = ?, finished_at = ? WHERE key = ?",
-            (error, time.time(), key)))
+        self._write(
+            lambda c: c.execute(
+                "UPDATE cells SET status = 'failed', error = ?, finished_at = ? WHERE key = ?",
+                (error, time.time(), key),
+            )
+        )
 
     def note_cell(self, key: str, **fields: Any) -> None:
         """Merge `fields` into a cell's ``result`` JSON (e.g. the provenance of a finished cell)."""
+
         def write(c: sqlite3.Connection) -> None:
             row = c.execute("SELECT result FROM cells WHERE key = ?", (key,)).fetchone()
             if row is None:
                 return
             result = {**json.loads(row["result"] or "{}"), **fields}
             c.execute("UPDATE cells SET result = ? WHERE key = ?", (json.dumps(result, sort_keys=True), key))
+
         self._write(write)
 
-    def finish_cell(self, key: str, run_uid: str | None = None, result: dict[str, Any] | None = None,
-                    evaluations: Sequence[dict[str, Any]] = (),
-                    certifications: Sequence[dict[str, Any]] = ()) -> list[int]:
+    def finish_cell(
+        self,
+        key: str,
+        run_uid: str | None = None,
+        result: dict[str, Any] | None = None,
+        evaluations: Sequence[dict[str, Any]] = (),
+        certifications: Sequence[dict[str, Any]] = (),
+    ) -> list[int]:
         """Mark a cell done and, in the same transaction, replace its evaluations by `evaluations`
         (keyword arguments of `add_evaluation`) and its certifications by `certifications`
         (keyword arguments of `add_certification`), so a retried cell never leaves duplicate rows.
@@ -626,17 +799,31 @@ class ResultsDB:
 
         def write(c: sqlite3.Connection) -> list[int]:
             c.execute("DELETE FROM certifications WHERE cell_key = ?", (key,))
-            c.execute("DELETE FROM episodes WHERE evaluation_id IN (SELECT id FROM evaluations WHERE cell_key = ?)",
-                      (key,))
+            c.execute(
+                "DELETE FROM episodes WHERE evaluation_id IN (SELECT id FROM evaluations WHERE cell_key = ?)", (key,)
+            )
             c.execute("DELETE FROM evaluations WHERE cell_key = ?", (key,))
-            ids = [self._insert_evaluation(c, e["run_uid"], e["episodes"], e["seed"], e.get("deterministic", True),
-                                           e.get("attack", "none"), e.get("attack_params"), e.get("eps", 0.0), key,
-                                           e.get("eps_units", "policy"))
-                   for e in evaluations]
+            ids = [
+                self._insert_evaluation(
+                    c,
+                    e["run_uid"],
+                    e["episodes"],
+                    e["seed"],
+                    e.get("deterministic", True),
+                    e.get("attack", "none"),
+                    e.get("attack_params"),
+                    e.get("eps", 0.0),
+                    key,
+                    e.get("eps_units", "policy"),
+                )
+                for e in evaluations
+            ]
             ids += [self._upsert_certification(c, {**r, "cell_key": key}) for r in certifications]
-            c.execute("UPDATE cells SET status = 'done', run_uid = ?, result = ?, finished_at = ?, error = NULL "
-                      "WHERE key = ?", (run_uid, json.dumps(_with_path(result or {}, self.stored_path), sort_keys=True),
-                                        time.time(), key))
+            c.execute(
+                "UPDATE cells SET status = 'done', run_uid = ?, result = ?, finished_at = ?, error = NULL "
+                "WHERE key = ?",
+                (run_uid, json.dumps(_with_path(result or {}, self.stored_path), sort_keys=True), time.time(), key),
+            )
             return ids
 
         return self._write(write)
@@ -648,28 +835,43 @@ class ResultsDB:
     def evaluations(self, run_uid: str | None = None) -> list[sqlite3.Row]:
         if run_uid is None:
             return self.conn.execute("SELECT * FROM evaluations ORDER BY id").fetchall()
-        return self.conn.execute("SELECT * FROM evaluations WHERE run_uid = ? ORDER BY id",
-                                 (run_uid,)).fetchall()
+        return self.conn.execute("SELECT * FROM evaluations WHERE run_uid = ? ORDER BY id", (run_uid,)).fetchall()
 
     def certifications(self, run_uid: str | None = None) -> list[sqlite3.Row]:
         """Certification rows (of one run, or all), oldest first."""
         if run_uid is None:
             return self.conn.execute("SELECT * FROM certifications ORDER BY id").fetchall()
-        return self.conn.execute("SELECT * FROM certifications WHERE run_uid = ? ORDER BY id",
-                                 (run_uid,)).fetchall()
+        return self.conn.execute("SELECT * FROM certifications WHERE run_uid = ? ORDER BY id", (run_uid,)).fetchall()
 
-    def finished_evaluation(self, run_uid: str, attack: str, attack_params: dict[str, Any], eps: float,
-                            eps_units: str, seed: int, episodes: int) -> int | None:
+    def finished_evaluation(
+        self,
+        run_uid: str,
+        attack: str,
+        attack_params: dict[str, Any],
+        eps: float,
+        eps_units: str,
+        seed: int,
+        episodes: int,
+    ) -> int | None:
         """The id of the newest evaluation of a finished grid cell with exactly these settings
         (deterministic actions), or None."""
         row = self.conn.execute(
             "SELECT e.id FROM evaluations e JOIN cells c ON c.key = e.cell_key WHERE c.status = 'done' "
             "AND e.run_uid = ? AND e.attack = ? AND e.attack_params = ? AND e.eps = ? AND e.eps_units = ? "
             "AND e.seed = ? AND e.episodes = ? AND e.deterministic = 1 ORDER BY e.id DESC LIMIT 1",
-            (run_uid, attack, json.dumps(attack_params or {}, sort_keys=True), float(eps), eps_units,
-             int(seed), int(episodes))).fetchone()
+            (
+                run_uid,
+                attack,
+                json.dumps(attack_params or {}, sort_keys=True),
+                float(eps),
+                eps_units,
+                int(seed),
+                int(episodes),
+            ),
+        ).fetchone()
         return None if row is None else int(row["id"])
 
     def episodes(self, evaluation_id: int) -> list[sqlite3.Row]:
-        return self.conn.execute("SELECT * FROM episodes WHERE evaluation_id = ? ORDER BY idx",
-                                 (evaluation_id,)).fetchall()
+        return self.conn.execute(
+            "SELECT * FROM episodes WHERE evaluation_id = ? ORDER BY idx", (evaluation_id,)
+        ).fetchall()

@@ -44,17 +44,27 @@ def check_action_space(cfg: TrainConfig, action_space) -> None:
     spec = get_algo(cfg.algo)
     kind = type(action_space).__name__
     if kind not in spec.action_spaces:
-        raise AcoeError(f"{cfg.algo} needs a {' or '.join(spec.action_spaces)} action space, "
-                        f"but {cfg.env} has {kind} actions {action_space}")
+        raise AcoeError(
+            f"{cfg.algo} needs a {' or '.join(spec.action_spaces)} action space, "
+            f"but {cfg.env} has {kind} actions {action_space}"
+        )
 
 
 def make_train_env(cfg: TrainConfig):
     """The training VecEnv of `cfg` (normalization statistics updating, rewards as trained;
     ``cfg.vec_env`` says whether its envs run in this process or one process each)."""
-    return make_vec_env(cfg.env, n_envs=cfg.n_envs, seed=cfg.seed, training=True,
-                        normalize_obs=cfg.normalize_obs, normalize_reward=cfg.normalize_reward,
-                        clip_obs=cfg.clip_obs, gamma=cfg.hp.gamma, env_kwargs=cfg.env_kwargs,
-                        vec_env=cfg.vec_env)
+    return make_vec_env(
+        cfg.env,
+        n_envs=cfg.n_envs,
+        seed=cfg.seed,
+        training=True,
+        normalize_obs=cfg.normalize_obs,
+        normalize_reward=cfg.normalize_reward,
+        clip_obs=cfg.clip_obs,
+        gamma=cfg.hp.gamma,
+        env_kwargs=cfg.env_kwargs,
+        vec_env=cfg.vec_env,
+    )
 
 
 def prepare(cfg: TrainConfig):
@@ -115,9 +125,16 @@ class RunCallback(BaseCallback):
             from tqdm import tqdm
 
             tty = sys.stderr.isatty()
-            self.bar = tqdm(total=self.cfg.steps, initial=self.model.num_timesteps, unit="step",
-                            unit_scale=True, dynamic_ncols=True, smoothing=0.05,
-                            mininterval=0.5 if tty else 30.0, desc=f"{self.cfg.algo} {self.cfg.env}")
+            self.bar = tqdm(
+                total=self.cfg.steps,
+                initial=self.model.num_timesteps,
+                unit="step",
+                unit_scale=True,
+                dynamic_ncols=True,
+                smoothing=0.05,
+                mininterval=0.5 if tty else 30.0,
+                desc=f"{self.cfg.algo} {self.cfg.env}",
+            )
         self._last_refresh = 0.0
         for hook in _STEP_HOOKS:
             hook(int(self.model.num_timesteps))
@@ -131,8 +148,15 @@ class RunCallback(BaseCallback):
                 if ep is not None:
                     self.episodes += 1
                     self.recent.append(float(ep["r"]))
-                    self.rows.append([self.num_timesteps, self.episodes, float(ep["r"]),
-                                      int(ep["l"]), round(time.time() - self.t0, 3)])
+                    self.rows.append(
+                        [
+                            self.num_timesteps,
+                            self.episodes,
+                            float(ep["r"]),
+                            int(ep["l"]),
+                            round(time.time() - self.t0, 3),
+                        ]
+                    )
         if self.bar is not None:
             self.bar.update(self.model.n_envs)
             now = time.time()
@@ -152,8 +176,11 @@ class RunCallback(BaseCallback):
         parts = tuple(f"{p}/" for p in getattr(self.model, "log_prefixes", ()))
         prefixes = parts + ("time/",)  # the learner's wall-time totals (`algorithms.base`)
         primary = f"{self.log_prefix}/" if self.log_prefix else (parts[0] if parts else None)
-        values = {(k.split("/", 1)[1] if primary and k.startswith(primary) else k): v
-                  for k, v in self.model.logger.name_to_value.items() if k.startswith(prefixes)}
+        values = {
+            (k.split("/", 1)[1] if primary and k.startswith(primary) else k): v
+            for k, v in self.model.logger.name_to_value.items()
+            if k.startswith(prefixes)
+        }
         if not values or steps - self.last_stats < self.stats_every:
             return
         if self.stats_keys is None:
@@ -172,8 +199,10 @@ class RunCallback(BaseCallback):
 
     def flush_curve(self) -> None:
         """Append the buffered rows of curve.csv and stats.csv (header on a new file)."""
-        for path, header, rows in ((self.run.curve_path, CURVE_HEADER, self.rows),
-                                   (self.run.stats_path, ["step", *(self.stats_keys or [])], self.stats_rows)):
+        for path, header, rows in (
+            (self.run.curve_path, CURVE_HEADER, self.rows),
+            (self.run.stats_path, ["step", *(self.stats_keys or [])], self.stats_rows),
+        ):
             if not rows:
                 continue
             new = not path.exists()
@@ -188,9 +217,13 @@ class RunCallback(BaseCallback):
         steps = int(self.model.num_timesteps)
         self.flush_curve()
         normalizer = self.model.get_vec_normalize_env()
-        self.run.save_checkpoint(self.model, steps, normalizer=normalizer,
-                                 save_replay_buffer=self.cfg.save_replay_buffer,
-                                 keep=self.cfg.keep_checkpoints)
+        self.run.save_checkpoint(
+            self.model,
+            steps,
+            normalizer=normalizer,
+            save_replay_buffer=self.cfg.save_replay_buffer,
+            keep=self.cfg.keep_checkpoints,
+        )
         self.last_ckpt = steps
         self.run.save_meta(steps_done=steps)
         if self.on_checkpoint is not None:
@@ -232,8 +265,9 @@ class TrainResult:
     marked_finished: bool = False  # a resume found the final checkpoint and only marked the run finished
 
 
-def train(cfg: TrainConfig, out: str | Path | None = None, progress: bool = True, venv=None,
-          on_checkpoint=None) -> TrainResult:
+def train(
+    cfg: TrainConfig, out: str | Path | None = None, progress: bool = True, venv=None, on_checkpoint=None
+) -> TrainResult:
     """Train a new run of `cfg` into the directory `out` (must be new or empty; None: a new
     ``runs/`` + `default_run_name`). The learner is built before the directory is made, so a
     configuration SB3 refuses leaves nothing behind."""
@@ -277,8 +311,9 @@ def load_for_training(cfg, ckpt):
     return model
 
 
-def resume(path: str | Path, progress: bool = True, device: str | None = None,
-           on_checkpoint=None, vec_env: str | None = None) -> TrainResult:
+def resume(
+    path: str | Path, progress: bool = True, device: str | None = None, on_checkpoint=None, vec_env: str | None = None
+) -> TrainResult:
     """Continue a killed or interrupted run from its last checkpoint to its target steps.
 
     Killed before its first checkpoint: it starts again from step 0 (same config, same uid).
@@ -291,8 +326,9 @@ def resume(path: str | Path, progress: bool = True, device: str | None = None,
     if driver is not None:
         import importlib
 
-        return importlib.import_module(driver).resume(path, progress=progress, device=device,
-                                                      on_checkpoint=on_checkpoint)
+        return importlib.import_module(driver).resume(
+            path, progress=progress, device=device, on_checkpoint=on_checkpoint
+        )
     _refuse_finished(opened)  # before the lock: refusing a finished run touches nothing, train.lock included
     with opened.training_lock():  # before anything is read, removed or truncated
         run = RunDir.open(path)
@@ -304,8 +340,10 @@ def resume(path: str | Path, progress: bool = True, device: str | None = None,
             cfg.vec_env = vec_env
         if not run.checkpoint_dirs():
             if run.meta["steps_done"] > 0:
-                raise AcoeError(f"run {run.path} is damaged: run.json records {run.meta['steps_done']} steps "
-                                "but it has no checkpoint")
+                raise AcoeError(
+                    f"run {run.path} is damaged: run.json records {run.meta['steps_done']} steps "
+                    "but it has no checkpoint"
+                )
             return _restart(run, progress, on_checkpoint)
         ckpt = run.latest_checkpoint()
         if ckpt.steps >= cfg.steps:
@@ -321,8 +359,9 @@ def resume(path: str | Path, progress: bool = True, device: str | None = None,
 
 def _refuse_finished(run: RunDir) -> None:
     if run.finished:
-        raise AcoeError(f"run {run.path} is already finished ({run.meta['steps_done']}/"
-                        f"{run.config.steps} steps); nothing to resume")
+        raise AcoeError(
+            f"run {run.path} is already finished ({run.meta['steps_done']}/{run.config.steps} steps); nothing to resume"
+        )
 
 
 def _restart(run: RunDir, progress: bool, on_checkpoint) -> TrainResult:
@@ -360,8 +399,12 @@ def _provenance_update(run: RunDir, done: int) -> dict[str, Any]:
     if done == 0 or not changed:
         return {"provenance": now}
     changed = ", ".join(f"{k} {before.get(k)} → {now[k]}" for k in changed)
-    warnings.warn(f"{run.path} resumes at step {done} with {changed}: its numbers from here on are not "
-                  "those of one machine and thread count (pass --threads to match)", AcoeWarning, stacklevel=2)
+    warnings.warn(
+        f"{run.path} resumes at step {done} with {changed}: its numbers from here on are not "
+        "those of one machine and thread count (pass --threads to match)",
+        AcoeWarning,
+        stacklevel=2,
+    )
     earlier = list(run.meta.get("provenance_earlier") or [])
     return {"provenance": now, "provenance_earlier": earlier + [{"from_step": done, **before}]}
 
@@ -370,25 +413,28 @@ def _learn(run: RunDir, model, progress: bool, on_checkpoint) -> TrainResult:
     cfg = run.config
     done = int(model.num_timesteps)
     callback = RunCallback(run, cfg, progress, on_checkpoint)
-    run.save_meta(status="running", steps_done=done, versions=package_versions(),
-                  **_provenance_update(run, done))
+    run.save_meta(status="running", steps_done=done, versions=package_versions(), **_provenance_update(run, done))
     if on_checkpoint is not None:
         on_checkpoint(run)
     t0 = time.time()
     try:
-        model.learn(total_timesteps=cfg.steps - done, reset_num_timesteps=done == 0,
-                    callback=callback, tb_log_name="train")
+        model.learn(
+            total_timesteps=cfg.steps - done, reset_num_timesteps=done == 0, callback=callback, tb_log_name="train"
+        )
     except KeyboardInterrupt:
         callback.close()
         run.save_meta(status="interrupted")
         if on_checkpoint is not None:
             on_checkpoint(run)
         if not run.checkpoint_dirs():
-            raise TrainingInterrupted(f"interrupted before the first checkpoint — start it again from step 0 "
-                                      f"with: acoe train --resume {run.path}") from None
+            raise TrainingInterrupted(
+                f"interrupted before the first checkpoint — start it again from step 0 "
+                f"with: acoe train --resume {run.path}"
+            ) from None
         raise TrainingInterrupted(
             f"interrupted; last checkpoint at step {run.meta['steps_done']} is intact — "
-            f"continue with: acoe train --resume {run.path}") from None
+            f"continue with: acoe train --resume {run.path}"
+        ) from None
     except BaseException:
         callback.close()
         run.save_meta(status="failed")
@@ -417,8 +463,14 @@ def wrap_keys(algo: str, source_algo: str) -> set[str]:
     return set(get_algo(algo).params.__dataclass_fields__) - theirs
 
 
-def wrap(source: str | Path, algo: str, overrides: dict[str, Any] | None = None, out: str | Path | None = None,
-         device: str | None = None, on_checkpoint=None) -> TrainResult:
+def wrap(
+    source: str | Path,
+    algo: str,
+    overrides: dict[str, Any] | None = None,
+    out: str | Path | None = None,
+    device: str | None = None,
+    on_checkpoint=None,
+) -> TrainResult:
     """A finished run of `algo` around the weights of the finished run `source`, trained by a
     method `algo` wraps (`MethodSpec.wraps`: CARRL around a DQN) — nothing is trained. The new run
     keeps the source's settings, steps, normalization statistics and learning curve; its own keys
@@ -427,12 +479,12 @@ def wrap(source: str | Path, algo: str, overrides: dict[str, Any] | None = None,
 
     spec = get_algo(algo)
     if not spec.wraps:
-        raise AcoeError(f"--from: {algo} trains its own networks; only a decision-time method wraps a run "
-                        f"(e.g. carrl)")
+        raise AcoeError(f"--from: {algo} trains its own networks; only a decision-time method wraps a run (e.g. carrl)")
     src = RunDir.open(source)
     if src.config.algo not in spec.wraps:
-        raise AcoeError(f"--from: {algo} wraps runs of {', '.join(spec.wraps)}, but {source} is a "
-                        f"{src.config.algo} run")
+        raise AcoeError(
+            f"--from: {algo} wraps runs of {', '.join(spec.wraps)}, but {source} is a {src.config.algo} run"
+        )
     if not src.finished:
         raise AcoeError(f"--from: run {source} is not finished ({src.meta['steps_done']}/{src.config.steps} steps)")
     data = src.config.to_dict()
@@ -441,8 +493,10 @@ def wrap(source: str | Path, algo: str, overrides: dict[str, Any] | None = None,
     own = wrap_keys(algo, src.config.algo)
     bad = sorted(set(overrides or {}) - own)
     if bad:
-        raise AcoeError(f"--from keeps the trained run's settings; --set only {algo}'s own keys "
-                        f"({', '.join(sorted(own))}), not {', '.join(bad)}")
+        raise AcoeError(
+            f"--from keeps the trained run's settings; --set only {algo}'s own keys "
+            f"({', '.join(sorted(own))}), not {', '.join(bad)}"
+        )
     preset_name, preset_version, preset_values = load_preset(algo, env)
     data.update({k: v for k, v in preset_values.items() if k in own})
     data.update(overrides or {})
@@ -458,15 +512,23 @@ def wrap(source: str | Path, algo: str, overrides: dict[str, Any] | None = None,
     model = spec.build(cfg, venv, cfg.device, None)
     model.policy.load_state_dict(trained.policy.state_dict())
     model.num_timesteps = int(trained.num_timesteps)
-    run = RunDir.create(Path("runs") / default_run_name(cfg), cfg, unique=True) if out is None else \
-        RunDir.create(Path(out), cfg)
+    run = (
+        RunDir.create(Path("runs") / default_run_name(cfg), cfg, unique=True)
+        if out is None
+        else RunDir.create(Path(out), cfg)
+    )
     with run.training_lock():
         steps = int(src.meta["steps_done"])
         run.save_checkpoint(model, steps, normalizer=model.get_vec_normalize_env(), keep=cfg.keep_checkpoints)
         if src.curve_path.exists():
             atomic_write_text(run.curve_path, src.curve_path.read_text())
-        run.save_meta(status="finished", steps_done=steps, wrapped_from=stored(source, run.path, inside_only=False),
-                      wrapped_uid=src.uid, versions=package_versions())
+        run.save_meta(
+            status="finished",
+            steps_done=steps,
+            wrapped_from=stored(source, run.path, inside_only=False),
+            wrapped_uid=src.uid,
+            versions=package_versions(),
+        )
     venv.close()
     if on_checkpoint is not None:
         on_checkpoint(run)

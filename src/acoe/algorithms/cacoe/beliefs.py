@@ -58,7 +58,7 @@ class Belief:
     def ess(self) -> torch.Tensor:
         """Effective sample size over n, ``[B]`` in (0, 1]: 1 for uniform, 1/n for one-hot."""
         n = self.weights.shape[-1]
-        return 1.0 / (self.weights ** 2).sum(-1) / n
+        return 1.0 / (self.weights**2).sum(-1) / n
 
     @property
     def entropy(self) -> torch.Tensor:
@@ -70,8 +70,11 @@ class Belief:
         """Means over the batch: ESS/n, entropy, largest weight × n, fractions of floored A3B
         denominators (`clamped`) and of non-finite scores (`nonfinite`)."""
         n = self.weights.shape[-1]
-        out = {"ess": float(self.ess.mean()), "entropy": float(self.entropy.mean()),
-               "max_weight_x_n": float(self.weights.max(-1).values.mean() * n)}
+        out = {
+            "ess": float(self.ess.mean()),
+            "entropy": float(self.entropy.mean()),
+            "max_weight_x_n": float(self.weights.max(-1).values.mean() * n),
+        }
         if self.clamped is not None:
             out["clamped"] = float(self.clamped.double().mean())
         if self.nonfinite is not None:
@@ -79,8 +82,14 @@ class Belief:
         return out
 
 
-def neighbourhood(x: torch.Tensor, threat: ThreatModel, n: int, scheme: str = "uniform",
-                  include_observed: bool = False, generator: torch.Generator | None = None) -> torch.Tensor:
+def neighbourhood(
+    x: torch.Tensor,
+    threat: ThreatModel,
+    n: int,
+    scheme: str = "uniform",
+    include_observed: bool = False,
+    generator: torch.Generator | None = None,
+) -> torch.Tensor:
     """N(s_o) for each observed input: ``[B, n, *obs]`` (the observed point first if included)."""
     if n < 1:
         raise AcoeError(f"the neighbourhood needs n ≥ 1 samples, got {n}")
@@ -132,8 +141,14 @@ def a2b(victim, x_obs: torch.Tensor, points: torch.Tensor, temperature: float = 
     return Belief(w, z, nonfinite=bad)
 
 
-def surrogate(victim, points: torch.Tensor, threat: ThreatModel, steps: int = 50, step: float = 0.05,
-              generator: torch.Generator | None = None) -> torch.Tensor:
+def surrogate(
+    victim,
+    points: torch.Tensor,
+    threat: ThreatModel,
+    steps: int = 50,
+    step: float = 0.05,
+    generator: torch.Generator | None = None,
+) -> torch.Tensor:
     """ν(s): PGD maximizing KL(π(ν) ‖ π(s)) in the ball around each point ``[B, n, *obs]`` → same shape."""
     flat = points.flatten(0, 1)
     with torch.no_grad():
@@ -143,8 +158,16 @@ def surrogate(victim, points: torch.Tensor, threat: ThreatModel, steps: int = 50
         nu = signed_ascent(lambda v: kl(victim.dist(v), clean), flat, threat, steps, step * threat.radius(flat), g)
     else:  # rows that reach a fixed point of the PGD step drop out
         objective = _RowsKL(victim, clean)
-        nu = signed_ascent(objective, flat, threat, steps, step * threat.radius(flat), g, rowwise=True,
-                           value_and_grad=objective.value_and_grad())
+        nu = signed_ascent(
+            objective,
+            flat,
+            threat,
+            steps,
+            step * threat.radius(flat),
+            g,
+            rowwise=True,
+            value_and_grad=objective.value_and_grad(),
+        )
     return nu.view_as(points)
 
 
@@ -193,8 +216,14 @@ def denominator_floor(den: torch.Tensor, min_denominator: float = 1e-8) -> torch
     return torch.where(scale > 0, min_denominator * scale, torch.full_like(scale, min_denominator))
 
 
-def a3b_scores(victim, x_obs: torch.Tensor, points: torch.Tensor, nu: torch.Tensor,
-               temperature: float = 0.01, min_denominator: float = 1e-8) -> Belief:
+def a3b_scores(
+    victim,
+    x_obs: torch.Tensor,
+    points: torch.Tensor,
+    nu: torch.Tensor,
+    temperature: float = 0.01,
+    min_denominator: float = 1e-8,
+) -> Belief:
     """A3B weights from given surrogate attacks `nu` ``[B, n, *obs]`` on the neighbourhood `points`.
 
     Denominators at or below `denominator_floor` (relative: `min_denominator` × the row's largest)
@@ -209,16 +238,30 @@ def a3b_scores(victim, x_obs: torch.Tensor, points: torch.Tensor, nu: torch.Tens
     return Belief(w, z, clamped, bad)
 
 
-def a3b(victim, x_obs: torch.Tensor, points: torch.Tensor, threat: ThreatModel, steps: int = 50,
-        step: float = 0.05, temperature: float = 0.01, generator: torch.Generator | None = None,
-        min_denominator: float = 1e-8) -> Belief:
+def a3b(
+    victim,
+    x_obs: torch.Tensor,
+    points: torch.Tensor,
+    threat: ThreatModel,
+    steps: int = 50,
+    step: float = 0.05,
+    temperature: float = 0.01,
+    generator: torch.Generator | None = None,
+    min_denominator: float = 1e-8,
+) -> Belief:
     """A3B belief over `points` ``[B, n, *obs]``: surrogate PGD (`steps`, step `step`·ε) then scores."""
     nu = surrogate(victim, points, threat, steps, step, generator)
     return a3b_scores(victim, x_obs, points, nu, temperature, min_denominator)
 
 
-def a3b_worst_action(victim, x_obs: torch.Tensor, points: torch.Tensor, worst_actions: torch.Tensor,
-                     temperature: float = 0.01, min_denominator: float = 1e-8) -> Belief:
+def a3b_worst_action(
+    victim,
+    x_obs: torch.Tensor,
+    points: torch.Tensor,
+    worst_actions: torch.Tensor,
+    temperature: float = 0.01,
+    min_denominator: float = 1e-8,
+) -> Belief:
     """A3B with the official code's denominator, one per observed input: the largest over its
     neighbourhood of KL(N(a⁻_k, σ_k) ‖ π(s_k)), where `worst_actions` ``[B·n, A]`` (row-major over
     `points` ``[B, n, *obs]``) are the actions an attacker around each s_k could force (the
@@ -245,9 +288,17 @@ def uniform(points: torch.Tensor) -> Belief:
     return Belief(w, torch.zeros_like(w))
 
 
-def belief(method: str, victim, x_obs: torch.Tensor, points: torch.Tensor, threat: ThreatModel,
-           temperature: float, pgd_steps: int = 50, pgd_step: float = 0.05,
-           generator: torch.Generator | None = None) -> Belief:
+def belief(
+    method: str,
+    victim,
+    x_obs: torch.Tensor,
+    points: torch.Tensor,
+    threat: ThreatModel,
+    temperature: float,
+    pgd_steps: int = 50,
+    pgd_step: float = 0.05,
+    generator: torch.Generator | None = None,
+) -> Belief:
     """`method` (a2b, a3b or uniform) over given `points` ``[B, n, *obs]``."""
     if method == "a2b":
         return a2b(victim, x_obs, points, temperature)
@@ -256,9 +307,20 @@ def belief(method: str, victim, x_obs: torch.Tensor, points: torch.Tensor, threa
     return uniform(points)
 
 
-def history(method: str, step_view: Callable, x_obs: torch.Tensor, points: torch.Tensor, threat: ThreatModel,
-            prev_index: torch.Tensor, has_prev: torch.Tensor, topk: int, temperature: float,
-            pgd_steps: int = 50, pgd_step: float = 0.05, generator: torch.Generator | None = None) -> Belief:
+def history(
+    method: str,
+    step_view: Callable,
+    x_obs: torch.Tensor,
+    points: torch.Tensor,
+    threat: ThreatModel,
+    prev_index: torch.Tensor,
+    has_prev: torch.Tensor,
+    topk: int,
+    temperature: float,
+    pgd_steps: int = 50,
+    pgd_step: float = 0.05,
+    generator: torch.Generator | None = None,
+) -> Belief:
     """Two-step (state-history) beliefs over each row's neighbourhood ``points`` ``[N, n, d]``.
 
     `step_view(rows, pair)` returns the policy view (a `recurrent.BoundPolicy`) of those rows:
@@ -272,25 +334,35 @@ def history(method: str, step_view: Callable, x_obs: torch.Tensor, points: torch
     """
     N, n, d = points.shape
     all_rows = torch.arange(N, device=points.device)
-    first = belief(method, step_view(all_rows, False), x_obs, points, threat, temperature, pgd_steps, pgd_step,
-                   generator)
+    first = belief(
+        method, step_view(all_rows, False), x_obs, points, threat, temperature, pgd_steps, pgd_step, generator
+    )
     rows = torch.nonzero(has_prev, as_tuple=False).squeeze(-1)
     if method == "uniform" or len(rows) == 0:
         return first
     k = min(topk, n)
     prev = prev_index[rows]
-    top = first.weights[prev].topk(k, -1).indices                                   # [R, k]
-    s0 = points[prev].gather(1, top.unsqueeze(-1).expand(-1, -1, d))               # [R, k, d]
-    s1 = points[rows]                                                               # [R, n, d]
+    top = first.weights[prev].topk(k, -1).indices  # [R, k]
+    s0 = points[prev].gather(1, top.unsqueeze(-1).expand(-1, -1, d))  # [R, k, d]
+    s1 = points[rows]  # [R, n, d]
     R = len(rows)
     pair_pts = torch.cat([s0.unsqueeze(2).expand(R, k, n, d), s1.unsqueeze(1).expand(R, k, n, d)], -1)
-    pair_obs = torch.cat([x_obs[prev], x_obs[rows]], -1)                            # [R, 2d]
+    pair_obs = torch.cat([x_obs[prev], x_obs[rows]], -1)  # [R, 2d]
     view = step_view(rows, True)
     scale = None if threat.scale is None else torch.as_tensor(threat.scale).float().expand(d).repeat(2)
     pair_input = PolicyInput((2 * d,), low=view.low, high=view.high, raw_scale=scale)  # the pair view's bounds
     pair_threat = pair_input.threat(threat.eps, threat.units)
-    second = belief(method, view, pair_obs, pair_pts.reshape(R, k * n, 2 * d), pair_threat, temperature,
-                    pgd_steps, pgd_step, generator)
+    second = belief(
+        method,
+        view,
+        pair_obs,
+        pair_pts.reshape(R, k * n, 2 * d),
+        pair_threat,
+        temperature,
+        pgd_steps,
+        pgd_step,
+        generator,
+    )
     weights, scores = first.weights.clone(), first.scores.clone()
     weights[rows] = second.weights.view(R, k, n).sum(1)
     scores[rows] = second.scores.view(R, k, n).max(1).values

@@ -61,8 +61,9 @@ class RewardModel(nn.Module):
         return self.net(torch.cat([x.flatten(1).float(), action_features(a, self.n_actions)], -1)).squeeze(-1)
 
 
-def with_target(obs_dim: int, act_dim: int, n_actions: int | None, hidden: list[int], device=None
-                ) -> tuple[RewardModel, RewardModel]:
+def with_target(
+    obs_dim: int, act_dim: int, n_actions: int | None, hidden: list[int], device=None
+) -> tuple[RewardModel, RewardModel]:
     """A critic over (x, a) and its target network: the same architecture, the target a frozen copy
     of the critic's initial weights (the two are initialized in turn from the global RNG)."""
     net = RewardModel(obs_dim, act_dim, n_actions, list(hidden)).to(device)
@@ -95,8 +96,15 @@ class OnFeatures(nn.Module):
         return self.net(self.encode(x), *rest)
 
 
-def regress(model: nn.Module, optimizer, inputs: tuple[torch.Tensor, ...], target: torch.Tensor,
-            updates: int, batch_size: int, generator: torch.Generator) -> float:
+def regress(
+    model: nn.Module,
+    optimizer,
+    inputs: tuple[torch.Tensor, ...],
+    target: torch.Tensor,
+    updates: int,
+    batch_size: int,
+    generator: torch.Generator,
+) -> float:
     """`updates` minibatch MSE steps of ``model(*inputs)`` on `target` (minibatches drawn without
     replacement, reshuffled when exhausted); returns the mean loss of the steps.
 
@@ -108,7 +116,7 @@ def regress(model: nn.Module, optimizer, inputs: tuple[torch.Tensor, ...], targe
     for _ in range(updates):
         if pos + batch_size > n:
             order, pos = torch.randperm(n, generator=generator), 0
-        idx = order[pos:pos + batch_size]
+        idx = order[pos : pos + batch_size]
         pos += batch_size
         loss = F.mse_loss(model(*(t[idx] for t in inputs)), target[idx])
         optimizer.zero_grad()
@@ -124,11 +132,12 @@ def minibatches(n: int, count: int, generator: torch.Generator, device=None):
     order = torch.randperm(n, generator=generator).to(device)
     batch = max(n // max(count, 1), 1)
     for start in range(0, n - batch + 1, batch):
-        yield order[start:start + batch]
+        yield order[start : start + batch]
 
 
-def soft_td_step(net: nn.Module, target_net: nn.Module, optimizer, inputs: tuple[torch.Tensor, ...],
-                 target: torch.Tensor, tau: float) -> float:
+def soft_td_step(
+    net: nn.Module, target_net: nn.Module, optimizer, inputs: tuple[torch.Tensor, ...], target: torch.Tensor, tau: float
+) -> float:
     """One MSE step of ``net(*inputs)`` toward `target` ``[B]``, then the soft update
     θ⁻ ← (1 − τ)·θ⁻ + τ·θ of `target_net`; returns the step's loss."""
     loss = F.mse_loss(net(*inputs), target)
@@ -142,8 +151,9 @@ def soft_td_step(net: nn.Module, target_net: nn.Module, optimizer, inputs: tuple
 
 
 @torch.no_grad()
-def expected_q(q: RewardModel, x_next: torch.Tensor, next_actions: torch.Tensor | None,
-               next_probs: torch.Tensor | None) -> torch.Tensor:
+def expected_q(
+    q: RewardModel, x_next: torch.Tensor, next_actions: torch.Tensor | None, next_probs: torch.Tensor | None
+) -> torch.Tensor:
     """E_{a'~π(s')} Q(s', a') ``[N]``: Q at π's mean `next_actions` ``[N, A]`` (continuous), or the
     expectation over `next_probs` ``[N, n_actions]`` (discrete; then `next_actions` is ignored)."""
     if next_probs is None:
@@ -154,15 +164,23 @@ def expected_q(q: RewardModel, x_next: torch.Tensor, next_actions: torch.Tensor 
 
 
 @torch.no_grad()
-def td_targets(q: RewardModel, rewards: torch.Tensor, x_next: torch.Tensor, next_actions: torch.Tensor | None,
-               next_probs: torch.Tensor | None, not_terminal: torch.Tensor, gamma: float) -> torch.Tensor:
+def td_targets(
+    q: RewardModel,
+    rewards: torch.Tensor,
+    x_next: torch.Tensor,
+    next_actions: torch.Tensor | None,
+    next_probs: torch.Tensor | None,
+    not_terminal: torch.Tensor,
+    gamma: float,
+) -> torch.Tensor:
     """Expected-SARSA targets ``[N]``: r + γ·(1 − terminal)·E_{a'~π(s')} Q(s', a') (`expected_q`)."""
     return rewards.float() + gamma * not_terminal.float() * expected_q(q, x_next, next_actions, next_probs)
 
 
 @torch.no_grad()
-def delta_r(reward_model: RewardModel, x_obs: torch.Tensor, actions: torch.Tensor,
-            points: torch.Tensor, weights: torch.Tensor) -> torch.Tensor:
+def delta_r(
+    reward_model: RewardModel, x_obs: torch.Tensor, actions: torch.Tensor, points: torch.Tensor, weights: torch.Tensor
+) -> torch.Tensor:
     """δ_R(s_o, a) = r_φ(s_o, a) − Σ_k b_k r_φ(s_k, a), ``[N]`` (float64)."""
     N, n = points.shape[:2]
     r_obs = reward_model(x_obs, actions).double()
@@ -200,16 +218,24 @@ class BeliefParams:
     belief: str = field(default="a3b", metadata={"help": "a2b | a3b | uniform (ablation)"})
     neighbours: int = field(default=10, metadata={"help": "n, neighbourhood samples per input"})
     belief_eps: float = field(default=0.1, metadata={"help": "neighbourhood radius ε (in belief_eps_units)"})
-    belief_eps_units: str = field(default="policy", metadata={
-        "help": "units of belief_eps: policy (policy-input) | raw (raw observation units: per-dimension radius "
-                "ε / sqrt(σ_i² + 1e-8) from the normalization statistics at each rollout; ε/255 for pixels)"})
+    belief_eps_units: str = field(
+        default="policy",
+        metadata={
+            "help": "units of belief_eps: policy (policy-input) | raw (raw observation units: per-dimension radius "
+            "ε / sqrt(σ_i² + 1e-8) from the normalization statistics at each rollout; ε/255 for pixels)"
+        },
+    )
     neighbourhood: str = field(default="uniform", metadata={"help": "uniform (L∞ ball) | reference (official code)"})
     include_observed: bool = field(default=False, metadata={"help": "include s_o itself in N(s_o)"})
     pgd_steps: int = field(default=50, metadata={"help": "A3B surrogate attack steps"})
     pgd_step: float = field(default=0.05, metadata={"help": "A3B surrogate step size, fraction of ε"})
-    temperature: float = field(default=0.01, metadata={
-        "help": "belief softmax temperature T; unset, the belief's own: A2B 1 (paper), "
-                "A3B 0.01 (official code; paper's literal: 1)"})
+    temperature: float = field(
+        default=0.01,
+        metadata={
+            "help": "belief softmax temperature T; unset, the belief's own: A2B 1 (paper), "
+            "A3B 0.01 (official code; paper's literal: 1)"
+        },
+    )
     delta_layers: list[int] = field(default_factory=lambda: [64, 64], metadata={"help": "δ-network hidden sizes"})
     delta_lr: float = field(default=3e-4, metadata={"help": "δ-network learning rate"})
     reward_layers: list[int] = field(default_factory=lambda: [64, 64], metadata={"help": "r_φ hidden sizes"})

@@ -39,11 +39,17 @@ from ..registry import method
 class DeltaDQNParams(BeliefParams, DQNParams):
     """DQN hyperparameters plus the C-ACoE ones (`BeliefParams`; ε in policy-input units)."""
 
-    belief_fraction: float = field(default=1.0, metadata={"help": "fraction of gradient steps that update δ (cost knob)"})
+    belief_fraction: float = field(
+        default=1.0, metadata={"help": "fraction of gradient steps that update δ (cost knob)"}
+    )
     delta_target: str = field(default="min", metadata={"help": "min (paper) | policy (δ⁻ at argmax(Q − λδ))"})
-    delta_r_at: str = field(default="acting", metadata={
-        "help": "acting (paper: δ_R stored with each transition, from the Q and r_φ it was collected under) | "
-                "replay (recomputed with today's Q and r_φ on every replayed minibatch)"})
+    delta_r_at: str = field(
+        default="acting",
+        metadata={
+            "help": "acting (paper: δ_R stored with each transition, from the Q and r_φ it was collected under) | "
+            "replay (recomputed with today's Q and r_φ on every replayed minibatch)"
+        },
+    )
 
     def validate(self, n_envs: int) -> None:
         super().validate(n_envs)
@@ -106,8 +112,9 @@ class DeltaDQNPart(Part):
         d, pol = self.hp, algo.policy
         n_actions = int(algo.action_space.n)
         with algo.part_rng(104729):
-            self.reward_model = RewardModel(pol.q_net.features_dim, n_actions, n_actions,
-                                            d.reward_layers).to(algo.device)
+            self.reward_model = RewardModel(pol.q_net.features_dim, n_actions, n_actions, d.reward_layers).to(
+                algo.device
+            )
         self.delta_target = copy.deepcopy(pol.delta_net)
         self.delta_optimizer = torch.optim.Adam(pol.delta_net.parameters(), lr=d.delta_lr)
         self.reward_optimizer = torch.optim.Adam(self.reward_model.parameters(), lr=d.reward_lr)
@@ -119,8 +126,12 @@ class DeltaDQNPart(Part):
         self.pending_stats: list[dict[str, float]] = []
 
     def modules(self) -> dict:
-        return {"reward_model": self.reward_model, "delta_target": self.delta_target,
-                "delta_optimizer": self.delta_optimizer, "reward_optimizer": self.reward_optimizer}
+        return {
+            "reward_model": self.reward_model,
+            "delta_target": self.delta_target,
+            "delta_optimizer": self.delta_optimizer,
+            "reward_optimizer": self.reward_optimizer,
+        }
 
     def on_step(self, algo) -> None:
         if algo._n_calls % max(algo.target_update_interval // algo.n_envs, 1) == 0:
@@ -179,8 +190,13 @@ class DeltaDQNPart(Part):
         e = self.np_rng.integers(0, rb.n_envs, size=batch_size)
         nxt = rb.observations[(i + 1) % rb.buffer_size, e] if rb.optimize_memory_usage else rb.next_observations[i, e]
         dones = rb.dones[i, e] * (1 - rb.timeouts[i, e])
-        parts = (rb._normalize_obs(rb.observations[i, e], env), rb.actions[i, e], rb._normalize_obs(nxt, env),
-                 dones.reshape(-1, 1), rb._normalize_reward(rb.rewards[i, e].reshape(-1, 1), env))
+        parts = (
+            rb._normalize_obs(rb.observations[i, e], env),
+            rb.actions[i, e],
+            rb._normalize_obs(nxt, env),
+            dones.reshape(-1, 1),
+            rb._normalize_reward(rb.rewards[i, e].reshape(-1, 1), env),
+        )
         return ReplayBufferSamples(*(rb.to_torch(p) for p in parts)), i, e
 
     def update(self, algo, batch_size: int) -> dict[str, float]:
@@ -202,7 +218,9 @@ class DeltaDQNPart(Part):
             if d.delta_target == "min":
                 nd = next_delta.min(-1).values
             else:
-                best = (pol.q_net(data.next_observations) - pol.robust_lambda * pol.delta(data.next_observations)).argmax(-1)
+                best = (
+                    pol.q_net(data.next_observations) - pol.robust_lambda * pol.delta(data.next_observations)
+                ).argmax(-1)
                 nd = next_delta.gather(1, best.view(-1, 1)).squeeze(1)
             target = dr + (1 - data.dones.flatten()) * algo.gamma * nd
         pred = pol.delta_net(pol.features(data.observations)).gather(1, acts.view(-1, 1)).squeeze(1)
@@ -215,9 +233,14 @@ class DeltaDQNPart(Part):
         with torch.no_grad():  # does λ·δ change any decision? (argmax Q − λδ against argmax Q)
             q = pol.q_net(data.observations)
             changed = (q - pol.robust_lambda * pol.delta(data.observations)).argmax(-1) != q.argmax(-1)
-        return {**stats, "delta_r_mean": float(dr.mean()), "delta_r_abs": float(dr.abs().mean()),
-                "decision_changed": float(changed.float().mean()), "delta_loss": float(loss.detach()),
-                "reward_loss": float(r_loss.detach())}
+        return {
+            **stats,
+            "delta_r_mean": float(dr.mean()),
+            "delta_r_abs": float(dr.abs().mean()),
+            "decision_changed": float(changed.float().mean()),
+            "delta_loss": float(loss.detach()),
+            "reward_loss": float(r_loss.detach()),
+        }
 
 
 def delta_dqn_parts(hp) -> tuple:
@@ -231,16 +254,34 @@ def delta_dqn_policy(cfg, kwargs: dict) -> None:
     kwargs["policy_kwargs"].update(robust_lambda=hp.robust_lambda, delta_layers=list(hp.delta_layers))
 
 
-@method("a2b-dqn", base="dqn", label="A2B-DQN", summary="δ-DQN with A2B beliefs (C-ACoE)", parts=delta_dqn_parts,
-        preset="delta-dqn", cost=2.0, log_prefix="cacoe", customize=delta_dqn_policy)
+@method(
+    "a2b-dqn",
+    base="dqn",
+    label="A2B-DQN",
+    summary="δ-DQN with A2B beliefs (C-ACoE)",
+    parts=delta_dqn_parts,
+    preset="delta-dqn",
+    cost=2.0,
+    log_prefix="cacoe",
+    customize=delta_dqn_policy,
+)
 @dataclass
 class A2BDQNParams(DeltaDQNParams):
     belief: str = "a2b"
     temperature: float = 1.0
 
 
-@method("a3b-dqn", base="dqn", label="A3B-DQN", summary="δ-DQN with A3B beliefs (C-ACoE)", parts=delta_dqn_parts,
-        preset="delta-dqn", cost=3.6, log_prefix="cacoe", customize=delta_dqn_policy)
+@method(
+    "a3b-dqn",
+    base="dqn",
+    label="A3B-DQN",
+    summary="δ-DQN with A3B beliefs (C-ACoE)",
+    parts=delta_dqn_parts,
+    preset="delta-dqn",
+    cost=3.6,
+    log_prefix="cacoe",
+    customize=delta_dqn_policy,
+)
 @dataclass
 class A3BDQNParams(DeltaDQNParams):
     belief: str = "a3b"

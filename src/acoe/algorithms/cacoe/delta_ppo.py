@@ -32,7 +32,22 @@ import numpy as np
 import torch
 
 from . import beliefs as B
-from .blocks import BeliefParams, DeltaNet, OnFeatures, RewardModel, belief_over_neighbourhood, delta_r, delta_to_go, expected_q, minibatches, regress, soft_td_step, td_targets, training_victim, with_target
+from .blocks import (
+    BeliefParams,
+    DeltaNet,
+    OnFeatures,
+    RewardModel,
+    belief_over_neighbourhood,
+    delta_r,
+    delta_to_go,
+    expected_q,
+    minibatches,
+    regress,
+    soft_td_step,
+    td_targets,
+    training_victim,
+    with_target,
+)
 from ...core.errors import AcoeError
 from ...policy.inputs import PolicyInput
 from ..base import Part
@@ -45,18 +60,35 @@ from ..worst_q import WorstAttackCritic, WorstQParams
 #: relative neighbourhood, separately normalized Â and δ̂, λ ramped from 0 over the run, and the
 #: SA-PPO-style KL smoothness term (weight 0.1, ε 0.075 as in its Hopper config). Its softmax(100·z)
 #: is A3B's own T 0.01 (`BELIEF_TEMPERATURE`), so the profile leaves T alone: A2B keeps its T 1.
-REFERENCE_PROFILE = {"neighbourhood": "reference", "normalize_terms": True,
-                     "lambda_warmup": 1.0, "smoothness_coef": 0.1, "smoothness_eps": 0.075}
+REFERENCE_PROFILE = {
+    "neighbourhood": "reference",
+    "normalize_terms": True,
+    "lambda_warmup": 1.0,
+    "smoothness_coef": 0.1,
+    "smoothness_eps": 0.075,
+}
 #: The official code's whole recipe: the reference profile on its WocaR base. WocaR's worst-attack
 #: critic Q̲ (its code's IBP radius 0.01, 50 search steps) gives the reward proxy
 #: δ_R = r − Σ_k b_k (Q̲(ŝ_k, a) − Q̲(s', μ(s'))) and the A3B denominator (the worst action in the
 #: IBP box of each neighbour); δ(s, a) is learned by TD with a soft target (τ 0.001), and the policy
 #: uses norm(Â) − λ·norm(δ(s, a)). Learning rates, epochs and minibatches are its Hopper config's
 #: (q_lr 4e-5 for both critics, 10 epochs × 32 minibatches).
-OFFICIAL_PROFILE = {**REFERENCE_PROFILE, "reward_estimator": "worst_q", "delta_estimator": "td",
-                    "denominator": "worst_action", "worst_eps": 0.01, "worst_steps": 50, "q_lr": 4e-5,
-                    "q_epochs": 10, "q_minibatches": 32, "q_tau": 0.001, "delta_lr": 4e-5, "delta_tau": 0.001,
-                    "delta_epochs": 10, "delta_minibatches": 32}
+OFFICIAL_PROFILE = {
+    **REFERENCE_PROFILE,
+    "reward_estimator": "worst_q",
+    "delta_estimator": "td",
+    "denominator": "worst_action",
+    "worst_eps": 0.01,
+    "worst_steps": 50,
+    "q_lr": 4e-5,
+    "q_epochs": 10,
+    "q_minibatches": 32,
+    "q_tau": 0.001,
+    "delta_lr": 4e-5,
+    "delta_tau": 0.001,
+    "delta_epochs": 10,
+    "delta_minibatches": 32,
+}
 PROFILES: dict[str, dict] = {"paper": {}, "reference": REFERENCE_PROFILE, "official": OFFICIAL_PROFILE}
 ESTIMATORS = ("model", "q_proxy", "worst_q")
 DELTA_ESTIMATORS = ("to_go", "td")
@@ -69,30 +101,50 @@ class DeltaPPOParams(WorstQParams, BeliefParams, PPOParams):
     worst-attack critic's (`WorstQParams`, used only by reward_estimator=worst_q or
     denominator=worst_action: profile=official)."""
 
-    reward_estimator: str = field(default="model", metadata={
-        "help": "model (r_φ regressed on rewards) | q_proxy (Q^π by expected-SARSA TD as the official proxy) | "
-                "worst_q (the official code's: r − Σ_k b_k (Q̲(ŝ_k, a) − Q̲(s', μ(s'))) with WocaR's Q̲)"})
-    delta_estimator: str = field(default="to_go", metadata={
-        "help": "to_go (paper: δ̂ summed within episodes, δ_ψ(s) bootstraps) | td (official: δ(s, a) by TD, "
-                "soft target; the policy reads the target network's δ(s, a))"})
+    reward_estimator: str = field(
+        default="model",
+        metadata={
+            "help": "model (r_φ regressed on rewards) | q_proxy (Q^π by expected-SARSA TD as the official proxy) | "
+            "worst_q (the official code's: r − Σ_k b_k (Q̲(ŝ_k, a) − Q̲(s', μ(s'))) with WocaR's Q̲)"
+        },
+    )
+    delta_estimator: str = field(
+        default="to_go",
+        metadata={
+            "help": "to_go (paper: δ̂ summed within episodes, δ_ψ(s) bootstraps) | td (official: δ(s, a) by TD, "
+            "soft target; the policy reads the target network's δ(s, a))"
+        },
+    )
     delta_tau: float = field(default=0.001, metadata={"help": "delta_estimator=td: soft update rate of δ's target"})
     delta_epochs: int = field(default=10, metadata={"help": "delta_estimator=td: TD epochs per rollout"})
     delta_minibatches: int = field(default=32, metadata={"help": "delta_estimator=td: minibatches per epoch"})
-    denominator: str = field(default="surrogate", metadata={
-        "help": "A3B's denominator: surrogate (paper: KL(π(ν(s)) ‖ π(s)), ν a state-space PGD) | worst_action "
-                "(official: per input, max_k KL(N(a⁻_k, σ) ‖ π(s_k)), a⁻_k the least-Q̲ action in the IBP box "
-                "of μ over the ball around s_k; Box actions)"})
+    denominator: str = field(
+        default="surrogate",
+        metadata={
+            "help": "A3B's denominator: surrogate (paper: KL(π(ν(s)) ‖ π(s)), ν a state-space PGD) | worst_action "
+            "(official: per input, max_k KL(N(a⁻_k, σ) ‖ π(s_k)), a⁻_k the least-Q̲ action in the IBP box "
+            "of μ over the ball around s_k; Box actions)"
+        },
+    )
     reward_epochs: int = field(default=5, metadata={"help": "r_φ updates per rollout, in passes of the rollout's size"})
     reward_buffer: int = field(default=100_000, metadata={"help": "transitions kept for r_φ"})
     normalize_terms: bool = field(default=False, metadata={"help": "use norm(Â) − λ·norm(δ̂) (official code)"})
     lambda_warmup: float = field(default=0.0, metadata={"help": "fraction of training over which λ ramps from 0"})
-    smoothness_coef: float = field(default=0.0, metadata={"help": "weight of the SA-PPO-style KL smoothness term (0: off)"})
+    smoothness_coef: float = field(
+        default=0.0, metadata={"help": "weight of the SA-PPO-style KL smoothness term (0: off)"}
+    )
     smoothness_eps: float = field(default=0.1, metadata={"help": "radius of the smoothness term's inner maximization"})
     smoothness_steps: int = field(default=10, metadata={"help": "SGLD steps of the inner maximization"})
-    smoothness_warmup: float = field(default=0.75, metadata={"help": "fraction of training over which its ε ramps from 0"})
-    profile: str = field(default="paper", metadata={
-        "help": "paper | reference (the official code's recipe without its WocaR base, REFERENCE_PROFILE) | "
-                "official (the whole recipe, WocaR's critic included, OFFICIAL_PROFILE)"})
+    smoothness_warmup: float = field(
+        default=0.75, metadata={"help": "fraction of training over which its ε ramps from 0"}
+    )
+    profile: str = field(
+        default="paper",
+        metadata={
+            "help": "paper | reference (the official code's recipe without its WocaR base, REFERENCE_PROFILE) | "
+            "official (the whole recipe, WocaR's critic included, OFFICIAL_PROFILE)"
+        },
+    )
 
     def apply_profile(self, explicit: set[str]) -> None:
         """Fill in the profile's values for every key the user did not set explicitly, then the
@@ -123,7 +175,9 @@ class DeltaPPOParams(WorstQParams, BeliefParams, PPOParams):
             raise AcoeError("delta_epochs must be ≥ 0 and delta_minibatches ≥ 1")
         official = self.uses_worst_q() or self.delta_estimator == "td"
         if official and hasattr(self, "history_topk"):
-            raise AcoeError("the official recipe (worst_q, td, worst_action) is for the MLP policy, not the LSTM variants")
+            raise AcoeError(
+                "the official recipe (worst_q, td, worst_action) is for the MLP policy, not the LSTM variants"
+            )
         if self.uses_worst_q():
             self.validate_worst_q()
 
@@ -144,8 +198,15 @@ def cacoe_parts(hp) -> tuple:
     return critic + (CACoE,) + ((Smoothness,) if hp.smoothness_coef > 0 else ())
 
 
-@method("a2b-ppo", base="ppo", label="A2B-PPO", summary="δ-PPO with A2B beliefs (C-ACoE)", parts=cacoe_parts,
-        cost=1.3, log_prefix="cacoe")
+@method(
+    "a2b-ppo",
+    base="ppo",
+    label="A2B-PPO",
+    summary="δ-PPO with A2B beliefs (C-ACoE)",
+    parts=cacoe_parts,
+    cost=1.3,
+    log_prefix="cacoe",
+)
 @dataclass
 class A2BPPOParams(DeltaPPOParams):
     belief: str = "a2b"
@@ -159,8 +220,15 @@ def a3b_cost(hp) -> float:
     return {"reference": 2.7, "official": 3.5}.get(getattr(hp, "profile", "paper"), 1.5)
 
 
-@method("a3b-ppo", base="ppo", label="A3B-PPO", summary="δ-PPO with A3B beliefs (C-ACoE)", parts=cacoe_parts,
-        cost=a3b_cost, log_prefix="cacoe")
+@method(
+    "a3b-ppo",
+    base="ppo",
+    label="A3B-PPO",
+    summary="δ-PPO with A3B beliefs (C-ACoE)",
+    parts=cacoe_parts,
+    cost=a3b_cost,
+    log_prefix="cacoe",
+)
 @dataclass
 class A3BPPOParams(DeltaPPOParams):
     belief: str = "a3b"
@@ -179,10 +247,15 @@ class CACoE(Part):
         in_dim = algo.policy.features_dim if self.pixels else int(np.prod(obs_space.shape))
         self.n_actions = int(act_space.n) if isinstance(act_space, gym.spaces.Discrete) else None
         act_dim = self.n_actions or int(np.prod(act_space.shape))
-        if d.belief == "a3b" and getattr(d, "denominator", "surrogate") == "worst_action" \
-                and not isinstance(act_space, gym.spaces.Box):
-            raise AcoeError("denominator=worst_action (profile=official) compares a Gaussian policy with an action: "
-                            "it needs a Box action space (use denominator=surrogate)")
+        if (
+            d.belief == "a3b"
+            and getattr(d, "denominator", "surrogate") == "worst_action"
+            and not isinstance(act_space, gym.spaces.Box)
+        ):
+            raise AcoeError(
+                "denominator=worst_action (profile=official) compares a Gaussian policy with an action: "
+                "it needs a Box action space (use denominator=surrogate)"
+            )
         self.td = getattr(d, "delta_estimator", "to_go") == "td"
         self.worst_q_proxy = d.reward_estimator == "worst_q"
         self._modules: dict = {}
@@ -192,8 +265,9 @@ class CACoE(Part):
                 self.reward_optimizer = torch.optim.Adam(self.reward_model.parameters(), lr=d.reward_lr)
                 self._modules.update(reward_model=self.reward_model, reward_optimizer=self.reward_optimizer)
             if self.td:  # δ(s, a) and its soft-updated target
-                self.delta_net, self.delta_target = with_target(in_dim, act_dim, self.n_actions, d.delta_layers,
-                                                                algo.device)
+                self.delta_net, self.delta_target = with_target(
+                    in_dim, act_dim, self.n_actions, d.delta_layers, algo.device
+                )
                 self._modules["delta_target"] = self.delta_target
             else:
                 self.delta_net = DeltaNet(in_dim, d.delta_layers).to(algo.device)
@@ -252,11 +326,26 @@ class CACoE(Part):
         X, A, R = (torch.cat([t[i] for t in self.reward_data]) for i in range(3))
         batch = max(algo.batch_size, 256)
         updates = self.hp.reward_epochs * max(len(x) // batch, 1)
-        return regress(OnFeatures(self.reward_model, lambda o: self.encode(algo, o)), self.reward_optimizer,
-                       (X, A), R.float().to(algo.device), updates, batch, self.gen)
+        return regress(
+            OnFeatures(self.reward_model, lambda o: self.encode(algo, o)),
+            self.reward_optimizer,
+            (X, A),
+            R.float().to(algo.device),
+            updates,
+            batch,
+            self.gen,
+        )
 
-    def fit_q_proxy(self, algo, victim, x: torch.Tensor, a: torch.Tensor, r: torch.Tensor,
-                    x_next: torch.Tensor, not_terminal: torch.Tensor) -> float:
+    def fit_q_proxy(
+        self,
+        algo,
+        victim,
+        x: torch.Tensor,
+        a: torch.Tensor,
+        r: torch.Tensor,
+        x_next: torch.Tensor,
+        not_terminal: torch.Tensor,
+    ) -> float:
         """Q^π on this rollout (on-policy): `reward_epochs` sweeps of expected-SARSA targets, each
         followed by one regression pass. Inputs in stored form, ``[N, ...]``."""
         q = OnFeatures(self.reward_model, lambda o: self.encode(algo, o))
@@ -293,8 +382,9 @@ class CACoE(Part):
             x_next = victim.to_input(self.next_inputs(algo).reshape(T * E, *shape))
         logs: dict[str, float] = {}
         if d.reward_estimator == "q_proxy":
-            logs["reward_loss"] = self.fit_q_proxy(algo, victim, stored, acts, rewards, self.stored(victim, x_next),
-                                                   not_terminal)
+            logs["reward_loss"] = self.fit_q_proxy(
+                algo, victim, stored, acts, rewards, self.stored(victim, x_next), not_terminal
+            )
         elif d.reward_estimator == "model":
             logs["reward_loss"] = self.fit_reward_model(algo, stored, acts, rewards)
 
@@ -310,15 +400,23 @@ class CACoE(Part):
         if self.td:
             logs["delta_loss"] = self.fit_delta_td(algo, victim, stored, acts, dr.view(T * E), x_next, not_terminal)
             with torch.no_grad():
-                self.dhat = OnFeatures(self.delta_target, lambda o: self.encode(algo, o))(stored, acts) \
-                    .double().cpu().view(T, E)
+                self.dhat = (
+                    OnFeatures(self.delta_target, lambda o: self.encode(algo, o))(stored, acts)
+                    .double()
+                    .cpu()
+                    .view(T, E)
+                )
         else:
             self.dhat = self.delta_to_go(algo, victim, dr, dones)
             self.delta_targets = (stored, self.dhat.view(T * E).float().to(algo.device))
-        for key, value in {**{f"belief_{k}": v for k, v in belief.stats().items()},
-                           "delta_r_mean": float(dr.mean()), "delta_r_abs": float(dr.abs().mean()),
-                           "delta_hat_mean": float(self.dhat.mean()), "delta_hat_std": float(self.dhat.std()),
-                           **logs}.items():
+        for key, value in {
+            **{f"belief_{k}": v for k, v in belief.stats().items()},
+            "delta_r_mean": float(dr.mean()),
+            "delta_r_abs": float(dr.abs().mean()),
+            "delta_hat_mean": float(self.dhat.mean()),
+            "delta_hat_std": float(self.dhat.std()),
+            **logs,
+        }.items():
             self.record(algo, key, value)
 
     def delta_to_go(self, algo, victim, dr: torch.Tensor, dones: torch.Tensor) -> torch.Tensor:
@@ -348,8 +446,17 @@ class CACoE(Part):
         return None, torch.softmax(nd.logits, -1)
 
     @torch.no_grad()
-    def worst_q_delta_r(self, algo, victim, x: torch.Tensor, acts: torch.Tensor, pts: torch.Tensor,
-                        weights: torch.Tensor, rewards: torch.Tensor, x_next: torch.Tensor) -> torch.Tensor:
+    def worst_q_delta_r(
+        self,
+        algo,
+        victim,
+        x: torch.Tensor,
+        acts: torch.Tensor,
+        pts: torch.Tensor,
+        weights: torch.Tensor,
+        rewards: torch.Tensor,
+        x_next: torch.Tensor,
+    ) -> torch.Tensor:
         """The official code's δ_R ``[N]`` (float64): r − Σ_k b_k (Q̲(s_k, a) − Q̲(s', π(s'))), Q̲ the
         worst-attack critic just trained (its online network, as the code), π(s') its mean action
         (discrete: the expectation over π(·|s')), the s' term not masked at terminations (as the code)."""
@@ -360,8 +467,16 @@ class CACoE(Part):
         q_next = expected_q(q, x_next.float(), mu, probs).double()
         return rewards.to(q_nb.device).double() - (weights.to(q_nb.device) * (q_nb - q_next.unsqueeze(-1))).sum(-1)
 
-    def fit_delta_td(self, algo, victim, x: torch.Tensor, a: torch.Tensor, dr: torch.Tensor, x_next: torch.Tensor,
-                     not_terminal: torch.Tensor) -> float:
+    def fit_delta_td(
+        self,
+        algo,
+        victim,
+        x: torch.Tensor,
+        a: torch.Tensor,
+        dr: torch.Tensor,
+        x_next: torch.Tensor,
+        not_terminal: torch.Tensor,
+    ) -> float:
         """δ(s, a) by TD on this rollout (the official code): `delta_epochs` × `delta_minibatches` MSE
         steps toward δ_R + γ·(1 − terminal)·δ⁻(s', π(s')), δ⁻ the target network, soft-updated by
         `delta_tau` after each step. Inputs `x` in stored form ``[N, ...]``; returns the mean loss."""
@@ -374,10 +489,18 @@ class CACoE(Part):
         losses = []
         for _ in range(d.delta_epochs):
             for idx in minibatches(len(dr), d.delta_minibatches, self.gen, algo.device):
-                target = td_targets(target_net, dr[idx], nxt[idx], None if mu is None else mu[idx],
-                                    None if probs is None else probs[idx], nt[idx], algo.gamma)
-                losses.append(soft_td_step(net, target_net, self.delta_optimizer, (x[idx], a[idx]), target,
-                                           d.delta_tau))
+                target = td_targets(
+                    target_net,
+                    dr[idx],
+                    nxt[idx],
+                    None if mu is None else mu[idx],
+                    None if probs is None else probs[idx],
+                    nt[idx],
+                    algo.gamma,
+                )
+                losses.append(
+                    soft_td_step(net, target_net, self.delta_optimizer, (x[idx], a[idx]), target, d.delta_tau)
+                )
         return float(np.mean(losses)) if losses else 0.0
 
     def beliefs(self, algo, victim, x: torch.Tensor):
@@ -412,6 +535,13 @@ class CACoE(Part):
             return
         x, target = self.delta_targets
         batch = max(algo.batch_size, 256)  # small MLP regression: larger minibatches, fewer steps
-        loss = regress(OnFeatures(self.delta_net, lambda o: self.encode(algo, o)), self.delta_optimizer, (x,),
-                       target, algo.n_epochs * max(len(target) // batch, 1), batch, self.gen)
+        loss = regress(
+            OnFeatures(self.delta_net, lambda o: self.encode(algo, o)),
+            self.delta_optimizer,
+            (x,),
+            target,
+            algo.n_epochs * max(len(target) // batch, 1),
+            batch,
+            self.gen,
+        )
         self.record(algo, "delta_loss", loss)

@@ -54,8 +54,13 @@ class HistoryFields(LSTMFields):
 RECURRENT_VICTIM = "acoe.policy.recurrent:RecurrentVictim"
 
 
-@method("ppo-lstm", base="ppo-lstm", label="PPO-LSTM", summary="PPO with an LSTM policy (sb3-contrib RecurrentPPO)",
-        victim=RECURRENT_VICTIM)
+@method(
+    "ppo-lstm",
+    base="ppo-lstm",
+    label="PPO-LSTM",
+    summary="PPO with an LSTM policy (sb3-contrib RecurrentPPO)",
+    victim=RECURRENT_VICTIM,
+)
 @dataclass
 class LSTMPPOParams(LSTMFields, PPOParams):
     pass
@@ -65,17 +70,31 @@ def history_parts(hp) -> tuple:
     return (HistoryCACoE,)
 
 
-@method("a2b-lstm-ppo", base="ppo-lstm", label="A2B-LSTM-PPO", parts=history_parts, cost=1.1, log_prefix="cacoe",
-        victim=RECURRENT_VICTIM,
-        summary="δ-PPO on an LSTM policy, two-step A2B beliefs")
+@method(
+    "a2b-lstm-ppo",
+    base="ppo-lstm",
+    label="A2B-LSTM-PPO",
+    parts=history_parts,
+    cost=1.1,
+    log_prefix="cacoe",
+    victim=RECURRENT_VICTIM,
+    summary="δ-PPO on an LSTM policy, two-step A2B beliefs",
+)
 @dataclass
 class A2BLSTMPPOParams(HistoryFields, A2BPPOParams):
     pass
 
 
-@method("a3b-lstm-ppo", base="ppo-lstm", label="A3B-LSTM-PPO", parts=history_parts, cost=3.5, log_prefix="cacoe",
-        victim=RECURRENT_VICTIM,
-        summary="δ-PPO on an LSTM policy, two-step A3B beliefs")
+@method(
+    "a3b-lstm-ppo",
+    base="ppo-lstm",
+    label="A3B-LSTM-PPO",
+    parts=history_parts,
+    cost=3.5,
+    log_prefix="cacoe",
+    victim=RECURRENT_VICTIM,
+    summary="δ-PPO on an LSTM policy, two-step A3B beliefs",
+)
 @dataclass
 class A3BLSTMPPOParams(HistoryFields, A3BPPOParams):
     pass
@@ -119,5 +138,17 @@ class HistoryCACoE(CACoE):
             st = tuple(s[:, src] for s in state)
             return BoundPolicy(stepper, st, pair=pair, obs_dim=x.shape[1], low=low, high=high)
 
-        return pts, B.history(d.belief, view, x, pts, threat, prev_index, has_prev, d.history_topk,
-                              d.temperature, d.pgd_steps, d.pgd_step, self.gen)
+        return pts, B.history(
+            d.belief,
+            view,
+            x,
+            pts,
+            threat,
+            prev_index,
+            has_prev,
+            d.history_topk,
+            d.temperature,
+            d.pgd_steps,
+            d.pgd_step,
+            self.gen,
+        )
