@@ -9,7 +9,7 @@ DEMO_WORKERS ?= 2
 DEMO_ARGS ?=
 PYTEST_ARGS ?= --durations=20
 
-.PHONY: install demo test bench clean
+.PHONY: install demo test lint bench clean
 
 $(STAMP): pyproject.toml Makefile
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -24,8 +24,13 @@ install: $(STAMP)
 demo: install
 	$(BIN)/acoe bench quick --workers $(DEMO_WORKERS) $(DEMO_ARGS)
 
-test: install
+test: install lint
 	$(BIN)/python -m pytest -v -o console_output_style=count $(PYTEST_ARGS)
+
+# ruff (lint, and the format every file is kept in), then the type check of src/ (pyproject.toml)
+lint: install
+	$(BIN)/ruff check src tests benchmarks
+	$(BIN)/ruff format --check src tests benchmarks
 
 bench: install
 	$(BIN)/python benchmarks/train_overhead.py

@@ -51,8 +51,8 @@ class Float64Actor:
 
 def victim_and_states(run: str | None, states: int, seed: int):
     import acoe
-    from acoe.runs.agent import Agent
     from acoe.algorithms import get_algo
+    from acoe.runs.agent import Agent
     from acoe.runs.config import resolve_config
     from acoe.runs.training import prepare
 

@@ -22,8 +22,8 @@ from acoe.policy.victim import Victim
 
 
 def fresh_victim():
-    from acoe.runs.agent import Agent
     from acoe.algorithms import get_algo
+    from acoe.runs.agent import Agent
     from acoe.runs.config import resolve_config
     from acoe.runs.training import prepare
 

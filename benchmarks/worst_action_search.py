@@ -13,8 +13,8 @@ import time
 
 import torch
 
-from acoe.algorithms.worst_q import worst_gaussian_action
 from acoe.algorithms.cacoe.blocks import with_target
+from acoe.algorithms.worst_q import worst_gaussian_action
 
 
 def two_forward_search(q, x, mu, lo, hi, steps):

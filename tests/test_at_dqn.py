@@ -7,8 +7,8 @@ import torch
 
 import acoe
 from acoe.algorithms.at_dqn import ri_fgsm, worst_case_loss
-from acoe.runs.config import resolve_config
 from acoe.policy.threat import ThreatModel
+from acoe.runs.config import resolve_config
 from acoe.runs.training import train
 
 FAST = {

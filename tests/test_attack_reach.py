@@ -9,8 +9,8 @@ import torch
 
 from acoe.attacks import make_attack
 from acoe.attacks.gradient import objective, signed_ascent
-from acoe.runs.config import resolve_config
 from acoe.policy.threat import ThreatModel
+from acoe.runs.config import resolve_config
 from acoe.runs.training import train
 
 pytestmark = pytest.mark.slow

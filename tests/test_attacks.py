@@ -7,14 +7,14 @@ import numpy as np
 import pytest
 import torch
 
-from acoe.runs.agent import Agent
 from acoe.algorithms import get_algo
 from acoe.attacks import ATTACKS, Attack, make_attack
 from acoe.attacks.gradient import objective
-from acoe.runs.config import resolve_config
 from acoe.core.errors import AcoeError
 from acoe.envs.episodes import worst_of
 from acoe.policy.threat import ThreatModel
+from acoe.runs.agent import Agent
+from acoe.runs.config import resolve_config
 from acoe.runs.training import prepare, train
 
 LEARNED = ("optimal", "paad", "rs")

@@ -16,10 +16,10 @@ from acoe import bounds
 from acoe.algorithms.base import Part, td_error_loss
 from acoe.algorithms.car_dqn import soft_worst
 from acoe.algorithms.radial import categorical_logp_bounds, gaussian_logp_bounds, worst_clipped_surrogate
-from acoe.runs.config import resolve_config
-from acoe.policy.dueling import DuelingHead
-from acoe.core.errors import AcoeError
 from acoe.algorithms.schedules import progress_weight, ramp
+from acoe.core.errors import AcoeError
+from acoe.policy.dueling import DuelingHead
+from acoe.runs.config import resolve_config
 from acoe.runs.training import train
 
 PPO_FAST = {"n_envs": "2", "n_steps": "128", "n_minibatches": "4", "n_epochs": "2"}
@@ -347,8 +347,8 @@ def test_car_dqn_weighted_loss_is_at_least_the_mean_td_loss(tmp_path):
     table = [dict(zip(header, r.split(","))) for r in rows[1:]]
     assert table and all(float(r["inf_loss"]) >= float(r["mean_loss"]) - 1e-6 for r in table)
     # and the certified per-state loss is at least the nominal one, state by state
-    from acoe.algorithms.radial import q_bounds_over
     from acoe.algorithms.cacoe.blocks import training_victim
+    from acoe.algorithms.radial import q_bounds_over
 
     data = model.replay_buffer.sample(64)
     with torch.no_grad():
@@ -648,8 +648,8 @@ def pendulum_wocar(tmp_path_factory):
 
 
 def test_worst_action_search_stays_in_a_sound_ibp_box(pendulum_wocar):
-    from acoe.algorithms.wocar import WorstCaseCritic, worst_gaussian_action
     from acoe.algorithms.cacoe.blocks import training_victim
+    from acoe.algorithms.wocar import WorstCaseCritic, worst_gaussian_action
 
     model = pendulum_wocar
     part = next(p for p in model.parts if isinstance(p, WorstCaseCritic))
@@ -688,8 +688,8 @@ def _worst_action_reference():
 
 
 def test_worst_action_search_is_the_plain_search_bit_for_bit_and_exact_on_a_linear_critic():
-    from acoe.algorithms.worst_q import worst_gaussian_action
     from acoe.algorithms.cacoe.blocks import with_target
+    from acoe.algorithms.worst_q import worst_gaussian_action
 
     torch.manual_seed(0)
     q, _ = with_target(5, 3, None, [16, 16])
@@ -715,12 +715,12 @@ def test_worst_action_search_is_the_plain_search_bit_for_bit_and_exact_on_a_line
 
 @pytest.mark.parametrize("activation,n,hidden", [(torch.nn.Tanh, 2048, [64, 64]), (torch.nn.ReLU, 300, [32, 16, 8])])
 def test_graph_free_worst_action_search_is_autograds_bit_for_bit(activation, n, hidden):
+    from acoe.algorithms.cacoe.blocks import RewardModel, mlp
     from acoe.algorithms.worst_q import (
         _worst_gaussian_action_autograd,
         critic_value_and_action_grad,
         worst_gaussian_action,
     )
-    from acoe.algorithms.cacoe.blocks import RewardModel, mlp
 
     torch.manual_seed(1)
     q = RewardModel(11, 3, None, hidden)
@@ -822,8 +822,8 @@ def test_worst_case_critic_is_below_the_policy_critic_on_the_same_states(tmp_pat
     box holds μ(s') and the search keeps its lowest iterate; and trained on the same
     rollouts (the policy as plain PPO: q_weight 0, κ 0) from the same initial critic, Q̲ with an
     attacker set of radius 0.2 lies below the critic of the unattacked mean action (radius 0)."""
-    from acoe.algorithms.wocar import WorstCaseCritic
     from acoe.algorithms.cacoe.blocks import training_victim
+    from acoe.algorithms.wocar import WorstCaseCritic
 
     model = pendulum_wocar
     part = next(p for p in model.parts if isinstance(p, WorstCaseCritic))
@@ -874,10 +874,10 @@ def test_bounded_td_loss_on_a_hand_computed_case():
 def test_wocar_dqn_worst_target_is_never_above_the_greedy_one(tmp_path):
     """min of Q̲(s') over the attacker-reachable actions (IBP at ε_w) ≤ Q̲(s', argmax Q(s')): the
     greedy action is always reachable, and a larger radius can only lower the minimum."""
+    from acoe.algorithms.cacoe.blocks import training_victim
     from acoe.algorithms.radial import q_bounds_over
     from acoe.algorithms.wocar import undominated
     from acoe.algorithms.wocar_dqn import WorstAttackQ
-    from acoe.algorithms.cacoe.blocks import training_victim
 
     model = _train(tmp_path, "w", "CartPole-v1", "wocar-dqn", 600, **DQN_FAST, wocar_length=0.5)
     part = next(p for p in model.parts if isinstance(p, WorstAttackQ))
@@ -979,8 +979,8 @@ def test_official_delta_td_step_hand_computed():
     μ(s') = 2s', γ 0.9, the loss of the step is ((2.5 − 10.45)² + (2.5 + 1)²) / 2."""
     from types import SimpleNamespace
 
-    from acoe.algorithms.cacoe.delta_ppo import CACoE
     from acoe.algorithms.cacoe.blocks import with_target
+    from acoe.algorithms.cacoe.delta_ppo import CACoE
 
     part = CACoE.__new__(CACoE)
     part.hp = SimpleNamespace(delta_epochs=1, delta_minibatches=1, delta_tau=0.5)

@@ -9,9 +9,9 @@ import pytest
 import torch
 
 import acoe
+from acoe.core.errors import AcoeError
 from acoe.runs.config import resolve_config
 from acoe.runs.curriculum import next_phase, phase_eps
-from acoe.core.errors import AcoeError
 from acoe.runs.rundir import RunDir
 from acoe.runs.training import resume, train
 

@@ -1,7 +1,6 @@
 """Benchmark grids: spec validation, local pool and Ray runs, resume, tables, statistics, report."""
 
 import json
-import os
 import sqlite3
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -588,8 +587,8 @@ def test_killed_grid_resumes_with_one_row_per_cell(local_grid, tmp_path):
 
 
 def test_a_run_killed_before_its_first_checkpoint_restarts_without_a_stale_row(tmp_path):
-    from acoe.runs.config import resolve_config
     from acoe.experiments.cells import execute
+    from acoe.runs.config import resolve_config
     from acoe.runs.rundir import RunDir
 
     spec = parse_spec({**TINY, "seeds": 1, "methods": TINY["methods"][:1]}, "tiny")
@@ -724,8 +723,8 @@ def test_training_order_weighs_a_method_by_its_cost_for_the_cells_settings(tmp_p
 
 
 def test_steps_to_go_count_every_phase_run_and_what_a_run_has_done(tmp_path):
-    from acoe.runs.config import resolve_config
     from acoe.experiments.cells import steps_to_go
+    from acoe.runs.config import resolve_config
     from acoe.runs.rundir import RunDir
 
     data = {
@@ -997,8 +996,8 @@ def test_a_method_from_another_rows_runs_wraps_them_and_trains_nothing(tmp_path)
     the PPO training cell (not PPO's evaluations) along."""
     import torch
 
-    from acoe.runs.agent import load
     from acoe.experiments.cells import selection
+    from acoe.runs.agent import load
 
     spec = parse_spec(WRAP, "tiny")
     cells = build_cells(spec, (tmp_path / "bench").resolve())
@@ -1030,8 +1029,8 @@ def test_a_method_from_another_rows_runs_wraps_them_and_trains_nothing(tmp_path)
 def test_threads_reach_every_worker(tmp_path, monkeypatch):
     """`--threads N` sets each worker's torch threads (inline and spawned); by default every
     worker, inline or spawned, runs `DEFAULT_THREADS` (1) threads, whatever the core count."""
-    from acoe.experiments import runner
     from acoe.core.threads import DEFAULT_THREADS
+    from acoe.experiments import runner
 
     assert DEFAULT_THREADS == 1
     spec = parse_spec({**TINY, "seeds": 1, "methods": TINY["methods"][:1]}, "tiny")
@@ -1068,8 +1067,8 @@ def test_a_worst_cell_reuses_its_members_finished_cells(tmp_path, monkeypatch):
     """A grid's `worst` cell takes the episodes its members' own cells stored (same run, attack
     parameters, ε, seed and episode count) and plays only the others; its rows are bit for bit
     those of playing every member."""
-    from acoe.runs.agent import Agent, load
     from acoe.evaluation.suite import run_suite
+    from acoe.runs.agent import Agent, load
     from acoe.runs.store import ResultsDB
 
     played = []

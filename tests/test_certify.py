@@ -14,8 +14,8 @@ import pytest
 import torch
 from gymnasium import spaces
 
-from acoe.evaluation.certify import Certifier, certify_inputs
 from acoe.core.errors import AcoeError
+from acoe.evaluation.certify import Certifier, certify_inputs
 from acoe.policy.inputs import PolicyInput
 from acoe.policy.victim import Victim
 

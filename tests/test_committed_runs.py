@@ -128,8 +128,8 @@ EXPECTED = json.loads((FIXTURES / "expected.json").read_text())
 def test_a_fixture_run_reproduces_its_first_two_episodes(algo):
     """The methods no committed grid holds (the DQN family, the LSTM variants, CARRL): tiny
     CartPole-v1 runs made by tests/fixtures/make_runs.py before the package moves."""
-    from acoe.runs.agent import load
     from acoe.evaluation.suite import run_suite
+    from acoe.runs.agent import load
 
     agent = load(FIXTURES / algo, device="cpu")
     assert agent.config.algo == algo

@@ -1,8 +1,8 @@
 import pytest
 import yaml
 
-from acoe.runs.config import parse_set, resolve_config
 from acoe.core.errors import AcoeError
+from acoe.runs.config import parse_set, resolve_config
 
 
 def test_mujoco_preset_matches_the_literature():

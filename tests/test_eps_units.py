@@ -110,8 +110,8 @@ def test_atari_raw_units_are_0_255_intensities():
 
 
 def test_unnormalized_env_units_coincide(cartpole_run):
-    from acoe.runs.agent import load
     from acoe.attacks import make_attack
+    from acoe.runs.agent import load
 
     a = load(cartpole_run, device="cpu")
     assert a.raw_scale() is None
@@ -425,8 +425,8 @@ def test_bad_units_are_refused_with_one_line(cartpole_run, cli):
         code, out, err = cli(*args)
         assert code == 2 and err.startswith("error: ") and err.count("\n") == 1, (args, err)
         assert "Traceback" not in err
-    from acoe.runs.config import resolve_config
     from acoe.experiments.spec import parse_spec
+    from acoe.runs.config import resolve_config
 
     with pytest.raises(AcoeError, match="belief_eps_units: unknown ε units 'furlongs'"):
         resolve_config("CartPole-v1", "a2b-ppo", overrides={"belief_eps_units": "furlongs"})

@@ -17,8 +17,8 @@ from acoe.algorithms import get_algo, methods, planned_methods
 from acoe.algorithms.base import Part, RobustDQN, RobustPPO, RobustRecurrentPPO, TransitionExtras
 from acoe.algorithms.ppo import PPOParams
 from acoe.algorithms.registry import method, unregister
-from acoe.runs.config import resolve_config
 from acoe.core.errors import AcoeError
+from acoe.runs.config import resolve_config
 from acoe.runs.training import train
 
 

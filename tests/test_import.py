@@ -18,11 +18,11 @@ import pytest
 import torch
 
 import acoe
-from acoe.envs.factory import episode_seed
 from acoe.core.errors import AcoeError
+from acoe.envs.factory import episode_seed
+from acoe.policy.victim import DETERMINISTIC_SIGMA, kl
 from acoe.runs.importing import detect_algo, import_policy, read_zip_data, resolve_algo, space_mismatch
 from acoe.runs.store import ResultsDB
-from acoe.policy.victim import DETERMINISTIC_SIGMA, kl
 
 
 def _train(tmp_path_factory, name, algo_cls, env_id, steps, normalize=False, **kw):

@@ -2,8 +2,8 @@
 
 import pytest
 
-from acoe.runs.agent import Agent
 from acoe.algorithms import get_algo
+from acoe.runs.agent import Agent
 from acoe.runs.config import resolve_config
 from acoe.runs.training import prepare, train
 

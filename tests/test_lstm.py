@@ -8,10 +8,10 @@ import torch
 
 import acoe
 from acoe.algorithms.cacoe.beliefs import a2b, history
-from acoe.runs.config import resolve_config
 from acoe.policy.threat import ThreatModel
-from acoe.runs.training import train
 from acoe.policy.victim import ActionDist
+from acoe.runs.config import resolve_config
+from acoe.runs.training import train
 
 D = torch.float64
 

@@ -4,7 +4,6 @@ The hand path must give autograd's numbers (up to float rounding) and the same p
 must refuse every network that is not a plain Linear/activation stack.
 """
 
-import numpy as np
 import pytest
 import torch
 import torch.nn as nn

@@ -5,8 +5,8 @@ import json
 import pytest
 
 import acoe.core.progress as P
-from acoe.experiments.runner import GridProgress, _reporting, _suite_episodes, grid_eta
 from acoe.core.progress import CountProgress, FileReporter, Progress, Throttle, read_progress, write_progress
+from acoe.experiments.runner import GridProgress, _reporting, _suite_episodes, grid_eta
 
 
 class Clock:
@@ -240,8 +240,8 @@ def test_a_training_worker_reports_its_steps(tmp_path, monkeypatch):
 
 
 def test_an_evaluation_worker_reports_the_episodes_of_its_whole_suite(cartpole_run, tmp_path):
-    from acoe.runs.agent import load
     from acoe.evaluation.suite import run_suite
+    from acoe.runs.agent import load
 
     cell = {**_eval("eval-w", attack="worst:members=random+mad"), "eps": [0.1]}
     assert _suite_episodes(cell) == 2 * 2  # two members, 2 episodes each

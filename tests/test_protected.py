@@ -11,10 +11,10 @@ import pytest
 import torch
 
 import acoe
-from acoe.evaluation.adaptation import adapt, policy_set
 from acoe.algorithms.protected import gae, merged_rewards
-from acoe.runs.config import resolve_config
 from acoe.core.errors import AcoeError
+from acoe.evaluation.adaptation import adapt, policy_set
+from acoe.runs.config import resolve_config
 from acoe.runs.training import train
 
 FAST = {

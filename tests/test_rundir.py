@@ -103,8 +103,8 @@ def test_a_run_being_trained_is_not_trained_twice(tmp_path, hold_lock):
     is gone (killed: the kernel drops its lock) the run resumes; the lock is free after training."""
     import socket
 
-    from acoe.runs.config import resolve_config
     from acoe.core.locks import holder
+    from acoe.runs.config import resolve_config
     from acoe.runs.rundir import LOCK_FILE
     from acoe.runs.training import resume, train
 

@@ -12,11 +12,11 @@ from acoe import bounds
 from acoe.algorithms.sa_dqn import _others_min
 from acoe.algorithms.sa_ppo import StateAdversarialKL
 from acoe.attacks.base import make_attack
-from acoe.runs.config import resolve_config
-from acoe.policy.distributions import ActionDist, kl
 from acoe.core.errors import AcoeError
-from acoe.runs.training import train
+from acoe.policy.distributions import ActionDist, kl
 from acoe.policy.victim import Victim
+from acoe.runs.config import resolve_config
+from acoe.runs.training import train
 
 PPO_FAST = {"n_envs": "2", "n_steps": "128", "n_minibatches": "4", "n_epochs": "2"}
 DQN_FAST = {
@@ -264,10 +264,11 @@ def test_victim_built_once_per_epoch_trains_as_one_built_per_minibatch(tmp_path,
 
 
 def test_sgld_gradient_by_hand_is_autograds_bit_for_bit():
-    from acoe.algorithms.sa_ppo import gaussian_divergence_grad
-    from acoe.policy.inputs import PolicyInput
     from stable_baselines3 import PPO
     from stable_baselines3.common.env_util import make_vec_env
+
+    from acoe.algorithms.sa_ppo import gaussian_divergence_grad
+    from acoe.policy.inputs import PolicyInput
 
     model = PPO(
         "MlpPolicy",

@@ -7,9 +7,9 @@ import re
 import pytest
 import torch
 
-from acoe.runs.config import resolve_config
 from acoe.core.errors import AcoeError, AcoeWarning
 from acoe.core.threads import DEFAULT_THREADS, NUMERIC_PROVENANCE, provenance, use_threads
+from acoe.runs.config import resolve_config
 from acoe.runs.training import resume, train
 
 TORCH_COMMANDS = (("train",), ("evaluate",), ("certify",), ("attack", "train"), ("import",), ("render",), ("bench",))

@@ -9,8 +9,8 @@ import pytest
 import torch
 
 import acoe
-from acoe.runs.config import resolve_config
 from acoe.core.errors import AcoeError
+from acoe.runs.config import resolve_config
 from acoe.runs.training import resume, train
 
 

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 import torch
 
-from acoe.runs.config import config_from_dict, resolve_config
-from acoe.envs.factory import _single_env_thunk, env_info, make_vec_env
 from acoe.core.errors import AcoeError
+from acoe.envs.factory import _single_env_thunk, env_info, make_vec_env
+from acoe.runs.config import config_from_dict, resolve_config
 from acoe.runs.training import train
 
 
@@ -166,9 +166,9 @@ def test_evaluate_subproc_equals_dummy(tmp_path):
 
 
 def test_attacks_that_read_the_envs_get_them_in_process():
-    from acoe.runs.agent import _reads_envs
     from acoe.attacks.base import make_attack
     from acoe.policy.threat import ThreatModel
+    from acoe.runs.agent import _reads_envs
 
     threat = ThreatModel(0.1)
     assert _reads_envs(make_attack("critical", threat))

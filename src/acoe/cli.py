@@ -9,7 +9,7 @@ from __future__ import annotations
 import os
 import sys
 from pathlib import Path
-from typing import Annotated, Optional
+from typing import Annotated
 
 import typer
 from rich.console import Console
@@ -28,7 +28,7 @@ app = typer.Typer(
 console = Console() if sys.stdout.isatty() else Console(width=160)
 err_console = Console(stderr=True)
 
-DbOption = Annotated[Optional[Path], typer.Option("--db", help="results database (default: $ACOE_DB or runs/acoe.db)")]
+DbOption = Annotated[Path | None, typer.Option("--db", help="results database (default: $ACOE_DB or runs/acoe.db)")]
 EpsUnitsOption = Annotated[
     str,
     typer.Option(
@@ -53,7 +53,7 @@ def _count(name: str):
 
 
 ThreadsOption = Annotated[
-    Optional[int],
+    int | None,
     typer.Option(
         "--threads",
         parser=_count("--threads"),
@@ -107,7 +107,7 @@ def methods_cmd() -> None:
 @app.command()
 def train(
     env: Annotated[
-        Optional[str], typer.Option(help="environment id, e.g. CartPole-v1, Hopper-v5, ALE/Pong-v5, highway-fast-v0")
+        str | None, typer.Option(help="environment id, e.g. CartPole-v1, Hopper-v5, ALE/Pong-v5, highway-fast-v0")
     ] = None,
     algo: Annotated[
         str,
@@ -115,29 +115,29 @@ def train(
             help="method: a registered name, e.g. ppo, dqn, a3b-ppo, a3b-dqn, sa-ppo, sa-dqn (`acoe methods` lists them all)"
         ),
     ] = "ppo",
-    seed: Annotated[Optional[int], typer.Option(parser=_count("--seed"), help="random seed")] = None,
+    seed: Annotated[int | None, typer.Option(parser=_count("--seed"), help="random seed")] = None,
     steps: Annotated[
-        Optional[int],
+        int | None,
         typer.Option(parser=_count("--steps"), help="total environment steps, e.g. 1e6 (default: the preset's)"),
     ] = None,
-    out: Annotated[Optional[Path], typer.Option(help="run directory (default: runs/ENV_ALGO_sSEED_TIME_HASH)")] = None,
-    config: Annotated[Optional[Path], typer.Option(help="YAML file of config keys")] = None,
+    out: Annotated[Path | None, typer.Option(help="run directory (default: runs/ENV_ALGO_sSEED_TIME_HASH)")] = None,
+    config: Annotated[Path | None, typer.Option(help="YAML file of config keys")] = None,
     set_: Annotated[
-        Optional[list[str]], typer.Option("--set", help="override a config key: --set learning_rate=1e-3 (repeatable)")
+        list[str] | None, typer.Option("--set", help="override a config key: --set learning_rate=1e-3 (repeatable)")
     ] = None,
-    device: Annotated[Optional[str], typer.Option(help="auto | cpu | cuda (auto uses a GPU where present)")] = None,
+    device: Annotated[str | None, typer.Option(help="auto | cpu | cuda (auto uses a GPU where present)")] = None,
     vec_env: Annotated[
-        Optional[str],
+        str | None,
         typer.Option(
             help="dummy | subproc: training envs stepped in turn in this process, or one process each (faster for slow envs such as highway); the same results either way"
         ),
     ] = None,
     resume: Annotated[
-        Optional[Path],
+        Path | None,
         typer.Option(help="continue this killed run from its last checkpoint (from step 0 if it had none)"),
     ] = None,
     from_: Annotated[
-        Optional[Path],
+        Path | None,
         typer.Option(
             "--from",
             help="wrap this finished run without training (a decision-time method: --algo carrl around a dqn run, carrl-ppo around a ppo run)",
@@ -149,11 +149,11 @@ def train(
 ) -> None:
     """Train an agent; writes a run directory and records it in the results database."""
     use_threads(threads)
+    from .envs.factory import check_vec_env
     from .runs.config import parse_set, resolve_config
     from .runs.store import check_db_path
-    from .runs.training import resume as resume_run, train as train_run
-
-    from .envs.factory import check_vec_env
+    from .runs.training import resume as resume_run
+    from .runs.training import train as train_run
 
     check_db_path(db)
     if vec_env is not None:
@@ -218,8 +218,8 @@ def _parse_eps(text: str | None) -> list[float] | None:
 def _check_suite(agent, specs: list[str], eps: list[float] | None, eps_preset: str, eps_units: str, seed: int) -> None:
     """Build every attack of the suite once and check it fits the victim, before any episode."""
     from .attacks.base import make_attack, parse_spec
-    from .evaluation.suite import default_eps, plan
     from .envs.factory import eps_presets
+    from .evaluation.suite import default_eps, plan
 
     presets = eps_presets(agent.env_id)
     if eps_preset not in presets:
@@ -232,8 +232,8 @@ def _check_suite(agent, specs: list[str], eps: list[float] | None, eps_preset: s
 
 def _check_playing(db: Path | None, device: str, vec_env: str, episodes: int, n_envs: int) -> None:
     """The options every command that plays evaluation episodes shares, refused in one line."""
-    from .runs.config import check_device
     from .envs.factory import check_vec_env
+    from .runs.config import check_device
     from .runs.store import check_db_path
 
     check_db_path(db)
@@ -253,14 +253,14 @@ def evaluate(
         int, typer.Option(parser=_count("--seed"), help="seed of the evaluation episodes (and of the attacks)")
     ] = 0,
     attack: Annotated[
-        Optional[list[str]],
+        list[str] | None,
         typer.Option(
             help="attack spec NAME[:key=value,...] (repeatable): none, random, fgsm, pgd, pgd-action, mad, "
             "worst[:members=a+b], or all"
         ),
     ] = None,
     eps: Annotated[
-        Optional[str],
+        str | None,
         typer.Option(help="comma-separated ε in --eps-units (default: the env's preset per attack, policy units)"),
     ] = None,
     eps_units: EpsUnitsOption = "policy",
@@ -278,7 +278,7 @@ def evaluate(
     device: Annotated[str, typer.Option(help="auto | cpu | cuda")] = "auto",
     show_episodes: Annotated[bool, typer.Option(help="print every episode")] = False,
     rounds: Annotated[
-        Optional[int],
+        int | None,
         typer.Option(
             parser=_count("--rounds"),
             help="a policy set's test-time adaptation (Protected): T rounds of EXP3, one episode each, against "
@@ -293,8 +293,8 @@ def evaluate(
 ) -> None:
     """Evaluate a trained run, clean or under attack; stores every episode in the database."""
     use_threads(threads)
-    from .runs.agent import load
     from .evaluation.suite import run_suite, validate
+    from .runs.agent import load
 
     _check_playing(db, device, vec_env, episodes, n_envs)
     specs = attack or ["none"]
@@ -451,11 +451,12 @@ def certify(
     the certified rate of the greedy action (ACR; discrete actions) or the certified width of the
     mean action and a bound on KL(π(s) ‖ π(ŝ)) (Gaussian policies); stored in the database."""
     use_threads(threads)
+    from .evaluation.certify import certifier_for, check_eps_list, check_method, record
+    from .evaluation.certify import certify as certify_run
+    from .policy.threat import check_units
     from .runs.agent import load
-    from .evaluation.certify import certify as certify_run, certifier_for, check_eps_list, check_method, record
     from .runs.config import check_device
     from .runs.store import check_db_path
-    from .policy.threat import check_units
 
     check_db_path(db)
     check_device(device, here=True)
@@ -524,7 +525,7 @@ def curve(
     ] = 1,
     vec_env: Annotated[str, typer.Option(help="dummy | subproc (the same episodes either way)")] = "dummy",
     target: Annotated[
-        Optional[float],
+        float | None,
         typer.Option(
             help="a clean return to reach (e.g. the paper's): names the first checkpoint step at which the mean over "
             "the runs reaches --fraction of it"
@@ -618,16 +619,16 @@ def attack_train(
         int, typer.Option(parser=_count("--steps"), help="victim environment steps to train on")
     ] = 100_000,
     eps: Annotated[
-        Optional[float], typer.Option(help="ε in --eps-units (default: the env's PGD preset, policy units)")
+        float | None, typer.Option(help="ε in --eps-units (default: the env's PGD preset, policy units)")
     ] = None,
     eps_units: EpsUnitsOption = "policy",
     seed: Annotated[int, typer.Option(parser=_count("--seed"), help="random seed")] = 0,
     out: Annotated[
-        Optional[Path], typer.Option(help="adversary directory (default: runs/adversaries/RUN-KIND-epsE-sS)")
+        Path | None, typer.Option(help="adversary directory (default: runs/adversaries/RUN-KIND-epsE-sS)")
     ] = None,
     progress: Annotated[bool, typer.Option(help="show a progress bar")] = True,
     set_: Annotated[
-        Optional[list[str]],
+        list[str] | None,
         typer.Option(
             "--set",
             help=(
@@ -640,11 +641,11 @@ def attack_train(
 ) -> None:
     """Train a learned adversary tied to its victim; saves 5 levels of attacker optimality."""
     use_threads(threads)
-    from .runs.agent import load
     from .attacks.learned import KINDS, adversary_training, train_adversary
-    from .runs.config import parse_set
-    from .evaluation.suite import default_eps
     from .core.errors import suggest
+    from .evaluation.suite import default_eps
+    from .runs.agent import load
+    from .runs.config import parse_set
 
     if kind not in KINDS:
         raise AcoeError(f"unknown adversary kind '{kind}'{suggest(kind, KINDS)}; use {', '.join(KINDS)}")
@@ -679,19 +680,17 @@ def attack_train(
 def import_(
     env: Annotated[str, typer.Option(help="environment the policy acts in, e.g. CartPole-v1, Hopper-v5")],
     model: Annotated[
-        Optional[Path], typer.Option(help="stable-baselines3 model .zip, or an RL Zoo run folder (logs/ALGO/ENV_N/)")
+        Path | None, typer.Option(help="stable-baselines3 model .zip, or an RL Zoo run folder (logs/ALGO/ENV_N/)")
     ] = None,
     vecnormalize: Annotated[
-        Optional[Path], typer.Option(help="its VecNormalize statistics (vecnormalize.pkl); without: raw observations")
+        Path | None, typer.Option(help="its VecNormalize statistics (vecnormalize.pkl); without: raw observations")
     ] = None,
     algo: Annotated[
-        Optional[str], typer.Option(help="ppo, a2c, dqn, sac, td3, ddpg, trpo, ppo_lstm (default: read from the zip)")
+        str | None, typer.Option(help="ppo, a2c, dqn, sac, td3, ddpg, trpo, ppo_lstm (default: read from the zip)")
     ] = None,
-    zoo: Annotated[
-        Optional[Path], typer.Option(help="an RL Zoo run folder (finds the zip and vecnormalize.pkl)")
-    ] = None,
+    zoo: Annotated[Path | None, typer.Option(help="an RL Zoo run folder (finds the zip and vecnormalize.pkl)")] = None,
     out: Annotated[
-        Optional[Path], typer.Option(help="new run directory (default: runs/ENV_sb3-ALGO_imported_TIME)")
+        Path | None, typer.Option(help="new run directory (default: runs/ENV_sb3-ALGO_imported_TIME)")
     ] = None,
     threads: ThreadsOption = None,
 ) -> None:
@@ -770,11 +769,11 @@ def runs(db: DbOption = None) -> None:
 def render(
     run: Annotated[Path, typer.Argument(help="run directory")],
     out: Annotated[
-        Optional[Path], typer.Option(help="video file, .gif or .mp4 (default: RUN/videos/ATTACK-epsE-sS.gif)")
+        Path | None, typer.Option(help="video file, .gif or .mp4 (default: RUN/videos/ATTACK-epsE-sS.gif)")
     ] = None,
     attack: Annotated[str, typer.Option(help="attack spec NAME[:key=value,...] or none")] = "none",
     eps: Annotated[
-        Optional[float], typer.Option(help="ε in --eps-units (default: the env's preset for the attack, policy units)")
+        float | None, typer.Option(help="ε in --eps-units (default: the env's preset for the attack, policy units)")
     ] = None,
     eps_units: EpsUnitsOption = "policy",
     seed: Annotated[
@@ -788,11 +787,10 @@ def render(
 ) -> None:
     """Write a GIF/MP4 of one evaluation episode, clean or under an attack."""
     use_threads(threads)
-    from .runs.agent import load
     from .attacks.base import make_attack, parse_spec
-    from .evaluation.suite import default_eps, validate
     from .evaluation.render import render_episode
-
+    from .evaluation.suite import default_eps, validate
+    from .runs.agent import load
     from .runs.config import check_device
 
     check_device(device, here=True)
@@ -843,36 +841,36 @@ def _print_table(res) -> None:
 
 @app.command()
 def bench(
-    grid: Annotated[Optional[str], typer.Argument(help="preset name (see --list) or a grid spec YAML file")] = None,
+    grid: Annotated[str | None, typer.Argument(help="preset name (see --list) or a grid spec YAML file")] = None,
     list_: Annotated[
         bool, typer.Option("--list", help="name the presets (what each mirrors in the paper) and the methods")
     ] = False,
     workers: Annotated[int, typer.Option(parser=_count("--workers"), help="local worker processes")] = 1,
     threads: Annotated[
-        Optional[int], typer.Option(help="torch CPU threads per worker (default 1: see acoe train --help)")
+        int | None, typer.Option(help="torch CPU threads per worker (default 1: see acoe train --help)")
     ] = None,
     ray: Annotated[bool, typer.Option("--ray", help="run the cells on a local Ray")] = False,
-    ray_address: Annotated[Optional[str], typer.Option(help="run the cells on the Ray cluster at this address")] = None,
+    ray_address: Annotated[str | None, typer.Option(help="run the cells on the Ray cluster at this address")] = None,
     seeds: Annotated[
-        Optional[int], typer.Option(parser=_count("--seeds"), help="training seeds 0..N-1 (default: the spec's)")
+        int | None, typer.Option(parser=_count("--seeds"), help="training seeds 0..N-1 (default: the spec's)")
     ] = None,
     steps: Annotated[
-        Optional[int],
+        int | None,
         typer.Option(parser=_count("--steps"), help="training steps of every run, e.g. 1e6 (default: the spec's)"),
     ] = None,
     episodes: Annotated[
-        Optional[int], typer.Option(parser=_count("--episodes"), help="evaluation episodes (default: the spec's)")
+        int | None, typer.Option(parser=_count("--episodes"), help="evaluation episodes (default: the spec's)")
     ] = None,
     method: Annotated[
-        Optional[list[str]],
+        list[str] | None,
         typer.Option(help="run only this method of the grid (repeatable); the report still covers the whole grid"),
     ] = None,
     seed: Annotated[
-        Optional[list[int]], typer.Option(parser=_count("--seed"), help="run only this training seed (repeatable)")
+        list[int] | None, typer.Option(parser=_count("--seed"), help="run only this training seed (repeatable)")
     ] = None,
     out: Annotated[Path, typer.Option(help="where the grid's run directories go")] = Path("runs/bench"),
     report_dir: Annotated[
-        Optional[Path], typer.Option("--report", help="report directory (default: OUT/GRID/report)")
+        Path | None, typer.Option("--report", help="report directory (default: OUT/GRID/report)")
     ] = None,
     progress: Annotated[
         bool,
@@ -960,17 +958,17 @@ def report(
         "runs/bench"
     ),
     report_dir: Annotated[
-        Optional[Path], typer.Option("--report", help="report directory (default: OUT/GRID/report)")
+        Path | None, typer.Option("--report", help="report directory (default: OUT/GRID/report)")
     ] = None,
-    seeds: Annotated[Optional[int], typer.Option(parser=_count("--seeds"), help="as given to acoe bench")] = None,
-    steps: Annotated[Optional[int], typer.Option(parser=_count("--steps"), help="as given to acoe bench")] = None,
-    episodes: Annotated[Optional[int], typer.Option(parser=_count("--episodes"), help="as given to acoe bench")] = None,
+    seeds: Annotated[int | None, typer.Option(parser=_count("--seeds"), help="as given to acoe bench")] = None,
+    steps: Annotated[int | None, typer.Option(parser=_count("--steps"), help="as given to acoe bench")] = None,
+    episodes: Annotated[int | None, typer.Option(parser=_count("--episodes"), help="as given to acoe bench")] = None,
     baseline: Annotated[
-        Optional[str],
+        str | None,
         typer.Option(help="method the robust statistics' P(improvement) compares against (default: the grid's first)"),
     ] = None,
     export: Annotated[
-        Optional[str],
+        str | None,
         typer.Option(
             help="also export the data: rliable (runs × tasks score matrix per method and column: "
             "rliable.npz and tidy rliable.csv in the report directory)"

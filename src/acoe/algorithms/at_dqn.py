@@ -28,9 +28,9 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
-from .cacoe.blocks import training_victim
 from ..core.errors import AcoeError
 from .base import TransitionExtras
+from .cacoe.blocks import training_victim
 from .radial import RadialDQNParams, _policy_input, _Scheduled
 from .registry import method
 

@@ -336,7 +336,7 @@ class RobustOnPolicyMixin(RobustMixin):
         entropy_losses, pg_losses, value_losses, clip_fractions = [], [], [], []
         extra = any(_overrides(p, "loss") or _overrides(p, "base_weight") for p in self.parts)
         continue_training = True
-        for epoch in range(self.n_epochs):
+        for _epoch in range(self.n_epochs):
             approx_kl_divs = []
             for batch in self.rollout_buffer.get(self.batch_size):
                 actions = batch.actions

@@ -23,11 +23,11 @@ from dataclasses import dataclass, field
 import torch
 
 from ..core.errors import AcoeError
-from .schedules import check_ramp, ramp
 from .base import Part, td_error_loss
 from .dqn import NaturalDQNParams
 from .radial import _policy_input, collection_victim, q_bounds_over
 from .registry import method
+from .schedules import check_ramp, ramp
 
 SOLVERS = ("ibp", "pgd")
 HEADS = ("folded", "streams")

@@ -45,8 +45,8 @@ from stable_baselines3.common.vec_env import VecEnvWrapper, VecNormalize
 
 from ..core.errors import AcoeError
 from .base import Part
-from .sa_ppo import SAPPOParams, StateAdversarialKL
 from .registry import method
+from .sa_ppo import SAPPOParams, StateAdversarialKL
 
 ADV_ROLLOUTS = ("separate", "shared")
 REGRET_SIGNS = ("paper", "code")
@@ -140,7 +140,7 @@ class DirectedInputs(VecEnvWrapper):
     """The victim's training env with its inputs perturbed by the current director (PA-AD); records
     the stream for ``adv_rollouts=shared``."""
 
-    def __init__(self, venv, part: "ProtectedAdversary"):
+    def __init__(self, venv, part: ProtectedAdversary):
         super().__init__(venv)
         self.part = part
         self.record: list[tuple] = []
@@ -185,8 +185,8 @@ class ProtectedAdversary(Part):
     seed_offset = 7_412_009
 
     def setup(self, algo) -> None:
-        from .cacoe.blocks import training_victim
         from ..attacks.learned import director_shape
+        from .cacoe.blocks import training_victim
 
         h = self.hp
         self.algo = algo

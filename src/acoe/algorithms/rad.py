@@ -39,16 +39,15 @@ from dataclasses import dataclass, field
 
 import torch
 
-from .cacoe.blocks import minibatches, soft_td_step, td_targets, training_victim, with_target
 from ..core.errors import AcoeError
-from .schedules import PROGRESS_WEIGHTS, progress_weight
 from .base import Part
+from .cacoe.blocks import minibatches, soft_td_step, td_targets, training_victim, with_target
 from .cacoe.delta_dqn import DeltaDQNParams, delta_dqn_parts, delta_dqn_policy
 from .recording import StepRecorder, rollout_tensors
 from .registry import method
 from .sa_ppo import SAPPOParams, StateAdversarialKL
+from .schedules import PROGRESS_WEIGHTS, progress_weight
 from .worst_q import WorstAttackCritic, WorstQParams
-
 
 RAD_ATTACK_REWARDS = ("code", "bellman")
 

@@ -32,13 +32,13 @@ from dataclasses import dataclass, field
 import gymnasium as gym
 import torch
 
-from .cacoe.blocks import training_victim
 from ..core.errors import AcoeError
-from .schedules import check_ramp, ramp
 from .base import Part
+from .cacoe.blocks import training_victim
 from .dqn import NaturalDQNParams
 from .ppo import PPOParams
 from .registry import method
+from .schedules import check_ramp, ramp
 
 
 # -- log-likelihood bounds ----------------------------------------------------------------------

@@ -22,9 +22,9 @@ from dataclasses import dataclass, field
 
 import torch
 
-from .cacoe.blocks import training_victim
 from ..core.errors import AcoeError
 from .base import Part
+from .cacoe.blocks import training_victim
 from .dqn import DQNParams
 from .registry import method
 

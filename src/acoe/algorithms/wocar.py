@@ -25,9 +25,9 @@ from dataclasses import dataclass, field
 import torch
 
 from ..core.errors import AcoeError
-from .schedules import PROGRESS_WEIGHTS, progress_weight
 from .registry import method
 from .sa_ppo import SAPPOParams, StateAdversarialKL
+from .schedules import PROGRESS_WEIGHTS, progress_weight
 from .worst_q import WorstAttackCritic, WorstQParams, undominated, worst_gaussian_action  # noqa: F401 (re-exported)
 
 SCHEDULES = PROGRESS_WEIGHTS

@@ -22,13 +22,13 @@ from dataclasses import dataclass, field
 
 import torch
 
-from .cacoe.blocks import training_victim
 from ..core.errors import AcoeError
-from .schedules import check_ramp, ramp
 from .base import Part, td_error_loss
+from .cacoe.blocks import training_victim
 from .dqn import NaturalDQNParams
 from .radial import _policy_input, bounded_td_loss, q_bounds_over
 from .registry import method
+from .schedules import check_ramp, ramp
 from .wocar import undominated
 
 

@@ -24,9 +24,9 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from .cacoe.blocks import minibatches, soft_td_step, training_victim, with_target
 from ..core.errors import AcoeError
 from .base import Part
+from .cacoe.blocks import minibatches, soft_td_step, training_victim, with_target
 from .recording import StepRecorder, rollout_tensors
 
 
@@ -90,8 +90,8 @@ def critic_value_and_action_grad(q: torch.nn.Module, x: torch.Tensor):
     continuous actions whose net is Linear/Tanh/ReLU layers ending in a Linear(·, 1), through its
     `MLPHead` (forward, then `autograd_input_grad` of ones, of which the action columns), so the
     values and gradients are autograd's bit for bit; None for any other `q`."""
-    from .cacoe.blocks import RewardModel
     from ..policy.mlp_backprop import MLPHead
+    from .cacoe.blocks import RewardModel
 
     head = MLPHead.of_stack(q.net) if type(q) is RewardModel and q.n_actions is None else None
     if head is None or head.layers[-1][0].shape[0] != 1:
@@ -138,7 +138,7 @@ class WorstAttackCritic(Part):
     """Q̲ trained after every rollout (see the module docstring); `worst_actions` for other parts."""
 
     @staticmethod
-    def of(algo) -> "WorstAttackCritic":
+    def of(algo) -> WorstAttackCritic:
         """The worst-attack critic part of `algo` (for the parts that read Q̲)."""
         for p in algo.parts:
             if isinstance(p, WorstAttackCritic):

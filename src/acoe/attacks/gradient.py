@@ -28,9 +28,9 @@ from dataclasses import dataclass
 import torch
 import torch.nn.functional as F
 
+from ..core.errors import AcoeError
 from ..policy.ascent import STARTS, _noisy, signed_ascent, start_point  # noqa: F401  (re-exported; home: acoe.policy.ascent)
 from ..policy.distributions import kl
-from ..core.errors import AcoeError
 from .base import Attack, register
 
 OBJECTIVES = ("ce", "critic", "action", "kl", "mad")

@@ -38,10 +38,10 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from ..policy.ascent import signed_ascent
 from ..core.errors import AcoeError
-from ..core.paths import resolve, stored
 from ..core.files import atomic_write_text
+from ..core.paths import resolve, stored
+from ..policy.ascent import signed_ascent
 from ..policy.threat import check_eps, check_units
 from .base import ATTACKS, Attack, register
 

@@ -20,7 +20,7 @@ bound of the same quantity (both are sound), so it is never looser than IBP.
 
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 import torch
 from torch import nn

@@ -218,9 +218,8 @@ class _EnvThunk:
         env = _make(info.id, kwargs, self.env_kwargs)
         if info.family == "highway":  # the same trajectories, faster (see the modules)
             from .highway_fast import use_fast_highway
-            from .highway_observation import use_fast_kinematics
-
             from .highway_isolation import VehicleParameters
+            from .highway_observation import use_fast_kinematics
 
             env = VehicleParameters(use_fast_highway(use_fast_kinematics(env)))
         if self.seeds is not None:

@@ -47,8 +47,8 @@ from __future__ import annotations
 
 import functools
 import types
-from bisect import bisect_left, bisect_right
 import warnings
+from bisect import bisect_left, bisect_right
 from typing import Any
 
 import numpy as np

@@ -19,7 +19,7 @@ import numpy as np
 import torch
 
 from ..core.errors import AcoeError
-from ..envs.episodes import AttackedPolicy, EvalResult, Episode, evaluate
+from ..envs.episodes import AttackedPolicy, Episode, EvalResult, evaluate
 from .exp3 import EXP3
 
 #: episode index of round 1 (far from the scored episodes 0..N−1)

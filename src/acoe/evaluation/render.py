@@ -13,9 +13,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..envs.factory import env_info
 from ..core.errors import AcoeError
 from ..envs.episodes import AttackedPolicy
+from ..envs.factory import env_info
 
 
 @dataclass

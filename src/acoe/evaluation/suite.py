@@ -17,10 +17,10 @@ from typing import Any
 
 from ..attacks import ATTACKS, make_attack, parse_spec
 from ..attacks.base import eps_group, standard_suite
-from ..envs.factory import eps_presets
 from ..core.errors import AcoeError
-from ..envs.episodes import EvalResult, count_episodes, worst_of
 from ..core.progress import CountProgress
+from ..envs.episodes import EvalResult, count_episodes, worst_of
+from ..envs.factory import eps_presets
 from ..policy.threat import check_eps, check_units, make_threat
 
 #: The standard suite's attacks (``all`` is none, these, and their worst), from `Attack.standard`.

@@ -19,12 +19,11 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from ..core.errors import AcoeError, suggest
 from ..attacks.base import spec_version
+from ..core.errors import AcoeError, suggest
 from ..core.locks import FileLock, holder
 from ..core.threads import provenance
 from .spec import GridSpec, adapts
-
 
 #: settings that change how a run is executed, not what it computes (left out of cell keys)
 RUN_ONLY_KEYS = ("device", "vec_env")
@@ -444,9 +443,9 @@ def _dependency(db, key: str, what: str) -> dict[str, Any]:
 
 
 def _adversary(cell: dict[str, Any], db) -> None:
-    from ..runs.agent import load
     from ..attacks.learned import train_adversary
     from ..evaluation.suite import default_eps
+    from ..runs.agent import load
 
     victim = _dependency(db, cell["train"], "training")
     agent = load(victim["path"])
@@ -471,7 +470,7 @@ def _stored(db, run_uid: str, cell: dict[str, Any]):
     """`run_suite`'s `reuse` for a `worst` cell: the episodes its members' finished cells stored
     for the same run, settings, seed and episode count (the same episodes the cell would play:
     evaluation is deterministic), so the grid plays each member once."""
-    from ..envs.episodes import EvalResult, Episode
+    from ..envs.episodes import Episode, EvalResult
 
     def reuse(name: str, params: dict[str, Any], eps: float, units: str) -> EvalResult | None:
         found = db.finished_evaluation(run_uid, name, params, eps, units, cell["seed"], cell["episodes"])
@@ -485,8 +484,8 @@ def _stored(db, run_uid: str, cell: dict[str, Any]):
 
 
 def _evaluate(cell: dict[str, Any], db) -> None:
-    from ..runs.agent import load
     from ..evaluation.suite import run_suite
+    from ..runs.agent import load
 
     victim = _dependency(db, cell["train"], "training")
     agent = load(victim["path"])
@@ -549,8 +548,8 @@ def _evaluate(cell: dict[str, Any], db) -> None:
 
 
 def _certify(cell: dict[str, Any], db) -> None:
-    from ..runs.agent import load
     from ..evaluation.certify import certify
+    from ..runs.agent import load
 
     victim = _dependency(db, cell["train"], "training")
     agent = load(victim["path"])

@@ -126,7 +126,7 @@ ATTACK_STEP_COST = {
 }
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _time_limit(env_id: str) -> int:
     """The env's episode step limit (1,000 where it registers none or cannot be looked up)."""
     try:

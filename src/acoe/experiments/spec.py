@@ -381,9 +381,10 @@ def _check_source(method: Method, before: list[Method], path: str) -> None:
 
 def parse_spec(data: dict[str, Any], where: str = "spec") -> GridSpec:
     """Validate a spec mapping; every error names the path of the bad entry."""
-    from ..algorithms import methods as registered, planned_methods
-    from ..evaluation.suite import expand, validate
+    from ..algorithms import methods as registered
+    from ..algorithms import planned_methods
     from ..envs.factory import env_info
+    from ..evaluation.suite import expand, validate
 
     _unknown(data, TOP_KEYS, where)
     if data.get("version", SPEC_VERSION) != SPEC_VERSION:
@@ -607,8 +608,8 @@ def _budget(raw: Any, envs: list[str], curve: bool, where: str) -> tuple[dict[st
 def _check_combinations(spec: GridSpec, where: str) -> None:
     """Refuse impossible env × method pairs (and bad overrides) before any work starts."""
     from ..algorithms import get_algo
-    from ..runs.config import resolve_config
     from ..envs.factory import env_spaces
+    from ..runs.config import resolve_config
 
     for env in spec.envs:
         _, action_space = env_spaces(env)

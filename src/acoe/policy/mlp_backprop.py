@@ -27,7 +27,7 @@ class MLPHead:
         self.layers = layers  # (weight [out, in], bias [out], activation after it or None)
 
     @classmethod
-    def of(cls, policy: nn.Module) -> "MLPHead | None":
+    def of(cls, policy: nn.Module) -> MLPHead | None:
         """The action head of an SB3 `ActorCriticPolicy` (mean of a Gaussian, or logits), or None
         where the actor is anything but flatten → Linear/Tanh/ReLU stack → Linear."""
         from stable_baselines3.common.torch_layers import FlattenExtractor
@@ -45,7 +45,7 @@ class MLPHead:
         return None if layers is None else cls(layers)
 
     @classmethod
-    def of_stack(cls, stack: nn.Module) -> "MLPHead | None":
+    def of_stack(cls, stack: nn.Module) -> MLPHead | None:
         """A `Sequential` of Linear/Tanh/ReLU layers ending in a Linear (e.g. a critic's net), or None."""
         if type(stack) is not nn.Sequential or not len(stack) or not isinstance(stack[-1], nn.Linear):
             return None

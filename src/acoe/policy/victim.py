@@ -19,8 +19,8 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from .distributions import ActionDist, kl  # noqa: F401  (kl: re-exported from its home, acoe.policy.distributions)
 from ..core.errors import AcoeError
+from .distributions import ActionDist, kl  # noqa: F401  (kl: re-exported from its home, acoe.policy.distributions)
 from .inputs import PolicyInput
 from .threat import ThreatModel
 

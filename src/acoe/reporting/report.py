@@ -16,9 +16,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..core.version import __version__
 from ..core.errors import AcoeError
 from ..core.files import atomic_write_text
+from ..core.version import __version__
 from . import plots
 from .curves import budget_lines, curves_csv, curves_markdown
 from .tables import (

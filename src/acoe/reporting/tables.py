@@ -175,7 +175,7 @@ def _check_run_paths(res: Results, root: Path) -> None:
 
     from ..core.errors import AcoeWarning
 
-    for (env, method), paths in res.run_paths.items():
+    for paths in res.run_paths.values():
         for p in paths:
             if not Path(p, "run.json").is_file():
                 res.missing_runs.append(p)

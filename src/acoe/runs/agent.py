@@ -10,15 +10,15 @@ from typing import Any
 import numpy as np
 
 from ..algorithms import get_algo
-from .config import TrainConfig
-from ..envs.factory import check_vec_env, episode_seed, make_vec_env, policy_input_bounds
 from ..core.errors import AcoeError
 from ..envs.episodes import AttackedPolicy, EvalResult, episode_seeds, evaluate, split_episodes
+from ..envs.factory import check_vec_env, episode_seed, make_vec_env, policy_input_bounds
 from ..policy.inputs import PolicyInput
 from ..policy.recurrent import RecurrentVictim  # (importing it registers the LSTM policies' Victim adapter)
-from .rundir import RunDir
 from ..policy.threat import ThreatModel, raw_scale
 from ..policy.victim import Victim
+from .config import TrainConfig
+from .rundir import RunDir
 
 
 def load_normalizer_stats(path: Path):

@@ -22,9 +22,10 @@ from typing import Any
 import yaml
 
 from ..algorithms import get_algo
-from ..core.coercion import coerce as _coerce, field_types as _field_types
-from ..envs.factory import check_vec_env, env_info
+from ..core.coercion import coerce as _coerce
+from ..core.coercion import field_types as _field_types
 from ..core.errors import AcoeError, suggest
+from ..envs.factory import check_vec_env, env_info
 
 
 @dataclass

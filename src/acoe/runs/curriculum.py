@@ -75,8 +75,8 @@ def inner_config(cfg, eps_from: float, eps_to: float, seed: int):
 
 
 def _score(path: Path, attack: str, eps: float, units: str, episodes: int, seed: int) -> float:
-    from .agent import load
     from ..attacks import make_attack
+    from .agent import load
 
     agent = load(path, device="cpu")
     if eps <= 0 or attack == "none":

@@ -356,8 +356,8 @@ def import_policy(
     zoo: str | Path | None = None,
 ) -> Imported:
     """Make a finished run directory from an SB3 model (see the module docstring)."""
-    from .config import TrainConfig, validate
     from ..envs.factory import env_info, make_vec_env
+    from .config import TrainConfig, validate
 
     info = env_info(env)
     if model is not None and zoo is not None:

@@ -44,14 +44,14 @@ from typing import Any
 
 import yaml
 
-from ..core.files import atomic_write_text, sha256, umask  # noqa: F401  (the run API names them too)
-from ..core.version import __version__
-from .config import TrainConfig, config_from_dict
-from ..envs.factory import env_info
 from ..core.errors import AcoeError, check_creatable
+from ..core.files import atomic_write_text, sha256, umask  # noqa: F401  (the run API names them too)
 from ..core.locks import FileLock, holder
 from ..core.paths import resolve
 from ..core.threads import provenance
+from ..core.version import __version__
+from ..envs.factory import env_info
+from .config import TrainConfig, config_from_dict
 
 RUN_FILE = "run.json"
 CONFIG_FILE = "config.yaml"

@@ -64,17 +64,17 @@ from __future__ import annotations
 
 import json
 import math
-import random
 import os
+import random
 import sqlite3
 import time
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from ..core.version import __version__
 from ..core.errors import AcoeError, check_creatable
 from ..core.paths import relocate_all, resolve, stored
+from ..core.version import __version__
 
 DEFAULT_DB = Path("runs") / "acoe.db"
 SCHEMA_VERSION = 6

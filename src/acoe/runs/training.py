@@ -24,14 +24,14 @@ import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import VecNormalize
 
-from .agent import Agent, load, load_normalizer_stats
 from ..algorithms import get_algo
-from .config import MAX_SEED, TrainConfig, check_device
-from ..envs.factory import make_vec_env
 from ..core.errors import AcoeError, AcoeWarning
 from ..core.paths import stored
-from .rundir import RunDir, atomic_write_text, check_new_run_dir, default_run_name, package_versions
 from ..core.threads import NUMERIC_PROVENANCE, provenance
+from ..envs.factory import make_vec_env
+from .agent import Agent, load, load_normalizer_stats
+from .config import MAX_SEED, TrainConfig, check_device
+from .rundir import RunDir, atomic_write_text, check_new_run_dir, default_run_name, package_versions
 
 CURVE_HEADER = ["step", "episode", "return", "length", "wall_time"]
 

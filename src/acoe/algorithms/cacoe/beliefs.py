@@ -36,9 +36,9 @@ from dataclasses import dataclass
 
 import torch
 
+from ...core.errors import AcoeError
 from ...policy.ascent import signed_ascent
 from ...policy.distributions import ActionDist, kl
-from ...core.errors import AcoeError
 from ...policy.inputs import PolicyInput
 from ...policy.threat import ThreatModel
 

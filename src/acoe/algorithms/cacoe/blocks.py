@@ -27,10 +27,10 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from . import beliefs as B
 from ...core.errors import AcoeError
 from ...policy.inputs import PolicyInput
 from ...policy.victim import Victim
+from . import beliefs as B
 
 
 def mlp(inp: int, out: int, hidden: list[int], activation=nn.Tanh) -> nn.Sequential:

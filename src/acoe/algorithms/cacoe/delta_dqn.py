@@ -28,11 +28,11 @@ from stable_baselines3.common.torch_layers import NatureCNN
 from stable_baselines3.common.utils import polyak_update
 from stable_baselines3.dqn.policies import DQNPolicy
 
-from .blocks import BeliefParams, OnFeatures, RewardModel, belief_over_neighbourhood, delta_r, mlp, training_victim
 from ...core.errors import AcoeError
 from ..base import Part, TransitionExtras
 from ..dqn import DQNParams
 from ..registry import method
+from .blocks import BeliefParams, OnFeatures, RewardModel, belief_over_neighbourhood, delta_r, mlp, training_victim
 
 
 @dataclass

@@ -31,6 +31,13 @@ import gymnasium as gym
 import numpy as np
 import torch
 
+from ...core.errors import AcoeError
+from ...policy.inputs import PolicyInput
+from ..base import Part
+from ..ppo import PPOParams
+from ..recording import StepRecorder, next_observations  # noqa: F401 (also imported from here)
+from ..registry import method
+from ..worst_q import WorstAttackCritic, WorstQParams
 from . import beliefs as B
 from .blocks import (
     BeliefParams,
@@ -48,13 +55,6 @@ from .blocks import (
     training_victim,
     with_target,
 )
-from ...core.errors import AcoeError
-from ...policy.inputs import PolicyInput
-from ..base import Part
-from ..ppo import PPOParams
-from ..recording import StepRecorder, next_observations  # noqa: F401 (also imported from here)
-from ..registry import method
-from ..worst_q import WorstAttackCritic, WorstQParams
 
 #: What the official implementation does beyond the paper and without its WocaR base:
 #: relative neighbourhood, separately normalized Â and δ̂, λ ramped from 0 over the run, and the
