@@ -559,11 +559,10 @@ def test_bad_from_is_refused_in_one_line(cli, dqn_run, tmp_path, args, match):
 
 # -- behaviour at equal budget (one seed) -----------------------------------------------------------
 def _visited(agent, n_episodes: int = 3) -> torch.Tensor:
-    from acoe.policy.victim import Victim
 
     venv = agent.make_env(n_envs=1, seed=0)
     obs, xs, episodes = venv.reset(), [], 0
-    victim = Victim.from_agent(agent)
+    victim = agent.victim()
     while episodes < n_episodes:
         xs.append(victim.to_input(obs))
         obs, _, done, _ = venv.step(agent.model.predict(obs, deterministic=True)[0])

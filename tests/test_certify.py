@@ -630,3 +630,29 @@ def test_certification_columns_follow_each_env_and_bold_the_better_end():
     assert (a[4].text, a[4].bold, b[4].text, b[4].bold) == ("0.003 ± 0.001", False, "0.001 ± 0", True)  # KL: lower
     assert b[3].text == "0.001 (1/2)" and a[3].text == "n/a"
     assert r"\multicolumn{2}{c}{CartPole-v1}" in to_latex(res) and r"\multicolumn{3}{c}{Pendulum-v1}" in to_latex(res)
+
+
+def test_a_policy_class_declares_its_certification_rule():
+    """Certification reads the rule from the policy class (no test of private classes): a class
+    that acts otherwise than the one that declared the rule has none."""
+    from stable_baselines3.dqn.policies import DQNPolicy
+
+    from acoe.algorithms.cacoe.delta_dqn import DeltaDQNPolicy
+    from acoe.algorithms.carrl import CertifiedActorCriticPolicy, CertifiedDQNPolicy
+    from acoe.evaluation.certify import declared_rule
+
+    class Acts(DeltaDQNPolicy):
+        def action_scores(self, obs):
+            return super().action_scores(obs) * 2
+
+    class Declares(Acts):
+        certification_rule = "my-rule"
+
+    def bare(cls):
+        return object.__new__(cls)  # the rule is a property of the class; nothing is built
+
+    assert declared_rule(bare(CertifiedDQNPolicy)) == declared_rule(bare(CertifiedActorCriticPolicy)) == "carrl"
+    assert declared_rule(bare(DeltaDQNPolicy)) == "q-lambda-delta"
+    assert declared_rule(bare(DQNPolicy)) is None
+    assert declared_rule(bare(Acts)) is None
+    assert declared_rule(bare(Declares)) == "my-rule"

@@ -137,7 +137,7 @@ def test_sa_methods_train_end_to_end_through_the_cli(cli, tmp_path, algo, env, e
 def _states(agent, n_episodes: int = 4) -> torch.Tensor:
     venv = agent.make_env(n_envs=1, seed=0)
     obs, xs = venv.reset(), []
-    victim = Victim.from_agent(agent)
+    victim = agent.victim()
     episodes = 0
     while episodes < n_episodes:
         xs.append(victim.to_input(obs))
@@ -159,7 +159,7 @@ def test_sa_ppo_lowers_the_kl_mad_reaches(tmp_path):
             tmp_path / algo,
             progress=False,
         ).agent
-        victim = Victim.from_agent(agent)
+        victim = agent.victim()
         x = _states(agent, 2)
         attack = make_attack("mad", victim.threat(0.1), seed=0)
         with torch.no_grad():
@@ -193,7 +193,7 @@ def test_sa_dqn_certifies_more_actions_than_dqn(tmp_path):
             progress=False,
         ).agent
         x = _states(agent, 3)
-        victim = Victim.from_agent(agent)
+        victim = agent.victim()
         lo, hi = victim.threat(0.05).box(x)
         with torch.no_grad():
             greedy = agent.model.policy.q_net(x).argmax(-1)

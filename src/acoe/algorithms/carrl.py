@@ -38,6 +38,9 @@ class _CertifiedRule:
     network's action scores over the ε_rob ball around SB3 network inputs `obs`; the
     deterministic action is their argmax (a sampled one, as in rollouts, is the network's own)."""
 
+    #: how `acoe certify` bounds this acting rule (`evaluation.certify.declared_rule`)
+    certification_rule = "carrl"
+
     def __init__(self, *args, carrl_eps: float = 0.0, carrl_bound: str = "crown-ibp", **kwargs):
         self.carrl_eps, self.carrl_bound = float(carrl_eps), carrl_bound
         super().__init__(*args, **kwargs)

@@ -242,6 +242,13 @@ def split_last_linear(module: nn.Module | Sequence[nn.Module]) -> tuple[list[nn.
     return layers[:-1], layers[-1]
 
 
+def extractor_branches(extractor: nn.Module) -> tuple[list[nn.Module], list[nn.Module]]:
+    """(policy-branch layers, value-branch layers) of an SB3 `MlpExtractor`, each starting with
+    its shared layers where the extractor has any (`shared_net`, older SB3)."""
+    shared = layers_of(extractor.shared_net) if hasattr(extractor, "shared_net") else []
+    return shared + layers_of(extractor.policy_net), shared + layers_of(extractor.value_net)
+
+
 def interval(module: nn.Module, lo: Any, hi: Any) -> Any:
     """IBP bounds of `module`'s output over the box ``[lo, hi]`` ``[N, *in]``.
 
@@ -252,8 +259,6 @@ def interval(module: nn.Module, lo: Any, hi: Any) -> Any:
     lo, hi = check_box(lo, hi)
     torch_layers, _ = _sb3()
     if _own_forward(module, torch_layers.MlpExtractor):
-        from .policies import extractor_branches
-
         pi, vf = extractor_branches(module)
         return ibp_layers(pi, lo, hi), ibp_layers(vf, lo, hi)
     _refuse_policies(module)

@@ -18,6 +18,7 @@ from .ibp import (
     _own_forward,
     _sb3,
     check_box,
+    extractor_branches,
     ibp_layers,
     layers_of,
     linear_box,
@@ -54,13 +55,6 @@ def bound(module: Any, lo: Any, hi: Any, method: str = "ibp", spec: torch.Tensor
 
 
 # -- actor-critic policies ----------------------------------------------------------------
-def extractor_branches(extractor: nn.Module) -> tuple[list[nn.Module], list[nn.Module]]:
-    """(policy-branch layers, value-branch layers) of an SB3 `MlpExtractor`, each starting with
-    its shared layers where the extractor has any (`shared_net`, older SB3)."""
-    shared = layers_of(extractor.shared_net) if hasattr(extractor, "shared_net") else []
-    return shared + layers_of(extractor.policy_net), shared + layers_of(extractor.value_net)
-
-
 def _actor_critic(policy: Any):
     from stable_baselines3.common.policies import ActorCriticPolicy
 

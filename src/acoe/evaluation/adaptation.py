@@ -119,9 +119,7 @@ def _play(agent, attack, episode_indices: list[int], seed: int, n_envs: int) -> 
             attack.bind(venv)
             policy = AttackedPolicy(agent.victim(), attack)
         else:
-            from ..runs.agent import _Actor
-
-            policy = _Actor(agent, True)
+            policy = agent.actor(True)
             agent.reset(n)
         return evaluate(policy, venv, len(episode_indices)).episodes
     finally:

@@ -96,16 +96,16 @@ class StateBounds:
     kl: torch.Tensor | None = None
 
 
-def _uses_certified_rule(policy: Any) -> bool:
-    from ..algorithms.carrl import _CertifiedRule
-
-    return isinstance(policy, _CertifiedRule)
-
-
-def _uses_delta_rule(policy: Any) -> bool:
-    from ..algorithms.cacoe.delta_dqn import DeltaDQNPolicy
-
-    return isinstance(policy, DeltaDQNPolicy) and type(policy).action_scores is DeltaDQNPolicy.action_scores
+def declared_rule(policy: Any) -> str | None:
+    """The certification rule `policy`'s class declares (its ``certification_rule``: ``carrl``,
+    ``q-lambda-delta``), or None. A rule covers the acting rule (``action_scores``) of the class
+    that declared it: a subclass that acts otherwise has none until it declares its own."""
+    for klass in type(policy).__mro__:
+        if "certification_rule" in vars(klass):
+            if getattr(type(policy), "action_scores", None) is not getattr(klass, "action_scores", None):
+                return None
+            return vars(klass)["certification_rule"]
+    return None
 
 
 class Certifier:
@@ -131,13 +131,14 @@ class Certifier:
                 f"certification does not support {type(policy).__name__} (SAC/TD3/DDPG actors); "
                 "it covers PPO/A2C/TRPO (Gaussian or categorical) and DQN policies"
             )
-        if victim.kind != "gaussian" and _uses_certified_rule(policy) and victim.decision:
+        declared = declared_rule(policy) if victim.decision else None
+        if victim.kind != "gaussian" and declared == "carrl":
             self.rule = "carrl"
             self.rob_eps = float(policy.carrl_eps)
             split_last_linear(q_layers(policy) if victim.kind == "q" else actor_layers(policy))
             self.n_actions = int(victim.action_space.n)
         elif victim.kind == "q":
-            if _uses_delta_rule(policy) and victim.decision:
+            if declared == "q-lambda-delta":
                 self.rule = "q-lambda-delta"
                 self.lam = float(policy.robust_lambda)
                 self.feature_layers = preprocess_layers(policy.q_net) + layers_of(policy.q_net.features_extractor)

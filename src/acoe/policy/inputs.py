@@ -4,9 +4,9 @@ A `PolicyInput` describes the policy input (the space attacks perturb and belief
 pixels scaled to [0, 1] or a vector, its shape, its bounds in policy-input units, and
 `raw_scale`, the policy-input units per raw observation unit (see `threat.raw_scale`).
 `PolicyInput.threat(eps, units)` is the `ThreatModel` of that input at radius ε in ``policy`` or
-``raw`` units. Two constructors cover every policy acoe attacks or trains:
+``raw`` units. Two sources cover every policy acoe attacks or trains:
 
-* `from_agent(agent)` — a trained policy with its frozen normalizer (`agent.Agent`);
+* a trained policy with its frozen normalizer: built by `acoe.runs.agent.Agent.input`;
 * `from_model(model)` — an SB3 model being trained: bounds from its VecNormalize ``clip_obs``
   (unbounded without observation normalization), [0, 1] for pixels (3-D observations), and
   `raw_scale` from the normalizer's statistics as they are now.
@@ -57,19 +57,6 @@ class PolicyInput:
             low=_flat(self.low, self.shape),
             high=_flat(self.high, self.shape),
             raw_scale=_flat(self.raw_scale, self.shape),
-        )
-
-    @classmethod
-    def from_agent(cls, agent) -> PolicyInput:
-        """The input of a trained `agent.Agent`: its bounds (`Agent.input_bounds`), pixels, and the
-        raw-unit scale of its frozen normalizer (`Agent.raw_scale`)."""
-        low, high = agent.input_bounds()
-        return cls(
-            tuple(agent.model.observation_space.shape),
-            pixels=bool(agent.pixels),
-            low=low,
-            high=high,
-            raw_scale=agent.raw_scale(),
         )
 
     @classmethod

@@ -8,7 +8,7 @@
   rows sees its own state. With `pair=True` an input row is the concatenation (s_0, s_1) of two
   consecutive observations and π(s_1, s_0) is the policy after reading both.
 * `RecurrentVictim`: the `victim.Victim` of an LSTM policy, registered as the adapter for policies
-  with an ``lstm_actor`` (so `Victim.from_agent` picks it once this module is imported, as
+  with an ``lstm_actor`` (so `Agent.victim` picks it once this module is imported, as
   `acoe.runs.agent` does).
 """
 

@@ -70,17 +70,6 @@ class Victim:
             self._a_low = torch.as_tensor(space.low, device=self.device)
             self._a_high = torch.as_tensor(space.high, device=self.device)
 
-    @classmethod
-    def from_agent(cls, agent, adapter: type[Victim] | None = None) -> Victim:
-        """The victim of a trained `agent.Agent` over `PolicyInput.from_agent(agent)`: `adapter`
-        where given (a method's registered adapter), else the registered adapter for its policy
-        (`register_adapter`; the LSTM one registers from `acoe.policy.recurrent`, which `acoe.runs.agent`
-        imports), else `cls`."""
-        kind = adapter or adapter_for(agent.model.policy, default=cls)
-        victim = kind(agent.model, PolicyInput.from_agent(agent))
-        victim.uid = agent.run.uid if agent.run is not None else None
-        return victim
-
     # -- the policy input (see `PolicyInput`) --------------------------------------------
     @property
     def pixels(self) -> bool:
@@ -192,7 +181,7 @@ _ADAPTERS: list[type[Victim]] = []
 
 
 def register_adapter(cls: type[Victim]) -> type[Victim]:
-    """Class decorator: `Victim.from_agent` uses `cls` for every policy ``cls.handles(policy)``
+    """Class decorator: `adapter_for` (and so `Agent.victim`) uses `cls` for every policy ``cls.handles(policy)``
     accepts (adapters are tried in registration order)."""
     if not callable(getattr(cls, "handles", None)):
         raise TypeError(f"{cls.__name__} needs a handles(policy) -> bool static method to be an adapter")

@@ -9,15 +9,15 @@ from typing import Any
 
 import numpy as np
 
-from ..algorithms import get_algo
 from ..core.errors import AcoeError
 from ..envs.episodes import AttackedPolicy, EvalResult, episode_seeds, evaluate, split_episodes
 from ..envs.factory import check_vec_env, episode_seed, make_vec_env, policy_input_bounds
 from ..policy.inputs import PolicyInput
 from ..policy.recurrent import RecurrentVictim  # (importing it registers the LSTM policies' Victim adapter)
 from ..policy.threat import ThreatModel, raw_scale
-from ..policy.victim import Victim
+from ..policy.victim import Victim, adapter_for
 from .config import TrainConfig
+from .kinds import kind_of
 from .rundir import RunDir
 
 
@@ -60,16 +60,7 @@ class Agent:
         `checkpoint` env steps."""
         run = RunDir.open(path)
         ckpt = run.latest_checkpoint() if checkpoint is None else run.checkpoint_at(checkpoint)
-        from .importing import is_imported, load_model
-
-        if is_imported(run.config.algo):  # an imported SB3 policy (`acoe import`)
-            model = load_model(run.config.algo, ckpt.model, device=device)
-        else:
-            spec = get_algo(run.config.algo)
-            try:
-                model = spec.sb3_class().load(ckpt.model, device=device)
-            except Exception as exc:
-                raise AcoeError(f"checkpoint {ckpt.path} cannot be loaded: {exc}") from None
+        model = kind_of(run.config.algo).load_model(run.config.algo, ckpt.model, device)
         obs_rms, norm_epsilon = None, 1e-8
         if run.config.normalize_obs:
             if ckpt.normalizer is None:
@@ -167,7 +158,14 @@ class Agent:
     @property
     def input(self) -> PolicyInput:
         """What the policy reads: pixels or a vector, its bounds and raw-unit scale (`PolicyInput`)."""
-        return PolicyInput.from_agent(self)
+        low, high = self.input_bounds()
+        return PolicyInput(
+            tuple(self.model.observation_space.shape),
+            pixels=bool(self.pixels),
+            low=low,
+            high=high,
+            raw_scale=self.raw_scale(),
+        )
 
     def threat(self, eps: float, units: str = "policy") -> ThreatModel:
         """The threat model at radius `eps` in `units`: ``policy`` (policy-input units) or
@@ -211,7 +209,15 @@ class Agent:
         from ..algorithms import methods
 
         spec = methods().get(self.config.algo)
-        return Victim.from_agent(self, adapter=spec.victim_adapter() if spec is not None else None)
+        adapter = spec.victim_adapter() if spec is not None else None
+        victim = (adapter or adapter_for(self.model.policy, default=Victim))(self.model, self.input)
+        victim.uid = self.run.uid if self.run is not None else None
+        return victim
+
+    def actor(self, deterministic: bool = True) -> _Actor:
+        """This agent's own (clean) policy as the episode loop plays it (`envs.episodes.evaluate`):
+        a callable on a batch of policy inputs, told when an episode ends (an LSTM's state)."""
+        return _Actor(self, deterministic)
 
     def evaluate(
         self,
@@ -241,7 +247,7 @@ class Agent:
             attack.check(victim)
             policy = AttackedPolicy(victim, attack)
         else:
-            policy = _Actor(self, deterministic)
+            policy = self.actor(deterministic)
             self.reset(n_envs)
         if attack is not None and _reads_envs(attack):
             vec_env = "dummy"

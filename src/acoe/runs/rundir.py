@@ -51,7 +51,8 @@ from ..core.paths import resolve
 from ..core.threads import provenance
 from ..core.version import __version__
 from ..envs.factory import env_info
-from .config import TrainConfig, config_from_dict
+from .config import TrainConfig
+from .kinds import kind_of
 
 RUN_FILE = "run.json"
 CONFIG_FILE = "config.yaml"
@@ -272,11 +273,7 @@ class RunDir:
             raise AcoeError(f"{path / CONFIG_FILE} is corrupt (not valid YAML)") from None
         if not isinstance(data, dict):
             raise AcoeError(f"{path / CONFIG_FILE} is corrupt (not a mapping)")
-        if str(data.get("algo", "")).startswith("sb3-"):  # an imported SB3 policy (`acoe import`)
-            from .importing import imported_config_from_dict as from_dict
-        else:
-            from_dict = config_from_dict
-        cfg = from_dict(data, str(path / CONFIG_FILE))
+        cfg = kind_of(str(data.get("algo", ""))).config_from_dict(data, str(path / CONFIG_FILE))
         if cfg.env != meta["env"]:
             raise AcoeError(
                 f"run {path} is inconsistent: {CONFIG_FILE} is for env '{cfg.env}' but {RUN_FILE} says '{meta['env']}'"

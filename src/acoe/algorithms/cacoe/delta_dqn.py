@@ -67,6 +67,9 @@ class DeltaDQNParams(BeliefParams, DQNParams):
 class DeltaDQNPolicy(DQNPolicy):
     """DQN policy with a δ head; acts (and is attacked) on Q − λδ."""
 
+    #: how `acoe certify` bounds this acting rule (`evaluation.certify.declared_rule`)
+    certification_rule = "q-lambda-delta"
+
     def __init__(self, *args, robust_lambda: float = 0.2, delta_layers: list[int] = (64, 64), **kwargs):
         self.robust_lambda = robust_lambda
         self.delta_layers = list(delta_layers)
