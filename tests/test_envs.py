@@ -106,3 +106,28 @@ def test_eps_presets():
     assert eps_presets("Hopper-v5")["peers"]["mad"] == 0.075
     assert eps_presets("Walker2d-v5")["peers"]["pgd"] == 0.05
     assert "peers" not in eps_presets("CartPole-v1")
+
+
+class _Doubled(gym.ObservationWrapper):
+    """Test wrapper: twice the observation."""
+
+    def observation(self, obs):
+        return 2 * obs
+
+
+def test_a_registered_family_claims_its_ids_and_wraps_their_envs(monkeypatch):
+    from acoe.core.errors import AcoeError
+    from acoe.envs import factory
+
+    monkeypatch.setattr(factory, "REGISTERED_FAMILIES", {})  # restored after the test
+    monkeypatch.setattr(factory, "ALIASES", dict(factory.ALIASES))
+    plain = make_vec_env("Pendulum-v1", n_envs=2, seed=0).reset()
+    factory.register_family("doubled", lambda spec: spec.id == "Pendulum-v1", _Doubled, aliases={"Pend": "Pendulum-v1"})
+    assert env_info("Pend") == factory.EnvInfo("Pendulum-v1", "doubled")
+    assert env_info("CartPole-v1").family == "classic"  # ids it does not claim
+    np.testing.assert_array_equal(make_vec_env("Pend", n_envs=2, seed=0).reset(), 2 * plain)
+    factory.register_family("doubled", lambda spec: spec.id == "Pendulum-v1", _Doubled)  # a module imported again
+    with pytest.raises(AcoeError, match="registered already, with another wrapper"):
+        factory.register_family("doubled", lambda spec: False, gym.ObservationWrapper)
+    with pytest.raises(AcoeError, match="'atari' is built in"):
+        factory.register_family("atari", lambda spec: False)

@@ -16,6 +16,9 @@ Families and what the policy sees (the "policy input", the space attacks perturb
   without its pandas frames) and the simulation's hot loops by `acoe.envs.highway_fast`: highway-env's
   trajectories bit for bit, 2.5–4× more env steps/s.
 
+Code outside the package adds a family with ``register_family`` (which ids it claims, the wrapper
+that turns their observations into a policy input); an id no family claims is ``classic``.
+
 ``make_vec_env`` builds training and evaluation environments alike; ``policy_input_bounds``
 gives the box the policy input lives in (for attacks), ``eps_presets`` the paper's ε values.
 """
@@ -25,6 +28,7 @@ from __future__ import annotations
 import functools
 import os
 import warnings
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -118,6 +122,46 @@ class EnvInfo:
         return self.family == "atari"
 
 
+@dataclass(frozen=True)
+class EnvFamily:
+    """A family added with `register_family`: `claims(spec)` says whether the gymnasium
+    ``EnvSpec`` `spec` belongs to it; `wrapper(env)`, if given, wraps each of its envs right
+    inside ``Monitor`` (so episode returns stay the env's own)."""
+
+    name: str
+    claims: Callable[[Any], bool]
+    wrapper: Callable[[gym.Env], gym.Env] | None = None
+
+
+#: Families added with `register_family`, by name, asked in registration order before an id falls
+#: back to ``classic`` (the built-in families keep their ids).
+REGISTERED_FAMILIES: dict[str, EnvFamily] = {}
+
+
+def register_family(
+    name: str,
+    claims: Callable[[Any], bool],
+    wrapper: Callable[[gym.Env], gym.Env] | None = None,
+    aliases: dict[str, str] | None = None,
+) -> EnvFamily:
+    """Add env family `name` (see `EnvFamily`) and its short names `aliases` (name → id); the
+    same name again replaces it only with a wrapper of the same name (a module imported twice).
+
+    The wrapper must be picklable (a module-level class or function) for subprocess envs, whose
+    processes must have imported the registering module too. Presets are read from
+    ``presets/train/{preset}-{name}.yaml`` as for any family; without a file a method runs from
+    its settings' defaults."""
+    if name in FAMILIES:
+        raise AcoeError(f"env family '{name}' is built in")
+    old = REGISTERED_FAMILIES.get(name)
+    if old is not None and getattr(old.wrapper, "__qualname__", None) != getattr(wrapper, "__qualname__", None):
+        raise AcoeError(f"env family '{name}' is registered already, with another wrapper")
+    family = EnvFamily(name, claims, wrapper)
+    REGISTERED_FAMILIES[name] = family
+    ALIASES.update(aliases or {})
+    return family
+
+
 def _family_of(env_id: str) -> str:
     spec = gym.spec(env_id)
     entry = str(spec.entry_point)
@@ -127,6 +171,9 @@ def _family_of(env_id: str) -> str:
         return "mujoco"
     if "highway_env" in entry:
         return "highway"
+    for family in REGISTERED_FAMILIES.values():
+        if family.claims(spec):
+            return family.name
     return "classic"
 
 
@@ -225,6 +272,12 @@ class _EnvThunk:
         if self.seeds is not None:
             env = EpisodeSeeds(env, list(self.seeds))
         env = Monitor(env)  # inside the Atari wrapper: records true game returns
+        if info.family not in FAMILIES:
+            registered = REGISTERED_FAMILIES.get(info.family)
+            if registered is None:  # a subprocess env whose process has not run the registration
+                raise AcoeError(f"env family '{info.family}' is not registered in this process")
+            if registered.wrapper is not None:
+                env = registered.wrapper(env)
         if info.family == "atari":
             from stable_baselines3.common.atari_wrappers import AtariWrapper
 
