@@ -722,6 +722,49 @@ def test_training_order_weighs_a_method_by_its_cost_for_the_cells_settings(tmp_p
     assert get_algo("a3b-ppo").cost_for() == 1.5 and get_algo("sa-ppo").cost_for() == 1.9  # their defaults
 
 
+def test_a_spec_priority_starts_its_rows_first_seed_by_seed(tmp_path):
+    """`priority: [PPO, official]`: seed 0 of PPO then of official on each env, then seed 1,
+    then the other rows by cost; the cell keys are those of the spec without it."""
+    from acoe.experiments.runner import _priority
+
+    data = {
+        **TINY,
+        "envs": ["Pendulum-v1", "MountainCarContinuous-v0"],
+        "seeds": 2,
+        "steps": 500,
+        "set": {},
+        "methods": [
+            {"name": "SGLD", "algo": "sa-ppo"},
+            {"name": "official", "algo": "a3b-ppo", "set": {"profile": "official"}},
+            {"name": "PPO", "algo": "ppo"},
+        ],
+        "evaluation": {"episodes": 2, "attacks": ["none"]},
+    }
+    plain = build_cells(parse_spec(data, "tiny"), tmp_path)
+    cells = build_cells(parse_spec({**data, "priority": ["PPO", "official"]}, "tiny"), tmp_path)
+    assert [c["key"] for c in cells] == [c["key"] for c in plain]
+    train = [c for c in cells if c["kind"] == "train"]
+    order = [(c["seed"], c["env"][:4], c["method"]) for c in sorted(train, key=_priority)]
+    assert order[:8] == [
+        (0, "Pend", "PPO"),
+        (0, "Pend", "official"),
+        (0, "Moun", "PPO"),
+        (0, "Moun", "official"),
+        (1, "Pend", "PPO"),
+        (1, "Pend", "official"),
+        (1, "Moun", "PPO"),
+        (1, "Moun", "official"),
+    ]
+    assert {m for _, _, m in order[8:]} == {"SGLD"}  # the rest after, longest first
+    for bad, message in (
+        (["PPO", "PP0"], r"tiny.priority\[1\]: the grid has no method 'PP0'"),
+        (["PPO", "PPO"], "tiny.priority: a method is named twice"),
+        ("PPO", "tiny.priority: expected a list"),
+    ):
+        with pytest.raises(AcoeError, match=message):
+            parse_spec({**data, "priority": bad}, "tiny")
+
+
 def test_steps_to_go_count_every_phase_run_and_what_a_run_has_done(tmp_path):
     from acoe.experiments.cells import steps_to_go
     from acoe.runs.config import resolve_config

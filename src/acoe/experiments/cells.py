@@ -147,6 +147,8 @@ def build_cells(spec: GridSpec, out_root: str | Path) -> list[dict[str, Any]]:
                         **content,
                         "path": str(run_dir),
                     }
+                if m.name in spec.priority:  # the order its training starts in (not part of its key)
+                    tc["order"] = [spec.seeds.index(seed), list(spec.envs).index(env), spec.priority.index(m.name)]
                 if all(t["key"] != tc["key"] for t in train):  # rows that differ only in evaluation share it
                     train.append(tc)
                 trained[(env, m.name, seed)] = key

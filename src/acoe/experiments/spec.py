@@ -27,6 +27,8 @@ A spec is YAML (a shipped preset, ``presets/bench/NAME.yaml``, or a file)::
     # curve: true                      # also evaluate every kept checkpoint of every run clean
                                        #   (a learning curve, `acoe curve`; keep them with
                                        #   set: {checkpoint_every: N, keep_checkpoints: K})
+    # priority: [PPO, A3B]             # these rows' training cells start first, seed by seed
+                                       #   (seed 0 of each on every env, then seed 1, ...)
     # budget: {targets: {highway-fast-v0: 24.8}, fraction: 0.95}   # the report names the first
                                        #   checkpoint step where the mean curve over seeds
                                        #   reaches fraction × target (needs curve: true)
@@ -69,6 +71,7 @@ TOP_KEYS = {
     "columns",
     "notes",
     "budget",
+    "priority",
 }
 EVAL_KEYS = {
     "episodes",
@@ -152,6 +155,7 @@ class GridSpec:
     curve: bool = False  # a learning-curve cell per run: every kept checkpoint evaluated clean
     budget: dict[str, float] = field(default_factory=dict)  # env → the clean return its curves should reach
     budget_fraction: float = 0.95  # the share of that return that counts as reached
+    priority: list[str] = field(default_factory=list)  # methods whose training cells go first, seed by seed
 
     def steps_for(self, env: str, method: Method) -> int:
         given = method.steps or self.envs[env].get("steps") or self.steps
@@ -500,6 +504,15 @@ def parse_spec(data: dict[str, Any], where: str = "spec") -> GridSpec:
     if not isinstance(curve, bool):
         raise AcoeError(f"{where}.evaluation.curve: expected true or false, got {curve!r}")
     budget, fraction = _budget(data.get("budget"), list(envs), curve, where)
+    priority = data.get("priority") or []
+    names = [m.name for m in methods]
+    if not isinstance(priority, list) or not all(isinstance(p, str) for p in priority):
+        raise AcoeError(f"{where}.priority: expected a list of the grid's method names")
+    for i, p in enumerate(priority):
+        if p not in names:
+            raise AcoeError(f"{where}.priority[{i}]: the grid has no method '{p}'{suggest(p, names)}")
+    if len(set(priority)) < len(priority):
+        raise AcoeError(f"{where}.priority: a method is named twice")
     eps_preset = str(ev.get("eps_preset", "paper"))
     if eps_preset not in ("paper", "peers"):
         raise AcoeError(f"{where}.evaluation.eps_preset: use paper or peers, got '{eps_preset}'")
@@ -577,6 +590,7 @@ def parse_spec(data: dict[str, Any], where: str = "spec") -> GridSpec:
         curve=curve,
         budget=budget,
         budget_fraction=fraction,
+        priority=list(priority),
     )
     _check_combinations(spec, where)
     return spec

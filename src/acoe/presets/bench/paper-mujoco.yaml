@@ -12,6 +12,7 @@ methods:
   - {name: RAD, algo: rad-ppo}
   - {name: A2B, algo: a2b-ppo}
   - {name: A3B, algo: a3b-ppo}
+priority: [PPO, WocaR, A3B]   # these rows train first, seed by seed, on every env
 seeds: 5
 evaluation: {episodes: 50, seed: 0, n_envs: 10, attacks: [none, mad, pgd]}
 adversaries:
