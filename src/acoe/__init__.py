@@ -2,12 +2,21 @@
 
 The package face: the public API is re-exported here; the layers are the packages below it
 (core, policy, envs, bounds, attacks, algorithms, runs, evaluation, experiments, reporting).
+`victim_from`, `evaluate_under_attack` and `wrappers` (the attack wrappers of
+`acoe.attacks.wrappers`, also importable as ``acoe.wrappers``) load on first use.
 """
 
 from .core import aliases as _aliases
 from .core.version import __version__
 
 _aliases.install()
+
+#: public names loaded on first use (so that ``import acoe`` stays light): name → module, attribute
+_LAZY = {
+    "victim_from": ("acoe.policy.external", "victim_from"),
+    "evaluate_under_attack": ("acoe.reporting.robustness", "evaluate_under_attack"),
+    "wrappers": ("acoe.attacks.wrappers", None),
+}
 
 
 def load(path, device: str = "auto", checkpoint: int | None = None):
@@ -18,4 +27,14 @@ def load(path, device: str = "auto", checkpoint: int | None = None):
     return _load(path, device=device, checkpoint=checkpoint)
 
 
-__all__ = ["__version__", "load"]
+def __getattr__(name: str):
+    if name not in _LAZY:
+        raise AttributeError(f"module 'acoe' has no attribute {name!r}")
+    import importlib
+
+    module, attr = _LAZY[name]
+    value = importlib.import_module(module)
+    return value if attr is None else getattr(value, attr)
+
+
+__all__ = ["__version__", "evaluate_under_attack", "load", "victim_from", "wrappers"]

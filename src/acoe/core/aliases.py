@@ -55,6 +55,8 @@ MOVED = {
     "acoe.render": "acoe.evaluation.render",
     "acoe.learning_curve": "acoe.evaluation.learning_curve",
 }
+#: public short paths of modules that live in a layer (``import acoe.wrappers``)
+PUBLIC = {"acoe.wrappers": "acoe.attacks.wrappers"}
 #: old paths that are packages now: no checkpoint pickles anything of theirs (their classes are
 #: runtime-only), so the packages themselves answer to those names
 _NOW_PACKAGES = {"acoe.envs", "acoe.evaluation"}
@@ -62,12 +64,12 @@ _NOW_PACKAGES = {"acoe.envs", "acoe.evaluation"}
 
 class _Alias(importlib.abc.MetaPathFinder, importlib.abc.Loader):
     def find_spec(self, fullname, path=None, target=None):
-        if fullname in MOVED and fullname not in _NOW_PACKAGES:
+        if (fullname in MOVED and fullname not in _NOW_PACKAGES) or fullname in PUBLIC:
             return importlib.machinery.ModuleSpec(fullname, self)
         return None
 
     def create_module(self, spec):
-        return importlib.import_module(MOVED[spec.name])
+        return importlib.import_module(MOVED.get(spec.name) or PUBLIC[spec.name])
 
     def exec_module(self, module):
         sys.modules[module.__spec__.name] = module  # keep the module under its own name too
