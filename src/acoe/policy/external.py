@@ -142,7 +142,8 @@ class ExternalVictim(Victim):
     # -- differentiable views -----------------------------------------------------------
     @property
     def has_value(self) -> bool:
-        return self._value is not None or self.kind == "q"
+        """Whether a critic was given (as for SB3 victims, a Q-policy's max_a Q does not count)."""
+        return self._value is not None
 
     def dist(self, x: torch.Tensor) -> ActionDist:
         out = self.net(x.to(self.device))

@@ -1,0 +1,333 @@
+"""Robustness for any policy: `acoe.victim_from`, the attack wrappers, `acoe.evaluate_under_attack`.
+
+The reference is acoe's own SB3 victim: a plain PyTorch module holding the weights of an SB3
+policy trained here must give the same distributions and, seed for seed, the same attacks bit
+for bit.
+"""
+
+from __future__ import annotations
+
+import copy
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+import torch.nn as nn
+
+import acoe
+from acoe.attacks import make_attack
+from acoe.attacks.wrappers import ObservationAttack, VecObservationAttack, VectorObservationAttack, victim_attacks
+from acoe.core.errors import AcoeError
+from acoe.envs.factory import policy_input_bounds
+from acoe.policy.victim import Victim
+from acoe.runs.store import ResultsDB
+
+
+def _train(algo_cls, env_id, steps, **kw):
+    model = algo_cls("MlpPolicy", gym.make(env_id), seed=0, device="cpu", **kw)
+    model.learn(steps)
+    return model
+
+
+@pytest.fixture(scope="module")
+def ppo_cartpole():
+    from stable_baselines3 import PPO
+
+    return _train(PPO, "CartPole-v1", 256, n_steps=128, batch_size=64, n_epochs=2)
+
+
+@pytest.fixture(scope="module")
+def ppo_pendulum():
+    from stable_baselines3 import PPO
+
+    return _train(PPO, "Pendulum-v1", 256, n_steps=128, batch_size=64, n_epochs=2)
+
+
+@pytest.fixture(scope="module")
+def dqn_cartpole():
+    from stable_baselines3 import DQN
+
+    return _train(DQN, "CartPole-v1", 300, learning_starts=100, train_freq=4, buffer_size=1000)
+
+
+def _mlp(*modules) -> nn.Sequential:
+    """A plain torch module: copies of the given SB3 layers, in order (no SB3 code runs in it)."""
+    layers = [nn.Flatten()]
+    for m in modules:
+        layers += [copy.deepcopy(layer) for layer in (m if isinstance(m, nn.Sequential) else [m])]
+    return nn.Sequential(*layers)
+
+
+class GaussianActor(nn.Module):
+    """(mean, log σ) of an SB3 PPO Gaussian policy, from copies of its weights."""
+
+    def __init__(self, policy):
+        super().__init__()
+        self.mean = _mlp(policy.mlp_extractor.policy_net, policy.action_net)
+        self.log_std = nn.Parameter(policy.log_std.detach().clone())
+
+    def forward(self, x):
+        return self.mean(x), self.log_std
+
+
+def _plain(model):
+    """(acoe's SB3 victim, the victim of a plain module holding the same weights)."""
+    env = model.env
+    p = model.policy
+    if hasattr(p, "q_net"):
+        plain = acoe.victim_from(_mlp(p.q_net.q_net), env.observation_space, env.action_space, kind="q")
+    else:
+        critic = _mlp(p.mlp_extractor.value_net, p.value_net)
+        if isinstance(env.action_space, gym.spaces.Discrete):
+            actor, kind = _mlp(p.mlp_extractor.policy_net, p.action_net), "categorical"
+        else:
+            actor, kind = GaussianActor(p), "gaussian"
+        plain = acoe.victim_from(actor, env.observation_space, env.action_space, kind=kind, value=critic)
+    # acoe's victim of this policy reads the same input: the env's finite bounds (policy_input_bounds)
+    low, high = policy_input_bounds("CartPole-v1" if plain.kind != "gaussian" else "Pendulum-v1", False)
+    return Victim(model, low=low, high=high), plain
+
+
+def _inputs(space, n=24, seed=0):
+    rng = np.random.default_rng(seed)
+    lo, hi = np.maximum(space.low, -3.0), np.minimum(space.high, 3.0)
+    return torch.as_tensor(rng.uniform(lo, hi, size=(n, *space.shape)).astype(np.float32))
+
+
+@pytest.mark.parametrize("fixture", ["ppo_cartpole", "ppo_pendulum", "dqn_cartpole"])
+def test_a_plain_module_with_sb3_weights_is_the_sb3_victim_bit_for_bit(fixture, request):
+    model = request.getfixturevalue(fixture)
+    ref, plain = _plain(model)
+    x = _inputs(model.observation_space)
+    d_ref, d_plain = ref.dist(x), plain.dist(x)
+    for a, b in ((d_ref.logits, d_plain.logits), (d_ref.mean, d_plain.mean), (d_ref.log_std, d_plain.log_std)):
+        assert (a is None) == (b is None) and (a is None or torch.equal(a, b))
+    assert torch.equal(ref.value(x), plain.value(x))
+    assert torch.equal(ref.act(x), plain.act(x))
+    assert plain.kind == ref.kind and plain.has_value == ref.has_value and plain.has_q == ref.has_q
+    checked = 0
+    for spec in victim_attacks():
+        attack_ref = make_attack(spec, ref.threat(0.1), seed=5)
+        try:
+            attack_ref.check(ref)
+        except AcoeError:  # not defined for this kind of victim: refused alike
+            with pytest.raises(AcoeError):
+                make_attack(spec, plain.threat(0.1), seed=5).check(plain)
+            continue
+        attack_plain = make_attack(spec, plain.threat(0.1), seed=5)
+        attack_plain.check(plain)
+        assert torch.equal(attack_ref(ref, x), attack_plain(plain, x)), spec
+        checked += 1
+    assert checked >= 6
+
+
+def test_evaluate_under_attack_gives_the_sb3_victims_episodes_and_stores_them(ppo_cartpole, tmp_path):
+    ref, plain = _plain(ppo_cartpole)
+    kw = dict(attacks=["none", "mad", "worst:members=random+pgd"], episodes=2, eps=0.2, n_envs=2)
+    a = acoe.evaluate_under_attack(ref, "CartPole-v1", seeds=[0, 1, 2], db=tmp_path / "r.db", name="mine", **kw)
+    b = acoe.evaluate_under_attack(plain, "CartPole-v1", seeds=[0, 1, 2], **kw)
+    strip = lambda rows: [{k: v for k, v in r.items() if k != "evaluation_id"} for r in rows]  # noqa: E731
+    assert strip(a["rows"]) == strip(b["rows"])
+    assert [r["attack"] for r in a["rows"][:5]] == ["none", "mad", "random", "pgd", "worst"]
+    worst = [r for r in a["rows"] if r["attack"] == "worst"]
+    members = {(r["attack"], r["seed"]): r["returns"] for r in a["rows"]}
+    for r in worst:  # per episode, the lower of the members' returns
+        assert r["returns"] == list(np.minimum(members[("random", r["seed"])], members[("pgd", r["seed"])]))
+    mad = next(s for s in a["runs"] if s["attack"] == "mad")
+    scores = [r["mean_return"] for r in a["rows"] if r["attack"] == "mad"]
+    assert mad["runs"] == 3 and mad["iqm"] == pytest.approx(np.mean(scores)) and mad["iqm_ci"] is not None
+    with ResultsDB(tmp_path / "r.db") as db:
+        assert sorted(r["uid"] for r in db.runs()) == ["mine_s0", "mine_s1", "mine_s2"]
+        evals = db.evaluations("mine_s1")
+        assert [e["attack"] for e in evals] == ["none", "mad", "random", "pgd", "worst"]
+        assert [e["mean_return"] for e in evals] == [r["mean_return"] for r in a["rows"] if r["seed"] == 1]
+    # one seed: rows only
+    assert acoe.evaluate_under_attack(plain, "CartPole-v1", seeds=[0], **kw)["runs"] == []
+
+
+# -- the wrappers ------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def cartpole_victim():
+    torch.manual_seed(0)
+    net = nn.Sequential(nn.Linear(4, 32), nn.Tanh(), nn.Linear(32, 2))
+    env = gym.make("CartPole-v1")
+    return acoe.victim_from(net, env.observation_space, env.action_space, kind="categorical")
+
+
+@pytest.fixture(scope="module")
+def pendulum_victim():
+    torch.manual_seed(1)
+    net = nn.Sequential(nn.Linear(3, 16), nn.Tanh(), nn.Linear(16, 1))
+    env = gym.make("Pendulum-v1")
+    stats = (np.zeros(3), np.array([0.25, 0.25, 4.0]), 5.0)
+    return acoe.victim_from(net, env.observation_space, env.action_space, kind="deterministic", normalizer=stats)
+
+
+def _roll(kind, victim, env_id, steps=40, reset_seed=3, **kw):
+    """(attacked, clean) observations ``[steps + 1, n, *obs]`` of a wrapped env under fixed actions."""
+    rng = np.random.default_rng(0)
+    if kind == "gym":
+        env = ObservationAttack(gym.make(env_id), victim, **kw)
+        obs, info = env.reset(seed=reset_seed)
+        seen, clean = [obs[None]], [info["clean_observation"][None]]
+        for _ in range(steps):
+            obs, _, term, trunc, info = env.step(_action(env, rng))
+            seen.append(obs[None]), clean.append(info["clean_observation"][None])
+            if term or trunc:
+                obs, info = env.reset()
+                seen.append(obs[None]), clean.append(info["clean_observation"][None])
+        return np.stack(seen), np.stack(clean), env
+    if kind == "vector":
+        env = VectorObservationAttack(gym.make_vec(env_id, 3), victim, **kw)
+        obs, info = env.reset(seed=reset_seed)
+        seen, clean = [obs], [info["clean_observation"]]
+        for _ in range(steps):
+            obs, _, _, _, info = env.step(np.stack([_action(env, rng, single=True) for _ in range(3)]))
+            seen.append(obs), clean.append(info["clean_observation"])
+        return np.stack(seen), np.stack(clean), env
+    from stable_baselines3.common.env_util import make_vec_env
+
+    env = VecObservationAttack(make_vec_env(env_id, 3), victim, **kw)
+    env.seed(reset_seed)
+    env.reset()  # (SB3's reset returns no infos: the steps' observations are compared)
+    seen, clean = [], []
+    for _ in range(steps):
+        obs, _, _, infos = env.step(np.stack([_action(env, rng, single=True) for _ in range(3)]))
+        seen.append(obs), clean.append(np.stack([i["clean_observation"] for i in infos]))
+    return np.stack(seen), np.stack(clean), env
+
+
+def _action(env, rng, single=False):
+    space = getattr(env, "single_action_space", env.action_space) if single else env.action_space
+    if isinstance(space, gym.spaces.Discrete):
+        return int(rng.integers(space.n))
+    return rng.uniform(space.low, space.high).astype(space.dtype)
+
+
+@pytest.mark.parametrize("kind", ["gym", "vector", "sb3"])
+@pytest.mark.parametrize("attack", ["pgd", "mad", "random", "timed:budget=3"])
+def test_wrapped_observations_stay_in_the_ball_and_the_bounds(kind, attack, cartpole_victim):
+    seen, clean, env = _roll(kind, cartpole_victim, "CartPole-v1", attack=attack, eps=0.05)
+    delta = np.abs(seen - clean)
+    assert delta.max() <= 0.05 + 1e-6 and delta.max() > 0.01
+    space = env.observation_space
+    low = getattr(env, "single_observation_space", space).low
+    high = getattr(env, "single_observation_space", space).high
+    assert np.all(seen >= low - 1e-6) and np.all(seen <= high + 1e-6)
+    if attack.startswith("timed"):  # within its budget: 3 steps per episode and env
+        assert (delta.reshape(len(delta), -1, 4).max(-1) > 0).sum() <= 3 * 3 * 3
+
+
+@pytest.mark.parametrize("kind", ["gym", "vector", "sb3"])
+def test_raw_units_with_a_normalizer_scale_the_ball(kind, pendulum_victim):
+    scale = 1 / np.sqrt(np.array([0.25, 0.25, 4.0]) + 1e-8)
+    seen, clean, _ = _roll(kind, pendulum_victim, "Pendulum-v1", steps=20, attack="pgd-action", eps=0.1, units="raw")
+    delta = np.abs(seen - clean).reshape(-1, 3)
+    assert np.all(delta <= 0.1 * scale + 1e-5) and np.all(delta.max(0) > 0.05 * scale)
+    assert np.all(np.abs(seen) <= 5.0 + 1e-6)
+
+
+@pytest.mark.parametrize("kind", ["gym", "vector", "sb3"])
+def test_eps_zero_is_the_identity_bit_for_bit(kind, cartpole_victim):
+    seen, clean, _ = _roll(kind, cartpole_victim, "CartPole-v1", attack="pgd", eps=0.0)
+    assert seen.dtype == np.float32 and np.array_equal(seen, clean)
+    raw = _raw_observations(kind, "CartPole-v1")
+    assert np.array_equal(seen, raw)
+
+
+def _raw_observations(kind, env_id, steps=40, seed=3):
+    """The same rollout as `_roll` on the unwrapped env."""
+    rng = np.random.default_rng(0)
+    if kind == "gym":
+        env = gym.make(env_id)
+        obs, _ = env.reset(seed=seed)
+        out = [obs[None]]
+        for _ in range(steps):
+            obs, _, term, trunc, _ = env.step(_action(env, rng))
+            out.append(obs[None])
+            if term or trunc:
+                out.append(env.reset()[0][None])
+        return np.stack(out)
+    if kind == "vector":
+        env = gym.make_vec(env_id, 3)
+        out = [env.reset(seed=seed)[0]]
+        for _ in range(steps):
+            out.append(env.step(np.stack([_action(env, rng, single=True) for _ in range(3)]))[0])
+        return np.stack(out)
+    from stable_baselines3.common.env_util import make_vec_env
+
+    env = make_vec_env(env_id, 3)
+    env.seed(seed)
+    env.reset()
+    out = []
+    for _ in range(steps):
+        out.append(env.step(np.stack([_action(env, rng, single=True) for _ in range(3)]))[0])
+    return np.stack(out)
+
+
+def test_reset_seed_fixes_the_attack(cartpole_victim):
+    # reset(seed=s) rebuilds the attack with seed s, whatever the wrapper's own seed
+    a, _, _ = _roll("gym", cartpole_victim, "CartPole-v1", attack="random", eps=0.05, reset_seed=7, seed=0)
+    b, _, _ = _roll("gym", cartpole_victim, "CartPole-v1", attack="random", eps=0.05, reset_seed=7, seed=1)
+    c, _, _ = _roll("gym", cartpole_victim, "CartPole-v1", attack="random", eps=0.05, reset_seed=8, seed=0)
+    assert np.array_equal(a, b) and not np.array_equal(a[:1], c[:1])
+
+
+# -- bad input: one line, before any episode -----------------------------------------------
+def _box(n):
+    return gym.spaces.Box(-1.0, 1.0, (n,), np.float32)
+
+
+_NET = nn.Linear(4, 2)
+BAD = {
+    "missing kind": lambda: acoe.victim_from(_NET, _box(4), gym.spaces.Discrete(2)),
+    "unknown kind": lambda: acoe.victim_from(_NET, _box(4), gym.spaces.Discrete(2), kind="softmax"),
+    "kind vs space": lambda: acoe.victim_from(_NET, _box(4), _box(2), kind="q"),
+    "wrong output shape": lambda: acoe.victim_from(_NET, _box(4), gym.spaces.Discrete(3), kind="categorical"),
+    "wrong input shape": lambda: acoe.victim_from(_NET, _box(5), gym.spaces.Discrete(2), kind="categorical"),
+    "no gradient": lambda: acoe.victim_from(
+        lambda x: _NET(x).detach(), _box(4), gym.spaces.Discrete(2), kind="categorical"
+    ),
+    "numpy output": lambda: acoe.victim_from(
+        lambda x: _NET(x).detach().numpy(), _box(4), gym.spaces.Discrete(2), kind="q"
+    ),
+    "not a pair": lambda: acoe.victim_from(_NET, _box(4), _box(2), kind="gaussian"),
+    "discrete observations": lambda: acoe.victim_from(_NET, gym.spaces.Discrete(4), gym.spaces.Discrete(2), kind="q"),
+    "bad value shape": lambda: acoe.victim_from(
+        _NET, _box(4), gym.spaces.Discrete(2), kind="categorical", value=lambda x: x
+    ),
+    "normalizer shape": lambda: acoe.victim_from(
+        _NET, _box(4), gym.spaces.Discrete(2), kind="categorical", normalizer=(np.zeros(3), np.ones(3), 10.0)
+    ),
+    "sigma of a gaussian": lambda: acoe.victim_from(
+        lambda x: (_NET(x), torch.zeros(2)), _box(4), _box(2), kind="gaussian", sigma=0.1
+    ),
+    "not callable": lambda: acoe.victim_from("policy.pt", _box(4), gym.spaces.Discrete(2), kind="q"),
+}
+
+
+@pytest.mark.parametrize("case", list(BAD))
+def test_bad_victims_are_refused_in_one_line(case):
+    with pytest.raises(AcoeError) as err:
+        BAD[case]()
+    assert "\n" not in str(err.value) and str(err.value)
+
+
+def test_bad_wrapper_and_evaluation_inputs_are_refused_in_one_line(cartpole_victim, pendulum_victim):
+    cases = [
+        lambda: ObservationAttack(gym.make("CartPole-v1"), cartpole_victim, attack="critical"),
+        lambda: ObservationAttack(gym.make("CartPole-v1"), cartpole_victim, attack="nope"),
+        lambda: ObservationAttack(gym.make("CartPole-v1"), cartpole_victim, attack="pgd", steps=-1),
+        lambda: ObservationAttack(gym.make("CartPole-v1"), cartpole_victim, attack="pgd", eps=-0.1),
+        lambda: ObservationAttack(gym.make("Pendulum-v1"), cartpole_victim, attack="pgd"),
+        lambda: ObservationAttack(gym.make("Pendulum-v1"), pendulum_victim, attack="pgd"),  # critic: no value
+        lambda: acoe.evaluate_under_attack(cartpole_victim, "Pendulum-v1", attacks=["mad"], episodes=1, eps=0.1),
+        lambda: acoe.evaluate_under_attack(cartpole_victim, "NoSuchEnv-v0", attacks=["mad"], episodes=1),
+        lambda: acoe.evaluate_under_attack(cartpole_victim, "CartPole-v1", attacks=["mad"], episodes=1, db="x.db"),
+        lambda: acoe.evaluate_under_attack(_NET, "CartPole-v1", attacks=["mad"], episodes=1, eps=0.1),
+    ]
+    for case in cases:
+        with pytest.raises(AcoeError) as err:
+            case()
+        assert "\n" not in str(err.value)
