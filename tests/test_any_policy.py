@@ -331,3 +331,87 @@ def test_bad_wrapper_and_evaluation_inputs_are_refused_in_one_line(cartpole_vict
         with pytest.raises(AcoeError) as err:
             case()
         assert "\n" not in str(err.value)
+
+
+# -- off-policy continuous actors: squashed Gaussian (SAC) and deterministic (TD3) ----------
+class SquashedActor(nn.Module):
+    """(pre-tanh mean, clamped log σ) of an SB3 SAC actor, from copies of its weights."""
+
+    def __init__(self, actor):
+        super().__init__()
+        self.latent = _mlp(actor.latent_pi)
+        self.mu, self.log_std = copy.deepcopy(actor.mu), copy.deepcopy(actor.log_std)
+
+    def forward(self, x):
+        h = self.latent(x)
+        return self.mu(h), self.log_std(h).clamp(-20, 2)
+
+
+class MinQ(nn.Module):
+    """min_i Q_i(x, a(x)) over copies of an SB3 critic's Q-networks, at the actor's unit action."""
+
+    def __init__(self, critic, unit_action):
+        super().__init__()
+        self.qs = nn.ModuleList(_mlp(q) for q in critic.q_networks)
+        self.unit_action = unit_action
+
+    def forward(self, x):
+        inp = torch.cat([x.flatten(1), self.unit_action(x)], dim=1)
+        return torch.cat([q(inp) for q in self.qs], dim=1).min(dim=1).values
+
+
+@pytest.mark.parametrize("algo", ["SAC", "TD3"])
+def test_off_policy_actors_as_plain_modules_are_the_sb3_victim(algo):
+    import stable_baselines3 as sb3
+
+    from acoe.policy.victim import ActorQVictim
+
+    env_id = "MountainCarContinuous-v0"  # actions in [-1, 1]: TD3's unit action is the env action
+    model = _train(getattr(sb3, algo), env_id, 150, learning_starts=100, batch_size=32, buffer_size=1000)
+    low, high = policy_input_bounds(env_id, False)
+    ref = ActorQVictim(model, low=low, high=high)
+    env = gym.make(env_id)
+    if algo == "SAC":
+        actor = SquashedActor(model.policy.actor)
+        value = MinQ(model.policy.critic, lambda x: torch.tanh(actor(x)[0]))
+        plain = acoe.victim_from(actor, env.observation_space, env.action_space, squash=True, value=value)
+        assert plain.output == "gaussian"
+    else:
+        actor = _mlp(model.policy.actor.mu)
+        value = MinQ(model.policy.critic, lambda x: actor(x).clamp(-1.0, 1.0))
+        plain = acoe.victim_from(actor, env.observation_space, env.action_space, value=value)
+        assert plain.output == "deterministic"  # σ: 0.1 of the half-range, as TD3 runs use
+    x = _inputs(env.observation_space)
+    d_ref, d_plain = ref.dist(x), plain.dist(x)
+    assert torch.equal(d_ref.mean, d_plain.mean) and torch.equal(d_ref.log_std, d_plain.log_std)
+    assert torch.equal(ref.value(x), plain.value(x))
+    assert torch.allclose(ref.act(x), plain.act(x), atol=1e-6, rtol=0)
+    for spec in ("mad", "pgd", "pgd-action", "fgsm", "random"):
+        a_ref, a_plain = make_attack(spec, ref.threat(0.1), seed=2), make_attack(spec, plain.threat(0.1), seed=2)
+        assert torch.equal(a_ref(ref, x), a_plain(plain, x)), spec
+
+
+def test_deterministic_and_squashed_actions_by_hand():
+    space = gym.spaces.Box(np.array([-2.0, 0.0], np.float32), np.array([2.0, 1.0], np.float32))
+    obs = _box(2)
+    mean = torch.tensor([[3.0, 0.5], [-0.5, -1.0]])
+    net = lambda x: x * 0 + mean  # noqa: E731  (constant, but differentiable in x)
+    v = acoe.victim_from(net, obs, space, kind="deterministic", sigma=[0.5, 0.25])
+    assert torch.equal(v.dist(torch.zeros(2, 2)).log_std, torch.log(torch.tensor([[0.5, 0.25]] * 2)))
+    assert torch.equal(v.act(torch.zeros(2, 2)), torch.tensor([[2.0, 0.5], [-0.5, 0.0]]))  # clipped
+    d = acoe.victim_from(net, obs, space, kind="deterministic").dist(torch.zeros(2, 2))
+    assert torch.allclose(d.log_std.exp(), torch.tensor([[0.2, 0.05]] * 2))  # 0.1 × half-range
+    s = acoe.victim_from(lambda x: (x * 0 + mean, torch.zeros(2)), obs, space, squash=True)
+    t = torch.tanh(mean)
+    want = torch.tensor([-2.0, 0.0]) + 0.5 * (t + 1) * torch.tensor([4.0, 1.0])
+    assert s.output == "gaussian" and torch.equal(s.act(torch.zeros(2, 2)), want)
+
+
+def test_an_attack_the_victim_cannot_take_is_refused_before_any_episode(pendulum_victim, monkeypatch):
+    from acoe.evaluation.external import PolicyAgent
+
+    played = []
+    monkeypatch.setattr(PolicyAgent, "evaluate", lambda self, *a, **k: played.append(1))
+    with pytest.raises(AcoeError, match="value head"):  # pgd on a Gaussian victim descends the critic
+        acoe.evaluate_under_attack(pendulum_victim, "Pendulum-v1", attacks=["none", "worst"], episodes=1, eps=0.1)
+    assert played == []

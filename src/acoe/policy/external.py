@@ -120,11 +120,12 @@ class ExternalVictim(Victim):
             self._a_high = torch.as_tensor(action_space.high, device=self.device)
             if kind == "deterministic":
                 if sigma is None:
-                    sigma = DETERMINISTIC_SIGMA * (action_space.high - action_space.low) / 2.0
-                s = np.broadcast_to(np.asarray(sigma, dtype=np.float32), action_space.shape)
+                    half = (np.asarray(action_space.high, np.float64) - np.asarray(action_space.low, np.float64)) / 2
+                    sigma = DETERMINISTIC_SIGMA * half
+                s = np.broadcast_to(np.asarray(sigma, dtype=np.float64), action_space.shape)
                 if not np.all(np.isfinite(s) & (s > 0)):
                     raise AcoeError(f"sigma must be finite and positive in every action dimension, got {sigma}")
-                self._log_sigma = torch.as_tensor(np.log(s), device=self.device)
+                self._log_sigma = torch.as_tensor(np.log(s), dtype=torch.float32, device=self.device)
         if sigma is not None and kind != "deterministic":
             raise AcoeError(f"sigma is the fixed σ of a deterministic policy, not of a {kind} one")
 

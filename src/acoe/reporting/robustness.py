@@ -14,9 +14,10 @@ from typing import Any
 
 import gymnasium as gym
 
+from ..attacks import make_attack, parse_spec
 from ..core.errors import AcoeError
 from ..evaluation.external import PolicyAgent, entry_row, env_factory, store_entries
-from ..evaluation.suite import run_suite, validate
+from ..evaluation.suite import default_eps, plan, run_suite, validate
 from ..policy.victim import Victim
 from . import stats
 
@@ -42,6 +43,14 @@ def run_level(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
             }
         )
     return out
+
+
+def check_attacks(agent: PolicyAgent, specs: list[str], eps: list[float] | None, eps_units: str) -> None:
+    """Build every attack the suite will run (members of ``worst`` too) and check it against the
+    victim, so that an attack the victim cannot take is refused before any episode."""
+    for spec, e in plan(specs, eps, lambda n: default_eps(n, agent.env_id)):
+        if parse_spec(spec)[0] != "none":
+            make_attack(spec, agent.threat(e, eps_units)).check(agent.victim())
 
 
 def evaluate_under_attack(
@@ -88,6 +97,7 @@ def evaluate_under_attack(
     if (db is None) != (name is None):
         raise AcoeError("storing results needs both db= and name=")
     agent = PolicyAgent(victim, factory, env_id)
+    check_attacks(agent, specs, eps_values, eps_units)
     per_seed = [
         (s, run_suite(agent, specs, eps_values, episodes, seed=s, n_envs=n_envs, eps_units=eps_units)) for s in seeds
     ]
