@@ -29,8 +29,8 @@ test: install lint
 
 # ruff (lint, and the format every file is kept in), then the type check of src/ (pyproject.toml)
 lint: install
-	$(BIN)/ruff check src tests benchmarks
-	$(BIN)/ruff format --check src tests benchmarks
+	$(BIN)/ruff check src tests benchmarks examples
+	$(BIN)/ruff format --check src tests benchmarks examples
 
 bench: install
 	$(BIN)/python benchmarks/train_overhead.py

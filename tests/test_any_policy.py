@@ -415,3 +415,14 @@ def test_an_attack_the_victim_cannot_take_is_refused_before_any_episode(pendulum
     with pytest.raises(AcoeError, match="value head"):  # pgd on a Gaussian victim descends the critic
         acoe.evaluate_under_attack(pendulum_victim, "Pendulum-v1", attacks=["none", "worst"], episodes=1, eps=0.1)
     assert played == []
+
+
+@pytest.mark.parametrize("kind", ["gym", "vector", "sb3"])
+def test_wrapped_observations_stay_inside_finite_observation_bounds(kind):
+    torch.manual_seed(2)
+    env = gym.make("Pendulum-v1")  # cos θ, sin θ in [-1, 1]: a ball of 0.5 crosses the bounds
+    victim = acoe.victim_from(nn.Linear(3, 1), env.observation_space, env.action_space)
+    seen, clean, _ = _roll(kind, victim, "Pendulum-v1", steps=20, attack="pgd-action", eps=0.5)
+    low, high = env.observation_space.low, env.observation_space.high
+    assert np.all(seen >= low) and np.all(seen <= high) and np.all(np.abs(seen - clean) <= 0.5 + 1e-6)
+    assert np.any(np.isclose(np.abs(seen[..., :2]), 1.0))  # clipped at the bounds somewhere
