@@ -3,7 +3,7 @@
 1. Train a small Q-network on CartPole-v1 (a few thousand steps, replay buffer, target network).
 2. Evaluate it clean, under MAD and under the worst of the standard suite (`acoe.evaluate_under_attack`,
    kind ``q``).
-3. Fine-tune it a few hundred steps on observations attacked by PGD through an SB3 VecEnv wrapper
+3. Fine-tune it a few hundred steps (lr 1e-4) on observations attacked by PGD through an SB3 VecEnv wrapper
    (`VecObservationAttack`), then evaluate again. ``--quick`` shortens everything.
 """
 
@@ -88,7 +88,7 @@ def main(argv=None) -> dict:
     venv = make_vec_env("CartPole-v1", 4, seed=1)
     victim = acoe.victim_from(q, venv.observation_space, venv.action_space, kind="q")
     attacked = VecObservationAttack(venv, victim, attack="pgd", eps=a.eps, seed=1)
-    dqn(q, attacked, a.finetune, buffer=buffer, start=0, explore=1e-9, seed=1)
+    dqn(q, attacked, a.finetune, buffer=buffer, lr=1e-4, start=0, explore=1e-9, seed=1)
     after = scores(q, a.episodes, a.eps)
     print(f"after {a.finetune} steps against PGD: {after}  ({time.time() - t0:.0f} s)")
     return {"before": before, "after": after}

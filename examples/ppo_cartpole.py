@@ -2,7 +2,7 @@
 
 1. Train a small PPO actor-critic on CartPole-v1 (a few thousand steps).
 2. Evaluate it clean, under MAD and under the worst of the standard suite (`acoe.evaluate_under_attack`).
-3. Fine-tune it a few hundred steps on observations attacked by PGD (`VectorObservationAttack`),
+3. Fine-tune it a few hundred steps (lr 1e-4) on observations attacked by PGD (`VectorObservationAttack`),
    then evaluate again. Prints one line per stage; ``--quick`` shortens everything.
 """
 
@@ -113,7 +113,7 @@ def main(argv=None) -> dict:
     envs = gym.make_vec("CartPole-v1", 4)
     space = envs.single_observation_space, envs.single_action_space
     victim = acoe.victim_from(agent, *space, kind="categorical", value=lambda x: agent.critic(x))
-    ppo(agent, VectorObservationAttack(envs, victim, attack="pgd", eps=a.eps, seed=1), a.finetune, seed=1)
+    ppo(agent, VectorObservationAttack(envs, victim, attack="pgd", eps=a.eps, seed=1), a.finetune, lr=1e-4, seed=1)
     after = scores(agent, a.episodes, a.eps)
     print(f"after {a.finetune} steps against PGD: {after}  ({time.time() - t0:.0f} s)")
     return {"before": before, "after": after}
