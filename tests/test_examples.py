@@ -1,10 +1,12 @@
-"""The worked examples of CONTRIBUTING.md run and pass their own checks.
+"""The scripts in examples/ run: the worked examples of CONTRIBUTING.md (examples/contributing/)
+and the any-policy examples (examples/*.py, in their --quick form).
 
 Each script registers a new attack, method or env family, so each runs in a process of its own:
 nothing it registers reaches the other tests."""
 
 from __future__ import annotations
 
+import importlib.util
 import os
 import subprocess
 import sys
@@ -40,3 +42,23 @@ def test_example_runs_and_passes_its_checks(script, tmp_path):
     assert done.returncode == 0, done.stdout + done.stderr
     assert EXPECTED[script] in done.stdout, done.stdout
     assert not (tmp_path / "runs").exists()  # the script trains in a temporary directory of its own
+
+
+def _load(name: str):
+    spec = importlib.util.spec_from_file_location(f"example_{name}", EXAMPLES.parent / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.mark.parametrize("name", ["ppo_cartpole", "dqn_cartpole"])
+def test_example_trains_evaluates_under_attack_and_fine_tunes(name, capsys):
+    out = _load(name).main(["--quick"])
+    for stage in ("before", "after"):
+        s = out[stage]
+        assert {"none", "mad", "worst", "random", "pgd"} <= set(s)
+        # per episode the lowest member return: its mean is at most every member's mean
+        assert s["worst"] <= min(v for k, v in s.items() if k not in ("none", "worst"))
+        assert all(1 <= v <= 500 for v in s.values())  # CartPole returns
+    printed = capsys.readouterr().out
+    assert "before fine-tuning" in printed and "against PGD" in printed
