@@ -17,6 +17,10 @@ Objectives (policy input x, perturbed x̃, clean greedy action a*):
   ``kl``     KL(π(x) ‖ π(x̃))
   ``mad``    the peers' MAD scale of the KL: Σ ((μ(x̃) − μ(x)) / σ̂)², σ̂ = σ(x) / mean(σ(x)) for
              Gaussian policies (= 2·mean(σ)²·KL with state-independent σ); the KL for discrete ones
+
+They are registered functions (`register_objective` files one in `OBJECTIVES` by name); an
+attack's `GradientAttack.objective` builds the one its ``objective`` parameter names, and a
+subclass may override that method with an objective of its own.
 """
 
 from __future__ import annotations
@@ -33,36 +37,74 @@ from ..policy.ascent import STARTS, _noisy, signed_ascent, start_point  # noqa: 
 from ..policy.distributions import kl
 from .base import Attack, register
 
-OBJECTIVES = ("ce", "critic", "action", "kl", "mad")
+#: f(x̃) [B] from (victim, its clean distribution at x, the clean inputs x [B, *obs]).
+Objective = Callable[[object, object, torch.Tensor], Callable[[torch.Tensor], torch.Tensor]]
+#: The objectives by name, in registration order (`register_objective`).
+OBJECTIVES: dict[str, Objective] = {}
+
+
+def register_objective(name: str) -> Callable[[Objective], Objective]:
+    """File an objective builder under `name` (decorator): ``fn(victim, clean, x)`` returns f(x̃)
+    ``[B]``, anchored at the clean inputs `x` whose distribution is `clean`; registering a taken
+    name replaces it."""
+
+    def put(fn: Objective) -> Objective:
+        OBJECTIVES[name] = fn
+        return fn
+
+    return put
+
+
+@register_objective("ce")
+def ce_objective(victim, clean, x):
+    if clean.is_gaussian:
+        raise AcoeError("the 'ce' objective needs discrete actions; use critic, action or kl")
+    target = clean.logits.argmax(-1)
+    return lambda xa: F.cross_entropy(victim.dist(xa).logits, target, reduction="none")
+
+
+@register_objective("critic")
+def critic_objective(victim, clean, x):
+    if not victim.has_value:
+        raise AcoeError("the 'critic' objective needs a value head")
+    return lambda xa: -victim.value(xa)
+
+
+@register_objective("action")
+def action_objective(victim, clean, x):
+    if not clean.is_gaussian:
+        return OBJECTIVES["ce"](victim, clean, x)
+    sigma = clean.log_std.exp()
+    return lambda xa: (((victim.dist(xa).mean - clean.mean) / sigma) ** 2).sum(-1)
+
+
+@register_objective("kl")
+def kl_objective(victim, clean, x):
+    return lambda xa: kl(clean, victim.dist(xa))
+
+
+@register_objective("mad")
+def mad_objective(victim, clean, x):
+    if not clean.is_gaussian:
+        return OBJECTIVES["kl"](victim, clean, x)
+    sigma = clean.log_std.exp()
+    sigma_hat = sigma / sigma.mean(-1, keepdim=True)
+    return lambda xa: (((victim.dist(xa).mean - clean.mean) / sigma_hat) ** 2).sum(-1)
+
+
+def check_objective(name: str) -> str:
+    """`name` if it is a registered objective, else a one-line AcoeError naming them."""
+    if name not in OBJECTIVES:
+        raise AcoeError(f"unknown objective '{name}' (use {', '.join(OBJECTIVES)})")
+    return name
 
 
 def objective(victim, name: str, x: torch.Tensor) -> Callable[[torch.Tensor], torch.Tensor]:
-    """f(x̃) ``[B]`` for the named objective, anchored at the clean inputs `x`."""
+    """f(x̃) ``[B]`` for the registered objective `name`, anchored at the clean inputs `x`."""
+    fn = OBJECTIVES[check_objective(name)]
     with torch.no_grad():
         clean = victim.dist(x).detach()
-    if name == "action" and not clean.is_gaussian:
-        name = "ce"
-    if name == "mad" and not clean.is_gaussian:
-        name = "kl"
-    if name == "ce":
-        if clean.is_gaussian:
-            raise AcoeError("the 'ce' objective needs discrete actions; use critic, action or kl")
-        target = clean.logits.argmax(-1)
-        return lambda xa: F.cross_entropy(victim.dist(xa).logits, target, reduction="none")
-    if name == "critic":
-        if not victim.has_value:
-            raise AcoeError("the 'critic' objective needs a value head")
-        return lambda xa: -victim.value(xa)
-    if name == "action":
-        sigma = clean.log_std.exp()
-        return lambda xa: (((victim.dist(xa).mean - clean.mean) / sigma) ** 2).sum(-1)
-    if name == "kl":
-        return lambda xa: kl(clean, victim.dist(xa))
-    if name == "mad":
-        sigma = clean.log_std.exp()
-        sigma_hat = sigma / sigma.mean(-1, keepdim=True)
-        return lambda xa: (((victim.dist(xa).mean - clean.mean) / sigma_hat) ** 2).sum(-1)
-    raise AcoeError(f"unknown objective '{name}' (use {', '.join(OBJECTIVES)})")
+    return fn(victim, clean, x)
 
 
 #: Total path length of the default ascent, in units of ε: from a uniform start a coordinate is
@@ -86,7 +128,7 @@ class PGDParams:
             raise AcoeError(f"travel must be positive, got {self.travel}")
         if not math.isfinite(self.noise) or self.noise < 0:
             raise AcoeError(f"noise must be non-negative, got {self.noise}")
-        if self.objective not in OBJECTIVES + ("auto",):
+        if self.objective != "auto" and self.objective not in OBJECTIVES:
             raise AcoeError(f"unknown objective '{self.objective}' (use auto, {', '.join(OBJECTIVES)})")
         if self.start not in STARTS:
             raise AcoeError(f"unknown start '{self.start}' (use {', '.join(STARTS)})")
@@ -125,9 +167,14 @@ class GradientAttack(Attack):
         p = self.params
         return self.threat.radius_like(x) * (p.travel / max(p.steps, 1))
 
+    def objective(self, victim, x: torch.Tensor) -> Callable[[torch.Tensor], torch.Tensor]:
+        """f(x̃) ``[B]`` the attack maximizes, anchored at the clean inputs `x`: the registered
+        objective `objective_name` names; a subclass may override it with its own."""
+        return objective(victim, self.objective_name(victim), x)
+
     def run(self, victim, x):
         p = self.params
-        f = objective(victim, self.objective_name(victim), x)
+        f = self.objective(victim, x)
         return signed_ascent(
             f,
             x,
