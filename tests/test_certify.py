@@ -327,7 +327,7 @@ def test_a_version_3_database_gains_certifications_keeping_its_rows(tmp_path):
     conn.commit()
     conn.close()
     with ResultsDB(path) as db:
-        assert db.schema_version == SCHEMA_VERSION == 6
+        assert db.schema_version == SCHEMA_VERSION == 7
         (old,) = db.evaluations()
         assert (old["eps_units"], old["mean_return"]) == ("raw", 5.0)
         assert db.certifications() == []

@@ -212,7 +212,7 @@ def test_a_version_2_database_gains_eps_units_keeping_its_rows(tmp_path):
     conn.commit()
     conn.close()
     with ResultsDB(path) as db:
-        assert db.schema_version == SCHEMA_VERSION == 6
+        assert db.schema_version == SCHEMA_VERSION == 7
         (old,) = db.evaluations()
         assert old["eps_units"] == "policy" and old["mean_return"] == 5.0
         db.add_evaluation("run-a", [Episode(1.0, 2)], seed=0, attack="pgd", eps=0.1, eps_units="raw")

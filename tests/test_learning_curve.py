@@ -82,7 +82,7 @@ def test_a_version_5_database_gains_curve_points(tmp_path):
     conn.commit()
     conn.close()
     with ResultsDB(path) as db:
-        assert db.schema_version == SCHEMA_VERSION == 6
+        assert db.schema_version == SCHEMA_VERSION == 7
         assert db.curve_points() == []
 
 

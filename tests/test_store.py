@@ -143,7 +143,7 @@ def test_a_version_1_database_is_migrated_keeping_its_rows(tmp_path):
     conn.commit()
     conn.close()
     with ResultsDB(path) as db:
-        assert db.schema_version == SCHEMA_VERSION == 6
+        assert db.schema_version == SCHEMA_VERSION == 7
         (ev,) = db.evaluations()
         assert ev["mean_return"] == 5.0 and ev["cell_key"] is None and ev["eps_units"] == "policy"
         db.register_cells("g", [("eval-1", "eval", {"attack": "none"})])
@@ -235,7 +235,7 @@ def test_a_version_4_database_gets_relative_paths_that_still_resolve(tmp_path):
     conn.close()
 
     with ResultsDB(results / "r.db") as db:
-        assert db.schema_version == SCHEMA_VERSION == 6
+        assert db.schema_version == SCHEMA_VERSION == 7
         raw = {r["uid"]: r["path"] for r in db.runs()}
         assert raw == {"a": "bench/g/run-a", "b": "bench/g/run-b", "c": str(run_c), "d": "/nowhere/run-d"}
         assert {r["uid"]: db.run_path(r) for r in db.runs()} == {

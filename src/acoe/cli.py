@@ -39,6 +39,14 @@ EpsUnitsOption = Annotated[
         "unnormalized envs; needs an explicit ε)",
     ),
 ]
+NormOption = Annotated[
+    str,
+    typer.Option(
+        "--norm",
+        help="the ε-ball's norm: linf | l2 | l1 (L2/L1 over the whole policy input, in policy units; "
+        "random, fgsm, pgd, pgd-action and mad; an attack spec's norm=... overrides it)",
+    ),
+]
 
 
 def _count(name: str):
@@ -215,7 +223,9 @@ def _parse_eps(text: str | None) -> list[float] | None:
     return values or None
 
 
-def _check_suite(agent, specs: list[str], eps: list[float] | None, eps_preset: str, eps_units: str, seed: int) -> None:
+def _check_suite(
+    agent, specs: list[str], eps: list[float] | None, eps_preset: str, eps_units: str, seed: int, norm: str = "linf"
+) -> None:
     """Build every attack of the suite once and check it fits the victim, before any episode."""
     from .attacks.base import make_attack, parse_spec
     from .envs.factory import eps_presets
@@ -227,7 +237,7 @@ def _check_suite(agent, specs: list[str], eps: list[float] | None, eps_preset: s
     victim = agent.victim()
     for spec, e in plan(specs, eps, lambda name: default_eps(name, agent.env_id, eps_preset)):
         if parse_spec(spec)[0] != "none":
-            make_attack(spec, agent.threat(e, eps_units), seed=seed).check(victim)
+            make_attack(spec, agent.threat(e, eps_units).with_norm(norm), seed=seed).check(victim)
 
 
 def _check_playing(db: Path | None, device: str, vec_env: str, episodes: int, n_envs: int) -> None:
@@ -264,6 +274,7 @@ def evaluate(
         typer.Option(help="comma-separated ε in --eps-units (default: the env's preset per attack, policy units)"),
     ] = None,
     eps_units: EpsUnitsOption = "policy",
+    norm: NormOption = "linf",
     eps_preset: Annotated[str, typer.Option(help="paper | peers (MuJoCo per-env ε)")] = "paper",
     n_envs: Annotated[int, typer.Option(parser=_count("--n-envs"), help="parallel evaluation envs")] = 1,
     vec_env: Annotated[
@@ -299,7 +310,7 @@ def evaluate(
     _check_playing(db, device, vec_env, episodes, n_envs)
     specs = attack or ["none"]
     eps_values = _parse_eps(eps)
-    validate(specs, eps_values, eps_units)
+    validate(specs, eps_values, eps_units, norm)
     if stochastic and specs != ["none"]:
         raise AcoeError("--stochastic applies to clean evaluation only")
 
@@ -308,7 +319,7 @@ def evaluate(
     if rounds is not None and rounds < 1:
         raise AcoeError(f"--rounds must be at least 1, got {rounds}")
     agent = load(run, device=device)
-    _check_suite(agent, specs, eps_values, eps_preset, eps_units, seed)
+    _check_suite(agent, specs, eps_values, eps_preset, eps_units, seed, norm)
     if rounds is not None:
         from .evaluation.adaptation import policy_set
         from .evaluation.suite import adapted_suite
@@ -325,6 +336,7 @@ def evaluate(
             eps_preset=eps_preset,
             eps_units=eps_units,
             progress=progress,
+            norm=norm,
         )
     elif stochastic:
         from .evaluation.suite import SuiteEntry
@@ -356,6 +368,7 @@ def evaluate(
             progress=progress,
             eps_units=eps_units,
             vec_env=vec_env,
+            norm=norm,
         )
     with _open_db(db) as store:
         store.upsert_run(agent.run.meta, agent.run.path, agent.config.to_dict())
@@ -369,6 +382,7 @@ def evaluate(
                 attack_params=e.params,
                 eps=e.eps,
                 eps_units=e.eps_units,
+                norm=e.norm,
             )
             for e in entries
         ]
@@ -401,7 +415,7 @@ def evaluate(
         ratio = f"{100 * e.result.mean / clean:.0f}%" if clean not in (None, 0.0) and e.attack != "none" else "-"
         table.add_row(
             e.attack,
-            f"{e.eps:g}" + (" (raw)" if e.eps_units == "raw" else ""),
+            f"{e.eps:g}" + (" (raw)" if e.eps_units == "raw" else "") + ("" if e.norm == "linf" else f" {e.norm}"),
             f"{e.result.mean:.2f} ± {e.result.std:.2f}",
             ratio,
             f"{e.result.lengths.mean():.1f}",
@@ -439,6 +453,9 @@ def certify(
     seed: Annotated[int, typer.Option(parser=_count("--seed"), help="seed of the evaluation episodes")] = 0,
     bound: Annotated[str, typer.Option(help="bound method: ibp | crown-ibp")] = "ibp",
     eps_units: EpsUnitsOption = "policy",
+    norm: Annotated[
+        str, typer.Option("--norm", help="the ε-ball's norm: linf only (interval bounds are boxes)")
+    ] = "linf",
     n_envs: Annotated[
         int, typer.Option(parser=_count("--n-envs"), help="parallel evaluation envs (the same states either way)")
     ] = 1,
@@ -453,7 +470,7 @@ def certify(
     use_threads(threads)
     from .evaluation.certify import certifier_for, check_eps_list, check_method, record
     from .evaluation.certify import certify as certify_run
-    from .policy.threat import check_units
+    from .policy.threat import check_norm, check_units, make_threat
     from .runs.agent import load
     from .runs.config import check_device
     from .runs.store import check_db_path
@@ -466,6 +483,7 @@ def certify(
         raise AcoeError(f"--n-envs must be positive, got {n_envs}")
     values = check_eps_list(_parse_eps(eps) or [])
     check_units(eps_units)
+    make_threat(0.0).with_norm(check_norm(norm)).linf_only("acoe certify (interval bounds)")
     check_method(bound)
     agent = load(run, device=device)
     certifier_for(agent, bound)  # an unsupported policy is refused before any episode
@@ -753,7 +771,7 @@ def runs(db: DbOption = None) -> None:
     for r in rows:
         ev = (
             "; ".join(
-                f"{e['attack']} {e['eps']:g}{' (raw)' if e['eps_units'] == 'raw' else ''}: {e['mean_return']:.1f} ± {e['std_return']:.1f} ({e['episodes']})"
+                f"{e['attack']} {e['eps']:g}{' (raw)' if e['eps_units'] == 'raw' else ''}{'' if e['norm'] == 'linf' else ' ' + e['norm']}: {e['mean_return']:.1f} ± {e['std_return']:.1f} ({e['episodes']})"
                 for e in by_run.get(r["uid"], [])
             )
             or "-"

@@ -10,7 +10,8 @@ What the rest of acoe needs to know about an attack lives on its class (ClassVar
 `label`, its `kind` (one of `ATTACK_KINDS`), the env ε preset it defaults to (`eps_group`), its
 place in the standard suite (`standard`), the victims it is defined for (`victim_kinds`), the
 capabilities it needs (`needs`), whether it handles LSTM victims (`supports_recurrent`) and
-whether it acts on the current input alone (`myopic`). `register` files a class under its name
+whether it acts on the current input alone (`myopic`) and the balls it handles (`norms`: an
+attack spec's ``norm=l2`` puts it in that ball, see `make_attack`). `register` files a class under its name
 in `ATTACKS` (what `make_attack` builds) and `CATALOG` (every name an evaluation can show: the
 attacks, ``none`` for the unperturbed policy and ``worst``, the per-episode ensemble that the
 evaluation suite computes); `attack_label`, `eps_group` and `standard_suite` read them.
@@ -27,7 +28,7 @@ import torch
 
 from ..core.coercion import coerce
 from ..core.errors import AcoeError, suggest
-from ..policy.threat import ThreatModel
+from ..policy.threat import ThreatModel, check_norm
 
 #: Attack families (`Attack.kind`).
 ATTACK_KINDS = ("none", "random", "gradient", "learned", "timed", "critical-state", "ensemble")
@@ -69,6 +70,8 @@ class Attack:
     #: whether it acts on the current input alone (it can then be a timed or critical-point
     #: attack's inner attack); false for attacks that choose when, or per episode
     myopic: ClassVar[bool] = True
+    #: the threat-model norms (`policy.threat.NORMS`) the attack handles
+    norms: ClassVar[tuple[str, ...]] = ("linf",)
 
     def __init_subclass__(cls, **kw):
         super().__init_subclass__(**kw)
@@ -76,6 +79,8 @@ class Attack:
             raise TypeError(f"{cls.__name__} must implement run(), not __call__ (which projects)")
 
     def __init__(self, threat: ThreatModel, seed: int = 0, **params: Any):
+        if threat.norm not in self.norms:
+            raise AcoeError(f"attack '{self.name}' handles the {' and '.join(self.norms)} ball, not {threat.norm}")
         self.threat = threat
         self.seed = seed
         self.params = build_params(self.Params, params, self.name)
@@ -119,8 +124,10 @@ class Attack:
         return {}
 
     def describe(self) -> dict[str, Any]:
-        """The attack's full parameters, as recorded in the results database."""
-        return {**dataclasses.asdict(self.params), "seed": self.seed, "version": self.version}
+        """The attack's full parameters, as recorded in the results database (the norm only where
+        it is not L∞, so L∞ evaluations keep the parameters they always had)."""
+        norm = {} if self.threat.norm == "linf" else {"norm": self.threat.norm}
+        return {**dataclasses.asdict(self.params), "seed": self.seed, "version": self.version, **norm}
 
 
 def build_params(cls: type, given: dict[str, Any], attack: str):
@@ -203,6 +210,16 @@ def parse_spec(spec: str) -> tuple[str, dict[str, str]]:
     return name, params
 
 
+def linf_default(spec: str) -> str:
+    """`spec` without an explicit ``norm=linf`` (the default), so that it names the same
+    evaluation, and grid cell, as the spec that leaves the norm out."""
+    name, params = parse_spec(spec)
+    if params.get("norm") != "linf":
+        return spec.strip()
+    del params["norm"]
+    return name + (":" + ",".join(f"{k}={v}" for k, v in params.items()) if params else "")
+
+
 def spec_version(spec: str) -> str | None:
     """The implementation version(s) an attack spec evaluates with, for grid cell keys: None
     where every attack involved is at version 1 (so cells from before versioning keep their
@@ -218,10 +235,13 @@ def spec_version(spec: str) -> str | None:
 
 
 def make_attack(spec: str, threat: ThreatModel, seed: int = 0, **extra: Any) -> Attack:
-    """An attack from its spec string (``name[:key=value,...]``) and a threat model."""
+    """An attack from its spec string (``name[:key=value,...]``) and a threat model; a spec's
+    ``norm`` (``linf`` | ``l2`` | ``l1``) puts the threat model in that ball."""
     name, params = parse_spec(spec)
     if name not in ATTACKS:
         raise AcoeError(f"unknown attack '{name}'{suggest(name, ATTACKS)}; available: {', '.join(ATTACKS)}")
+    if "norm" in params:
+        threat = threat.with_norm(check_norm(params.pop("norm")))
     return ATTACKS[name](threat, seed=seed, **params, **extra)
 
 

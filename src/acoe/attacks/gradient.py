@@ -35,6 +35,7 @@ import torch.nn.functional as F
 from ..core.errors import AcoeError
 from ..policy.ascent import STARTS, _noisy, signed_ascent, start_point  # noqa: F401  (re-exported; home: acoe.policy.ascent)
 from ..policy.distributions import kl
+from ..policy.threat import NORMS
 from .base import Attack, register
 
 #: f(x̃) [B] from (victim, its clean distribution at x, the clean inputs x [B, *obs]).
@@ -191,6 +192,7 @@ class GradientAttack(Attack):
 @register
 class PGD(GradientAttack):
     name = "pgd"
+    norms = NORMS
     label = "PGD"
     standard = 2
     version = 2
@@ -208,6 +210,7 @@ class PGDActionParams(PGDParams):
 @register
 class PGDAction(GradientAttack):
     name = "pgd-action"
+    norms = NORMS
     label = "PGD-action"
     standard = 3
     version = 2
@@ -225,6 +228,7 @@ class FGSMParams(PGDParams):
 @register
 class FGSM(GradientAttack):
     name = "fgsm"
+    norms = NORMS
     label = "FGSM"
     standard = 1
     Params = FGSMParams
@@ -240,6 +244,7 @@ class MADParams(PGDParams):
 @register
 class MAD(GradientAttack):
     name = "mad"
+    norms = NORMS
     label = "MAD"
     eps_group = "mad"
     standard = 4
@@ -310,6 +315,7 @@ class Random(Attack):
     standard = 0
     supports_recurrent = True
     summary = "uniform noise in the ε-ball"
+    norms = NORMS
 
     def run(self, victim, x):
         return self.threat.sample(x, self.generator)

@@ -147,6 +147,7 @@ def box(x: Any, threat_or_radius: Any, low: Any = None, high: Any = None) -> Box
     if x.dim() < 1:
         raise AcoeError("box needs inputs with a batch dimension: [N, *obs]")
     if isinstance(threat_or_radius, ThreatModel):
+        threat_or_radius.linf_only("interval bounds")
         lo, hi = threat_or_radius.box(x)
     else:
         if isinstance(threat_or_radius, (str, bytes)) or threat_or_radius is None:

@@ -167,6 +167,7 @@ class Certifier:
 
     def sb3_box(self, x: torch.Tensor, threat: ThreatModel) -> tuple[torch.Tensor, torch.Tensor]:
         """The threat model's box around policy inputs `x` ``[B, *obs]``, in SB3 network inputs."""
+        threat.linf_only("certification")
         lo, hi = threat.box(x)
         return (lo * 255.0, hi * 255.0) if self.victim.pixels else (lo, hi)
 

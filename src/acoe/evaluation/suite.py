@@ -6,6 +6,8 @@ clean, random, fgsm, pgd, pgd-action, mad and their worst). Without explicit ε,
 env's preset entry its class names (`Attack.eps_group`): PGD-family and FGSM at the PGD ε (paper
 0.1), MAD, random and worst at the MAD ε (paper 0.15). ε is in `eps_units`: ``policy``
 (policy-input units, the default) or ``raw`` (the env's raw observation units; see `acoe.policy.threat`).
+`norm` (``linf`` default, ``l2``, ``l1``; policy units only) is the ball every attack perturbs in,
+unless an attack spec names its own (``pgd:norm=l2``).
 Which attacks make the standard suite, and in which order, is the attack classes' `standard`.
 """
 
@@ -21,7 +23,7 @@ from ..core.errors import AcoeError
 from ..core.progress import CountProgress
 from ..envs.episodes import EvalResult, count_episodes, worst_of
 from ..envs.factory import eps_presets
-from ..policy.threat import check_eps, check_units, make_threat
+from ..policy.threat import check_eps, check_norm, check_units, make_threat
 
 #: The standard suite's attacks (``all`` is none, these, and their worst), from `Attack.standard`.
 STANDARD = standard_suite()
@@ -29,13 +31,15 @@ STANDARD = standard_suite()
 
 @dataclass
 class SuiteEntry:
-    """One evaluation of the suite: attack name, its full parameters, ε (in `eps_units`) and the episodes."""
+    """One evaluation of the suite: attack name, its full parameters, ε (in `eps_units`, the radius
+    of a `norm` ball) and the episodes."""
 
     attack: str
     params: dict[str, Any]
     eps: float
     result: EvalResult
     eps_units: str = "policy"
+    norm: str = "linf"
 
 
 def expand(specs: list[str]) -> list[str]:
@@ -67,10 +71,11 @@ def _members(params: dict[str, str]) -> list[str]:
     return members
 
 
-def validate(specs: list[str], eps: list[float] | None, eps_units: str = "policy") -> None:
-    """Check every spec, ε and the ε units before any episode runs (unknown attack or parameter,
-    bad ε, unknown units, a learned adversary trained in other units)."""
+def validate(specs: list[str], eps: list[float] | None, eps_units: str = "policy", norm: str = "linf") -> None:
+    """Check every spec, ε, the ε units and the norm before any episode runs (unknown attack or
+    parameter, bad ε, unknown units or norm, a learned adversary trained in other units)."""
     check_units(eps_units)
+    check_norm(norm)
     for e in eps or []:
         check_eps(e)
     if eps_units == "raw" and not eps and any(parse_spec(s)[0] != "none" for s in expand(specs)):
@@ -80,7 +85,7 @@ def validate(specs: list[str], eps: list[float] | None, eps_units: str = "policy
         if name == "none":
             continue
         for member in _members(params) if name == "worst" else [spec]:
-            make_attack(member, make_threat(0.1, eps_units))  # builds (and so checks) the attack
+            make_attack(member, make_threat(0.1, eps_units).with_norm(norm))  # builds (and so checks) it
 
 
 def run_suite(
@@ -95,13 +100,14 @@ def run_suite(
     eps_units: str = "policy",
     vec_env: str = "dummy",
     reuse: Callable[[str, dict[str, Any], float, str], EvalResult | None] | None = None,
+    norm: str = "linf",
 ) -> list[SuiteEntry]:
     """Evaluate `agent` under every spec at every ε (in `eps_units`: ``policy`` or ``raw``, see
     `Agent.threat`); members of `worst` are reported too. `reuse(name, params, ε, units)` may
     return the stored episodes of an evaluation with exactly these settings (and this `seed` and
     `episodes`), which are then taken instead of playing them again: a grid's `worst` cell reads
-    its members' finished cells."""
-    validate(specs, eps, eps_units)
+    its members' finished cells. `norm` is the ball of attacks whose spec names none."""
+    validate(specs, eps, eps_units, norm)
     victim = agent.victim()
     done: dict[tuple[str, float], SuiteEntry] = {}
     order: list[tuple[str, float]] = []
@@ -123,7 +129,7 @@ def run_suite(
                     "none", {}, 0.0, stored or agent.evaluate(episodes, seed, n_envs, progress=tick, vec_env=vec_env)
                 )
             else:
-                attack = make_attack(spec, agent.threat(e, eps_units), seed=seed)
+                attack = make_attack(spec, agent.threat(e, eps_units).with_norm(norm), seed=seed)
                 attack.check(victim)
                 params = attack.describe()
                 stored = reuse(name, params, e, eps_units) if reuse is not None else None
@@ -133,6 +139,7 @@ def run_suite(
                     e,
                     stored or agent.evaluate(episodes, seed, n_envs, progress=tick, attack=attack, vec_env=vec_env),
                     eps_units,
+                    attack.threat.norm,
                 )
             if stored is not None:  # counted as done, as if played
                 count_episodes(episodes)
@@ -154,6 +161,7 @@ def run_suite(
                     e,
                     worst_of({m: r.result for m, r in results.items()}),
                     eps_units,
+                    _common_norm(results.values(), norm),
                 )
                 done[(spec, e)] = worst
                 order.append((spec, e))
@@ -177,6 +185,7 @@ def adapted_suite(
     progress: bool = False,
     lr: float | None = None,
     normalizer: float | None = None,
+    norm: str = "linf",
 ) -> list[SuiteEntry]:
     """A policy set's test-time adaptation (`acoe.evaluation.adaptation.adapt`) against every spec at every ε
     (no ``worst``): `rounds` EXP3 rounds, then `episodes` scored episodes. EXP3's lr and return
@@ -184,7 +193,7 @@ def adapted_suite(
     hold the attack's and an ``adaptation`` record (rounds, per-round arms, returns, final weights)."""
     from .adaptation import adapt
 
-    validate(specs, eps, eps_units)
+    validate(specs, eps, eps_units, norm)
     hp = agent.config.hp
     lr = lr if lr is not None else float(getattr(hp, "exp3_lr", 5.0))
     normalizer = normalizer if normalizer is not None else float(getattr(hp, "exp3_normalizer", 6000.0))
@@ -193,7 +202,7 @@ def adapted_suite(
     done: dict[tuple[str, float], SuiteEntry] = {}
     for i, (spec, e) in enumerate(planned):
         name, _ = parse_spec(spec)
-        attack = None if name == "none" else make_attack(spec, agent.threat(e, eps_units), seed=seed)
+        attack = None if name == "none" else make_attack(spec, agent.threat(e, eps_units).with_norm(norm), seed=seed)
         if shown is not None:
             shown.stage(f"{spec}{'' if name == 'none' else f' ε {e:g}'} ({i + 1} of {len(planned)})")
         run = adapt(
@@ -210,7 +219,12 @@ def adapted_suite(
         params = {} if attack is None else attack.describe()
         params["adaptation"] = {**run.describe(), "exp3_lr": lr, "exp3_normalizer": normalizer}
         done[(spec, e)] = SuiteEntry(
-            name, params, 0.0 if name == "none" else e, run.result, "policy" if name == "none" else eps_units
+            name,
+            params,
+            0.0 if name == "none" else e,
+            run.result,
+            "policy" if name == "none" else eps_units,
+            "linf" if attack is None else attack.threat.norm,
         )
     if shown is not None:
         shown.close()
@@ -228,11 +242,18 @@ def adapted_suite(
                         e,
                         worst_of({m: r.result for m, r in members.items()}),
                         eps_units,
+                        _common_norm(members.values(), norm),
                     )
                 )
             elif done[(spec, e)] not in out:
                 out.append(done[(spec, e)])
     return out
+
+
+def _common_norm(entries, norm: str) -> str:
+    """The ball of a `worst` over `entries`: their members' common norm, else the suite's `norm`."""
+    norms = {e.norm for e in entries}
+    return norms.pop() if len(norms) == 1 else norm
 
 
 def plan(specs: list[str], eps: list[float] | None, default: Callable[[str], float]) -> list[tuple[str, float]]:

@@ -535,6 +535,7 @@ def _evaluate(cell: dict[str, Any], db) -> None:
             "attack_params": e.params,
             "eps": e.eps,
             "eps_units": e.eps_units,
+            "norm": e.norm,
         }
         for e in entries
         if e.attack == own

@@ -19,6 +19,8 @@ A spec is YAML (a shipped preset, ``presets/bench/NAME.yaml``, or a file)::
     set: {}                            # config overrides for every training run
     evaluation: {episodes: 50, seed: 0, n_envs: 10, eps_preset: paper,
                  attacks: [none, random, pgd, mad, worst:members=random+pgd+mad],
+                                       # an attack's norm=l2 | l1 perturbs in that ball (policy
+                                       # units; linf, the default, keeps the L∞ cells' keys)
                  eps: null,             # null: each attack's preset ε; or a list (an ε sweep)
                  eps_units: policy}     # ε units: policy (policy-input) | raw (the env's own
                                        # observation units; needs explicit eps), or a list of both
@@ -383,6 +385,7 @@ def parse_spec(data: dict[str, Any], where: str = "spec") -> GridSpec:
     """Validate a spec mapping; every error names the path of the bad entry."""
     from ..algorithms import methods as registered
     from ..algorithms import planned_methods
+    from ..attacks.base import linf_default
     from ..envs.factory import env_info
     from ..evaluation.suite import expand, validate
 
@@ -476,7 +479,7 @@ def parse_spec(data: dict[str, Any], where: str = "spec") -> GridSpec:
     attacks = ev.get("attacks", ["none", "random", "pgd", "mad"])
     if isinstance(attacks, str) or not isinstance(attacks, list) or not attacks:
         raise AcoeError(f"{where}.evaluation.attacks: expected a list of attack specs")
-    attacks = expand([str(a) for a in attacks])
+    attacks = expand([linf_default(str(a)) for a in attacks])
     eps = ev.get("eps")
     if eps is not None:
         if not isinstance(eps, list) or not eps:

@@ -4,8 +4,13 @@
 around the policy inputs `x` ``[B, *obs]`` (and inside the input bounds) by projected
 signed-gradient steps, optionally with stochastic-gradient Langevin noise; the attacks, the A3B
 surrogate and the training-time smoothness term all use it. `threat` is anything with the
-`ThreatModel` methods ``box(x)`` and ``sample(x, generator)``; step sizes are in policy-input
-units (a float, or a per-coordinate tensor for a per-dimension ball). Depends on torch only.
+`ThreatModel` methods ``box(x)`` and ``sample(x, generator)`` (and ``project(x̃, x)`` and a
+``norm`` other than ``linf`` for an L2 or L1 ball); step sizes are in policy-input units (a
+float, or a per-coordinate tensor for a per-dimension ball). The step follows the ball's norm
+(`steepest`): the gradient's sign in L∞, the gradient scaled to unit length in L2, and in L1
+the sparse sign step of Tramèr & Boneh's SLIDE — the sign on the `L1_TOP` fraction of
+coordinates with the largest |∇f| (at least one), each moved α/k so the step's L1 length is α.
+Depends on torch only.
 """
 
 from __future__ import annotations
@@ -88,7 +93,10 @@ def signed_ascent(
     alpha = torch.as_tensor(step_size, dtype=x.dtype, device=x.device)
     per_row = alpha.dim() == x.dim() and alpha.dim() > 0 and alpha.shape[0] == len(x) and len(x) > 1
     lo, hi = threat.box(x)
-    xa = torch.minimum(torch.maximum(start_point(threat, x, start, alpha, generator), lo), hi)
+    norm = getattr(threat, "norm", "linf")
+    anchor = x  # the clean inputs of the rows still running (an L2/L1 projection needs them)
+    xa = start_point(threat, x, start, alpha, generator)
+    xa = torch.minimum(torch.maximum(xa, lo), hi) if norm == "linf" else threat.project(xa, x)
     objective = f if rowwise else (lambda v, rows: f(v))  # without rowwise every row stays in
     drop = rowwise and noise == 0
     # The state of the rows still running, `rows` their indices into x: iterate, box, step,
@@ -116,7 +124,10 @@ def signed_ascent(
                 break
             if value_and_grad is None:
                 (grad,) = torch.autograd.grad(val.sum(), xs)
-            new = torch.minimum(torch.maximum(xa + a * _noisy(grad, noise, a, i, generator, langevin), lo), hi)
+            if norm == "linf":
+                new = torch.minimum(torch.maximum(xa + a * _noisy(grad, noise, a, i, generator, langevin), lo), hi)
+            else:
+                new = threat.project(xa + a * steepest(_langevin(grad, noise, a, i, generator, langevin), norm), anchor)
             if drop:
                 moved = (new != xa).flatten(1).any(1)
                 running = int(moved.sum())
@@ -127,7 +138,7 @@ def signed_ascent(
                     out[rows[stop]] = (best if keep_best else new)[stop]
                     if running == 0:
                         return out
-                    rows, new, lo, hi = rows[moved], new[moved], lo[moved], hi[moved]
+                    rows, new, lo, hi, anchor = rows[moved], new[moved], lo[moved], hi[moved], anchor[moved]
                     best, best_val = best[moved], best_val[moved]
                     if per_row:
                         a = a[moved]
@@ -151,8 +162,37 @@ def _noisy(
 ) -> torch.Tensor:
     """sign(∇f + Langevin noise of step i); `alpha` the step size (scalar or per coordinate);
     `langevin` its `_langevin_scale`, where the caller computed it once for every step."""
+    return _langevin(grad, noise, alpha, i, generator, langevin).sign()
+
+
+def _langevin(
+    grad: torch.Tensor, noise: float, alpha: torch.Tensor, i: int, generator: torch.Generator, langevin=None
+) -> torch.Tensor:
+    """∇f plus the Langevin noise of step i (∇f itself without noise); arguments as `_noisy`'s."""
     if noise > 0:
         xi = torch.randn(grad.shape, generator=generator, dtype=grad.dtype).to(grad.device)
         scale = _langevin_scale(noise, alpha) if langevin is None else langevin
         grad = grad + scale / (i + 2) * xi
-    return grad.sign()
+    return grad
+
+
+#: The fraction of coordinates an L1 step moves (the largest |∇f|; at least one).
+L1_TOP = 0.1
+
+
+def steepest(grad: torch.Tensor, norm: str) -> torch.Tensor:
+    """The unit step ``[B, *obs]`` along each row of `grad` in `norm` (see the module docstring):
+    ``linf`` sign(g); ``l2`` g / ‖g‖₂; ``l1`` sign(g)/k on the k = ⌈`L1_TOP`·d⌉ coordinates of
+    largest |g|, 0 elsewhere. A zero gradient gives a zero step."""
+    if norm == "linf":
+        return grad.sign()
+    flat = grad.flatten(1)
+    if norm == "l2":
+        length = flat.norm(dim=1, keepdim=True)
+        return (flat / length.clamp_min(torch.finfo(flat.dtype).tiny)).view_as(grad)
+    if norm != "l1":
+        raise AcoeError(f"unknown norm '{norm}' (use linf, l2, l1)")
+    k = max(1, math.ceil(L1_TOP * flat.shape[1]))
+    top = flat.abs().topk(k, dim=1).indices
+    step = torch.zeros_like(flat).scatter_(1, top, flat.gather(1, top).sign() / k)
+    return step.view_as(grad)

@@ -1,4 +1,4 @@
-"""The threat model: an L∞ ball around the policy input, inside its bounds.
+"""The threat model: an L∞, L2 or L1 ball around the policy input, inside its bounds.
 
 ε is stated in one of two **units** (`ThreatModel.units`):
 
@@ -13,11 +13,18 @@
 `ThreatModel.scale` carries that conversion (policy-input units per unit of ε, per dimension);
 `radius_like` gives the per-coordinate radius. Every attack ends with `ThreatModel.project`, so
 no attack can return a point outside the ball or the bounds.
+
+The **norm** (`ThreatModel.norm`, one of `NORMS`) is ``linf`` (default), ``l2`` or ``l1``, each
+over the whole flattened policy input and in policy-input units only (raw units are per-dimension
+radii: an L∞ notion). `project` maps onto the ball (L2: scaling δ to length ε; L1: the exact
+Euclidean projection onto the L1 ball, by sorting), then clips to the input bounds — which only
+shortens δ, so the result stays in the ball. `sample` draws uniformly in the ball, then clips.
+`box` is the L∞ box that holds the ball (for an L2/L1 ball a superset of the feasible set).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -26,6 +33,15 @@ import torch
 from ..core.errors import AcoeError
 
 EPS_UNITS = ("policy", "raw")
+#: The balls a threat model can be (`ThreatModel.norm`).
+NORMS = ("linf", "l2", "l1")
+
+
+def check_norm(norm: Any) -> str:
+    """`norm` if it is one of `NORMS`, else a one-line AcoeError."""
+    if not isinstance(norm, str) or norm not in NORMS:
+        raise AcoeError(f"unknown norm {norm!r} (choose from: {', '.join(NORMS)})")
+    return norm
 
 
 def check_units(units: Any) -> str:
@@ -51,7 +67,8 @@ def _as_bound(value: Any) -> torch.Tensor | None:
 
 @dataclass
 class ThreatModel:
-    """L∞ ball of nominal radius `eps` (in `units`), clipped to [`low`, `high`] where given.
+    """Ball of nominal radius `eps` (in `units`) in `norm` (``linf`` | ``l2`` | ``l1``), clipped
+    to [`low`, `high`] where given.
 
     `scale` is None (radius `eps` on every coordinate) or an array broadcastable to one policy
     input holding policy-input units per unit of ε: the radius of coordinate i is ``eps·scale_i``.
@@ -66,9 +83,10 @@ class ThreatModel:
     scale: Any = None
 
     def __post_init__(self) -> None:
-        if self.norm != "linf":
-            raise AcoeError(f"unsupported norm '{self.norm}' (only linf)")
+        check_norm(self.norm)
         check_units(self.units)
+        if self.norm != "linf" and (self.units != "policy" or self.scale is not None):
+            raise AcoeError(f"an {self.norm} ball is in policy-input units only (raw units are per-dimension radii)")
         self.eps = check_eps(self.eps)
         self._low = _as_bound(self.low)
         self._high = _as_bound(self.high)
@@ -106,22 +124,98 @@ class ThreatModel:
         return torch.minimum(lo, x), torch.maximum(hi, x)
 
     def project(self, x_adv: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
-        """The point of the feasible set around `x` closest (coordinate-wise) to `x_adv`."""
+        """The point of the feasible set around `x` closest to `x_adv` (L∞: coordinate-wise; L2/L1:
+        the Euclidean projection onto the ball, then clipped to the bounds)."""
         lo, hi = self.box(x)
-        return torch.clamp(x_adv.detach(), lo, hi)
+        x_adv = x_adv.detach()
+        if self.norm != "linf":
+            x_adv = x + project_ball(x_adv - x, self.eps, self.norm)
+        return torch.clamp(x_adv, lo, hi)
 
     def sample(self, x: torch.Tensor, generator: torch.Generator | None = None, n: int | None = None) -> torch.Tensor:
-        """Uniform samples of the feasible set: ``[B, *obs]``, or ``[B, n, *obs]`` when `n` is given."""
+        """Uniform samples of the feasible set: ``[B, *obs]``, or ``[B, n, *obs]`` when `n` is given
+        (L2/L1: uniform in the ball, then clipped to the bounds)."""
         lo, hi = self.box(x)
         if n is not None:
             lo, hi = lo.unsqueeze(1).expand(-1, n, *lo.shape[1:]), hi.unsqueeze(1).expand(-1, n, *hi.shape[1:])
+        if self.norm != "linf":
+            centre = x if n is None else x.unsqueeze(1)
+            shape = lo.shape[: 1 if n is None else 2] + x.shape[1:]
+            return torch.clamp(centre + sample_ball(shape, self.eps, self.norm, generator, x), lo, hi)
         u = torch.rand(lo.shape, generator=generator, dtype=x.dtype, device="cpu").to(x.device)
         return lo + u * (hi - lo)
 
     def contains(self, x_adv: torch.Tensor, x: torch.Tensor, tol: float = 1e-6) -> bool:
         """Whether every row of `x_adv` lies in the feasible set around `x` (to `tol`)."""
         lo, hi = self.box(x)
-        return bool(torch.all(x_adv >= lo - tol) and torch.all(x_adv <= hi + tol))
+        inside = bool(torch.all(x_adv >= lo - tol) and torch.all(x_adv <= hi + tol))
+        if self.norm == "linf" or not inside:
+            return inside
+        return bool(torch.all(row_norm(x_adv - x, self.norm) <= self.eps + tol))
+
+    def with_norm(self, norm: str) -> ThreatModel:
+        """The same threat model in another `norm` (itself when it is already in it)."""
+        return self if norm == self.norm else replace(self, norm=norm)
+
+    def linf_only(self, what: str) -> None:
+        """Refuse, in one line, a non-L∞ ball where `what` handles L∞ balls (boxes) only."""
+        if self.norm != "linf":
+            raise AcoeError(f"{what} handles L∞ balls only, not norm {self.norm}")
+
+
+def norm_label(norm: str) -> str:
+    """The norm as tables name it: ``L∞``, ``L2``, ``L1``."""
+    return {"linf": "L∞", "l2": "L2", "l1": "L1"}[check_norm(norm)]
+
+
+def row_norm(delta: torch.Tensor, norm: str) -> torch.Tensor:
+    """‖δ_b‖ ``[B]`` of each row of `delta` ``[B, *obs]``, flattened, in `norm`."""
+    flat = delta.flatten(1)
+    if norm == "linf":
+        return flat.abs().amax(1)
+    return flat.norm(p=2 if norm == "l2" else 1, dim=1)
+
+
+def project_ball(delta: torch.Tensor, eps: float, norm: str) -> torch.Tensor:
+    """The Euclidean projection of each row of `delta` ``[B, *obs]`` onto the `norm` ball of
+    radius `eps`: L∞ clamps; L2 scales rows longer than ε to length ε; L1 soft-thresholds each
+    row at the θ ≥ 0 with ‖max(|δ| − θ, 0)‖₁ = ε (θ found by sorting |δ|; θ = 0 inside the ball)."""
+    if norm == "linf":
+        return delta.clamp(-eps, eps)
+    flat = delta.flatten(1)
+    if norm == "l2":
+        length = flat.norm(dim=1, keepdim=True)
+        factor = torch.where(length > eps, eps / length.clamp_min(torch.finfo(flat.dtype).tiny), 1.0)
+        return (flat * factor).view_as(delta)
+    size = flat.abs()
+    u = size.sort(dim=1, descending=True).values
+    cs = u.cumsum(1) - eps
+    k = torch.arange(1, u.shape[1] + 1, dtype=flat.dtype, device=flat.device)
+    rho = ((u - cs / k) > 0).sum(1, keepdim=True).clamp_min(1)  # the support size (a prefix of u)
+    theta = (cs.gather(1, rho - 1) / rho.to(flat.dtype)).clamp_min(0)
+    theta = torch.where(size.sum(1, keepdim=True) > eps, theta, 0.0)
+    return (flat.sign() * (size - theta).clamp_min(0)).view_as(delta)
+
+
+def sample_ball(shape, eps: float, norm: str, generator: torch.Generator | None, like: torch.Tensor) -> torch.Tensor:
+    """Points ``shape`` (``[*lead, *obs]``, obs = `like`'s trailing dims) uniform in the `norm`
+    ball of radius `eps` over the flattened obs dims, in `like`'s dtype and device. L2: a
+    Gaussian direction at radius ε·U^(1/d); L1: ε·(e₁..e_d)/Σe₁..e_{d+1} with e_i ~ Exp(1)
+    (uniform in the simplex's cone) and random signs; L∞: U(−ε, ε) per coordinate."""
+    lead = tuple(shape[: len(shape) - (like.dim() - 1)])
+    d = int(np.prod(shape[len(lead) :], dtype=np.int64))
+    opts = {"generator": generator, "dtype": like.dtype, "device": "cpu"}
+    if norm == "linf":
+        out = (2 * torch.rand((*lead, d), **opts) - 1) * eps
+    elif norm == "l2":
+        g = torch.randn((*lead, d), **opts)
+        r = torch.rand((*lead, 1), **opts) ** (1.0 / d)
+        out = g / g.norm(dim=-1, keepdim=True).clamp_min(torch.finfo(like.dtype).tiny) * (eps * r)
+    else:
+        e = -torch.log1p(-torch.rand((*lead, d + 1), **opts))  # Exp(1), finite: rand < 1
+        sign = torch.where(torch.rand((*lead, d), **opts) < 0.5, -1.0, 1.0).to(like.dtype)
+        out = sign * e[..., :d] / e.sum(-1, keepdim=True) * eps
+    return out.reshape(shape).to(like.device)
 
 
 def raw_scale(obs_rms: Any = None, epsilon: float = 1e-8, pixels: bool = False) -> np.ndarray | float | None:

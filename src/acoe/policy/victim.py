@@ -120,7 +120,9 @@ class Victim:
 
     def network_box(self, x: torch.Tensor, threat: ThreatModel, dtype: torch.dtype | None = None):
         """The threat's box around policy inputs `x` ``[B, *obs]`` as SB3 network inputs (pixels
-        × 255) in `dtype` (the network's precision: Hopper's observations are float64)."""
+        × 255) in `dtype` (the network's precision: Hopper's observations are float64); bounds
+        over it cover an L∞ ball only, so another norm is refused."""
+        threat.linf_only("a network's interval bounds")
         lo, hi = threat.box(x)
         if dtype is not None:
             lo, hi = lo.to(dtype), hi.to(dtype)

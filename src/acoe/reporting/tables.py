@@ -23,10 +23,11 @@ from pathlib import Path
 
 import numpy as np
 
-from ..attacks.base import attack_label
+from ..attacks.base import attack_label, parse_spec
 from ..core.errors import AcoeError, suggest
 from ..experiments.cells import attack_specs, build_cells, registered
 from ..experiments.spec import GridSpec
+from ..policy.threat import norm_label
 from .stats import MIN_RUNS, eval_noise_ci, iqm, probability_of_improvement, stratified_bootstrap_ci
 
 
@@ -82,8 +83,14 @@ class Results:
                 for sp in specs:
                     seen = sorted({(k[4] == "raw", k[3]) for k in self.scores if k[0] == env and k[2] == sp})
                     label = attack_label(attack)  # the attack class's `label`
+                    norm = parse_spec(sp)[1].get("norm", "linf")
                     if len(specs) > 1 and ":" in sp:
-                        label += " " + sp.split(":", 1)[1]
+                        rest = sp.split(":", 1)[1]
+                        if norm != "linf":  # named below
+                            rest = ",".join(p for p in rest.split(",") if p.partition("=")[0].strip() != "norm")
+                        label += " " + rest if rest else ""
+                    if norm != "linf":  # an L2 or L1 ball is always named: "PGD L2"
+                        label += " " + norm_label(norm)
                     if len(seen) > 1 or (seen and seen[0][0]):
                         out += [
                             Column(

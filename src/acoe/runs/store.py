@@ -58,6 +58,10 @@ row per (run, checkpoint step, seed, episodes, deterministic), written by upsert
 
 (`cells.kind` gains ``curve``.) They are apart from `evaluations`, whose rows are of a run's final
 checkpoint: no table or comparison reads a curve point as the run's result.
+
+Version 7 records the ball each evaluation's attack perturbed in (rows from before it are L∞)::
+
+    evaluations.norm ∈ {linf, l2, l1}
 """
 
 from __future__ import annotations
@@ -77,7 +81,7 @@ from ..core.paths import relocate_all, resolve, stored
 from ..core.version import __version__
 
 DEFAULT_DB = Path("runs") / "acoe.db"
-SCHEMA_VERSION = 6
+SCHEMA_VERSION = 7
 
 
 def _param_paths(params: dict[str, Any], fn) -> dict[str, Any]:
@@ -247,6 +251,9 @@ MIGRATIONS: dict[int, Any] = {
         created_at REAL NOT NULL,
         PRIMARY KEY (run_uid, step, seed, episodes, deterministic)
     );
+    """,
+    7: """
+    ALTER TABLE evaluations ADD COLUMN norm TEXT NOT NULL DEFAULT 'linf';
     """,
 }
 CERT_KINDS = ("discrete", "continuous")
@@ -467,15 +474,16 @@ class ResultsDB:
         eps: float = 0.0,
         cell_key: str | None = None,
         eps_units: str = "policy",
+        norm: str = "linf",
     ) -> int:
         """Record one evaluation and all its episodes atomically; returns the evaluation id.
 
         `episodes` are objects with ``ret``, ``length`` and ``extras`` (see `evaluation.Episode`);
-        `eps` is in `eps_units` (``policy`` | ``raw``).
+        `eps` is in `eps_units` (``policy`` | ``raw``), the radius of a `norm` ball.
         """
         return self._write(
             lambda c: self._insert_evaluation(
-                c, run_uid, episodes, seed, deterministic, attack, attack_params, eps, cell_key, eps_units
+                c, run_uid, episodes, seed, deterministic, attack, attack_params, eps, cell_key, eps_units, norm
             )
         )
 
@@ -491,10 +499,12 @@ class ResultsDB:
         eps: float,
         cell_key: str | None,
         eps_units: str = "policy",
+        norm: str = "linf",
     ) -> int:
-        from ..policy.threat import check_units
+        from ..policy.threat import check_norm, check_units
 
         check_units(eps_units)
+        check_norm(norm)
         if not episodes:
             raise AcoeError("an evaluation needs at least one episode")
         rets = [float(e.ret) for e in episodes]
@@ -507,7 +517,7 @@ class ResultsDB:
         cur = c.execute(
             """INSERT INTO evaluations (run_uid, attack, attack_params, eps, seed, episodes,
                    deterministic, mean_return, std_return, mean_length, package_version,
-                   created_at, cell_key, eps_units) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)""",
+                   created_at, cell_key, eps_units, norm) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)""",
             (
                 run_uid,
                 attack,
@@ -523,6 +533,7 @@ class ResultsDB:
                 time.time(),
                 cell_key,
                 eps_units,
+                norm,
             ),
         )
         eval_id = int(cur.lastrowid)
@@ -815,6 +826,7 @@ class ResultsDB:
                     e.get("eps", 0.0),
                     key,
                     e.get("eps_units", "policy"),
+                    e.get("norm", "linf"),
                 )
                 for e in evaluations
             ]
