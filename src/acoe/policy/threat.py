@@ -204,16 +204,20 @@ def sample_ball(shape, eps: float, norm: str, generator: torch.Generator | None,
     (uniform in the simplex's cone) and random signs; L∞: U(−ε, ε) per coordinate."""
     lead = tuple(shape[: len(shape) - (like.dim() - 1)])
     d = int(np.prod(shape[len(lead) :], dtype=np.int64))
-    opts = {"generator": generator, "dtype": like.dtype, "device": "cpu"}
+    dtype = like.dtype
+
+    def rand(*size: int) -> torch.Tensor:
+        return torch.rand(size, generator=generator, dtype=dtype, device="cpu")
+
     if norm == "linf":
-        out = (2 * torch.rand((*lead, d), **opts) - 1) * eps
+        out = (2 * rand(*lead, d) - 1) * eps
     elif norm == "l2":
-        g = torch.randn((*lead, d), **opts)
-        r = torch.rand((*lead, 1), **opts) ** (1.0 / d)
-        out = g / g.norm(dim=-1, keepdim=True).clamp_min(torch.finfo(like.dtype).tiny) * (eps * r)
+        g = torch.randn((*lead, d), generator=generator, dtype=dtype, device="cpu")
+        r = rand(*lead, 1) ** (1.0 / d)
+        out = g / g.norm(dim=-1, keepdim=True).clamp_min(torch.finfo(dtype).tiny) * (eps * r)
     else:
-        e = -torch.log1p(-torch.rand((*lead, d + 1), **opts))  # Exp(1), finite: rand < 1
-        sign = torch.where(torch.rand((*lead, d), **opts) < 0.5, -1.0, 1.0).to(like.dtype)
+        e = -torch.log1p(-rand(*lead, d + 1))  # Exp(1), finite: rand < 1
+        sign = torch.where(rand(*lead, d) < 0.5, -1.0, 1.0).to(dtype)
         out = sign * e[..., :d] / e.sum(-1, keepdim=True) * eps
     return out.reshape(shape).to(like.device)
 
