@@ -116,6 +116,24 @@ def test_pgd_on_a_linear_policy_reaches_the_analytic_optimum(norm, start):
     torch.testing.assert_close(out - x, analytic_optimum(w, 0.3, norm).expand_as(x), rtol=0, atol=1e-4)
 
 
+@pytest.mark.parametrize("norm", ["l2", "l1"])
+def test_rowwise_ascent_in_an_l2_or_l1_ball_gives_the_batch_result(norm):
+    from acoe.policy.ascent import signed_ascent
+
+    w = torch.tensor([[0.5, -2.0, 1.0], [0.0, 0.0, 0.0], [1.0, 1.0, -3.0]], dtype=torch.float64)
+    x = torch.zeros((3, 3), dtype=torch.float64)
+    threat = ThreatModel(0.3, norm=norm)
+
+    def run(rowwise):
+        f = (lambda v, rows: (v * w[rows]).sum(1)) if rowwise else (lambda v: (v * w).sum(1))
+        return signed_ascent(f, x, threat, 20, 0.3, torch.Generator().manual_seed(0), start="clean", rowwise=rowwise)
+
+    out = run(True)
+    assert torch.equal(out, run(False))
+    assert torch.equal(out[1], x[1])  # a zero gradient: the row stays (and is dropped) at once
+    torch.testing.assert_close(out[0], -analytic_optimum(w[0], 0.3, norm), rtol=0, atol=1e-12)  # f = +w·v
+
+
 @pytest.mark.parametrize("norm", NORMS)
 @pytest.mark.parametrize("name", NORM_ATTACKS)
 def test_attacks_stay_in_the_ball_and_bounds_and_eps_zero_is_the_identity(norm, name):
@@ -173,9 +191,18 @@ def test_evaluation_rows_store_their_norm(cartpole_run, cli, tmp_path):
     assert "0.1 l2" in out and "0.1 l1" in out
     code, _, err = cli(*args, "--attack", "pgd")
     assert code == 0, err
+    code, _, err = cli(*args, "--attack", "worst:members=random+fgsm", "--norm", "l2")
+    assert code == 0, err
     with ResultsDB(db) as store:
         rows = [(r["attack"], r["norm"], json.loads(r["attack_params"]).get("norm")) for r in store.evaluations()]
-    assert rows == [("pgd", "l2", "l2"), ("random", "l1", "l1"), ("pgd", "linf", None)]
+    assert rows == [
+        ("pgd", "l2", "l2"),
+        ("random", "l1", "l1"),
+        ("pgd", "linf", None),
+        ("random", "l2", "l2"),
+        ("fgsm", "l2", "l2"),
+        ("worst", "l2", None),  # its params are its members'
+    ]
 
 
 @pytest.mark.parametrize(
