@@ -57,6 +57,8 @@ from typing import Any
 import yaml
 
 from ..core.errors import AcoeError, suggest
+from .schema import AdversarySection, BudgetSection, EvaluationSection, integer, keys_of, read
+from .schema import eps as schema_eps
 
 SPEC_VERSION = 1
 TOP_KEYS = {
@@ -75,22 +77,11 @@ TOP_KEYS = {
     "budget",
     "priority",
 }
-EVAL_KEYS = {
-    "episodes",
-    "seed",
-    "n_envs",
-    "attacks",
-    "eps",
-    "eps_preset",
-    "eps_units",
-    "certify",
-    "certify_bound",
-    "curve",
-}
-BUDGET_KEYS = {"targets", "fraction"}
+EVAL_KEYS = keys_of(EvaluationSection)
+BUDGET_KEYS = keys_of(BudgetSection)
 METHOD_KEYS = {"name", "algo", "set", "steps", "runs", "rounds", "grey", "from"}
 WRAP_KEYS = {"name", "algo", "set", "grey", "from"}  # a method `from` another row's runs
-ADVERSARY_KEYS = {"kind", "steps", "eps", "seed", "levels", "methods", "set"}
+ADVERSARY_KEYS = keys_of(AdversarySection)
 
 
 @dataclass
@@ -269,32 +260,13 @@ def _unknown(keys, allowed: set[str], path: str) -> None:
 
 
 def _eps(value: Any, path: str) -> float:
-    """A finite non-negative ε (a number, or a numeric string such as YAML 1.1's ``1e-1``)."""
-    try:
-        e = float(value) if not isinstance(value, bool) else None
-    except (TypeError, ValueError):
-        e = None
-    if e is None or not e >= 0 or not math.isfinite(e):
-        raise AcoeError(f"{path}: expected a non-negative number for ε, got {value!r}")
-    return e
+    """A finite non-negative ε (`schema.eps`)."""
+    return schema_eps(value, path)
 
 
 def _int(value: Any, path: str, minimum: int = 0) -> int:
-    given = value
-    if isinstance(value, str):  # YAML 1.1 reads 1e6 as a string
-        try:
-            value = float(value)
-        except ValueError:
-            pass
-    if (
-        isinstance(value, bool)
-        or not isinstance(value, int | float)
-        or not math.isfinite(value)
-        or int(value) != value
-        or value < minimum
-    ):
-        raise AcoeError(f"{path}: expected an integer ≥ {minimum}, got {given!r}")
-    return int(value)
+    """An integer ≥ `minimum` (`schema.integer`)."""
+    return integer(minimum)(value, path)
 
 
 def _eps_units(value: Any, path: str) -> list[str]:
@@ -476,36 +448,18 @@ def parse_spec(data: dict[str, Any], where: str = "spec") -> GridSpec:
     steps = _int(data["steps"], f"{where}.steps", 1) if data.get("steps") is not None else None
     overrides = _as_set(data.get("set"), f"{where}.set")
 
-    ev = data.get("evaluation") or {}
-    if not isinstance(ev, dict):
-        raise AcoeError(f"{where}.evaluation: expected a mapping")
-    _unknown(ev, EVAL_KEYS, f"{where}.evaluation")
-    attacks = ev.get("attacks", ["none", "random", "pgd", "mad"])
-    if isinstance(attacks, str) or not isinstance(attacks, list) or not attacks:
-        raise AcoeError(f"{where}.evaluation.attacks: expected a list of attack specs")
-    attacks = expand([linf_default(str(a)) for a in attacks])
-    eps = ev.get("eps")
-    if eps is not None:
-        if not isinstance(eps, list) or not eps:
-            raise AcoeError(f"{where}.evaluation.eps: expected a list of ε or null")
-        eps = [_eps(e, f"{where}.evaluation.eps[{i}]") for i, e in enumerate(eps)]
-    eps_units = _eps_units(ev.get("eps_units", "policy"), f"{where}.evaluation.eps_units")
+    ev = read(EvaluationSection, data.get("evaluation"), f"{where}.evaluation")
+    attacks = expand([linf_default(a) for a in ev.attacks])
+    eps = ev.eps
+    eps_units = _eps_units(ev.eps_units, f"{where}.evaluation.eps_units")
     for i, a in enumerate(attacks):
         try:
             for units in eps_units:
                 validate([a], eps, units)
         except AcoeError as exc:
             raise AcoeError(f"{where}.evaluation.attacks[{i}]: {exc}") from None
-    certify = ev.get("certify") or []
-    if not isinstance(certify, list):
-        raise AcoeError(f"{where}.evaluation.certify: expected a list of ε")
-    certify = list(dict.fromkeys(_eps(e, f"{where}.evaluation.certify[{i}]") for i, e in enumerate(certify)))
-    certify_bound = str(ev.get("certify_bound", "ibp"))
-    if certify_bound not in ("ibp", "crown-ibp"):
-        raise AcoeError(f"{where}.evaluation.certify_bound: use ibp or crown-ibp, got '{certify_bound}'")
-    curve = ev.get("curve", False)
-    if not isinstance(curve, bool):
-        raise AcoeError(f"{where}.evaluation.curve: expected true or false, got {curve!r}")
+    certify, certify_bound = ev.certify, ev.certify_bound
+    curve = ev.curve
     budget, fraction = _budget(data.get("budget"), list(envs), curve, where)
     priority = data.get("priority") or []
     names = [m.name for m in methods]
@@ -516,9 +470,7 @@ def parse_spec(data: dict[str, Any], where: str = "spec") -> GridSpec:
             raise AcoeError(f"{where}.priority[{i}]: the grid has no method '{p}'{suggest(p, names)}")
     if len(set(priority)) < len(priority):
         raise AcoeError(f"{where}.priority: a method is named twice")
-    eps_preset = str(ev.get("eps_preset", "paper"))
-    if eps_preset not in ("paper", "peers"):
-        raise AcoeError(f"{where}.evaluation.eps_preset: use paper or peers, got '{eps_preset}'")
+    eps_preset = ev.eps_preset
 
     from ..attacks.learned import adversary_training
 
@@ -527,42 +479,17 @@ def parse_spec(data: dict[str, Any], where: str = "spec") -> GridSpec:
         path = f"{where}.adversaries[{i}]"
         if not isinstance(a, dict) or "kind" not in a:
             raise AcoeError(f"{path}: expected a mapping with 'kind'")
-        _unknown(a, ADVERSARY_KEYS, path)
-        if a["kind"] not in ("optimal", "paad", "rs"):
-            raise AcoeError(f"{path}.kind: unknown adversary '{a['kind']}' (use optimal, paad, rs)")
-        levels = a.get("levels")
-        if levels is not None:
-            if not isinstance(levels, list) or not levels:
-                raise AcoeError(f"{path}.levels: expected a list of attacker levels 1..5")
-            levels = [_int(k, f"{path}.levels[{j}]", 1) for j, k in enumerate(levels)]
-            if max(levels) > 5:
-                raise AcoeError(f"{path}.levels: attacker levels run from 1 to 5")
-        only = a.get("methods")
-        if only is not None:
-            names = [m.name for m in methods]
-            if not isinstance(only, list) or not only:
-                raise AcoeError(f"{path}.methods: expected a list of the grid's method names")
-            for j, target in enumerate(only):
-                if target not in names:
-                    raise AcoeError(
-                        f"{path}.methods[{j}]: the grid has no method '{target}'{suggest(str(target), names)}"
-                    )
-        training = _as_set(a.get("set", {}), f"{path}.set")
+        adv = read(AdversarySection, a, path)
+        names = [m.name for m in methods]
+        for j, target in enumerate(adv.methods or []):
+            if target not in names:
+                raise AcoeError(f"{path}.methods[{j}]: the grid has no method '{target}'{suggest(str(target), names)}")
+        training = _as_set(adv.set, f"{path}.set")
         try:
-            adversary_training(str(a["kind"]), training)
+            adversary_training(adv.kind, training)
         except AcoeError as e:
             raise AcoeError(f"{path}.set: {e}") from None
-        adversaries.append(
-            Adversary(
-                str(a["kind"]),
-                _int(a.get("steps", 100_000), f"{path}.steps", 1),
-                _eps(a["eps"], f"{path}.eps") if a.get("eps") is not None else None,
-                _int(a.get("seed", 0), f"{path}.seed"),
-                levels,
-                [str(n) for n in only] if only is not None else None,
-                training,
-            )
-        )
+        adversaries.append(Adversary(adv.kind, adv.steps, adv.eps, adv.seed, adv.levels, adv.methods, training))
 
     names = [a.split(":", 1)[0] for a in attacks] + [a.kind for a in adversaries]
     columns = [str(c) for c in data.get("columns") or list(dict.fromkeys(names))]
@@ -578,9 +505,9 @@ def parse_spec(data: dict[str, Any], where: str = "spec") -> GridSpec:
         seeds=seeds,
         steps=steps,
         overrides=overrides,
-        episodes=_int(ev.get("episodes", 50), f"{where}.evaluation.episodes", 1),
-        eval_seed=_int(ev.get("seed", 0), f"{where}.evaluation.seed"),
-        n_envs=_int(ev.get("n_envs", 1), f"{where}.evaluation.n_envs", 1),
+        episodes=ev.episodes,
+        eval_seed=ev.seed,
+        n_envs=ev.n_envs,
         attacks=attacks,
         eps=eps,
         eps_preset=eps_preset,
@@ -603,23 +530,19 @@ def _budget(raw: Any, envs: list[str], curve: bool, where: str) -> tuple[dict[st
     """The `budget` entry: ({env: target return}, fraction); ({}, 0.95) when absent."""
     if raw is None:
         return {}, 0.95
-    if isinstance(raw, dict):
-        _unknown(raw, BUDGET_KEYS, f"{where}.budget")
-    if not isinstance(raw, dict) or not isinstance(raw.get("targets"), dict) or not raw["targets"]:
+    budget = read(BudgetSection, raw, f"{where}.budget") if isinstance(raw, dict) else None
+    if budget is None or not budget.targets:
         raise AcoeError(f"{where}.budget: expected {{targets: {{ENV: clean return, ...}}, fraction: 0.95}}")
     if not curve:
         raise AcoeError(f"{where}.budget: a budget is read from learning curves: set evaluation.curve: true")
     targets = {}
-    for env, value in raw["targets"].items():
+    for env, value in budget.targets.items():
         if env not in envs:
             raise AcoeError(f"{where}.budget.targets.{env}: not one of the grid's envs ({', '.join(envs)})")
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
+        if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value) or value <= 0:
             raise AcoeError(f"{where}.budget.targets.{env}: expected a positive return, got {value!r}")
         targets[str(env)] = float(value)
-    fraction = raw.get("fraction", 0.95)
-    if isinstance(fraction, bool) or not isinstance(fraction, (int, float)) or not 0 < fraction <= 1:
-        raise AcoeError(f"{where}.budget.fraction: expected a number in (0, 1], got {fraction!r}")
-    return targets, float(fraction)
+    return targets, budget.fraction
 
 
 def _check_combinations(spec: GridSpec, where: str) -> None:
