@@ -223,23 +223,6 @@ def _parse_eps(text: str | None) -> list[float] | None:
     return values or None
 
 
-def _check_suite(
-    agent, specs: list[str], eps: list[float] | None, eps_preset: str, eps_units: str, seed: int, norm: str = "linf"
-) -> None:
-    """Build every attack of the suite once and check it fits the victim, before any episode."""
-    from .attacks.base import make_attack, parse_spec
-    from .envs.factory import eps_presets
-    from .evaluation.suite import default_eps, plan
-
-    presets = eps_presets(agent.env_id)
-    if eps_preset not in presets:
-        raise AcoeError(f"no ε preset '{eps_preset}' for {agent.env_id} (available: {', '.join(presets)})")
-    victim = agent.victim()
-    for spec, e in plan(specs, eps, lambda name: default_eps(name, agent.env_id, eps_preset)):
-        if parse_spec(spec)[0] != "none":
-            make_attack(spec, agent.threat(e, eps_units).with_norm(norm), seed=seed).check(victim)
-
-
 def _check_playing(db: Path | None, device: str, vec_env: str, episodes: int, n_envs: int) -> None:
     """The options every command that plays evaluation episodes shares, refused in one line."""
     from .envs.factory import check_vec_env
@@ -304,8 +287,8 @@ def evaluate(
 ) -> None:
     """Evaluate a trained run, clean or under attack; stores every episode in the database."""
     use_threads(threads)
-    from .evaluation.suite import run_suite, validate
-    from .runs.agent import load
+    from .evaluation.stored import evaluate_and_store
+    from .evaluation.suite import validate
 
     _check_playing(db, device, vec_env, episodes, n_envs)
     specs = attack or ["none"]
@@ -318,75 +301,24 @@ def evaluate(
         raise AcoeError("--rounds adapts the set's deterministic policies: not with --stochastic")
     if rounds is not None and rounds < 1:
         raise AcoeError(f"--rounds must be at least 1, got {rounds}")
-    agent = load(run, device=device)
-    _check_suite(agent, specs, eps_values, eps_preset, eps_units, seed, norm)
-    if rounds is not None:
-        from .evaluation.adaptation import policy_set
-        from .evaluation.suite import adapted_suite
-
-        policy_set(agent)  # a run without a set is refused before any episode
-        entries = adapted_suite(
-            agent,
-            specs,
-            eps_values,
-            episodes,
-            rounds,
-            seed=seed,
-            n_envs=n_envs,
-            eps_preset=eps_preset,
-            eps_units=eps_units,
-            progress=progress,
-            norm=norm,
-        )
-    elif stochastic:
-        from .evaluation.suite import SuiteEntry
-
-        entries = [
-            SuiteEntry(
-                "none",
-                {},
-                0.0,
-                agent.evaluate(
-                    episodes,
-                    seed,
-                    n_envs,
-                    deterministic=False,
-                    progress=progress and sys.stderr.isatty(),
-                    vec_env=vec_env,
-                ),
-            )
-        ]
-    else:
-        entries = run_suite(
-            agent,
-            specs,
-            eps_values,
-            episodes,
-            seed=seed,
-            n_envs=n_envs,
-            eps_preset=eps_preset,
-            progress=progress,
-            eps_units=eps_units,
-            vec_env=vec_env,
-            norm=norm,
-        )
-    with _open_db(db) as store:
-        store.upsert_run(agent.run.meta, agent.run.path, agent.config.to_dict())
-        ids = [
-            store.add_evaluation(
-                agent.run.uid,
-                e.result.episodes,
-                seed=seed,
-                deterministic=not stochastic,
-                attack=e.attack,
-                attack_params=e.params,
-                eps=e.eps,
-                eps_units=e.eps_units,
-                norm=e.norm,
-            )
-            for e in entries
-        ]
-        where = store.path
+    done = evaluate_and_store(
+        run,
+        specs,
+        eps_values,
+        episodes,
+        seed,
+        eps_units=eps_units,
+        eps_preset=eps_preset,
+        norm=norm,
+        n_envs=n_envs,
+        vec_env=vec_env,
+        stochastic=stochastic,
+        rounds=rounds,
+        device=device,
+        progress=progress,
+        db=db,
+    )
+    agent, entries, ids, where = done.agent, done.entries, done.ids, done.db_path
     if show_episodes:
         table = Table("attack", "ε", "episode", "return", "length")
         for e in entries:
