@@ -21,7 +21,7 @@ from __future__ import annotations
 import dataclasses
 import typing
 from dataclasses import dataclass
-from typing import Any, ClassVar
+from typing import Any, ClassVar, cast
 
 import torch
 
@@ -180,7 +180,8 @@ def standard_suite() -> tuple[str, ...]:
     """The standard suite's attacks (``all`` without ``none`` and ``worst``; ``worst``'s default
     members), in their `Attack.standard` order."""
     return tuple(
-        c.name for c in sorted((c for c in ATTACKS.values() if c.standard is not None), key=lambda c: c.standard)
+        c.name
+        for c in sorted((c for c in ATTACKS.values() if c.standard is not None), key=lambda c: cast(int, c.standard))
     )
 
 

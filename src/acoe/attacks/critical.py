@@ -15,7 +15,9 @@ control, highway-env). Atari (frame-stack and emulator state) has none here and 
 from __future__ import annotations
 
 import copy
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import torch
@@ -83,7 +85,7 @@ class Critical(Attack):
         super().__init__(threat, seed=seed, **params)
         self.inner = make_attack(self.params.inner, threat, seed=seed)
         self.snapshots: list[Snapshot] | None = None
-        self.normalize = None
+        self.normalize: Callable[[Any], Any] | None = None
 
     def check(self, victim) -> None:
         super().check(victim)
@@ -107,6 +109,7 @@ class Critical(Attack):
 
     def _rollout(self, victim, x: torch.Tensor, rows: np.ndarray, attacked: bool) -> np.ndarray:
         """Return of `depth` simulated steps from the current states of env `rows`."""
+        assert self.snapshots is not None and self.normalize is not None  # set by bind
         total = np.zeros(len(rows))
         alive = np.ones(len(rows), dtype=bool)
         for k in range(self.params.depth):
@@ -129,6 +132,7 @@ class Critical(Attack):
 
     def damage(self, victim, x: torch.Tensor, rows: np.ndarray) -> np.ndarray:
         """Predicted return loss of attacking now, per env in `rows` (simulators restored)."""
+        assert self.snapshots is not None  # set by bind
         snaps = [self.snapshots[i].save() for i in rows]
         clean = self._rollout(victim, x, rows, attacked=False)
         for i, s in zip(rows, snaps):

@@ -31,6 +31,7 @@ import json
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import cast
 
 import gymnasium as gym
 import numpy as np
@@ -357,9 +358,9 @@ def train_adversary(
     else:
         from stable_baselines3 import PPO
         from stable_baselines3.common.callbacks import BaseCallback
-        from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+        from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecNormalize
 
-        env = DummyVecEnv([lambda: AdversaryEnv(agent, eps, kind, seed, units=units)])
+        env: VecEnv = DummyVecEnv([lambda: AdversaryEnv(agent, eps, kind, seed, units=units)])
         if settings.normalize_reward:
             env = VecNormalize(env, norm_obs=False, norm_reward=True, clip_reward=10.0, gamma=settings.gamma)
 
@@ -504,10 +505,11 @@ class PolicyAdversary(LearnedAttack):
             return torch.as_tensor(a, device=x.device)
         with torch.no_grad():
             obs, _ = self.model.policy.obs_to_tensor(x.cpu().numpy())
-            dist = self.model.policy.get_distribution(obs).distribution
+            # a Box-action PPO policy: one diagonal Gaussian (SB3 types it as possibly a list)
+            dist = cast(torch.distributions.Normal, self.model.policy.get_distribution(obs).distribution)
             noise = torch.randn(dist.mean.shape, generator=self.generator)
-            a = (dist.mean + dist.stddev * noise).clamp(-1.0, 1.0)
-        return a.to(x.device)
+            drawn = (dist.mean + dist.stddev * noise).clamp(-1.0, 1.0)
+        return drawn.to(x.device)
 
 
 @register

@@ -10,7 +10,7 @@ the layer outputs per layer).
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, TypeGuard, TypeVar, cast
 
 import torch
 import torch.nn.functional as F
@@ -60,7 +60,10 @@ def _unsupported(m: Any) -> AcoeError:
     )
 
 
-def _own_forward(m: nn.Module, cls: type) -> bool:
+_M = TypeVar("_M", bound=nn.Module)
+
+
+def _own_forward(m: object, cls: type[_M]) -> TypeGuard[_M]:
     """Whether `m` computes what `cls` computes (a subclass may override `forward`)."""
     return isinstance(m, cls) and type(m).forward is cls.forward
 
@@ -84,7 +87,7 @@ def preprocess_layers(policy: Any) -> list[nn.Module]:
     return [PixelScale()] if getattr(policy, "normalize_images", True) and is_image_space(space) else []
 
 
-def layers_of(module: nn.Module) -> list[nn.Module]:
+def layers_of(module: nn.Module | Sequence[nn.Module]) -> list[nn.Module]:
     """The flat list of leaf layers that `module` applies in order (Sequential, SB3's
     FlattenExtractor / NatureCNN / QNetwork are unrolled; a QNetwork starts with its input
     preprocessing). An unsupported layer is a one-line AcoeError naming its type."""
@@ -193,7 +196,7 @@ def _conv2d_box(m: nn.Conv2d, lo: torch.Tensor, hi: torch.Tensor) -> Box:
     if lo.dim() not in (3, 4) or lo.shape[-3] != m.in_channels:
         raise AcoeError(f"bounds of shape {tuple(lo.shape)} do not fit Conv2d with {m.in_channels} input channels")
     c, r = _center_radius(lo, hi)
-    padding = m.padding
+    padding: str | int | tuple[int, ...] = m.padding
     if m.padding_mode != "zeros":  # reflect/replicate/circular copy input values: pad both ends alike
         c = F.pad(c, m._reversed_padding_repeated_twice, mode=m.padding_mode)
         r = F.pad(r, m._reversed_padding_repeated_twice, mode=m.padding_mode)
@@ -245,8 +248,10 @@ def split_last_linear(module: nn.Module | Sequence[nn.Module]) -> tuple[list[nn.
 def extractor_branches(extractor: nn.Module) -> tuple[list[nn.Module], list[nn.Module]]:
     """(policy-branch layers, value-branch layers) of an SB3 `MlpExtractor`, each starting with
     its shared layers where the extractor has any (`shared_net`, older SB3)."""
-    shared = layers_of(extractor.shared_net) if hasattr(extractor, "shared_net") else []
-    return shared + layers_of(extractor.policy_net), shared + layers_of(extractor.value_net)
+    # torch types a Module's attributes as Tensor | Module: these branches are Modules
+    shared = layers_of(cast(nn.Module, extractor.shared_net)) if hasattr(extractor, "shared_net") else []
+    policy_net, value_net = cast(nn.Module, extractor.policy_net), cast(nn.Module, extractor.value_net)
+    return shared + layers_of(policy_net), shared + layers_of(value_net)
 
 
 def interval(module: nn.Module, lo: Any, hi: Any) -> Any:

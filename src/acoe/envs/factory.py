@@ -30,7 +30,7 @@ import os
 import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, cast
 
 import gymnasium as gym
 import numpy as np
@@ -428,7 +428,8 @@ def make_vec_env(
     if vec_env == "subproc":
         venv = _subproc_vec_env(thunks)
     else:
-        venv = DummyVecEnv(thunks)
+        # SB3 annotates a list of callables (invariant): each thunk is a Callable[[], gym.Env]
+        venv = DummyVecEnv(cast(list[Callable[[], gym.Env]], thunks))
     if seed is not None:
         venv.seed(seed)
     if info.family == "atari":

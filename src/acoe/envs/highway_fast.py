@@ -264,6 +264,13 @@ class FastRoadNetwork(RoadNetwork):
 class _FastRoadMixin:
     """``neighbour_vehicles`` and the collision loop of ``step``, batched (see the module)."""
 
+    # the attributes of the highway-env ``Road`` this is mixed into (declared, not set here)
+    vehicles: list[Vehicle]
+    objects: list[RoadObject]
+    network: RoadNetwork
+    record_history: bool
+    neighbour_vehicles_connected_lanes: bool
+
     def __getstate__(self):
         # what is stacked for one decision or move phase stays with this road (a copy made
         # during one falls back to highway-env's own code)
@@ -318,7 +325,9 @@ class _FastRoadMixin:
     def step(self, dt: float) -> None:
         """``Road.step``: the vehicles' lane updates after their moves are made together (a
         vehicle's move does not read another's lane), then the collisions."""
-        pending = [] if isinstance(self.network, FastRoadNetwork) and not self.record_history else None
+        pending: list[Vehicle] | None = (
+            [] if isinstance(self.network, FastRoadNetwork) and not self.record_history else None
+        )
         self.__dict__["_acoe_moved"] = pending
         try:
             for vehicle in self.vehicles:
@@ -537,7 +546,7 @@ def scalar_clip(a, a_min, a_max, *args, **kwargs):
 #: numpy as highway-env's vehicle methods see it here: numpy's own names, `scalar_clip` as clip.
 _numpy = types.ModuleType("numpy")
 _numpy.__dict__.update(np.__dict__)
-_numpy.clip = scalar_clip
+_numpy.clip = scalar_clip  # type: ignore[attr-defined]  # a module object filled at runtime
 
 
 def _with_scalar_clip(function):

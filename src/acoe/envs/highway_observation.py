@@ -16,6 +16,7 @@ module imports highway-env. Output: ``float32 [vehicles_count, len(features)]``,
 from __future__ import annotations
 
 import warnings
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -67,7 +68,7 @@ def _object_value(obj, name: str, observe_intentions: bool):
     raise KeyError(name)
 
 
-def _record_kind(obj, features: list[str]):
+def _record_kind(obj, features: Sequence[str]):
     """The function giving `obj`'s record entries, or None where only its own ``to_dict`` knows."""
     method = type(obj).to_dict
     if method is Vehicle.to_dict:

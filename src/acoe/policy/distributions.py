@@ -52,7 +52,9 @@ def kl(p: ActionDist, q: ActionDist) -> torch.Tensor:
     Categorical: Σ_a p_a (log p_a − log q_a).
     """
     if p.is_gaussian:
+        assert p.mean is not None and p.log_std is not None and q.mean is not None and q.log_std is not None
         d = p.log_std - q.log_std
         return (-d + 0.5 * torch.expm1(2 * d) + 0.5 * ((p.mean - q.mean) / q.log_std.exp()) ** 2).sum(-1)
+    assert p.logits is not None and q.logits is not None
     lp, lq = F.log_softmax(p.logits, -1), F.log_softmax(q.logits, -1)
     return (lp.exp() * (lp - lq)).sum(-1)

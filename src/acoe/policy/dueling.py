@@ -23,7 +23,8 @@ class TensorLinear(nn.Linear):
     def __init__(self, weight: torch.Tensor, bias: torch.Tensor | None):
         nn.Module.__init__(self)
         self.out_features, self.in_features = weight.shape
-        self.weight, self.bias = weight, bias
+        # plain tensors where nn.Linear declares Parameters (bias None as with bias=False)
+        self.weight, self.bias = weight, bias  # type: ignore[assignment]
 
 
 def _linears(stream: nn.Sequential) -> tuple[list[nn.Linear], list[nn.Module]]:

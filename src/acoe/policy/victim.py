@@ -164,7 +164,9 @@ class Victim:
     def act_from(self, d: ActionDist) -> torch.Tensor:
         """Deterministic action of a distribution: clipped mean, or argmax."""
         if d.is_gaussian:
+            assert d.mean is not None
             return torch.maximum(torch.minimum(d.mean, self._a_high), self._a_low)
+        assert d.logits is not None
         return d.logits.argmax(-1)
 
     @torch.no_grad()
@@ -191,7 +193,8 @@ def register_adapter(cls: type[Victim]) -> type[Victim]:
 
 def adapter_for(policy, default: type[Victim] = Victim) -> type[Victim]:
     """The registered `Victim` class for `policy`, or `default` where none handles it."""
-    return next((cls for cls in _ADAPTERS if cls.handles(policy)), default)
+    # register_adapter admits only classes with a handles(policy) static method
+    return next((cls for cls in _ADAPTERS if cls.handles(policy)), default)  # type: ignore[attr-defined]
 
 
 #: σ of the Gaussian a deterministic (TD3/DDPG) actor is exposed as, in the actor's [−1, 1] units.
@@ -242,6 +245,7 @@ class ActorQVictim(Victim):
 
     def _unit_action(self, d: ActionDist) -> torch.Tensor:
         """The deterministic action in the actor's [−1, 1] units ``[B, A]``."""
+        assert d.mean is not None
         return torch.tanh(d.mean) if self.squashed else d.mean.clamp(-1.0, 1.0)
 
     def act_from(self, d: ActionDist) -> torch.Tensor:
