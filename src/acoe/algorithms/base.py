@@ -38,7 +38,7 @@ from __future__ import annotations
 import time
 from contextlib import contextmanager
 from dataclasses import dataclass
-from typing import Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 import torch
@@ -49,6 +49,17 @@ from stable_baselines3 import DQN, PPO
 from stable_baselines3.common.utils import explained_variance
 
 from ..core.errors import AcoeError
+
+if TYPE_CHECKING:
+    from stable_baselines3.common.base_class import BaseAlgorithm
+    from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
+    from stable_baselines3.common.type_aliases import Schedule
+
+    # the mixins are only ever combined with these SB3 classes: the type check sees their
+    # attributes; at run time the mixins stay plain classes
+    _AlgorithmBase = BaseAlgorithm
+else:
+    _AlgorithmBase = object
 
 
 class Part:
@@ -132,7 +143,7 @@ def _overrides(part: Part, hook: str) -> bool:
     return getattr(type(part), hook) is not getattr(Part, hook)
 
 
-class RobustMixin:
+class RobustMixin(_AlgorithmBase):
     """What RobustPPO, RobustRecurrentPPO and RobustDQN share: parts, their modules, saving.
 
     `parts` is a tuple of `Part` classes, `hp` the method's settings; both are pickled with the
@@ -143,6 +154,9 @@ class RobustMixin:
     #: checkpoint is loaded to train on; None for a model loaded to act): parts that build envs of
     #: their own read the env's settings from it. Not saved.
     train_config: Any = None
+
+    #: PPO's and DQN's gradient clipping (declared for the type check; set by their __init__)
+    max_grad_norm: float
 
     def __init__(self, *args, parts: tuple[type[Part], ...] = (), hp: Any = None, **kwargs):
         self.part_classes = tuple(parts)
@@ -288,10 +302,27 @@ class RobustMixin:
 
 
 # -- PPO ----------------------------------------------------------------------------------------
-class RobustOnPolicyMixin(RobustMixin):
+if TYPE_CHECKING:
+
+    class _RobustOnPolicyBase(RobustMixin, OnPolicyAlgorithm): ...
+
+else:
+    _RobustOnPolicyBase = RobustMixin
+
+
+class RobustOnPolicyMixin(_RobustOnPolicyBase):
     """The PPO-clip update with the parts' hooks; every SB3 PPO option kept (value clipping,
     `target_kl` early stop, entropy and value weights, gradient clipping, advantage
     normalization). Subclasses say how a minibatch is evaluated and masked."""
+
+    # the settings PPO and RecurrentPPO both have (declared for the type check, not set here);
+    # batch_size is an int in PPO, int | None in RecurrentPPO
+    clip_range: float | Schedule
+    clip_range_vf: float | Schedule | None
+    n_epochs: int
+    batch_size: Any
+    normalize_advantage: bool
+    target_kl: float | None
 
     def _setup_model(self) -> None:
         super()._setup_model()
@@ -329,10 +360,11 @@ class RobustOnPolicyMixin(RobustMixin):
         """SB3's PPO update (the same operations in the same order), plus the parts' terms."""
         self.policy.set_training_mode(True)
         self._update_learning_rate(self.policy.optimizer)
-        clip_range = self.clip_range(self._current_progress_remaining)
+        # both are Schedules from _setup_model on (SB3 types them as float | Schedule)
+        clip_range = self.clip_range(self._current_progress_remaining)  # type: ignore[operator]
         clip_range_vf = None
         if self.clip_range_vf is not None:
-            clip_range_vf = self.clip_range_vf(self._current_progress_remaining)
+            clip_range_vf = self.clip_range_vf(self._current_progress_remaining)  # type: ignore[operator]
         entropy_losses, pg_losses, value_losses, clip_fractions = [], [], [], []
         extra = any(_overrides(p, "loss") or _overrides(p, "base_weight") for p in self.parts)
         continue_training = True
@@ -511,6 +543,7 @@ class RobustDQN(RobustMixin, DQN):
         (SB3 draws the env indices first thing in `_get_samples`: they are drawn once ahead from a
         copy of the generator's state, which is then put back). Else (samples, None)."""
         rb = self.replay_buffer
+        assert rb is not None  # made by _setup_model
         if not slotted:
             return rb.sample(batch_size, env=self._vec_normalize_env), None
         drawn = []
@@ -522,7 +555,7 @@ class RobustDQN(RobustMixin, DQN):
             np.random.set_state(state)
             return own(batch_inds, env=env)
 
-        rb._get_samples = recording
+        rb._get_samples = recording  # type: ignore[method-assign]  # this draw only: recorded, then removed
         try:
             data = rb.sample(batch_size, env=self._vec_normalize_env)
         finally:
