@@ -18,6 +18,7 @@ network's own argmax.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import torch
 from stable_baselines3.common.policies import ActorCriticPolicy
@@ -30,10 +31,18 @@ from .dqn import DQNParams
 from .ppo import PPOParams
 from .registry import method
 
+if TYPE_CHECKING:
+    from stable_baselines3.common.policies import BasePolicy
+
+    # the rule is mixed into SB3 policies only: the type check sees their attributes
+    _PolicyBase = BasePolicy
+else:
+    _PolicyBase = object
+
 BOUNDS = ("crown-ibp", "ibp")
 
 
-class _CertifiedRule:
+class _CertifiedRule(_PolicyBase):
     """Mixin for SB3 policies: `action_scores(obs)` ``[N, A]`` are certified lower bounds of the
     network's action scores over the ε_rob ball around SB3 network inputs `obs`; the
     deterministic action is their argmax (a sampled one, as in rollouts, is the network's own)."""
@@ -65,7 +74,8 @@ class _CertifiedRule:
 
     def _predict(self, obs, deterministic: bool = True) -> torch.Tensor:
         if not deterministic:  # SB3's rollout collection: the trained network's own rule
-            return super()._predict(obs, deterministic)
+            # the SB3 policy this is mixed into has a _predict of its own (BasePolicy's is abstract)
+            return super()._predict(obs, deterministic)  # type: ignore[safe-super]
         return self.action_scores(obs).argmax(dim=1).reshape(-1)
 
     def _get_constructor_parameters(self):
@@ -126,7 +136,7 @@ class CARRLSettings:
     carrl_bound: str = field(default="crown-ibp", metadata={"help": "certified lower bounds: crown-ibp | ibp"})
 
     def validate(self, n_envs: int) -> None:
-        super().validate(n_envs)
+        super().validate(n_envs)  # type: ignore[misc]  # a mixin: chains to the params class it precedes
         if not self.carrl_eps >= 0:
             raise AcoeError(f"carrl_eps must be non-negative, got {self.carrl_eps}")
         if self.carrl_bound not in BOUNDS:

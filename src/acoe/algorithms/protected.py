@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import copy
 from dataclasses import dataclass, field
+from typing import cast
 
 import numpy as np
 import torch
@@ -85,6 +86,11 @@ class Director(nn.Module):
 class SetState(nn.Module):
     """The pre-training's counters as buffers (checkpointed with the learner): members done, the
     adversary's updates in this member, the best earlier member."""
+
+    # the buffers registered below (declared for the type check)
+    members_done: torch.Tensor
+    adv_updates: torch.Tensor
+    best: torch.Tensor
 
     def __init__(self):
         super().__init__()
@@ -144,7 +150,7 @@ class DirectedInputs(VecEnvWrapper):
         super().__init__(venv)
         self.part = part
         self.record: list[tuple] = []
-        self._x = None
+        self._x: torch.Tensor | None = None
         self._d = None
         self._logp = None
 
@@ -201,7 +207,7 @@ class ProtectedAdversary(Part):
         self.v_opt = torch.optim.Adam(self.director.value_parameters(), lr=h.adv_value_lr, eps=1e-5)
         self.members = nn.ModuleList(copy.deepcopy(algo.policy) for _ in range(max(h.policies - 1, 0)))
         for m in self.members:
-            m.optimizer = None
+            m.optimizer = None  # type: ignore[assignment]  # torch types Module attributes as Tensor | Module
             m.requires_grad_(False)
         self.state = SetState()
         self.gen = self.generator(algo)
@@ -338,6 +344,7 @@ class ProtectedAdversary(Part):
         rec = env.record
         x, d, lp, r, dn = (torch.stack([row[i] for row in rec]) for i in range(5))
         env.record = []
+        assert env._x is not None  # set by the env's reset
         return Trajectories(x.flatten(2).float(), d, lp, r, dn, env._x.flatten(1).float(), float("nan"))
 
     # -- the adversary's update ----------------------------------------------------------------
@@ -360,8 +367,10 @@ class ProtectedAdversary(Part):
     def update_director(self, algo, own: Trajectories, best: Trajectories | None) -> None:
         h = self.hp
         r_own, r_best = merged_rewards(own.rewards, None if best is None else best.rewards, h.regret_sign)
-        sets = [(own, r_own, self.director.v_own)] + ([] if best is None else [(best, r_best, self.director.v_best)])
-        xs, ds, lps, advs, rets, which = [], [], [], [], [], []
+        # r_best is a tensor where best is given
+        sets = [(own, r_own, self.director.v_own)]
+        sets += [] if best is None else [(best, cast(torch.Tensor, r_best), self.director.v_best)]
+        xs, ds, lps, advs, rets, set_ids = [], [], [], [], [], []
         for i, (t, r, v) in enumerate(sets):
             with torch.no_grad():
                 values = v(t.x.flatten(2)).squeeze(-1)
@@ -372,8 +381,8 @@ class ProtectedAdversary(Part):
             lps.append(t.logp.flatten())
             advs.append(adv.flatten())
             rets.append(ret.flatten())
-            which.append(torch.full((adv.numel(),), i))
-        x, d, old_lp, adv, ret, which = (torch.cat(v) for v in (xs, ds, lps, advs, rets, which))
+            set_ids.append(torch.full((adv.numel(),), i))
+        x, d, old_lp, adv, ret, which = (torch.cat(v) for v in (xs, ds, lps, advs, rets, set_ids))
         n = len(x)
         pi_losses, v_losses = [], []
         for _ in range(h.adv_epochs):

@@ -87,6 +87,7 @@ class RegretCritic(Part):
         return self.recorder
 
     def rollout_start(self, algo) -> None:
+        assert self.recorder is not None  # set by wrap_env
         self.recorder.clear()
 
     @torch.no_grad()
@@ -103,6 +104,7 @@ class RegretCritic(Part):
 
     def after_collect(self, algo) -> None:
         h = self.hp
+        assert self.recorder is not None  # set by wrap_env
         t = rollout_tensors(algo, self.recorder)
         victim = training_victim(algo)
         with torch.no_grad():

@@ -81,6 +81,7 @@ def worst_gaussian_action(
         best = torch.where(better.unsqueeze(-1), a, best)
         best_q = torch.where(better, value, best_q)
         if not last:
+            assert grad is not None
             a = torch.minimum(torch.maximum(a - step * grad.sign(), lo), hi)
     return best
 
@@ -124,6 +125,7 @@ def _worst_gaussian_action_autograd(
         best = torch.where(better.unsqueeze(-1), a.detach(), best)
         best_q = torch.where(better, value.detach(), best_q)
         if not last:
+            assert grad is not None
             a = torch.minimum(torch.maximum(a - step * grad.sign(), lo), hi)
     return best
 
@@ -173,6 +175,7 @@ class WorstAttackCritic(Part):
         return self.recorder
 
     def rollout_start(self, algo) -> None:
+        assert self.recorder is not None  # set by wrap_env
         self.recorder.clear()
 
     def worst_actions(
@@ -203,6 +206,7 @@ class WorstAttackCritic(Part):
 
     def after_collect(self, algo) -> None:
         h = self.hp
+        assert self.recorder is not None  # set by wrap_env
         t = rollout_tensors(algo, self.recorder)
         victim = training_victim(algo)
         losses = []

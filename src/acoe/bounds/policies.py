@@ -112,7 +112,7 @@ def q_layers(q_policy: Any) -> list[nn.Module]:
     return layers_of(q_policy)
 
 
-def dueling_streams(q_policy: Any):
+def dueling_streams(q_policy: Any) -> tuple[list[nn.Module], nn.Sequential, nn.Sequential] | None:
     """(trunk layers, value stream, advantage stream) of a dueling SB3 Q-network (a DQNPolicy or
     QNetwork whose head is `acoe.policy.dueling.DuelingHead`), else None."""
     from stable_baselines3.dqn.policies import DQNPolicy

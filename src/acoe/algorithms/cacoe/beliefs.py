@@ -176,7 +176,8 @@ class _RowsKL:
     gathered once per row set (`signed_ascent` passes the same `rows` until rows drop out)."""
 
     def __init__(self, victim, clean: ActionDist):
-        self.victim, self.clean, self.rows, self.picked = victim, clean, None, clean
+        self.victim, self.clean, self.picked = victim, clean, clean
+        self.rows: torch.Tensor | None = None
 
     def pick(self, rows: torch.Tensor) -> ActionDist:
         if rows is not self.rows:
@@ -199,6 +200,7 @@ class _RowsKL:
 
         def value_and_grad(v: torch.Tensor, rows: torch.Tensor):
             q = self.pick(rows)
+            assert q.mean is not None and q.log_std is not None  # a Gaussian policy (checked above)
             mean, kept = head.forward(v)
             sigma = q.log_std.exp()
             value = kl(ActionDist(mean=mean, log_std=log_std.expand_as(mean)), q)
@@ -273,6 +275,7 @@ def a3b_worst_action(
     at_s = _dists(victim, points)
     if not at_s.is_gaussian:
         raise AcoeError("the worst-action A3B denominator compares a Gaussian policy with an action: Box actions only")
+    assert at_s.mean is not None
     num = kl(_dists(victim, x_obs.unsqueeze(1)).repeat_rows(n), at_s).view(B, n)
     forced = ActionDist(mean=worst_actions.to(at_s.mean).view_as(at_s.mean), log_std=at_s.log_std)
     den = kl(forced, at_s).view(B, n).max(-1, keepdim=True).values

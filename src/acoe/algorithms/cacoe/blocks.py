@@ -21,6 +21,7 @@ the flattened image.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import torch
@@ -52,7 +53,7 @@ def action_features(actions: torch.Tensor, n_actions: int | None) -> torch.Tenso
 class RewardModel(nn.Module):
     """r_φ(x, a) ``[N]``: MLP over [flattened input, action features]."""
 
-    def __init__(self, obs_dim: int, act_dim: int, n_actions: int | None, hidden: list[int] = (64, 64)):
+    def __init__(self, obs_dim: int, act_dim: int, n_actions: int | None, hidden: Sequence[int] = (64, 64)):
         super().__init__()
         self.n_actions = n_actions
         self.net = mlp(obs_dim + act_dim, 1, list(hidden))
@@ -76,7 +77,7 @@ def with_target(
 class DeltaNet(nn.Module):
     """δ_ψ(x) ``[N]``: the C-ACoE-to-go of a policy input."""
 
-    def __init__(self, obs_dim: int, hidden: list[int] = (64, 64)):
+    def __init__(self, obs_dim: int, hidden: Sequence[int] = (64, 64)):
         super().__init__()
         self.net = mlp(obs_dim, 1, list(hidden))
 
@@ -152,7 +153,7 @@ def soft_td_step(
 
 @torch.no_grad()
 def expected_q(
-    q: RewardModel, x_next: torch.Tensor, next_actions: torch.Tensor | None, next_probs: torch.Tensor | None
+    q: nn.Module, x_next: torch.Tensor, next_actions: torch.Tensor | None, next_probs: torch.Tensor | None
 ) -> torch.Tensor:
     """E_{a'~π(s')} Q(s', a') ``[N]``: Q at π's mean `next_actions` ``[N, A]`` (continuous), or the
     expectation over `next_probs` ``[N, n_actions]`` (discrete; then `next_actions` is ignored)."""
@@ -165,7 +166,7 @@ def expected_q(
 
 @torch.no_grad()
 def td_targets(
-    q: RewardModel,
+    q: nn.Module,
     rewards: torch.Tensor,
     x_next: torch.Tensor,
     next_actions: torch.Tensor | None,
@@ -179,7 +180,7 @@ def td_targets(
 
 @torch.no_grad()
 def delta_r(
-    reward_model: RewardModel, x_obs: torch.Tensor, actions: torch.Tensor, points: torch.Tensor, weights: torch.Tensor
+    reward_model: nn.Module, x_obs: torch.Tensor, actions: torch.Tensor, points: torch.Tensor, weights: torch.Tensor
 ) -> torch.Tensor:
     """δ_R(s_o, a) = r_φ(s_o, a) − Σ_k b_k r_φ(s_k, a), ``[N]`` (float64)."""
     N, n = points.shape[:2]

@@ -19,11 +19,14 @@ samples with its own generator and its networks are initialized under a forked R
 from __future__ import annotations
 
 import copy
+from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import cast
 
 import numpy as np
 import torch
 import torch.nn.functional as F
+from gymnasium import spaces
 from stable_baselines3.common.torch_layers import NatureCNN
 from stable_baselines3.common.utils import polyak_update
 from stable_baselines3.dqn.policies import DQNPolicy
@@ -70,7 +73,7 @@ class DeltaDQNPolicy(DQNPolicy):
     #: how `acoe certify` bounds this acting rule (`evaluation.certify.declared_rule`)
     certification_rule = "q-lambda-delta"
 
-    def __init__(self, *args, robust_lambda: float = 0.2, delta_layers: list[int] = (64, 64), **kwargs):
+    def __init__(self, *args, robust_lambda: float = 0.2, delta_layers: Sequence[int] = (64, 64), **kwargs):
         self.robust_lambda = robust_lambda
         self.delta_layers = list(delta_layers)
         super().__init__(*args, **kwargs)
@@ -79,7 +82,9 @@ class DeltaDQNPolicy(DQNPolicy):
         super()._build(lr_schedule)
         with torch.random.fork_rng():
             torch.manual_seed(7919)
-            self.delta_net = mlp(self.q_net.features_dim, int(self.action_space.n), self.delta_layers).to(self.device)
+            self.delta_net = mlp(
+                self.q_net.features_dim, int(cast(spaces.Discrete, self.action_space).n), self.delta_layers
+            ).to(self.device)
 
     def features(self, obs: torch.Tensor) -> torch.Tensor:
         """The Q-network's features of (SB3-scaled) observations, detached ``[N, F]``."""

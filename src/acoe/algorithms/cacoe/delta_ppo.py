@@ -259,6 +259,7 @@ class CACoE(Part):
         self.td = getattr(d, "delta_estimator", "to_go") == "td"
         self.worst_q_proxy = d.reward_estimator == "worst_q"
         self._modules: dict = {}
+        self.delta_net: RewardModel | DeltaNet  # δ(s, a) with td, else δ(s)
         with algo.part_rng(7919):
             if not self.worst_q_proxy:
                 self.reward_model = RewardModel(in_dim, act_dim, self.n_actions, d.reward_layers).to(algo.device)
@@ -289,6 +290,7 @@ class CACoE(Part):
         return self.recorder
 
     def rollout_start(self, algo) -> None:
+        assert self.recorder is not None  # set by wrap_env
         self.recorder.clear()
 
     # -- encodings ------------------------------------------------------------------------
@@ -359,12 +361,14 @@ class CACoE(Part):
 
     def next_inputs(self, algo) -> np.ndarray:
         """The observation after each rollout step ``[T, E, *obs]`` (`next_observations`)."""
+        assert self.recorder is not None  # set by wrap_env
         return next_observations(algo, self.recorder)
 
     # -- hooks ------------------------------------------------------------------------------
     def after_collect(self, algo) -> None:
         """r_φ (or Q^π) on the rollout, beliefs over every input's neighbourhood, δ_R and δ̂."""
         d, buf, rec = self.hp, algo.rollout_buffer, self.recorder
+        assert rec is not None  # set by wrap_env
         T, E = buf.buffer_size, buf.n_envs
         shape = algo.observation_space.shape
         victim = training_victim(algo)
@@ -382,6 +386,7 @@ class CACoE(Part):
             x_next = victim.to_input(self.next_inputs(algo).reshape(T * E, *shape))
         logs: dict[str, float] = {}
         if d.reward_estimator == "q_proxy":
+            assert x_next is not None
             logs["reward_loss"] = self.fit_q_proxy(
                 algo, victim, stored, acts, rewards, self.stored(victim, x_next), not_terminal
             )
@@ -392,12 +397,14 @@ class CACoE(Part):
         pts, belief = self.beliefs(algo, victim, x)
         self.record(algo, "belief_seconds", time.perf_counter() - t0)
         if self.worst_q_proxy:
+            assert x_next is not None
             dr = self.worst_q_delta_r(algo, victim, x, acts, pts, belief.weights, rewards, x_next)
         else:
             dr = delta_r(self.on_inputs(algo, victim, self.reward_model), x, acts, pts, belief.weights)
         dr = dr.view(T, E).cpu()
 
         if self.td:
+            assert x_next is not None
             logs["delta_loss"] = self.fit_delta_td(algo, victim, stored, acts, dr.view(T * E), x_next, not_terminal)
             with torch.no_grad():
                 self.dhat = (
@@ -423,6 +430,7 @@ class CACoE(Part):
         """δ̂ ``[T, E]`` (float64): δ_R summed within episodes, bootstrapped from δ_ψ at truncations
         and at the rollout's end (`delta_to_go`)."""
         rec = self.recorder
+        assert rec is not None  # set by wrap_env
         T, E = dr.shape
         delta_of = self.on_inputs(algo, victim, self.delta_net)
         boot = torch.zeros(T, E, dtype=torch.float64)

@@ -30,10 +30,10 @@ class LSTMFields:
     n_lstm_layers: int = field(default=1, metadata={"help": "stacked LSTM layers"})
 
     def validate(self, n_envs: int) -> None:
-        super().validate(n_envs)
+        super().validate(n_envs)  # type: ignore[misc]  # a mixin: chains to the params class it precedes
         if self.lstm_hidden_size < 1 or self.n_lstm_layers < 1:
             raise AcoeError("lstm_hidden_size and n_lstm_layers must be positive")
-        if self.policy != "mlp":
+        if self.policy != "mlp":  # type: ignore[attr-defined]  # a field of the PPO params it precedes
             raise AcoeError("the LSTM variants take vector observations (policy=mlp)")
 
 
@@ -45,9 +45,9 @@ class HistoryFields(LSTMFields):
         super().validate(n_envs)
         if self.history_topk < 1:
             raise AcoeError(f"history_topk must be at least 1, got {self.history_topk}")
-        if self.smoothness_coef > 0:
+        if self.smoothness_coef > 0:  # type: ignore[attr-defined]  # fields of the params it precedes
             raise AcoeError("the smoothness term is not available on the LSTM variants (smoothness_coef=0)")
-        if self.reward_estimator != "model":
+        if self.reward_estimator != "model":  # type: ignore[attr-defined]
             raise AcoeError("the LSTM variants use the reward model (reward_estimator=model)")
 
 
