@@ -25,9 +25,14 @@ import importlib
 import pkgutil
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from ..core.errors import AcoeError, suggest
+
+if TYPE_CHECKING:
+    from _typeshed import DataclassInstance
+
+    from .base import RobustMixin
 
 BASES = {
     # base: (learner class, constructor-kwargs builder, default action spaces, default preset family)
@@ -71,7 +76,7 @@ class MethodSpec:
     """
 
     name: str
-    params: type
+    params: type[DataclassInstance]
     base: str
     label: str
     summary: str
@@ -96,7 +101,7 @@ class MethodSpec:
         """The `Victim` class attacks use on this method's policies (None: chosen by policy class)."""
         return _resolve(self.victim) if self.victim else None
 
-    def sb3_class(self) -> type:
+    def sb3_class(self) -> type[RobustMixin]:
         """The learner class (what `load` is called on)."""
         return _resolve(BASES[self.base][0])
 

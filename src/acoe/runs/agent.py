@@ -38,6 +38,10 @@ class Agent:
     observations to actions.
     """
 
+    # an LSTM policy's state and episode starts per env (set by `reset`; absent until then)
+    _lstm_state: Any
+    _starts: np.ndarray
+
     def __init__(
         self,
         model,
@@ -115,6 +119,7 @@ class Agent:
         cfg = self.config
         seeds = episode_seeds(seed, episodes, n_envs) if episodes is not None and seed is not None else None
         if indices is not None:
+            assert seed is not None, "episode indices need an evaluation seed"
             seeds, start = [], 0
             for count in split_episodes(len(indices), n_envs):
                 seeds.append([episode_seed(seed, k) for k in indices[start : start + count]])
@@ -245,7 +250,7 @@ class Agent:
         if attack is not None:
             victim = self.victim()
             attack.check(victim)
-            policy = AttackedPolicy(victim, attack)
+            policy: AttackedPolicy | _Actor = AttackedPolicy(victim, attack)
         else:
             policy = self.actor(deterministic)
             self.reset(n_envs)

@@ -8,9 +8,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from ..core.errors import AcoeError, suggest
+
+if TYPE_CHECKING:
+    from stable_baselines3.common.base_class import BaseAlgorithm
 
 #: ``--algo`` name → (recorded algo, module, SB3 class name).
 SUPPORTED: dict[str, tuple[str, str, str]] = {
@@ -80,7 +83,7 @@ def imported_config_from_dict(data: dict[str, Any], where: str):
     return cfg
 
 
-def sb3_class(algo: str) -> type:
+def sb3_class(algo: str) -> type[BaseAlgorithm]:
     """The SB3 class of an ``--algo`` name or a recorded ``sb3-*`` name."""
     name = IMPORTED_ALGOS.get(algo, algo)
     _, module, cls = SUPPORTED[name]

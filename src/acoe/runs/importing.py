@@ -161,8 +161,9 @@ def find_zoo(folder: Path) -> Source:
                 f"cannot tell which model of Zoo folder {folder} to import (zips: {listed}); pass --model FILE.zip"
             )
         model = finals[0]
-    norm = folder / stem / "vecnormalize.pkl"
-    if not norm.is_file():
+    own = folder / stem / "vecnormalize.pkl"
+    norm: Path | None = own
+    if not own.is_file():
         nested = sorted(p for p in folder.glob("*/vecnormalize.pkl") if p.is_file())
         if len(nested) > 1:
             raise AcoeError(
@@ -190,6 +191,7 @@ def space_mismatch(model_space: gym.Space, env_space: gym.Space) -> str | None:
     if type(model_space) is not type(env_space):
         return f"{_describe(model_space)} vs {_describe(env_space)}"
     if isinstance(env_space, gym.spaces.Box):
+        assert isinstance(model_space, gym.spaces.Box)  # the same type (checked above)
         if model_space.shape != env_space.shape:
             return f"shape {tuple(model_space.shape)} vs {tuple(env_space.shape)}"
         if model_space.dtype != env_space.dtype:
@@ -201,6 +203,7 @@ def space_mismatch(model_space: gym.Space, env_space: gym.Space) -> str | None:
                 return f"{side} bound {a.ravel()[i]:g} vs {b.ravel()[i]:g} (coordinate {i})"
         return None
     if isinstance(env_space, gym.spaces.Discrete):
+        assert isinstance(model_space, gym.spaces.Discrete)  # the same type (checked above)
         if model_space.n != env_space.n or model_space.start != env_space.start:
             return f"Discrete({model_space.n}) vs Discrete({env_space.n})"
         return None
@@ -243,6 +246,7 @@ def _load_vecnormalize(path: Path, obs_shape: tuple[int, ...], family: str):
     rms = getattr(norm, "obs_rms", None)
     if isinstance(rms, dict) or not hasattr(rms, "mean"):
         raise AcoeError(f"{path} normalizes dict observations, which acoe's envs do not have")
+    assert rms is not None  # it has a mean
     if tuple(np.shape(rms.mean)) != tuple(obs_shape) or tuple(np.shape(rms.var)) != tuple(obs_shape):
         raise AcoeError(
             f"{path} holds statistics of shape {tuple(np.shape(rms.mean))}, but the env's "
@@ -293,7 +297,9 @@ def import_policy(
         raise AcoeError("pass either --model or --zoo, not both")
     if model is None and zoo is None:
         raise AcoeError("--model model.zip (or a Zoo folder, or --zoo FOLDER) is required")
-    where = Path(zoo if zoo is not None else model)
+    given = zoo if zoo is not None else model
+    assert given is not None  # one of them (checked above)
+    where = Path(given)
     source = find_zoo(where) if zoo is not None or where.is_dir() else Source(where)
     if vecnormalize is not None:
         source.vecnormalize = Path(vecnormalize)

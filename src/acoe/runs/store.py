@@ -108,7 +108,11 @@ def _relative_paths(conn: sqlite3.Connection, root: Path) -> None:
     ]
     evals = [(i, json.loads(p)) for i, p in conn.execute("SELECT id, attack_params FROM evaluations").fetchall()]
     values: list[str] = [p for _, p in runs]
-    collect = lambda v: values.append(v) or v  # noqa: E731
+
+    def collect(v: str) -> str:
+        values.append(v)
+        return v
+
     for _, spec, result in cells:
         _with_path(spec, collect)
         _with_path(result or {}, collect)
@@ -525,6 +529,7 @@ class ResultsDB:
                 eps_units,
             ),
         )
+        assert cur.lastrowid is not None  # set by the INSERT
         eval_id = int(cur.lastrowid)
         c.executemany(
             "INSERT INTO episodes (evaluation_id, idx, return, length, extras) VALUES (?, ?, ?, ?, ?)",
@@ -588,7 +593,8 @@ class ResultsDB:
     ) -> list[sqlite3.Row]:
         """Curve points (of one run, or all; of one evaluation seed and episode count, or all), by
         run and step."""
-        where, args = ["deterministic = ?"], [int(bool(deterministic))]
+        where = ["deterministic = ?"]
+        args: list[int | str] = [int(bool(deterministic))]
         for col, value in (("run_uid", run_uid), ("seed", seed), ("episodes", episodes)):
             if value is not None:
                 where.append(f"{col} = ?")
@@ -668,7 +674,7 @@ class ResultsDB:
             raise AcoeError(f"unknown certification kind {kind!r} (choose from: {', '.join(CERT_KINDS)})")
         if int(row["states"]) < 1 or int(row["episodes"]) < 1:
             raise AcoeError("a certification needs at least one episode and one state")
-        values = {}
+        values: dict[str, float | None] = {}
         for name in ("acr", "width_mean", "width_max", "kl_mean", "kl_max"):
             v = row.get(name)
             if name in CERT_FIELDS[kind]:
@@ -748,7 +754,8 @@ class ResultsDB:
     def cells_by_key(self, keys: Sequence[str]) -> dict[str, sqlite3.Row]:
         """The rows of the cells with these keys, whichever grid registered each (grids share a
         cell through its content key)."""
-        keys, out = list(keys), {}
+        keys = list(keys)
+        out: dict[str, sqlite3.Row] = {}
         for i in range(0, len(keys), 500):
             chunk = keys[i : i + 500]
             q = ",".join("?" * len(chunk))

@@ -398,9 +398,10 @@ def _provenance_update(run: RunDir, done: int) -> dict[str, Any]:
     changed = [k for k in NUMERIC_PROVENANCE if before and before.get(k) != now[k]]
     if done == 0 or not changed:
         return {"provenance": now}
-    changed = ", ".join(f"{k} {before.get(k)} → {now[k]}" for k in changed)
+    assert before is not None  # a key changed against it
+    listed = ", ".join(f"{k} {before.get(k)} → {now[k]}" for k in changed)
     warnings.warn(
-        f"{run.path} resumes at step {done} with {changed}: its numbers from here on are not "
+        f"{run.path} resumes at step {done} with {listed}: its numbers from here on are not "
         "those of one machine and thread count (pass --threads to match)",
         AcoeWarning,
         stacklevel=2,
