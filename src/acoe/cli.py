@@ -9,7 +9,7 @@ from __future__ import annotations
 import os
 import sys
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, cast
 
 import typer
 from rich.console import Console
@@ -308,6 +308,7 @@ def evaluate(
     if rounds is not None and rounds < 1:
         raise AcoeError(f"--rounds must be at least 1, got {rounds}")
     agent = load(run, device=device)
+    assert agent.run is not None  # loaded from a run folder
     _check_suite(agent, specs, eps_values, eps_preset, eps_units, seed)
     if rounds is not None:
         from .evaluation.adaptation import policy_set
@@ -590,7 +591,7 @@ def curve(
         vals = [c.get(s) for c in curves.values()]
         row = [f"{s:,}"] + ["-" if v is None else f"{v:.2f}" for v in vals]
         if len(curves) > 1:
-            row.append(f"{sum(vals) / len(vals):.2f}" if None not in vals else "-")
+            row.append(f"{sum(cast(list[float], vals)) / len(vals):.2f}" if None not in vals else "-")
         table.add_row(*row)
     console.print(table)
     if target is not None:
@@ -661,6 +662,7 @@ def attack_train(
     training = parse_set(set_)
     adversary_training(kind, training)  # bad settings are refused before the victim is loaded
     agent = load(victim, device="cpu")
+    assert agent.run is not None  # loaded from a run folder
     e = eps if eps is not None else default_eps("pgd", agent.env_id)
     raw = "-raw" if eps_units == "raw" else ""
     target = (

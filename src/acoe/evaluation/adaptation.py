@@ -13,6 +13,7 @@ round T+1 would read it.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -117,7 +118,7 @@ def _play(agent, attack, episode_indices: list[int], seed: int, n_envs: int) -> 
     try:
         if attack is not None:
             attack.bind(venv)
-            policy = AttackedPolicy(agent.victim(), attack)
+            policy: Callable[[np.ndarray], np.ndarray] = AttackedPolicy(agent.victim(), attack)
         else:
             policy = agent.actor(True)
             agent.reset(n)

@@ -47,7 +47,7 @@ from __future__ import annotations
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import torch
@@ -281,11 +281,13 @@ class _Tally:
 
     def add(self, sb: StateBounds) -> None:
         if sb.certified is not None:
+            assert sb.margin is not None  # discrete bounds have both
             self.n += int(sb.certified.numel())
             self.certified += int(sb.certified.sum())
             finite = sb.margin[torch.isfinite(sb.margin)]
             self.margin_sum += float(finite.double().sum())
         else:
+            assert sb.kl is not None and sb.width is not None  # continuous bounds have both
             self.n += int(sb.kl.numel())
             self.width_sum += float(sb.width.double().mean(-1).sum())
             self.width_max = max(self.width_max, float(sb.width.max()))
@@ -299,13 +301,13 @@ def certify_inputs(
     """`StateBounds` of policy inputs `x` ``[B, *obs]`` at each ε (in `eps_units`) of `eps`, under
     the victim's threat model (`Victim.threat`)."""
     cert = Certifier(victim, method)
-    values = [eps] if np.ndim(eps) == 0 else list(eps)
+    values = [eps] if np.ndim(eps) == 0 else list(cast(Sequence[float], eps))  # np.ndim does not narrow
     return [cert(x, victim.threat(check_eps(e), eps_units)) for e in values]
 
 
 def check_eps_list(eps: float | Sequence[float]) -> list[float]:
     """ε values as a non-empty list of distinct finite non-negative floats (order kept)."""
-    values = [eps] if np.ndim(eps) == 0 else list(eps)
+    values = [eps] if np.ndim(eps) == 0 else list(cast(Sequence[float], eps))  # np.ndim does not narrow
     if not values:
         raise AcoeError("certification needs at least one ε")
     out = list(dict.fromkeys(check_eps(e) for e in values))
@@ -382,7 +384,7 @@ def certify(
     out = []
     for e, t in zip(values, tallies):
         n = max(t.n, 1)
-        common = dict(
+        common: dict[str, Any] = dict(
             eps=e,
             eps_units=eps_units,
             bound=method,

@@ -80,7 +80,11 @@ def build_cells(spec: GridSpec, out_root: str | Path) -> list[dict[str, Any]]:
     """Every cell of `spec`, in dependency order: training, then adversaries, then evaluations
     and certifications (a grid without `certify` has none)."""
     root = Path(out_root) / slug(spec.name)
-    train, adv, evals, certs, curves = [], [], [], [], []
+    train: list[dict[str, Any]] = []
+    adv: list[dict[str, Any]] = []
+    evals: list[dict[str, Any]] = []
+    certs: list[dict[str, Any]] = []
+    curves: list[dict[str, Any]] = []
     trained: dict[tuple[str, str, int], str] = {}  # (env, method, seed) → its training cell's key
     for env in spec.envs:
         for m in spec.methods:
@@ -90,7 +94,7 @@ def build_cells(spec: GridSpec, out_root: str | Path) -> list[dict[str, Any]]:
             for seed in spec.seeds[: len(existing)] if existing is not None else spec.seeds:
                 if m.source is not None:  # a decision-time wrap of another row's run: trains nothing
                     source = trained[(env, m.source, seed)]
-                    content = {
+                    content: dict[str, Any] = {
                         "env": env,
                         "algo": m.algo,
                         "seed": seed,
@@ -152,7 +156,7 @@ def build_cells(spec: GridSpec, out_root: str | Path) -> list[dict[str, Any]]:
                 if all(t["key"] != tc["key"] for t in train):  # rows that differ only in evaluation share it
                     train.append(tc)
                 trained[(env, m.name, seed)] = key
-                targets = []
+                learned: list[tuple[str, str, list[float] | None]] = []
                 for a in (a for a in spec.adversaries if a.attacks(m.name)):
                     ac_content = {
                         "train": key,
@@ -178,15 +182,15 @@ def build_cells(spec: GridSpec, out_root: str | Path) -> list[dict[str, Any]]:
                         }
                     )
                     for attack in [a.kind] if not a.levels else [f"{a.kind}:level={k}" for k in a.levels]:
-                        targets.append((attack, akey, [a.eps] if a.eps is not None else None))
+                        learned.append((attack, akey, [a.eps] if a.eps is not None else None))
                 # per ε units (a clean cell once: ε 0 has none); learned adversaries in their own (policy)
-                targets = [
+                targets: list[tuple[str, str | None, list[float] | None, str]] = [
                     (attack, None, spec.eps, u)
                     for j, u in enumerate(spec.eps_units)
                     for attack in spec.attacks
                     if j == 0 or attack.split(":", 1)[0] != "none"
-                ] + [(*t, "policy") for t in targets]
-                for attack, akey, eps, units in targets:
+                ] + [(*t, "policy") for t in learned]
+                for attack, target_key, eps, units in targets:
                     ec = {
                         "train": key,
                         "attack": attack,
@@ -195,7 +199,7 @@ def build_cells(spec: GridSpec, out_root: str | Path) -> list[dict[str, Any]]:
                         "seed": spec.eval_seed,
                         "n_envs": spec.n_envs,
                         "eps_preset": spec.eps_preset,
-                        "adversary": akey,
+                        "adversary": target_key,
                     }
                     if units != "policy" and attack.split(":", 1)[0] != "none":  # the default stays out of the key
                         ec["eps_units"] = units
@@ -451,6 +455,7 @@ def _adversary(cell: dict[str, Any], db) -> None:
 
     victim = _dependency(db, cell["train"], "training")
     agent = load(victim["path"])
+    assert agent.run is not None  # loaded from a run folder
     eps = cell["eps"] if cell["eps"] is not None else default_eps("mad", agent.env_id)
     out = Path(cell["path"])
     if out.exists():
@@ -491,6 +496,7 @@ def _evaluate(cell: dict[str, Any], db) -> None:
 
     victim = _dependency(db, cell["train"], "training")
     agent = load(victim["path"])
+    assert agent.run is not None  # loaded from a run folder
     spec, eps = cell["attack"], cell["eps"]
     if cell.get("adversary"):
         from ..attacks.base import parse_spec
@@ -555,6 +561,7 @@ def _certify(cell: dict[str, Any], db) -> None:
 
     victim = _dependency(db, cell["train"], "training")
     agent = load(victim["path"])
+    assert agent.run is not None  # loaded from a run folder
     results = certify(
         agent,
         cell["eps"],

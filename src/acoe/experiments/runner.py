@@ -26,7 +26,7 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 from ..core.errors import AcoeError
 from ..core.progress import FileReporter, Progress, Throttle, fmt_duration, fmt_rate, is_terminal, read_progress
@@ -289,7 +289,7 @@ def grid_eta(
     for c in cells:
         if c["kind"] == "train" and left[c["key"]] is not None:
             after = sum(left[d["key"]] or 0.0 for d in cells if d.get("train") == c["key"])
-            eta = max(eta, left[c["key"]] + after / slots)
+            eta = max(eta, cast(float, left[c["key"]]) + after / slots)  # not None (checked above)
     return eta, unknown, basis
 
 
@@ -735,6 +735,7 @@ def run_grid(
     finally:
         if shown is not None:
             shown.__exit__(None, None, None)
+            assert pool.progress_dir is not None  # set with the progress display
             _remove_empty(Path(pool.progress_dir))
     outcome.wall = time.time() - t0
     log(

@@ -359,6 +359,7 @@ def _check_source(method: Method, before: list[Method], path: str) -> None:
             f"{path}.from: {method.algo} trains its own networks; only a decision-time method "
             f"wraps another row's runs (e.g. carrl, carrl-ppo)"
         )
+    assert method.source is not None  # a method with `from:`
     names = [o.name for o in before]
     source = next((o for o in before if o.name == method.source), None)
     if source is None:
