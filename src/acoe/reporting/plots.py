@@ -79,12 +79,12 @@ def _line_plot(
     plt = _plt()
     fig, ax = plt.subplots(figsize=(4.5, 3.2))
     for m in (m.name for m in res.spec.methods if not m.missing):
-        mu, sd = [], []
+        mus, sds = [], []
         for sp, e, units in keys:
             means = [float(np.mean(r)) for r in res.scores.get((env, m, sp, e, units), {}).values()]
-            mu.append(np.mean(means) if means else np.nan)
-            sd.append(np.std(means) if means else 0.0)
-        mu, sd = np.array(mu), np.array(sd)
+            mus.append(np.mean(means) if means else np.nan)
+            sds.append(np.std(means) if means else 0.0)
+        mu, sd = np.array(mus), np.array(sds)
         ax.plot(xs, mu, marker="o", label=m)
         ax.fill_between(xs, mu - sd, mu + sd, alpha=0.2)
     ax.set_xlabel(xlabel)
@@ -173,7 +173,7 @@ def _steps_axis(axis) -> None:
     axis.set_major_formatter(FuncFormatter(steps_label))
 
 
-def _curve(path: Path) -> tuple[np.ndarray, np.ndarray] | None:
+def _curve(path: str | Path) -> tuple[np.ndarray, np.ndarray] | None:
     f = Path(path) / "curve.csv"
     if not f.is_file():
         return None
@@ -211,6 +211,7 @@ def training_curves(res: Results, out: Path, points: int = 100, window: int = 20
             _band(ax, grid, np.array(ys), m.name)
             drew = True
         if drew:
+            assert fig is not None and ax is not None  # made with the first curve
             ax.set_xlabel("environment steps")
             _steps_axis(ax.xaxis)
             ax.set_ylabel(f"episode return ({window}-episode mean)")

@@ -13,6 +13,7 @@ import html
 import io
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -216,7 +217,8 @@ def write_export(res: Results, out: Path, kind: str = "rliable") -> list[Path]:
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     mats, tasks, seeds = score_matrices(res)
-    arrays = {f"{m}|{c}": a for (m, c), a in mats.items()}
+    # Any: numpy's savez stub types **kwds like its keyword options (allow_pickle: bool)
+    arrays: dict[str, Any] = {f"{m}|{c}": a for (m, c), a in mats.items()}
     arrays.update(
         tasks=np.array(tasks, dtype=str),
         run_seeds=np.array(seeds, dtype=np.int64),

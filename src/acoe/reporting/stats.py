@@ -107,7 +107,7 @@ def probability_of_improvement(x, y) -> float:
 
 
 def eval_noise_ci(
-    episodes: Sequence[Sequence[float]], reps: int = 2000, confidence: float = 0.95, seed: int = 0
+    episodes: Sequence[Sequence[float] | np.ndarray], reps: int = 2000, confidence: float = 0.95, seed: int = 0
 ) -> tuple[float, float]:
     """(low, high) percentile interval of the IQM of run scores when each run's episode returns
     (``[runs][episodes]``) are resampled with replacement and the runs themselves are kept.

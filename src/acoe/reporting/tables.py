@@ -144,10 +144,12 @@ def collect(
             st = row["status"] if row is not None else "pending"
             res.status[st] = res.status.get(st, 0) + 1
             if st == "failed":
+                assert row is not None  # a failed cell is registered
                 res.errors.append(
                     (c["kind"] + " " + c["env"] + " " + c["method"], (row["error"] or "").splitlines()[0])
                 )
             if c["kind"] == "train" and st == "done":  # where the run is: its result's path, resolved
+                assert row is not None  # a done cell is registered
                 path = db.cell_result(row).get("path") or c["path"]
                 res.run_paths.setdefault((c["env"], c["method"]), []).append(path)
         keys = [k for k, c in cells.items() if c["kind"] == "eval"]
@@ -244,11 +246,12 @@ def results_table(res: Results) -> tuple[list[Column], list[tuple[str, list[Tabl
         rows.append((m.name, cells))
     grey = {m.name for m in res.spec.methods if m.grey}
     for j in range(len(cols)):
-        values = [r[1][j].mean for r in rows if r[1][j].mean is not None and r[0] not in grey]
+        values = [mean for r in rows if (mean := r[1][j].mean) is not None and r[0] not in grey]
         if values:
             best = min(values) if cols[j].better == "lower" else max(values)
             for r in rows:
-                if r[1][j].mean is not None and r[0] not in grey and np.isclose(r[1][j].mean, best):
+                mean = r[1][j].mean
+                if mean is not None and r[0] not in grey and np.isclose(mean, best):
                     r[1][j].bold = True
     return cols, rows
 
@@ -281,7 +284,7 @@ def robust_table(res: Results, reps: int = 2000, seed: int = 0) -> list[RobustRo
     resamples), P(method > baseline) from the run scores (the baseline being
     `res.baseline_name()`), and the eval-noise interval. CI and P need ≥ MIN_RUNS runs per
     method on both sides; otherwise they are None and `note` says why."""
-    out = []
+    out: list[RobustRow] = []
     methods = [m for m in res.spec.methods if not m.missing]
     if not methods:
         return out
