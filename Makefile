@@ -31,6 +31,7 @@ test: install lint
 lint: install
 	$(BIN)/ruff check src tests benchmarks examples
 	$(BIN)/ruff format --check src tests benchmarks examples
+	$(BIN)/mypy
 
 bench: install
 	$(BIN)/python benchmarks/train_overhead.py
