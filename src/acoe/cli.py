@@ -308,7 +308,6 @@ def evaluate(
     if rounds is not None and rounds < 1:
         raise AcoeError(f"--rounds must be at least 1, got {rounds}")
     agent = load(run, device=device)
-    assert agent.run is not None  # loaded from a run folder
     _check_suite(agent, specs, eps_values, eps_preset, eps_units, seed)
     if rounds is not None:
         from .evaluation.adaptation import policy_set
@@ -358,6 +357,7 @@ def evaluate(
             eps_units=eps_units,
             vec_env=vec_env,
         )
+    assert agent.run is not None  # loaded from a run folder
     with _open_db(db) as store:
         store.upsert_run(agent.run.meta, agent.run.path, agent.config.to_dict())
         ids = [
