@@ -164,7 +164,7 @@ def _sb3_wrapper_base():
     return VecEnvWrapper
 
 
-class VecObservationAttack(_sb3_wrapper_base()):
+class VecObservationAttack(_sb3_wrapper_base()):  # type: ignore[misc]  # SB3's VecEnvWrapper, imported late
     """An SB3 VecEnv whose observations are the attacked policy inputs ``[n, *obs]``; each env's
     ``terminal_observation`` (read only to bootstrap values) becomes its clean policy input."""
 

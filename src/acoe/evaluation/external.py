@@ -80,7 +80,11 @@ class PolicyAgent:
         from stable_baselines3.common.vec_env import DummyVecEnv
 
         seeds = episode_seeds(seed, episodes, n_envs) if episodes is not None else [[] for _ in range(n_envs)]
-        venv = DummyVecEnv([(lambda s=s: Monitor(EpisodeSeeds(self.factory(), s))) for s in seeds])
+
+        def thunk(episode_seeds_of_env) -> Callable[[], gym.Env]:
+            return lambda: Monitor(EpisodeSeeds(self.factory(), episode_seeds_of_env))
+
+        venv = DummyVecEnv([thunk(s) for s in seeds])
         venv.seed(seed)
         return venv
 
@@ -92,7 +96,7 @@ class PolicyAgent:
             raise AcoeError(f"episodes must be positive, got {episodes}")
         if attack is not None:
             attack.check(self._victim)
-            policy = AttackedPolicy(self._victim, attack)
+            policy: Callable[[np.ndarray], np.ndarray] = AttackedPolicy(self._victim, attack)
         else:
             policy = _Greedy(self._victim)
         venv = self.make_env(n_envs, seed, episodes)
@@ -129,7 +133,7 @@ def entry_row(entry: SuiteEntry, seed: int) -> dict[str, Any]:
     }
 
 
-def store_entries(db, name: str, env_id: str, seed: int, entries: list[SuiteEntry]) -> list[int]:
+def store_entries(db, name: str | None, env_id: str, seed: int, entries: list[SuiteEntry]) -> list[int]:
     """Store `entries` (one seed's evaluations) in results database `db` (a `ResultsDB`) under
     run ``{name}_s{seed}`` (algo `name`, env `env_id`); returns the evaluation ids."""
     if not isinstance(name, str) or not name.strip():

@@ -104,6 +104,8 @@ class ExternalVictim(Victim):
         self.decision = True
         self.uid = None
         shape = tuple(observation_space.shape)
+        low: float | np.ndarray | None
+        high: float | np.ndarray | None
         if normalizer is not None:
             low, high = -normalizer.clip, normalizer.clip
         else:
@@ -172,7 +174,9 @@ class ExternalVictim(Victim):
     def act_from(self, d: ActionDist) -> torch.Tensor:
         """Deterministic action: argmax, tanh(mean) onto [low, high] (squash), or the clipped mean."""
         if not d.is_gaussian:
+            assert d.logits is not None
             return d.logits.argmax(-1)
+        assert d.mean is not None
         if self.squash:
             return self._a_low + 0.5 * (torch.tanh(d.mean) + 1.0) * (self._a_high - self._a_low)
         return torch.maximum(torch.minimum(d.mean, self._a_high), self._a_low)
