@@ -105,6 +105,7 @@ def evaluate_and_store(
             vec_env=vec_env,
             norm=norm,
         )
+    assert agent.run is not None  # loaded from a run folder
     with ResultsDB(db) as store:
         store.upsert_run(agent.run.meta, agent.run.path, agent.config.to_dict())
         ids = [
