@@ -855,22 +855,12 @@ def bench(
     only = selection(spec, method, seed)
     db_path = check_db_path(db or default_db_path())
     if dry_run:
-        from .experiments.cells import build_cells, describe, registered, steps_to_go
+        from .experiments.runner import dry_run as plan_cells
 
-        cells = [c for c in build_cells(spec, Path(out).resolve()) if only is None or only(c)]
-        status = {}
-        if Path(db_path).is_file() and Path(db_path).stat().st_size > 0:  # a dry run creates no database
-            with _open_db(db_path) as store:
-                status = {k: r["status"] for k, r in registered(store, cells).items()}
-        for c in cells:
-            console.print(f"{status.get(c['key'], 'new'):8s} {describe(c)}", markup=False, highlight=False)
-        steps_total = sum(
-            steps_to_go(c) for c in cells if c["kind"] in ("train", "adversary") and status.get(c["key"]) != "done"
-        )
-        console.print(
-            f"{len(cells)} cells, {sum(status.get(c['key']) == 'done' for c in cells)} done; "
-            f"{steps_total:,} training steps to go"
-        )
+        plan = plan_cells(spec, db_path, out, only)
+        for status, line in plan.lines:
+            console.print(f"{status:8s} {line}", markup=False, highlight=False)
+        console.print(f"{len(plan.lines)} cells, {plan.done} done; {plan.steps_to_go:,} training steps to go")
         return
     try:
         outcome = run_grid(

@@ -751,3 +751,33 @@ def _remove_empty(folder: Path) -> None:
         folder.rmdir()  # only if empty: another grid process may still report there
     except OSError:
         pass
+
+
+@dataclass
+class DryRun:
+    """What `dry_run` found: (status, description) per cell, how many are done, and the
+    training steps still to go (training and adversary cells not done)."""
+
+    lines: list[tuple[str, str]]
+    done: int
+    steps_to_go: int
+
+
+def dry_run(spec, db_path: str | Path, out_root: str | Path, only=None) -> DryRun:
+    """The grid's cells (those `only` keeps) with their status in the database at `db_path`
+    (``new`` where it has none; a missing or empty file is not created), without running any."""
+    from .cells import build_cells, describe, registered, steps_to_go
+
+    cells = [c for c in build_cells(spec, Path(out_root).resolve()) if only is None or only(c)]
+    status: dict[str, str] = {}
+    if Path(db_path).is_file() and Path(db_path).stat().st_size > 0:
+        from ..runs.store import ResultsDB
+
+        with ResultsDB(db_path) as db:
+            status = {k: r["status"] for k, r in registered(db, cells).items()}
+    to_go = sum(steps_to_go(c) for c in cells if c["kind"] in ("train", "adversary") and status.get(c["key"]) != "done")
+    return DryRun(
+        [(status.get(c["key"], "new"), describe(c)) for c in cells],
+        sum(status.get(c["key"]) == "done" for c in cells),
+        to_go,
+    )
