@@ -490,45 +490,31 @@ def curve(
     """A learning curve: every kept checkpoint of each run evaluated clean (deterministic actions),
     each point stored in the database as it finishes; points already stored are not played again."""
     use_threads(threads)
-    from .evaluation.learning_curve import budget, evaluate_checkpoints
-    from .runs.rundir import RunDir
+    from .evaluation.learning_curve import budget, learning_curves
 
     _check_playing(db, device, vec_env, episodes, n_envs)
     if not 0 < fraction <= 1:
         raise AcoeError(f"--fraction must be in (0, 1], got {fraction:g}")
     if target is not None and not target > 0:
         raise AcoeError(f"--target must be a positive return, got {target:g}")
-    opened = []
-    for path in run:
-        r = RunDir.open(path)
-        if not r.checkpoint_steps():
-            raise AcoeError(f"run {r.path} has no checkpoint yet")
-        opened.append(r)
-    if len({r.path.resolve() for r in opened}) < len(opened):
-        raise AcoeError("a run directory is named twice")
-    curves: dict[str, dict[int, float]] = {}
-    with _open_db(db) as store:
-        for r in opened:
 
-            def show(point, before, name=r.path.name):
-                console.print(
-                    f"{name} step {point.step:,}: {point.mean:.2f} ± {point.std:.2f}" + (" (stored)" if before else ""),
-                    highlight=False,
-                )
+    def show(name, point, before):
+        console.print(
+            f"{name} step {point.step:,}: {point.mean:.2f} ± {point.std:.2f}" + (" (stored)" if before else ""),
+            highlight=False,
+        )
 
-            points = evaluate_checkpoints(
-                r.path,
-                episodes,
-                seed,
-                n_envs,
-                db=store,
-                device=device,
-                vec_env=vec_env,
-                progress=progress and sys.stderr.isatty(),
-                on_point=show,
-            )
-            curves[r.path.name] = {p.step: p.mean for p in points}
-        where = store.path
+    curves, where = learning_curves(
+        run,
+        episodes,
+        seed,
+        n_envs,
+        db=db,
+        device=device,
+        vec_env=vec_env,
+        progress=progress and sys.stderr.isatty(),
+        on_point=show,
+    )
     steps = sorted(set().union(*(set(c) for c in curves.values())))
     table = Table(title=f"clean return per checkpoint, {episodes} deterministic episodes, seed {seed}")
     table.add_column("step", justify="right")

@@ -10,7 +10,7 @@ checkpoint it has not stored.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -82,6 +82,51 @@ def evaluate_checkpoints(
         if on_point is not None:
             on_point(point, before)
     return points
+
+
+def learning_curves(
+    paths: Sequence[str | Path],
+    episodes: int = 50,
+    seed: int = 0,
+    n_envs: int = 1,
+    db: str | Path | None = None,
+    device: str = "auto",
+    vec_env: str = "dummy",
+    progress: bool = False,
+    on_point: Callable[[str, CurvePoint, bool], None] | None = None,
+) -> tuple[dict[str, dict[int, float]], Path]:
+    """`evaluate_checkpoints` for each run of `paths`, every point stored in the results database
+    `db` (default: $ACOE_DB or runs/acoe.db): ({run name: {step: mean clean return}}, the
+    database's path). Every run is opened and checked (a checkpoint, no run named twice) before
+    any episode; `on_point(run name, point, stored_before)` sees each point."""
+    from ..runs.rundir import RunDir
+    from ..runs.store import ResultsDB
+
+    opened = []
+    for path in paths:
+        r = RunDir.open(path)
+        if not r.checkpoint_steps():
+            raise AcoeError(f"run {r.path} has no checkpoint yet")
+        opened.append(r)
+    if len({r.path.resolve() for r in opened}) < len(opened):
+        raise AcoeError("a run directory is named twice")
+    curves: dict[str, dict[int, float]] = {}
+    with ResultsDB(db) as store:
+        for r in opened:
+            shown = None if on_point is None else (lambda p, b, name=r.path.name: on_point(name, p, b))
+            points = evaluate_checkpoints(
+                r.path,
+                episodes,
+                seed,
+                n_envs,
+                db=store,
+                device=device,
+                vec_env=vec_env,
+                progress=progress,
+                on_point=shown,
+            )
+            curves[r.path.name] = {p.step: p.mean for p in points}
+        return curves, store.path
 
 
 def mean_curve(curves: Mapping[int, Mapping[int, float]]) -> dict[int, float]:
