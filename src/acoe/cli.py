@@ -48,6 +48,25 @@ NormOption = Annotated[
     ),
 ]
 
+DimsOption = Annotated[
+    str | None,
+    typer.Option(
+        "--dims",
+        help="a partial threat: attack only these dimensions of the flattened policy input, as indices, "
+        "inclusive ranges and, where the env names its features, names, comma-separated (e.g. 5-10, "
+        "qvel or vx,vz on Hopper-v5; others, others.vx or ego.x on highway); every other dimension "
+        "keeps its value (L∞ only; an attack spec's dims=a+b overrides it)",
+    ),
+]
+EpsPerDimOption = Annotated[
+    str | None,
+    typer.Option(
+        "--eps-per-dim",
+        help="per-dimension ε multipliers, comma-separated, one per dimension of the flattened policy "
+        "input: dimension i's radius is ε·m_i (L∞ only; an attack spec's eps_dim=a+b+... overrides it)",
+    ),
+]
+
 
 def _count(name: str):
     """A parser for an integer option that also takes scientific notation (1e6, 2.5e5; not 1.5)."""
@@ -224,7 +243,15 @@ def _parse_eps(text: str | None) -> list[float] | None:
 
 
 def _check_suite(
-    agent, specs: list[str], eps: list[float] | None, eps_preset: str, eps_units: str, seed: int, norm: str = "linf"
+    agent,
+    specs: list[str],
+    eps: list[float] | None,
+    eps_preset: str,
+    eps_units: str,
+    seed: int,
+    norm: str = "linf",
+    dims: str | None = None,
+    eps_dim: str | None = None,
 ) -> None:
     """Build every attack of the suite once and check it fits the victim, before any episode."""
     from .attacks.base import make_attack, parse_spec
@@ -237,7 +264,7 @@ def _check_suite(
     victim = agent.victim()
     for spec, e in plan(specs, eps, lambda name: default_eps(name, agent.env_id, eps_preset)):
         if parse_spec(spec)[0] != "none":
-            make_attack(spec, agent.threat(e, eps_units).with_norm(norm), seed=seed).check(victim)
+            make_attack(spec, agent.threat(e, eps_units, dims, eps_dim).with_norm(norm), seed=seed).check(victim)
 
 
 def _check_playing(db: Path | None, device: str, vec_env: str, episodes: int, n_envs: int) -> None:
@@ -275,6 +302,8 @@ def evaluate(
     ] = None,
     eps_units: EpsUnitsOption = "policy",
     norm: NormOption = "linf",
+    dims: DimsOption = None,
+    eps_per_dim: EpsPerDimOption = None,
     eps_preset: Annotated[str, typer.Option(help="paper | peers (MuJoCo per-env ε)")] = "paper",
     n_envs: Annotated[int, typer.Option(parser=_count("--n-envs"), help="parallel evaluation envs")] = 1,
     vec_env: Annotated[
@@ -305,12 +334,13 @@ def evaluate(
     """Evaluate a trained run, clean or under attack; stores every episode in the database."""
     use_threads(threads)
     from .evaluation.suite import run_suite, validate
+    from .policy.threat import partial_label
     from .runs.agent import load
 
     _check_playing(db, device, vec_env, episodes, n_envs)
     specs = attack or ["none"]
     eps_values = _parse_eps(eps)
-    validate(specs, eps_values, eps_units, norm)
+    validate(specs, eps_values, eps_units, norm, dims, eps_per_dim)
     if stochastic and specs != ["none"]:
         raise AcoeError("--stochastic applies to clean evaluation only")
 
@@ -319,7 +349,7 @@ def evaluate(
     if rounds is not None and rounds < 1:
         raise AcoeError(f"--rounds must be at least 1, got {rounds}")
     agent = load(run, device=device)
-    _check_suite(agent, specs, eps_values, eps_preset, eps_units, seed, norm)
+    _check_suite(agent, specs, eps_values, eps_preset, eps_units, seed, norm, dims, eps_per_dim)
     if rounds is not None:
         from .evaluation.adaptation import policy_set
         from .evaluation.suite import adapted_suite
@@ -337,6 +367,8 @@ def evaluate(
             eps_units=eps_units,
             progress=progress,
             norm=norm,
+            dims=dims,
+            eps_dim=eps_per_dim,
         )
     elif stochastic:
         from .evaluation.suite import SuiteEntry
@@ -369,6 +401,8 @@ def evaluate(
             eps_units=eps_units,
             vec_env=vec_env,
             norm=norm,
+            dims=dims,
+            eps_dim=eps_per_dim,
         )
     with _open_db(db) as store:
         store.upsert_run(agent.run.meta, agent.run.path, agent.config.to_dict())
@@ -413,8 +447,10 @@ def evaluate(
             else "-"
         )
         ratio = f"{100 * e.result.mean / clean:.0f}%" if clean not in (None, 0.0) and e.attack != "none" else "-"
+        member = next(iter(e.params["members"].values()), {}) if "members" in e.params else e.params
+        partial = partial_label(member)
         table.add_row(
-            e.attack,
+            e.attack + (f" [{partial}]" if partial else ""),
             f"{e.eps:g}" + (" (raw)" if e.eps_units == "raw" else "") + ("" if e.norm == "linf" else f" {e.norm}"),
             f"{e.result.mean:.2f} ± {e.result.std:.2f}",
             ratio,
@@ -456,6 +492,8 @@ def certify(
     norm: Annotated[
         str, typer.Option("--norm", help="the ε-ball's norm: linf only (interval bounds are boxes)")
     ] = "linf",
+    dims: DimsOption = None,
+    eps_per_dim: EpsPerDimOption = None,
     n_envs: Annotated[
         int, typer.Option(parser=_count("--n-envs"), help="parallel evaluation envs (the same states either way)")
     ] = 1,
@@ -470,7 +508,7 @@ def certify(
     use_threads(threads)
     from .evaluation.certify import certifier_for, check_eps_list, check_method, record
     from .evaluation.certify import certify as certify_run
-    from .policy.threat import check_norm, check_units, make_threat
+    from .policy.threat import check_norm, check_units, make_threat, partial_label
     from .runs.agent import load
     from .runs.config import check_device
     from .runs.store import check_db_path
@@ -486,6 +524,7 @@ def certify(
     make_threat(0.0).with_norm(check_norm(norm)).linf_only("acoe certify (interval bounds)")
     check_method(bound)
     agent = load(run, device=device)
+    partial = agent.threat(0.0, eps_units, dims, eps_per_dim).describe()  # bad dims refused before any episode
     certifier_for(agent, bound)  # an unsupported policy is refused before any episode
     results = certify_run(
         agent,
@@ -496,15 +535,21 @@ def certify(
         eps_units=eps_units,
         n_envs=n_envs,
         progress=progress and sys.stderr.isatty(),
+        dims=dims,
+        eps_dim=eps_per_dim,
     )
-    with _open_db(db) as store:
-        ids = record(store, agent, results)
-        where = store.path
+    if partial:  # the certifications table keys rows by ε, units and bound: a partial one is not stored
+        ids, where = ["-"] * len(results), None
+    else:
+        with _open_db(db) as store:
+            ids = record(store, agent, results)
+            where = store.path
     discrete = results[0].kind == "discrete"
     console.print(
         f"{agent.config.env} {agent.config.algo} ({agent.steps} steps): certified over the states of "
         f"{episodes} clean episodes, seed {seed}"
-        + (" (δ-DQN: Q − λ·δ)" if results[0].extras.get("rule") == "q-lambda-delta" else ""),
+        + (" (δ-DQN: Q − λ·δ)" if results[0].extras.get("rule") == "q-lambda-delta" else "")
+        + (f", partial threat: {partial_label(partial)}" if partial else ""),
         highlight=False,
     )
     table = Table()
@@ -526,7 +571,10 @@ def certify(
             str(rid),
         )
     console.print(table)
-    console.print(f"stored {len(ids)} certification(s) in {where}")
+    if where is None:
+        console.print("a partial threat's certifications are shown, not stored (the table has no column for it)")
+    else:
+        console.print(f"stored {len(ids)} certification(s) in {where}")
 
 
 @app.command()

@@ -125,9 +125,11 @@ class Attack:
 
     def describe(self) -> dict[str, Any]:
         """The attack's full parameters, as recorded in the results database (the norm only where
-        it is not L∞, so L∞ evaluations keep the parameters they always had)."""
+        it is not L∞, a partial threat's ``dims``/``eps_dim`` only where given, so full L∞
+        evaluations keep the parameters they always had)."""
         norm = {} if self.threat.norm == "linf" else {"norm": self.threat.norm}
-        return {**dataclasses.asdict(self.params), "seed": self.seed, "version": self.version, **norm}
+        partial = self.threat.describe()  # dims, eps_dim of a partial threat; {} for the full one
+        return {**dataclasses.asdict(self.params), "seed": self.seed, "version": self.version, **norm, **partial}
 
 
 def build_params(cls: type, given: dict[str, Any], attack: str):
@@ -236,12 +238,16 @@ def spec_version(spec: str) -> str | None:
 
 def make_attack(spec: str, threat: ThreatModel, seed: int = 0, **extra: Any) -> Attack:
     """An attack from its spec string (``name[:key=value,...]``) and a threat model; a spec's
-    ``norm`` (``linf`` | ``l2`` | ``l1``) puts the threat model in that ball."""
+    ``norm`` (``linf`` | ``l2`` | ``l1``) puts the threat model in that ball, its ``dims``
+    (``+``-separated indices, ranges, feature names) and ``eps_dim`` (``+``-separated per-dimension
+    ε multipliers) make it partial (`ThreatModel.restrict`)."""
     name, params = parse_spec(spec)
     if name not in ATTACKS:
         raise AcoeError(f"unknown attack '{name}'{suggest(name, ATTACKS)}; available: {', '.join(ATTACKS)}")
     if "norm" in params:
         threat = threat.with_norm(check_norm(params.pop("norm")))
+    if "dims" in params or "eps_dim" in params:
+        threat = threat.restrict(params.pop("dims", None), params.pop("eps_dim", None))
     return ATTACKS[name](threat, seed=seed, **params, **extra)
 
 

@@ -474,3 +474,83 @@ def eps_presets(name: str) -> dict[str, dict[str, float]]:
         e = PEER_EPS[info.id]
         presets["peers"] = {"pgd": e, "mad": e, "train": e}
     return presets
+
+
+#: MuJoCo v5 observation layouts (gymnasium's documented order, default options): qpos without
+#: the x-coordinate, then qvel. A joint's angle is ``<joint>_angle``, its angular velocity ``<joint>_vel``.
+_MUJOCO_FEATURES: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
+    "Hopper-v5": (
+        ("z", "torso_angle", "thigh_angle", "leg_angle", "foot_angle"),
+        ("vx", "vz", "torso_vel", "thigh_vel", "leg_vel", "foot_vel"),
+    ),
+    "Walker2d-v5": (
+        ("z", "torso_angle", "thigh_angle", "leg_angle", "foot_angle")
+        + ("thigh_left_angle", "leg_left_angle", "foot_left_angle"),
+        (
+            "vx",
+            "vz",
+            "torso_vel",
+            "thigh_vel",
+            "leg_vel",
+            "foot_vel",
+            "thigh_left_vel",
+            "leg_left_vel",
+            "foot_left_vel",
+        ),
+    ),
+}
+
+
+def feature_names(name: str, env_kwargs: dict[str, Any] | None = None) -> dict[str, tuple[int, ...]] | None:
+    """The env's feature names → indices of the flattened policy input, or None where acoe knows
+    no names (indices only).
+
+    MuJoCo (Hopper-v5, Walker2d-v5): each observation entry by name (``z``, ``torso_angle``, ...,
+    ``vx``, ``thigh_vel``, ...) and the groups ``qpos`` (positions and angles) and ``qvel``
+    (velocities). Highway (Kinematics observations, ``[vehicles, features]`` flattened row by
+    row; row 0 is the ego vehicle): ``<row>.<feature>`` with rows ``ego``, ``v1``, ``v2``, ...;
+    a feature alone (``vx``) is that column in every row, a row alone (``ego``, ``v2``) the whole
+    row, ``others`` every row but the ego's and ``others.<feature>`` that column in those rows.
+    Highway names come from the env's observation config (`env_kwargs` included).
+    """
+    import json
+
+    return _feature_names(name, json.dumps(env_kwargs or {}, sort_keys=True, default=str))
+
+
+@functools.lru_cache(maxsize=32)
+def _feature_names(name: str, kwargs_json: str) -> dict[str, tuple[int, ...]] | None:
+    import json
+
+    env_kwargs = json.loads(kwargs_json)
+    info = env_info(name)
+    if info.id in _MUJOCO_FEATURES:
+        if env_kwargs:  # options such as exclude_current_positions_from_observation change the layout
+            return None
+        qpos, qvel = _MUJOCO_FEATURES[info.id]
+        names = {n: (i,) for i, n in enumerate(qpos + qvel)}
+        return {**names, "qpos": tuple(range(len(qpos))), "qvel": tuple(range(len(qpos), len(qpos) + len(qvel)))}
+    if info.family != "highway":
+        return None
+    env = gym.make(info.id, **(env_kwargs or {}))
+    try:
+        obs_type = env.unwrapped.observation_type
+        features, rows = getattr(obs_type, "features", None), getattr(obs_type, "vehicles_count", None)
+        shape = env.observation_space.shape
+    finally:
+        env.close()
+    if not features or rows is None or tuple(shape) != (rows, len(features)):
+        return None  # not a Kinematics observation
+    width = len(features)
+    row_names = ["ego"] + [f"v{r}" for r in range(1, rows)]
+    out: dict[str, tuple[int, ...]] = {}
+    for r, row in enumerate(row_names):
+        for j, f in enumerate(features):
+            out[f"{row}.{f}"] = (r * width + j,)
+    for j, f in enumerate(features):
+        out[f] = tuple(r * width + j for r in range(rows))
+        out[f"others.{f}"] = tuple(r * width + j for r in range(1, rows))
+    for r, row in enumerate(row_names):
+        out[row] = tuple(range(r * width, (r + 1) * width))
+    out["others"] = tuple(range(width, rows * width))
+    return out

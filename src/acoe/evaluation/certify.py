@@ -332,13 +332,17 @@ def certify(
     n_envs: int = 1,
     chunk: int | None = None,
     progress: bool = False,
+    dims: Any = None,
+    eps_dim: Any = None,
 ) -> list[Certification]:
     """Certify `agent` (an `agent.Agent`) at every ε of `eps` (in `eps_units`) over the states of
     its clean evaluation episodes (`episodes`, seeded `seed`; the same as `acoe evaluate`'s).
 
     The episodes are played once; every `chunk` states (default 1024, 128 for pixels) are bounded
     at every ε in one batch. Returns one `Certification` per ε, in the order given. Everything is
-    checked (ε, units, method, the policy) before any episode.
+    checked (ε, units, method, the policy, a partial threat) before any episode. `dims` /
+    `eps_dim` certify a partial threat (`Agent.threat`): its box is the masked box, so its bounds
+    are never looser than the full threat's; they are named in each result's extras.
     """
     values = check_eps_list(eps)
     check_units(eps_units)
@@ -347,7 +351,9 @@ def certify(
         raise AcoeError(f"episodes must be positive, got {episodes}")
     cert = certifier_for(agent, method)
     victim = cert.victim
-    threats = [agent.threat(e, eps_units) for e in values]
+    threats = [agent.threat(e, eps_units, dims, eps_dim) for e in values]
+    for threat in threats:
+        threat.linf_only("certification")
     chunk = int(chunk or (PIXEL_CHUNK if victim.pixels else CHUNK))
     tallies = [_Tally() for _ in values]
     pending: list[np.ndarray] = []
@@ -377,7 +383,7 @@ def certify(
     agent.evaluate(episodes, seed, n_envs, progress=progress, observe=observe)
     flush()
     play = time.perf_counter() - t0 - sum(t.seconds for t in tallies)
-    extras: dict[str, Any] = {"rule": cert.rule}
+    extras: dict[str, Any] = {"rule": cert.rule, **threats[0].describe()}
     if cert.rule == "q-lambda-delta":
         extras["lambda"] = cert.lam
     out = []

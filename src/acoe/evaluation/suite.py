@@ -7,7 +7,9 @@ env's preset entry its class names (`Attack.eps_group`): PGD-family and FGSM at 
 0.1), MAD, random and worst at the MAD ε (paper 0.15). ε is in `eps_units`: ``policy``
 (policy-input units, the default) or ``raw`` (the env's raw observation units; see `acoe.policy.threat`).
 `norm` (``linf`` default, ``l2``, ``l1``; policy units only) is the ball every attack perturbs in,
-unless an attack spec names its own (``pgd:norm=l2``).
+unless an attack spec names its own (``pgd:norm=l2``). `dims` / `eps_dim` (a partial threat, see
+`acoe.policy.threat`) restrict every attack whose spec names none to those dimensions
+(``pgd:dims=5-10``, ``pgd:eps_dim=...`` override); they are stored in each row's attack params.
 Which attacks make the standard suite, and in which order, is the attack classes' `standard`.
 """
 
@@ -71,11 +73,23 @@ def _members(params: dict[str, str]) -> list[str]:
     return members
 
 
-def validate(specs: list[str], eps: list[float] | None, eps_units: str = "policy", norm: str = "linf") -> None:
-    """Check every spec, ε, the ε units and the norm before any episode runs (unknown attack or
-    parameter, bad ε, unknown units or norm, a learned adversary trained in other units)."""
+def validate(
+    specs: list[str],
+    eps: list[float] | None,
+    eps_units: str = "policy",
+    norm: str = "linf",
+    dims: Any = None,
+    eps_dim: Any = None,
+) -> None:
+    """Check every spec, ε, the ε units, the norm and the syntax of a partial threat before any
+    episode runs (unknown attack or parameter, bad ε, unknown units or norm, a learned adversary
+    trained in other units); names and index ranges are checked against the agent's input by
+    `run_suite` (and by ``acoe evaluate`` before any episode)."""
     check_units(eps_units)
     check_norm(norm)
+    make_threat(0.1, eps_units).with_norm(norm).restrict(dims, eps_dim)
+    if (dims is not None or eps_dim is not None) and norm != "linf":
+        raise AcoeError(f"a partial threat (dims, eps_dim) is an L∞ box; not with norm {norm}")
     for e in eps or []:
         check_eps(e)
     if eps_units == "raw" and not eps and any(parse_spec(s)[0] != "none" for s in expand(specs)):
@@ -101,13 +115,16 @@ def run_suite(
     vec_env: str = "dummy",
     reuse: Callable[[str, dict[str, Any], float, str], EvalResult | None] | None = None,
     norm: str = "linf",
+    dims: Any = None,
+    eps_dim: Any = None,
 ) -> list[SuiteEntry]:
     """Evaluate `agent` under every spec at every ε (in `eps_units`: ``policy`` or ``raw``, see
     `Agent.threat`); members of `worst` are reported too. `reuse(name, params, ε, units)` may
     return the stored episodes of an evaluation with exactly these settings (and this `seed` and
     `episodes`), which are then taken instead of playing them again: a grid's `worst` cell reads
-    its members' finished cells. `norm` is the ball of attacks whose spec names none."""
-    validate(specs, eps, eps_units, norm)
+    its members' finished cells. `norm` is the ball of attacks whose spec names none, `dims` /
+    `eps_dim` their partial threat (`Agent.threat`)."""
+    validate(specs, eps, eps_units, norm, dims, eps_dim)
     victim = agent.victim()
     done: dict[tuple[str, float], SuiteEntry] = {}
     order: list[tuple[str, float]] = []
@@ -129,7 +146,7 @@ def run_suite(
                     "none", {}, 0.0, stored or agent.evaluate(episodes, seed, n_envs, progress=tick, vec_env=vec_env)
                 )
             else:
-                attack = make_attack(spec, agent.threat(e, eps_units).with_norm(norm), seed=seed)
+                attack = make_attack(spec, agent.threat(e, eps_units, dims, eps_dim).with_norm(norm), seed=seed)
                 attack.check(victim)
                 params = attack.describe()
                 stored = reuse(name, params, e, eps_units) if reuse is not None else None
@@ -186,6 +203,8 @@ def adapted_suite(
     lr: float | None = None,
     normalizer: float | None = None,
     norm: str = "linf",
+    dims: Any = None,
+    eps_dim: Any = None,
 ) -> list[SuiteEntry]:
     """A policy set's test-time adaptation (`acoe.evaluation.adaptation.adapt`) against every spec at every ε
     (no ``worst``): `rounds` EXP3 rounds, then `episodes` scored episodes. EXP3's lr and return
@@ -193,7 +212,7 @@ def adapted_suite(
     hold the attack's and an ``adaptation`` record (rounds, per-round arms, returns, final weights)."""
     from .adaptation import adapt
 
-    validate(specs, eps, eps_units, norm)
+    validate(specs, eps, eps_units, norm, dims, eps_dim)
     hp = agent.config.hp
     lr = lr if lr is not None else float(getattr(hp, "exp3_lr", 5.0))
     normalizer = normalizer if normalizer is not None else float(getattr(hp, "exp3_normalizer", 6000.0))
@@ -202,7 +221,8 @@ def adapted_suite(
     done: dict[tuple[str, float], SuiteEntry] = {}
     for i, (spec, e) in enumerate(planned):
         name, _ = parse_spec(spec)
-        attack = None if name == "none" else make_attack(spec, agent.threat(e, eps_units).with_norm(norm), seed=seed)
+        threat = agent.threat(e, eps_units, dims, eps_dim).with_norm(norm)
+        attack = None if name == "none" else make_attack(spec, threat, seed=seed)
         if shown is not None:
             shown.stage(f"{spec}{'' if name == 'none' else f' ε {e:g}'} ({i + 1} of {len(planned)})")
         run = adapt(

@@ -20,7 +20,9 @@ A spec is YAML (a shipped preset, ``presets/bench/NAME.yaml``, or a file)::
     evaluation: {episodes: 50, seed: 0, n_envs: 10, eps_preset: paper,
                  attacks: [none, random, pgd, mad, worst:members=random+pgd+mad],
                                        # an attack's norm=l2 | l1 perturbs in that ball (policy
-                                       # units; linf, the default, keeps the L∞ cells' keys)
+                                       # units; linf, the default, keeps the L∞ cells' keys);
+                                       # pgd:dims=qvel (or 5-10, vx+vz; eps_dim=m0+m1+...) attacks
+                                       # only those dimensions: a cell of its own
                  eps: null,             # null: each attack's preset ε; or a list (an ε sweep)
                  eps_units: policy}     # ε units: policy (policy-input) | raw (the env's own
                                        # observation units; needs explicit eps), or a list of both

@@ -36,17 +36,24 @@ class PolicyInput:
     """The policy input: `shape` of one input, `pixels` (frames scaled to [0, 1]), bounds `low`
     and `high` (scalars or arrays broadcastable to `shape`, policy-input units; None: unbounded)
     and `raw_scale` (None where raw and policy-input units coincide, else a float or an array
-    ``[*shape]`` of policy-input units per raw unit)."""
+    ``[*shape]`` of policy-input units per raw unit); `features` maps the env's feature names to
+    indices of the flattened input (None: the env names none; see `envs.feature_names`)."""
 
     shape: tuple[int, ...]
     pixels: bool = False
     low: Any = None
     high: Any = None
     raw_scale: Any = None
+    features: Any = None
 
-    def threat(self, eps: float, units: str = "policy") -> ThreatModel:
-        """The `ThreatModel` at radius `eps` in `units` (``policy`` | ``raw``) inside the bounds."""
-        return make_threat(eps, units, low=self.low, high=self.high, scale=self.raw_scale)
+    def threat(self, eps: float, units: str = "policy", dims: Any = None, eps_dim: Any = None) -> ThreatModel:
+        """The `ThreatModel` at radius `eps` in `units` (``policy`` | ``raw``) inside the bounds;
+        `dims`/`eps_dim` make it partial (`ThreatModel.restrict`: by index or by feature name)."""
+        size = int(np.prod(self.shape, dtype=np.int64))
+        threat = make_threat(
+            eps, units, low=self.low, high=self.high, scale=self.raw_scale, size=size, features=self.features
+        )
+        return threat.restrict(dims, eps_dim)
 
     def flat(self) -> PolicyInput:
         """The same input as one vector ``[prod(shape)]``: array bounds and scale flattened."""

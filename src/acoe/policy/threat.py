@@ -20,6 +20,15 @@ radii: an L∞ notion). `project` maps onto the ball (L2: scaling δ to length �
 Euclidean projection onto the L1 ball, by sorting), then clips to the input bounds — which only
 shortens δ, so the result stays in the ball. `sample` draws uniformly in the ball, then clips.
 `box` is the L∞ box that holds the ball (for an L2/L1 ball a superset of the feasible set).
+
+A **partial** threat model (`ThreatModel.restrict`) attacks only some dimensions, with a radius
+of its own on each: `dims` are the attacked dimensions (indices into the flattened policy input;
+every other dimension has radius 0), `eps_dim` one multiplier per dimension of the flattened
+input (radius of dimension i: ``ε·eps_dim_i·scale_i``, 0 outside `dims`). Both are given as text
+(`parse_dims`, `parse_eps_dim`): dims as comma- or ``+``-separated indices, inclusive ranges
+``5-10`` and, where the input names its features (`features`: name → flat indices, see
+`envs.feature_names`), names. A partial threat is an L∞ notion (per-dimension radii, as raw
+units): L2/L1 balls refuse it. Without either, the threat model is exactly the full one.
 """
 
 from __future__ import annotations
@@ -30,7 +39,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from ..core.errors import AcoeError
+from ..core.errors import AcoeError, suggest
 
 EPS_UNITS = ("policy", "raw")
 #: The balls a threat model can be (`ThreatModel.norm`).
@@ -59,6 +68,77 @@ def check_eps(eps: Any) -> float:
     return float(eps)
 
 
+def parse_dims(text: Any, size: int | None = None, features: Any = None) -> tuple[int, ...]:
+    """The sorted flat indices named by `text` (``"5-10"``, ``"0,3,7"``, ``"vx+vy"``, or a sequence
+    of ints/names): indices, inclusive ranges ``a-b`` and names of `features` (name → flat
+    indices). Checked against `size` (the flattened input size) where given; names need
+    `features` unless `size` is None (a syntax check only). A one-line AcoeError otherwise."""
+    items = [str(t).strip() for t in (text.replace("+", ",").split(",") if isinstance(text, str) else text)]
+    if not any(items):
+        raise AcoeError("an empty set of attacked dimensions (dims): name at least one index or feature")
+    out: set[int] = set()
+    for item in items:
+        if not item:
+            continue
+        lo, dash, hi = item.partition("-")
+        if item.isdigit() or (dash and lo.isdigit() and hi.isdigit()):
+            a, b = (int(item), int(item)) if not dash else (int(lo), int(hi))
+            if a > b:
+                raise AcoeError(f"dims range '{item}' runs backwards")
+            if size is not None and b >= size:
+                raise AcoeError(f"dims index {b} out of range: the policy input has {size} dimensions (0-{size - 1})")
+            out.update(range(a, b + 1))
+        elif features is not None and item in features:
+            out.update(int(i) for i in features[item])
+        elif size is None and features is None:
+            continue  # a name, checked once the input is known
+        elif features is None:
+            raise AcoeError(f"dims '{item}': this env names no features; give indices (0-{size - 1})")
+        else:
+            raise AcoeError(
+                f"unknown feature '{item}' in dims{suggest(item, list(features))}; known: {', '.join(features)}"
+            )
+    if size is not None and not out:
+        raise AcoeError("an empty set of attacked dimensions (dims): name at least one index or feature")
+    return tuple(sorted(out))
+
+
+def parse_eps_dim(text: Any, size: int | None = None) -> tuple[float, ...]:
+    """Per-dimension ε multipliers from `text` (comma- or ``+``-separated numbers, or a sequence),
+    one per dimension of the flattened input (`size` where known), each finite and ≥ 0."""
+    items = [t for t in (text.replace("+", ",").split(",") if isinstance(text, str) else text) if str(t).strip()]
+    try:
+        values = tuple(float(t) for t in items)
+    except ValueError:
+        raise AcoeError(f"eps_dim must be numbers, got {text!r}") from None
+    if not values:
+        raise AcoeError("eps_dim is empty: give one ε multiplier per input dimension")
+    if not all(np.isfinite(v) and v >= 0 for v in values):
+        raise AcoeError(f"eps_dim values must be finite and non-negative, got {text!r}")
+    if size is not None and len(values) != size:
+        raise AcoeError(f"eps_dim has {len(values)} values; the policy input has {size} dimensions")
+    return values
+
+
+def partial_label(params: dict[str, Any]) -> str:
+    """How tables and printouts name a partial threat from an evaluation's attack params:
+    ``dims 5-10`` (indices as compact inclusive ranges), `` ε/dim`` where per-dimension ε
+    multipliers are given; "" for the full threat."""
+    parts = []
+    dims = params.get("dims")
+    if dims:
+        runs: list[list[int]] = []
+        for i in sorted(int(d) for d in dims):
+            if runs and i == runs[-1][1] + 1:
+                runs[-1][1] = i
+            else:
+                runs.append([i, i])
+        parts.append("dims " + ",".join(f"{a}" if a == b else f"{a}-{b}" for a, b in runs))
+    if params.get("eps_dim") is not None:
+        parts.append("ε/dim")
+    return " ".join(parts)
+
+
 def _as_bound(value: Any) -> torch.Tensor | None:
     if value is None:
         return None
@@ -73,6 +153,8 @@ class ThreatModel:
     `scale` is None (radius `eps` on every coordinate) or an array broadcastable to one policy
     input holding policy-input units per unit of ε: the radius of coordinate i is ``eps·scale_i``.
     `low`/`high` are scalars or arrays broadcastable to one policy input, or None (unbounded).
+    `size` (flattened input size) and `features` (name → flat indices) describe the input for
+    `restrict`; `dims`/`eps_dim` (resolved, see the module docstring) make the threat partial.
     """
 
     eps: float
@@ -81,21 +163,75 @@ class ThreatModel:
     high: Any = None
     units: str = "policy"
     scale: Any = None
+    size: int | None = None
+    features: Any = None
+    dims: tuple[int, ...] | None = None
+    eps_dim: tuple[float, ...] | None = None
 
     def __post_init__(self) -> None:
         check_norm(self.norm)
         check_units(self.units)
         if self.norm != "linf" and (self.units != "policy" or self.scale is not None):
             raise AcoeError(f"an {self.norm} ball is in policy-input units only (raw units are per-dimension radii)")
+        if self.norm != "linf" and self.partial:
+            raise AcoeError(f"a partial threat (dims, eps_dim) is an L∞ box; not with norm {self.norm}")
         self.eps = check_eps(self.eps)
         self._low = _as_bound(self.low)
         self._high = _as_bound(self.high)
         self._scale = _as_bound(self.scale)
         if self._scale is not None and not bool(torch.all(torch.isfinite(self._scale) & (self._scale >= 0))):
             raise AcoeError("ε scale must be finite and non-negative in every dimension")
+        self._weight = None
+        if self.partial:
+            n = self.size if self.size is not None else (max(self.dims) + 1 if self.dims else len(self.eps_dim))
+            w = torch.ones(n) if self.eps_dim is None else torch.tensor(self.eps_dim, dtype=torch.float64)
+            if len(w) != n:
+                raise AcoeError(f"eps_dim has {len(w)} values; the policy input has {n} dimensions")
+            if self.dims is not None:
+                if not self.dims or min(self.dims) < 0 or max(self.dims) >= n:
+                    raise AcoeError(f"dims {list(self.dims)} do not fit a policy input of {n} dimensions")
+                mask = torch.zeros(n, dtype=torch.bool)
+                mask[list(self.dims)] = True
+                w = torch.where(mask, w, 0.0)
+            self._weight = w
+
+    @property
+    def partial(self) -> bool:
+        """Whether only some dimensions are attacked or each has its own ε (`dims`, `eps_dim`)."""
+        return self.dims is not None or self.eps_dim is not None
+
+    def restrict(self, dims: Any = None, eps_dim: Any = None) -> ThreatModel:
+        """This threat model attacking only `dims` with per-dimension multipliers `eps_dim` (text
+        or sequences, see `parse_dims` / `parse_eps_dim`; None keeps the current setting). Before
+        the input is known (`size` None) it checks the syntax only and returns itself."""
+        if dims is None and eps_dim is None:
+            return self
+        d = None if dims is None else parse_dims(dims, self.size, self.features)
+        w = None if eps_dim is None else parse_eps_dim(eps_dim, self.size)
+        if self.size is None:
+            return self
+        return replace(self, dims=self.dims if d is None else d, eps_dim=self.eps_dim if w is None else w)
+
+    def describe(self) -> dict[str, Any]:
+        """The partial threat as stored with an evaluation (``dims``, ``eps_dim``; {} when full)."""
+        out: dict[str, Any] = {}
+        if self.dims is not None:
+            out["dims"] = list(self.dims)
+        if self.eps_dim is not None:
+            out["eps_dim"] = list(self.eps_dim)
+        return out
 
     def radius_like(self, x: torch.Tensor) -> torch.Tensor:
         """Per-coordinate radius (policy-input units) broadcastable to `x` ``[B, *obs]``."""
+        if self._weight is not None:
+            obs = x.shape[1:]
+            if int(np.prod(obs, dtype=np.int64)) != len(self._weight):
+                raise AcoeError(
+                    f"a partial threat of {len(self._weight)} dimensions does not fit inputs {tuple(x.shape)}"
+                )
+            base = self.eps if self._scale is None else self.eps * self._scale.to(torch.float64)
+            r = torch.broadcast_to(torch.as_tensor(base, dtype=torch.float64), obs).reshape(-1) * self._weight
+            return r.reshape(obs).to(x).unsqueeze(0)
         if self._scale is None:
             return torch.full((1,) * x.dim(), self.eps, dtype=x.dtype, device=x.device)
         r = (self.eps * self._scale).to(x)
@@ -110,7 +246,7 @@ class ThreatModel:
     def radius(self, x: torch.Tensor) -> float | torch.Tensor:
         """`eps` itself (a float) without a per-dimension scale, else `radius_like(x)`: for step
         sizes, so that policy-unit attacks compute exactly what they did before units existed."""
-        return self.eps if self._scale is None else self.radius_like(x)
+        return self.eps if self._scale is None and self._weight is None else self.radius_like(x)
 
     def box(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Per-coordinate (lo, hi) of the feasible set around `x` ``[B, *obs]``; always contains x."""
@@ -235,13 +371,24 @@ def raw_scale(obs_rms: Any = None, epsilon: float = 1e-8, pixels: bool = False) 
     return None if scale is None else np.asarray(scale, dtype=np.float32) if np.ndim(scale) else float(scale)
 
 
-def make_threat(eps: float, units: str = "policy", low: Any = None, high: Any = None, scale: Any = None) -> ThreatModel:
+def make_threat(
+    eps: float,
+    units: str = "policy",
+    low: Any = None,
+    high: Any = None,
+    scale: Any = None,
+    size: int | None = None,
+    features: Any = None,
+) -> ThreatModel:
     """The threat model of a policy at nominal radius `eps` in `units` (``policy`` or ``raw``).
 
     `scale` is the policy's `raw_scale` (policy-input units per raw unit); it applies only to
     ``raw`` units. `low`/`high` are the policy-input bounds. Every caller that attacks a
     policy or builds a neighbourhood for one goes through here, by way of
-    `inputs.PolicyInput.threat` (`Agent.threat`, `Victim.threat`).
+    `inputs.PolicyInput.threat` (`Agent.threat`, `Victim.threat`). `size` and `features` (the
+    flattened input size, its feature names) let `ThreatModel.restrict` resolve a partial threat.
     """
     check_units(units)
-    return ThreatModel(eps, low=low, high=high, units=units, scale=scale if units == "raw" else None)
+    return ThreatModel(
+        eps, low=low, high=high, units=units, scale=scale if units == "raw" else None, size=size, features=features
+    )

@@ -83,14 +83,20 @@ class Results:
                 for sp in specs:
                     seen = sorted({(k[4] == "raw", k[3]) for k in self.scores if k[0] == env and k[2] == sp})
                     label = attack_label(attack)  # the attack class's `label`
-                    norm = parse_spec(sp)[1].get("norm", "linf")
+                    given = parse_spec(sp)[1]
+                    norm = given.get("norm", "linf")
+                    named = {"norm", "dims", "eps_dim"}  # always named, below
                     if len(specs) > 1 and ":" in sp:
-                        rest = sp.split(":", 1)[1]
-                        if norm != "linf":  # named below
-                            rest = ",".join(p for p in rest.split(",") if p.partition("=")[0].strip() != "norm")
+                        rest = ",".join(
+                            p for p in sp.split(":", 1)[1].split(",") if p.partition("=")[0].strip() not in named
+                        )
                         label += " " + rest if rest else ""
                     if norm != "linf":  # an L2 or L1 ball is always named: "PGD L2"
                         label += " " + norm_label(norm)
+                    if "dims" in given:  # a partial threat too: "PGD dims vx+vy"
+                        label += " dims " + given["dims"]
+                    if "eps_dim" in given:
+                        label += " ε/dim"
                     if len(seen) > 1 or (seen and seen[0][0]):
                         out += [
                             Column(

@@ -11,7 +11,7 @@ import numpy as np
 
 from ..core.errors import AcoeError
 from ..envs.episodes import AttackedPolicy, EvalResult, episode_seeds, evaluate, split_episodes
-from ..envs.factory import check_vec_env, episode_seed, make_vec_env, policy_input_bounds
+from ..envs.factory import check_vec_env, episode_seed, feature_names, make_vec_env, policy_input_bounds
 from ..policy.inputs import PolicyInput
 from ..policy.recurrent import RecurrentVictim  # (importing it registers the LSTM policies' Victim adapter)
 from ..policy.threat import ThreatModel, raw_scale
@@ -159,19 +159,26 @@ class Agent:
     def input(self) -> PolicyInput:
         """What the policy reads: pixels or a vector, its bounds and raw-unit scale (`PolicyInput`)."""
         low, high = self.input_bounds()
+        shape = tuple(self.model.observation_space.shape)
+        features = feature_names(self.config.env, self.config.env_kwargs)
+        if features and max(max(v) for v in features.values()) >= int(np.prod(shape, dtype=np.int64)):
+            features = None  # a layout other than the env's documented one: indices only
         return PolicyInput(
             tuple(self.model.observation_space.shape),
             pixels=bool(self.pixels),
             low=low,
             high=high,
             raw_scale=self.raw_scale(),
+            features=features,
         )
 
-    def threat(self, eps: float, units: str = "policy") -> ThreatModel:
+    def threat(self, eps: float, units: str = "policy", dims: Any = None, eps_dim: Any = None) -> ThreatModel:
         """The threat model at radius `eps` in `units`: ``policy`` (policy-input units) or
         ``raw`` (the env's raw observation units: a per-dimension box of radius
-        ε / sqrt(σ_i² + 1e-8) under frozen normalization, ε/255 for pixels), inside the input bounds."""
-        return self.input.threat(eps, units)
+        ε / sqrt(σ_i² + 1e-8) under frozen normalization, ε/255 for pixels), inside the input bounds;
+        `dims` (indices, ranges, feature names) and `eps_dim` (per-dimension ε multipliers) make
+        it partial (`ThreatModel.restrict`)."""
+        return self.input.threat(eps, units, dims, eps_dim)
 
     @property
     def recurrent(self) -> bool:
