@@ -450,7 +450,7 @@ def evaluate(
         member = next(iter(e.params["members"].values()), {}) if "members" in e.params else e.params
         partial = partial_label(member)
         table.add_row(
-            e.attack + (f" [{partial}]" if partial else ""),
+            e.attack + (f" ({partial})" if partial else ""),
             f"{e.eps:g}" + (" (raw)" if e.eps_units == "raw" else "") + ("" if e.norm == "linf" else f" {e.norm}"),
             f"{e.result.mean:.2f} ± {e.result.std:.2f}",
             ratio,
