@@ -224,3 +224,26 @@ def test_evaluate_stores_and_shows_the_partial_threat(cli, tmp_path):
     assert "random (dims 5-10)" in out
     (params,) = sqlite3.connect(db).execute("SELECT attack_params FROM evaluations").fetchone()
     assert json.loads(params)["dims"] == [5, 6, 7, 8, 9, 10]
+
+
+def test_table_columns_name_a_partial_threat_and_full_labels_stay():
+    import numpy as np
+
+    from acoe.experiments.spec import parse_spec
+    from acoe.reporting.tables import Results
+
+    data = {
+        "version": 1,
+        "name": "t",
+        "envs": ["CartPole-v1"],
+        "methods": [{"name": "PPO", "algo": "ppo"}],
+        "seeds": 1,
+        "steps": 1000,
+        "evaluation": {"episodes": 2, "attacks": ["none", "pgd", "pgd:dims=0+1", "mad:eps_dim=1+1+0+1,steps=3"]},
+    }
+    res = Results(parse_spec(data, "t"))
+    res.scores = {
+        ("CartPole-v1", "PPO", sp, 0.1, "policy"): {0: np.array([1.0])}
+        for sp in ("none", "pgd", "pgd:dims=0+1", "mad:eps_dim=1+1+0+1,steps=3")
+    }
+    assert [c.label for c in res.columns()] == ["Unperturbed", "PGD", "PGD dims 0+1", "MAD ε/dim"]
