@@ -165,24 +165,34 @@ def test_a_masked_certificate_is_at_least_as_strong_as_the_full_one():
     assert part[0].width_mean < full[0].width_mean
 
 
-def test_a_partial_attack_in_a_grid_gets_its_own_cell_key(tmp_path):
-    from acoe.experiments.cells import build_cells
+GRID = {
+    "version": 1,
+    "name": "tiny",
+    "envs": ["CartPole-v1"],
+    "methods": [{"name": "PPO", "algo": "ppo"}],
+    "seeds": 1,
+    "steps": 512,
+    "evaluation": {"episodes": 2, "n_envs": 2, "eps": [0.1]},
+}
+
+
+def _grid(attacks):
     from acoe.experiments.spec import parse_spec
 
-    base = {
-        "version": 1,
-        "name": "t",
-        "envs": ["Pendulum-v1"],
-        "methods": [{"name": "PPO", "algo": "ppo"}],
-        "seeds": 1,
-        "steps": 1000,
-        "evaluation": {"episodes": 2, "attacks": ["none", "pgd"], "eps": [0.1]},
-    }
-    more = {**base, "evaluation": {**base["evaluation"], "attacks": ["none", "pgd", "pgd:dims=1+2"]}}
-    keys = {c["attack"]: c["key"] for c in build_cells(parse_spec(base), tmp_path) if c["kind"] == "eval"}
-    keys2 = {c["attack"]: c["key"] for c in build_cells(parse_spec(more), tmp_path) if c["kind"] == "eval"}
-    assert {a: keys2[a] for a in keys} == keys  # the existing cells keep their keys
-    assert keys2["pgd:dims=1+2"] not in keys.values()
+    return parse_spec({**GRID, "evaluation": {**GRID["evaluation"], "attacks": attacks}}, "tiny")
+
+
+def test_a_partial_attack_in_a_grid_gets_its_own_cell_key():
+    from acoe.experiments.cells import build_cells
+
+    def keys(attacks):
+        return {c["attack"]: c["key"] for c in build_cells(_grid(attacks), "runs/bench") if c["kind"] == "eval"}
+
+    base = keys(["none", "random", "pgd"])
+    assert base["random"] == "eval-ff1fcaecacea7e05"  # the random cell's key from before partial threats
+    more = keys(["none", "random", "pgd", "pgd:dims=1+2", "random:dims=0,eps_dim=2+1+1+1"])
+    assert {a: more[a] for a in base} == base  # the existing cells keep their keys
+    assert len(set(more.values())) == 5
 
 
 HOPPER = Path(__file__).resolve().parent.parent / "results" / "bench" / "sa-hopper" / "hopper-v5_ppo_s0_c633ae"
@@ -229,21 +239,9 @@ def test_evaluate_stores_and_shows_the_partial_threat(cli, tmp_path):
 def test_table_columns_name_a_partial_threat_and_full_labels_stay():
     import numpy as np
 
-    from acoe.experiments.spec import parse_spec
     from acoe.reporting.tables import Results
 
-    data = {
-        "version": 1,
-        "name": "t",
-        "envs": ["CartPole-v1"],
-        "methods": [{"name": "PPO", "algo": "ppo"}],
-        "seeds": 1,
-        "steps": 1000,
-        "evaluation": {"episodes": 2, "attacks": ["none", "pgd", "pgd:dims=0+1", "mad:eps_dim=1+1+0+1,steps=3"]},
-    }
-    res = Results(parse_spec(data, "t"))
-    res.scores = {
-        ("CartPole-v1", "PPO", sp, 0.1, "policy"): {0: np.array([1.0])}
-        for sp in ("none", "pgd", "pgd:dims=0+1", "mad:eps_dim=1+1+0+1,steps=3")
-    }
+    specs = ["none", "pgd", "pgd:dims=0+1", "mad:eps_dim=1+1+0+1,steps=3"]
+    res = Results(_grid(specs))
+    res.scores = {("CartPole-v1", "PPO", sp, 0.1, "policy"): {0: np.array([1.0])} for sp in specs}
     assert [c.label for c in res.columns()] == ["Unperturbed", "PGD", "PGD dims 0+1", "MAD ε/dim"]
