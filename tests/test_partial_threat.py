@@ -245,3 +245,14 @@ def test_table_columns_name_a_partial_threat_and_full_labels_stay():
     res = Results(_grid(specs))
     res.scores = {("CartPole-v1", "PPO", sp, 0.1, "policy"): {0: np.array([1.0])} for sp in specs}
     assert [c.label for c in res.columns()] == ["Unperturbed", "PGD", "PGD dims 0+1", "MAD ε/dim"]
+
+
+def test_grid_specs_refuse_a_feature_name_an_env_does_not_name():
+    with pytest.raises(AcoeError, match=r"evaluation.attacks\[1\]: dims 'vx': CartPole-v1 names no features"):
+        _grid(["none", "pgd:dims=vx"])
+    data = {**GRID, "envs": ["Hopper-v5"], "evaluation": {**GRID["evaluation"], "attacks": ["pgd:dims=qvel+knee"]}}
+    from acoe.experiments.spec import parse_spec
+
+    with pytest.raises(AcoeError, match=r"evaluation.attacks\[0\]: unknown feature 'knee'"):
+        parse_spec(data, "tiny")
+    assert _grid(["pgd:dims=0-2"]).attacks == ["pgd:dims=0-2"]

@@ -387,6 +387,25 @@ def _check_source(method: Method, before: list[Method], path: str) -> None:
         )
 
 
+def _check_dims(attack: str, envs: list[str]) -> None:
+    """Refuse a partial threat's feature name (``pgd:dims=qvel``) that an env of the grid does not
+    name (`envs.feature_names`); index ranges are checked against the policy input at evaluation."""
+    from ..attacks.base import parse_spec as parse_attack
+    from ..envs.factory import feature_names
+    from ..policy.threat import parse_dims
+
+    dims = parse_attack(attack)[1].get("dims")
+    if dims is None:
+        return
+    names = [t.strip() for t in dims.replace("+", ",").split(",") if t.strip() and not t.strip()[0].isdigit()]
+    for env in envs:
+        features = feature_names(env)
+        if names and features is None:
+            raise AcoeError(f"dims '{names[0]}': {env} names no features; give indices")
+        if features is not None:
+            parse_dims(dims, None, features)
+
+
 def parse_spec(data: dict[str, Any], where: str = "spec") -> GridSpec:
     """Validate a spec mapping; every error names the path of the bad entry."""
     from ..algorithms import methods as registered
@@ -496,6 +515,7 @@ def parse_spec(data: dict[str, Any], where: str = "spec") -> GridSpec:
         try:
             for units in eps_units:
                 validate([a], eps, units)
+            _check_dims(a, list(envs))
         except AcoeError as exc:
             raise AcoeError(f"{where}.evaluation.attacks[{i}]: {exc}") from None
     certify = ev.get("certify") or []
