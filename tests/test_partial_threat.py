@@ -256,3 +256,21 @@ def test_grid_specs_refuse_a_feature_name_an_env_does_not_name():
     with pytest.raises(AcoeError, match=r"evaluation.attacks\[0\]: unknown feature 'knee'"):
         parse_spec(data, "tiny")
     assert _grid(["pgd:dims=0-2"]).attacks == ["pgd:dims=0-2"]
+
+
+def test_the_env_wrappers_take_a_partial_threat(agents):
+    import gymnasium as gym
+    import numpy as np
+
+    from acoe.attacks.wrappers import ObservationAttack
+
+    env = ObservationAttack(gym.make("CartPole-v1"), agents["categorical"].victim(), "pgd", eps=0.3, dims=[1, 3])
+    obs, info = env.reset(seed=0)
+    moved = 0.0
+    for _ in range(5):
+        delta = np.abs(obs - info["clean_observation"])
+        assert np.all(delta[[0, 2]] == 0) and np.all(delta <= 0.3 + 1e-6)
+        moved = max(moved, float(delta[[1, 3]].max()))
+        obs, _, _, _, info = env.step(0)
+    assert moved > 0
+    assert env.attacker.attack.describe()["dims"] == [1, 3]

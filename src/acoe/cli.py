@@ -264,7 +264,9 @@ def _check_suite(
     victim = agent.victim()
     for spec, e in plan(specs, eps, lambda name: default_eps(name, agent.env_id, eps_preset)):
         if parse_spec(spec)[0] != "none":
-            make_attack(spec, agent.threat(e, eps_units, dims, eps_dim).with_norm(norm), seed=seed).check(victim)
+            make_attack(spec, agent.threat(e, eps_units).restrict(dims, eps_dim).with_norm(norm), seed=seed).check(
+                victim
+            )
 
 
 def _check_playing(db: Path | None, device: str, vec_env: str, episodes: int, n_envs: int) -> None:
@@ -524,7 +526,7 @@ def certify(
     make_threat(0.0).with_norm(check_norm(norm)).linf_only("acoe certify (interval bounds)")
     check_method(bound)
     agent = load(run, device=device)
-    partial = agent.threat(0.0, eps_units, dims, eps_per_dim).describe()  # bad dims refused before any episode
+    partial = agent.threat(0.0, eps_units).restrict(dims, eps_per_dim).describe()  # bad dims refused before any episode
     certifier_for(agent, bound)  # an unsupported policy is refused before any episode
     results = certify_run(
         agent,

@@ -240,14 +240,16 @@ def make_attack(spec: str, threat: ThreatModel, seed: int = 0, **extra: Any) -> 
     """An attack from its spec string (``name[:key=value,...]``) and a threat model; a spec's
     ``norm`` (``linf`` | ``l2`` | ``l1``) puts the threat model in that ball, its ``dims``
     (``+``-separated indices, ranges, feature names) and ``eps_dim`` (``+``-separated per-dimension
-    ε multipliers) make it partial (`ThreatModel.restrict`)."""
+    ε multipliers) make it partial (`ThreatModel.restrict`), as do keywords ``dims``/``eps_dim``
+    in `extra` (text or sequences; the spec's win)."""
     name, params = parse_spec(spec)
     if name not in ATTACKS:
         raise AcoeError(f"unknown attack '{name}'{suggest(name, ATTACKS)}; available: {', '.join(ATTACKS)}")
     if "norm" in params:
         threat = threat.with_norm(check_norm(params.pop("norm")))
-    if "dims" in params or "eps_dim" in params:
-        threat = threat.restrict(params.pop("dims", None), params.pop("eps_dim", None))
+    partial = {k: src.pop(k) for src in (extra, params) for k in ("dims", "eps_dim") if k in src}  # spec wins
+    if partial:
+        threat = threat.restrict(partial.get("dims"), partial.get("eps_dim"))
     return ATTACKS[name](threat, seed=seed, **params, **extra)
 
 

@@ -11,7 +11,8 @@ parameters as keywords) at radius `eps` in `units` (``policy`` | ``raw``), and r
 attacked input as float32; the clean one is in ``info["clean_observation"]`` (vector infos:
 a ``[n, *obs]`` array, SB3: per env). The attack is rebuilt with seed s on ``reset(seed=s)`` and
 told when each env's episode ends (budgets of ``timed``). With ε 0 the wrappers return the
-clean policy input itself.
+clean policy input itself. The keywords ``dims`` and ``eps_dim`` make the threat partial (only
+those dimensions attacked, per-dimension ε multipliers; see `acoe.policy.threat`).
 """
 
 from __future__ import annotations

@@ -351,7 +351,7 @@ def certify(
         raise AcoeError(f"episodes must be positive, got {episodes}")
     cert = certifier_for(agent, method)
     victim = cert.victim
-    threats = [agent.threat(e, eps_units, dims, eps_dim) for e in values]
+    threats = [agent.threat(e, eps_units).restrict(dims, eps_dim) for e in values]
     for threat in threats:
         threat.linf_only("certification")
     chunk = int(chunk or (PIXEL_CHUNK if victim.pixels else CHUNK))

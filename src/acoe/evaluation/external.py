@@ -71,8 +71,8 @@ class PolicyAgent:
     def victim(self):
         return self._victim
 
-    def threat(self, eps: float, units: str = "policy") -> ThreatModel:
-        return self._victim.threat(eps, units)
+    def threat(self, eps: float, units: str = "policy", dims: Any = None, eps_dim: Any = None) -> ThreatModel:
+        return self._victim.threat(eps, units, dims, eps_dim)
 
     def make_env(self, n_envs: int = 1, seed: int = 0, episodes: int | None = None):
         """SB3 DummyVecEnv of `n_envs` envs; with `episodes`, episode k reset with episode_seed(seed, k)."""

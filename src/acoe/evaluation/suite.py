@@ -146,7 +146,9 @@ def run_suite(
                     "none", {}, 0.0, stored or agent.evaluate(episodes, seed, n_envs, progress=tick, vec_env=vec_env)
                 )
             else:
-                attack = make_attack(spec, agent.threat(e, eps_units, dims, eps_dim).with_norm(norm), seed=seed)
+                attack = make_attack(
+                    spec, agent.threat(e, eps_units).restrict(dims, eps_dim).with_norm(norm), seed=seed
+                )
                 attack.check(victim)
                 params = attack.describe()
                 stored = reuse(name, params, e, eps_units) if reuse is not None else None
@@ -221,7 +223,7 @@ def adapted_suite(
     done: dict[tuple[str, float], SuiteEntry] = {}
     for i, (spec, e) in enumerate(planned):
         name, _ = parse_spec(spec)
-        threat = agent.threat(e, eps_units, dims, eps_dim).with_norm(norm)
+        threat = agent.threat(e, eps_units).restrict(dims, eps_dim).with_norm(norm)
         attack = None if name == "none" else make_attack(spec, threat, seed=seed)
         if shown is not None:
             shown.stage(f"{spec}{'' if name == 'none' else f' ε {e:g}'} ({i + 1} of {len(planned)})")

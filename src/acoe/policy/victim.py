@@ -92,10 +92,10 @@ class Victim:
     def raw_scale(self, value: Any) -> None:
         self.input = replace(self.input, raw_scale=value)
 
-    def threat(self, eps: float, units: str = "policy") -> ThreatModel:
+    def threat(self, eps: float, units: str = "policy", dims: Any = None, eps_dim: Any = None) -> ThreatModel:
         """The `ThreatModel` at radius `eps` in `units` (``policy`` | ``raw``, see `threat.make_threat`)
-        inside this victim's input bounds (`PolicyInput.threat`)."""
-        return self.input.threat(eps, units)
+        inside this victim's input bounds (`PolicyInput.threat`; `dims`/`eps_dim`: a partial threat)."""
+        return self.input.threat(eps, units, dims, eps_dim)
 
     # -- conversions --------------------------------------------------------------------
     def to_input(self, obs: np.ndarray) -> torch.Tensor:
