@@ -184,7 +184,11 @@ class ThreatModel:
         self._weight = None
         if self.partial:
             n = self.size if self.size is not None else (max(self.dims) + 1 if self.dims else len(self.eps_dim))
-            w = torch.ones(n) if self.eps_dim is None else torch.tensor(self.eps_dim, dtype=torch.float64)
+            w = (
+                torch.ones(n, dtype=torch.float64)
+                if self.eps_dim is None
+                else torch.tensor(self.eps_dim, dtype=torch.float64)
+            )
             if len(w) != n:
                 raise AcoeError(f"eps_dim has {len(w)} values; the policy input has {n} dimensions")
             if self.dims is not None:
