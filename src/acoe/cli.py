@@ -48,6 +48,25 @@ NormOption = Annotated[
     ),
 ]
 
+DimsOption = Annotated[
+    str | None,
+    typer.Option(
+        "--dims",
+        help="a partial threat: attack only these dimensions of the flattened policy input, as indices, "
+        "inclusive ranges and, where the env names its features, names, comma-separated (e.g. 5-10, "
+        "qvel or vx,vz on Hopper-v5; others, others.vx or ego.x on highway); every other dimension "
+        "keeps its value (L∞ only; an attack spec's dims=a+b overrides it)",
+    ),
+]
+EpsPerDimOption = Annotated[
+    str | None,
+    typer.Option(
+        "--eps-per-dim",
+        help="per-dimension ε multipliers, comma-separated, one per dimension of the flattened policy "
+        "input: dimension i's radius is ε·m_i (L∞ only; an attack spec's eps_dim=a+b+... overrides it)",
+    ),
+]
+
 
 def _count(name: str):
     """A parser for an integer option that also takes scientific notation (1e6, 2.5e5; not 1.5)."""
@@ -258,6 +277,8 @@ def evaluate(
     ] = None,
     eps_units: EpsUnitsOption = "policy",
     norm: NormOption = "linf",
+    dims: DimsOption = None,
+    eps_per_dim: EpsPerDimOption = None,
     eps_preset: Annotated[str, typer.Option(help="paper | peers (MuJoCo per-env ε)")] = "paper",
     n_envs: Annotated[int, typer.Option(parser=_count("--n-envs"), help="parallel evaluation envs")] = 1,
     vec_env: Annotated[
@@ -289,11 +310,12 @@ def evaluate(
     use_threads(threads)
     from .evaluation.stored import evaluate_and_store
     from .evaluation.suite import validate
+    from .policy.threat import partial_label
 
     _check_playing(db, device, vec_env, episodes, n_envs)
     specs = attack or ["none"]
     eps_values = _parse_eps(eps)
-    validate(specs, eps_values, eps_units, norm)
+    validate(specs, eps_values, eps_units, norm, dims, eps_per_dim)
     if stochastic and specs != ["none"]:
         raise AcoeError("--stochastic applies to clean evaluation only")
 
@@ -317,6 +339,8 @@ def evaluate(
         device=device,
         progress=progress,
         db=db,
+        dims=dims,
+        eps_dim=eps_per_dim,
     )
     agent, entries, ids, where = done.agent, done.entries, done.ids, done.db_path
     if show_episodes:
@@ -345,8 +369,10 @@ def evaluate(
             else "-"
         )
         ratio = f"{100 * e.result.mean / clean:.0f}%" if clean not in (None, 0.0) and e.attack != "none" else "-"
+        member = next(iter(e.params["members"].values()), {}) if "members" in e.params else e.params
+        partial = partial_label(member)
         table.add_row(
-            e.attack,
+            e.attack + (f" ({partial})" if partial else ""),
             f"{e.eps:g}" + (" (raw)" if e.eps_units == "raw" else "") + ("" if e.norm == "linf" else f" {e.norm}"),
             f"{e.result.mean:.2f} ± {e.result.std:.2f}",
             ratio,
@@ -388,6 +414,8 @@ def certify(
     norm: Annotated[
         str, typer.Option("--norm", help="the ε-ball's norm: linf only (interval bounds are boxes)")
     ] = "linf",
+    dims: DimsOption = None,
+    eps_per_dim: EpsPerDimOption = None,
     n_envs: Annotated[
         int, typer.Option(parser=_count("--n-envs"), help="parallel evaluation envs (the same states either way)")
     ] = 1,
@@ -402,7 +430,7 @@ def certify(
     use_threads(threads)
     from .evaluation.certify import certifier_for, check_eps_list, check_method, record
     from .evaluation.certify import certify as certify_run
-    from .policy.threat import check_norm, check_units, make_threat
+    from .policy.threat import check_norm, check_units, make_threat, partial_label
     from .runs.agent import load
     from .runs.config import check_device
     from .runs.store import check_db_path
@@ -418,6 +446,7 @@ def certify(
     make_threat(0.0).with_norm(check_norm(norm)).linf_only("acoe certify (interval bounds)")
     check_method(bound)
     agent = load(run, device=device)
+    partial = agent.threat(0.0, eps_units).restrict(dims, eps_per_dim).describe()  # bad dims refused before any episode
     certifier_for(agent, bound)  # an unsupported policy is refused before any episode
     results = certify_run(
         agent,
@@ -428,15 +457,22 @@ def certify(
         eps_units=eps_units,
         n_envs=n_envs,
         progress=progress and sys.stderr.isatty(),
+        dims=dims,
+        eps_dim=eps_per_dim,
     )
-    with _open_db(db) as store:
-        ids = record(store, agent, results)
-        where = store.path
+    if partial:  # the certifications table keys rows by ε, units and bound: a partial one is not stored
+        ids: list[int | None] = [None] * len(results)
+        where = None
+    else:
+        with _open_db(db) as store:
+            ids = list(record(store, agent, results))
+            where = store.path
     discrete = results[0].kind == "discrete"
     console.print(
         f"{agent.config.env} {agent.config.algo} ({agent.steps} steps): certified over the states of "
         f"{episodes} clean episodes, seed {seed}"
-        + (" (δ-DQN: Q − λ·δ)" if results[0].extras.get("rule") == "q-lambda-delta" else ""),
+        + (" (δ-DQN: Q − λ·δ)" if results[0].extras.get("rule") == "q-lambda-delta" else "")
+        + (f", partial threat: {partial_label(partial)}" if partial else ""),
         highlight=False,
     )
     table = Table()
@@ -455,10 +491,13 @@ def certify(
             *stats,
             r.bound,
             f"{r.wall_time:.1f}",
-            str(rid),
+            "-" if rid is None else str(rid),
         )
     console.print(table)
-    console.print(f"stored {len(ids)} certification(s) in {where}")
+    if where is None:
+        console.print("a partial threat's certifications are shown, not stored (the table has no column for it)")
+    else:
+        console.print(f"stored {len(ids)} certification(s) in {where}")
 
 
 @app.command()

@@ -29,7 +29,15 @@ class StoredEvaluation:
 
 
 def check_suite(
-    agent, specs: list[str], eps: list[float] | None, eps_preset: str, eps_units: str, seed: int, norm: str = "linf"
+    agent,
+    specs: list[str],
+    eps: list[float] | None,
+    eps_preset: str,
+    eps_units: str,
+    seed: int,
+    norm: str = "linf",
+    dims: str | None = None,
+    eps_dim: str | None = None,
 ) -> None:
     """Build every attack of the suite once and check it fits the victim, before any episode."""
     from ..attacks.base import make_attack, parse_spec
@@ -41,7 +49,8 @@ def check_suite(
     victim = agent.victim()
     for spec, e in plan(specs, eps, lambda name: default_eps(name, agent.env_id, eps_preset)):
         if parse_spec(spec)[0] != "none":
-            make_attack(spec, agent.threat(e, eps_units).with_norm(norm), seed=seed).check(victim)
+            threat = agent.threat(e, eps_units).restrict(dims, eps_dim).with_norm(norm)
+            make_attack(spec, threat, seed=seed).check(victim)
 
 
 def evaluate_and_store(
@@ -61,14 +70,17 @@ def evaluate_and_store(
     device: str = "auto",
     progress: bool = True,
     db: str | Path | None = None,
+    dims: str | None = None,
+    eps_dim: str | None = None,
 ) -> StoredEvaluation:
     """Load `run`, check the suite, play it (see the module docstring) and record every entry's
-    episodes in the results database `db` (default: $ACOE_DB or runs/acoe.db)."""
+    episodes in the results database `db` (default: $ACOE_DB or runs/acoe.db). `dims` and
+    `eps_dim` make the threat partial (`ThreatModel.restrict`: attacked dimensions, ε per dimension)."""
     from ..runs.agent import load
     from ..runs.store import ResultsDB
 
     agent = load(run, device=device)
-    check_suite(agent, specs, eps, eps_preset, eps_units, seed, norm)
+    check_suite(agent, specs, eps, eps_preset, eps_units, seed, norm, dims, eps_dim)
     if rounds is not None:
         from .adaptation import policy_set
 
@@ -85,6 +97,8 @@ def evaluate_and_store(
             eps_units=eps_units,
             progress=progress,
             norm=norm,
+            dims=dims,
+            eps_dim=eps_dim,
         )
     elif stochastic:
         result = agent.evaluate(
@@ -104,6 +118,8 @@ def evaluate_and_store(
             eps_units=eps_units,
             vec_env=vec_env,
             norm=norm,
+            dims=dims,
+            eps_dim=eps_dim,
         )
     assert agent.run is not None  # loaded from a run folder
     with ResultsDB(db) as store:

@@ -20,7 +20,9 @@ A spec is YAML (a shipped preset, ``presets/bench/NAME.yaml``, or a file)::
     evaluation: {episodes: 50, seed: 0, n_envs: 10, eps_preset: paper,
                  attacks: [none, random, pgd, mad, worst:members=random+pgd+mad],
                                        # an attack's norm=l2 | l1 perturbs in that ball (policy
-                                       # units; linf, the default, keeps the L∞ cells' keys)
+                                       # units; linf, the default, keeps the L∞ cells' keys);
+                                       # pgd:dims=qvel (or 5-10, vx+vz; eps_dim=m0+m1+...) attacks
+                                       # only those dimensions: a cell of its own
                  eps: null,             # null: each attack's preset ε; or a list (an ε sweep)
                  eps_units: policy}     # ε units: policy (policy-input) | raw (the env's own
                                        # observation units; needs explicit eps), or a list of both
@@ -358,6 +360,25 @@ def _check_source(method: Method, before: list[Method], path: str) -> None:
         )
 
 
+def _check_dims(attack: str, envs: list[str]) -> None:
+    """Refuse a partial threat's feature name (``pgd:dims=qvel``) that an env of the grid does not
+    name (`envs.feature_names`); index ranges are checked against the policy input at evaluation."""
+    from ..attacks.base import parse_spec as parse_attack
+    from ..envs.factory import feature_names
+    from ..policy.threat import parse_dims
+
+    dims = parse_attack(attack)[1].get("dims")
+    if dims is None:
+        return
+    names = [t.strip() for t in dims.replace("+", ",").split(",") if t.strip() and not t.strip()[0].isdigit()]
+    for env in envs:
+        features = feature_names(env)
+        if names and features is None:
+            raise AcoeError(f"dims '{names[0]}': {env} names no features; give indices")
+        if features is not None:
+            parse_dims(dims, None, features)
+
+
 def parse_spec(data: dict[str, Any], where: str = "spec") -> GridSpec:
     """Validate a spec mapping; every error names the path of the bad entry."""
     from ..algorithms import methods as registered
@@ -457,6 +478,7 @@ def parse_spec(data: dict[str, Any], where: str = "spec") -> GridSpec:
         try:
             for units in eps_units:
                 validate([a], eps, units)
+            _check_dims(a, list(envs))
         except AcoeError as exc:
             raise AcoeError(f"{where}.evaluation.attacks[{i}]: {exc}") from None
     certify, certify_bound = ev.certify, ev.certify_bound
