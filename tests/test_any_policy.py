@@ -220,6 +220,19 @@ def test_wrapped_observations_stay_in_the_ball_and_the_bounds(kind, attack, cart
 
 
 @pytest.mark.parametrize("kind", ["gym", "vector", "sb3"])
+@pytest.mark.parametrize("norm, order", [("l2", 2), ("l1", 1)])
+@pytest.mark.parametrize("attack", ["pgd", "mad", "random"])
+def test_wrapped_observations_stay_in_each_norms_ball(kind, norm, order, attack, cartpole_victim):
+    seen, clean, _ = _roll(kind, cartpole_victim, "CartPole-v1", steps=20, attack=attack, eps=0.05, norm=norm)
+    size = np.linalg.norm((seen - clean).reshape(-1, 4), ord=order, axis=1)
+    assert size.max() <= 0.05 * (1 + 1e-5) and size.max() > 0.01
+    same, _, _ = _roll(kind, cartpole_victim, "CartPole-v1", steps=20, attack=f"{attack}:norm={norm}", eps=0.05)
+    assert np.array_equal(same, seen)  # the keyword and the spec's own norm are one ball
+    with pytest.raises(AcoeError, match="norm"):
+        _roll(kind, cartpole_victim, "CartPole-v1", steps=1, attack=attack, eps=0.05, norm="l3")
+
+
+@pytest.mark.parametrize("kind", ["gym", "vector", "sb3"])
 def test_raw_units_with_a_normalizer_scale_the_ball(kind, pendulum_victim):
     scale = 1 / np.sqrt(np.array([0.25, 0.25, 4.0]) + 1e-8)
     seen, clean, _ = _roll(kind, pendulum_victim, "Pendulum-v1", steps=20, attack="pgd-action", eps=0.1, units="raw")
@@ -426,3 +439,26 @@ def test_wrapped_observations_stay_inside_finite_observation_bounds(kind):
     low, high = env.observation_space.low, env.observation_space.high
     assert np.all(seen >= low) and np.all(seen <= high) and np.all(np.abs(seen - clean) <= 0.5 + 1e-6)
     assert np.any(np.isclose(np.abs(seen[..., :2]), 1.0))  # clipped at the bounds somewhere
+
+
+def test_a_learned_adversary_trained_against_any_policy_attacks_through_the_api(cartpole_victim, tmp_path):
+    """`acoe.train_adversary` trains PA-AD against a plain-module victim; the attack
+    ``paad:path=OUT`` then works in the wrappers (inside the ball) and in `evaluate_under_attack`."""
+    out = acoe.train_adversary(
+        cartpole_victim,
+        "CartPole-v1",
+        kind="paad",
+        steps=256,
+        out=tmp_path / "adv",
+        eps=0.05,
+        training={"n_steps": 128},
+    )
+    assert (out / "model.zip").is_file() and (out / "levels" / "level-1" / "model.zip").is_file()
+    seen, clean, _ = _roll("gym", cartpole_victim, "CartPole-v1", steps=10, attack=f"paad:path={out}", eps=0.05)
+    assert np.abs(seen - clean).max() <= 0.05 + 1e-6
+    result = acoe.evaluate_under_attack(
+        cartpole_victim, "CartPole-v1", attacks=["none", f"paad:path={out}"], episodes=2, eps=0.05, seeds=[0]
+    )
+    assert [r["attack"] for r in result["rows"]] == ["none", "paad"]
+    with pytest.raises(AcoeError, match="unknown adversary kind"):
+        acoe.train_adversary(cartpole_victim, "CartPole-v1", kind="pa-ad", steps=10, out=tmp_path / "b")

@@ -2,7 +2,7 @@
 
 The package face: the public API is re-exported here; the layers are the packages below it
 (core, policy, envs, bounds, attacks, algorithms, runs, evaluation, experiments, reporting).
-`victim_from`, `evaluate_under_attack` and `wrappers` (the attack wrappers of
+`victim_from`, `evaluate_under_attack`, `train_adversary` and `wrappers` (the attack wrappers of
 `acoe.attacks.wrappers`, also importable as ``acoe.wrappers``) load on first use.
 """
 
@@ -15,6 +15,7 @@ _aliases.install()
 _LAZY = {
     "victim_from": ("acoe.policy.external", "victim_from"),
     "evaluate_under_attack": ("acoe.reporting.robustness", "evaluate_under_attack"),
+    "train_adversary": ("acoe.evaluation.external", "train_adversary"),
     "wrappers": ("acoe.attacks.wrappers", None),
 }
 
@@ -37,4 +38,4 @@ def __getattr__(name: str):
     return value if attr is None else getattr(value, attr)
 
 
-__all__ = ["__version__", "evaluate_under_attack", "load", "victim_from", "wrappers"]
+__all__ = ["__version__", "evaluate_under_attack", "load", "train_adversary", "victim_from", "wrappers"]

@@ -196,7 +196,8 @@ def train_sarsa(
     penalty on the ball of radius `eps` in `units`)."""
     victim = agent.victim()
     threat = agent.threat(eps, units)
-    gamma = gamma if gamma is not None else getattr(agent.config.hp, "gamma", 0.99)
+    config = getattr(agent, "config", None)  # a run's Agent; a policy given as a Victim has none
+    gamma = gamma if gamma is not None else getattr(getattr(config, "hp", None), "gamma", 0.99)
     venv = agent.make_env(n_envs=1, seed=seed)
     obs_dim = int(np.prod(venv.observation_space.shape))
     act_dim = director_shape(victim)[0]
@@ -330,10 +331,10 @@ def train_adversary(
     victim = agent.victim()
     meta = {
         "kind": kind,
-        "victim_uid": agent.run.uid if agent.run else None,
-        "victim_path": stored(agent.run.path, out, inside_only=False) if agent.run else None,
+        "victim_uid": agent.run.uid if getattr(agent, "run", None) else getattr(victim, "uid", None),
+        "victim_path": stored(agent.run.path, out, inside_only=False) if getattr(agent, "run", None) else None,
         "victim_env": agent.env_id,
-        "obs_shape": list(agent.model.observation_space.shape),
+        "obs_shape": list(victim.input.shape),
         "action_shape": list(director_shape(victim)),
         "eps": eps,
         "eps_units": units,
@@ -354,7 +355,7 @@ def train_adversary(
 
         q = train_sarsa(agent, eps, steps, seed, on_level=save_level, units=units)
         torch.save(q.state_dict(), out / "q.pt")
-        meta["obs_dim"] = int(np.prod(agent.model.observation_space.shape))
+        meta["obs_dim"] = int(np.prod(victim.input.shape))
     else:
         from stable_baselines3 import PPO
         from stable_baselines3.common.callbacks import BaseCallback
@@ -458,7 +459,7 @@ class LearnedAttack(Attack):
 
     def check(self, victim) -> None:
         super().check(victim)
-        shape = list(victim.model.observation_space.shape)
+        shape = list(victim.input.shape)
         if shape != self.meta["obs_shape"]:
             raise AcoeError(
                 f"adversary {self.params.path} was trained on inputs of shape "

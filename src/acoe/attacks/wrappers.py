@@ -11,8 +11,9 @@ parameters as keywords) at radius `eps` in `units` (``policy`` | ``raw``), and r
 attacked input as float32; the clean one is in ``info["clean_observation"]`` (vector infos:
 a ``[n, *obs]`` array, SB3: per env). The attack is rebuilt with seed s on ``reset(seed=s)`` and
 told when each env's episode ends (budgets of ``timed``). With ε 0 the wrappers return the
-clean policy input itself. The keywords ``dims`` and ``eps_dim`` make the threat partial (only
-those dimensions attacked, per-dimension ε multipliers; see `acoe.policy.threat`).
+clean policy input itself. `norm` (``linf`` | ``l2`` | ``l1``) is the ball; an attack spec that
+names its own (``pgd:norm=l2``) wins. The keywords ``dims`` and ``eps_dim`` make the threat partial
+(only those dimensions attacked, per-dimension ε multipliers; see `acoe.policy.threat`).
 """
 
 from __future__ import annotations
@@ -23,32 +24,36 @@ import gymnasium as gym
 import numpy as np
 
 from ..core.errors import AcoeError
+from ..policy.threat import check_norm
 from .base import ATTACKS, Attack, make_attack, parse_spec
 
 
 def _needs_envs(cls: type[Attack]) -> bool:
-    return cls.kind == "learned" or getattr(cls, "bind", Attack.bind) is not Attack.bind
+    return getattr(cls, "bind", Attack.bind) is not Attack.bind
 
 
 def victim_attacks() -> list[str]:
-    """The attacks a wrapper can apply: those that need only the victim (not the envs, not a
-    trained adversary)."""
-    return [name for name, cls in ATTACKS.items() if not _needs_envs(cls)]
+    """The attacks a wrapper applies by name alone: those that need only the victim and the
+    observation (not the envs themselves). A learned one (paad, optimal, rs) applies too, given its
+    adversary's ``path`` (`acoe.train_adversary`)."""
+    return [name for name, cls in ATTACKS.items() if not _needs_envs(cls) and cls.kind != "learned"]
 
 
 class _Attacker:
     """The attack state the wrappers share: victim, threat model, the attack and its seed."""
 
-    def __init__(self, victim, attack: str, eps: float, units: str, seed: int, params: dict[str, Any]):
+    def __init__(
+        self, victim, attack: str, eps: float, units: str, seed: int, params: dict[str, Any], norm: str = "linf"
+    ):
         name, _ = parse_spec(attack)
         cls = ATTACKS.get(name)
         if cls is not None and _needs_envs(cls):
             raise AcoeError(
-                f"attack '{name}' needs more than the victim (the envs or a trained adversary); "
+                f"attack '{name}' needs more than the victim (it reads the envs themselves); "
                 f"a wrapper applies: {', '.join(victim_attacks())}"
             )
         self.victim, self.spec, self.params = victim, attack, params
-        self.threat = victim.threat(eps, units)
+        self.threat = victim.threat(eps, units).with_norm(check_norm(norm))
         self.attack = self._build(seed)
         self.attack.check(victim)
 
@@ -95,10 +100,11 @@ class ObservationAttack(gym.ObservationWrapper):
         eps: float = 0.1,
         units: str = "policy",
         seed: int = 0,
+        norm: str = "linf",
         **params,
     ):
         super().__init__(env)
-        self.attacker = _Attacker(victim, attack, eps, units, seed, params)
+        self.attacker = _Attacker(victim, attack, eps, units, seed, params, norm)
         self.observation_space = self.attacker.observation_space(_space(env.observation_space, victim))
 
     def _attack(self, obs, info):
@@ -132,10 +138,11 @@ class VectorObservationAttack(gym.vector.VectorObservationWrapper):
         eps: float = 0.1,
         units: str = "policy",
         seed: int = 0,
+        norm: str = "linf",
         **params,
     ):
         super().__init__(env)
-        self.attacker = _Attacker(victim, attack, eps, units, seed, params)
+        self.attacker = _Attacker(victim, attack, eps, units, seed, params, norm)
         self.single_observation_space = self.attacker.observation_space(_space(env.single_observation_space, victim))
         self.observation_space = gym.vector.utils.batch_space(self.single_observation_space, env.num_envs)
 
@@ -170,9 +177,17 @@ class VecObservationAttack(_sb3_wrapper_base()):  # type: ignore[misc]  # SB3's 
     ``terminal_observation`` (read only to bootstrap values) becomes its clean policy input."""
 
     def __init__(
-        self, venv, victim, attack: str = "mad", eps: float = 0.1, units: str = "policy", seed: int = 0, **params
+        self,
+        venv,
+        victim,
+        attack: str = "mad",
+        eps: float = 0.1,
+        units: str = "policy",
+        seed: int = 0,
+        norm: str = "linf",
+        **params,
     ):
-        self.attacker = _Attacker(victim, attack, eps, units, seed, params)
+        self.attacker = _Attacker(victim, attack, eps, units, seed, params, norm)
         space = self.attacker.observation_space(_space(venv.observation_space, victim))
         super().__init__(venv, observation_space=space)
         self._seed: int | None = None

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
@@ -57,6 +58,8 @@ class _Greedy:
 
 class PolicyAgent:
     """A `Victim` over envs from `factory`: the part of `Agent` the evaluation suite reads."""
+
+    run = None  # no run directory behind it
 
     def __init__(self, victim, factory: Callable[[], gym.Env], env_id: str):
         self._victim, self.factory, self.env_id = victim, factory, env_id
@@ -159,3 +162,43 @@ def store_entries(db, name: str | None, env_id: str, seed: int, entries: list[Su
         )
         for e in entries
     ]
+
+
+def train_adversary(
+    policy_or_victim,
+    env: str | Callable[[], gym.Env],
+    kind: str = "paad",
+    steps: int = 100_000,
+    out: str | Path = "adversary",
+    eps: float = 0.1,
+    seed: int = 0,
+    units: str = "policy",
+    training: dict | None = None,
+    progress: bool = False,
+    **victim_options,
+) -> Path:
+    """A learned adversary (`kind`: ``paad``, ``optimal`` or ``rs``) trained against any policy for
+    `steps` of its env steps into directory `out`, at radius `eps` in `units`: the attack
+    ``KIND:path=OUT`` of `acoe.evaluate_under_attack` and the attack wrappers. `policy_or_victim`
+    is a `Victim` or a policy that `acoe.victim_from` wraps with `victim_options`; `env` an env id
+    or a factory. Returns `out`."""
+    from ..attacks.learned import train_adversary as train
+    from ..policy.victim import Victim
+
+    factory, env_id = env_factory(env)
+    if isinstance(policy_or_victim, Victim):
+        if victim_options:
+            raise AcoeError(f"victim options ({', '.join(victim_options)}) apply to a policy, not to a Victim")
+        victim = policy_or_victim
+    else:
+        from ..policy.external import victim_from
+
+        probe = factory()
+        try:
+            victim = victim_from(policy_or_victim, probe.observation_space, probe.action_space, **victim_options)
+        finally:
+            probe.close()
+    agent = PolicyAgent(victim, factory, env_id)  # no run directory: the adversary records the env and shapes
+    return train(
+        agent, kind, int(steps), Path(out), eps=float(eps), seed=seed, progress=progress, units=units, training=training
+    )
