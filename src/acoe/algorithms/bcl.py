@@ -13,7 +13,9 @@ from .radial import RadialOverlap
 from .registry import method
 
 SKIPS = ("opportunistic", "none")
-INNERS = ("radial", "at")
+#: `bcl_inner` → the registered method its phase runs are ordinary runs of
+INNER_METHODS = {"radial": "radial-dqn", "at": "at-dqn"}
+INNERS = tuple(INNER_METHODS)
 
 
 def bcl_parts(hp) -> tuple:
@@ -41,6 +43,11 @@ class BCLParams(ATDQNParams):
         metadata={"help": "inner loss of the phase runs: radial (BCL-RADIAL, radial-dqn) | at (BCL-AT, at-dqn)"},
     )
     bcl_eps: float = field(default=1 / 255, metadata={"help": "ε of the last phase (policy units by default)"})
+
+    def inner_method(self) -> str:
+        """The registered method each phase run is a run of (`bcl_inner`'s)."""
+        return INNER_METHODS[self.bcl_inner]
+
     bcl_phases: int = field(default=3, metadata={"help": "phases: ε_i = bcl_eps·i/P"})
     bcl_runs: int = field(default=3, metadata={"help": "runs per phase (the best one seeds the next phase)"})
     bcl_skip: str = field(

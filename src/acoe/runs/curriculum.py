@@ -34,8 +34,6 @@ from ..core.errors import AcoeError
 from .rundir import RunDir, atomic_write_text, check_new_run_dir, default_run_name, package_versions
 
 STATE = "curriculum.json"
-#: the inner method of each `bcl_inner`: its phase runs are ordinary runs of it
-INNER = {"radial": "radial-dqn", "at": "at-dqn"}
 #: evaluation seed of phase i's selection episodes: 10,000 + i (never the test episodes' seed 0)
 SELECT_SEED = 10_000
 
@@ -64,7 +62,7 @@ def inner_config(cfg, eps_from: float, eps_to: float, seed: int):
     from ..algorithms import get_algo
     from .config import build_config
 
-    inner = INNER[cfg.hp.bcl_inner]
+    inner = cfg.hp.inner_method()  # the method says which runs its phases are
     spec = get_algo(inner)
     own = set(spec.params.__dataclass_fields__)
     data = {k: v for k, v in cfg.to_dict().items() if k in own or k not in cfg.hp.__dataclass_fields__}
