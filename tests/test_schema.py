@@ -5,7 +5,14 @@ from __future__ import annotations
 import pytest
 
 from acoe.core.errors import AcoeError
-from acoe.experiments.schema import AdversarySection, BudgetSection, EvaluationSection, read
+from acoe.experiments.schema import (
+    METHOD_RENAMES,
+    AdversarySection,
+    BudgetSection,
+    EvaluationSection,
+    MethodSection,
+    read,
+)
 
 
 def test_defaults_and_parsed_values():
@@ -47,3 +54,24 @@ def test_each_refusal_names_its_path_in_one_line(section, data, message):
     with pytest.raises(AcoeError) as err:
         read(section, data, "g")
     assert str(err.value).startswith(message) and "\n" not in str(err.value)
+
+
+def test_a_method_row_reads_from_as_its_source():
+    row = read(
+        MethodSection,
+        {"name": "CARRL", "algo": "carrl-ppo", "from": "PPO", "rounds": "2"},
+        "g.m",
+        renames=METHOD_RENAMES,
+    )
+    assert (row.name, row.algo, row.source, row.rounds, row.grey, row.steps) == (
+        "CARRL",
+        "carrl-ppo",
+        "PPO",
+        2,
+        False,
+        None,
+    )
+    with pytest.raises(AcoeError, match=r"g.m.source: unknown key"):
+        read(MethodSection, {"algo": "ppo", "source": "x"}, "g.m", renames=METHOD_RENAMES)
+    with pytest.raises(AcoeError, match=r"g.m.grey: expected true or false, got 'no'"):
+        read(MethodSection, {"algo": "ppo", "grey": "no"}, "g.m", renames=METHOD_RENAMES)

@@ -209,3 +209,23 @@ def _fraction(value: Any, path: str) -> float:
     if isinstance(value, bool) or not isinstance(value, int | float) or not 0 < value <= 1:
         raise AcoeError(f"{path}: expected a number in (0, 1], got {value!r}")
     return float(value)
+
+
+@dataclass
+class MethodSection:
+    """``methods: [...]``, one row: what it trains (``algo``, its ``set`` and ``steps``) or which
+    finished ``runs`` stand for it, its name, test-time ``rounds``, ``grey`` and ``from`` (the
+    row whose runs a decision-time method wraps; the field `source`)."""
+
+    name: str | None = spec_field(None, optional(text))
+    algo: str | None = spec_field(None, optional(text))
+    set: Any = spec_field(None, lambda value, path: value)  # config overrides: `spec._as_set`
+    steps: int | None = spec_field(None, optional(integer(1)))
+    runs: Any = spec_field(None, lambda value, path: value)  # run directories: `spec._existing_method`
+    rounds: int | None = spec_field(None, optional(integer(1)))
+    grey: bool = spec_field(False, boolean)
+    source: str | None = spec_field(None, optional(text))
+
+
+#: YAML keys of `MethodSection` that are not its field names
+METHOD_RENAMES = {"source": "from"}

@@ -59,7 +59,16 @@ from typing import Any
 import yaml
 
 from ..core.errors import AcoeError, suggest
-from .schema import AdversarySection, BudgetSection, EvaluationSection, integer, keys_of, read
+from .schema import (
+    METHOD_RENAMES,
+    AdversarySection,
+    BudgetSection,
+    EvaluationSection,
+    MethodSection,
+    integer,
+    keys_of,
+    read,
+)
 from .schema import eps as schema_eps
 
 SPEC_VERSION = 1
@@ -81,7 +90,7 @@ TOP_KEYS = {
 }
 EVAL_KEYS = keys_of(EvaluationSection)
 BUDGET_KEYS = keys_of(BudgetSection)
-METHOD_KEYS = {"name", "algo", "set", "steps", "runs", "rounds", "grey", "from"}
+METHOD_KEYS = {METHOD_RENAMES.get(k, k) for k in keys_of(MethodSection)}
 WRAP_KEYS = {"name", "algo", "set", "grey", "from"}  # a method `from` another row's runs
 ADVERSARY_KEYS = keys_of(AdversarySection)
 
@@ -169,13 +178,6 @@ class GridSpec:
 
     def method(self, name: str) -> Method:
         return next(m for m in self.methods if m.name == name)
-
-
-def _grey(m: dict, path: str) -> bool:
-    value = m.get("grey", False)
-    if not isinstance(value, bool):
-        raise AcoeError(f"{path}.grey: expected true or false, got {value!r}")
-    return value
 
 
 def adapts(algo: str) -> bool:
@@ -427,21 +429,22 @@ def parse_spec(data: dict[str, Any], where: str = "spec") -> GridSpec:
         if "runs" in m:
             methods.append(_existing_method(m, path, list(envs), methods))
             continue
-        algo = str(m["algo"])
+        row = read(MethodSection, m, path, renames=METHOD_RENAMES)
+        algo = str(row.algo)
         implemented, planned = registered(), planned_methods()
         known = list(implemented) + list(planned)
         if algo not in known:
             raise AcoeError(f"{path}.algo: unknown method '{algo}'{suggest(algo, known)}")
         default_name = planned[algo].label if algo in planned else algo
         method = Method(
-            name=str(m.get("name") or default_name),
+            name=row.name or default_name,
             algo=algo,
-            overrides=_as_set(m.get("set"), f"{path}.set"),
-            steps=_int(m["steps"], f"{path}.steps", 1) if "steps" in m else None,
+            overrides=_as_set(row.set, f"{path}.set"),
+            steps=row.steps,
             missing=algo not in implemented,
-            rounds=_int(m["rounds"], f"{path}.rounds", 1) if "rounds" in m else None,
-            grey=_grey(m, path),
-            source=str(m["from"]) if "from" in m else None,
+            rounds=row.rounds,
+            grey=row.grey,
+            source=row.source,
         )
         if method.source is not None and not method.missing:
             _check_source(method, methods, path)
