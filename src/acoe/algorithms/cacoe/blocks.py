@@ -1,13 +1,14 @@
-"""C-ACoE building blocks: the reward model, δ_R at a belief, the C-ACoE-to-go, the δ-network.
+"""C-ACoE building blocks (`eq:c-acoe`, on observations `eq:delta`): the reward model, δ_R at a
+belief, the C-ACoE-to-go, the δ-network.
 
 Notation (policy inputs x ``[N, *obs]``, actions a ``[N]`` or ``[N, A]``, beliefs over a
 neighbourhood of n points ``[N, n, *obs]`` with weights ``[N, n]``):
 
 * `RewardModel` r_φ(x, a): an MLP regressed on the transitions collected so far (model-free RL
   never sees R at a neighbour, so the reward at a belief comes from this model).
-* `delta_r`: δ_R(s_o, a) = r_φ(s_o, a) − Σ_k b(s_k) r_φ(s_k, a) — the model in both terms, so
-  its bias does not leak into δ_R.
-* `delta_to_go`: δ̂_t = Σ_k γ^k δ_R,t+k within each episode, bootstrapped from the δ-network
+* `delta_r`: δ_R(s_o, a) = r_φ(s_o, a) − Σ_k b(s_k) r_φ(s_k, a), the immediate term of `eq:delta`
+  — the model in both terms, so its bias does not leak into δ_R.
+* `delta_to_go`: δ̂_t = Σ_k γ^k δ_R,t+k (the C-ACoE-to-go of `alg:a3b-ppo`, line 5) within each episode, bootstrapped from the δ-network
   at a truncation or at the rollout's end, never across a termination.
 * `DeltaNet` δ_ψ(x): an MLP fitted to δ̂ by MSE.
 * `q_proxy` (the official code's estimator): a critic Q(x, a) (same MLP as r_φ) fitted by

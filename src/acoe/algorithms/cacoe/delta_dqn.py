@@ -1,4 +1,4 @@
-"""δ-DQN (the paper's appendix algorithm): DQN that acts on argmax_a Q(s, a) − λ·δ(s, a).
+"""δ-DQN (`alg:a3b-dqn`): DQN that acts on argmax_a Q(s, a) − λ·δ(s, a).
 
 Networks: SB3's Q_θ and target; δ_w(s, ·) (an MLP head on the Q-network's features, detached,
 so it never trains the CNN) and its target; the reward model r_φ on the same features. After
@@ -6,7 +6,7 @@ each SB3 Q update, a fraction `belief_fraction` of the gradient steps also updat
 on a replay minibatch:
 
   beliefs over N(s_o) with π = softmax(Q) (A2B or A3B), δ_R = r_φ(s_o, a) − Σ_k b_k r_φ(s_k, a),
-  δ target  δ_R + γ·(1 − done)·min_a' δ⁻(s', a')            (``delta_target=min``, the paper)
+  δ target  δ_R + γ·(1 − done)·min_a' δ⁻(s', a')            (``delta_target=min``, `prop:bellman`)
         or  δ_R + γ·(1 − done)·δ⁻(s', argmax(Q − λδ)(s'))    (``delta_target=policy``),
   Huber loss on δ_w(s_o, a).
 

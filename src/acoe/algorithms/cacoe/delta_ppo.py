@@ -1,4 +1,4 @@
-"""δ-PPO (the paper's Algorithm 1): PPO on the C-ACoE-corrected advantage A_c = Â − λ·δ̂.
+"""δ-PPO (`alg:a3b-ppo`): PPO on the C-ACoE-corrected advantage A_c = Â − λ·δ̂ (line 7).
 
 After each rollout, before the PPO update:
  1. the reward model r_φ is regressed on the transitions collected so far (a bounded buffer);
