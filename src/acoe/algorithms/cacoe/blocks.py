@@ -8,8 +8,9 @@ neighbourhood of n points ``[N, n, *obs]`` with weights ``[N, n]``):
   never sees R at a neighbour, so the reward at a belief comes from this model).
 * `delta_r`: δ_R(s_o, a) = r_φ(s_o, a) − Σ_k b(s_k) r_φ(s_k, a), the immediate term of `eq:delta`
   — the model in both terms, so its bias does not leak into δ_R.
-* `delta_to_go`: δ̂_t = Σ_k γ^k δ_R,t+k (the C-ACoE-to-go of `alg:a3b-ppo`, line 5) within each episode, bootstrapped from the δ-network
-  at a truncation or at the rollout's end, never across a termination.
+* `delta_to_go`: δ̂_t = Σ_k γ^k δ_R,t+k (the C-ACoE-to-go of `alg:a3b-ppo`, line 5) within each
+  episode, bootstrapped from the δ-network at a truncation or at the rollout's end, never across a
+  termination.
 * `DeltaNet` δ_ψ(x): an MLP fitted to δ̂ by MSE.
 * `q_proxy` (the official code's estimator): a critic Q(x, a) (same MLP as r_φ) fitted by
   expected-SARSA TD, `td_targets`; the reward proxy r̂_k = Q(s_k, a) − Q(s', μ(s')) makes
