@@ -164,6 +164,24 @@ def store_entries(db, name: str | None, env_id: str, seed: int, entries: list[Su
     ]
 
 
+def as_victim(policy_or_victim, factory: Callable[[], gym.Env], victim_options: dict[str, Any]):
+    """`policy_or_victim` itself if it is a `Victim` (then no `victim_options`), else the victim
+    `acoe.victim_from` makes of it with `victim_options` over the spaces of an env of `factory`."""
+    from ..policy.victim import Victim
+
+    if isinstance(policy_or_victim, Victim):
+        if victim_options:
+            raise AcoeError(f"victim options ({', '.join(victim_options)}) apply to a policy, not to a Victim")
+        return policy_or_victim
+    from ..policy.external import victim_from
+
+    probe = factory()
+    try:
+        return victim_from(policy_or_victim, probe.observation_space, probe.action_space, **victim_options)
+    finally:
+        probe.close()
+
+
 def train_adversary(
     policy_or_victim,
     env: str | Callable[[], gym.Env],
@@ -183,21 +201,9 @@ def train_adversary(
     is a `Victim` or a policy that `acoe.victim_from` wraps with `victim_options`; `env` an env id
     or a factory. Returns `out`."""
     from ..attacks.learned import train_adversary as train
-    from ..policy.victim import Victim
 
     factory, env_id = env_factory(env)
-    if isinstance(policy_or_victim, Victim):
-        if victim_options:
-            raise AcoeError(f"victim options ({', '.join(victim_options)}) apply to a policy, not to a Victim")
-        victim = policy_or_victim
-    else:
-        from ..policy.external import victim_from
-
-        probe = factory()
-        try:
-            victim = victim_from(policy_or_victim, probe.observation_space, probe.action_space, **victim_options)
-        finally:
-            probe.close()
+    victim = as_victim(policy_or_victim, factory, victim_options)
     agent = PolicyAgent(victim, factory, env_id)  # no run directory: the adversary records the env and shapes
     return train(
         agent, kind, int(steps), Path(out), eps=float(eps), seed=seed, progress=progress, units=units, training=training

@@ -16,9 +16,8 @@ import gymnasium as gym
 
 from ..attacks import make_attack, parse_spec
 from ..core.errors import AcoeError
-from ..evaluation.external import PolicyAgent, entry_row, env_factory, store_entries
+from ..evaluation.external import PolicyAgent, as_victim, entry_row, env_factory, store_entries
 from ..evaluation.suite import default_eps, plan, run_suite, validate
-from ..policy.victim import Victim
 from . import stats
 
 
@@ -76,18 +75,7 @@ def evaluate_under_attack(
     `db` (a path or a `ResultsDB`) and `name`, each seed's rows are stored as run ``{name}_s{seed}``.
     """
     factory, env_id = env_factory(env)
-    if isinstance(policy_or_victim, Victim):
-        if victim_options:
-            raise AcoeError(f"victim options ({', '.join(victim_options)}) apply to a policy, not to a Victim")
-        victim = policy_or_victim
-    else:
-        from ..policy.external import victim_from
-
-        probe = factory()
-        try:
-            victim = victim_from(policy_or_victim, probe.observation_space, probe.action_space, **victim_options)
-        finally:
-            probe.close()
+    victim = as_victim(policy_or_victim, factory, victim_options)
     seeds = [int(s) for s in seeds]
     if not seeds:
         raise AcoeError("seeds must name at least one seed")
