@@ -656,3 +656,22 @@ def test_a_policy_class_declares_its_certification_rule():
     assert declared_rule(bare(DQNPolicy)) is None
     assert declared_rule(bare(Acts)) is None
     assert declared_rule(bare(Declares)) == "my-rule"
+
+
+def test_certify_and_store_keeps_full_certificates_and_shows_partial_ones(cartpole_run, tmp_path):
+    """`acoe certify`'s library call: a full threat's certifications are stored (ids), a partial
+    one's are returned but never written (the table has no column for a mask)."""
+    import acoe
+    from acoe.evaluation.stored import certify_and_store
+
+    assert acoe.certify_run is certify_and_store  # the package face's name for it
+    db = tmp_path / "c.db"
+    full = certify_and_store(cartpole_run, [0.01, 0.05], 2, db=db)
+    assert full.partial == {} and full.db_path == db and all(isinstance(i, int) for i in full.ids)
+    part = certify_and_store(cartpole_run, [0.01], 2, db=db, dims="0-1")
+    assert part.partial and part.ids == [None] and part.db_path is None
+    assert part.results[0].acr >= full.results[0].acr  # the masked box is the smaller one
+    with sqlite3.connect(db) as c:
+        assert c.execute("SELECT COUNT(*) FROM certifications").fetchone() == (2,)
+    with pytest.raises(AcoeError, match="--episodes must be positive"):
+        certify_and_store(cartpole_run, [0.01], 0, db=db)

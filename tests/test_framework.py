@@ -283,3 +283,70 @@ def test_the_docs_methods_table_lists_every_registered_method():
     for name, spec in methods().items():
         row = next(line for line in table.splitlines() if line.startswith(f"| `{name}` |"))
         assert ", ".join(spec.action_spaces) in row, (name, row)
+
+
+# -- a method's own test-time protocol: the registry's `evaluator` seam -------------------------
+CALLS: list[dict] = []
+
+
+def _scored_twice(agent, specs, eps, episodes, rounds, **kwargs):
+    """A toy test-time protocol: records its call and scores the suite's clean entry twice over."""
+    from acoe.evaluation.suite import run_suite
+
+    CALLS.append({"specs": list(specs), "episodes": episodes, "rounds": rounds, "seed": kwargs["seed"]})
+    entries = run_suite(agent, specs, eps, episodes, seed=kwargs["seed"], n_envs=kwargs["n_envs"])
+    for e in entries:
+        e.params["adaptation"] = {
+            "rounds": rounds,
+            "members": 1,
+            "final_probs": [1.0],
+            "round_arms": [0],
+            "round_returns": [0.0],
+            "round_probs": [[1.0]],
+        }
+    return entries
+
+
+@pytest.fixture
+def adapting_method():
+    method(
+        "toy-adapt",
+        base="ppo",
+        label="Toy-Adapt",
+        summary="a test's method with its own evaluator",
+        evaluator=f"{__name__}:_scored_twice",
+    )(ToyParams)
+    CALLS.clear()
+    yield "toy-adapt"
+    unregister("toy-adapt")
+
+
+def test_a_method_brings_its_own_test_time_protocol(adapting_method, tmp_path):
+    """`evaluate_and_store(rounds=…)` and a grid's evaluation cells call the method's registered
+    evaluator (Protected's is the EXP3 suite); a method without one is refused in one line."""
+    from acoe.evaluation.stored import evaluate_and_store
+    from acoe.evaluation.suite import adapted_suite, own_evaluator
+    from acoe.experiments.spec import adapts, parse_spec
+
+    assert get_algo("protected-ppo").test_time_evaluator() is adapted_suite
+    assert get_algo("ppo").test_time_evaluator() is None and not adapts("ppo")
+    assert adapts(adapting_method) and adapts("protected-ppo")
+    small = {"n_envs": "2", "n_steps": "32", "n_minibatches": "2", "n_epochs": "1"}
+    cfg = resolve_config("CartPole-v1", adapting_method, overrides=small, extra={"steps": 64, "seed": 0})
+    train(cfg, tmp_path / "a", progress=False)
+    assert acoe.evaluate_run is evaluate_and_store
+    done = acoe.evaluate_run(tmp_path / "a", ["none"], None, 2, seed=3, rounds=4, db=tmp_path / "r.db", progress=False)
+    assert CALLS == [{"specs": ["none"], "episodes": 2, "rounds": 4, "seed": 3}]
+    assert len(done.ids) == 1 and len(done.rounds_files) == 1 and done.rounds_files[0].is_file()
+    plain = evaluate_and_store(tmp_path / "a", ["none"], None, 2, seed=3, db=tmp_path / "r.db", progress=False)
+    assert len(CALLS) == 1 and plain.rounds_files == []  # no rounds: the attack suite
+    np.testing.assert_array_equal(plain.entries[0].result.returns, done.entries[0].result.returns)
+    ppo = resolve_config("CartPole-v1", "ppo", overrides=small, extra={"steps": 64, "seed": 0})
+    train(ppo, tmp_path / "p", progress=False)
+    with pytest.raises(AcoeError, match=r"\(ppo\) has none \(methods with one: .*protected-ppo.*toy-adapt"):
+        own_evaluator(acoe.load(tmp_path / "p"))
+    grid = {"envs": ["CartPole-v1"], "steps": 64, "evaluation": {"attacks": ["none"], "episodes": 2}}
+    spec = parse_spec({**grid, "methods": [{"name": "T", "algo": adapting_method, "rounds": 5}]})
+    assert spec.methods[0].rounds == 5
+    with pytest.raises(AcoeError, match=r"methods\[0\]\.rounds: only a method with its own test-time protocol"):
+        parse_spec({**grid, "methods": [{"name": "P", "algo": "ppo", "rounds": 5}]})

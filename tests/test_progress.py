@@ -215,6 +215,18 @@ def test_grid_eta_estimates_untimed_evaluations_from_the_attack_cost_table():
     assert unknown == 0 and eta == pytest.approx(20 + (mad + none + fgsm) / 2)
 
 
+def test_grid_eta_estimates_untimed_curve_cells_from_their_checkpoints():
+    """A learning-curve cell plays clean episodes at each kept checkpoint: its prior is points ×
+    episodes × the step limit × the clean attack cost, over the env's training rate."""
+    from acoe.experiments.runner import ATTACK_STEP_COST
+
+    running = [(_train("train-a", steps=300), 10.0, Progress(100, 300, "steps", 10.0))]  # 20 s left
+    curve = {"key": "curve-a", "kind": "curve", "env": "CartPole-v1", "train": "train-a", "episodes": 2, "points": 3}
+    prior = 3 * 2 * 500 * ATTACK_STEP_COST["none"] / 10.0  # 78 s
+    eta, unknown, _ = grid_eta(running, [curve], [], slots=2)
+    assert unknown == 0 and eta == pytest.approx(20 + prior / 2)
+
+
 def test_a_training_worker_reports_its_steps(tmp_path, monkeypatch):
     import acoe.experiments.runner as runner
     from acoe.runs.config import resolve_config

@@ -362,7 +362,7 @@ def test_grid_rows_differing_in_rounds_share_one_trained_set(cli, tmp_path):
     bad = {**GRID, "methods": [{"name": "PPO", "algo": "ppo", "rounds": 3}]}
     (tmp_path / "bad.yaml").write_text(yaml.safe_dump(bad))
     code, _, err = cli("bench", "bad.yaml", "--db", "b.db", "--dry-run")
-    assert code != 0 and "only a method that trains a policy set" in err, err
+    assert code != 0 and "only a method with its own test-time protocol" in err, err
 
 
 def test_pixel_inputs_are_refused_before_anything_is_written(cli, tmp_path):
@@ -382,3 +382,34 @@ def test_pixel_inputs_are_refused_before_anything_is_written(cli, tmp_path):
     )
     assert code != 0 and "not pixels" in err and len(err.strip().splitlines()) == 1, err
     assert not (tmp_path / "r").exists()
+
+
+def test_a_worst_cell_of_a_policy_set_reuses_its_members_adaptations(cli, tmp_path, monkeypatch):
+    """A grid's `worst` cell of a Protected row takes each member's adaptation from the member's
+    own finished cell (same rounds), so nothing adapts twice; its episodes are the per-episode
+    worst of the members' stored ones."""
+    import yaml
+
+    grid = {**GRID, "methods": GRID["methods"][1:], "evaluation": {**GRID["evaluation"], "attacks": ["random", "mad"]}}
+    (tmp_path / "sets.yaml").write_text(yaml.safe_dump(grid, allow_unicode=True))
+    code, _, err = cli("bench", "sets.yaml", "--db", "b.db", "--out", "bench", "--no-progress")
+    assert code == 0, err
+    grid["evaluation"]["attacks"].append("worst:members=random+mad")
+    (tmp_path / "sets.yaml").write_text(yaml.safe_dump(grid, allow_unicode=True))
+    import acoe.evaluation.adaptation as adaptation
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("a member was adapted again")
+
+    monkeypatch.setattr(adaptation, "adapt", refuse)
+    code, _, err = cli("bench", "sets.yaml", "--db", "b.db", "--out", "bench", "--no-progress")
+    assert code == 0, err
+    with sqlite3.connect(tmp_path / "b.db") as c:
+        ids = dict(c.execute("SELECT attack, id FROM evaluations"))
+        returns = {
+            a: [r for (r,) in c.execute("SELECT return FROM episodes WHERE evaluation_id = ? ORDER BY idx", (i,))]
+            for a, i in ids.items()
+        }
+        params = json.loads(c.execute("SELECT attack_params FROM evaluations WHERE attack = 'worst'").fetchone()[0])
+    assert returns["worst"] == [min(a, b) for a, b in zip(returns["random"], returns["mad"])]
+    assert {m["adaptation"]["rounds"] for m in params["members"].values()} == {3}

@@ -75,3 +75,49 @@ def test_a_method_row_reads_from_as_its_source():
         read(MethodSection, {"algo": "ppo", "source": "x"}, "g.m", renames=METHOD_RENAMES)
     with pytest.raises(AcoeError, match=r"g.m.grey: expected true or false, got 'no'"):
         read(MethodSection, {"algo": "ppo", "grey": "no"}, "g.m", renames=METHOD_RENAMES)
+
+
+@pytest.mark.parametrize(
+    "data, message",
+    [
+        ({"colour": "red"}, "g.colour: unknown key (did you mean: columns?) (allowed: adversaries, budget, "),
+        ({"version": 2}, "g.version: this acoe reads grid spec version 1, got 2"),
+        ({"envs": []}, "g.envs: list at least one environment"),
+        ({"envs": {"CartPole-v1": {"stepz": 5}}}, "g.envs[0].stepz: unknown key (did you mean: steps?)"),
+        ({"envs": {"A": None, "CartPole-v1": {"steps": 0}}}, "g.envs[1].steps: expected an integer ≥ 1, got 0"),
+        ({"envs": {"CartPole-v1": [1]}}, "g.envs[0]: expected a mapping"),
+        ({"methods": {}}, "g.methods: list at least one method"),
+        ({"seeds": [0, 1, 0]}, "g.seeds: need at least one seed, without repeats"),
+        ({"seeds": [0, -1]}, "g.seeds[1]: expected an integer ≥ 0, got -1"),
+        ({"seeds": 0}, "g.seeds: expected an integer ≥ 1, got 0"),
+        ({"steps": "many"}, "g.steps: expected an integer ≥ 1, got 'many'"),
+        ({"evaluation": {"episodes": 0}}, "g.evaluation.episodes: expected an integer ≥ 1, got 0"),
+        ({"adversaries": [{"steps": 5}]}, "g.adversaries[0]: expected a mapping with 'kind'"),
+        (
+            {"adversaries": [{"kind": "paad", "levels": [9]}]},
+            "g.adversaries[0].levels: attacker levels run from 1 to 5",
+        ),
+        ({"columns": "mad"}, "g.columns: expected a list of attack names"),
+        ({"budget": [1]}, "g.budget: expected a mapping"),
+        ({"priority": "PPO"}, "g.priority: expected a list of the grid's method names"),
+    ],
+)
+def test_the_whole_spec_is_read_by_the_one_validator(data, message):
+    from acoe.experiments.schema import GridSection
+
+    with pytest.raises(AcoeError) as err:
+        read(GridSection, data, "g")
+    assert str(err.value).startswith(message) and "\n" not in str(err.value), str(err.value)
+
+
+def test_a_whole_spec_parses_into_its_sections():
+    from acoe.experiments.schema import EnvSection, GridSection
+
+    top = read(
+        GridSection,
+        {"envs": {"CartPole-v1": {"steps": "1e3"}, "Hopper-v5": None}, "methods": ["ppo"], "seeds": [3, 1]},
+        "g",
+    )
+    assert top.envs == {"CartPole-v1": EnvSection(steps=1000), "Hopper-v5": EnvSection()}
+    assert (top.seeds, top.evaluation.episodes, top.adversaries, top.priority, top.budget) == ([3, 1], 50, [], [], None)
+    assert read(GridSection, {"seeds": 2}, "g").seeds == [0, 1]

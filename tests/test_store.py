@@ -317,3 +317,17 @@ def test_resolving_a_stored_path_hand_cases(tmp_path):
     adv = base / "bench" / "g" / "adversaries" / "adv"
     assert resolve("/old/results/bench/g/run", adv, search_up=True) == base / "bench" / "g" / "run"
     assert resolve("/old/results/bench/g/run", adv) == Path("/old/results/bench/g/run")  # only under `base`
+
+
+def test_the_checkpoint_recorder_mirrors_a_run_and_only_warns_when_it_cannot(cartpole_run, tmp_path):
+    from acoe.core.errors import AcoeWarning
+    from acoe.runs.rundir import RunDir
+    from acoe.runs.store import run_recorder
+
+    run = RunDir.open(cartpole_run)
+    run_recorder(tmp_path / "r.db")(run)
+    with ResultsDB(tmp_path / "r.db") as db:
+        assert [r["uid"] for r in db.runs()] == [run.uid]
+    (tmp_path / "not-a-db").write_text("plain text")
+    with pytest.warns(AcoeWarning, match="could not record run in the database"):
+        run_recorder(tmp_path / "not-a-db")(run)

@@ -2,8 +2,10 @@
 
 The package face: the public API is re-exported here; the layers are the packages below it
 (core, policy, envs, bounds, attacks, algorithms, runs, evaluation, experiments, reporting).
-`victim_from`, `evaluate_under_attack`, `train_adversary` and `wrappers` (the attack wrappers of
-`acoe.attacks.wrappers`, also importable as ``acoe.wrappers``) load on first use.
+`victim_from`, `evaluate_under_attack`, `train_adversary`, `wrappers` (the attack wrappers of
+`acoe.attacks.wrappers`, also importable as ``acoe.wrappers``), and `evaluate_run` /
+`certify_run` (what ``acoe evaluate`` and ``acoe certify`` do: play or certify a run folder and
+store the rows in its results database) load on first use.
 """
 
 from .core import aliases as _aliases
@@ -17,6 +19,8 @@ _LAZY = {
     "evaluate_under_attack": ("acoe.reporting.robustness", "evaluate_under_attack"),
     "train_adversary": ("acoe.evaluation.external", "train_adversary"),
     "wrappers": ("acoe.attacks.wrappers", None),
+    "evaluate_run": ("acoe.evaluation.stored", "evaluate_and_store"),
+    "certify_run": ("acoe.evaluation.stored", "certify_and_store"),
 }
 
 
@@ -38,4 +42,13 @@ def __getattr__(name: str):
     return value if attr is None else getattr(value, attr)
 
 
-__all__ = ["__version__", "evaluate_under_attack", "load", "train_adversary", "victim_from", "wrappers"]
+__all__ = [
+    "__version__",
+    "certify_run",
+    "evaluate_run",
+    "evaluate_under_attack",
+    "load",
+    "train_adversary",
+    "victim_from",
+    "wrappers",
+]

@@ -96,19 +96,6 @@ def _open_db(db: Path | None):
     return ResultsDB(db)
 
 
-def _record_run(db_path: Path | None):
-    """A checkpoint hook that mirrors the run's metadata into the results database."""
-
-    def hook(run) -> None:
-        try:
-            with _open_db(db_path) as db:
-                db.upsert_run(run.meta, run.path, run.config.to_dict())
-        except Exception as exc:  # the run must not die because the database is busy
-            err_console.print(f"[yellow]warning:[/] could not record run in the database: {exc}")
-
-    return hook
-
-
 def _print_methods() -> None:
     from .algorithms import methods, planned_methods
 
@@ -178,14 +165,14 @@ def train(
     use_threads(threads)
     from .envs.factory import check_vec_env
     from .runs.config import parse_set, resolve_config
-    from .runs.store import check_db_path
+    from .runs.store import check_db_path, run_recorder
     from .runs.training import resume as resume_run
     from .runs.training import train as train_run
 
     check_db_path(db)
     if vec_env is not None:
         check_vec_env(vec_env)
-    hook = _record_run(db)
+    hook = run_recorder(db)
     if from_ is not None:
         from .runs.training import wrap
 
@@ -242,21 +229,6 @@ def _parse_eps(text: str | None) -> list[float] | None:
     return values or None
 
 
-def _check_playing(db: Path | None, device: str, vec_env: str, episodes: int, n_envs: int) -> None:
-    """The options every command that plays evaluation episodes shares, refused in one line."""
-    from .envs.factory import check_vec_env
-    from .runs.config import check_device
-    from .runs.store import check_db_path
-
-    check_db_path(db)
-    check_device(device, here=True)
-    check_vec_env(vec_env)
-    if episodes < 1:
-        raise AcoeError(f"--episodes must be positive, got {episodes}")
-    if n_envs < 1:
-        raise AcoeError(f"--n-envs must be positive, got {n_envs}")
-
-
 @app.command()
 def evaluate(
     run: Annotated[Path, typer.Argument(help="run directory")],
@@ -309,24 +281,12 @@ def evaluate(
     """Evaluate a trained run, clean or under attack; stores every episode in the database."""
     use_threads(threads)
     from .evaluation.stored import evaluate_and_store
-    from .evaluation.suite import validate
     from .policy.threat import partial_label
 
-    _check_playing(db, device, vec_env, episodes, n_envs)
-    specs = attack or ["none"]
-    eps_values = _parse_eps(eps)
-    validate(specs, eps_values, eps_units, norm, dims, eps_per_dim)
-    if stochastic and specs != ["none"]:
-        raise AcoeError("--stochastic applies to clean evaluation only")
-
-    if rounds is not None and stochastic:
-        raise AcoeError("--rounds adapts the set's deterministic policies: not with --stochastic")
-    if rounds is not None and rounds < 1:
-        raise AcoeError(f"--rounds must be at least 1, got {rounds}")
     done = evaluate_and_store(
         run,
-        specs,
-        eps_values,
+        attack or ["none"],
+        _parse_eps(eps),
         episodes,
         seed,
         eps_units=eps_units,
@@ -382,18 +342,14 @@ def evaluate(
             str(eid),
         )
     console.print(table)
-    if rounds is not None:
-        from .evaluation.adaptation import write_rounds
-
-        for e in (e for e in entries if "adaptation" in e.params):
-            a = e.params["adaptation"]
-            path = write_rounds(agent.run, e.attack, e.eps, seed, e.params)
-            console.print(
-                f"{e.attack}: {a['rounds']} round(s) over {a['members']} policies; scored from weights "
-                f"{', '.join(f'{p:.3f}' for p in a['final_probs'])}; per round: {path}",
-                markup=False,
-                highlight=False,
-            )
+    for e, path in zip((e for e in entries if "adaptation" in e.params), done.rounds_files):
+        a = e.params["adaptation"]
+        console.print(
+            f"{e.attack}: {a['rounds']} round(s) over {a['members']} policies; scored from weights "
+            f"{', '.join(f'{p:.3f}' for p in a['final_probs'])}; per round: {path}",
+            markup=False,
+            highlight=False,
+        )
     console.print(f"stored {len(ids)} evaluation(s) in {where}")
 
 
@@ -428,45 +384,25 @@ def certify(
     the certified rate of the greedy action (ACR; discrete actions) or the certified width of the
     mean action and a bound on KL(π(s) ‖ π(ŝ)) (Gaussian policies); stored in the database."""
     use_threads(threads)
-    from .evaluation.certify import certifier_for, check_eps_list, check_method, record
-    from .evaluation.certify import certify as certify_run
-    from .policy.threat import check_norm, check_units, make_threat, partial_label
-    from .runs.agent import load
-    from .runs.config import check_device
-    from .runs.store import check_db_path
+    from .evaluation.stored import certify_and_store
+    from .policy.threat import partial_label
 
-    check_db_path(db)
-    check_device(device, here=True)
-    if episodes < 1:
-        raise AcoeError(f"--episodes must be positive, got {episodes}")
-    if n_envs < 1:
-        raise AcoeError(f"--n-envs must be positive, got {n_envs}")
-    values = check_eps_list(_parse_eps(eps) or [])
-    check_units(eps_units)
-    make_threat(0.0).with_norm(check_norm(norm)).linf_only("acoe certify (interval bounds)")
-    check_method(bound)
-    agent = load(run, device=device)
-    partial = agent.threat(0.0, eps_units).restrict(dims, eps_per_dim).describe()  # bad dims refused before any episode
-    certifier_for(agent, bound)  # an unsupported policy is refused before any episode
-    results = certify_run(
-        agent,
-        values,
+    done = certify_and_store(
+        run,
+        _parse_eps(eps) or [],
         episodes,
-        seed=seed,
-        method=bound,
+        seed,
+        bound=bound,
         eps_units=eps_units,
+        norm=norm,
         n_envs=n_envs,
+        device=device,
         progress=progress and sys.stderr.isatty(),
+        db=db,
         dims=dims,
         eps_dim=eps_per_dim,
     )
-    if partial:  # the certifications table keys rows by ε, units and bound: a partial one is not stored
-        ids: list[int | None] = [None] * len(results)
-        where = None
-    else:
-        with _open_db(db) as store:
-            ids = list(record(store, agent, results))
-            where = store.path
+    agent, results, ids, where, partial = done.agent, done.results, done.ids, done.db_path, done.partial
     discrete = results[0].kind == "discrete"
     console.print(
         f"{agent.config.env} {agent.config.algo} ({agent.steps} steps): certified over the states of "
@@ -530,8 +466,9 @@ def curve(
     each point stored in the database as it finishes; points already stored are not played again."""
     use_threads(threads)
     from .evaluation.learning_curve import budget, learning_curves
+    from .evaluation.stored import check_playing
 
-    _check_playing(db, device, vec_env, episodes, n_envs)
+    check_playing(db, device, vec_env, episodes, n_envs)
     if not 0 < fraction <= 1:
         raise AcoeError(f"--fraction must be in (0, 1], got {fraction:g}")
     if target is not None and not target > 0:

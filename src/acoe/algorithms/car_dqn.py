@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 import torch
 
 from ..core.errors import AcoeError
+from ..policy.ascent import signed_ascent
 from .base import Part, td_error_loss
 from .dqn import NaturalDQNParams
 from .radial import _policy_input, collection_victim, q_bounds_over
@@ -82,7 +83,6 @@ class BellmanInfError(Part):
         return {"inf_loss": (1 - h.td_weight, loss)}
 
     def pgd_error(self, algo, data, a, y, eps: float) -> torch.Tensor:
-        from ..policy.ascent import signed_ascent
 
         h = self.hp
         victim = collection_victim(self, algo)

@@ -26,6 +26,7 @@ from stable_baselines3.common.preprocessing import is_image_space
 from stable_baselines3.common.torch_layers import NatureCNN
 from stable_baselines3.dqn.policies import DQNPolicy
 
+from .. import bounds
 from ..core.errors import AcoeError
 from .dqn import DQNParams
 from .ppo import PPOParams
@@ -91,7 +92,6 @@ class CertifiedDQNPolicy(_CertifiedRule, DQNPolicy):
         return self.q_net(obs)
 
     def _lower(self, lo, hi):
-        from .. import bounds
 
         return bounds.q_bounds(self.q_net, lo, hi, method=self.carrl_bound)[0]
 
@@ -113,7 +113,6 @@ class CertifiedActorCriticPolicy(_CertifiedRule, ActorCriticPolicy):
         return self.action_net(latent)
 
     def _lower(self, lo, hi):
-        from .. import bounds
 
         return bounds.policy_output_bounds(self, lo, hi, method=self.carrl_bound)[0]
 

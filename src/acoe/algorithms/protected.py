@@ -44,8 +44,13 @@ import torch
 import torch.nn as nn
 from stable_baselines3.common.vec_env import VecEnvWrapper, VecNormalize
 
+from ..attacks.learned import director_shape, paad_actor
 from ..core.errors import AcoeError
+from ..policy.inputs import PolicyInput
+from ..policy.threat import check_eps, check_units
+from ..policy.victim import Victim
 from .base import Part
+from .cacoe.blocks import training_victim
 from .registry import method
 from .sa_ppo import SAPPOParams, StateAdversarialKL
 
@@ -191,8 +196,6 @@ class ProtectedAdversary(Part):
     seed_offset = 7_412_009
 
     def setup(self, algo) -> None:
-        from ..attacks.learned import director_shape
-        from .cacoe.blocks import training_victim
 
         h = self.hp
         self.algo = algo
@@ -235,7 +238,6 @@ class ProtectedAdversary(Part):
         return min(int(algo.num_timesteps // self.member_steps(algo)), self.hp.policies - 1)
 
     def rollout_start(self, algo) -> None:
-        from .cacoe.blocks import training_victim
 
         self.victim = training_victim(algo)
         k = self.member_index(algo)
@@ -267,7 +269,6 @@ class ProtectedAdversary(Part):
     def perturb(self, x: torch.Tensor, victim=None):
         """(x̃, d, log p(d)) for clean policy inputs `x` ``[E, obs]`` (float32): the director's
         sampled direction realized by PA-AD's actor on `victim` (default: the member in training)."""
-        from ..attacks.learned import paad_actor
 
         victim = victim if victim is not None else self.victim
         d, logp = self.directions(x)
@@ -302,7 +303,6 @@ class ProtectedAdversary(Part):
 
     def collect(self, algo, policy, steps: int) -> Trajectories:
         """`steps` steps per env of `policy` (an SB3 policy of the set) under the director."""
-        from .cacoe.blocks import training_victim
 
         env = self.adversary_env(algo)
         victim = training_victim(algo) if policy is algo.policy else _member_victim(algo, policy)
@@ -416,9 +416,6 @@ def _member_victim(algo, policy):
     """A `Victim` over an earlier member (an SB3 policy of the learner's class), on the learner's input."""
     from types import SimpleNamespace
 
-    from ..policy.inputs import PolicyInput
-    from ..policy.victim import Victim
-
     view = SimpleNamespace(
         policy=policy, device=algo.device, action_space=algo.action_space, observation_space=algo.observation_space
     )
@@ -443,6 +440,14 @@ def protected_parts(hp) -> tuple:
     return ((MemberSmoothness,) if hp.kappa > 0 else ()) + (ProtectedAdversary,)
 
 
+def protected_cost(hp) -> float:
+    """`benchmarks/method_cost.py`'s window (Hopper-v5, a 2-member set timed over its second
+    member, one thread): 12.7× PPO with the adversary's own rollouts, 9.3× with ``shared`` ones.
+    Nearly all of it is PA-AD's 10-step actor at batch 1, about 2.75 calls per victim env step
+    (the victim's rollout, the adversary's, the best member's, the scoring rollouts)."""
+    return 9.3 if hp.adv_rollouts == "shared" else 12.7
+
+
 @method(
     "protected-ppo",
     base="ppo",
@@ -450,8 +455,9 @@ def protected_parts(hp) -> tuple:
     summary="a set of non-dominated PPO policies, each trained against a fresh PA-AD adversary; EXP3 over the set at test time",
     parts=protected_parts,
     preset="protected-ppo",
-    cost=4.0,
+    cost=protected_cost,
     log_prefix="protected",
+    evaluator="acoe.evaluation.suite:adapted_suite",
 )
 @dataclass
 class ProtectedParams(SAPPOParams):
@@ -511,7 +517,6 @@ class ProtectedParams(SAPPOParams):
 
     def validate(self, n_envs: int) -> None:
         super().validate(n_envs)
-        from ..policy.threat import check_eps, check_units
 
         if self.policies < 1:
             raise AcoeError(f"policies must be at least 1, got {self.policies}")

@@ -32,6 +32,7 @@ from dataclasses import dataclass, field
 import gymnasium as gym
 import torch
 
+from .. import bounds
 from ..core.errors import AcoeError
 from .base import Part
 from .cacoe.blocks import training_victim
@@ -145,7 +146,6 @@ class RadialSurrogate(_Scheduled):
         x = _policy_input(victim, batch.observations)
         dtype = next(algo.policy.parameters()).dtype
         lo, hi = victim.network_box(x, victim.threat(eps, self.hp.radial_eps_units), dtype)
-        from .. import bounds
 
         l, u = bounds.policy_output_bounds(algo.policy, lo, hi, method="ibp")
         actions = out["actions"]
@@ -220,7 +220,6 @@ def q_bounds_over(
     `head` ``folded`` through its equivalent MLP (block-diagonal hidden layers), ``streams`` each
     stream apart into the folded last layer (`bounds.dueling_q_bounds`: the same bounds up to
     float32 rounding, about half the multiply-adds)."""
-    from .. import bounds
 
     q_net = algo.policy.q_net
     dtype = next(q_net.parameters()).dtype

@@ -15,6 +15,8 @@ import numpy as np
 import torch
 from stable_baselines3.common.vec_env import VecEnvWrapper
 
+from .cacoe.blocks import training_victim
+
 
 class StepRecorder(VecEnvWrapper):
     """Records what PPO's rollout buffer does not keep: raw step rewards, episode ends,
@@ -78,8 +80,6 @@ class RolloutTensors:
 def rollout_tensors(algo, recorder: StepRecorder) -> RolloutTensors:
     """The rollout of `algo`'s buffer with `recorder`'s rewards and episode ends (`RolloutTensors`)."""
     from gymnasium import spaces
-
-    from .cacoe.blocks import training_victim
 
     buf = algo.rollout_buffer
     T, E = buf.buffer_size, buf.n_envs

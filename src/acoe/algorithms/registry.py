@@ -72,7 +72,12 @@ class MethodSpec:
     decision-time method around trained weights, CARRL around a DQN); `driver` the module of a
     method whose run trains several learners (BCL's curriculum of phase runs): it provides
     ``train(cfg, out, progress, on_checkpoint)`` and ``resume(path, progress, device,
-    on_checkpoint)``, which `acoe.runs.training` calls instead of its own single-learner loop.
+    on_checkpoint)``, which `acoe.runs.training` calls instead of its own single-learner loop;
+    `evaluator` the ``module:function`` of a method's own test-time protocol (Protected's EXP3
+    rounds over its set), which `acoe evaluate --rounds` and a grid's evaluation cells call instead
+    of the attack suite, with the suite's arguments and ``rounds`` (None: the run's own setting),
+    and, for a grid's ``worst`` cell, ``reuse`` (its members' stored results); it returns the
+    suite's entries (`acoe.evaluation.suite.SuiteEntry`).
     """
 
     name: str
@@ -89,6 +94,7 @@ class MethodSpec:
     victim: str | None = None
     wraps: tuple[str, ...] = ()
     driver: str | None = None
+    evaluator: str | None = None
 
     def cost_for(self, hp: Any = None) -> float:
         """Wall time per step relative to the base's, for the settings `hp` (default: the
@@ -100,6 +106,10 @@ class MethodSpec:
     def victim_adapter(self) -> type | None:
         """The `Victim` class attacks use on this method's policies (None: chosen by policy class)."""
         return _resolve(self.victim) if self.victim else None
+
+    def test_time_evaluator(self) -> Callable | None:
+        """The method's own test-time protocol (`evaluator`), or None: the attack suite."""
+        return _resolve(self.evaluator) if self.evaluator else None
 
     def sb3_class(self) -> type[RobustMixin]:
         """The learner class (what `load` is called on)."""
@@ -156,6 +166,7 @@ def method(
     victim: str | None = None,
     wraps: tuple[str, ...] = (),
     driver: str | None = None,
+    evaluator: str | None = None,
 ):
     """Class decorator on a method's settings dataclass: registers the method `name`."""
     if base not in BASES:
@@ -178,6 +189,7 @@ def method(
                 victim=victim,
                 wraps=tuple(wraps),
                 driver=driver,
+                evaluator=evaluator,
             )
         )
         return params

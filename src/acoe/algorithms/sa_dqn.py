@@ -27,6 +27,7 @@ from .base import Part
 from .cacoe.blocks import training_victim
 from .dqn import DQNParams
 from .registry import method
+from .schedules import check_ramp, ramp
 
 
 def _others_min(margins: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
@@ -46,7 +47,6 @@ class CertifiedMargin(Part):
         self.gen = self.generator(algo)
 
     def eps_fraction(self, algo) -> float:
-        from .schedules import ramp
 
         h = self.hp
         return ramp(algo.num_timesteps / max(algo._total_timesteps, 1), h.sa_start, h.sa_length, h.sa_schedule)
@@ -137,6 +137,5 @@ class SADQNParams(DQNParams):
             raise AcoeError(f"unknown bound '{self.bound}' (use ibp or crown-ibp)")
         if self.kappa < 0 or not self.sa_eps >= 0 or self.hinge_c < 0 or self.sa_pgd_steps < 0:
             raise AcoeError("kappa, sa_eps, hinge_c and sa_pgd_steps must be non-negative")
-        from .schedules import check_ramp
 
         check_ramp(self, "sa")

@@ -31,7 +31,11 @@ from dataclasses import dataclass, field
 import gymnasium as gym
 import torch
 
+from .. import bounds
 from ..core.errors import AcoeError
+from ..policy.ascent import signed_ascent
+from ..policy.distributions import kl
+from ..policy.threat import check_units
 from .base import Part
 from .ppo import PPOParams
 from .registry import method
@@ -103,14 +107,12 @@ class StateAdversarialKL(Part):
     @staticmethod
     def divergence(clean, adv) -> torch.Tensor:
         """SA-PPO's D per row ``[B]``: Σ((μ̂ − μ)/σ)² (Gaussian, σ detached) or KL (categorical)."""
-        from ..policy.distributions import kl
 
         if clean.is_gaussian:
             return (((adv.mean - clean.mean.detach()) / clean.log_std.detach().exp()) ** 2).sum(-1)
         return kl(clean.detach(), adv)
 
     def sgld(self, victim, x: torch.Tensor, threat) -> torch.Tensor:
-        from ..policy.ascent import signed_ascent
 
         with torch.no_grad():
             clean = victim.dist(x)
@@ -134,7 +136,6 @@ class StateAdversarialKL(Part):
         return self.divergence(clean, victim.dist(x_hat.detach())).mean()
 
     def convex_bound(self, algo, victim, x: torch.Tensor, threat, beta: float) -> torch.Tensor:
-        from .. import bounds
 
         lo, hi = threat.box(x)
         dtype = next(
@@ -231,7 +232,6 @@ class SAPPOParams(PPOParams):
 
     def validate(self, n_envs: int) -> None:
         super().validate(n_envs)
-        from ..policy.threat import check_units
 
         if self.solver not in SOLVERS:
             raise AcoeError(f"unknown solver '{self.solver}' (use {', '.join(SOLVERS)})")

@@ -24,9 +24,11 @@ import gymnasium as gym
 import numpy as np
 import torch
 
+from .. import bounds
 from ..core.errors import AcoeError
+from ..policy.mlp_backprop import MLPHead
 from .base import Part
-from .cacoe.blocks import minibatches, soft_td_step, training_victim, with_target
+from .cacoe.blocks import RewardModel, minibatches, soft_td_step, training_victim, with_target
 from .recording import StepRecorder, rollout_tensors
 
 
@@ -91,8 +93,6 @@ def critic_value_and_action_grad(q: torch.nn.Module, x: torch.Tensor):
     continuous actions whose net is Linear/Tanh/ReLU layers ending in a Linear(·, 1), through its
     `MLPHead` (forward, then `autograd_input_grad` of ones, of which the action columns), so the
     values and gradients are autograd's bit for bit; None for any other `q`."""
-    from ..policy.mlp_backprop import MLPHead
-    from .cacoe.blocks import RewardModel
 
     head = MLPHead.of_stack(q.net) if type(q) is RewardModel and q.n_actions is None else None
     if head is None or head.layers[-1][0].shape[0] != 1:
@@ -184,7 +184,6 @@ class WorstAttackCritic(Part):
         """a⁻ ``[N, A]`` (continuous) or ``[N]`` (discrete): the action an attacker in `threat`
         (default: the ball of radius ε_w) can make the policy take at policy inputs `x` that
         minimizes `q` (default: Q̲'s online network, as the code's search), read at `x`."""
-        from .. import bounds
 
         if threat is None:
             threat = victim.threat(self.hp.worst_eps, self.hp.worst_q_units())

@@ -44,7 +44,7 @@ from ..core.files import atomic_write_text
 from ..core.paths import resolve, stored
 from ..policy.ascent import signed_ascent
 from ..policy.threat import check_eps, check_units
-from .base import ATTACKS, Attack, register
+from .base import ATTACKS, Attack, build_params, register
 
 LEVELS = 5
 META = "adversary.json"
@@ -297,7 +297,6 @@ class AdversaryTraining:
 def adversary_training(kind: str, given: dict | None) -> AdversaryTraining:
     """The settings for a `kind` adversary from ``--set`` strings `given` (refused for ``rs``, whose
     Q is fit by TD, not by PPO)."""
-    from .base import build_params
 
     if kind == "rs" and given:
         raise AcoeError("rs adversaries take no training settings (--set is for optimal and paad)")

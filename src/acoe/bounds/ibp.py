@@ -17,6 +17,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from ..core.errors import AcoeError
+from ..policy.dueling import DuelingHead
 from ..policy.threat import ThreatModel
 
 Box = tuple[torch.Tensor, torch.Tensor]
@@ -106,7 +107,6 @@ def layers_of(module: nn.Module | Sequence[nn.Module]) -> list[nn.Module]:
         )
     if _own_forward(module, QNetwork):
         return preprocess_layers(module) + layers_of(module.features_extractor) + layers_of(module.q_net)
-    from ..policy.dueling import DuelingHead
 
     if isinstance(module, DuelingHead):
         return layers_of(module.as_sequential())

@@ -12,6 +12,7 @@ import torch
 from torch import nn
 
 from ..core.errors import AcoeError, suggest
+from ..policy.dueling import DuelingHead
 from .crown import crown_ibp_layers
 from .ibp import (
     Box,
@@ -116,8 +117,6 @@ def dueling_streams(q_policy: Any) -> tuple[list[nn.Module], nn.Sequential, nn.S
     """(trunk layers, value stream, advantage stream) of a dueling SB3 Q-network (a DQNPolicy or
     QNetwork whose head is `acoe.policy.dueling.DuelingHead`), else None."""
     from stable_baselines3.dqn.policies import DQNPolicy
-
-    from ..policy.dueling import DuelingHead
 
     net = q_policy.q_net if isinstance(q_policy, DQNPolicy) else q_policy
     head = getattr(net, "q_net", None)

@@ -20,6 +20,7 @@ import numpy as np
 import torch
 
 from ..core.errors import AcoeError
+from ..core.files import atomic_write_text
 from ..envs.episodes import AttackedPolicy, Episode, EvalResult, evaluate
 from .exp3 import EXP3
 
@@ -69,8 +70,6 @@ def write_rounds(run, attack: str, eps: float, seed: int, params: dict):
     and its plot beside it (`.png`); returns the CSV's path."""
     import csv
     import io
-
-    from ..core.files import atomic_write_text
 
     a = params["adaptation"]
     buf = io.StringIO()

@@ -67,6 +67,7 @@ from ..bounds import (
 from ..bounds.ibp import preprocess_layers
 from ..core.errors import AcoeError, suggest
 from ..policy.threat import ThreatModel, check_eps, check_units
+from ..policy.victim import ActorQVictim
 
 #: states bounded per batch: vector inputs, pixel inputs
 CHUNK = 1024
@@ -118,7 +119,6 @@ class Certifier:
     """
 
     def __init__(self, victim, method: str = "ibp"):
-        from ..policy.victim import ActorQVictim
 
         self.victim, self.method = victim, check_method(method)
         policy = self.policy = victim.policy

@@ -1,21 +1,24 @@
-"""Evaluate a trained run and store every episode: what ``acoe evaluate`` does once its options
-are parsed (the command prints `StoredEvaluation`).
+"""Evaluate or certify a trained run and store the results: what ``acoe evaluate`` and ``acoe
+certify`` do once their options are parsed (the commands print `StoredEvaluation` and
+`StoredCertification`).
 
 One of three protocols per call: the attack suite (`suite.run_suite`: deterministic actions,
-``worst`` from its members' episodes), a policy set's test-time adaptation (`suite.adapted_suite`,
-Protected's EXP3 `rounds`), or clean episodes with sampled actions (`stochastic`). Every attack
+``worst`` from its members' episodes), the method's own test-time protocol where `rounds` is
+given (`suite.own_evaluator`: Protected's EXP3 rounds, whose per-round CSV is written beside the
+run), or clean episodes with sampled actions (`stochastic`). Every attack
 is built and checked against the victim before the first episode (`check_suite`).
 """
 
 from __future__ import annotations
 
 import sys
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from ..core.errors import AcoeError
-from .suite import SuiteEntry, adapted_suite, default_eps, plan, run_suite
+from .adaptation import write_rounds
+from .suite import SuiteEntry, default_eps, own_evaluator, plan, run_suite, validate
 
 
 @dataclass
@@ -26,6 +29,23 @@ class StoredEvaluation:
     entries: list[SuiteEntry]
     ids: list[int]
     db_path: Path
+    #: per adapted entry, the CSV of its EXP3 rounds in the run folder (`adaptation.write_rounds`)
+    rounds_files: list[Path] = field(default_factory=list)
+
+
+def check_playing(db: str | Path | None, device: str, vec_env: str, episodes: int, n_envs: int) -> None:
+    """The options every command that plays evaluation episodes shares, refused in one line."""
+    from ..envs.factory import check_vec_env
+    from ..runs.config import check_device
+    from ..runs.store import check_db_path
+
+    check_db_path(db)
+    check_device(device, here=True)
+    check_vec_env(vec_env)
+    if episodes < 1:
+        raise AcoeError(f"--episodes must be positive, got {episodes}")
+    if n_envs < 1:
+        raise AcoeError(f"--n-envs must be positive, got {n_envs}")
 
 
 def check_suite(
@@ -79,13 +99,18 @@ def evaluate_and_store(
     from ..runs.agent import load
     from ..runs.store import ResultsDB
 
+    check_playing(db, device, vec_env, episodes, n_envs)
+    validate(specs, eps, eps_units, norm, dims, eps_dim)
+    if stochastic and specs != ["none"]:
+        raise AcoeError("--stochastic applies to clean evaluation only")
+    if rounds is not None and stochastic:
+        raise AcoeError("--rounds adapts the set's deterministic policies: not with --stochastic")
+    if rounds is not None and rounds < 1:
+        raise AcoeError(f"--rounds must be at least 1, got {rounds}")
     agent = load(run, device=device)
     check_suite(agent, specs, eps, eps_preset, eps_units, seed, norm, dims, eps_dim)
-    if rounds is not None:
-        from .adaptation import policy_set
-
-        policy_set(agent)  # a run without a set is refused before any episode
-        entries = adapted_suite(
+    if rounds is not None:  # the method's own test-time protocol (Protected: EXP3 rounds)
+        entries = own_evaluator(agent)(
             agent,
             specs,
             eps,
@@ -138,4 +163,72 @@ def evaluate_and_store(
             )
             for e in entries
         ]
-        return StoredEvaluation(agent, entries, ids, store.path)
+        where = store.path
+    rounds_files = [
+        write_rounds(agent.run, e.attack, e.eps, seed, e.params) for e in entries if "adaptation" in e.params
+    ]
+    return StoredEvaluation(agent, entries, ids, where, rounds_files)
+
+
+@dataclass
+class StoredCertification:
+    """The loaded agent, one certification per ε, their database ids and the database (None each
+    for a partial threat's, which are not stored: the certifications table keys a row by ε, units
+    and bound, and has no column for a mask) and the partial threat's description ({}: full)."""
+
+    agent: Any
+    results: list
+    ids: list[int | None]
+    db_path: Path | None
+    partial: dict
+
+
+def certify_and_store(
+    run: str | Path,
+    eps: list[float],
+    episodes: int = 50,
+    seed: int = 0,
+    *,
+    bound: str = "ibp",
+    eps_units: str = "policy",
+    norm: str = "linf",
+    n_envs: int = 1,
+    device: str = "auto",
+    progress: bool = False,
+    db: str | Path | None = None,
+    dims: str | None = None,
+    eps_dim: str | None = None,
+) -> StoredCertification:
+    """Check every option, load `run`, certify it at each ε of `eps` over the states of its clean
+    evaluation episodes (`certify.certify`) and store the certifications in `db` (default: $ACOE_DB
+    or runs/acoe.db) unless the threat is partial (`dims`/`eps_dim`)."""
+    from ..policy.threat import check_norm, check_units, make_threat
+    from ..runs.agent import load
+    from ..runs.store import ResultsDB
+    from .certify import certifier_for, certify, check_eps_list, check_method, record
+
+    check_playing(db, device, "dummy", episodes, n_envs)
+    values = check_eps_list(eps)
+    check_units(eps_units)
+    make_threat(0.0).with_norm(check_norm(norm)).linf_only("acoe certify (interval bounds)")
+    check_method(bound)
+    agent = load(run, device=device)
+    partial = agent.threat(0.0, eps_units).restrict(dims, eps_dim).describe()  # bad dims refused before any episode
+    certifier_for(agent, bound)  # an unsupported policy is refused before any episode
+    results = certify(
+        agent,
+        values,
+        episodes,
+        seed=seed,
+        method=bound,
+        eps_units=eps_units,
+        n_envs=n_envs,
+        progress=progress,
+        dims=dims,
+        eps_dim=eps_dim,
+    )
+    if partial:
+        return StoredCertification(agent, results, [None] * len(results), None, partial)
+    with ResultsDB(db) as store:
+        ids: list[int | None] = list(record(store, agent, results))
+        return StoredCertification(agent, results, ids, store.path, partial)

@@ -191,12 +191,30 @@ def run_suite(
     return [done[k] for k in order]
 
 
+def own_evaluator(agent) -> Callable[..., list[SuiteEntry]]:
+    """The test-time protocol the agent's method registers (`MethodSpec.evaluator`: Protected's
+    EXP3 rounds); an error naming the methods that have one where it has none."""
+    from ..algorithms import methods
+
+    registered = methods()
+    spec = registered.get(agent.config.algo)
+    evaluator = spec.test_time_evaluator() if spec is not None else None
+    if evaluator is None:
+        having = ", ".join(sorted(n for n, m in registered.items() if m.evaluator)) or "none"
+        what = f"run {agent.run.path} " if agent.run is not None else ""
+        raise AcoeError(
+            f"--rounds is a method's own test-time protocol; {what}({agent.config.algo}) has none "
+            f"(methods with one: {having})"
+        )
+    return evaluator
+
+
 def adapted_suite(
     agent,
     specs: list[str],
     eps: list[float] | None,
     episodes: int,
-    rounds: int,
+    rounds: int | None,
     seed: int = 0,
     n_envs: int = 1,
     eps_preset: str = "paper",
@@ -207,15 +225,24 @@ def adapted_suite(
     norm: str = "linf",
     dims: Any = None,
     eps_dim: Any = None,
+    reuse: Callable[[str, dict[str, Any], float, str, int], tuple[EvalResult, dict[str, Any]] | None] | None = None,
 ) -> list[SuiteEntry]:
     """A policy set's test-time adaptation (`acoe.evaluation.adaptation.adapt`) against every spec at every ε
-    (no ``worst``): `rounds` EXP3 rounds, then `episodes` scored episodes. EXP3's lr and return
-    normalizer default to the run's settings (`exp3_lr`, `exp3_normalizer`). Each entry's params
-    hold the attack's and an ``adaptation`` record (rounds, per-round arms, returns, final weights)."""
-    from .adaptation import adapt
+    (``worst`` per episode over its members' adaptations): `rounds` EXP3 rounds, then `episodes`
+    scored episodes. EXP3's lr and return normalizer default to the run's settings (`exp3_lr`,
+    `exp3_normalizer`). Each entry's params hold the attack's and an ``adaptation`` record (rounds,
+    per-round arms, returns, final weights). `rounds` None: the run's own setting (``rounds``).
+    `reuse(name, attack params, ε, units, rounds)` may return a stored adaptation (its scored
+    episodes and params) instead of playing it again, as `run_suite`'s does (a grid's `worst`
+    cells). Protected's `MethodSpec.evaluator`."""
+    from .adaptation import adapt, policy_set
 
     validate(specs, eps, eps_units, norm, dims, eps_dim)
+    policy_set(agent)  # a run without a set is refused before any episode
     hp = agent.config.hp
+    rounds = int(rounds if rounds is not None else getattr(hp, "rounds", 1))
+    if rounds < 1:
+        raise AcoeError(f"--rounds must be at least 1, got {rounds}")
     lr = lr if lr is not None else float(getattr(hp, "exp3_lr", 5.0))
     normalizer = normalizer if normalizer is not None else float(getattr(hp, "exp3_normalizer", 6000.0))
     planned = plan(specs, eps, lambda n: default_eps(n, agent.env_id, eps_preset))
@@ -225,6 +252,21 @@ def adapted_suite(
         name, _ = parse_spec(spec)
         threat = agent.threat(e, eps_units).restrict(dims, eps_dim).with_norm(norm)
         attack = None if name == "none" else make_attack(spec, threat, seed=seed)
+        units = "policy" if name == "none" else eps_units
+        stored = reuse(name, {} if attack is None else attack.describe(), e, units, rounds) if reuse else None
+        if stored is not None:  # the same adaptation, stored by the member's own cell
+            result, params = stored
+            done[(spec, e)] = SuiteEntry(
+                name,
+                params,
+                0.0 if name == "none" else e,
+                result,
+                units,
+                "linf" if attack is None else attack.threat.norm,
+            )
+            if shown is not None:
+                shown.add(rounds)
+            continue
         if shown is not None:
             shown.stage(f"{spec}{'' if name == 'none' else f' ε {e:g}'} ({i + 1} of {len(planned)})")
         run = adapt(

@@ -203,7 +203,7 @@ def build_cells(spec: GridSpec, out_root: str | Path) -> list[dict[str, Any]]:
                     }
                     if units != "policy" and attack.split(":", 1)[0] != "none":  # the default stays out of the key
                         ec["eps_units"] = units
-                    if adapts(m.algo):  # a policy set: EXP3 rounds (None: the run's setting)
+                    if adapts(m.algo):  # its own test-time protocol: rounds (None: the run's setting)
                         ec["rounds"] = m.rounds
                     version = spec_version(attack)
                     if version is not None:  # only attacks changed since keys began: others keep theirs
@@ -477,15 +477,31 @@ def _stored(db, run_uid: str, cell: dict[str, Any]):
     """`run_suite`'s `reuse` for a `worst` cell: the episodes its members' finished cells stored
     for the same run, settings, seed and episode count (the same episodes the cell would play:
     evaluation is deterministic), so the grid plays each member once."""
-    from ..envs.episodes import Episode, EvalResult
+    from ..envs.episodes import EvalResult
 
     def reuse(name: str, params: dict[str, Any], eps: float, units: str) -> EvalResult | None:
         found = db.finished_evaluation(run_uid, name, params, eps, units, cell["seed"], cell["episodes"])
-        if found is None:
-            return None
-        return EvalResult(
-            [Episode(float(r["return"]), int(r["length"]), json.loads(r["extras"] or "{}")) for r in db.episodes(found)]
-        )
+        return None if found is None else _stored_result(db, found)
+
+    return reuse
+
+
+def _stored_result(db, evaluation_id: int):
+    """The stored episodes of evaluation `evaluation_id` as an `EvalResult`."""
+    from ..envs.episodes import Episode, EvalResult
+
+    rows = db.episodes(evaluation_id)
+    return EvalResult([Episode(float(r["return"]), int(r["length"]), json.loads(r["extras"] or "{}")) for r in rows])
+
+
+def _stored_adaptation(db, run_uid: str, cell: dict[str, Any]):
+    """`adapted_suite`'s `reuse` for a `worst` cell of a policy set: each member's adaptation as
+    its own finished cell stored it (same run, attack, ε, units, seed, episodes and rounds: the
+    adaptation is deterministic), with its params."""
+
+    def reuse(name: str, params: dict[str, Any], eps: float, units: str, rounds: int):
+        found = db.finished_adaptation(run_uid, name, params, eps, units, cell["seed"], cell["episodes"], rounds)
+        return None if found is None else (_stored_result(db, found[0]), found[1])
 
     return reuse
 
@@ -505,16 +521,16 @@ def _evaluate(cell: dict[str, Any], db) -> None:
         name, params = parse_spec(cell["attack"])
         params["path"] = adv["path"]
         spec, eps = name + ":" + ",".join(f"{k}={v}" for k, v in params.items()), [adv["eps"]]
-    if "rounds" in cell:  # a policy set adapts to the attack first
-        from ..evaluation.suite import adapted_suite
+    if "rounds" in cell:  # the method's own test-time protocol (Protected: EXP3 rounds first)
+        from ..evaluation.suite import own_evaluator
 
-        rounds = cell["rounds"] or int(agent.config.hp.rounds)
-        entries = adapted_suite(
+        entries = own_evaluator(agent)(
             agent,
             [spec],
             eps,
             cell["episodes"],
-            rounds,
+            cell["rounds"],  # None: the run's own setting
+            reuse=_stored_adaptation(db, agent.run.uid, cell) if spec.split(":", 1)[0] == "worst" else None,
             seed=cell["seed"],
             n_envs=cell["n_envs"],
             eps_preset=cell["eps_preset"],

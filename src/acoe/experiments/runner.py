@@ -193,6 +193,12 @@ def _eval_units(cell: dict, elsewhere: frozenset = frozenset()) -> float | None:
     )
 
 
+def _curve_units(cell: dict) -> float:
+    """A curve cell's work in PPO-training-step equivalents: clean episodes at each of its
+    checkpoints (``points``) × the env's step limit × the clean `ATTACK_STEP_COST`."""
+    return int(cell.get("points", 1)) * int(cell["episodes"]) * _time_limit(cell["env"]) * ATTACK_STEP_COST["none"]
+
+
 def grid_eta(
     running: list[tuple[dict, float, Progress | None]],
     pending: list[dict],
@@ -207,7 +213,7 @@ def grid_eta(
     mean steps/s of this algorithm's cells on its env, or, where it has none yet, over the
     cost-weighted rate of the env's other training cells (each rate × its method's registered
     cost, over this method's cost: the registry's cost table); an evaluation cell nothing has
-    timed yet its `_eval_units` over that env's cost-weighted rate, scaled by how long the
+    timed yet (a curve cell: `_curve_units`) its `_eval_units` over that env's cost-weighted rate, scaled by how long the
     finished evaluations took against the same prior; another cell the mean wall time of its
     kind (finished cells, and running ones' projections) less its time so far (none once it has
     run longer than that). The ETA is the largest of: the longest running cell's time left, the
@@ -251,7 +257,8 @@ def grid_eta(
     )
 
     def eval_prior(cell: dict) -> float | None:
-        units, ref = _eval_units(cell, elsewhere), reference(cell["env"])
+        units = _curve_units(cell) if cell["kind"] == "curve" else _eval_units(cell, elsewhere)
+        ref = reference(cell["env"])
         return None if units is None or ref is None else units / ref
 
     scales = [
@@ -270,7 +277,7 @@ def grid_eta(
                 rate = ref / _train_cost(cell)
             done = prog.done if prog is not None else 0
             return None if rate is None else max(cell["steps"] - done, 0) / rate
-        if cell["kind"] == "eval" and (prior := eval_prior(cell)) is not None:
+        if cell["kind"] in ("eval", "curve") and (prior := eval_prior(cell)) is not None:
             return max(prior * scale - elapsed, 0.0)
         wall = _mean(walls.get(cell["kind"], []))
         return None if wall is None or wall <= elapsed else wall - elapsed  # overdue: no estimate

@@ -5,8 +5,9 @@ A field's metadata holds its `check(value, path) -> parsed value` (`integer`, `e
 ...); `read(Section, data, path)` refuses unknown keys (naming the allowed ones and the nearest),
 parses every field present, fills the rest with the defaults, and every error is one line naming
 the YAML path of the bad entry (``quick.evaluation.episodes: expected an integer ≥ 1, got 0``).
-What needs more than the value itself (a method the registry knows, an attack spec, a priority
-naming a row of the grid) is checked by `spec.parse_spec` on the parsed sections.
+`GridSection` is the whole spec: its nested sections are read by the same validator (`section`).
+What needs more than the value itself (an env or a method the registry knows, an attack spec, a
+priority naming a row of the grid) is checked by `spec.parse_spec` on the parsed sections.
 """
 
 from __future__ import annotations
@@ -20,6 +21,9 @@ from typing import Any
 from ..core.errors import AcoeError, suggest
 
 Check = Callable[[Any, str], Any]
+
+#: the grid spec version this acoe reads
+SPEC_VERSION = 1
 
 
 def spec_field(default: Any, check: Check) -> Any:
@@ -229,3 +233,74 @@ class MethodSection:
 
 #: YAML keys of `MethodSection` that are not its field names
 METHOD_RENAMES = {"source": "from"}
+
+
+@dataclass
+class EnvSection:
+    """``envs: {ENV: {...}}``, one env's own keys: its training ``steps`` and config ``set``."""
+
+    steps: int | None = spec_field(None, optional(integer(1)))
+    set: Any = spec_field(None, lambda value, path: value)  # config overrides: `spec._as_set`
+
+
+def section(kind: type) -> Check:
+    """A nested section read by `read` (null: all its defaults)."""
+    return lambda value, path: read(kind, value, path)
+
+
+def _envs(value: Any, path: str) -> dict[str, EnvSection]:
+    """``envs``: a list of env ids or a mapping id → `EnvSection`; the ids are resolved later."""
+    if isinstance(value, list):
+        value = {e: None for e in value}
+    if not isinstance(value, dict) or not value:
+        raise AcoeError(f"{path}: list at least one environment")
+    return {str(env): read(EnvSection, keys, f"{path}[{i}]") for i, (env, keys) in enumerate(value.items())}
+
+
+def _methods(value: Any, path: str) -> list[dict]:
+    if not isinstance(value, list) or not value:
+        raise AcoeError(f"{path}: list at least one method")
+    return value  # each row (an algo name, a `MethodSection` or `runs`) is read by `spec.parse_spec`
+
+
+def _seeds(value: Any, path: str) -> list[int]:
+    """``seeds``: a count n (seeds 0..n−1) or a non-empty list of distinct seeds."""
+    if isinstance(value, list):
+        seeds = [integer(0)(s, f"{path}[{i}]") for i, s in enumerate(value)]
+    else:
+        seeds = list(range(integer(1)(value, path)))
+    if not seeds or len(set(seeds)) != len(seeds):
+        raise AcoeError(f"{path}: need at least one seed, without repeats")
+    return seeds
+
+
+def _adversary(value: Any, path: str) -> AdversarySection:
+    if not isinstance(value, dict) or "kind" not in value:
+        raise AcoeError(f"{path}: expected a mapping with 'kind'")
+    return read(AdversarySection, value, path)
+
+
+def _version(value: Any, path: str) -> int:
+    if value != SPEC_VERSION:
+        raise AcoeError(f"{path}: this acoe reads grid spec version {SPEC_VERSION}, got {value}")
+    return SPEC_VERSION
+
+
+@dataclass
+class GridSection:
+    """A whole grid spec (``spec.py``'s module docstring shows every key)."""
+
+    version: int = spec_field(SPEC_VERSION, _version)
+    name: str | None = spec_field(None, optional(text))
+    mirrors: str = spec_field("", text)
+    notes: Any = spec_field(None, lambda value, path: value)  # free text for readers
+    envs: dict = spec_field(None, _envs)
+    methods: list = spec_field(None, _methods)  # rows: `MethodSection`, or `runs`, read by `spec.parse_spec`
+    seeds: list = spec_field(lambda: [0], _seeds)
+    steps: int | None = spec_field(None, optional(integer(1)))
+    set: Any = spec_field(None, lambda value, path: value)  # config overrides: `spec._as_set`
+    evaluation: EvaluationSection = spec_field(EvaluationSection, section(EvaluationSection))
+    adversaries: list = spec_field(list, listed(_adversary, "learned adversaries", empty=True, null=True))
+    columns: list | None = spec_field(None, optional(listed(text, "attack names", empty=True)))
+    budget: BudgetSection | None = spec_field(None, optional(section(BudgetSection)))
+    priority: list = spec_field(list, listed(text, "the grid's method names", empty=True, null=True))

@@ -61,38 +61,16 @@ import yaml
 from ..core.errors import AcoeError, suggest
 from .schema import (
     METHOD_RENAMES,
-    AdversarySection,
     BudgetSection,
-    EvaluationSection,
+    GridSection,
     MethodSection,
-    integer,
     keys_of,
     read,
+    unknown,
 )
-from .schema import eps as schema_eps
 
-SPEC_VERSION = 1
-TOP_KEYS = {
-    "version",
-    "name",
-    "mirrors",
-    "envs",
-    "methods",
-    "seeds",
-    "steps",
-    "set",
-    "evaluation",
-    "adversaries",
-    "columns",
-    "notes",
-    "budget",
-    "priority",
-}
-EVAL_KEYS = keys_of(EvaluationSection)
-BUDGET_KEYS = keys_of(BudgetSection)
 METHOD_KEYS = {METHOD_RENAMES.get(k, k) for k in keys_of(MethodSection)}
 WRAP_KEYS = {"name", "algo", "set", "grey", "from"}  # a method `from` another row's runs
-ADVERSARY_KEYS = keys_of(AdversarySection)
 
 
 @dataclass
@@ -181,11 +159,18 @@ class GridSpec:
 
 
 def adapts(algo: str) -> bool:
-    """Whether `algo` trains a policy set evaluated by test-time adaptation (a `rounds` setting)."""
+    """Whether `algo` registers its own test-time protocol (`MethodSpec.evaluator`: Protected's
+    EXP3 rounds), which its evaluation cells call with the row's `rounds`."""
     from ..algorithms import methods
 
     spec = methods().get(algo)
-    return spec is not None and "rounds" in spec.params.__dataclass_fields__
+    return spec is not None and spec.evaluator is not None
+
+
+def _adapting() -> str:
+    from ..algorithms import methods
+
+    return ", ".join(sorted(n for n, m in methods().items() if m.evaluator)) or "none"
 
 
 def preset_names() -> list[str]:
@@ -255,24 +240,6 @@ def _as_set(value: Any, path: str) -> dict[str, str]:
     }
 
 
-def _unknown(keys, allowed: set[str], path: str) -> None:
-    for k in keys:
-        if k not in allowed:
-            raise AcoeError(
-                f"{path}.{k}: unknown key{suggest(str(k), sorted(allowed))} (allowed: {', '.join(sorted(allowed))})"
-            )
-
-
-def _eps(value: Any, path: str) -> float:
-    """A finite non-negative ε (`schema.eps`)."""
-    return schema_eps(value, path)
-
-
-def _int(value: Any, path: str, minimum: int = 0) -> int:
-    """An integer ≥ `minimum` (`schema.integer`)."""
-    return integer(minimum)(value, path)
-
-
 def _eps_units(value: Any, path: str) -> list[str]:
     """`evaluation.eps_units`: one units name or a non-empty list of distinct ones."""
     from ..policy.threat import check_units
@@ -291,7 +258,7 @@ def _existing_method(m: dict[str, Any], path: str, envs: list[str], before: list
     ``runs: {ENV: [DIR, ...]}``; each must be a finished run of that env, all of one algorithm."""
     from ..runs.rundir import RunDir
 
-    _unknown(m, {"name", "runs"}, path)
+    unknown(m, {"name", "runs"}, path)
     raw = m["runs"]
     if isinstance(raw, list):
         if len(envs) != 1:
@@ -381,88 +348,74 @@ def _check_dims(attack: str, envs: list[str]) -> None:
             parse_dims(dims, None, features)
 
 
-def parse_spec(data: dict[str, Any], where: str = "spec") -> GridSpec:
-    """Validate a spec mapping; every error names the path of the bad entry."""
+def _method_row(m: Any, path: str, envs: list[str], before: list[Method]) -> Method:
+    """One row of ``methods``: an algo name, a `MethodSection` mapping, or existing ``runs``."""
     from ..algorithms import methods as registered
     from ..algorithms import planned_methods
+
+    if isinstance(m, str):
+        m = {"algo": m}
+    if not isinstance(m, dict) or ("algo" not in m and "runs" not in m):
+        raise AcoeError(f"{path}: expected a mapping with at least 'algo' (or 'runs')")
+    unknown(m, METHOD_KEYS, path)
+    if "from" in m:
+        unknown(m, WRAP_KEYS, path)
+    if "runs" in m:
+        return _existing_method(m, path, envs, before)
+    row = read(MethodSection, m, path, renames=METHOD_RENAMES)
+    algo = str(row.algo)
+    implemented, planned = registered(), planned_methods()
+    known = list(implemented) + list(planned)
+    if algo not in known:
+        raise AcoeError(f"{path}.algo: unknown method '{algo}'{suggest(algo, known)}")
+    default_name = planned[algo].label if algo in planned else algo
+    method = Method(
+        name=row.name or default_name,
+        algo=algo,
+        overrides=_as_set(row.set, f"{path}.set"),
+        steps=row.steps,
+        missing=algo not in implemented,
+        rounds=row.rounds,
+        grey=row.grey,
+        source=row.source,
+    )
+    if method.source is not None and not method.missing:
+        _check_source(method, before, path)
+    if method.rounds is not None and algo in implemented and not adapts(algo):
+        raise AcoeError(
+            f"{path}.rounds: only a method with its own test-time protocol adapts at test time ({_adapting()}), "
+            f"not {algo}"
+        )
+    if any(method.name == o.name for o in before):
+        raise AcoeError(f"{path}.name: method name '{method.name}' is used twice")
+    return method
+
+
+def parse_spec(data: dict[str, Any], where: str = "spec") -> GridSpec:
+    """Validate a spec mapping; every error names the path of the bad entry."""
     from ..attacks.base import linf_default
     from ..envs.factory import env_info
     from ..evaluation.suite import expand, validate
 
-    _unknown(data, TOP_KEYS, where)
-    if data.get("version", SPEC_VERSION) != SPEC_VERSION:
-        raise AcoeError(f"{where}.version: this acoe reads grid spec version {SPEC_VERSION}, got {data['version']}")
-    name = str(data.get("name") or Path(where).stem)
-    envs_raw = data.get("envs")
-    if isinstance(envs_raw, list):
-        envs_raw = {e: {} for e in envs_raw}
-    if not isinstance(envs_raw, dict) or not envs_raw:
+    top: GridSection = read(GridSection, data, where)
+    name = top.name or Path(where).stem
+    if top.envs is None:
         raise AcoeError(f"{where}.envs: list at least one environment")
     envs: dict[str, dict[str, Any]] = {}
-    for i, (env, keys) in enumerate(envs_raw.items()):
-        path = f"{where}.envs[{i}]"
+    for i, (env, keys) in enumerate(top.envs.items()):
         try:
-            env_id = env_info(str(env)).id
+            env_id = env_info(env).id
         except AcoeError as exc:
-            raise AcoeError(f"{path}: {exc}") from None
-        keys = keys or {}
-        if not isinstance(keys, dict):
-            raise AcoeError(f"{path}: expected a mapping (steps, set)")
-        _unknown(keys, {"steps", "set"}, path)
-        if "steps" in keys:
-            _int(keys["steps"], f"{path}.steps", 1)
-        envs[env_id] = dict(keys)
+            raise AcoeError(f"{where}.envs[{i}]: {exc}") from None
+        envs[env_id] = {k: v for k, v in vars(keys).items() if v is not None}
 
     methods: list[Method] = []
-    raw_methods = data.get("methods")
-    if not isinstance(raw_methods, list) or not raw_methods:
+    if top.methods is None:
         raise AcoeError(f"{where}.methods: list at least one method")
-    for i, m in enumerate(raw_methods):
-        path = f"{where}.methods[{i}]"
-        if isinstance(m, str):
-            m = {"algo": m}
-        if not isinstance(m, dict) or ("algo" not in m and "runs" not in m):
-            raise AcoeError(f"{path}: expected a mapping with at least 'algo' (or 'runs')")
-        _unknown(m, METHOD_KEYS, path)
-        if "from" in m:
-            _unknown(m, WRAP_KEYS, path)
-        if "runs" in m:
-            methods.append(_existing_method(m, path, list(envs), methods))
-            continue
-        row = read(MethodSection, m, path, renames=METHOD_RENAMES)
-        algo = str(row.algo)
-        implemented, planned = registered(), planned_methods()
-        known = list(implemented) + list(planned)
-        if algo not in known:
-            raise AcoeError(f"{path}.algo: unknown method '{algo}'{suggest(algo, known)}")
-        default_name = planned[algo].label if algo in planned else algo
-        method = Method(
-            name=row.name or default_name,
-            algo=algo,
-            overrides=_as_set(row.set, f"{path}.set"),
-            steps=row.steps,
-            missing=algo not in implemented,
-            rounds=row.rounds,
-            grey=row.grey,
-            source=row.source,
-        )
-        if method.source is not None and not method.missing:
-            _check_source(method, methods, path)
-        if method.rounds is not None and algo in implemented and not adapts(algo):
-            raise AcoeError(
-                f"{path}.rounds: only a method that trains a policy set adapts at test time (protected-ppo), not {algo}"
-            )
-        if any(method.name == o.name for o in methods):
-            raise AcoeError(f"{path}.name: method name '{method.name}' is used twice")
-        methods.append(method)
+    for i, m in enumerate(top.methods):
+        methods.append(_method_row(m, f"{where}.methods[{i}]", list(envs), methods))
 
-    seeds_raw = data.get("seeds", 1)
-    if isinstance(seeds_raw, list):
-        seeds = [_int(s, f"{where}.seeds[{i}]") for i, s in enumerate(seeds_raw)]
-    else:
-        seeds = list(range(_int(seeds_raw, f"{where}.seeds", 1)))
-    if not seeds or len(set(seeds)) != len(seeds):
-        raise AcoeError(f"{where}.seeds: need at least one seed, without repeats")
+    seeds = top.seeds
     for i, m in enumerate(methods):
         for env, dirs in (m.runs or {}).items():
             if len(dirs) > len(seeds):
@@ -470,10 +423,10 @@ def parse_spec(data: dict[str, Any], where: str = "spec") -> GridSpec:
                     f"{where}.methods[{i}].runs.{env}: {len(dirs)} runs for {len(seeds)} seeds "
                     f"(the runs stand for the seeds in order)"
                 )
-    steps = _int(data["steps"], f"{where}.steps", 1) if data.get("steps") is not None else None
-    overrides = _as_set(data.get("set"), f"{where}.set")
+    steps = top.steps
+    overrides = _as_set(top.set, f"{where}.set")
 
-    ev = read(EvaluationSection, data.get("evaluation"), f"{where}.evaluation")
+    ev = top.evaluation
     attacks = expand([linf_default(a) for a in ev.attacks])
     eps = ev.eps
     eps_units = _eps_units(ev.eps_units, f"{where}.evaluation.eps_units")
@@ -486,11 +439,9 @@ def parse_spec(data: dict[str, Any], where: str = "spec") -> GridSpec:
             raise AcoeError(f"{where}.evaluation.attacks[{i}]: {exc}") from None
     certify, certify_bound = ev.certify, ev.certify_bound
     curve = ev.curve
-    budget, fraction = _budget(data.get("budget"), list(envs), curve, where)
-    priority = data.get("priority") or []
+    budget, fraction = _budget(top.budget, list(envs), curve, where)
+    priority = top.priority
     names = [m.name for m in methods]
-    if not isinstance(priority, list) or not all(isinstance(p, str) for p in priority):
-        raise AcoeError(f"{where}.priority: expected a list of the grid's method names")
     for i, p in enumerate(priority):
         if p not in names:
             raise AcoeError(f"{where}.priority[{i}]: the grid has no method '{p}'{suggest(p, names)}")
@@ -501,11 +452,8 @@ def parse_spec(data: dict[str, Any], where: str = "spec") -> GridSpec:
     from ..attacks.learned import adversary_training
 
     adversaries = []
-    for i, a in enumerate(data.get("adversaries") or []):
+    for i, adv in enumerate(top.adversaries):
         path = f"{where}.adversaries[{i}]"
-        if not isinstance(a, dict) or "kind" not in a:
-            raise AcoeError(f"{path}: expected a mapping with 'kind'")
-        adv = read(AdversarySection, a, path)
         names = [m.name for m in methods]
         for j, target in enumerate(adv.methods or []):
             if target not in names:
@@ -518,14 +466,14 @@ def parse_spec(data: dict[str, Any], where: str = "spec") -> GridSpec:
         adversaries.append(Adversary(adv.kind, adv.steps, adv.eps, adv.seed, adv.levels, adv.methods, training))
 
     names = [a.split(":", 1)[0] for a in attacks] + [a.kind for a in adversaries]
-    columns = [str(c) for c in data.get("columns") or list(dict.fromkeys(names))]
+    columns = top.columns or list(dict.fromkeys(names))
     for i, c in enumerate(columns):
         if c not in names:
             raise AcoeError(f"{where}.columns[{i}]: '{c}' is not one of the grid's attacks ({', '.join(names)})")
 
     spec = GridSpec(
         name=name,
-        mirrors=str(data.get("mirrors", "")),
+        mirrors=top.mirrors,
         envs=envs,
         methods=methods,
         seeds=seeds,
@@ -552,12 +500,11 @@ def parse_spec(data: dict[str, Any], where: str = "spec") -> GridSpec:
     return spec
 
 
-def _budget(raw: Any, envs: list[str], curve: bool, where: str) -> tuple[dict[str, float], float]:
+def _budget(budget: BudgetSection | None, envs: list[str], curve: bool, where: str) -> tuple[dict[str, float], float]:
     """The `budget` entry: ({env: target return}, fraction); ({}, 0.95) when absent."""
-    if raw is None:
+    if budget is None:
         return {}, 0.95
-    budget = read(BudgetSection, raw, f"{where}.budget") if isinstance(raw, dict) else None
-    if budget is None or not budget.targets:
+    if not budget.targets:
         raise AcoeError(f"{where}.budget: expected {{targets: {{ENV: clean return, ...}}, fraction: 0.95}}")
     if not curve:
         raise AcoeError(f"{where}.budget: a budget is read from learning curves: set evaluation.curve: true")

@@ -22,6 +22,7 @@ import torch
 from ..core.errors import AcoeError
 from .distributions import ActionDist, kl  # noqa: F401  (kl: re-exported from its home, acoe.policy.distributions)
 from .inputs import PolicyInput
+from .mlp_backprop import MLPHead
 from .threat import ThreatModel
 
 
@@ -145,7 +146,6 @@ class Victim:
     def mlp_head(self):
         """The actor's head as a hand-differentiable `MLPHead` (vector inputs, plain MLP actor), or
         None; its input is the policy input itself."""
-        from .mlp_backprop import MLPHead
 
         if self.pixels or self.kind == "q" or type(self) is not Victim:  # adapters (LSTM …) have their own
             return None

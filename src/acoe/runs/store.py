@@ -72,11 +72,12 @@ import os
 import random
 import sqlite3
 import time
+import warnings
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from ..core.errors import AcoeError, check_creatable
+from ..core.errors import AcoeError, AcoeWarning, check_creatable
 from ..core.paths import relocate_all, resolve, stored
 from ..core.version import __version__
 
@@ -304,6 +305,21 @@ def check_db_has_data(path: str | Path, hint: str) -> Path:
     if p.stat().st_size == 0:
         raise AcoeError(f"results database {p} is empty (0 bytes); {hint}")
     return p
+
+
+def run_recorder(db_path: str | Path | None = None):
+    """A checkpoint hook (``on_checkpoint``) that mirrors a run's metadata into the results
+    database at `db_path` (default: $ACOE_DB or runs/acoe.db). A busy or unwritable database gives
+    an `AcoeWarning`, never an error: the run must not die because of it."""
+
+    def hook(run) -> None:
+        try:
+            with ResultsDB(db_path) as db:
+                db.upsert_run(run.meta, run.path, run.config.to_dict())
+        except Exception as exc:
+            warnings.warn(f"could not record run in the database: {exc}", AcoeWarning, stacklevel=2)
+
+    return hook
 
 
 class ResultsDB:
@@ -862,6 +878,18 @@ class ResultsDB:
             return self.conn.execute("SELECT * FROM certifications ORDER BY id").fetchall()
         return self.conn.execute("SELECT * FROM certifications WHERE run_uid = ? ORDER BY id", (run_uid,)).fetchall()
 
+    def _finished_rows(
+        self, run_uid: str, attack: str, eps: float, eps_units: str, seed: int, episodes: int
+    ) -> list[sqlite3.Row]:
+        """(id, attack_params) of the deterministic evaluations of finished grid cells with these
+        settings, newest first."""
+        return self.conn.execute(
+            "SELECT e.id, e.attack_params FROM evaluations e JOIN cells c ON c.key = e.cell_key "
+            "WHERE c.status = 'done' AND e.run_uid = ? AND e.attack = ? AND e.eps = ? AND e.eps_units = ? "
+            "AND e.seed = ? AND e.episodes = ? AND e.deterministic = 1 ORDER BY e.id DESC",
+            (run_uid, attack, float(eps), eps_units, int(seed), int(episodes)),
+        ).fetchall()
+
     def finished_evaluation(
         self,
         run_uid: str,
@@ -874,21 +902,31 @@ class ResultsDB:
     ) -> int | None:
         """The id of the newest evaluation of a finished grid cell with exactly these settings
         (deterministic actions), or None."""
-        row = self.conn.execute(
-            "SELECT e.id FROM evaluations e JOIN cells c ON c.key = e.cell_key WHERE c.status = 'done' "
-            "AND e.run_uid = ? AND e.attack = ? AND e.attack_params = ? AND e.eps = ? AND e.eps_units = ? "
-            "AND e.seed = ? AND e.episodes = ? AND e.deterministic = 1 ORDER BY e.id DESC LIMIT 1",
-            (
-                run_uid,
-                attack,
-                json.dumps(attack_params or {}, sort_keys=True),
-                float(eps),
-                eps_units,
-                int(seed),
-                int(episodes),
-            ),
-        ).fetchone()
-        return None if row is None else int(row["id"])
+        wanted = json.dumps(attack_params or {}, sort_keys=True)
+        rows = self._finished_rows(run_uid, attack, eps, eps_units, seed, episodes)
+        return next((int(r["id"]) for r in rows if r["attack_params"] == wanted), None)
+
+    def finished_adaptation(
+        self,
+        run_uid: str,
+        attack: str,
+        attack_params: dict[str, Any],
+        eps: float,
+        eps_units: str,
+        seed: int,
+        episodes: int,
+        rounds: int,
+    ) -> tuple[int, dict[str, Any]] | None:
+        """`finished_evaluation` for a test-time adaptation (a policy set's EXP3 rounds): (id, its
+        stored params) of the newest row whose params are `attack_params` plus an ``adaptation``
+        record of `rounds` rounds, or None."""
+        for row in self._finished_rows(run_uid, attack, eps, eps_units, seed, episodes):
+            stored = json.loads(row["attack_params"] or "{}")
+            params = {k: v for k, v in stored.items() if k != "adaptation"}
+            record = stored.get("adaptation")
+            if record is not None and record.get("rounds") == rounds and params == (attack_params or {}):
+                return int(row["id"]), stored
+        return None
 
     def episodes(self, evaluation_id: int) -> list[sqlite3.Row]:
         return self.conn.execute(

@@ -32,8 +32,10 @@ import torch.nn.functional as F
 
 from ...core.errors import AcoeError
 from ...policy.inputs import PolicyInput
+from ...policy.threat import check_units
 from ...policy.victim import Victim
 from . import beliefs as B
+from .beliefs import SCHEMES
 
 
 def mlp(inp: int, out: int, hidden: list[int], activation=nn.Tanh) -> nn.Sequential:
@@ -252,7 +254,6 @@ class BeliefParams:
             self.temperature = BELIEF_TEMPERATURE[self.belief]
 
     def validate_belief(self) -> None:
-        from .beliefs import SCHEMES
 
         if self.belief not in ("a2b", "a3b", "uniform"):
             raise AcoeError(f"unknown belief '{self.belief}' (use a2b, a3b, uniform)")
@@ -262,7 +263,6 @@ class BeliefParams:
             raise AcoeError(f"neighbours must be at least 1, got {self.neighbours}")
         if not self.belief_eps >= 0:
             raise AcoeError(f"belief_eps must be non-negative, got {self.belief_eps}")
-        from ...policy.threat import check_units
 
         try:
             check_units(self.belief_eps_units)

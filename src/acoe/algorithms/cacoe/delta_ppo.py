@@ -37,6 +37,7 @@ from ..base import Part
 from ..ppo import PPOParams
 from ..recording import StepRecorder, next_observations  # noqa: F401 (also imported from here)
 from ..registry import method
+from ..sa_ppo import Smoothness
 from ..worst_q import WorstAttackCritic, WorstQParams
 from . import beliefs as B
 from .blocks import (
@@ -192,7 +193,6 @@ class DeltaPPOParams(WorstQParams, BeliefParams, PPOParams):
 def cacoe_parts(hp) -> tuple:
     """δ-PPO's parts: WocaR's worst-attack critic where a setting reads it (it trains first), the
     C-ACoE correction, and the KL smoothness term where its weight is > 0."""
-    from ..sa_ppo import Smoothness
 
     critic = (WorstAttackCritic,) if getattr(hp, "uses_worst_q", lambda: False)() else ()
     return critic + (CACoE,) + ((Smoothness,) if hp.smoothness_coef > 0 else ())

@@ -17,8 +17,10 @@ import numpy as np
 import torch
 
 from ...core.errors import AcoeError
+from ...policy.recurrent import BoundPolicy, LSTMStepper, mask_state
 from ..ppo import PPOParams, build_ppo_kwargs
 from ..registry import method
+from . import beliefs as B
 from .delta_ppo import A2BPPOParams, A3BPPOParams, CACoE
 
 
@@ -111,8 +113,6 @@ class HistoryCACoE(CACoE):
     """The C-ACoE part with two-step (history) beliefs read through the policy's LSTM."""
 
     def beliefs(self, algo, victim, x: torch.Tensor):
-        from ...policy.recurrent import BoundPolicy, LSTMStepper, mask_state
-        from . import beliefs as B
 
         d, buf = self.hp, algo.rollout_buffer
         T, E = buf.buffer_size, buf.n_envs
