@@ -28,7 +28,9 @@ evaluation:
   episodes: 50
   seed: 0
   n_envs: 25
-  attacks: [none, random, pgd, pgd-action, mad]
+  # worst: the per-episode worst of the four attacks, from their own cells' stored episodes (and
+  # a Protected row's stored adaptations): no episode is played again
+  attacks: [none, random, pgd, pgd-action, mad, "worst:members=random+pgd+pgd-action+mad"]
   eps: [0.075]          # Hopper's ε (SA-PPO, RADIAL, WocaR), in both units
   eps_units: [policy, raw]
   certify: [0.075]

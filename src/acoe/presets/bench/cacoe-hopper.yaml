@@ -17,4 +17,4 @@ evaluation:
   episodes: 50
   seed: 0
   n_envs: 25
-  attacks: [none, random, pgd, pgd-action, mad]
+  attacks: [none, random, pgd, pgd-action, mad, "worst:members=random+pgd+pgd-action+mad"]   # worst: from the members' stored episodes

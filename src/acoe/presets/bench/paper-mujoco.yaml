@@ -14,7 +14,10 @@ methods:
   - {name: A3B, algo: a3b-ppo}
 priority: [PPO, WocaR, A3B]   # these rows train first, seed by seed, on every env
 seeds: 5
-evaluation: {episodes: 50, seed: 0, n_envs: 10, attacks: [none, mad, pgd]}
+# besides the paper's columns, random, pgd-action and the per-episode worst of the four (at the MAD
+# ε, 0.15: its members are played there too); conclusions come from the worst column
+evaluation: {episodes: 50, seed: 0, n_envs: 10,
+             attacks: [none, random, pgd, pgd-action, mad, "worst:members=random+pgd+pgd-action+mad"]}
 adversaries:
   - {kind: paad, steps: 500000, eps: 0.15}
-columns: [none, mad, pgd, paad]
+columns: [none, mad, pgd, worst, paad]

@@ -16,5 +16,5 @@ evaluation:
   episodes: 50
   seed: 0
   n_envs: 25
-  attacks: [none, random, pgd, pgd-action, mad]
+  attacks: [none, random, pgd, pgd-action, mad, "worst:members=random+pgd+pgd-action+mad"]   # worst: from the members' stored episodes
   certify: [0.075]
