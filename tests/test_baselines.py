@@ -1184,7 +1184,7 @@ def test_rad_ppo_presets_cite_the_released_configs():
     hp = resolve_config("Hopper-v5", "rad-ppo").hp
     assert (hp.sa_eps, hp.worst_eps, hp.rad_weight, hp.kappa, hp.rad_lr, hp.q_lr) == (
         0.075,
-        0.075,
+        0.01,  # the code's, preset version 2 (tests/test_worst_case_critic.py)
         0.8,
         0.1,
         4e-4,

@@ -102,7 +102,51 @@ def test_a_committed_grid_keeps_its_cell_keys(db, grid):
 
     built = {c["key"] for c in build_cells(load_spec(grid), RESULTS / "bench")}
     done = {r["key"] for r in _read(db, "SELECT key FROM cells WHERE grid = ? AND status = 'done'", grid)}
-    assert done <= built | LEGACY.get(grid, set()), sorted(done - built)[:5]
+    excused = LEGACY.get(grid, set()) | set(_older_preset_cells(db, grid))
+    assert done <= built | excused, sorted(done - built)[:5]
+
+
+def _older_preset_cells(db: Path, grid: str) -> dict[str, str]:
+    """{key: method} of the finished cells built on runs trained at an older version of their
+    training preset (whose key therefore lacks today's ``preset_version``), and of the cells built
+    on those runs: they stay as the record of that version, and the grid trains its rows again."""
+    from acoe.experiments.cells import preset_revision
+
+    cells = {
+        r["key"]: json.loads(r["spec"])
+        for r in _read(db, "SELECT key, spec FROM cells WHERE grid = ? AND status = 'done'", grid)
+    }
+    older = {
+        k
+        for k, c in cells.items()
+        if c["kind"] == "train"
+        and not c.get("existing")
+        and c.get("preset_version") != preset_revision(c["algo"], c["env"]).get("preset_version")
+    }
+    return {k: c["method"] for k, c in cells.items() if k in older or c.get("train") in older}
+
+
+def test_only_the_rows_of_a_changed_preset_are_trained_again():
+    """wocar-ppo-mujoco and rad-ppo-mujoco version 2 (ε_w 0.01) retrain baselines-hopper's WocaR-PPO
+    and RAD-PPO rows, every cell built on their runs with them, and nothing else."""
+    from acoe.experiments.cells import build_cells, preset_revision
+    from acoe.experiments.spec import load_spec
+
+    db = RESULTS / "hopper.db"
+    older = _older_preset_cells(db, "baselines-hopper")
+    assert set(older.values()) == {"WocaR-PPO", "RAD-PPO"}
+    marks = ",".join("?" * len(older))
+    kinds = [json.loads(r["spec"])["kind"] for r in _read(db, f"SELECT spec FROM cells WHERE key IN ({marks})", *older)]
+    # per row: 3 runs; a PA-AD attacker, 12 evaluations (clean, 5 attacks in each unit, PA-AD) and 2
+    # certificates per run
+    assert sorted(kinds) == sorted(["train"] * 6 + ["adversary"] * 6 + ["eval"] * 72 + ["certify"] * 12)
+    built = {c["key"]: c for c in build_cells(load_spec("baselines-hopper"), RESULTS / "bench")}
+    assert not set(older) & set(built)  # their new cells are other cells
+    rows = {(c["method"], c.get("preset_version")) for c in built.values() if c["kind"] == "train"}
+    assert ("WocaR-PPO", 2) in rows and ("RAD-PPO", 2) in rows and ("PPO", None) in rows
+    assert preset_revision("ppo", "Hopper-v5") == {} and preset_revision("wocar-ppo", "Hopper-v5") == {
+        "preset_version": 2
+    }
 
 
 #: Finished cells a grid's spec no longer builds, kept on purpose: baselines-hopper's first three

@@ -20,8 +20,8 @@ SGLD smoothness term κ·max-KL (`StateAdversarialKL`).
 
 For a categorical policy (ours: RAD releases only continuous-action PPO) the attacker-reachable
 actions are those not dominated under IBP bounds of the logits, and E δ⁻(s', π(s')) averages
-over π(·|s'). Departures from the released code: the attacker radius defaults to the training ε
-(the paper's ε-neighbourhood; the code hard-codes 0.01, which `--set worst_eps=0.01` restores);
+over π(·|s'). The attacker radius `worst_eps` is the training ε (the paper's ε-neighbourhood) except in the
+MuJoCo preset (version 2: the code's 0.01, as WocaR-PPO's). Departures from the released code:
 the IBP bounds are sound; a⁻ and a'⁻ are searched once per epoch, not per minibatch.
 
 RAD-DQN (`rad-dqn`, ours: RAD releases no DQN code, and its RAD-DRN's training details are not in

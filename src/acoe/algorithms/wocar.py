@@ -12,9 +12,10 @@ min(1, (q_weight·t/T)³) (``exp``) or q_weight (``constant``), t/T the run's pr
 (`schedules.progress_weight`); plus SA-PPO's
 SGLD smoothness term κ·max-KL (`StateAdversarialKL`: the settings `kappa`, `sa_eps`, … of SA-PPO).
 
-Departures from the released code (the method as its paper defines it): the attacker set uses the
-training radius ε_w = `worst_eps` (the code hard-codes 0.01; `--set worst_eps=0.01` restores it),
-and its IBP bounds are sound (the code's walk of the Gaussian policy is not; BASELINES.md). The
+The attacker set's radius ε_w is `worst_eps`: the paper's training ε by default here and in the
+highway and classic presets, the released code's 0.01 in the MuJoCo preset (version 2), where the
+IBP box of μ at the training ε is wider than the action range (docs/methods.md, WocaR-PPO).
+Departures from the released code (the method as its paper defines it): its IBP bounds are sound (the code's walk of the Gaussian policy is not; BASELINES.md). The
 state-importance weight the paper mentions is absent from the released loss and here too.
 """
 

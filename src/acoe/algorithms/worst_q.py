@@ -38,7 +38,9 @@ class WorstQParams:
 
     worst_eps: float = field(
         default=0.075,
-        metadata={"help": "ε_w, radius of the attacker set A_adv (WocaR's paper: the training ε; its code: 0.01)"},
+        metadata={
+            "help": "ε_w, radius of the attacker set A_adv (WocaR's paper: the training ε; its code and the MuJoCo presets: 0.01)"
+        },
     )
     worst_steps: int = field(default=50, metadata={"help": "signed steps of the worst-action search in the IBP box"})
     q_lr: float = field(default=4e-4, metadata={"help": "Adam learning rate of Q̲"})

@@ -34,6 +34,18 @@ def _key(kind: str, content: dict[str, Any]) -> str:
     return f"{kind}-{digest}"
 
 
+@functools.cache
+def preset_revision(algo: str, env: str) -> dict[str, int]:
+    """What a training cell's key holds of its preset: ``{"preset_version": v}`` where the
+    training preset of (`algo`, `env`) is at version v ≥ 2, else ``{}``. A preset whose values
+    change (e.g. `wocar-ppo-mujoco` version 2, ε_w 0.01) gives its runs new keys, so the runs of
+    the older values are not taken as done, and every cell of a version 0 or 1 preset keeps its key."""
+    from ..runs.config import load_preset
+
+    version = load_preset(algo, env)[1]
+    return {"preset_version": version} if version >= 2 else {}
+
+
 def slug(text: str) -> str:
     """A file-name-safe lower-case form: runs of other characters become one dash."""
     return re.sub(r"[^A-Za-z0-9]+", "-", text).strip("-").lower()
@@ -100,6 +112,7 @@ def build_cells(spec: GridSpec, out_root: str | Path) -> list[dict[str, Any]]:
                         "seed": seed,
                         "from": source,
                         "set": spec.overrides_for(env, m),
+                        **preset_revision(m.algo, env),
                     }
                     key = _key("train", content)
                     run_dir = root / f"{slug(env)}_{slug(m.name)}_s{seed}_{key[-6:]}"
@@ -137,6 +150,7 @@ def build_cells(spec: GridSpec, out_root: str | Path) -> list[dict[str, Any]]:
                         "seed": seed,
                         "steps": spec.steps_for(env, m),
                         "set": spec.overrides_for(env, m),
+                        **preset_revision(m.algo, env),
                     }
                     # how a run is stepped (device, vec_env) never changes its numbers: not in its key
                     key = _key(
