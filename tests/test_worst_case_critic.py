@@ -76,7 +76,9 @@ def _critic_on_clean_states(run: Path):
 def test_the_mujoco_presets_bound_the_attacker_set_at_eps_w_0_01(algo, env):
     cfg = resolve_config(env, algo)
     assert (cfg.hp.worst_eps, cfg.preset_version) == (0.01, 2)
-    assert cfg.hp.sa_eps == {"Hopper-v5": 0.075, "Walker2d-v5": 0.05}.get(env, cfg.hp.sa_eps) > 0.01
+    # the SGLD term keeps the training ε (the released configs')
+    big = {"wocar-ppo": 0.15, "rad-ppo": 0.1}[algo]
+    assert cfg.hp.sa_eps == {"Hopper-v5": 0.075, "Walker2d-v5": 0.05, "HalfCheetah-v5": big, "Ant-v5": big}[env]
     # the paper's literal setting stays one --set away
     assert resolve_config(env, algo, overrides={"worst_eps": "0.075"}).hp.worst_eps == 0.075
 
