@@ -2,6 +2,8 @@
 
 import json
 import sqlite3
+import sys
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -1168,3 +1170,119 @@ def test_an_adversary_names_its_victim_relative_to_itself(cartpole_run, tmp_path
     meta = json.loads((adv / "adversary.json").read_text())
     (adv / "adversary.json").write_text(json.dumps({**meta, "victim_path": "/gone/results/bench/run"}))
     assert load_adversary_meta(adv, "rs")["victim_path"] == str(tmp_path / "moved" / "bench" / "run")
+
+
+# -- long-horizon figures ---------------------------------------------------------------------
+LONG_HORIZON = {
+    **TINY,
+    "methods": [{"name": "PPO", "algo": "ppo"}, {"name": "A2B", "algo": "a2b-ppo", "set": {"neighbours": 3}}],
+    "evaluation": {
+        "episodes": 2,
+        "attacks": [
+            "none",
+            "critical:depth=1,inner=mad",
+            "critical:depth=3,inner=mad",
+            "timed:budget=10",
+            "timed:budget=50",
+        ],
+        "eps": [0.1],
+    },
+    "adversaries": [{"kind": "paad", "steps": 256, "eps": 0.1, "levels": [1, 3, 5]}],
+    "columns": ["none", "critical", "timed", "paad"],
+}
+
+
+def _strength(c, e):
+    """A return that falls with each attack's strength knob, by method and seed."""
+    _, params = c["attack"].split(":", 1) if ":" in c["attack"] else (c["attack"], "")
+    knob = {k: float(v) for k, v in (p.split("=") for p in params.split(",") if p and "inner" not in p)}
+    loss = knob.get("depth", 0) * 10 + knob.get("budget", 0) / 5 + knob.get("level", 0) * 4
+    base = 100 - (0 if c["method"] == "A2B" else 2 * loss)
+    return [base - loss + c["run_seed"], base - loss - c["run_seed"]]
+
+
+def test_report_draws_the_long_horizon_figures_and_their_table_rows(tmp_path):
+    spec = parse_spec(LONG_HORIZON, "tiny")
+    _fill(spec, tmp_path / "lh.db", tmp_path / "bench", _strength)
+    res = collect(spec, tmp_path / "lh.db", tmp_path / "bench")
+    paths = write_report(res, tmp_path / "report")
+    names = {p.name for p in paths["plots"]}
+    # one figure per long-horizon knob: Critical-Point depth, Strategically-Timed budget, PA-AD level
+    assert {
+        "strength-cartpole-v1-critical-depth.png",
+        "strength-cartpole-v1-timed-budget.png",
+        "strength-cartpole-v1-paad-level.png",
+    } <= names
+    labels = [c.label for c in res.columns()]
+    assert len(labels) == 1 + 2 + 2 + 3 and labels[0] == "Unperturbed"
+    cols, rows = results_table(res)
+    by_label = dict(zip(labels, [c.text for c in dict(rows)["A2B"]], strict=True))
+    # A2B at PA-AD level 5: 100 - 20 ± 0 over its two runs (each run's mean is 80)
+    assert [t for lab, t in by_label.items() if "level=5" in lab] == ["80.00 ± 0.00"]
+    ppo = [t for lab, t in zip(labels, [c.text for c in dict(rows)["PPO"]], strict=True) if "depth" in lab]
+    assert ppo == ["70.00 ± 0.00", "10.00 ± 0.00"]  # 100 - 3·10 at depth 1, 100 - 3·30 at depth 3
+    md = (tmp_path / "report" / "results.md").read_text()
+    assert md.count("| PPO |") == 1 and "level=3" in md
+
+
+@pytest.mark.parametrize("preset", ["paper-eps-hopper", "long-horizon-hopper"])
+def test_hopper_sibling_presets_reuse_baselines_hopper_runs_and_attackers(preset, tmp_path):
+    """A sibling grid of baselines-hopper trains nothing of its own: its training cells (and
+    PA-AD attackers, whose saved levels the long-horizon figures evaluate) are baselines-hopper's."""
+
+    def keys(name, kind):
+        return {c["key"] for c in build_cells(load_spec(name), tmp_path) if c["kind"] == kind}
+
+    assert keys(preset, "train") <= keys("baselines-hopper", "train")
+    assert keys(preset, "adversary") <= keys("baselines-hopper", "adversary")
+    if preset == "long-horizon-hopper":
+        cells = [c for c in build_cells(load_spec(preset), tmp_path) if c["kind"] == "eval"]
+        levels = {(c["method"], c["attack"]) for c in cells if c["attack"].startswith("paad")}
+        victims = {"PPO", "WocaR-PPO", "RAD-PPO", "A3B (official)", "A3B (reference)"}
+        assert levels == {(m, f"paad:level={k}") for m in victims for k in range(1, 6)}
+        depths = sorted({c["attack"] for c in cells if c["attack"].startswith("critical")})
+        assert depths == [f"critical:depth={d},inner=mad" for d in range(1, 6)]
+        assert "Protected†" not in {c["method"] for c in cells}
+
+
+KILLED_GRID = """
+import os, sys, time
+from acoe.experiments.runner import LocalPool
+
+with LocalPool(2) as pool:
+    pids = {pool.executor.submit(os.getpid).result() for _ in range(8)}
+    for _ in range(2):
+        pool.executor.submit(time.sleep, 120)  # two cells that outlive the grid process
+    print(" ".join(map(str, sorted(pids))), flush=True)
+    time.sleep(120)
+"""
+
+
+def _alive(pid: int) -> bool:
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().split(") ", 1)[1][0] != "Z"  # a zombie has ended
+    except FileNotFoundError:
+        return False
+
+
+@pytest.mark.skipif(not Path("/proc").exists(), reason="reads /proc")
+def test_a_killed_grid_process_takes_its_workers_with_it():
+    """SIGTERM to the grid process alone (as `pkill` sends it) runs no clean-up; its spawned
+    workers must still end, not train on orphaned into run directories the next grid resumes."""
+    import signal
+    import subprocess
+
+    proc = subprocess.Popen([sys.executable, "-c", KILLED_GRID], stdout=subprocess.PIPE, text=True)
+    try:
+        line = proc.stdout.readline()
+        workers = [int(p) for p in line.split()]
+        assert workers and all(_alive(p) for p in workers)
+        proc.send_signal(signal.SIGTERM)
+        proc.wait(10)
+        deadline = time.time() + 10
+        while any(_alive(p) for p in workers) and time.time() < deadline:
+            time.sleep(0.2)
+        assert not [p for p in workers if _alive(p)]
+    finally:
+        proc.kill()

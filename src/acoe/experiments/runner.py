@@ -485,9 +485,23 @@ class GridProgress:
                 self.live = None
 
 
+def _exit_with_parent(parent: int, every: float = 1.0) -> None:
+    """A pool worker's initializer: end this worker once the grid process that spawned it is
+    gone (killed by a signal, which runs no clean-up), instead of training on, orphaned, into
+    a run directory the next grid will take over. A killed cell resumes from its checkpoint."""
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(every)
+        os._exit(143)  # what SIGTERM's default action reports
+
+    threading.Thread(target=watch, name="exit-with-parent", daemon=True).start()
+
+
 class LocalPool:
     """`workers` processes (spawned; torch threads `threads` each, default `DEFAULT_THREADS`);
-    1 worker runs in-process, with the same default."""
+    1 worker runs in-process, with the same default. A worker ends within a second of the grid
+    process that spawned it (`_exit_with_parent`)."""
 
     def __init__(self, workers: int, threads: int | None = None):
         if workers < 1:
@@ -502,7 +516,12 @@ class LocalPool:
             import multiprocessing as mp
             from concurrent.futures import ProcessPoolExecutor
 
-            self.executor = ProcessPoolExecutor(self.workers, mp_context=mp.get_context("spawn"))
+            self.executor = ProcessPoolExecutor(
+                self.workers,
+                mp_context=mp.get_context("spawn"),
+                initializer=_exit_with_parent,
+                initargs=(os.getpid(),),
+            )
         return self
 
     def __exit__(self, *exc):
