@@ -1,3 +1,5 @@
+from pathlib import Path
+
 import pytest
 import yaml
 
@@ -185,3 +187,90 @@ def test_every_shipped_preset_is_within_the_ranges(env):
         cfg = resolve_config(env, algo)  # validates
         validate(cfg)
         assert set(RANGES) & set(cfg.to_dict())  # the ranges name keys that exist
+
+
+# Each training preset's version and a digest of its values (its parsed YAML and every file it
+# inherits from, versions left out). A training cell's key holds its preset's version from 2 on
+# (`experiments.cells.preset_revision`), not the values: a preset whose values change without a
+# version bump would silently give committed cells' keys to runs of other settings.
+PRESET_PINS = {
+    "at-dqn-atari": (1, "8e0650691128"),
+    "at-dqn-classic": (1, "f8d6ea828821"),
+    "at-dqn-highway": (1, "d67d5efdba47"),
+    "bcl-dqn-atari": (1, "216543ec90b2"),
+    "bcl-dqn-classic": (1, "d4a0d069d970"),
+    "car-dqn-atari": (1, "8d59ca1c11a7"),
+    "car-dqn-classic": (1, "5c498c06e420"),
+    "car-dqn-highway": (1, "d676f1965449"),
+    "carrl-atari": (1, "3fec75022d6e"),
+    "carrl-classic": (1, "47dd6b7e0a58"),
+    "carrl-highway": (1, "c71840fda028"),
+    "carrl-ppo-atari": (1, "38ad621ff507"),
+    "carrl-ppo-classic": (1, "df293134ae80"),
+    "carrl-ppo-highway": (1, "40e53bc40768"),
+    "delta-dqn-atari": (1, "c3353dab0e70"),
+    "delta-dqn-classic": (1, "2cd713d7d59b"),
+    "delta-dqn-highway": (1, "a3105e2537a0"),
+    "dqn-atari": (1, "3ed59ae767d4"),
+    "dqn-classic": (1, "c99d91fcc3a2"),
+    "dqn-highway": (1, "2c0a27365a2e"),
+    "ppo-atari": (1, "0c924f88e09d"),
+    "ppo-classic": (1, "68ce393a50c5"),
+    "ppo-highway": (1, "5d4f30a3a2ce"),
+    "ppo-mujoco": (1, "fa2dbc3daedb"),
+    "protected-ppo-classic": (1, "df3f328c1c9a"),
+    "protected-ppo-highway": (1, "6c6a91a8a065"),
+    "protected-ppo-mujoco": (1, "f45f75b01c85"),
+    "rad-dqn-atari": (1, "561cb70bbf76"),
+    "rad-dqn-classic": (1, "cb9d7cc93607"),
+    "rad-dqn-highway": (1, "84f4f24f3bc9"),
+    "rad-ppo-classic": (1, "7cc9673cce40"),
+    "rad-ppo-highway": (1, "8f460d3d9179"),
+    "rad-ppo-mujoco": (2, "5bb6ddbef3af"),
+    "radial-dqn-atari": (1, "764f3bd4e1e0"),
+    "radial-dqn-classic": (1, "1c8e96809ac2"),
+    "radial-dqn-highway": (1, "a5717d62d42f"),
+    "radial-ppo-atari": (1, "81d3e9cf5f26"),
+    "radial-ppo-classic": (1, "99b104faf522"),
+    "radial-ppo-highway": (1, "e9fdcb056aeb"),
+    "radial-ppo-mujoco": (1, "f003a93db712"),
+    "sa-dqn-atari": (1, "a5a0b8015348"),
+    "sa-dqn-classic": (1, "bcb10c1382fc"),
+    "sa-dqn-highway": (1, "b7848d90deef"),
+    "sa-ppo-atari": (1, "af5d1e8544c8"),
+    "sa-ppo-classic": (1, "99b104faf522"),
+    "sa-ppo-highway": (1, "e9fdcb056aeb"),
+    "sa-ppo-mujoco": (1, "df3ddeeff7c3"),
+    "wocar-dqn-atari": (1, "a392b45e2db5"),
+    "wocar-dqn-classic": (1, "dc32461a5b87"),
+    "wocar-dqn-highway": (1, "f280fd82e060"),
+    "wocar-ppo-classic": (1, "7cc9673cce40"),
+    "wocar-ppo-highway": (1, "8f460d3d9179"),
+    "wocar-ppo-mujoco": (2, "f1083b8821af"),
+}
+
+
+def _preset_chain(path):
+    data = yaml.safe_load(path.read_text()) or {}
+    own = {k: v for k, v in data.items() if k != "version"}
+    return [own, _preset_chain(path.parent / f"{data['inherit']}.yaml") if data.get("inherit") else None]
+
+
+def test_a_training_preset_whose_values_change_changes_its_version():
+    import hashlib
+    import json
+    from importlib import resources
+
+    root = Path(str(resources.files("acoe") / "presets" / "train"))
+    seen = {}
+    for path in sorted(root.glob("*.yaml")):
+        version = int((yaml.safe_load(path.read_text()) or {}).get("version", 0))
+        digest = hashlib.sha256(json.dumps(_preset_chain(path), sort_keys=True, default=str).encode()).hexdigest()
+        seen[path.stem] = (version, digest[:12])
+    assert set(seen) == set(PRESET_PINS), "a training preset was added or removed: pin it here"
+    changed = [n for n in seen if seen[n][1] != PRESET_PINS[n][1] and seen[n][0] == PRESET_PINS[n][0]]
+    assert not changed, (
+        f"{changed}: values changed (here or in a preset it inherits) at the same version; bump "
+        "`version` (≥ 2 enters the runs' cell keys), say why in its header, then re-pin"
+    )
+    assert seen == PRESET_PINS

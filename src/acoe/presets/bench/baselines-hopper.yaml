@@ -22,6 +22,8 @@ methods:
   - {name: A3B (official), algo: a3b-ppo, set: {profile: official}}
   - {name: A3B (reference), algo: a3b-ppo, set: {profile: reference}}
   - {name: "smoothness only (SA-PPO, κ 0.1)", algo: sa-ppo, set: {kappa: 0.1, sa_eps: 0.075, sa_warmup: 0.75}}
+# the decisive rows' training first, seed by seed: PPO, the strongest baseline, the paper's method
+priority: [PPO, WocaR-PPO, A3B (official)]
 seeds: 3
 steps: 1000000
 evaluation:

@@ -3,12 +3,13 @@
 # exactly as baselines-hopper evaluates its rows (policy units), so the default rows here are
 # baselines-hopper's own cells (same algo, --set, steps, seeds and evaluation: the same keys),
 # reused, not rerun. Only the option rows train, seed by seed: A3B (reference) first (its option
-# meets the 2x target), then A3B (official). a3b-ppo with its own defaults has no Hopper runs, so
-# its pgd_steps option is timed (docs/methods.md), not trained here. WocaR-PPO's and RAD-PPO's
-# worst_steps options wait for their worst-case critic's ε_w default (docs/results.md, "Is the
-# worst-case critic informative?"): measured beside the defaults they would replace. Cost (registry
-# weights x PPO's 1M steps, about 1,350 s with two runs on two cores): about 5,100 s of one core a
-# seed, 4.3 core-hours for the 6 runs, plus their evaluations.
+# meets the 2x target), then A3B (official), then WocaR-PPO's and RAD-PPO's worst_steps options,
+# beside their rows at the worst-case critic's ε_w default of preset version 2 (docs/results.md,
+# "Is the worst-case critic informative?"; baselines-hopper retrains those rows). a3b-ppo with its
+# own defaults has no Hopper runs, so its pgd_steps option is timed (docs/methods.md), not trained
+# here. Cost (registry weights x PPO's 1M steps, about 1,350 s with two runs on two cores): about
+# 5,100 s of one core a seed for the two A3B options, 5,400 s for the WocaR and RAD ones: 8.8
+# core-hours for the 12 option runs, plus their evaluations.
 version: 1
 name: speed-options-hopper
 mirrors: "no table of the paper: the effect on Hopper-v5 returns (clean and the per-episode worst of random, PGD, PGD-action and MAD at ε 0.075) of the cheaper search settings, 1M steps × 3 seeds, beside the defaults"
@@ -19,9 +20,14 @@ methods:
   - {name: "A3B (reference, pgd_steps 10)", algo: a3b-ppo, set: {profile: reference, pgd_steps: 10}}
   - {name: A3B (official), algo: a3b-ppo, set: {profile: official}}
   - {name: "A3B (official, 10 + 10 steps)", algo: a3b-ppo, set: {profile: official, worst_steps: 10, pgd_steps: 10}}
+  - {name: WocaR-PPO, algo: wocar-ppo}
+  - {name: "WocaR-PPO (worst_steps 10)", algo: wocar-ppo, set: {worst_steps: 10}}
+  - {name: RAD-PPO, algo: rad-ppo}
+  - {name: "RAD-PPO (worst_steps 10)", algo: rad-ppo, set: {worst_steps: 10}}
 seeds: 3
 steps: 1000000
-priority: ["A3B (reference, pgd_steps 10)", "A3B (official, 10 + 10 steps)"]
+priority: ["A3B (reference, pgd_steps 10)", "A3B (official, 10 + 10 steps)", "WocaR-PPO (worst_steps 10)",
+           "RAD-PPO (worst_steps 10)"]
 evaluation:
   episodes: 50
   seed: 0
