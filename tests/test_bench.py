@@ -1223,6 +1223,14 @@ def test_report_draws_the_long_horizon_figures_and_their_table_rows(tmp_path):
     assert ppo == ["70.00 ± 0.00", "10.00 ± 0.00"]  # 100 - 3·10 at depth 1, 100 - 3·30 at depth 3
     md = (tmp_path / "report" / "results.md").read_text()
     assert md.count("| PPO |") == 1 and "level=3" in md
+    from acoe.reporting.plots import method_lines
+
+    keys = [(f"critical:depth={d},inner=mad", 0.1, "policy") for d in (1, 3)]
+    lines = {label: (list(mu), list(sd)) for label, mu, sd in method_lines(res, "CartPole-v1", keys)}
+    assert lines == {"PPO": ([70.0, 10.0], [0.0, 0.0]), "A2B": ([90.0, 70.0], [0.0, 0.0])}
+    del res.scores[("CartPole-v1", "A2B", keys[1][0], 0.1, "policy")][1]  # A2B's seed 1 lacks depth 3
+    lines = {label: list(mu) for label, mu, _ in method_lines(res, "CartPole-v1", keys)}
+    assert lines == {"PPO": [70.0, 10.0], "A2B (1 of 2 runs)": [90.0, 70.0]}  # its line: seed 0 alone
 
 
 @pytest.mark.parametrize("preset", ["paper-eps-hopper", "long-horizon-hopper"])

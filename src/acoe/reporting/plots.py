@@ -65,6 +65,26 @@ def robustness_bars(res: Results, out: Path) -> list[Path]:
     return paths
 
 
+def method_lines(
+    res: Results, env: str, keys: list[tuple[str, float, str]]
+) -> list[tuple[str, np.ndarray, np.ndarray]]:
+    """(legend label, mean ``[points]``, std ``[points]``) over runs, per method, of the points
+    `keys[i]` = (attack spec, ε, ε units). A line holds only the runs that have every point of
+    it (one run set per line, not a mix); a method with none is left out, and one with fewer
+    than the grid's seeds says how many in its label."""
+    lines = []
+    for m in (m.name for m in res.spec.methods if not m.missing):
+        points = [res.scores.get((env, m, sp, e, units), {}) for sp, e, units in keys]
+        runs = sorted(set.intersection(*(set(p) for p in points))) if points else []
+        if not runs:
+            continue
+        means = np.array([[float(np.mean(p[r])) for r in runs] for p in points])  # [points, runs]
+        seeds = len(res.spec.seeds)
+        label = m if len(runs) >= seeds else f"{m} ({len(runs)} of {seeds} runs)"
+        lines.append((label, means.mean(1), means.std(1)))
+    return lines
+
+
 def _line_plot(
     res: Results,
     env: str,
@@ -75,22 +95,19 @@ def _line_plot(
     out: Path,
     stem: str,
 ) -> list[Path]:
-    """Return against `xs`, one line per method; `keys[i]` = (attack spec, ε, ε units) of point i."""
+    """Return against `xs`, one line per method (`method_lines`) with a band of ± std over runs."""
     plt = _plt()
-    fig, ax = plt.subplots(figsize=(4.5, 3.2))
-    for m in (m.name for m in res.spec.methods if not m.missing):
-        mus, sds = [], []
-        for sp, e, units in keys:
-            means = [float(np.mean(r)) for r in res.scores.get((env, m, sp, e, units), {}).values()]
-            mus.append(np.mean(means) if means else np.nan)
-            sds.append(np.std(means) if means else 0.0)
-        mu, sd = np.array(mus), np.array(sds)
-        ax.plot(xs, mu, marker="o", label=m)
+    fig, ax = plt.subplots(figsize=(6.4, 3.2))
+    lines = method_lines(res, env, keys)
+    for label, mu, sd in lines:
+        ax.plot(xs, mu, marker="o", label=label)
         ax.fill_between(xs, mu - sd, mu + sd, alpha=0.2)
     ax.set_xlabel(xlabel)
     ax.set_ylabel("return (mean ± std over runs)")
     ax.set_title(title)
-    ax.legend(fontsize=8)
+    if lines:
+        ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1.0), borderaxespad=0.0)
+    fig.tight_layout()
     return _save(fig, out, stem)
 
 
@@ -115,6 +132,13 @@ def return_vs_eps(res: Results, out: Path) -> list[Path]:
                             f"eps-{slug(env)}-{slug(sp)}" + ("-raw" if raw else ""),
                         )
     return paths
+
+
+KNOB_LABELS = {  # the x axis of a strength figure, by the parameter that varies
+    "depth": "search depth (steps looked ahead)",
+    "budget": "attacked steps per episode (budget)",
+    "level": "attacker level (saved checkpoint k of 5)",
+}
 
 
 def attacker_strength(res: Results, out: Path) -> list[Path]:
@@ -149,7 +173,7 @@ def attacker_strength(res: Results, out: Path) -> list[Path]:
                 [xs[i] for i in order],
                 keys,
                 f"{env}: {attack_label(attack)} by {key}",
-                key,
+                KNOB_LABELS.get(key, key),
                 out,
                 f"strength-{slug(env)}-{slug(attack)}-{slug(key)}",
             )
