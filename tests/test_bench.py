@@ -1193,12 +1193,13 @@ LONG_HORIZON = {
 
 
 def _strength(c, e):
-    """A return that falls with each attack's strength knob, by method and seed."""
+    """A return that falls with each attack's strength knob; seed 1's run scores 10 above seed 0's,
+    so a run's mean differs by seed and a spread over runs is not zero."""
     _, params = c["attack"].split(":", 1) if ":" in c["attack"] else (c["attack"], "")
     knob = {k: float(v) for k, v in (p.split("=") for p in params.split(",") if p and "inner" not in p)}
     loss = knob.get("depth", 0) * 10 + knob.get("budget", 0) / 5 + knob.get("level", 0) * 4
     base = 100 - (0 if c["method"] == "A2B" else 2 * loss)
-    return [base - loss + c["run_seed"], base - loss - c["run_seed"]]
+    return [base - loss + 10 * c["run_seed"] + 1, base - loss + 10 * c["run_seed"] - 1]
 
 
 def test_report_draws_the_long_horizon_figures_and_their_table_rows(tmp_path):
@@ -1217,20 +1218,21 @@ def test_report_draws_the_long_horizon_figures_and_their_table_rows(tmp_path):
     assert len(labels) == 1 + 2 + 2 + 3 and labels[0] == "Unperturbed"
     cols, rows = results_table(res)
     by_label = dict(zip(labels, [c.text for c in dict(rows)["A2B"]], strict=True))
-    # A2B at PA-AD level 5: 100 - 20 ± 0 over its two runs (each run's mean is 80)
-    assert [t for lab, t in by_label.items() if "level=5" in lab] == ["80.00 ± 0.00"]
+    # A2B at PA-AD level 5: its runs' means are 80 and 90
+    assert [t for lab, t in by_label.items() if "level=5" in lab] == ["85.00 ± 5.00"]
     ppo = [t for lab, t in zip(labels, [c.text for c in dict(rows)["PPO"]], strict=True) if "depth" in lab]
-    assert ppo == ["70.00 ± 0.00", "10.00 ± 0.00"]  # 100 - 3·10 at depth 1, 100 - 3·30 at depth 3
+    assert ppo == ["75.00 ± 5.00", "15.00 ± 5.00"]  # 100 - 3·10 at depth 1, 100 - 3·30 at depth 3, +5
     md = (tmp_path / "report" / "results.md").read_text()
     assert md.count("| PPO |") == 1 and "level=3" in md
     from acoe.reporting.plots import method_lines
 
     keys = [(f"critical:depth={d},inner=mad", 0.1, "policy") for d in (1, 3)]
     lines = {label: (list(mu), list(sd)) for label, mu, sd in method_lines(res, "CartPole-v1", keys)}
-    assert lines == {"PPO": ([70.0, 10.0], [0.0, 0.0]), "A2B": ([90.0, 70.0], [0.0, 0.0])}
+    assert lines == {"PPO": ([75.0, 15.0], [5.0, 5.0]), "A2B": ([95.0, 75.0], [5.0, 5.0])}
     del res.scores[("CartPole-v1", "A2B", keys[1][0], 0.1, "policy")][1]  # A2B's seed 1 lacks depth 3
     lines = {label: list(mu) for label, mu, _ in method_lines(res, "CartPole-v1", keys)}
-    assert lines == {"PPO": [70.0, 10.0], "A2B (1 of 2 runs)": [90.0, 70.0]}  # its line: seed 0 alone
+    # its line: seed 0 alone at both depths (a mix of runs would give 95 at depth 1)
+    assert lines == {"PPO": [75.0, 15.0], "A2B (1 of 2 runs)": [90.0, 70.0]}
 
 
 @pytest.mark.parametrize("preset", ["paper-eps-hopper", "long-horizon-hopper"])
