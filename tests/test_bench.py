@@ -1296,3 +1296,92 @@ def test_a_killed_grid_process_takes_its_workers_with_it():
         assert not [p for p in workers if _alive(p)]
     finally:
         proc.kill()
+
+
+def test_a_dry_run_tells_a_killed_training_cell_from_one_that_trains(tmp_path):
+    from acoe.core.locks import FileLock
+    from acoe.experiments.cells import train_lock_path
+    from acoe.experiments.runner import dry_run
+
+    spec = parse_spec({**TINY, "seeds": 1}, "tiny")
+    cells = [c for c in build_cells(spec, tmp_path / "bench") if c["kind"] == "train"]
+    ppo, a2b = (next(c for c in cells if c["method"] == m) for m in ("PPO", "A2B"))
+    with ResultsDB(tmp_path / "g.db") as db:
+        db.register_cells("tiny", [(c["key"], c["kind"], c) for c in (ppo, a2b)])
+        db.start_cell(ppo["key"])  # its grid was killed: the row says running, nobody holds the run
+        db.start_cell(a2b["key"])
+    lock = FileLock(train_lock_path(a2b))
+    assert lock.acquire()  # a live process trains this one
+    try:
+        lines = dict((d, s) for s, d in dry_run(spec, tmp_path / "g.db", tmp_path / "bench").lines)
+    finally:
+        lock.release()
+    assert lines["train     CartPole-v1 PPO s0: 512 steps"] == "stopped"
+    assert lines["train     CartPole-v1 A2B s0: 512 steps"] == "running"
+    after = dict((d, s) for s, d in dry_run(spec, tmp_path / "g.db", tmp_path / "bench").lines)
+    assert after["train     CartPole-v1 A2B s0: 512 steps"] == "stopped"  # its process let go
+
+
+def test_a_dry_run_estimates_what_is_left_from_the_cost_table_and_the_databases_rate(tmp_path, cli):
+    """Per env: training steps × the method's registered cost, evaluations' episodes × step limit ×
+    the attack's cost, and one worker's rate from finished one-attempt training cells (a resumed
+    cell's wall covers only its last segment, so it is not timed)."""
+    import yaml
+
+    from acoe.algorithms import methods
+    from acoe.experiments.cost import ATTACK_STEP_COST, grid_cost
+
+    spec = parse_spec({**TINY, "seeds": 1}, "tiny")
+    cells = build_cells(spec, tmp_path / "bench")
+    from acoe.experiments.cells import train_config
+
+    a2b_cell = next(c for c in cells if c["kind"] == "train" and c["method"] == "A2B")
+    a2b = methods()["a2b-ppo"].cost_for(train_config(a2b_cell).hp)
+    assert a2b > 1.0  # the A2B row must weigh more than PPO, or the sum below could not tell them apart
+    per_run = 500 * 2 * (ATTACK_STEP_COST["none"] + ATTACK_STEP_COST["mad"])  # CartPole's 500-step limit
+    cost = grid_cost(cells, {})["CartPole-v1"]
+    assert cost.train == pytest.approx(512 * (1.0 + a2b)) and cost.evaluate == pytest.approx(2 * per_run)
+    assert cost.rate is None and cost.seconds is None
+    ppo = next(c for c in cells if c["kind"] == "train" and c["method"] == "PPO")
+    done_evals = {c["key"]: "done" for c in cells if c["kind"] == "eval" and c["method"] == "PPO"}
+    rows = [
+        {"kind": "train", "status": "done", "attempts": 1, "started_at": 100.0, "finished_at": 102.0,
+         "spec": json.dumps(ppo)},
+        {"kind": "train", "status": "done", "attempts": 2, "started_at": 100.0, "finished_at": 100.5,
+         "spec": json.dumps(ppo)},  # resumed: not timed
+    ]  # fmt: skip
+    cost = grid_cost(cells, {ppo["key"]: "done", **done_evals}, rows)["CartPole-v1"]
+    assert cost.train == pytest.approx(512 * a2b) and cost.evaluate == pytest.approx(per_run)
+    assert cost.rate == pytest.approx(512 / 2.0) and cost.timed == 1
+    assert cost.seconds == pytest.approx((512 * a2b + per_run) / 256)
+    (tmp_path / "tiny.yaml").write_text(yaml.safe_dump({**TINY, "seeds": 1}))
+    code, out, err = cli("bench", "tiny.yaml", "--db", "b.db", "--out", "bench", "--dry-run")
+    assert code == 0, err
+    assert f"  CartPole-v1: {512 * (1 + a2b) + 2 * per_run:,.0f} PPO-equivalent steps to go" in out
+    assert "no finished training cell on CartPole-v1 in this database" in out
+
+
+def test_the_mujoco_table_grid_has_the_issue_rows_and_trains_its_priority_rows_first(tmp_path):
+    """baselines-mujoco: baselines-hopper's rows (less Protected T=100, plus A2B) on HalfCheetah,
+    Walker2d and Ant at the paper's ε; its raw-unit sibling trains nothing of its own; the priority
+    rows' training cells start first, seed by seed over the envs."""
+    from acoe.experiments.runner import _priority
+
+    spec = load_spec("baselines-mujoco")
+    assert list(spec.envs) == ["HalfCheetah-v5", "Walker2d-v5", "Ant-v5"] and spec.steps == 1_000_000
+    names = [m.name for m in spec.methods]
+    hopper = [m.name for m in load_spec("baselines-hopper").methods]
+    assert set(names) == (set(hopper) - {"Protected (T=100)"}) | {"A2B"} and not [m for m in spec.methods if m.missing]
+    assert spec.priority == ["PPO", "WocaR-PPO", "A3B (official)", "smoothness only (SA-PPO, κ 0.1)"]
+    assert spec.eps_preset == "paper" and spec.certify == [0.15]
+    cells = build_cells(spec, tmp_path)
+    train = [c for c in cells if c["kind"] == "train"]
+    assert len(train) == 3 * 3 * (len(names) - 1)  # the Protected rows share one trained set
+    first = sorted(train, key=_priority)[: 3 * 4]
+    assert [(c["seed"], c["env"]) for c in first[:4]] == [(0, "HalfCheetah-v5")] * 4
+    assert {c["method"] for c in first} == set(spec.priority) and {c["seed"] for c in first} == {0}
+    evals = {c["attack"] for c in cells if c["kind"] == "eval" and c["method"] == "PPO"}
+    assert {"none", "mad", "pgd", "worst:members=random+pgd+pgd-action+mad", "paad"} <= evals
+    raw = build_cells(load_spec("baselines-mujoco-raw"), tmp_path)
+    assert {c["key"] for c in raw if c["kind"] == "train"} <= {c["key"] for c in train}
+    assert {c["eps_units"] for c in raw if c["kind"] == "eval"} == {"raw"}

@@ -200,7 +200,7 @@ def test_grid_eta_waits_for_the_training_its_evaluations_need():
 def test_grid_eta_estimates_untimed_evaluations_from_the_attack_cost_table():
     """From the first minute: evaluations nothing has timed yet get their episodes × the env's step
     limit × the attack's cost per step, over the env's PPO-equivalent training rate."""
-    from acoe.experiments.runner import ATTACK_STEP_COST
+    from acoe.experiments.cost import ATTACK_STEP_COST
 
     running = [(_train("train-a", steps=300), 10.0, Progress(100, 300, "steps", 10.0))]  # 20 s left
     pending = [_eval("eval-m", attack="mad"), _eval("eval-n", attack="none")]
@@ -218,7 +218,7 @@ def test_grid_eta_estimates_untimed_evaluations_from_the_attack_cost_table():
 def test_grid_eta_estimates_untimed_curve_cells_from_their_checkpoints():
     """A learning-curve cell plays clean episodes at each kept checkpoint: its prior is points ×
     episodes × the step limit × the clean attack cost, over the env's training rate."""
-    from acoe.experiments.runner import ATTACK_STEP_COST
+    from acoe.experiments.cost import ATTACK_STEP_COST
 
     running = [(_train("train-a", steps=300), 10.0, Progress(100, 300, "steps", 10.0))]  # 20 s left
     curve = {"key": "curve-a", "kind": "curve", "env": "CartPole-v1", "train": "train-a", "episodes": 2, "points": 3}

@@ -82,7 +82,10 @@ def _interrupted_run(path, steps: int):
 def test_resume_under_other_threads_warns_and_keeps_the_earlier_provenance(tmp_path):
     _interrupted_run(tmp_path / "run", 768)
     use_threads(2)
-    with pytest.warns(AcoeWarning, match=r"resumes at step 256 with torch_threads 1 → 2"):
+    with pytest.warns(
+        AcoeWarning,
+        match=r"resumes at step 256 with torch_threads 1 → 2: .*\(pass --threads to match the thread count\)$",
+    ):
         result = resume(tmp_path / "run", progress=False)
     meta = result.run.meta
     assert meta["provenance"]["torch_threads"] == 2
@@ -127,6 +130,14 @@ def test_grid_resumed_with_other_threads_warns(tmp_path):
     warned = [line for line in lines if line.startswith("warning")]
     assert len(warned) == 1 and re.search(
         rf"{len(results)} finished cell\(s\) ran with torch_threads 1, "
-        r"this run uses torch_threads 2",
+        r"this run uses torch_threads 2: .*\(pass --threads to match the thread count\)$",
         warned[0],
     )
+
+
+def test_a_machine_difference_does_not_suggest_threads():
+    from acoe.core.threads import match_hint
+
+    assert match_hint(["cpu_capability"]) == "another machine's numbers; --threads cannot match them"
+    assert match_hint({"cpu": 1, "cpu_capability": 2}) == "another machine's numbers; --threads cannot match them"
+    assert match_hint(["cpu", "torch_threads"]) == "pass --threads to match the thread count"

@@ -817,12 +817,15 @@ def bench(
     only = selection(spec, method, seed)
     db_path = check_db_path(db or default_db_path())
     if dry_run:
+        from .experiments.cost import cost_line
         from .experiments.runner import dry_run as plan_cells
 
         plan = plan_cells(spec, db_path, out, only)
         for status, line in plan.lines:
             console.print(f"{status:8s} {line}", markup=False, highlight=False)
         console.print(f"{len(plan.lines)} cells, {plan.done} done; {plan.steps_to_go:,} training steps to go")
+        for env, cost in plan.costs.items():
+            console.print(f"  {env}: {cost_line(cost, env)}", markup=False, highlight=False)
         return
     try:
         outcome = run_grid(

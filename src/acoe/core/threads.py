@@ -28,6 +28,15 @@ DEFAULT_THREADS = 1
 NUMERIC_PROVENANCE = ("cpu", "machine", "torch_threads", "blas", "cpu_capability")
 
 
+def match_hint(differing) -> str:
+    """What a user can do about provenance keys that differ from the finished work's: only the
+    thread count is theirs to set (``--threads``); the CPU, its kernels and BLAS belong to the
+    machine."""
+    if "torch_threads" in differing:
+        return "pass --threads to match the thread count"
+    return "another machine's numbers; --threads cannot match them"
+
+
 def check_threads(threads: int | None) -> int | None:
     """`threads` unchanged, or a one-line error where it is below 1."""
     if threads is not None and threads < 1:

@@ -350,6 +350,12 @@ def describe(cell: dict[str, Any]) -> str:
     return f"{cell['kind']:9s} {cell['env']} {cell['method']} s{seed}: {what}"
 
 
+def train_lock_path(cell: dict[str, Any]) -> Path:
+    """The lock file a training cell's process holds while it trains (beside its run folder)."""
+    path = Path(cell["path"])
+    return path.with_name(f".{path.name}.lock")
+
+
 def execute(cell: dict[str, Any], db_path: str, threads: int | None = None) -> dict[str, Any]:
     """Run one cell and record it; returns {key, status, error, wall}. Never raises for a cell's
     own failure (its error is stored and returned), so one bad cell does not stop a grid. A
@@ -363,8 +369,7 @@ def execute(cell: dict[str, Any], db_path: str, threads: int | None = None) -> d
     t0 = time.time()
     lock = None
     if cell["kind"] == "train" and not cell.get("existing"):  # one process per training cell
-        path = Path(cell["path"])
-        lock = FileLock(path.with_name(f".{path.name}.lock"))
+        lock = FileLock(train_lock_path(cell))
         if not lock.acquire():
             who = holder(lock.path) or "another process"
             return {"key": cell["key"], "status": "busy", "error": f"being trained by {who}", "wall": 0.0}

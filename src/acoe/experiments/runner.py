@@ -16,7 +16,6 @@ and rate, and the grid's ETA (`grid_eta`).
 
 from __future__ import annotations
 
-import functools
 import json
 import os
 import sys
@@ -32,6 +31,7 @@ from ..core.errors import AcoeError
 from ..core.progress import FileReporter, Progress, Throttle, fmt_duration, fmt_rate, is_terminal, read_progress
 from ..core.threads import DEFAULT_THREADS, check_threads
 from .cells import build_cells, describe, execute, registered, slug
+from .cost import curve_units, eval_units, evaluations, grid_cost, train_cost
 from .spec import GridSpec
 
 PHASES = ("train", "adversary", "eval", "certify", "curve")
@@ -51,8 +51,8 @@ class GridOutcome:
 # -- progress ---------------------------------------------------------------------------------
 def _suite_episodes(cell: dict) -> int | None:
     """Episodes an evaluation cell plays in all (its `worst` members included), None if unknown."""
-    evaluations = _evaluations(cell)
-    return None if evaluations is None else len(evaluations) * int(cell["episodes"])
+    played = evaluations(cell)
+    return None if played is None else len(played) * int(cell["episodes"])
 
 
 @contextmanager
@@ -110,95 +110,6 @@ def _mean(values: list[float]) -> float | None:
     return sum(values) / len(values) if values else None
 
 
-#: An evaluation's wall time per env step under each attack, in training steps of PPO on the same
-#: env (measured from the Hopper-v5 grid's cells: PPO trained at 780 steps/s; clean evaluation
-#: cells played 3,023 env steps/s, random 2,486, pgd 1,371, pgd-action 1,127, mad 1,069, paad
-#: 5,154). Unlisted attacks count 1. The ETA's prior for an evaluation nothing has timed yet.
-ATTACK_STEP_COST = {
-    "none": 0.26,
-    "random": 0.31,
-    "fgsm": 0.35,
-    "pgd": 0.57,
-    "pgd-action": 0.69,
-    "mad": 0.73,
-    "optimal": 0.15,
-    "paad": 0.15,
-}
-
-
-@functools.cache
-def _time_limit(env_id: str) -> int:
-    """The env's episode step limit (1,000 where it registers none or cannot be looked up)."""
-    try:
-        import gymnasium as gym
-
-        from ..envs.factory import env_info
-
-        return int(gym.spec(env_info(env_id).id).max_episode_steps or 1000)
-    except Exception:  # an unknown env: its cells report that themselves
-        return 1000
-
-
-def _train_cost(cell: dict) -> float:
-    """The training cell's method cost relative to its base at equal steps (`MethodSpec.cost_for`)."""
-    key = cell.get("key")
-    if key in _COSTS:
-        return _COSTS[key]
-    from ..algorithms import methods
-
-    spec = methods().get(cell.get("algo", ""))
-    try:
-        from .cells import train_config
-
-        cost = spec.cost_for(train_config(cell).hp) if spec is not None and "env" in cell else 1.0
-    except Exception:  # a cell that cannot build its config reports it itself
-        cost = spec.cost_for() if spec is not None else 1.0
-    _COSTS[key] = cost = float(cost) if cost and cost > 0 else 1.0
-    return cost
-
-
-_COSTS: dict[Any, float] = {}
-
-
-def _evaluations(cell: dict) -> list[tuple[str, float]] | None:
-    """The (spec, ε) evaluations an evaluation cell plays (`worst` members included), None if unknown."""
-    from ..evaluation.suite import default_eps, plan
-
-    try:
-        return plan(
-            [cell["attack"]],
-            cell.get("eps"),
-            lambda name: default_eps(name, cell["env"], cell.get("eps_preset", "paper")),
-        )
-    except Exception:  # the cell itself reports a bad spec
-        return None
-
-
-def _eval_units(cell: dict, elsewhere: frozenset = frozenset()) -> float | None:
-    """An evaluation cell's work in PPO-training-step equivalents: its episodes × the env's step
-    limit × each attack's `ATTACK_STEP_COST`, over the evaluations it plays (a `worst` cell's
-    members, less those in `elsewhere`: (training key, spec, ε) that cells of their own play,
-    whose episodes it reuses); None if unknown."""
-    from ..attacks.base import parse_spec
-
-    evaluations = _evaluations(cell)
-    if evaluations is None:
-        return None
-    own = parse_spec(cell["attack"])[0] != "worst"
-    per_episode = _time_limit(cell["env"]) * int(cell["episodes"])
-    return sum(
-        per_episode * ATTACK_STEP_COST.get(parse_spec(spec)[0], 1.0)
-        for spec, e in evaluations
-        if own or (cell.get("train"), spec, e) not in elsewhere
-    )
-
-
-def _curve_units(cell: dict) -> float:
-    """A curve cell's work in PPO-training-step equivalents: clean episodes at each of its
-    checkpoints (``points``) × the env's step limit × the clean `ATTACK_STEP_COST`."""
-    return int(cell.get("points", 1)) * int(cell["episodes"]) * _time_limit(cell["env"]) * ATTACK_STEP_COST["none"]
-
-
 def grid_eta(
     running: list[tuple[dict, float, Progress | None]],
     pending: list[dict],
@@ -213,7 +124,7 @@ def grid_eta(
     mean steps/s of this algorithm's cells on its env, or, where it has none yet, over the
     cost-weighted rate of the env's other training cells (each rate × its method's registered
     cost, over this method's cost: the registry's cost table); an evaluation cell nothing has
-    timed yet (a curve cell: `_curve_units`) its `_eval_units` over that env's cost-weighted rate, scaled by how long the
+    timed yet (a curve cell: `curve_units`) its `eval_units` over that env's cost-weighted rate, scaled by how long the
     finished evaluations took against the same prior; another cell the mean wall time of its
     kind (finished cells, and running ones' projections) less its time so far (none once it has
     run longer than that). The ETA is the largest of: the longest running cell's time left, the
@@ -227,7 +138,7 @@ def grid_eta(
 
     def add_rate(cell: dict, rate: float) -> None:
         rates.setdefault((cell["env"], cell["algo"]), []).append(rate)
-        weighted.setdefault(cell["env"], []).append(rate * _train_cost(cell))
+        weighted.setdefault(cell["env"], []).append(rate * train_cost(cell))
 
     for cell, wall, rate in finished:
         if cell["kind"] == "train":
@@ -253,11 +164,11 @@ def grid_eta(
         (c.get("train"), spec, e)
         for c in every
         if c["kind"] == "eval" and not c["attack"].startswith("worst")
-        for spec, e in (_evaluations(c) or [])
+        for spec, e in (evaluations(c) or [])
     )
 
     def eval_prior(cell: dict) -> float | None:
-        units = _curve_units(cell) if cell["kind"] == "curve" else _eval_units(cell, elsewhere)
+        units = curve_units(cell) if cell["kind"] == "curve" else eval_units(cell, elsewhere)
         ref = reference(cell["env"])
         return None if units is None or ref is None else units / ref
 
@@ -274,7 +185,7 @@ def grid_eta(
         if cell["kind"] == "train":
             rate = _mean(rates.get((cell["env"], cell["algo"]), []))
             if rate is None and (ref := reference(cell["env"])) is not None:
-                rate = ref / _train_cost(cell)
+                rate = ref / train_cost(cell)
             done = prog.done if prog is not None else 0
             return None if rate is None else max(cell["steps"] - done, 0) / rate
         if cell["kind"] in ("eval", "curve") and (prior := eval_prior(cell)) is not None:
@@ -616,7 +527,7 @@ def _provenance_mismatch(db, cells: list[dict], threads: int) -> str:
     """A sentence naming how the grid's finished cells were computed differently from the cells
     this run will compute (torch threads, CPU, BLAS: each changes float sums, so the grid's
     numbers would no longer be one machine's); '' when they agree or nothing was recorded."""
-    from ..core.threads import NUMERIC_PROVENANCE, provenance
+    from ..core.threads import NUMERIC_PROVENANCE, match_hint, provenance
 
     here = {**provenance(), "torch_threads": threads}
     seen: dict[str, dict[Any, int]] = {}
@@ -636,7 +547,7 @@ def _provenance_mismatch(db, cells: list[dict], threads: int) -> str:
     now = ", ".join(f"{key} {here[key]}" for key in seen)
     return (
         f"{'; '.join(parts)}, this run uses {now}: its new cells' numbers are not bit for bit what the "
-        f"finished cells' setting gives (pass --threads to match)"
+        f"finished cells' setting gives ({match_hint(seen)})"
     )
 
 
@@ -787,23 +698,35 @@ class DryRun:
     lines: list[tuple[str, str]]
     done: int
     steps_to_go: int
+    costs: dict[str, Any] = field(default_factory=dict)  # env -> `cost.EnvCost` of what is left
 
 
 def dry_run(spec, db_path: str | Path, out_root: str | Path, only=None) -> DryRun:
     """The grid's cells (those `only` keeps) with their status in the database at `db_path`
-    (``new`` where it has none; a missing or empty file is not created), without running any."""
-    from .cells import build_cells, describe, registered, steps_to_go
+    (``new`` where it has none; a missing or empty file is not created), without running any.
+    A training cell the database says is ``running`` but whose run no process holds (its grid was
+    killed) shows ``stopped``: the next run of the grid resumes it from its last checkpoint. Other
+    kinds hold no lock, so theirs stay as recorded."""
+    from ..core.locks import holder
+    from .cells import build_cells, describe, registered, steps_to_go, train_lock_path
 
     cells = [c for c in build_cells(spec, Path(out_root).resolve()) if only is None or only(c)]
     status: dict[str, str] = {}
+    rows: list[Any] = []
     if Path(db_path).is_file() and Path(db_path).stat().st_size > 0:
         from ..runs.store import ResultsDB
 
         with ResultsDB(db_path) as db:
             status = {k: r["status"] for k, r in registered(db, cells).items()}
+            rows = db.cells()
+    for c in cells:
+        if status.get(c["key"]) == "running" and c["kind"] == "train" and not c.get("existing"):
+            if holder(train_lock_path(c)) is None:
+                status[c["key"]] = "stopped"
     to_go = sum(steps_to_go(c) for c in cells if c["kind"] in ("train", "adversary") and status.get(c["key"]) != "done")
     return DryRun(
         [(status.get(c["key"], "new"), describe(c)) for c in cells],
         sum(status.get(c["key"]) == "done" for c in cells),
         to_go,
+        grid_cost(cells, status, rows),
     )

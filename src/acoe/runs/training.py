@@ -27,7 +27,7 @@ from stable_baselines3.common.vec_env import VecNormalize
 from ..algorithms import get_algo
 from ..core.errors import AcoeError, AcoeWarning
 from ..core.paths import stored
-from ..core.threads import NUMERIC_PROVENANCE, provenance
+from ..core.threads import NUMERIC_PROVENANCE, match_hint, provenance
 from ..envs.factory import make_vec_env
 from .agent import Agent, load, load_normalizer_stats
 from .config import MAX_SEED, TrainConfig, check_device
@@ -402,7 +402,7 @@ def _provenance_update(run: RunDir, done: int) -> dict[str, Any]:
     listed = ", ".join(f"{k} {before.get(k)} → {now[k]}" for k in changed)
     warnings.warn(
         f"{run.path} resumes at step {done} with {listed}: its numbers from here on are not "
-        "those of one machine and thread count (pass --threads to match)",
+        f"those of one machine and thread count ({match_hint(changed)})",
         AcoeWarning,
         stacklevel=2,
     )
