@@ -97,3 +97,23 @@ def test_highway_frames_move(cli, tmp_path):
     assert code == 0, err
     n, size = _frames(tmp_path / "hw.gif")
     assert size == (600, 150) and n > 2
+
+
+def test_render_attacks_in_the_ball_it_is_given(cli, cartpole_run, tmp_path):
+    """`--norm l2` renders the episode `evaluate` plays first under the same L2 attack, and names
+    the ball in the default file name; a bad norm is refused before anything is written."""
+    from acoe.attacks import make_attack
+
+    agent = acoe.load(cartpole_run)
+    code, out, err = cli("render", cartpole_run, "--attack", "random", "--eps", "0.8", "--norm", "l2", "--seed", "2")
+    assert code == 0, err
+    attack = make_attack("random", agent.threat(0.8).with_norm("l2"), seed=2)
+    played = agent.evaluate(episodes=1, seed=2, attack=attack)
+    linf = agent.evaluate(episodes=1, seed=2, attack=make_attack("random", agent.threat(0.8), seed=2))
+    assert played.returns[0] != linf.returns[0]  # the ball changes the episode, so the check below can fail
+    assert f"return {played.returns[0]:.2f} under random ε 0.8 (l2 ball)" in out
+    video = cartpole_run / "videos" / "random-eps0.8-l2-s2.gif"
+    assert video.is_file()
+    video.unlink()
+    code, _, err = cli("render", cartpole_run, "--attack", "random", "--norm", "l3", "--out", tmp_path / "n.gif")
+    assert code == 2 and err.count("\n") == 1 and not (tmp_path / "n.gif").exists()

@@ -689,6 +689,7 @@ def render(
         float | None, typer.Option(help="ε in --eps-units (default: the env's preset for the attack, policy units)")
     ] = None,
     eps_units: EpsUnitsOption = "policy",
+    norm: NormOption = "linf",
     seed: Annotated[
         int, typer.Option(parser=_count("--seed"), help="evaluation seed: renders that seed's first evaluation episode")
     ] = 0,
@@ -707,7 +708,7 @@ def render(
     from .runs.config import check_device
 
     check_device(device, here=True)
-    validate([attack], [eps] if eps is not None else None, eps_units)
+    validate([attack], [eps] if eps is not None else None, eps_units, norm)
     name, _ = parse_spec(attack)
     if name == "worst":
         raise AcoeError("render one attack at a time (worst is an evaluation-time ensemble)")
@@ -715,13 +716,18 @@ def render(
     attacker, e = None, 0.0
     if name != "none":
         e = eps if eps is not None else default_eps(name, agent.env_id)
-        attacker = make_attack(attack, agent.threat(e, eps_units), seed=seed)
+        attacker = make_attack(attack, agent.threat(e, eps_units).with_norm(norm), seed=seed)
     raw = "-raw" if eps_units == "raw" and attacker is not None else ""
-    path = out or Path(run) / "videos" / f"{name}-eps{e:g}{raw}-s{seed}.gif"
+    ball = f"-{attacker.threat.norm}" if attacker is not None and attacker.threat.norm != "linf" else ""
+    path = out or Path(run) / "videos" / f"{name}-eps{e:g}{raw}{ball}-s{seed}.gif"
     result = render_episode(agent, path, attack=attacker, seed=seed, max_steps=max_steps, fps=fps, every=every)
     console.print(
         f"{result.path}: {result.frames} frames, {result.length} steps, return {result.episode_return:.2f}"
-        + (f" under {name} ε {e:g}" + (" (raw units)" if raw else "") if attacker is not None else "")
+        + (
+            f" under {name} ε {e:g}" + (" (raw units)" if raw else "") + (f" ({ball[1:]} ball)" if ball else "")
+            if attacker is not None
+            else ""
+        )
     )
 
 
