@@ -1,6 +1,7 @@
 """Benchmark grids: spec validation, local pool and Ray runs, resume, tables, statistics, report."""
 
 import json
+import re
 import sqlite3
 import sys
 import time
@@ -1385,3 +1386,44 @@ def test_the_mujoco_table_grid_has_the_issue_rows_and_trains_its_priority_rows_f
     raw = build_cells(load_spec("baselines-mujoco-raw"), tmp_path)
     assert {c["key"] for c in raw if c["kind"] == "train"} <= {c["key"] for c in train}
     assert {c["eps_units"] for c in raw if c["kind"] == "eval"} == {"raw"}
+
+
+def test_table1_highway_reuses_the_budget_runs_and_trains_its_first_stage_first(tmp_path):
+    """table1-highway's PPO row is highway-budget's runs; every training cell of highway-fast and
+    merge starts before any of roundabout and intersection, priority rows first within a stage;
+    lambda-highway's PPO and λ 0.2 rows are table1-highway's cells."""
+    from acoe.experiments.runner import _priority
+
+    def train(name):
+        return [c for c in build_cells(load_spec(name), tmp_path) if c["kind"] == "train"]
+
+    table = train("table1-highway")
+    assert {c["key"] for c in table if c["method"] == "PPO"} == {c["key"] for c in train("highway-budget")}
+    assert {c["method"] for c in table} == {"PPO", "CARRL (PPO, ours)", "RADIAL", "WocaR", "RAD", "A2B", "A3B"}
+    assert all(c["steps"] == 0 for c in table if c["method"].startswith("CARRL"))  # it wraps PPO's runs
+    ordered = sorted(table, key=_priority)
+    envs = [c["env"] for c in ordered]
+    assert set(envs[:42]) == {"highway-fast-v0", "merge-v0"} and set(envs[42:]) == {"roundabout-v0", "intersection-v0"}
+    assert [(c["method"], c["seed"], c["env"]) for c in ordered[:3]] == [
+        ("PPO", 0, "highway-fast-v0"),
+        ("A3B", 0, "highway-fast-v0"),
+        ("RADIAL", 0, "highway-fast-v0"),
+    ]
+    assert {c["method"] for c in ordered[:24]} == {"PPO", "A3B", "RADIAL", "WocaR"}  # 4 rows × 3 seeds × 2 envs
+    lam = train("lambda-highway")
+    shared = {c["key"] for c in lam if c["method"] in ("PPO", "A3B")}
+    assert len(shared) == 6 and shared <= {c["key"] for c in table}
+    assert len({c["key"] for c in lam}) == 7 * 3
+
+
+@pytest.mark.parametrize(
+    "stages, message",
+    [
+        ([["CartPole-v0"]], "tiny.stages[0][0]: the grid has no env 'CartPole-v0' (did you mean: CartPole-v1?)"),
+        ([["CartPole-v1"], ["CartPole-v1"]], "tiny.stages[1][0]: env 'CartPole-v1' is in an earlier stage"),
+        (["CartPole-v1"], "tiny.stages[0]: expected a list of env ids"),
+    ],
+)
+def test_bad_stages_are_refused_with_their_path(stages, message):
+    with pytest.raises(AcoeError, match=f"^{re.escape(message)}$"):
+        parse_spec({**TINY, "stages": stages}, "tiny")

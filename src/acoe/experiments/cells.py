@@ -165,6 +165,8 @@ def build_cells(spec: GridSpec, out_root: str | Path) -> list[dict[str, Any]]:
                         **content,
                         "path": str(run_dir),
                     }
+                if spec.stages:  # its env's stage starts after the earlier stages (not part of its key)
+                    tc["stage"] = spec.stage_of(env)
                 if m.name in spec.priority:  # the order its training starts in (not part of its key)
                     tc["order"] = [spec.seeds.index(seed), list(spec.envs).index(env), spec.priority.index(m.name)]
                 if all(t["key"] != tc["key"] for t in train):  # rows that differ only in evaluation share it

@@ -497,7 +497,8 @@ class RayPool:
 def _priority(cell: dict) -> tuple:
     """The order ready cells start in: evaluations and certifications first (seconds each: a
     finished run's rows fill in before the next long cell starts, so a grid stopped part-way has
-    a table of what it trained), then training — the spec's `priority` rows first, seed by seed
+    a table of what it trained), then training — stage by stage (the spec's `stages` of envs),
+    and within a stage the spec's `priority` rows first, seed by seed
     (seed 0 of each on every env, in the spec's env and priority order, then seed 1, ...), then
     the others — longest first (the steps still to go, a killed
     run's rest included, weighted by its method's cost for the cell's settings,
@@ -509,8 +510,9 @@ def _priority(cell: dict) -> tuple:
         from .cells import steps_to_go, train_config
 
         spec = methods().get(cell["algo"])
-        # the spec's priority rows first, seed by seed (`order`: seed, env, rank), then the rest
-        first = (0, *cell["order"]) if cell.get("order") else (1, 0, 0, 0)
+        # the env's stage, then the spec's priority rows, seed by seed (`order`: seed, env, rank),
+        # then the rest
+        first = (cell.get("stage", 0), 0, *cell["order"]) if cell.get("order") else (cell.get("stage", 0), 1, 0, 0, 0)
         if spec is None or "env" not in cell or not cell["steps"]:
             return (1, *first, -cell["steps"] * (spec.cost_for() if spec is not None else 1.0))
         return (1, *first, -steps_to_go(cell) * spec.cost_for(train_config(cell).hp))

@@ -304,3 +304,6 @@ class GridSection:
     columns: list | None = spec_field(None, optional(listed(text, "attack names", empty=True)))
     budget: BudgetSection | None = spec_field(None, optional(section(BudgetSection)))
     priority: list = spec_field(list, listed(text, "the grid's method names", empty=True, null=True))
+    stages: list = spec_field(
+        list, listed(listed(text, "env ids"), "lists of the grid's env ids", empty=True, null=True)
+    )

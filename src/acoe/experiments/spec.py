@@ -33,6 +33,10 @@ A spec is YAML (a shipped preset, ``presets/bench/NAME.yaml``, or a file)::
                                        #   set: {checkpoint_every: N, keep_checkpoints: K})
     # priority: [PPO, A3B]             # these rows' training cells start first, seed by seed
                                        #   (seed 0 of each on every env, then seed 1, ...)
+    # stages: [[highway-fast-v0, merge-v0], [roundabout-v0, intersection-v0]]
+                                       #   every training cell of a stage's envs starts before
+                                       #   any of the next stage's (priority applies within a
+                                       #   stage); envs no stage names form a last one
     # budget: {targets: {highway-fast-v0: 24.8}, fraction: 0.95}   # the report names the first
                                        #   checkpoint step where the mean curve over seeds
                                        #   reaches fraction × target (needs curve: true)
@@ -138,6 +142,11 @@ class GridSpec:
     budget: dict[str, float] = field(default_factory=dict)  # env → the clean return its curves should reach
     budget_fraction: float = 0.95  # the share of that return that counts as reached
     priority: list[str] = field(default_factory=list)  # methods whose training cells go first, seed by seed
+    stages: list[list[str]] = field(default_factory=list)  # env groups trained one after another
+
+    def stage_of(self, env: str) -> int:
+        """The index of the stage `env` trains in (envs no stage names: after the last one)."""
+        return next((i for i, group in enumerate(self.stages) if env in group), len(self.stages))
 
     def steps_for(self, env: str, method: Method) -> int:
         given = method.steps or self.envs[env].get("steps") or self.steps
@@ -447,6 +456,14 @@ def parse_spec(data: dict[str, Any], where: str = "spec") -> GridSpec:
             raise AcoeError(f"{where}.priority[{i}]: the grid has no method '{p}'{suggest(p, names)}")
     if len(set(priority)) < len(priority):
         raise AcoeError(f"{where}.priority: a method is named twice")
+    named: list[str] = []
+    for i, group in enumerate(top.stages):
+        for j, env in enumerate(group):
+            if env not in envs:
+                raise AcoeError(f"{where}.stages[{i}][{j}]: the grid has no env '{env}'{suggest(env, list(envs))}")
+            if env in named:
+                raise AcoeError(f"{where}.stages[{i}][{j}]: env '{env}' is in an earlier stage")
+            named.append(env)
     eps_preset = ev.eps_preset
 
     from ..attacks.learned import adversary_training
@@ -495,6 +512,7 @@ def parse_spec(data: dict[str, Any], where: str = "spec") -> GridSpec:
         budget=budget,
         budget_fraction=fraction,
         priority=list(priority),
+        stages=[list(g) for g in top.stages],
     )
     _check_combinations(spec, where)
     return spec
