@@ -1427,3 +1427,24 @@ def test_table1_highway_reuses_the_budget_runs_and_trains_its_first_stage_first(
 def test_bad_stages_are_refused_with_their_path(stages, message):
     with pytest.raises(AcoeError, match=f"^{re.escape(message)}$"):
         parse_spec({**TINY, "stages": stages}, "tiny")
+
+
+def test_the_ablation_grids_train_each_default_run_once(tmp_path):
+    """λ 0.2 and n 10 are A3B's defaults left unset, so ablation-lambda, ablation-neighbours and
+    ablation-eps share those HalfCheetah runs; on Hopper ablation-eps trains nothing of its own
+    (cacoe-hopper's A3B, baselines-hopper's PPO, Protected set and A3B official)."""
+
+    def train(name):
+        return {c["key"]: c for c in build_cells(load_spec(name), tmp_path) if c["kind"] == "train"}
+
+    eps, lam, nbh = train("ablation-eps"), train("ablation-lambda"), train("ablation-neighbours")
+    a3b = {k for k, c in eps.items() if c["method"] == "A3B" and c["env"] == "HalfCheetah-v5"}
+    assert len(a3b) == 3
+    assert (
+        a3b
+        == {k for k, c in lam.items() if c["method"] == "λ 0.2"}
+        == {k for k, c in nbh.items() if c["method"] == "n 10"}
+    )
+    hopper = {k for k, c in eps.items() if c["env"] == "Hopper-v5"}
+    assert len(hopper) == 4 * 3 and hopper <= set(train("cacoe-hopper")) | set(train("baselines-hopper"))
+    assert {len(load_spec(n).seeds) for n in ("ablation-eps", "ablation-lambda", "ablation-neighbours")} == {3}
