@@ -40,7 +40,7 @@ def predicted_damage(run: str, depth: int, episodes: int, inner: str, eps: float
         return d
 
     attack.damage = recording  # type: ignore[method-assign]
-    agent.evaluate(episodes=episodes, seed=0, n_envs=episodes, attack=attack)
+    agent.evaluate(episodes=episodes, seed=0, n_envs=1, attack=attack)  # one env: no step past its episodes
     return np.concatenate(seen)
 
 

@@ -1448,3 +1448,46 @@ def test_the_ablation_grids_train_each_default_run_once(tmp_path):
     hopper = {k for k, c in eps.items() if c["env"] == "Hopper-v5"}
     assert len(hopper) == 4 * 3 and hopper <= set(train("cacoe-hopper")) | set(train("baselines-hopper"))
     assert {len(load_spec(n).seeds) for n in ("ablation-eps", "ablation-lambda", "ablation-neighbours")} == {3}
+
+
+def test_a_dry_run_finds_the_runs_where_the_database_put_them(tmp_path):
+    """A dry run given another --out (or none) reads each registered cell's run folder from the
+    database: a run training there shows `running`, and only its rest is to go."""
+    from acoe.core.locks import FileLock
+    from acoe.experiments.cells import train_lock_path
+    from acoe.experiments.runner import dry_run
+    from acoe.runs.config import resolve_config
+    from acoe.runs.rundir import RunDir
+
+    spec = parse_spec({**TINY, "seeds": 1, "methods": TINY["methods"][:1]}, "tiny")
+    (ppo,) = [c for c in build_cells(spec, tmp_path / "real") if c["kind"] == "train"]
+    with ResultsDB(tmp_path / "g.db") as db:
+        db.register_cells("tiny", [(ppo["key"], "train", ppo)])
+        db.start_cell(ppo["key"])
+    run = RunDir.create(Path(ppo["path"]), resolve_config(ppo["env"], ppo["algo"], extra={"steps": 512}))
+    run.save_meta(steps_done=256)
+    lock = FileLock(train_lock_path(ppo))
+    assert lock.acquire()
+    try:
+        plan = dry_run(spec, tmp_path / "g.db", tmp_path / "elsewhere")
+    finally:
+        lock.release()
+    assert dict((d, s) for s, d in plan.lines)["train     CartPole-v1 PPO s0: 512 steps"] == "running"
+    assert plan.steps_to_go == 256 and not (tmp_path / "elsewhere").exists()
+
+
+def test_the_cost_model_reads_highway_episode_lengths_and_skips_runs_that_did_not_train(tmp_path):
+    from acoe.experiments.cost import ATTACK_STEP_COST, MAX_PLAUSIBLE_RATE, grid_cost, time_limit
+
+    assert [time_limit(e) for e in ("highway-fast-v0", "roundabout-v0", "intersection-v0")] == [30, 11, 13]
+    assert time_limit("Hopper-v5") == 1000 and time_limit("CartPole-v1") == 500
+    spec = parse_spec({**TINY, "seeds": 1, "methods": TINY["methods"][:1]}, "tiny")
+    cells = build_cells(spec, tmp_path)
+    measured = grid_cost(cells, {}, lengths={"CartPole-v1": 40.0})["CartPole-v1"]
+    assert measured.evaluate == pytest.approx(40 * 2 * (ATTACK_STEP_COST["none"] + ATTACK_STEP_COST["mad"]))
+    (ppo,) = [c for c in cells if c["kind"] == "train"]
+    row = {"kind": "train", "status": "done", "attempts": 1, "spec": json.dumps(ppo), "started_at": 100.0}
+    found_done = {**row, "finished_at": 100.0 + 512 / (2 * MAX_PLAUSIBLE_RATE)}  # its run was there already
+    trained = {**row, "finished_at": 104.0}
+    cost = grid_cost(cells, {}, [found_done, trained])["CartPole-v1"]
+    assert cost.timed == 1 and cost.rate == pytest.approx(512 / 4.0)

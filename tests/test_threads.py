@@ -140,4 +140,7 @@ def test_a_machine_difference_does_not_suggest_threads():
 
     assert match_hint(["cpu_capability"]) == "another machine's numbers; --threads cannot match them"
     assert match_hint({"cpu": 1, "cpu_capability": 2}) == "another machine's numbers; --threads cannot match them"
-    assert match_hint(["cpu", "torch_threads"]) == "pass --threads to match the thread count"
+    assert match_hint(["torch_threads"]) == "pass --threads to match the thread count"
+    assert match_hint(["cpu", "torch_threads"]) == (
+        "pass --threads to match the thread count; the rest is the machine's, which --threads cannot match"
+    )

@@ -32,9 +32,12 @@ def match_hint(differing) -> str:
     """What a user can do about provenance keys that differ from the finished work's: only the
     thread count is theirs to set (``--threads``); the CPU, its kernels and BLAS belong to the
     machine."""
-    if "torch_threads" in differing:
+    differing = list(differing)
+    if "torch_threads" not in differing:
+        return "another machine's numbers; --threads cannot match them"
+    if len(differing) == 1:
         return "pass --threads to match the thread count"
-    return "another machine's numbers; --threads cannot match them"
+    return "pass --threads to match the thread count; the rest is the machine's, which --threads cannot match"
 
 
 def check_threads(threads: int | None) -> int | None:

@@ -71,6 +71,15 @@ def train_config(cell: dict[str, Any]):
     return _train_config(cell["env"], cell["algo"], json.dumps(cell["set"], sort_keys=True), int(cell["steps"]))
 
 
+def total_steps(cell: dict[str, Any]) -> int:
+    """Env steps a training cell trains in all: its method's for the cell's steps (a BCL cell:
+    every phase run, `env_steps`)."""
+    if not cell["steps"]:
+        return 0
+    cfg = train_config(cell)
+    return int(getattr(cfg.hp, "env_steps", lambda steps: steps)(cfg.steps))
+
+
 def steps_to_go(cell: dict[str, Any]) -> int:
     """Env steps a training or adversary cell has still to train: at most its method's for the
     cell's steps (a BCL cell: every phase run), less what its run directory has done (0 for a wrap
@@ -79,8 +88,7 @@ def steps_to_go(cell: dict[str, Any]) -> int:
 
     if cell["kind"] == "adversary" or not cell["steps"]:
         return int(cell["steps"])
-    cfg = train_config(cell)
-    total = getattr(cfg.hp, "env_steps", lambda steps: steps)(cfg.steps)
+    total = total_steps(cell)
     try:
         done = RunDir.open(cell["path"]).meta["steps_done"]
     except AcoeError:
@@ -244,9 +252,12 @@ def build_cells(spec: GridSpec, out_root: str | Path) -> list[dict[str, Any]]:
                         "episodes": spec.episodes,
                         "seed": spec.eval_seed,
                     }
+                    ckey = _key("certify", cc)
+                    if any(c["key"] == ckey for c in certs):
+                        continue  # rows that share a trained run (a Protected set) share its certificate
                     certs.append(
                         {
-                            "key": _key("certify", cc),
+                            "key": ckey,
                             "kind": "certify",
                             "grid": spec.name,
                             "method": m.name,

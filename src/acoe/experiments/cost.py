@@ -30,15 +30,36 @@ ATTACK_STEP_COST = {
 
 @functools.cache
 def time_limit(env_id: str) -> int:
-    """The env's episode step limit (1,000 where it registers none or cannot be looked up)."""
+    """The env's episode step limit: its registered ``max_episode_steps``; for a highway-env env
+    (none registered) its config's ``duration`` × ``policy_frequency`` (highway-fast-v0 30,
+    roundabout-v0 11, intersection-v0 13); else 1,000 (also merge-v0, which ends on position,
+    not time: `measured_lengths` corrects it where a database has its episodes)."""
     try:
         import gymnasium as gym
+        from gymnasium.envs.registration import load_env_creator
 
         from ..envs.factory import env_info
 
-        return int(gym.spec(env_info(env_id).id).max_episode_steps or 1000)
+        spec = gym.spec(env_info(env_id).id)
+        if spec.max_episode_steps:
+            return int(spec.max_episode_steps)
+        entry = spec.entry_point
+        creator = load_env_creator(entry) if isinstance(entry, str) else entry
+        config: dict[str, Any] = getattr(creator, "default_config", dict)()
+        config.update((spec.kwargs or {}).get("config") or {})
+        if config.get("duration"):
+            return int(config["duration"] * config.get("policy_frequency", 1))
     except Exception:  # an unknown env: its cells report that themselves
-        return 1000
+        pass
+    return 1000
+
+
+def measured_lengths(db) -> dict[str, float]:
+    """Each env's mean episode length over the database's stored evaluations (env → steps)."""
+    rows = db.conn.execute(
+        "SELECT r.env, AVG(e.mean_length) FROM evaluations e JOIN runs r ON e.run_uid = r.uid GROUP BY r.env"
+    )
+    return {env: float(mean) for env, mean in rows if mean}
 
 
 def train_cost(cell: dict) -> float:
@@ -76,18 +97,19 @@ def evaluations(cell: dict) -> list[tuple[str, float]] | None:
         return None
 
 
-def eval_units(cell: dict, elsewhere: frozenset = frozenset()) -> float | None:
+def eval_units(cell: dict, elsewhere: frozenset = frozenset(), length: float | None = None) -> float | None:
     """An evaluation cell's work in PPO-training-step equivalents: its episodes × the env's step
     limit × each attack's `ATTACK_STEP_COST`, over the evaluations it plays (a `worst` cell's
     members, less those in `elsewhere`: (training key, spec, ε) that cells of their own play,
-    whose episodes it reuses); None if unknown."""
+    whose episodes it reuses); `length` replaces the step limit by a measured mean length; None
+    if unknown."""
     from ..attacks.base import parse_spec
 
     played = evaluations(cell)
     if played is None:
         return None
     own = parse_spec(cell["attack"])[0] != "worst"
-    per_episode = time_limit(cell["env"]) * int(cell["episodes"])
+    per_episode = (length or time_limit(cell["env"])) * int(cell["episodes"])
     return sum(
         per_episode * ATTACK_STEP_COST.get(parse_spec(spec)[0], 1.0)
         for spec, e in played
@@ -95,10 +117,11 @@ def eval_units(cell: dict, elsewhere: frozenset = frozenset()) -> float | None:
     )
 
 
-def curve_units(cell: dict) -> float:
+def curve_units(cell: dict, length: float | None = None) -> float:
     """A curve cell's work in PPO-training-step equivalents: clean episodes at each of its
     checkpoints (``points``) × the env's step limit × the clean `ATTACK_STEP_COST`."""
-    return int(cell.get("points", 1)) * int(cell["episodes"]) * time_limit(cell["env"]) * ATTACK_STEP_COST["none"]
+    steps = length or time_limit(cell["env"])
+    return int(cell.get("points", 1)) * int(cell["episodes"]) * steps * ATTACK_STEP_COST["none"]
 
 
 #: A learned adversary's training wall time per victim env step, in PPO training steps on the same
@@ -131,14 +154,26 @@ class EnvCost:
         return self.total / self.rate if self.rate else None
 
 
-def grid_cost(cells: list[dict[str, Any]], status: dict[str, str], rows: Sequence[Any] = ()) -> dict[str, EnvCost]:
+#: A pooled rate above this (PPO-equivalent steps/s of one worker) is not a training run's: its
+#: cell found the run finished already (another database, a rebuilt one) and took seconds.
+MAX_PLAUSIBLE_RATE = 20_000.0
+
+
+def grid_cost(
+    cells: list[dict[str, Any]],
+    status: dict[str, str],
+    rows: Sequence[Any] = (),
+    lengths: dict[str, float] | None = None,
+) -> dict[str, EnvCost]:
     """Per env, the cost of `cells` not ``done`` in `status` (key → status), in PPO-equivalent
-    steps, with the rate of one worker measured from `rows` (database cell rows): its finished
-    training cells that ran in one attempt (a resumed cell's wall covers only its last segment),
-    each cell's steps × its method's cost over its wall seconds, pooled over the env's cells."""
+    steps (evaluations at `lengths`' measured mean episode length where given, else the step
+    limit), with the rate of one worker measured from `rows` (database cell rows): its finished
+    training cells that ran in one attempt (a resumed cell's wall covers only its last segment)
+    and trained there (implied rate ≤ `MAX_PLAUSIBLE_RATE`), each cell's env steps × its method's
+    cost over its wall seconds, pooled over the env's cells."""
     import json
 
-    from .cells import steps_to_go
+    from .cells import steps_to_go, total_steps
 
     out: dict[str, EnvCost] = {}
     left = [c for c in cells if status.get(c["key"]) != "done" and "env" in c]
@@ -155,9 +190,9 @@ def grid_cost(cells: list[dict[str, Any]], status: dict[str, str], rows: Sequenc
         elif c["kind"] == "adversary":
             here.adversary += steps_to_go(c) * ADVERSARY_STEP_COST.get(c.get("adversary_kind", ""), 1.0)
         elif c["kind"] == "curve":
-            here.evaluate += curve_units(c)
+            here.evaluate += curve_units(c, (lengths or {}).get(c["env"]))
         elif c["kind"] == "eval":
-            units = eval_units(c, elsewhere)
+            units = eval_units(c, elsewhere, (lengths or {}).get(c["env"]))
             if units is None:
                 here.unknown += 1
             else:
@@ -171,9 +206,13 @@ def grid_cost(cells: list[dict[str, Any]], status: dict[str, str], rows: Sequenc
         cell = json.loads(row["spec"])
         if cell.get("env") not in out or not cell.get("steps") or cell.get("existing"):
             continue
+        wall = row["finished_at"] - row["started_at"]
+        steps = total_steps(cell) * train_cost(cell)
+        if steps / wall > MAX_PLAUSIBLE_RATE:
+            continue
         w = work.setdefault(cell["env"], [0.0, 0.0, 0])
-        w[0] += cell["steps"] * train_cost(cell)
-        w[1] += row["finished_at"] - row["started_at"]
+        w[0] += steps
+        w[1] += wall
         w[2] += 1
     for env, (steps, wall, n) in work.items():
         out[env].rate, out[env].timed = steps / wall, int(n)

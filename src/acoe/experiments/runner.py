@@ -31,7 +31,7 @@ from ..core.errors import AcoeError
 from ..core.progress import FileReporter, Progress, Throttle, fmt_duration, fmt_rate, is_terminal, read_progress
 from ..core.threads import DEFAULT_THREADS, check_threads
 from .cells import build_cells, describe, execute, registered, slug
-from .cost import curve_units, eval_units, evaluations, grid_cost, train_cost
+from .cost import curve_units, eval_units, evaluations, grid_cost, measured_lengths, train_cost
 from .spec import GridSpec
 
 PHASES = ("train", "adversary", "eval", "certify", "curve")
@@ -715,12 +715,18 @@ def dry_run(spec, db_path: str | Path, out_root: str | Path, only=None) -> DryRu
     cells = [c for c in build_cells(spec, Path(out_root).resolve()) if only is None or only(c)]
     status: dict[str, str] = {}
     rows: list[Any] = []
+    lengths: dict[str, float] = {}
     if Path(db_path).is_file() and Path(db_path).stat().st_size > 0:
         from ..runs.store import ResultsDB
 
         with ResultsDB(db_path) as db:
-            status = {k: r["status"] for k, r in registered(db, cells).items()}
+            found = registered(db, cells)
+            status = {k: r["status"] for k, r in found.items()}
+            for c in cells:  # where the database says a run is, whatever --out this dry run got
+                if c["key"] in found and "path" in c:
+                    c["path"] = db.cell_spec(found[c["key"]]).get("path", c["path"])
             rows = db.cells()
+            lengths = measured_lengths(db)
     for c in cells:
         if status.get(c["key"]) == "running" and c["kind"] == "train" and not c.get("existing"):
             if holder(train_lock_path(c)) is None:
@@ -730,5 +736,5 @@ def dry_run(spec, db_path: str | Path, out_root: str | Path, only=None) -> DryRu
         [(status.get(c["key"], "new"), describe(c)) for c in cells],
         sum(status.get(c["key"]) == "done" for c in cells),
         to_go,
-        grid_cost(cells, status, rows),
+        grid_cost(cells, status, rows, lengths),
     )

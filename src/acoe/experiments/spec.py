@@ -34,7 +34,7 @@ A spec is YAML (a shipped preset, ``presets/bench/NAME.yaml``, or a file)::
     # priority: [PPO, A3B]             # these rows' training cells start first, seed by seed
                                        #   (seed 0 of each on every env, then seed 1, ...)
     # stages: [[highway-fast-v0, merge-v0], [roundabout-v0, intersection-v0]]
-                                       #   every training cell of a stage's envs starts before
+                                       #   a stage's training cells, once ready, start before
                                        #   any of the next stage's (priority applies within a
                                        #   stage); envs no stage names form a last one
     # budget: {targets: {highway-fast-v0: 24.8}, fraction: 0.95}   # the report names the first
