@@ -276,3 +276,19 @@ def test_evaluate_prints_the_suites_episode_progress_when_not_a_terminal(cli, ca
     assert "ETA" in lines[-1]
     code, out, err = cli("evaluate", cartpole_run, "--episodes", "2", "--attack", "random", "--no-progress")
     assert code == 0 and "evaluate: " not in err
+
+
+def test_grid_eta_estimates_an_untimed_adversary_from_its_cost():
+    """A PA-AD attacker nothing has timed yet: its victim steps × the adversary cost table's 1.4,
+    over the env's PPO-equivalent training rate; once one has finished, the mean wall of its kind."""
+    from acoe.experiments.cost import ADVERSARY_STEP_COST
+
+    running = [(_train("train-a", steps=300), 10.0, Progress(100, 300, "steps", 10.0))]  # 20 s left
+    adv = {"key": "adv-a", "kind": "adversary", "env": "CartPole-v1", "train": "train-x", "steps": 200,
+           "adversary_kind": "paad"}  # fmt: skip
+    assert ADVERSARY_STEP_COST["paad"] == 1.4
+    eta, unknown, _ = grid_eta(running, [adv], [], slots=1)
+    assert unknown == 0 and eta == pytest.approx(20 + 200 * 1.4 / 10.0)
+    done = ({**adv, "key": "adv-b"}, 50.0, None)
+    eta, unknown, _ = grid_eta(running, [adv], [done], slots=1)
+    assert unknown == 0 and eta == pytest.approx(20 + 50.0)

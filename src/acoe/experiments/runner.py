@@ -31,7 +31,15 @@ from ..core.errors import AcoeError
 from ..core.progress import FileReporter, Progress, Throttle, fmt_duration, fmt_rate, is_terminal, read_progress
 from ..core.threads import DEFAULT_THREADS, check_threads
 from .cells import build_cells, describe, execute, registered, slug
-from .cost import curve_units, eval_units, evaluations, grid_cost, measured_lengths, train_cost
+from .cost import (
+    ADVERSARY_STEP_COST,
+    curve_units,
+    eval_units,
+    evaluations,
+    grid_cost,
+    measured_lengths,
+    train_cost,
+)
 from .spec import GridSpec
 
 PHASES = ("train", "adversary", "eval", "certify", "curve")
@@ -125,7 +133,8 @@ def grid_eta(
     cost-weighted rate of the env's other training cells (each rate × its method's registered
     cost, over this method's cost: the registry's cost table); an evaluation cell nothing has
     timed yet (a curve cell: `curve_units`) its `eval_units` over that env's cost-weighted rate, scaled by how long the
-    finished evaluations took against the same prior; another cell the mean wall time of its
+    finished evaluations took against the same prior; a learned adversary nothing has timed yet
+    its steps × `ADVERSARY_STEP_COST` over that rate; another cell the mean wall time of its
     kind (finished cells, and running ones' projections) less its time so far (none once it has
     run longer than that). The ETA is the largest of: the longest running cell's time left, the
     total time left over the `slots` workers, and each training cell's time left plus that of
@@ -190,6 +199,11 @@ def grid_eta(
             return None if rate is None else max(cell["steps"] - done, 0) / rate
         if cell["kind"] in ("eval", "curve") and (prior := eval_prior(cell)) is not None:
             return max(prior * scale - elapsed, 0.0)
+        untimed = cell["kind"] == "adversary" and cell.get("steps") and "env" in cell and not walls.get("adversary")
+        if untimed and (ref := reference(cell["env"])):
+            # none timed yet: its victim steps at the adversary's cost, over the env's training rate
+            cost = ADVERSARY_STEP_COST.get(cell.get("adversary_kind", ""), 1.0)
+            return max(int(cell["steps"]) * cost / ref - elapsed, 0.0)
         wall = _mean(walls.get(cell["kind"], []))
         return None if wall is None or wall <= elapsed else wall - elapsed  # overdue: no estimate
 
