@@ -35,7 +35,7 @@ DEFAULT_PATHS = {  # (algo, a path fragment) of the committed runs read by defau
 
 
 def default_runs() -> list[Path]:
-    conn = sqlite3.connect(f"file:{ROOT / 'results' / 'hopper.db'}?mode=ro", uri=True)
+    conn = sqlite3.connect(f"file:{ROOT / 'results' / 'mujoco.db'}?mode=ro", uri=True)
     try:
         paths = [r[0] for r in conn.execute("SELECT path FROM runs ORDER BY path")]
     finally:

@@ -132,7 +132,7 @@ def test_only_the_rows_of_a_changed_preset_are_trained_again():
     from acoe.experiments.cells import build_cells, preset_revision
     from acoe.experiments.spec import load_spec
 
-    db = RESULTS / "hopper.db"
+    db = RESULTS / "mujoco.db"
     older = _older_preset_cells(db, "baselines-hopper")
     assert set(older.values()) == {"WocaR-PPO", "RAD-PPO"}
     marks = ",".join("?" * len(older))

@@ -47,7 +47,7 @@ def test_the_committed_databases_name_only_paths_inside_results():
 
 
 # (database, run name): a MuJoCo PPO run and a highway RAD run, a few seconds each
-REPLAYED = [("hopper.db", "hopper-v5_ppo_s0_c633ae"), ("highway.db", "highway-fast-v0_rad_s0_304f72")]
+REPLAYED = [("mujoco.db", "hopper-v5_ppo_s0_c633ae"), ("highway.db", "highway-fast-v0_rad_s0_304f72")]
 
 
 @pytest.mark.slow

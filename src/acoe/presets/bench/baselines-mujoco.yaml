@@ -7,7 +7,7 @@
 # differs from A3B by the C-ACoE term only. Raw-unit evaluations of these runs are the sibling
 # grid baselines-mujoco-raw (the same training cells). Envs in the issue's order; the priority
 # rows train first, seed by seed, on every env (seed 0 of each on HalfCheetah, Walker2d and Ant,
-# then seed 1, ...). Estimate what is left with `acoe bench baselines-mujoco --dry-run`.
+# then seed 1, ...). Estimate what is left with `acoe bench baselines-mujoco --dry-run --db results/mujoco.db`.
 version: 1
 name: baselines-mujoco
 mirrors: "Table 3 (unperturbed, MAD ε 0.15, PGD ε 0.1) and the PA-AD table on HalfCheetah-v5, Walker2d-v5 and Ant-v5: PPO, SA-PPO (SGLD), RADIAL-PPO, WocaR-PPO, RAD-PPO, Protected† and Protected (T=10) over one trained set, A2B, A3B (official and reference profiles) and the smoothness term alone, 1M steps × 3 seeds (Protected: a set of 3 × 500k), 50 episodes, policy-input units, with the per-episode worst of random, PGD, PGD-action and MAD, certify's KL bound at ε 0.15, and a PA-AD attacker per victim of PPO, WocaR, RAD, Protected† and both A3B profiles; compare with --baseline PPO and --baseline WocaR-PPO"
