@@ -1491,3 +1491,24 @@ def test_the_cost_model_reads_highway_episode_lengths_and_skips_runs_that_did_no
     trained = {**row, "finished_at": 104.0}
     cost = grid_cost(cells, {}, [found_done, trained])["CartPole-v1"]
     assert cost.timed == 1 and cost.rate == pytest.approx(512 / 4.0)
+
+
+def test_speed_options_train_only_their_option_rows(tmp_path):
+    """Every default row of speed-options-hopper is another grid's runs (cacoe-hopper's A3B,
+    baselines-hopper's rows and Protected set), so only the option rows train."""
+
+    def train(name):
+        return {c["key"]: c for c in build_cells(load_spec(name), tmp_path) if c["kind"] == "train"}
+
+    options = train("speed-options-hopper")
+    elsewhere = set(train("baselines-hopper")) | set(train("cacoe-hopper"))
+    own = {c["method"] for k, c in options.items() if k not in elsewhere}
+    assert own == {
+        "A3B (reference, pgd_steps 10)",
+        "A3B (official, 10 + 10 steps)",
+        "WocaR-PPO (worst_steps 10)",
+        "RAD-PPO (worst_steps 10)",
+        "A3B (pgd_steps 10)",
+        "Protected (T=10, shared rollouts)",
+    }
+    assert set(load_spec("speed-options-hopper").priority) == own

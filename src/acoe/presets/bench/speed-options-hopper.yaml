@@ -5,9 +5,10 @@
 # reused, not rerun. Only the option rows train, seed by seed: A3B (reference) first (its option
 # meets the 2x target), then A3B (official), then WocaR-PPO's and RAD-PPO's worst_steps options,
 # beside their rows at the worst-case critic's ε_w default of preset version 2 (docs/results.md,
-# "Is the worst-case critic informative?"; baselines-hopper retrains those rows). a3b-ppo with its
-# own defaults has no Hopper runs, so its pgd_steps option is timed (docs/methods.md), not trained
-# here. Cost (registry weights x PPO's 1M steps, about 1,350 s with two runs on two cores): about
+# "Is the worst-case critic informative?"; baselines-hopper retrains those rows). A3B at its own
+# (paper) defaults is cacoe-hopper's A3B row, and Protected (T=10) baselines-hopper's set: their
+# options (`pgd_steps 10`; PA-AD trained on the member's own rollouts, `adv_rollouts: shared`)
+# train beside them, last. Cost (registry weights x PPO's 1M steps, about 1,350 s with two runs on two cores): about
 # 5,100 s of one core a seed for the two A3B options, 5,400 s for the WocaR and RAD ones: 8.8
 # core-hours for the 12 option runs, plus their evaluations.
 version: 1
@@ -24,10 +25,15 @@ methods:
   - {name: "WocaR-PPO (worst_steps 10)", algo: wocar-ppo, set: {worst_steps: 10}}
   - {name: RAD-PPO, algo: rad-ppo}
   - {name: "RAD-PPO (worst_steps 10)", algo: rad-ppo, set: {worst_steps: 10}}
+  - {name: A3B, algo: a3b-ppo}                                    # cacoe-hopper's runs
+  - {name: "A3B (pgd_steps 10)", algo: a3b-ppo, set: {pgd_steps: 10}}
+  - {name: "Protected (T=10)", algo: protected-ppo, set: {policies: 3}, steps: 1500000, rounds: 10}   # baselines-hopper's sets
+  - {name: "Protected (T=10, shared rollouts)", algo: protected-ppo, set: {policies: 3, adv_rollouts: shared},
+     steps: 1500000, rounds: 10}
 seeds: 3
 steps: 1000000
 priority: ["A3B (reference, pgd_steps 10)", "A3B (official, 10 + 10 steps)", "WocaR-PPO (worst_steps 10)",
-           "RAD-PPO (worst_steps 10)"]
+           "RAD-PPO (worst_steps 10)", "A3B (pgd_steps 10)", "Protected (T=10, shared rollouts)"]
 evaluation:
   episodes: 50
   seed: 0
