@@ -6,7 +6,8 @@
 # meets the 2x target), then A3B (official), then WocaR-PPO's and RAD-PPO's worst_steps options,
 # beside their rows at the worst-case critic's ε_w default of preset version 2 (docs/results.md,
 # "Is the worst-case critic informative?"; baselines-hopper retrains those rows). A3B at its own
-# (paper) defaults is cacoe-hopper's A3B row, and Protected (T=10) baselines-hopper's set: their
+# (paper) defaults is cacoe-hopper's A3B row (its cells; those runs are not in results/mujoco.db,
+# so they train here, shared with ablation-eps), and Protected (T=10) baselines-hopper's set: their
 # options (`pgd_steps 10`; PA-AD trained on the member's own rollouts, `adv_rollouts: shared`)
 # train beside them, last. Cost (registry weights x PPO's 1M steps, about 1,350 s with two runs on two cores): about
 # 5,100 s of one core a seed for the two A3B options, 5,400 s for the WocaR and RAD ones: 8.8
