@@ -8,6 +8,8 @@ STAMP := $(VENV)/.acoe-installed
 DEMO_WORKERS ?= 2
 DEMO_ARGS ?=
 PYTEST_ARGS ?= --durations=20
+# pytest-xdist processes (one torch thread each); 0 runs the tests in this process, one at a time
+TEST_WORKERS ?= auto
 
 .PHONY: install demo test lint bench clean
 
@@ -25,7 +27,7 @@ demo: install
 	$(BIN)/acoe bench quick --workers $(DEMO_WORKERS) $(DEMO_ARGS)
 
 test: install lint
-	$(BIN)/python -m pytest -v -o console_output_style=count $(PYTEST_ARGS)
+	$(BIN)/python -m pytest -n $(TEST_WORKERS) --dist worksteal -v -o console_output_style=count $(PYTEST_ARGS)
 
 # ruff (lint, and the format every file is kept in), then the type check of src/ (pyproject.toml)
 lint: install

@@ -11,13 +11,16 @@ pytestmark = pytest.mark.slow
 
 
 @pytest.fixture(autouse=True)
-def two_torch_threads():
-    """A one-seed learning outcome depends on torch's thread count (its summation order): the
-    thresholds were measured with 2 threads, so every machine runs these checks with 2."""
+def torch_threads(request):
+    """A one-seed learning outcome depends on torch's thread count (its summation order), so each
+    check pins the count its threshold was measured with: one thread, as the CLI trains, unless
+    the test is marked `threads(n)`. With one thread the checks scored PPO CartPole 500.0, DQN
+    CartPole 179.2 and InvertedPendulum 22.1 -> 1000.0."""
     import torch
 
+    marker = request.node.get_closest_marker("threads")
     before = torch.get_num_threads()
-    torch.set_num_threads(2)
+    torch.set_num_threads(marker.args[0] if marker else 1)
     yield
     torch.set_num_threads(before)
 
@@ -30,7 +33,7 @@ def test_ppo_learns_cartpole(tmp_path):
 
 
 def test_dqn_learns_cartpole(tmp_path):
-    # Random play scores about 22; 30k steps with 64 gradient steps per 256 reach about 150.
+    # Random play scores about 22; 30k steps with 64 gradient steps per 256 reached 179.2.
     cfg = resolve_config(
         "CartPole-v1",
         "dqn",
@@ -52,8 +55,11 @@ def test_ppo_improves_on_inverted_pendulum(tmp_path):
     assert after >= 200 and after >= 10 * before, (before, after)
 
 
+@pytest.mark.threads(2)
 def test_briefly_trained_optimal_adversary_beats_random(tmp_path):
-    """CartPole at ε 0.5 (raw observation units): measured 17.6 (optimal, 16k steps) vs 126.6 (random)."""
+    """CartPole at ε 0.5 (raw observation units): measured 17.6 (optimal, 16k steps) vs 126.6 (random)
+    with two torch threads. With one thread the victim differs and the same adversary only reaches
+    166.2 vs 307.2, so this check keeps the two threads it was measured with."""
     from acoe.attacks import make_attack
     from acoe.attacks.learned import train_adversary
     from acoe.policy.threat import ThreatModel

@@ -25,7 +25,9 @@ app = typer.Typer(
     pretty_exceptions_enable=False,
     help="Adversarially robust RL: train, attack, evaluate and compare agents.",
 )
-console = Console() if sys.stdout.isatty() else Console(width=160)
+# Piped output keeps each line whole (a path or a table row is never split by a wrap); tables
+# still lay out within 160 columns.
+console = Console() if sys.stdout.isatty() else Console(width=160, soft_wrap=True)
 err_console = Console(stderr=True)
 
 DbOption = Annotated[Path | None, typer.Option("--db", help="results database (default: $ACOE_DB or runs/acoe.db)")]
