@@ -37,6 +37,14 @@ def test_render_writes_the_episode_evaluate_plays_first(cli, cartpole_run, tmp_p
     assert np.asarray(Image.open(tmp_path / "mad.gif").convert("L")).std() > 0
 
 
+def test_render_prints_a_long_output_path_on_one_line(cli, cartpole_run, tmp_path):
+    """Piped output is not wrapped: a path longer than the console's 160 columns stays whole."""
+    path = tmp_path / ("d" * 100) / ("e" * 60) / "clean.gif"
+    code, out, err = cli("render", cartpole_run, "--out", path, "--max-steps", "5")
+    assert code == 0, err
+    assert len(str(path)) > 160 and out.splitlines()[0].startswith(f"{path}: ")
+
+
 def test_render_prints_nothing_on_stderr_without_xdg_runtime_dir(cartpole_run, tmp_path):
     """SDL's video start-up (pygame) would print "error: XDG_RUNTIME_DIR is invalid or not set" to
     the process's own stderr (not Python's): a real process shows it, in-process capture does not."""
