@@ -49,6 +49,7 @@ from stable_baselines3 import DQN, PPO
 from stable_baselines3.common.utils import explained_variance
 
 from ..core.errors import AcoeError
+from ..core.lean import check_finite, lean_learning
 
 if TYPE_CHECKING:
     from stable_baselines3.common.base_class import BaseAlgorithm
@@ -162,6 +163,11 @@ class RobustMixin(_AlgorithmBase):
         self.part_classes = tuple(parts)
         self.hp = hp
         super().__init__(*args, **kwargs)
+
+    def learn(self, *args, **kwargs):
+        """SB3's ``learn`` inside `core.lean.lean_learning`: the same bits, fewer checks."""
+        with lean_learning(self):
+            return super().learn(*args, **kwargs)
 
     @contextmanager
     def part_rng(self, offset: int):
@@ -354,6 +360,7 @@ class RobustOnPolicyMixin(_RobustOnPolicyBase):
             logs: dict[str, list[float]] = {}
             self._ppo_update(logs)
             self._call_parts("after_update")
+        check_finite(self.policy, f"in the update at step {self.num_timesteps}")
         self._record_part_logs(logs)
 
     def _ppo_update(self, logs: dict[str, list[float]]) -> None:

@@ -358,11 +358,15 @@ def train_adversary(
     else:
         from stable_baselines3 import PPO
         from stable_baselines3.common.callbacks import BaseCallback
-        from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecNormalize
+        from stable_baselines3.common.vec_env import VecEnv
 
-        env: VecEnv = DummyVecEnv([lambda: AdversaryEnv(agent, eps, kind, seed, units=units)])
+        from ..core.lean import check_finite, lean_learning
+        from ..envs.vec_fast import vec_classes
+
+        dummy_cls, normalize_cls = vec_classes()
+        env: VecEnv = dummy_cls([lambda: AdversaryEnv(agent, eps, kind, seed, units=units)])
         if settings.normalize_reward:
-            env = VecNormalize(env, norm_obs=False, norm_reward=True, clip_reward=10.0, gamma=settings.gamma)
+            env = normalize_cls(env, norm_obs=False, norm_reward=True, clip_reward=10.0, gamma=settings.gamma)
 
         class Levels(BaseCallback):
             """Saves the levels; records each victim episode's return for `CURVE`."""
@@ -385,7 +389,9 @@ def train_adversary(
 
         model = PPO("MlpPolicy", env, seed=seed, device="cpu", verbose=0, **settings.ppo_kwargs(steps))
         levels = Levels()
-        model.learn(steps, callback=levels, progress_bar=progress)
+        with lean_learning(model):
+            model.learn(steps, callback=levels, progress_bar=progress)
+        check_finite(model.policy, f"(the {kind} adversary trained into {out})")
         model.save(out / "model.zip")
         _write_curve(out, levels.curve)
         env.close()

@@ -417,7 +417,11 @@ def make_vec_env(
         raise AcoeError(f"n_envs must be positive, got {n_envs}")
     if episode_seeds is not None and len(episode_seeds) != n_envs:
         raise AcoeError(f"episode_seeds needs one list per env ({n_envs}), got {len(episode_seeds)}")
-    from stable_baselines3.common.vec_env import DummyVecEnv, VecFrameStack, VecNormalize, VecTransposeImage
+    from stable_baselines3.common.vec_env import VecFrameStack, VecTransposeImage
+
+    from .vec_fast import vec_classes
+
+    dummy_cls, normalize_cls = vec_classes()  # SB3's bits without its per-step copies
 
     thunks = [
         _single_env_thunk(
@@ -429,13 +433,13 @@ def make_vec_env(
         venv = _subproc_vec_env(thunks)
     else:
         # SB3 annotates a list of callables (invariant): each thunk is a Callable[[], gym.Env]
-        venv = DummyVecEnv(cast(list[Callable[[], gym.Env]], thunks))
+        venv = dummy_cls(cast(list[Callable[[], gym.Env]], thunks))
     if seed is not None:
         venv.seed(seed)
     if info.family == "atari":
         venv = VecTransposeImage(VecFrameStack(venv, n_stack=4))
     elif normalize_obs or normalize_reward:
-        venv = VecNormalize(
+        venv = normalize_cls(
             venv,
             training=training,
             norm_obs=normalize_obs,
