@@ -6,7 +6,7 @@
   catch in practice, a policy whose parameters went NaN or infinite.
 * ``torch.optim.Adam`` on CPU updates one parameter tensor at a time unless told ``foreach``;
   its foreach form runs the same element-wise operations, in the same order, on every tensor
-  (``tests/test_lean.py`` trains both ways and compares the parameters bit for bit).
+  (``tests/test_vec_fast.py`` trains both ways and compares the parameters bit for bit).
 
 ``enabled`` (module attribute) turns both off; the tests use it for the reference path.
 """
@@ -59,7 +59,7 @@ def lean_learning(model: Any) -> Iterator[None]:
 
 def check_finite(module: torch.nn.Module, where: str) -> None:
     """Raise a one-line error if a parameter of `module` is NaN or infinite (`where`: when)."""
-    params = [p for p in module.parameters()]
+    params = list(module.parameters())
     if params and not bool(torch.stack([torch.isfinite(p).all() for p in params]).all()):
         bad = next(name for name, p in module.named_parameters() if not bool(torch.isfinite(p).all()))
         raise AcoeError(

@@ -1,6 +1,6 @@
 """SB3's ``DummyVecEnv`` and ``VecNormalize`` without their per-step copies: the same bits.
 
-A PPO rollout on Hopper-v5 spends about a fifth of its time outside the env and the policy, in
+A PPO rollout on Hopper-v5 spends about a seventh of its time outside the env and the policy, in
 three things SB3 does every env step:
 
 * ``DummyVecEnv`` deep-copies its observation buffer and every info dict (a Hopper info holds
